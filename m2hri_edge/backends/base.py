@@ -1,0 +1,93 @@
+"""One small contract per backend kind.
+
+Each contract is a ``typing.Protocol`` with one or two methods; implementations live in sibling
+modules and are created by :mod:`m2hri_edge.backends.factory`, which imports heavy libraries lazily.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Message:
+    """A chat message. ``role`` is "system", "user" or "assistant"."""
+
+    role: str
+    content: str
+
+    def to_dict(self) -> dict[str, str]:
+        return {"role": self.role, "content": self.content}
+
+
+@dataclass(frozen=True)
+class ChatResult:
+    """A chat completion.
+
+    Attributes:
+        text: the generated text (JSON text when a schema was given).
+        prompt_tokens: tokens in the prompt after any trimming.
+        completion_tokens: tokens generated.
+        latency_s: wall time of the call.
+        first_token_logprobs: when ``top_logprobs`` was asked for, the log-probabilities of the most
+            likely tokens at the first generated position, token text -> logprob.
+        finish_reason: "stop" or "length" (cut by max_tokens).
+    """
+
+    text: str
+    prompt_tokens: int = 0
+    completion_tokens: int = 0
+    latency_s: float = 0.0
+    first_token_logprobs: dict[str, float] = field(default_factory=dict)
+    finish_reason: str = "stop"
+
+
+class BackendError(RuntimeError):
+    """A backend could not produce an answer (model missing, timeout, crash)."""
+
+
+@runtime_checkable
+class ChatBackend(Protocol):
+    """A chat LLM. One instance serves every agent and the coordinator.
+
+    Example:
+        >>> backend.chat([Message("user", "Say hi")], schema={"type": "object"}, max_tokens=32)
+        ChatResult(text='{"say": "hi"}', ...)
+    """
+
+    def chat(
+        self,
+        messages: Sequence[Message],
+        *,
+        schema: dict[str, Any] | None = None,
+        max_tokens: int = 256,
+        temperature: float = 0.0,
+        top_logprobs: int = 0,
+    ) -> ChatResult:
+        """Completes ``messages``; with ``schema`` the output is JSON text valid for it."""
+        ...
+
+    def count_tokens(self, text: str) -> int:
+        """Number of tokens ``text`` takes in this model's vocabulary."""
+        ...
+
+
+@runtime_checkable
+class Embedder(Protocol):
+    """A sentence embedder returning L2-normalized float32 rows.
+
+    Example:
+        >>> embedder.embed(["hello", "hi"]).shape
+        (2, 384)
+    """
+
+    model_id: str
+    dim: int
+
+    def embed(self, texts: Sequence[str]) -> np.ndarray:
+        """Embeds ``texts`` into an array of shape (len(texts), dim)."""
+        ...

@@ -1,0 +1,61 @@
+"""The ``m2hri`` command line.
+
+Core commands (run, replay) live here; each stage adds its own subcommands through a
+``register(subparsers)`` function in its module, listed in ``_STAGE_COMMANDS``. Those modules import
+their heavy libraries inside the handlers, so ``m2hri --help`` stays fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+# module -> provides register(subparsers); each handler returns a process exit code
+_STAGE_COMMANDS = (
+    "m2hri_edge.model_manager",  # models list | install | verify
+    "m2hri_edge.session_cli",  # run, replay
+    "m2hri_edge.eval_cli",  # eval coordination | personality | ...
+    "m2hri_edge.memory.cli",  # memory show | search | export | forget
+    "m2hri_edge.perception.cli",  # transcribe
+    "m2hri_edge.bridge.cli",  # keys generate | authorize, bridge serve
+    "twin.cli",  # twin check | show | render
+)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full argument parser with every stage's subcommands."""
+    parser = argparse.ArgumentParser(
+        prog="m2hri",
+        description="Offline two-robot conversations with personality, memory and coordination.",
+    )
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for module_name in _STAGE_COMMANDS:
+        try:
+            module = importlib.import_module(module_name)
+        except ModuleNotFoundError as exc:
+            # a stage that is not part of this checkout yet; any other import failure is a bug
+            if exc.name != module_name:
+                raise
+            continue
+        module.register(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``m2hri`` command."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,343 @@
+"""Typed configuration loaded from ``configs/*.toml`` and validated at the edge.
+
+Every section is a frozen dataclass. :func:`load_config` converts the TOML tables into them with one
+generic converter that checks types, bounds (``field(metadata=bounds(...))``) and choices, and
+rejects unknown keys. A bad value raises :class:`ConfigError` naming the file, the dotted key and
+what is allowed. A config never names a Python import path: backends are chosen by short names.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+TRAITS = ("openness", "conscientiousness", "extraversion", "agreeableness", "neuroticism")
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing or not allowed. The message names file, key and rule."""
+
+
+def bounds(
+    low: float | None = None, high: float | None = None, *, min_len: int | None = None
+) -> dict[str, Any]:
+    """Field metadata for numeric bounds (inclusive) or a minimum length."""
+    return {"low": low, "high": high, "min_len": min_len}
+
+
+@dataclass(frozen=True)
+class Personality:
+    """Big Five vector B = (O, C, E, A, N): integers 1..5, 3 is neutral; every trait is required."""
+
+    openness: int = field(metadata=bounds(1, 5))
+    conscientiousness: int = field(metadata=bounds(1, 5))
+    extraversion: int = field(metadata=bounds(1, 5))
+    agreeableness: int = field(metadata=bounds(1, 5))
+    neuroticism: int = field(metadata=bounds(1, 5))
+
+    def as_dict(self) -> dict[str, int]:
+        return {t: getattr(self, t) for t in TRAITS}
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """One robot agent: its identity and where its robot is."""
+
+    name: str = field(metadata=bounds(min_len=1))
+    personality: Personality
+    robot_id: str = field(metadata=bounds(min_len=1))
+    address: str = ""
+    voice: str = "default"
+    # pose in the room: x_m, y_m, theta_rad (the twin places the robot there)
+    pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    aliases: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class SessionConfig:
+    """How a conversation runs."""
+
+    coordination: Literal["calibrated", "none"] = "calibrated"
+    working_memory_turns: int = field(default=8, metadata=bounds(1, 64))
+    max_consecutive_robot_turns: int = field(default=3, metadata=bounds(1, 20))
+    user_id: str = field(default="participant", metadata=bounds(min_len=1))
+    runs_dir: str = "runs"
+    max_input_chars: int = field(default=2000, metadata=bounds(16, 100_000))
+
+
+@dataclass(frozen=True)
+class LLMConfig:
+    """The one chat model shared by all agents and the coordinator."""
+
+    backend: Literal["llama_cpp", "replay", "openai_http"] = "llama_cpp"
+    # a name from models/manifest.toml, or a path to a GGUF file
+    model: str = "qwen2.5-coder-0.5b-instruct-q4_k_m"
+    n_ctx: int = field(default=2048, metadata=bounds(256, 131072))
+    n_threads: int = field(default=2, metadata=bounds(1, 256))
+    n_batch: int = field(default=256, metadata=bounds(8, 8192))
+    max_tokens: int = field(default=160, metadata=bounds(8, 4096))
+    temperature: float = field(default=0.0, metadata=bounds(0.0, 2.0))
+    seed: int = 0
+    timeout_s: float = field(default=60.0, metadata=bounds(0.1, 3600))
+    # openai_http only: base URL of a local OpenAI-compatible server
+    url: str = ""
+    # replay only: a JSONL file of canned replies
+    replay_file: str = ""
+
+
+@dataclass(frozen=True)
+class EmbedConfig:
+    """Sentence embeddings for coordination features and memory."""
+
+    backend: Literal["sentence_transformers", "hash"] = "sentence_transformers"
+    model: str = "all-minilm-l6-v2"
+
+
+@dataclass(frozen=True)
+class CoordinatorConfig:
+    """Who answers each turn."""
+
+    tau: float = field(default=0.5, metadata=bounds(0.0, 1.0))
+    top_k: int = field(default=2, metadata=bounds(1, 16))
+    name_match_threshold: float = field(default=0.78, metadata=bounds(0.5, 1.0))
+    use_llm: bool = True
+    max_tokens: int = field(default=2, metadata=bounds(1, 16))
+    # calibration weights fitted on the dev data (m2hri eval coordination --fit); see docs
+    weights_file: str = "configs/coordinator_weights.toml"
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """The per-agent action planner."""
+
+    retries: int = field(default=1, metadata=bounds(0, 5))
+    max_actions: int = field(default=4, metadata=bounds(1, 12))
+    max_speech_chars: int = field(default=240, metadata=bounds(16, 2000))
+    regenerate_out_of_character: int = field(default=1, metadata=bounds(0, 5))
+
+
+@dataclass(frozen=True)
+class MemoryConfig:
+    """Long-term memory (semantic and episodic stores per agent)."""
+
+    long_term: bool = False
+    data_dir: str = "data/memory"
+    top_k: int = field(default=5, metadata=bounds(1, 50))
+    weight_relevance: float = field(default=1.0, metadata=bounds(0.0, 10.0))
+    weight_recency: float = field(default=0.2, metadata=bounds(0.0, 10.0))
+    weight_importance: float = field(default=0.2, metadata=bounds(0.0, 10.0))
+    recency_half_life_h: float = field(default=72.0, metadata=bounds(0.01, 1e6))
+    dedup_similarity: float = field(default=0.92, metadata=bounds(0.0, 1.0))
+    index: Literal["auto", "flat", "hnsw", "ivf"] = "auto"
+    shared_scope: bool = False
+
+
+@dataclass(frozen=True)
+class TwinConfig:
+    """The PyBullet digital twin: the room, the user, and whether actions are validated."""
+
+    enabled: bool = True
+    room_m: tuple[float, float] = (6.0, 6.0)
+    user_pose: tuple[float, float, float] = (1.2, 0.0, 3.14159)
+    render: bool = False
+
+
+@dataclass(frozen=True)
+class ExecutionConfig:
+    """Where validated policies go."""
+
+    executor: Literal["recording", "twin", "bridge"] = "recording"
+
+
+@dataclass(frozen=True)
+class BridgeConfig:
+    """The ZMQ link to nao_client."""
+
+    endpoint: str = "tcp://127.0.0.1:5757"
+    keys_dir: str = "data/keys"
+    insecure: bool = False
+    timeout_ms: int = field(default=2000, metadata=bounds(10, 600_000))
+    retries: int = field(default=3, metadata=bounds(0, 20))
+    heartbeat_ms: int = field(default=500, metadata=bounds(10, 60_000))
+    watchdog_ms: int = field(default=1500, metadata=bounds(50, 600_000))
+    spawn_client: bool = True
+
+
+@dataclass(frozen=True)
+class PerceptionConfig:
+    """Speech and camera perception."""
+
+    asr_model: str = "whisper-tiny-en"
+    camera: Literal["none", "twin", "webcam", "file"] = "none"
+    vision: Literal["cues", "vlm", "none"] = "cues"
+    vlm_model: str = ""
+
+
+@dataclass(frozen=True)
+class AppConfig:
+    """The whole configuration of one session."""
+
+    agents: tuple[AgentConfig, ...] = field(metadata=bounds(min_len=1))
+    session: SessionConfig = field(default_factory=SessionConfig)
+    llm: LLMConfig = field(default_factory=LLMConfig)
+    embed: EmbedConfig = field(default_factory=EmbedConfig)
+    coordinator: CoordinatorConfig = field(default_factory=CoordinatorConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    memory: MemoryConfig = field(default_factory=MemoryConfig)
+    twin: TwinConfig = field(default_factory=TwinConfig)
+    execution: ExecutionConfig = field(default_factory=ExecutionConfig)
+    bridge: BridgeConfig = field(default_factory=BridgeConfig)
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    # where the file was read from (not a TOML key)
+    source: str = field(default="<memory>", metadata={"internal": True})
+
+    def agent(self, name: str) -> AgentConfig:
+        for a in self.agents:
+            if a.name == name:
+                return a
+        raise KeyError(f"unknown agent {name!r}; agents are {', '.join(a.name for a in self.agents)}")
+
+    def with_overrides(self, **sections: Any) -> AppConfig:
+        """A copy with whole sections or fields replaced, e.g. ``with_overrides(memory={"long_term": True})``."""
+        changes: dict[str, Any] = {}
+        for name, value in sections.items():
+            current = getattr(self, name)
+            if isinstance(value, dict) and dataclasses.is_dataclass(current):
+                value = dataclasses.replace(current, **value)
+            changes[name] = value
+        return dataclasses.replace(self, **changes)
+
+
+# ---------------------------------------------------------------------------------------------
+# Generic conversion of TOML data into the dataclasses above.
+
+
+def _type_name(tp: Any) -> str:
+    origin = typing.get_origin(tp)
+    if origin is Literal:
+        return "one of " + ", ".join(repr(a) for a in typing.get_args(tp))
+    if dataclasses.is_dataclass(tp):
+        return "a table"
+    if origin in (tuple, list):
+        return "an array"
+    return getattr(tp, "__name__", str(tp))
+
+
+def _convert(tp: Any, value: Any, where: str, meta: dict[str, Any]) -> Any:
+    origin = typing.get_origin(tp)
+    if origin in (typing.Union, types.UnionType):
+        options = [a for a in typing.get_args(tp) if a is not type(None)]
+        if value is None:
+            return None
+        return _convert(options[0], value, where, meta)
+    if origin is Literal:
+        choices = typing.get_args(tp)
+        if value not in choices:
+            raise ConfigError(f"{where}: {value!r} is not allowed; use one of {', '.join(map(repr, choices))}")
+        return value
+    if dataclasses.is_dataclass(tp):
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: expected a table, got {type(value).__name__}")
+        return _build(tp, value, where)
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"{where}: expected an array, got {type(value).__name__} {value!r}")
+        if len(args) == 2 and args[1] is Ellipsis:
+            items = tuple(_convert(args[0], v, f"{where}[{i}]", {}) for i, v in enumerate(value))
+        else:
+            if len(value) != len(args):
+                raise ConfigError(f"{where}: expected an array of {len(args)} values, got {len(value)}")
+            items = tuple(_convert(a, v, f"{where}[{i}]", {}) for i, (a, v) in enumerate(zip(args, value, strict=True)))
+        if meta.get("min_len") is not None and len(items) < meta["min_len"]:
+            raise ConfigError(f"{where}: needs at least {meta['min_len']} entries")
+        return items
+    if origin is dict:
+        if not isinstance(value, dict):
+            raise ConfigError(f"{where}: expected a table")
+        _, vt = typing.get_args(tp)
+        return {str(k): _convert(vt, v, f"{where}.{k}", {}) for k, v in value.items()}
+    if tp is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{where}: expected true or false, got {value!r}")
+        return value
+    if tp is int:
+        # a bool is an int in Python; in a config it is a mistake
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"{where}: expected an integer, got {type(value).__name__} {value!r}")
+        _check_range(value, where, meta)
+        return value
+    if tp is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ConfigError(f"{where}: expected a number, got {type(value).__name__} {value!r}")
+        if not math.isfinite(value):
+            raise ConfigError(f"{where}: expected a finite number, got {value!r}")
+        _check_range(float(value), where, meta)
+        return float(value)
+    if tp is str:
+        if not isinstance(value, str):
+            raise ConfigError(f"{where}: expected a string, got {type(value).__name__} {value!r}")
+        if meta.get("min_len") and len(value.strip()) < meta["min_len"]:
+            raise ConfigError(f"{where}: must not be empty")
+        return value
+    raise ConfigError(f"{where}: unsupported type {tp!r}")  # pragma: no cover - programming error
+
+
+def _check_range(value: float, where: str, meta: dict[str, Any]) -> None:
+    low, high = meta.get("low"), meta.get("high")
+    if (low is not None and value < low) or (high is not None and value > high):
+        raise ConfigError(f"{where}: {value!r} is out of range; allowed {low}..{high}")
+
+
+def _build(cls: type, data: dict[str, Any], where: str) -> Any:
+    hints = typing.get_type_hints(cls)
+    fields = {f.name: f for f in dataclasses.fields(cls) if not f.metadata.get("internal")}
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(
+            f"{where}: unknown key {unknown[0]!r}; allowed keys are {', '.join(sorted(fields))}"
+        )
+    kwargs: dict[str, Any] = {}
+    for name, f in fields.items():
+        key = f"{where}.{name}" if where else name
+        if name not in data:
+            if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                raise ConfigError(f"{key}: missing; expected {_type_name(hints[name])}")
+            continue
+        kwargs[name] = _convert(hints[name], data[name], key, dict(f.metadata))
+    return cls(**kwargs)
+
+
+def config_from_dict(data: dict[str, Any], source: str = "<memory>") -> AppConfig:
+    """Validates a parsed TOML document. Errors start with ``source``."""
+    try:
+        cfg = _build(AppConfig, data, "")
+    except ConfigError as exc:
+        raise ConfigError(f"{source}: {exc}") from None
+    names = [a.name.casefold() for a in cfg.agents]
+    if len(set(names)) != len(names):
+        raise ConfigError(f"{source}: agents: names must be unique, got {[a.name for a in cfg.agents]}")
+    robots = [a.robot_id for a in cfg.agents]
+    if len(set(robots)) != len(robots):
+        raise ConfigError(f"{source}: agents: robot_id values must be unique, got {robots}")
+    return dataclasses.replace(cfg, source=source)
+
+
+def load_config(path: str | Path) -> AppConfig:
+    """Reads and validates a TOML config file."""
+    path = Path(path)
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read config: {exc.strerror}") from None
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    return config_from_dict(data, str(path))
