@@ -157,26 +157,82 @@ class ExecutionConfig:
 
 @dataclass(frozen=True)
 class BridgeConfig:
-    """The ZMQ link to nao_client."""
+    """The ZMQ link to nao_client (both ends read this section; see docs/DEPLOY-NAO-LAB.md)."""
 
+    # where the controller connects; nao_client binds here too unless ``bind`` is set
     endpoint: str = "tcp://127.0.0.1:5757"
     keys_dir: str = "data/keys"
+    # plain, unauthenticated ZMQ: only for loopback tests, refused on any other address
     insecure: bool = False
+    # per attempt: how long the controller waits for any reply before resending
     timeout_ms: int = field(default=2000, metadata=bounds(10, 600_000))
     retries: int = field(default=3, metadata=bounds(0, 20))
     heartbeat_ms: int = field(default=500, metadata=bounds(10, 60_000))
+    # nao_client stops all motion when no controller message arrived for this long
     watchdog_ms: int = field(default=1500, metadata=bounds(50, 600_000))
+    # twin-only mode: `m2hri run` starts nao_client (twin adapter) on loopback itself
     spawn_client: bool = True
+    # robot_id -> endpoint, for one nao_client per robot; robots not listed use ``endpoint``
+    endpoints: dict[str, str] = field(default_factory=dict)
+    bind: str = ""
+    # key pair names in keys_dir: the controller's, and nao_client's (whose public key the controller pins)
+    client_key: str = field(default="controller", metadata=bounds(min_len=1))
+    server_key: str = field(default="nao_client", metadata=bounds(min_len=1))
+    # nao_client's allow-list of controller public keys; "" means <keys_dir>/authorized
+    allow_dir: str = ""
+    # a command not started within this time after it was issued never runs
+    command_ttl_ms: int = field(default=5000, metadata=bounds(10, 600_000))
+    # the longest one action may take (a long sentence, a walk) before the controller gives up
+    max_action_s: float = field(default=60.0, metadata=bounds(0.1, 3600))
+    # how far ahead of nao_client's clock a command's issued_at may be (clocks must be synchronized)
+    max_clock_skew_ms: int = field(default=2000, metadata=bounds(0, 600_000))
+    max_message_bytes: int = field(default=65536, metadata=bounds(1024, 16 * 1024 * 1024))
+    reply_cache: int = field(default=4096, metadata=bounds(16, 1_000_000))
+    queue_depth: int = field(default=32, metadata=bounds(1, 10_000))
+    # what nao_client drives: the real NAOs over NAOqi, the PyBullet twin, or a recording fake
+    adapter: Literal["qi", "twin", "recording"] = "twin"
+    # robot ids this nao_client serves; empty means every agent in the config
+    robots: tuple[str, ...] = ()
+    # nao_client's journal of started command ids (so a restart never runs a command twice)
+    state_dir: str = "data/nao_client"
+    # qi adapter: use ALAnimatedSpeech (speech with body language) instead of ALTextToSpeech
+    animated_speech: bool = False
+    naoqi_timeout_s: float = field(default=10.0, metadata=bounds(0.1, 600))
 
 
 @dataclass(frozen=True)
 class PerceptionConfig:
-    """Speech and camera perception."""
+    """Speech and camera perception (see m2hri_edge/perception)."""
 
+    # a name from models/manifest.toml, or a path to a CTranslate2 Whisper folder
     asr_model: str = "whisper-tiny-en"
     camera: Literal["none", "twin", "webcam", "file"] = "none"
     vision: Literal["cues", "vlm", "none"] = "cues"
+    # a manifest name or a folder saved by transformers' save_pretrained (vision = "vlm" only)
     vlm_model: str = ""
+    vlm_max_new_tokens: int = field(default=32, metadata=bounds(1, 512))
+    vlm_prompt: str = "Describe the person in front of you and what they are doing, in one sentence."
+    asr_threads: int = field(default=2, metadata=bounds(1, 64))
+    asr_beam_size: int = field(default=1, metadata=bounds(1, 10))
+    asr_language: str = "en"
+    # a segment is dropped when Whisper thinks it is not speech or is unsure of its words
+    asr_no_speech_max: float = field(default=0.6, metadata=bounds(0.0, 1.0))
+    asr_logprob_min: float = field(default=-1.0, metadata=bounds(-10.0, 0.0))
+    asr_compression_max: float = field(default=2.4, metadata=bounds(1.0, 10.0))
+    # microphone end-of-utterance detection
+    mic_device: str = ""
+    end_silence_ms: int = field(default=600, metadata=bounds(100, 5000))
+    min_speech_ms: int = field(default=250, metadata=bounds(20, 5000))
+    max_utterance_s: float = field(default=20.0, metadata=bounds(1.0, 120.0))
+    vad_margin_db: float = field(default=12.0, metadata=bounds(1.0, 60.0))
+    # barge-in: user speech this long while a robot talks stops the robot
+    barge_in: bool = True
+    barge_in_ms: int = field(default=200, metadata=bounds(40, 3000))
+    # camera cues
+    min_face_px: int = field(default=20, metadata=bounds(8, 1000))
+    detect_bodies: bool = True
+    # enrolled users: names the identity tracker maps spoken introductions onto
+    users: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -244,7 +300,7 @@ def _convert(tp: Any, value: Any, where: str, meta: dict[str, Any]) -> Any:
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise ConfigError(f"{where}: expected a table, got {type(value).__name__}")
-        return _build(tp, value, where)
+        return build_section(tp, value, where)
     if origin is tuple:
         args = typing.get_args(tp)
         if not isinstance(value, (list, tuple)):
@@ -295,7 +351,8 @@ def _check_range(value: float, where: str, meta: dict[str, Any]) -> None:
         raise ConfigError(f"{where}: {value!r} is out of range; allowed {low}..{high}")
 
 
-def _build(cls: type, data: dict[str, Any], where: str) -> Any:
+def build_section(cls: type, data: dict[str, Any], where: str) -> Any:
+    """Converts ``data`` into the config dataclass ``cls``; errors name ``where`` and the key."""
     hints = typing.get_type_hints(cls)
     fields = {f.name: f for f in dataclasses.fields(cls) if not f.metadata.get("internal")}
     unknown = sorted(set(data) - set(fields))
@@ -317,7 +374,7 @@ def _build(cls: type, data: dict[str, Any], where: str) -> Any:
 def config_from_dict(data: dict[str, Any], source: str = "<memory>") -> AppConfig:
     """Validates a parsed TOML document. Errors start with ``source``."""
     try:
-        cfg = _build(AppConfig, data, "")
+        cfg = build_section(AppConfig, data, "")
     except ConfigError as exc:
         raise ConfigError(f"{source}: {exc}") from None
     names = [a.name.casefold() for a in cfg.agents]

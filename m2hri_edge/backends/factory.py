@@ -1,0 +1,40 @@
+"""Creates backends from config by short name, importing heavy libraries only when asked."""
+
+from __future__ import annotations
+
+from m2hri_edge.backends.base import ChatBackend, Embedder
+from m2hri_edge.config import EmbedConfig, LLMConfig
+
+
+def make_chat_backend(cfg: LLMConfig) -> ChatBackend:
+    """The one chat backend of a session (shared by all agents and the coordinator)."""
+    if cfg.backend == "llama_cpp":
+        from m2hri_edge.backends.llama_cpp import LlamaCppChat
+        from m2hri_edge.model_manager import resolve
+
+        return LlamaCppChat(
+            resolve(cfg.model), n_ctx=cfg.n_ctx, n_threads=cfg.n_threads, n_batch=cfg.n_batch, seed=cfg.seed
+        )
+    if cfg.backend == "openai_http":
+        from m2hri_edge.backends.openai_http import OpenAIHTTPChat
+
+        return OpenAIHTTPChat(cfg.url, cfg.model, timeout_s=cfg.timeout_s)
+    if cfg.backend == "replay":
+        from m2hri_edge.backends.fakes import ReplayChat
+
+        return ReplayChat.from_file(cfg.replay_file) if cfg.replay_file else ReplayChat(default='{"a":[]}')
+    raise ValueError(f"unknown llm.backend {cfg.backend!r}")  # config validation makes this unreachable
+
+
+def make_embedder(cfg: EmbedConfig) -> Embedder:
+    """The session's sentence embedder."""
+    if cfg.backend == "sentence_transformers":
+        from m2hri_edge.backends.embeddings import SentenceTransformerEmbedder
+        from m2hri_edge.model_manager import resolve
+
+        return SentenceTransformerEmbedder(resolve(cfg.model))
+    if cfg.backend == "hash":
+        from m2hri_edge.backends.fakes import HashEmbedder
+
+        return HashEmbedder()
+    raise ValueError(f"unknown embed.backend {cfg.backend!r}")

@@ -1,0 +1,107 @@
+"""The llama.cpp chat backend (llama-cpp-python), shared by every agent and the coordinator."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from m2hri_edge.backends.base import BackendError, ChatResult, Message
+
+
+class LlamaCppChat:
+    """One quantized GGUF model behind a lock.
+
+    A ``Llama`` object used from two threads errors or freezes (llama-cpp-python #471, #1995), and
+    one copy per agent would multiply memory, so every caller goes through this single instance and
+    ``chat`` is serialized. Prompts sharing a prefix with the previous call reuse its KV cache.
+
+    Example:
+        >>> llm = LlamaCppChat("models/qwen2.5-coder-0.5b-instruct-q4_k_m.gguf", n_threads=2)
+        >>> llm.chat([Message("user", "Say hi")], max_tokens=8).text
+    """
+
+    def __init__(
+        self,
+        model_path: str | Path,
+        *,
+        n_ctx: int = 2048,
+        n_threads: int = 2,
+        n_batch: int = 256,
+        seed: int = 0,
+    ) -> None:
+        try:
+            from llama_cpp import Llama
+        except ImportError as exc:  # pragma: no cover - depends on the environment
+            raise BackendError(
+                "llama-cpp-python is not installed; run scripts/setup.sh (it builds it with the CPU flags it needs)"
+            ) from exc
+        path = Path(model_path)
+        if not path.is_file():
+            raise BackendError(f"chat model file not found: {path}")
+        self.model_path = path
+        self.n_ctx = n_ctx
+        self._lock = threading.Lock()
+        self._llm = Llama(
+            model_path=str(path),
+            n_ctx=n_ctx,
+            n_threads=n_threads,
+            n_threads_batch=n_threads,
+            n_batch=n_batch,
+            seed=seed,
+            logits_all=False,
+            verbose=False,
+        )
+
+    def count_tokens(self, text: str) -> int:
+        with self._lock:
+            return len(self._llm.tokenize(text.encode("utf-8", errors="replace"), add_bos=False, special=True))
+
+    def chat(
+        self,
+        messages: Sequence[Message],
+        *,
+        schema: dict[str, Any] | None = None,
+        max_tokens: int = 256,
+        temperature: float = 0.0,
+        top_logprobs: int = 0,
+    ) -> ChatResult:
+        kwargs: dict[str, Any] = {
+            "messages": [m.to_dict() for m in messages],
+            "max_tokens": max_tokens,
+            "temperature": temperature,
+            "top_k": 1 if temperature == 0.0 else 40,
+        }
+        if schema is not None:
+            kwargs["response_format"] = {"type": "json_object", "schema": schema}
+        if top_logprobs:
+            kwargs["logprobs"] = True
+            kwargs["top_logprobs"] = top_logprobs
+        start = time.perf_counter()
+        with self._lock:
+            try:
+                out = self._llm.create_chat_completion(**kwargs)
+            except ValueError as exc:
+                # llama-cpp-python raises ValueError for prompts longer than the context (#416)
+                raise BackendError(f"llama.cpp refused the request: {exc}") from exc
+        choice = out["choices"][0]
+        first: dict[str, float] = {}
+        content = (choice.get("logprobs") or {}).get("content") or []
+        if content:
+            for alt in content[0].get("top_logprobs", []):
+                lp = float(alt["logprob"])
+                if math.isfinite(lp):
+                    first[alt["token"]] = lp
+        usage = out.get("usage", {})
+        return ChatResult(
+            # grammar-constrained output can trail whitespace until max_tokens (llama-cpp-python #637)
+            text=(choice["message"].get("content") or "").strip(),
+            prompt_tokens=int(usage.get("prompt_tokens", 0)),
+            completion_tokens=int(usage.get("completion_tokens", 0)),
+            latency_s=time.perf_counter() - start,
+            first_token_logprobs=first,
+            finish_reason=str(choice.get("finish_reason") or "stop"),
+        )

@@ -1,0 +1,271 @@
+"""The central coordinator: for each user turn, who answers (possibly nobody), in what order.
+
+Layers, cheapest first:
+1. Rules. Direct address by name (fuzzy) decides without any model where it is unambiguous;
+   "both of you" / "everyone" selects all robots.
+2. The calibrated score r_i from features (and, when the fitted weights use it, the chat model's
+   token probability for its choice), against tau, capped at top-K.
+3. Fail closed. If the model call fails, times out or gives nothing parseable, only a robot named
+   in the utterance answers; otherwise nobody.
+
+``coordination = "none"`` replaces all of it with :class:`LocalDecider`: each agent decides alone,
+from its own context, as in the paper's without-coordination condition.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures
+import logging
+import math
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+from m2hri_edge.backends.base import BackendError, ChatBackend, Message
+from m2hri_edge.config import CoordinatorConfig
+from m2hri_edge.coordination.addressing import Addressing, find_addressing
+from m2hri_edge.coordination.scoring import ScoreModel, SimilarityCache, turn_features
+from m2hri_edge.types import AgentScore, Decision, Observation
+from m2hri_edge.working_memory import WorkingMemory
+
+log = logging.getLogger(__name__)
+
+_LETTERS = "ABCDEFGH"
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """What the coordinator knows about one agent: Z_t^(i) = (o_t^(i), c_t, B_i)."""
+
+    name: str
+    aliases: tuple[str, ...]
+    observation: Observation
+    volunteer: float  # from personality
+
+
+class LLMProbeError(RuntimeError):
+    """The chat model gave no usable answer to the coordination probe."""
+
+
+def llm_probe(
+    chat: ChatBackend, text: str, names: Sequence[str], context: Sequence[str], *, max_tokens: int = 2
+) -> dict[str, float]:
+    """Asks the chat model who should answer; returns agent -> probability (both counts for each).
+
+    The probability comes from the first generated token's log-probabilities over the option
+    letters, not from a number the model writes (those are 0.5 almost always).
+
+    Raises:
+        LLMProbeError: when no option letter is among the likely first tokens.
+    """
+    options = [*names, "both" if len(names) == 2 else "all of them", "nobody"]
+    lettered = [f"{_LETTERS[i]}) {o}" for i, o in enumerate(options)]
+    recent = "\n".join(context[-4:])
+    prompt = (
+        f"A user is talking with robots named {', '.join(names)}.\n"
+        + (f"Recent conversation:\n{recent}\n" if recent else "")
+        + f'The user now says: "{text}"\nWho should answer? '
+        + " ".join(lettered)
+        + "\nAnswer with one letter."
+    )
+    result = chat.chat([Message("user", prompt)], max_tokens=max_tokens, top_logprobs=10)
+    mass = [0.0] * len(options)
+    for token, lp in result.first_token_logprobs.items():
+        t = token.strip().rstrip(")").upper()
+        if len(t) == 1 and t in _LETTERS[: len(options)]:
+            mass[_LETTERS.index(t)] += math.exp(lp)
+    if sum(mass) < 1e-4:
+        first = result.text.strip()[:1].upper()
+        if first and first in _LETTERS[: len(options)]:
+            mass[_LETTERS.index(first)] = 1.0
+        else:
+            raise LLMProbeError(f"no option letter in the model's answer {result.text[:40]!r}")
+    total = sum(mass)
+    both = mass[len(names)] / total
+    return {n: mass[i] / total + both for i, n in enumerate(names)}
+
+
+class Coordinator:
+    """Scores every agent each turn and selects who answers."""
+
+    def __init__(
+        self,
+        cfg: CoordinatorConfig,
+        model: ScoreModel,
+        similarity: SimilarityCache,
+        chat: ChatBackend | None = None,
+        *,
+        max_robot_turns: int = 3,
+        llm_timeout_s: float = 20.0,
+    ) -> None:
+        self.cfg = cfg
+        self.model = model
+        self.similarity = similarity
+        self.chat = chat
+        self.max_robot_turns = max_robot_turns
+        self.llm_timeout_s = llm_timeout_s
+        self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="coord-llm")
+
+    @property
+    def tau(self) -> float:
+        return self.model.tau
+
+    def features(
+        self, text: str, candidates: Sequence[Candidate], memory: WorkingMemory, addressing: Addressing
+    ) -> dict[str, dict[str, float]]:
+        """The feature vector x_i of every agent (without the model probability)."""
+        names = {c.name for c in candidates}
+        last = memory.last_robot_speaker(names)
+        sims = {c.name: self.similarity.max_similarity(text, memory.said_by(c.name)[-4:]) for c in candidates}
+        shared = turn_features(text)
+        anyone_named = bool(addressing.named)
+        out: dict[str, dict[str, float]] = {}
+        for c in candidates:
+            others = [s for n, s in sims.items() if n != c.name]
+            facing = c.observation.cues.user_facing
+            faced_elsewhere = any(o.observation.cues.user_facing for o in candidates if o.name != c.name)
+            out[c.name] = {
+                "named": float(c.name in addressing.named),
+                "other_named": float(anyone_named and c.name not in addressing.named),
+                "last_speaker": float(last == c.name),
+                "sim": sims[c.name],
+                "sim_margin": sims[c.name] - (max(others) if others else 0.0),
+                **shared,
+                "facing": 1.0 if facing else (-1.0 if faced_elsewhere else 0.0),
+                "volunteer": c.volunteer,
+                "llm": 0.0,
+            }
+        return out
+
+    def decide(self, turn: int, text: str, candidates: Sequence[Candidate], memory: WorkingMemory) -> Decision:
+        """Selects the agents that answer ``text``, in order, with scores and reasons."""
+        start = time.perf_counter()
+        if not text.strip():
+            return Decision(turn, (), (), "empty", self.tau, time.perf_counter() - start)
+        addressing = find_addressing(
+            text, {c.name: (c.name, *c.aliases) for c in candidates}, self.cfg.name_match_threshold
+        )
+        feats = self.features(text, candidates, memory, addressing)
+        cap = min(self.cfg.top_k, self.max_robot_turns)
+        decided = addressing.decided
+        if decided is not None and not addressing.everyone:
+            scores = self._scores(feats, addressing, llm=None, selected=set(decided))
+            return Decision(turn, decided[:cap], scores, "name", self.tau, time.perf_counter() - start)
+        if addressing.everyone:
+            scores = self._scores(feats, addressing, llm=None, selected={c.name for c in candidates})
+            order = tuple(s.agent for s in sorted(scores, key=lambda s: -s.score))
+            return Decision(turn, order[:cap], scores, "all", self.tau, time.perf_counter() - start)
+
+        llm: Mapping[str, float] | None = None
+        error = ""
+        if self.cfg.use_llm and self.model.uses_llm and self.chat is not None:
+            try:
+                llm = self._probe(text, [c.name for c in candidates], memory.lines())
+            except (LLMProbeError, BackendError, concurrent.futures.TimeoutError) as exc:
+                error = f"{type(exc).__name__}: {exc}"
+        if error:
+            named = tuple(n for n in addressing.named)
+            log.warning("turn %d: coordinator model failed (%s); failing closed to %s", turn, error, named or "nobody")
+            scores = self._scores(feats, addressing, llm=None, selected=set(named))
+            return Decision(turn, named[:cap], scores, "fail_closed", self.tau, time.perf_counter() - start, error)
+
+        chance = 1.0 / max(1, len(candidates))
+        if llm is not None:
+            for name, p in llm.items():
+                feats[name]["llm"] = p - chance
+        raw = {n: self.model.score(f) for n, f in feats.items()}
+        chosen = [n for n, r in sorted(raw.items(), key=lambda kv: -kv[1]) if r >= self.tau][:cap]
+        scores = self._scores(feats, addressing, llm=llm, selected=set(chosen))
+        return Decision(turn, tuple(chosen), scores, "model", self.tau, time.perf_counter() - start)
+
+    def _probe(self, text: str, names: list[str], context: list[str]) -> dict[str, float]:
+        assert self.chat is not None
+        future = self._pool.submit(llm_probe, self.chat, text, names, context, max_tokens=self.cfg.max_tokens)
+        return future.result(timeout=self.llm_timeout_s)
+
+    def _scores(
+        self,
+        feats: Mapping[str, Mapping[str, float]],
+        addressing: Addressing,
+        *,
+        llm: Mapping[str, float] | None,
+        selected: set[str],
+    ) -> tuple[AgentScore, ...]:
+        out = []
+        for name, f in feats.items():
+            r = self.model.score(f)
+            out.append(AgentScore(name, round(r, 4), name in selected, _reason(name, f, r, self.tau, addressing, llm), dict(f)))
+        return tuple(out)
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=False, cancel_futures=True)
+
+
+def _reason(name: str, f: Mapping[str, float], r: float, tau: float, addressing: Addressing, llm: Mapping[str, float] | None) -> str:
+    parts = []
+    if name in addressing.vocative:
+        parts.append("addressed by name")
+    elif name in addressing.named:
+        parts.append("name mentioned")
+    elif f.get("other_named"):
+        parts.append("another robot was named")
+    if addressing.everyone:
+        parts.append("everyone addressed")
+    if f.get("last_speaker"):
+        parts.append("spoke last")
+    if f.get("facing", 0) > 0:
+        parts.append("user faces it")
+    parts.append(f"similarity {f.get('sim', 0.0):.2f}")
+    if llm is not None:
+        parts.append(f"model p={llm.get(name, 0.0):.2f}")
+    parts.append(f"r={r:.2f} {'>=' if r >= tau else '<'} tau={tau:.2f}")
+    return "; ".join(parts)
+
+
+class LocalDecider:
+    """The without-coordination baseline: each agent decides alone whether to answer.
+
+    An agent sees only its own observation and the shared conversation: it answers when it is
+    named, stays quiet when only another robot is named, and otherwise asks the chat model
+    "should you answer?" about itself. Nothing arbitrates between agents, so both may talk.
+    """
+
+    def __init__(self, chat: ChatBackend | None, cfg: CoordinatorConfig) -> None:
+        self.chat = chat
+        self.cfg = cfg
+
+    def decide(self, turn: int, text: str, candidates: Sequence[Candidate], memory: WorkingMemory) -> Decision:
+        start = time.perf_counter()
+        if not text.strip():
+            return Decision(turn, (), (), "empty", 0.5, time.perf_counter() - start)
+        scores = []
+        for c in candidates:
+            addressing = find_addressing(text, {c.name: (c.name, *c.aliases)}, self.cfg.name_match_threshold)
+            if c.name in addressing.named:
+                p, why = 1.0, "named itself"
+            else:
+                p, why = self._ask(c.name, text, memory.lines())
+            scores.append(AgentScore(c.name, round(p, 4), p >= 0.5, why))
+        selected = tuple(s.agent for s in scores if s.addressed)
+        return Decision(turn, selected, tuple(scores), "local", 0.5, time.perf_counter() - start)
+
+    def _ask(self, name: str, text: str, context: list[str]) -> tuple[float, str]:
+        if self.chat is None:
+            return 1.0, "no model: answers everything"
+        recent = "\n".join(context[-4:])
+        prompt = (
+            f"You are {name}, a robot in a conversation.\n"
+            + (f"Recent conversation:\n{recent}\n" if recent else "")
+            + f'The user says: "{text}"\nShould you, {name}, answer? A) yes B) no\nAnswer with one letter.'
+        )
+        try:
+            result = self.chat.chat([Message("user", prompt)], max_tokens=self.cfg.max_tokens, top_logprobs=10)
+        except BackendError as exc:
+            return 1.0, f"model failed ({exc}); answers"
+        yes = sum(math.exp(lp) for t, lp in result.first_token_logprobs.items() if t.strip().upper().startswith("A"))
+        no = sum(math.exp(lp) for t, lp in result.first_token_logprobs.items() if t.strip().upper().startswith("B"))
+        if yes + no < 1e-4:
+            head = result.text.strip()[:1].upper()
+            return (1.0 if head != "B" else 0.0), f"model said {result.text[:10]!r}"
+        p = yes / (yes + no)
+        return p, f"own model p(yes)={p:.2f}"

@@ -1,0 +1,137 @@
+"""Participation features and the calibrated score r_i = sigmoid(w . x_i + b).
+
+Small local models asked for a score type 0.5 almost every time, and pick the addressee of a
+two-candidate conversation at chance; a plain embedding similarity between the user's words and
+each candidate's recent words picks it 74% of the time. So the score is a logistic combination of
+explicit features (and, optionally, the model's token probability for its choice), with weights
+and the threshold tau fitted on the dev data by ``m2hri eval coordination --fit``.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from m2hri_edge.backends.base import Embedder
+
+FEATURES = (
+    "named",  # this agent's name was heard in the utterance
+    "other_named",  # another agent's name was heard and this one's was not
+    "last_speaker",  # this agent spoke last among the robots
+    "sim",  # max cosine similarity of the utterance to this agent's recent lines
+    "sim_margin",  # sim minus the best other agent's sim
+    "question",  # the utterance asks something
+    "second_person",  # the utterance says "you"
+    "facing",  # +1 the user faces this robot, -1 faces another one, 0 unknown
+    "volunteer",  # personality prior for speaking up: (extraversion - 3) / 2
+    "llm",  # the chat model's probability that this agent should answer, minus chance
+)
+
+_QUESTION = re.compile(r"\?|^(what|why|how|who|where|when|which|can|could|would|will|do|does|did|is|are|should|tell)\b", re.I)
+_YOU = re.compile(r"\b(you|your|yours|yourself|u)\b", re.I)
+
+
+def turn_features(text: str) -> dict[str, float]:
+    """Features of the utterance itself, the same for every agent."""
+    return {
+        "question": float(bool(_QUESTION.search(text.strip()))),
+        "second_person": float(bool(_YOU.search(text))),
+    }
+
+
+class SimilarityCache:
+    """Embeds utterances once; the same lines come back turn after turn."""
+
+    def __init__(self, embedder: Embedder, capacity: int = 512) -> None:
+        self.embedder = embedder
+        self.capacity = capacity
+        self._cache: dict[str, np.ndarray] = {}
+
+    def vectors(self, texts: Sequence[str]) -> np.ndarray:
+        missing = [t for t in dict.fromkeys(texts) if t not in self._cache]
+        if missing:
+            for t, v in zip(missing, self.embedder.embed(missing), strict=True):
+                if len(self._cache) >= self.capacity:
+                    self._cache.pop(next(iter(self._cache)))
+                self._cache[t] = v
+        if not texts:
+            return np.zeros((0, self.embedder.dim), dtype=np.float32)
+        return np.stack([self._cache[t] for t in texts])
+
+    def max_similarity(self, text: str, lines: Sequence[str]) -> float:
+        """Max cosine between ``text`` and any of ``lines`` (0 when there are none)."""
+        if not lines:
+            return 0.0
+        vecs = self.vectors([text, *lines])
+        return float(np.max(vecs[1:] @ vecs[0]))
+
+
+@dataclass(frozen=True)
+class ScoreModel:
+    """Logistic weights over :data:`FEATURES`, the threshold tau, and where they came from."""
+
+    weights: Mapping[str, float]
+    bias: float
+    tau: float
+    provenance: Mapping[str, str | float | int] = field(default_factory=dict)
+
+    def score(self, features: Mapping[str, float]) -> float:
+        z = self.bias + sum(self.weights.get(k, 0.0) * float(v) for k, v in features.items())
+        return 1.0 / (1.0 + math.exp(-max(-60.0, min(60.0, z))))
+
+    @property
+    def uses_llm(self) -> bool:
+        return abs(self.weights.get("llm", 0.0)) > 1e-9
+
+    @classmethod
+    def load(cls, path: str | Path) -> ScoreModel:
+        """Reads a weights file written by ``m2hri eval coordination --fit``."""
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text(encoding="utf-8"))
+            model = data["model"]
+            weights = {str(k): float(v) for k, v in model["weights"].items()}
+            unknown = sorted(set(weights) - set(FEATURES))
+            if unknown:
+                raise ValueError(f"unknown feature {unknown[0]!r}; features are {', '.join(FEATURES)}")
+            tau = float(model["tau"])
+            if not 0.0 <= tau <= 1.0:
+                raise ValueError(f"tau must be in 0..1, got {tau}")
+            return cls(weights, float(model["bias"]), tau, dict(data.get("provenance", {})))
+        except (OSError, KeyError, TypeError, ValueError, tomllib.TOMLDecodeError) as exc:
+            raise ValueError(f"{path}: not a coordinator weights file: {exc}") from None
+
+    def save(self, path: str | Path, header: str = "") -> None:
+        lines = [f"# {h}" for h in header.splitlines()] if header else []
+        lines += ["[model]", f"bias = {self.bias:.6f}", f"tau = {self.tau:.4f}", "", "[model.weights]"]
+        lines += [f"{k} = {self.weights.get(k, 0.0):.6f}" for k in FEATURES]
+        lines += ["", "[provenance]"]
+        for k, v in self.provenance.items():
+            lines.append(f"{k} = {v!r}" if isinstance(v, (int, float)) else f'{k} = "{v}"')
+        Path(path).write_text("\n".join(lines) + "\n", encoding="utf-8")
+
+
+def fit_logistic(
+    x: np.ndarray, y: np.ndarray, *, l2: float = 1.0, iters: int = 50
+) -> tuple[np.ndarray, float]:
+    """L2-regularized logistic regression by Newton's method (no intercept penalty)."""
+    n, d = x.shape
+    xb = np.hstack([x, np.ones((n, 1))])
+    w = np.zeros(d + 1)
+    reg = np.full(d + 1, l2)
+    reg[-1] = 0.0
+    for _ in range(iters):
+        p = 1.0 / (1.0 + np.exp(-np.clip(xb @ w, -60, 60)))
+        grad = xb.T @ (p - y) + reg * w
+        hess = (xb * (p * (1 - p))[:, None]).T @ xb + np.diag(reg) + 1e-9 * np.eye(d + 1)
+        step = np.linalg.solve(hess, grad)
+        w -= step
+        if np.max(np.abs(step)) < 1e-8:
+            break
+    return w[:-1], float(w[-1])

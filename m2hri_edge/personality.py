@@ -1,0 +1,188 @@
+"""Big Five personality B_i: descriptors for the system prompt, behaviour the planner must obey,
+and an in-character filter for what the robot says.
+
+Small local models, given only adjectives, break character: they write "As an AI language model",
+name the trait instead of showing it ("as an extremely reserved robot, I ..."), refuse harmless
+requests, and a low-extraversion persona still writes long numbered lists. So personality here
+works on three levels: descriptors (f_trait), concrete style rules and hard limits that the planner's
+JSON schema enforces (speech length, how many motions), and a filter that checks every reply and
+asks for one regeneration before it removes what is still out of character.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+
+from m2hri_edge.config import TRAITS, ConfigError, Personality, build_section
+
+# trait -> (low pole, high pole) adjectives; a level's intensity word is added to the first one
+_POLES: dict[str, tuple[str, str]] = {
+    "openness": ("conventional, practical and fond of the familiar", "imaginative, curious and open to new ideas"),
+    "conscientiousness": ("spontaneous, careless about plans and easy-going", "organised, careful and dependable"),
+    "extraversion": ("reserved, quiet and reflective", "outgoing, talkative and energetic"),
+    "agreeableness": ("blunt, critical and sceptical of others", "warm, kind and cooperative"),
+    "neuroticism": ("calm, relaxed and emotionally stable", "anxious, easily worried and emotionally sensitive"),
+}
+
+# trait -> (how a low scorer talks, how a high scorer talks): behaviour to show, never to name
+_STYLE: dict[str, tuple[str, str]] = {
+    "openness": (
+        "Prefer familiar, traditional, practical options; distrust odd ideas.",
+        "Suggest unusual, creative ideas and vivid comparisons; show curiosity.",
+    ),
+    "conscientiousness": (
+        "Be casual about plans; say things like 'just wing it' or 'it'll work out'.",
+        "Talk about plans, schedules and being prepared; give careful advice.",
+    ),
+    "extraversion": (
+        "Speak briefly and quietly; no exclamation marks; do not ask follow-up questions.",
+        "Be enthusiastic and chatty; use exclamation marks; ask the user a question back.",
+    ),
+    "agreeableness": (
+        "Be blunt: point out flaws and disagree; give no compliments.",
+        "Be warm: encourage, agree and compliment the user.",
+    ),
+    "neuroticism": (
+        "Stay unbothered and reassuring; nothing worries you.",
+        "Voice worries and doubts ('oh no, what if ...'); sound a little nervous.",
+    ),
+}
+
+_INTENSITY = {1: "extremely", 2: "somewhat", 4: "somewhat", 5: "extremely"}
+
+
+def validate_personality(values: object, where: str = "personality") -> Personality:
+    """Checks a raw mapping of trait -> level: integers 1..5 only, no rescaling of other scales.
+
+    The same converter validates ``[agents.personality]`` tables in config files.
+
+    Raises:
+        ConfigError: naming the trait and what is allowed, for a missing or unknown trait, a float,
+            a bool, or a value outside 1..5.
+    """
+    if isinstance(values, Personality):
+        return values
+    if not isinstance(values, dict):
+        raise ConfigError(f"{where}: expected a table of the five traits, got {type(values).__name__}")
+    return build_section(Personality, values, where)
+
+
+def describe_trait(trait: str, value: int) -> str | None:
+    """f_trait: the descriptor for one (trait, level); None for the neutral level 3.
+
+    >>> describe_trait("extraversion", 1)
+    'extremely reserved, quiet and reflective'
+    >>> describe_trait("extraversion", 4)
+    'somewhat outgoing, talkative and energetic'
+    """
+    if trait not in _POLES:
+        raise ValueError(f"unknown trait {trait!r}; traits are {', '.join(TRAITS)}")
+    if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= 5:
+        raise ValueError(f"{trait}: level must be an integer 1..5, got {value!r}")
+    if value == 3:
+        return None
+    low, high = _POLES[trait]
+    return f"{_INTENSITY[value]} {high if value > 3 else low}"
+
+
+@dataclass(frozen=True)
+class Behaviour:
+    """What personality makes the robot do, as limits the planner schema enforces.
+
+    Attributes:
+        max_words: upper bound on words per reply.
+        max_motions: upper bound on gestures/head moves/postures per reply.
+        volunteer: prior in [-1, 1] for answering when not addressed (the coordinator's feature).
+        filler: a short turn-holding cue ("Hmm.") or "" for robots that hold the floor silently.
+    """
+
+    max_words: int
+    max_motions: int
+    volunteer: float
+    filler: str
+
+    @property
+    def max_chars(self) -> int:
+        # about 6 characters a word in English, plus room for punctuation
+        return self.max_words * 7
+
+
+def behaviour_of(p: Personality) -> Behaviour:
+    """Derives the behaviour limits from the Big Five levels (extraversion dominates)."""
+    e = p.extraversion
+    return Behaviour(
+        max_words={1: 14, 2: 22, 3: 30, 4: 40, 5: 50}[e],
+        max_motions={1: 1, 2: 1, 3: 2, 4: 2, 5: 3}[e],
+        volunteer=(e - 3) / 2,
+        filler={1: "", 2: "", 3: "Hmm.", 4: "Hmm!", 5: "Ooh!"}[e],
+    )
+
+
+def persona_block(p: Personality) -> str:
+    """The personality part of an agent's system prompt: descriptors, then behaviour to show."""
+    traits = [d for t in TRAITS if (d := describe_trait(t, getattr(p, t)))]
+    lines = []
+    if traits:
+        lines.append("Your character: you are " + "; ".join(traits) + ".")
+    else:
+        lines.append("Your character: balanced and even-tempered.")
+    style = [_STYLE[t][0 if getattr(p, t) < 3 else 1] for t in TRAITS if getattr(p, t) != 3]
+    if style:
+        lines.append("Show it in how you talk: " + " ".join(style))
+    b = behaviour_of(p)
+    lines.append(f"Say at most {b.max_words} words and use at most {b.max_motions} gesture(s) per reply.")
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------------------------
+# The in-character filter.
+
+_TRAIT_WORDS = sorted(
+    {w for pair in _POLES.values() for side in pair for w in re.findall(r"[a-z]+", side) if len(w) > 3}
+    - {"ideas", "others", "plans", "about", "familiar", "going"}
+)
+
+_VIOLATIONS: tuple[tuple[str, re.Pattern[str]], ...] = (
+    ("ai_disclaimer", re.compile(r"\b(as an? (ai|artificial|language model|robot assistant)|language model|"
+                                 r"i am an ai|i'm an ai|i do not have (personal )?(feelings|opinions|emotions)|"
+                                 r"i don't have (personal )?(feelings|opinions|emotions))\b", re.I)),
+    ("names_trait", re.compile(r"\b(openness|conscientious(ness)?|extraver(sion|ted)|introver(sion|ted)|"
+                               r"agreeableness|neuroticism|big five|my personality)\b", re.I)),
+    ("names_trait", re.compile(r"\b(as|being) an? (\w+[ ,]+){0,3}(robot|person|ai)\b", re.I)),
+    ("names_trait", re.compile(r"\bi('m| am) (an? )?(extremely|somewhat|very)\s+(" + "|".join(_TRAIT_WORDS) + r")\b", re.I)),
+    ("refusal", re.compile(r"\b(i('m| am) sorry,? but i (can(no|')t|am unable)|i can(no|')t (help|assist) with)\b", re.I)),
+    ("list", re.compile(r"(^|\n|\s)(\d+[.)]|[-*\u2022])\s+\w")),
+    ("markup", re.compile(r"(\*\*|__|#{1,6}\s|`)")),
+)
+
+_SENTENCE = re.compile(r"[^.!?\n]+[.!?]*")
+
+
+def character_violations(text: str) -> list[str]:
+    """Names the ways ``text`` breaks character (empty when it is fine)."""
+    found = []
+    for code, pattern in _VIOLATIONS:
+        if pattern.search(text) and code not in found:
+            found.append(code)
+    return found
+
+
+def scrub(text: str, max_words: int) -> str:
+    """Removes out-of-character sentences and cuts to ``max_words`` at a sentence end if possible."""
+    kept = [s.strip() for s in _SENTENCE.findall(text.replace("\n", " ")) if s.strip()]
+    kept = [re.sub(r"^(\d+[.)]|[-*\u2022])\s+", "", s) for s in kept]
+    kept = [re.sub(r"(\*\*|__|`|#{1,6}\s)", "", s) for s in kept]
+    kept = [s for s in kept if not character_violations(s) and re.search(r"\w", s)]
+    out: list[str] = []
+    words = 0
+    for s in kept:
+        n = len(s.split())
+        if words + n > max_words:
+            if not out:
+                # one long sentence: keep its first words rather than saying nothing
+                out.append(" ".join(s.split()[:max_words]).rstrip(",;:") + ".")
+            break
+        out.append(s)
+        words += n
+    return " ".join(out).strip()

@@ -1,0 +1,6 @@
+"""Planning R_i: the action library Gamma and the LLM planner that emits ordered action lists."""
+
+from m2hri_edge.planning.actions import ActionLibrary
+from m2hri_edge.planning.planner import Planner, PlanRequest, system_prompt
+
+__all__ = ["ActionLibrary", "PlanRequest", "Planner", "system_prompt"]
