@@ -136,6 +136,24 @@ class MemoryConfig:
     dedup_similarity: float = field(default=0.92, metadata=bounds(0.0, 1.0))
     index: Literal["auto", "flat", "hnsw", "ivf"] = "auto"
     shared_scope: bool = False
+    # "auto" switches a user's dense index from flat to HNSW at this many entries
+    index_switch_at: int = field(default=50_000, metadata=bounds(16, 100_000_000))
+    hnsw_ef_search: int = field(default=96, metadata=bounds(8, 4096))
+    ivf_nprobe: int = field(default=24, metadata=bounds(1, 4096))
+    # reciprocal rank fusion: score += weight / (rrf_k + rank) per signal
+    rrf_k: float = field(default=60.0, metadata=bounds(1.0, 1000.0))
+    weight_dense: float = field(default=1.0, metadata=bounds(0.0, 10.0))
+    weight_lexical: float = field(default=1.0, metadata=bounds(0.0, 10.0))
+    # candidates each signal contributes before fusion
+    candidates: int = field(default=50, metadata=bounds(1, 10_000))
+    # controller: below this similarity a candidate fact is added without asking the model
+    related_similarity: float = field(default=0.6, metadata=bounds(0.0, 1.0))
+    controller_max_tokens: int = field(default=200, metadata=bounds(16, 2048))
+    # bound on turns waiting for the background writer; remember() drops (and logs) beyond it
+    queue_size: int = field(default=64, metadata=bounds(1, 100_000))
+    # fsync the journal on every write (survives power loss); off only for bulk ingest benchmarks
+    fsync: bool = True
+    snapshot_every: int = field(default=2000, metadata=bounds(1, 10_000_000))
 
 
 @dataclass(frozen=True)

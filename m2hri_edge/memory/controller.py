@@ -1,0 +1,237 @@
+"""M_i <- M_i U S_mem(o_t, M_i): the LLM memory controller.
+
+For each finished turn the controller (1) asks the chat model, under a JSON schema, for candidate facts
+about the user with an importance; (2) embeds each candidate and looks up the nearest existing memories
+of the same user; (3) drops exact and near duplicates without asking the model; (4) adds candidates
+that resemble nothing stored; and (5) for the rest asks the model for a verdict, ADD, UPDATE (the new
+fact supersedes the old one, which stays as history), DELETE (the old one no longer holds) or NOOP,
+with a short reasoning field written before the verdict. The turn itself is stored as one episodic
+memory: who said what, and when.
+
+The controller only decides; :class:`m2hri_edge.memory.api.AgentMemory` applies its decisions.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, Literal
+
+import jsonschema
+import numpy as np
+
+from m2hri_edge.backends.base import BackendError, ChatBackend, Message
+from m2hri_edge.memory.records import Kind, MemoryRecord, MemoryTurn
+
+log = logging.getLogger(__name__)
+
+Verdict = Literal["ADD", "UPDATE", "DELETE", "NOOP"]
+VERDICTS: tuple[Verdict, ...] = ("ADD", "UPDATE", "DELETE", "NOOP")
+
+EXTRACT_SCHEMA: dict[str, Any] = {
+    "type": "object",
+    "properties": {
+        "facts": {
+            "type": "array",
+            "maxItems": 4,
+            "items": {
+                "type": "object",
+                "properties": {
+                    "fact": {"type": "string", "minLength": 3, "maxLength": 160},
+                    "importance": {"type": "integer", "minimum": 1, "maximum": 5},
+                },
+                "required": ["fact", "importance"],
+                "additionalProperties": False,
+            },
+        },
+        "episode_importance": {"type": "integer", "minimum": 1, "maximum": 5},
+    },
+    "required": ["facts", "episode_importance"],
+    "additionalProperties": False,
+}
+
+_EXTRACT_SYSTEM = (
+    "You keep the long-term memory of {agent}, a social robot. From the conversation turn below, list the "
+    "facts worth remembering about the user: preferences (likes, dislikes, favourites), identity, family and "
+    "friends, plans, possessions, places, health, work. Write each fact as one short sentence about "
+    '"the user", using only what the user said. Do not record facts about the robots, greetings or '
+    "small talk; return an empty list when there is nothing to remember. Rate each fact's importance from "
+    "1 (trivial) to 5 (essential), and rate how memorable the whole turn is as episode_importance."
+)
+
+_DECIDE_SYSTEM = (
+    "You keep the long-term memory of a social robot. A new fact about the user was just learned. Compare "
+    "it with the stored memories and decide:\n"
+    "ADD: the new fact is new information; keep both.\n"
+    "UPDATE: the new fact replaces a stored memory about the same thing (a changed preference, a "
+    "correction, more detail); name that memory as target.\n"
+    "DELETE: the new fact says a stored memory is no longer true, and adds nothing itself; name it as target.\n"
+    "NOOP: the stored memories already say this.\n"
+    "First write one short sentence of reasoning, then the verdict."
+)
+
+
+def decide_schema(n_neighbours: int) -> dict[str, Any]:
+    """Schema of a verdict about a candidate compared with ``n_neighbours`` numbered memories."""
+    return {
+        "type": "object",
+        "properties": {
+            # reasoning comes first so the model reasons before it commits to a verdict
+            "reasoning": {"type": "string", "maxLength": 200},
+            "verdict": {"enum": list(VERDICTS)},
+            "target": {"enum": ["none", *[str(i) for i in range(1, n_neighbours + 1)]]},
+        },
+        "required": ["reasoning", "verdict", "target"],
+        "additionalProperties": False,
+    }
+
+
+@dataclass(frozen=True)
+class WriteOp:
+    """One decision of the controller.
+
+    Attributes:
+        verdict: ADD, UPDATE, DELETE or NOOP.
+        kind: store the candidate belongs to.
+        text: the candidate memory text.
+        importance: 0..1.
+        vector: the candidate's embedding.
+        target: id of the stored memory an UPDATE, DELETE or NOOP refers to.
+        reasoning: the model's reasoning, or why no model was asked.
+    """
+
+    verdict: Verdict
+    kind: Kind
+    text: str
+    importance: float
+    vector: np.ndarray
+    target: str = ""
+    reasoning: str = ""
+
+
+# (kind, user_id, vector, k) -> nearest active memories of that user with their cosine similarity
+Nearest = Callable[[Kind, str, np.ndarray, int], list[tuple[MemoryRecord, float]]]
+Embed = Callable[[Sequence[str]], np.ndarray]
+FindHash = Callable[[Kind, str, str], str | None]
+
+
+def episode_text(turn: MemoryTurn, *, max_reply_chars: int = 160) -> str:
+    """The episodic memory of a turn: who said what."""
+    parts = [f'{turn.user_id} said: "{turn.user_text.strip()}"']
+    for speaker, text in turn.replies:
+        text = text.strip()
+        if len(text) > max_reply_chars:
+            text = text[: max_reply_chars - 1].rstrip() + "…"
+        if text:
+            parts.append(f'{speaker} replied: "{text}"')
+    return " ".join(parts)
+
+
+class MemoryController:
+    """Decides what a turn adds to, changes in, or removes from an agent's long-term memory.
+
+    Args:
+        agent: the agent's name (for the prompt).
+        chat: the shared chat model; None stores episodes only (no fact extraction).
+        max_tokens: bound on each model answer.
+        dedup_similarity: at or above this cosine similarity a candidate is a duplicate (NOOP).
+        related_similarity: below this, a candidate resembles nothing stored and is added without asking.
+        neighbours: how many stored memories the model compares a candidate with.
+    """
+
+    def __init__(
+        self,
+        agent: str,
+        chat: ChatBackend | None,
+        *,
+        max_tokens: int = 200,
+        dedup_similarity: float = 0.92,
+        related_similarity: float = 0.6,
+        neighbours: int = 3,
+    ) -> None:
+        self.agent = agent
+        self.chat = chat
+        self.max_tokens = max_tokens
+        self.dedup_similarity = dedup_similarity
+        self.related_similarity = related_similarity
+        self.neighbours = neighbours
+
+    # ------------------------------------------------------------------------------------ model calls
+    def _ask(self, system: str, user: str, schema: dict[str, Any]) -> dict[str, Any] | None:
+        assert self.chat is not None
+        try:
+            result = self.chat.chat(
+                [Message("system", system), Message("user", user)], schema=schema, max_tokens=self.max_tokens
+            )
+            data = json.loads(result.text)
+            jsonschema.validate(data, schema)
+            return data
+        except (BackendError, json.JSONDecodeError, jsonschema.ValidationError) as exc:
+            # a failed extraction loses this turn's facts, never the episode or earlier memories
+            log.warning("memory controller of %s: model answer unusable: %s", self.agent, str(exc)[:200])
+            return None
+
+    def extract(self, turn: MemoryTurn) -> tuple[list[tuple[str, float]], float]:
+        """Candidate facts (text, importance 0..1) and the episode's importance."""
+        if self.chat is None:
+            return [], 0.5
+        data = self._ask(_EXTRACT_SYSTEM.format(agent=self.agent), turn.render(), EXTRACT_SCHEMA)
+        if data is None:
+            return [], 0.5
+        facts = []
+        seen = set()
+        for item in data["facts"]:
+            text = " ".join(str(item["fact"]).split())
+            if text and text.casefold() not in seen:
+                seen.add(text.casefold())
+                facts.append((text, (int(item["importance"]) - 1) / 4.0))
+        return facts, (int(data["episode_importance"]) - 1) / 4.0
+
+    def decide(self, candidate: str, neighbours: Sequence[tuple[MemoryRecord, float]]) -> tuple[Verdict, str, str]:
+        """(verdict, target id or "", reasoning) for a candidate similar to stored memories."""
+        if self.chat is None:
+            return "ADD", "", "no model to compare with; kept"
+        listing = "\n".join(f"{i}. {rec.text}" for i, (rec, _) in enumerate(neighbours, start=1))
+        prompt = f"Stored memories:\n{listing}\n\nNew fact: {candidate}"
+        data = self._ask(_DECIDE_SYSTEM, prompt, decide_schema(len(neighbours)))
+        if data is None:
+            return "ADD", "", "verdict unusable; kept the new fact"
+        verdict: Verdict = data["verdict"]
+        target = ""
+        if data["target"] != "none":
+            target = neighbours[int(data["target"]) - 1][0].id
+        if verdict in ("UPDATE", "DELETE") and not target:
+            # an UPDATE or DELETE without a target would lose the new fact or change nothing
+            verdict = "ADD"
+        return verdict, target, str(data["reasoning"])
+
+    # ------------------------------------------------------------------------------------- the turn
+    def process(self, turn: MemoryTurn, *, embed: Embed, nearest: Nearest, find_hash: FindHash) -> list[WriteOp]:
+        """All decisions for one turn: the episode first, then each candidate fact."""
+        from m2hri_edge.memory.records import content_hash
+
+        facts, episode_importance = self.extract(turn)
+        episode = episode_text(turn)
+        texts = [episode] + [f for f, _ in facts]
+        vectors = embed(texts)
+        ops: list[WriteOp] = []
+        candidates: list[tuple[Kind, str, float]] = [("episodic", episode, episode_importance)]
+        candidates += [("semantic", text, imp) for text, imp in facts]
+        for (kind, text, importance), vec in zip(candidates, vectors, strict=True):
+            same = find_hash(kind, turn.user_id, content_hash(turn.user_id, text))
+            if same:
+                ops.append(WriteOp("NOOP", kind, text, importance, vec, same, "exact duplicate"))
+                continue
+            near = nearest(kind, turn.user_id, vec, self.neighbours)
+            if near and near[0][1] >= self.dedup_similarity:
+                ops.append(WriteOp("NOOP", kind, text, importance, vec, near[0][0].id, f"near duplicate ({near[0][1]:.2f})"))
+                continue
+            related = [(r, s) for r, s in near if s >= self.related_similarity]
+            if kind == "episodic" or not related:
+                ops.append(WriteOp("ADD", kind, text, importance, vec, "", "nothing similar stored"))
+                continue
+            verdict, target, reasoning = self.decide(text, related)
+            ops.append(WriteOp(verdict, kind, text, importance, vec, target, reasoning))
+        return ops

@@ -1,0 +1,194 @@
+"""The records long-term memory keeps, and the messages it exchanges with the session.
+
+A :class:`MemoryRecord` is one stored memory with full provenance. :class:`MemoryTurn` is what the
+session hands to :meth:`AgentMemory.remember` after a turn; :class:`MemoryHit` is what recall returns.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import re
+import time
+from dataclasses import dataclass, field, replace
+from typing import Any, Literal
+
+Kind = Literal["semantic", "episodic"]
+KINDS: tuple[Kind, ...] = ("semantic", "episodic")
+# status of a record: "active" records are recalled; "superseded" ones are kept as history
+STATUSES = ("active", "superseded")
+
+# user_id of the optional group scope every user of a session can see
+SHARED_SCOPE = "__shared__"
+
+_WS = re.compile(r"\s+")
+
+
+def normalize_text(text: str) -> str:
+    """Case- and whitespace-folded text, the form duplicates are detected on."""
+    return _WS.sub(" ", text.casefold()).strip()
+
+
+def content_hash(user_id: str, text: str) -> str:
+    """Hash of a memory's normalized text within one user's scope (exact-duplicate filter)."""
+    return hashlib.sha256(f"{user_id}\x00{normalize_text(text)}".encode()).hexdigest()[:32]
+
+
+@dataclass(frozen=True)
+class MemoryRecord:
+    """One long-term memory with its provenance.
+
+    Attributes:
+        id: unique id of the memory.
+        kind: "semantic" (a fact about a user, object or the environment) or "episodic" (an experience).
+        user_id: the user the memory is about; :data:`SHARED_SCOPE` for the group.
+        text: the memory as recalled into prompts.
+        source_text: the utterance(s) it was extracted from.
+        session_id: session it came from.
+        turn: turn number within that session.
+        created_at: unix time it was stored.
+        last_accessed: unix time it was last recalled (created_at until then).
+        importance: 0..1, how much it should matter when ranking.
+        status: "active" or "superseded".
+        supersedes: id of the record this one replaced (UPDATE), if any.
+        superseded_by: id of the record that replaced this one, if any.
+        evidence: source references, e.g. LoCoMo dialogue ids.
+        context: extra text indexed with the memory but not shown (e.g. the previous utterance).
+    """
+
+    id: str
+    kind: Kind
+    user_id: str
+    text: str
+    source_text: str = ""
+    session_id: str = ""
+    turn: int = 0
+    created_at: float = field(default_factory=time.time)
+    last_accessed: float = 0.0
+    importance: float = 0.5
+    status: str = "active"
+    supersedes: str = ""
+    superseded_by: str = ""
+    evidence: tuple[str, ...] = ()
+    context: str = ""
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"memory kind {self.kind!r} is not allowed; use one of {', '.join(KINDS)}")
+        if self.status not in STATUSES:
+            raise ValueError(f"memory status {self.status!r} is not allowed; use one of {', '.join(STATUSES)}")
+        if not self.user_id:
+            raise ValueError("a memory needs a user_id")
+        if not self.text.strip():
+            raise ValueError("a memory needs non-empty text")
+        if not 0.0 <= self.importance <= 1.0:
+            raise ValueError(f"memory importance must be within 0..1, got {self.importance!r}")
+        if not self.last_accessed:
+            object.__setattr__(self, "last_accessed", self.created_at)
+        object.__setattr__(self, "evidence", tuple(self.evidence))
+
+    @property
+    def hash(self) -> str:
+        """Exact-duplicate key (see :func:`content_hash`)."""
+        return content_hash(self.user_id, self.text)
+
+    @property
+    def index_text(self) -> str:
+        """What the lexical and dense indexes see: the text plus its hidden context."""
+        return f"{self.text}\n{self.context}" if self.context else self.text
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "id": self.id,
+            "kind": self.kind,
+            "user_id": self.user_id,
+            "text": self.text,
+            "source_text": self.source_text,
+            "session_id": self.session_id,
+            "turn": self.turn,
+            "created_at": self.created_at,
+            "last_accessed": self.last_accessed,
+            "importance": self.importance,
+            "status": self.status,
+            "supersedes": self.supersedes,
+            "superseded_by": self.superseded_by,
+            "evidence": list(self.evidence),
+            "context": self.context,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> MemoryRecord:
+        data = dict(data)
+        data["evidence"] = tuple(data.get("evidence", ()))
+        return cls(**data)
+
+    def evolve(self, **changes: Any) -> MemoryRecord:
+        """A copy with ``changes`` applied."""
+        return replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class MemoryHit:
+    """One recalled memory with its fused score and where it came from.
+
+    Attributes:
+        text: the memory text.
+        kind: "semantic" or "episodic".
+        score: final ranking score (relevance, recency and importance combined).
+        provenance: id, user, session, turn, created_at, evidence and the per-signal ranks.
+    """
+
+    text: str
+    kind: Kind
+    score: float
+    provenance: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def id(self) -> str:
+        return str(self.provenance.get("id", ""))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"text": self.text, "kind": self.kind, "score": self.score, "provenance": dict(self.provenance)}
+
+
+@dataclass(frozen=True)
+class MemoryTurn:
+    """One finished turn, handed to the memory controller after the robots answered.
+
+    Attributes:
+        user_id: who spoke.
+        session_id: the session the turn belongs to.
+        turn: turn number.
+        user_text: what the user said.
+        replies: (speaker, text) for each robot that answered.
+        timestamp: when the turn happened (unix time).
+    """
+
+    user_id: str
+    session_id: str
+    turn: int
+    user_text: str
+    replies: tuple[tuple[str, str], ...] = ()
+    timestamp: float = field(default_factory=time.time)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "replies", tuple((str(s), str(t)) for s, t in self.replies))
+
+    def render(self) -> str:
+        """The turn as a short transcript."""
+        lines = [f"User ({self.user_id}): {self.user_text}"]
+        lines.extend(f"{speaker}: {text}" for speaker, text in self.replies)
+        return "\n".join(lines)
+
+
+def render_hits(hits: list[MemoryHit], *, max_chars: int = 200) -> str:
+    """The recalled memories for the planner prompt: one short line per hit, empty when none."""
+    lines = []
+    for hit in hits:
+        text = _WS.sub(" ", hit.text).strip()
+        if len(text) > max_chars:
+            text = text[: max_chars - 1].rstrip() + "…"
+        when = hit.provenance.get("created_at")
+        stamp = time.strftime("%Y-%m-%d", time.gmtime(float(when))) if when else ""
+        tag = "fact" if hit.kind == "semantic" else f"episode {stamp}".strip()
+        lines.append(f"- ({tag}) {text}")
+    return "\n".join(lines)

@@ -1,0 +1,122 @@
+"""m_t = R_mem(o_t, M_i): hybrid dense + BM25 retrieval with reciprocal rank fusion, then re-ranking.
+
+Each signal ranks candidates on its own; reciprocal rank fusion (RRF, Cormack et al. 2009) sums
+``w / (rrf_k + rank)`` so neither raw score scale has to be calibrated against the other. The fused
+relevance (scaled to 0..1) is then combined with recency and importance, Park et al.'s "generative
+agents" ranking, with weights from :class:`m2hri_edge.config.MemoryConfig`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Literal
+
+from m2hri_edge.memory.records import MemoryHit, MemoryRecord
+from m2hri_edge.memory.store import Candidates
+
+Mode = Literal["hybrid", "dense", "lexical"]
+MODES: tuple[Mode, ...] = ("hybrid", "dense", "lexical")
+
+
+@dataclass(frozen=True)
+class RankWeights:
+    """How candidates are fused and ranked."""
+
+    relevance: float = 1.0
+    recency: float = 0.2
+    importance: float = 0.2
+    recency_half_life_h: float = 72.0
+    rrf_k: float = 60.0
+    dense: float = 1.0
+    lexical: float = 1.0
+
+
+@dataclass
+class _Fused:
+    record: MemoryRecord
+    rrf: float = 0.0
+    dense_rank: int | None = None
+    lexical_rank: int | None = None
+    similarity: float | None = None
+    bm25: float | None = None
+
+
+def fuse(
+    per_store: Sequence[tuple[Candidates, Sequence[MemoryRecord | None]]],
+    *,
+    k: int,
+    weights: RankWeights,
+    mode: Mode = "hybrid",
+    now: float,
+) -> list[MemoryHit]:
+    """Fuses candidates of several stores into the top ``k`` hits.
+
+    Args:
+        per_store: for each store, its candidates and its table's records (row -> record).
+        k: how many hits to return.
+        weights: fusion and ranking weights.
+        mode: "hybrid" (both signals), "dense" or "lexical" only (for evaluation).
+        now: unix time recency is measured from.
+    """
+    if mode not in MODES:
+        raise ValueError(f"retrieval mode {mode!r} is not allowed; use one of {', '.join(MODES)}")
+    dense = [(sim, row, recs) for cands, recs in per_store for row, sim in cands.dense]
+    lexical = [(score, row, recs) for cands, recs in per_store for row, score in cands.lexical]
+    # the dense similarity is comparable across stores (same embedder), and so roughly is BM25
+    dense.sort(key=lambda x: -x[0])
+    lexical.sort(key=lambda x: -x[0])
+    fused: dict[str, _Fused] = {}
+    signals = []
+    if mode in ("hybrid", "dense"):
+        signals.append(("dense", dense, weights.dense))
+    if mode in ("hybrid", "lexical"):
+        signals.append(("lexical", lexical, weights.lexical))
+    for name, ranked, w in signals:
+        for rank, (score, row, recs) in enumerate(ranked, start=1):
+            rec = recs[row]
+            if rec is None:
+                continue
+            f = fused.get(rec.id)
+            if f is None:
+                f = fused[rec.id] = _Fused(rec)
+            f.rrf += w / (weights.rrf_k + rank)
+            if name == "dense":
+                f.dense_rank, f.similarity = rank, score
+            else:
+                f.lexical_rank, f.bm25 = rank, score
+    if not fused:
+        return []
+    best = sum(w for _, _, w in signals) / (weights.rrf_k + 1.0)
+    hits = []
+    for f in fused.values():
+        rec = f.record
+        relevance = f.rrf / best
+        age_h = max(0.0, now - rec.last_accessed) / 3600.0
+        recency = math.pow(0.5, age_h / weights.recency_half_life_h)
+        score = weights.relevance * relevance + weights.recency * recency + weights.importance * rec.importance
+        hits.append(
+            MemoryHit(
+                text=rec.text,
+                kind=rec.kind,
+                score=score,
+                provenance={
+                    "id": rec.id,
+                    "user_id": rec.user_id,
+                    "session_id": rec.session_id,
+                    "turn": rec.turn,
+                    "created_at": rec.created_at,
+                    "importance": rec.importance,
+                    "evidence": list(rec.evidence),
+                    "relevance": relevance,
+                    "recency": recency,
+                    "dense_rank": f.dense_rank,
+                    "lexical_rank": f.lexical_rank,
+                    "similarity": f.similarity,
+                    "bm25": f.bm25,
+                },
+            )
+        )
+    hits.sort(key=lambda h: -h.score)
+    return hits[:k]
