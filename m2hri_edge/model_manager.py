@@ -743,7 +743,7 @@ class ModelStore:
         """Writes ``plan`` (dest -> ordered readers) to a temp name, verifies it, then renames it into place."""
         target = self.models_dir / entry.path
         tmp = self.models_dir / f".{entry.path}.partial-{os.getpid()}"
-        _remove(tmp)
+        _remove_stale_partials(self.models_dir, entry.path)
         total = sum(size for _, readers in plan for _, size in readers)
         if total != entry.size:
             # known before a byte is copied, which matters for a 1 GB model
@@ -790,6 +790,30 @@ def _check_size_and_hash(entry: ModelEntry, size: int, actual: str, what: str, h
         raise ChecksumError(f"{what}: size {size} B, the manifest expects {entry.size} B{hint}")
     if actual != entry.sha256:
         raise ChecksumError(f"{what}: sha256 {actual}, the manifest expects {entry.sha256}{hint}")
+
+
+def _remove_stale_partials(models_dir: Path, name: str) -> None:
+    """Deletes temp copies left by killed installs (their pid is gone) and our own earlier one."""
+    for p in models_dir.glob(f".{_glob_escape(name)}.partial-*"):
+        pid_text = p.name.rsplit("-", 1)[-1]
+        if not pid_text.isdigit():
+            continue
+        pid = int(pid_text)
+        alive = pid != os.getpid()
+        if alive:
+            try:
+                os.kill(pid, 0)
+            except ProcessLookupError:
+                alive = False
+            except PermissionError:
+                pass
+        if not alive:
+            _remove(p)
+
+
+def _glob_escape(text: str) -> str:
+    """``text`` with glob metacharacters quoted."""
+    return re.sub(r"([*?\[])", r"[\1]", text)
 
 
 def _remove(path: Path) -> None:
