@@ -1,0 +1,213 @@
+"""Speech recognition with faster-whisper, tuned so that silence and noise give no words.
+
+Whisper, asked to transcribe something that is not speech, happily invents a plausible sentence
+("Thank you."). Three guards stop that: the Silero VAD filter inside faster-whisper cuts non-speech
+before decoding; ``condition_on_previous_text=False`` stops one invented segment from seeding the next;
+and every decoded segment is checked against Whisper's own no-speech probability, its mean token
+log-probability and its compression ratio (repetitive loops compress well), and dropped when any of
+them says the words are not trustworthy. What was dropped, and why, is reported in
+:class:`TranscriptInfo` so a transcript shows it.
+
+Example::
+
+    asr = Transcriber(resolve_model("whisper-tiny-en"))
+    text, info = asr.transcribe("hello.wav")
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from m2hri_edge.perception.audio import SAMPLE_RATE, AudioInput, load_audio
+from m2hri_edge.types import Record
+
+if TYPE_CHECKING:
+    from m2hri_edge.config import PerceptionConfig
+
+
+class ASRError(RuntimeError):
+    """The recognizer could not be loaded or failed on an input."""
+
+
+def resolve_model(name_or_path: str) -> Path:
+    """A manifest name or an existing path -> a local path, through the model manager.
+
+    Raises:
+        ASRError: when the name is unknown or not installed; the message says how to install it.
+    """
+    if not name_or_path.strip():
+        raise ASRError("no model configured (empty name)")
+    p = Path(name_or_path).expanduser()
+    if p.exists():
+        return p
+    from m2hri_edge.model_manager import ModelError, resolve
+
+    try:
+        return resolve(name_or_path)
+    except ModelError as exc:
+        raise ASRError(str(exc)) from None
+
+
+@dataclass(frozen=True)
+class Segment(Record):
+    """One decoded stretch of speech and the recognizer's confidence in it."""
+
+    start_s: float
+    end_s: float
+    text: str
+    avg_logprob: float
+    no_speech_prob: float
+    compression_ratio: float
+    rejected: str = ""
+
+
+@dataclass(frozen=True)
+class TranscriptInfo(Record):
+    """What the recognizer did with one input.
+
+    Attributes:
+        duration_s: length of the audio.
+        speech_s: audio left after the VAD filter.
+        elapsed_s: wall time of decoding (model load excluded).
+        segments: every decoded segment; ``rejected`` is non-empty for the dropped ones.
+        language: the language decoded.
+    """
+
+    duration_s: float
+    speech_s: float
+    elapsed_s: float
+    segments: tuple[Segment, ...]
+    language: str
+
+    @property
+    def rtf(self) -> float:
+        """Real-time factor: decoding time over audio length (below 1 is faster than real time)."""
+        return self.elapsed_s / self.duration_s if self.duration_s > 0 else 0.0
+
+    @property
+    def rejected(self) -> tuple[Segment, ...]:
+        return tuple(s for s in self.segments if s.rejected)
+
+
+class Transcriber:
+    """A faster-whisper model with hallucination guards. Thread-safe (calls are serialized).
+
+    Args:
+        model_path: a CTranslate2 Whisper folder (see :func:`resolve_model`).
+        threads: CPU threads for decoding.
+        beam_size: 1 is greedy decoding, which is faster and on short commands as accurate.
+        language: forced language code; "" lets Whisper detect it.
+        no_speech_max: drop a segment whose no-speech probability is above this.
+        logprob_min: drop a segment whose mean token log-probability is below this.
+        compression_max: drop a segment whose text compresses better than this (a repetition loop).
+        vad: run the Silero VAD filter before decoding.
+    """
+
+    def __init__(
+        self,
+        model_path: str | os.PathLike[str],
+        *,
+        threads: int = 2,
+        beam_size: int = 1,
+        language: str = "en",
+        no_speech_max: float = 0.6,
+        logprob_min: float = -1.0,
+        compression_max: float = 2.4,
+        vad: bool = True,
+    ) -> None:
+        path = Path(model_path)
+        if not (path / "model.bin").is_file():
+            raise ASRError(f"{path}: not a CTranslate2 Whisper model folder (no model.bin)")
+        try:
+            from faster_whisper import WhisperModel
+        except ImportError as exc:
+            raise ASRError(
+                f"faster-whisper is not installed ({exc}); pip install 'm2hri-edge[asr]'"
+            ) from None
+        try:
+            self._model = WhisperModel(str(path), device="cpu", compute_type="int8", cpu_threads=threads)
+        except Exception as exc:  # ctranslate2 raises RuntimeError/ValueError for a corrupt model
+            raise ASRError(f"{path}: cannot load Whisper model: {exc}") from None
+        self.model_path = path
+        self.beam_size = beam_size
+        self.language = language or None
+        self.no_speech_max = no_speech_max
+        self.logprob_min = logprob_min
+        self.compression_max = compression_max
+        self.vad = vad
+        self._lock = threading.Lock()
+
+    @classmethod
+    def from_config(cls, cfg: PerceptionConfig) -> Transcriber:
+        """Builds the recognizer named by ``cfg.asr_model``."""
+        return cls(
+            resolve_model(cfg.asr_model),
+            threads=cfg.asr_threads,
+            beam_size=cfg.asr_beam_size,
+            language=cfg.asr_language,
+            no_speech_max=cfg.asr_no_speech_max,
+            logprob_min=cfg.asr_logprob_min,
+            compression_max=cfg.asr_compression_max,
+        )
+
+    def _verdict(self, seg: Any) -> str:
+        if seg.no_speech_prob > self.no_speech_max:
+            return f"no_speech_prob {seg.no_speech_prob:.2f} > {self.no_speech_max}"
+        if seg.avg_logprob < self.logprob_min:
+            return f"avg_logprob {seg.avg_logprob:.2f} < {self.logprob_min}"
+        if seg.compression_ratio > self.compression_max:
+            return f"compression_ratio {seg.compression_ratio:.2f} > {self.compression_max}"
+        if not any(ch.isalnum() for ch in seg.text):
+            return "no words"
+        return ""
+
+    def transcribe(self, audio: AudioInput) -> tuple[str, TranscriptInfo]:
+        """Transcribes a WAV path (or any format ffmpeg/av reads) or a 16 kHz mono array.
+
+        Returns:
+            The accepted text ("" for silence or noise) and what the recognizer did.
+
+        Raises:
+            AudioError: the input cannot be read.
+            ASRError: decoding failed.
+        """
+        samples = load_audio(audio)
+        duration = samples.size / SAMPLE_RATE
+        if samples.size < SAMPLE_RATE // 10:
+            return "", TranscriptInfo(duration, 0.0, 0.0, (), self.language or "")
+        t0 = time.perf_counter()
+        with self._lock:
+            try:
+                raw, info = self._model.transcribe(
+                    samples,
+                    language=self.language,
+                    beam_size=self.beam_size,
+                    vad_filter=self.vad,
+                    condition_on_previous_text=False,
+                    without_timestamps=True,
+                    temperature=0.0,
+                )
+                decoded = list(raw)  # the generator decodes lazily
+            except Exception as exc:  # ctranslate2 errors are plain RuntimeErrors
+                raise ASRError(f"Whisper failed on {duration:.1f} s of audio: {exc}") from None
+        elapsed = time.perf_counter() - t0
+        segments = tuple(
+            Segment(
+                round(s.start, 3),
+                round(s.end, 3),
+                s.text.strip(),
+                round(s.avg_logprob, 3),
+                round(s.no_speech_prob, 3),
+                round(s.compression_ratio, 3),
+                self._verdict(s),
+            )
+            for s in decoded
+        )
+        text = " ".join(s.text for s in segments if not s.rejected).strip()
+        speech_s = float(getattr(info, "duration_after_vad", duration) or 0.0)
+        return text, TranscriptInfo(duration, speech_s, elapsed, segments, info.language)

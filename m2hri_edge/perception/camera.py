@@ -1,0 +1,232 @@
+"""Camera cues from one robot's frames with OpenCV: faces, where the user is, facing, people, waving.
+
+Each robot sees the room through its own camera, so each gets its own cues. A *frontal* face in a
+robot's camera means the user is looking at that robot, which the coordinator reads as evidence of
+whom the user addresses. Detection uses the Haar cascades that ``opencv-python-headless<5`` ships
+(frontal and profile faces) and OpenCV's built-in HOG person detector; waving is read from motion
+beside the face over a short clip of frames.
+
+Frames are ``uint8`` arrays, H x W x 3 RGB (or RGBA, or H x W grey); a clip is T x H x W x 3, oldest
+first, and its last frame is the one analysed for faces. OpenCV is imported on first use.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from m2hri_edge.types import Record, VisualCues
+
+Box = tuple[int, int, int, int]  # x, y, w, h in pixels of the analysed frame
+
+
+class FrameError(ValueError):
+    """A frame of the wrong shape or dtype."""
+
+
+@dataclass(frozen=True)
+class Face(Record):
+    """One detected face; ``frontal`` is False for a profile (a head turned away)."""
+
+    box: Box
+    frontal: bool
+
+
+@dataclass(frozen=True)
+class CueReport(Record):
+    """Everything the extractor found in one frame or clip, with its cost."""
+
+    cues: VisualCues
+    faces: tuple[Face, ...]
+    bodies: tuple[Box, ...]
+    size: tuple[int, int]
+    elapsed_s: float
+    hand_motion: float = 0.0
+
+
+def as_frames(frames: Any) -> np.ndarray:
+    """Validates a frame or clip and returns it as T x H x W x 3 uint8 RGB.
+
+    Raises:
+        FrameError: for another dtype or shape, naming what was received.
+    """
+    a = np.asarray(frames)
+    if a.dtype != np.uint8:
+        raise FrameError(f"frames must be uint8 images, got dtype {a.dtype}")
+    if a.ndim == 2:
+        a = np.repeat(a[None, :, :, None], 3, axis=3)
+    elif a.ndim == 3 and a.shape[2] in (3, 4):
+        a = a[None]
+    elif a.ndim == 3:
+        # a clip of grey frames (T x H x W)
+        a = np.repeat(a[..., None], 3, axis=3)
+    elif a.ndim != 4 or a.shape[3] not in (3, 4):
+        raise FrameError(f"expected H x W x 3, H x W or T x H x W x 3 frames, got shape {a.shape}")
+    a = a[..., :3]
+    if a.shape[1] < 16 or a.shape[2] < 16:
+        raise FrameError(f"frames are too small to analyse: {a.shape[2]} x {a.shape[1]} pixels")
+    return a
+
+
+def _overlap(a: Box, b: Box) -> float:
+    """Intersection over the smaller box's area."""
+    x0, y0 = max(a[0], b[0]), max(a[1], b[1])
+    x1, y1 = min(a[0] + a[2], b[0] + b[2]), min(a[1] + a[3], b[1] + b[3])
+    inter = max(0, x1 - x0) * max(0, y1 - y0)
+    return inter / max(1, min(a[2] * a[3], b[2] * b[3]))
+
+
+def _position(cx: float, width: int) -> str:
+    third = width / 3
+    return "left" if cx < third else ("right" if cx > 2 * third else "centre")
+
+
+class CueExtractor:
+    """Turns one robot's frames into :class:`~m2hri_edge.types.VisualCues`.
+
+    Args:
+        min_face_px: smallest face side searched (pixels of the analysed frame).
+        detect_bodies: also run the HOG person detector (counts people whose face is not visible).
+        max_side_px: larger frames are downscaled to this before detection, for speed.
+        body_min_weight: HOG detections below this SVM score are ignored (they are mostly clutter).
+
+    Example:
+        >>> CueExtractor().cues(frame)
+        VisualCues(faces=1, user_facing=True, user_position='centre', people=1, ...)
+    """
+
+    def __init__(
+        self,
+        *,
+        min_face_px: int = 20,
+        detect_bodies: bool = True,
+        max_side_px: int = 640,
+        body_min_weight: float = 1.2,
+    ) -> None:
+        try:
+            import cv2
+        except ImportError as exc:
+            raise ImportError(f"camera cues need OpenCV: pip install 'm2hri-edge[vision]' ({exc})") from None
+        self._cv2 = cv2
+        root = cv2.data.haarcascades
+        self._frontal = cv2.CascadeClassifier(root + "haarcascade_frontalface_default.xml")
+        self._profile = cv2.CascadeClassifier(root + "haarcascade_profileface.xml")
+        if self._frontal.empty() or self._profile.empty():
+            raise RuntimeError(
+                f"OpenCV's Haar cascades are missing from {root}; use opencv-python-headless<5"
+            )
+        self._hog = None
+        if detect_bodies:
+            self._hog = cv2.HOGDescriptor()
+            self._hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
+        self.min_face_px = min_face_px
+        self.max_side_px = max_side_px
+        self.body_min_weight = body_min_weight
+        # cascade objects are not documented as thread-safe
+        self._lock = threading.Lock()
+
+    def _grey(self, rgb: np.ndarray) -> np.ndarray:
+        cv2 = self._cv2
+        grey = cv2.cvtColor(np.ascontiguousarray(rgb), cv2.COLOR_RGB2GRAY)
+        scale = self.max_side_px / max(grey.shape)
+        if scale < 1.0:
+            grey = cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        return grey
+
+    def _faces(self, grey: np.ndarray) -> list[Face]:
+        cv2 = self._cv2
+        eq = cv2.equalizeHist(grey)
+        size = (self.min_face_px, self.min_face_px)
+        frontal = [tuple(int(v) for v in b) for b in self._frontal.detectMultiScale(eq, 1.1, 5, minSize=size)]
+        faces = [Face(b, True) for b in frontal]  # type: ignore[arg-type]
+        if faces:
+            # profiles cost twice a frontal pass; they only matter when nobody looks at this robot
+            return faces
+        # the profile cascade knows one side only; the mirrored image finds the other
+        w = eq.shape[1]
+        profiles = [
+            tuple(int(v) for v in b) for b in self._profile.detectMultiScale(eq, 1.15, 5, minSize=size)
+        ]
+        for x, y, bw, bh in self._profile.detectMultiScale(cv2.flip(eq, 1), 1.15, 5, minSize=size):
+            profiles.append((int(w - x - bw), int(y), int(bw), int(bh)))
+        for p in profiles:
+            if all(_overlap(p, f.box) < 0.3 for f in faces):
+                faces.append(Face(p, False))  # type: ignore[arg-type]
+        return faces
+
+    def _bodies(self, grey: np.ndarray, faces: list[Face]) -> list[Box]:
+        if self._hog is None or grey.shape[0] < 128 or grey.shape[1] < 64:
+            return []
+        rects, weights = self._hog.detectMultiScale(grey, winStride=(8, 8), padding=(8, 8), scale=1.05)
+        out: list[Box] = []
+        for r, wt in zip(rects, np.ravel(weights), strict=True):
+            if wt >= self.body_min_weight:
+                out.append(tuple(int(v) for v in r))  # type: ignore[arg-type]
+        return out
+
+    def _hand_motion(self, greys: list[np.ndarray], face: Box) -> tuple[float, float]:
+        """Motion beside the face (hand zones) and on the face itself, as moving-pixel fractions."""
+        cv2 = self._cv2
+        x, y, w, h = face
+        H, W = greys[-1].shape
+        zones = [
+            (max(0, x - 3 * w), max(0, y - 2 * h), max(0, x - w // 4), min(H, y + 2 * h)),
+            (min(W, x + w + w // 4), max(0, y - 2 * h), min(W, x + 4 * w), min(H, y + 2 * h)),
+        ]
+        blurred = [cv2.GaussianBlur(g, (5, 5), 0) for g in greys]
+        best = face_motion = 0.0
+        diffs = [cv2.absdiff(a, b) > 25 for a, b in zip(blurred[:-1], blurred[1:], strict=True)]
+        for x0, y0, x1, y1 in zones:
+            if x1 - x0 < 4 or y1 - y0 < 4:
+                continue
+            # a waving hand moves in most consecutive pairs, not just once
+            per_pair = [float(d[y0:y1, x0:x1].mean()) for d in diffs]
+            best = max(best, float(np.median(per_pair)))
+        face_motion = float(np.median([float(d[y : y + h, x : x + w].mean()) for d in diffs]))
+        return best, face_motion
+
+    def analyse(self, frames: Any) -> CueReport:
+        """Detects faces, people and waving in a frame or clip; see the module docstring for shapes."""
+        t0 = time.perf_counter()
+        clip = as_frames(frames)
+        with self._lock:
+            greys = [self._grey(f) for f in clip[-8:]]
+            grey = greys[-1]
+            faces = self._faces(grey)
+            bodies = self._bodies(grey, faces)
+            main = max(faces, key=lambda f: (f.frontal, f.box[2] * f.box[3]), default=None)
+            gesture = None
+            hand = 0.0
+            if main is not None and len(greys) >= 3:
+                hand, face_motion = self._hand_motion(greys, main.box)
+                # the whole picture moving (the robot turning its head) is not a wave
+                if hand > 0.04 and face_motion < 0.5 * hand:
+                    gesture = "waving"
+        # a body that contains a detected face is that same person
+        lone_bodies = [b for b in bodies if all(_overlap(f.box, b) < 0.5 for f in faces)]
+        people = len(faces) + len(lone_bodies)
+        width = grey.shape[1]
+        if main is not None:
+            position = _position(main.box[0] + main.box[2] / 2, width)
+        elif bodies:
+            b = max(bodies, key=lambda r: r[2] * r[3])
+            position = _position(b[0] + b[2] / 2, width)
+        else:
+            position = None
+        cues = VisualCues(
+            faces=len(faces),
+            user_facing=any(f.frontal for f in faces),
+            user_position=position,
+            people=people,
+            gesture=gesture,
+        )
+        size = (int(grey.shape[1]), int(grey.shape[0]))
+        return CueReport(cues, tuple(faces), tuple(bodies), size, time.perf_counter() - t0, round(hand, 4))
+
+    def cues(self, frames: Any) -> VisualCues:
+        """Just the cues of :meth:`analyse`."""
+        return self.analyse(frames).cues

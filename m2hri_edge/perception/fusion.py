@@ -1,0 +1,175 @@
+"""Fusion: o_t^(i) = P_i(x_speech, x_vision^(i)), one textual observation per agent per turn.
+
+Every agent hears the same words but sees the room through its own camera, so the observations share
+the text (typed, or transcribed from audio) and differ in their :class:`~m2hri_edge.types.VisualCues`.
+The recognizer, the cue extractor and the vision model are built on first use, so a text-only session
+never loads them.
+
+Example::
+
+    perception = Perception(cfg)
+    obs = perception.observe(3, "participant", audio="turn3.wav", frames={"Nova": frame_a, "Echo": frame_b})
+    obs["Nova"].render()
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterable, Mapping
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from m2hri_edge.perception.identity import IdentityTracker
+from m2hri_edge.types import Observation, VisualCues
+
+if TYPE_CHECKING:
+    from m2hri_edge.config import AppConfig
+    from m2hri_edge.perception.asr import Transcriber, TranscriptInfo
+    from m2hri_edge.perception.camera import CueExtractor
+    from m2hri_edge.perception.vlm import SceneDescriber
+
+INTERRUPTED_NOTE = "The user interrupted you while you were speaking; you stopped mid-sentence."
+
+
+class Perception:
+    """The perception stage of a session.
+
+    Args:
+        cfg: the session config; ``cfg.perception`` selects models and cue settings.
+        transcriber: an already loaded recognizer (else built from config when audio first arrives).
+        cues: an already built cue extractor.
+        describer: a vision backend (else built from ``perception.vlm_model`` when ``vision = "vlm"``).
+    """
+
+    def __init__(
+        self,
+        cfg: AppConfig,
+        *,
+        transcriber: Transcriber | None = None,
+        cues: CueExtractor | None = None,
+        describer: SceneDescriber | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.pcfg = cfg.perception
+        self.agents = tuple(a.name for a in cfg.agents)
+        robot_names = [n for a in cfg.agents for n in (a.name, *a.aliases)]
+        self.identity = IdentityTracker(cfg.session.user_id, self.pcfg.users, robot_names)
+        self._transcriber = transcriber
+        self._cues = cues
+        self._describer = describer
+        self.last_asr: TranscriptInfo | None = None
+
+    @property
+    def transcriber(self) -> Transcriber:
+        """The speech recognizer, loaded on first use."""
+        if self._transcriber is None:
+            from m2hri_edge.perception.asr import Transcriber
+
+            self._transcriber = Transcriber.from_config(self.pcfg)
+        return self._transcriber
+
+    @property
+    def cue_extractor(self) -> CueExtractor:
+        """The camera cue extractor, built on first use."""
+        if self._cues is None:
+            from m2hri_edge.perception.camera import CueExtractor
+
+            self._cues = CueExtractor(
+                min_face_px=self.pcfg.min_face_px, detect_bodies=self.pcfg.detect_bodies
+            )
+        return self._cues
+
+    @property
+    def describer(self) -> SceneDescriber:
+        """The vision-language backend (``vision = "vlm"``), loaded on first use."""
+        if self._describer is None:
+            from m2hri_edge.perception.asr import resolve_model
+            from m2hri_edge.perception.vlm import TransformersVLM, VisionError
+
+            if not self.pcfg.vlm_model:
+                raise VisionError(
+                    'perception.vision = "vlm" needs perception.vlm_model (a manifest name or folder)'
+                )
+            self._describer = TransformersVLM(
+                resolve_model(self.pcfg.vlm_model),
+                max_new_tokens=self.pcfg.vlm_max_new_tokens,
+                prompt=self.pcfg.vlm_prompt,
+            )
+        return self._describer
+
+    def see(self, frame: np.ndarray | None) -> VisualCues:
+        """One agent's cues from its frame or clip (empty cues when there is no frame)."""
+        if frame is None or self.pcfg.vision == "none":
+            return VisualCues()
+        cues = self.cue_extractor.cues(frame)
+        if self.pcfg.vision == "vlm":
+            scene = self.describer.describe(frame).text
+            cues = VisualCues(**{**cues.to_dict(), "scene": scene or None})
+        return cues
+
+    def hear(self, audio: str | os.PathLike[str] | np.ndarray) -> str:
+        """The accepted transcript of an utterance ("" for silence or noise)."""
+        text, info = self.transcriber.transcribe(audio)
+        self.last_asr = info
+        return text
+
+    def observe(
+        self,
+        turn: int,
+        user_id: str,
+        text: str | None = None,
+        audio: str | os.PathLike[str] | np.ndarray | None = None,
+        frames: Mapping[str, np.ndarray | None] | None = None,
+        *,
+        interrupted: Iterable[str] = (),
+    ) -> dict[str, Observation]:
+        """Builds every agent's observation of one user turn.
+
+        Args:
+            turn: the turn number.
+            user_id: the session's current user; a spoken introduction may replace it.
+            text: what the user typed (ignored when ``audio`` is given).
+            audio: a WAV path or 16 kHz mono samples; transcribed, "" for silence or noise.
+            frames: agent name -> that robot's frame or short clip (None: no camera this turn).
+            interrupted: agents the user barged in on during their last reply.
+
+        Raises:
+            ValueError: when ``frames`` names an agent that is not in the config, or neither text nor
+                audio is given.
+        """
+        frames = dict(frames or {})
+        unknown = sorted(set(frames) - set(self.agents))
+        if unknown:
+            raise ValueError(f"frames for unknown agent {unknown[0]!r}; agents are {', '.join(self.agents)}")
+        if audio is None and text is None:
+            raise ValueError("observe needs text or audio")
+        if audio is not None:
+            heard, source = self.hear(audio), "asr"
+        else:
+            heard, source = (text or "").strip(), "text"
+            self.last_asr = None
+        if user_id != self.identity.default_user:
+            # the caller started another user's session
+            self.identity = IdentityTracker(user_id, self.identity.enrolled, self.identity.exclude)
+        user, intro = self.identity.update(heard)
+        barged = set(interrupted)
+        observations: dict[str, Observation] = {}
+        for agent in self.agents:
+            notes: list[str] = []
+            if intro:
+                notes.append(intro)
+            if agent in barged:
+                notes.append(INTERRUPTED_NOTE)
+            if source == "asr" and not heard:
+                notes.append("Only silence or noise was heard; the user said nothing intelligible.")
+            observations[agent] = Observation(
+                agent=agent,
+                turn=turn,
+                user_id=user,
+                text=heard,
+                cues=self.see(frames.get(agent)),
+                source=source,
+                notes=tuple(notes),
+            )
+        return observations

@@ -1,0 +1,103 @@
+"""Speech recognition on real models: accuracy on espeak-ng sentences, silence and noise give nothing."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from m2hri_edge.perception.asr import ASRError, Transcriber, resolve_model
+from m2hri_edge.perception.audio import SAMPLE_RATE, AudioError, read_wav
+from m2hri_edge.perception.wer import word_error_rate
+
+pytestmark = pytest.mark.model
+
+
+def _wer(asr: Transcriber, lines) -> tuple[float, list[tuple[str, str]]]:
+    pairs = [(ref, asr.transcribe(path)[0]) for path, ref in lines]
+    return word_error_rate(pairs), pairs
+
+
+def test_base_wer_on_robot_directed_sentences(base_asr, user_lines):
+    wer, pairs = _wer(base_asr, user_lines)
+    print(f"\nwhisper-base WER {wer:.3f} over {len(pairs)} sentences")
+    for ref, hyp in pairs:
+        print(f"  {ref!r} -> {hyp!r}")
+    assert wer <= 0.15, pairs
+
+
+def test_tiny_en_wer_is_reported_and_sane(tiny_asr, user_lines):
+    wer, pairs = _wer(tiny_asr, user_lines)
+    print(f"\nwhisper-tiny-en WER {wer:.3f} over {len(pairs)} sentences")
+    for ref, hyp in pairs:
+        print(f"  {ref!r} -> {hyp!r}")
+    # tiny.en is the CI model: weaker than base but it must still get most words right
+    assert wer <= 0.25, pairs
+
+
+@pytest.mark.parametrize(
+    "name, make",
+    [
+        ("digital silence", lambda rng: np.zeros(3 * SAMPLE_RATE, np.float32)),
+        ("room hiss", lambda rng: (rng.standard_normal(3 * SAMPLE_RATE) * 0.003).astype(np.float32)),
+        ("white noise", lambda rng: (rng.standard_normal(3 * SAMPLE_RATE) * 0.1).astype(np.float32)),
+        ("loud white noise", lambda rng: np.clip(rng.standard_normal(3 * SAMPLE_RATE) * 0.5, -1, 1).astype(np.float32)),
+        ("hum", lambda rng: (0.2 * np.sin(2 * np.pi * 100 * np.arange(3 * SAMPLE_RATE) / SAMPLE_RATE)).astype(np.float32)),
+    ],
+)
+def test_silence_and_noise_give_no_text(tiny_asr, name, make):
+    text, info = tiny_asr.transcribe(make(np.random.default_rng(7)))
+    assert text == "", f"{name} was transcribed as {text!r}: {info.segments}"
+
+
+def test_noise_gives_no_text_without_vad_either(tiny_asr):
+    """The segment guards alone (VAD off) still keep noise out."""
+    asr = Transcriber(tiny_asr.model_path, vad=False)
+    noise = (np.random.default_rng(3).standard_normal(3 * SAMPLE_RATE) * 0.1).astype(np.float32)
+    assert asr.transcribe(noise)[0] == ""
+
+
+def test_speech_padded_with_noise_is_still_heard(tiny_asr, user_lines):
+    path, ref = user_lines[1]
+    speech = read_wav(path)
+    rng = np.random.default_rng(1)
+    pad = (rng.standard_normal(SAMPLE_RATE) * 0.01).astype(np.float32)
+    noisy = np.concatenate([pad, speech + (rng.standard_normal(speech.size) * 0.01).astype(np.float32), pad])
+    text, info = tiny_asr.transcribe(noisy)
+    assert word_error_rate([(ref, text)]) <= 0.2, text
+    assert info.duration_s == pytest.approx(noisy.size / SAMPLE_RATE)
+    assert info.speech_s < info.duration_s  # the VAD cut the padding
+
+
+def test_int16_arrays_and_paths_agree(tiny_asr, user_lines):
+    path, _ = user_lines[0]
+    pcm = (read_wav(path) * 32767).astype(np.int16)
+    assert tiny_asr.transcribe(pcm)[0] == tiny_asr.transcribe(path)[0]
+
+
+def test_segment_guards_reject_untrustworthy_segments(tiny_asr):
+    def seg(**kw):
+        base = {"text": " hello there", "no_speech_prob": 0.1, "avg_logprob": -0.3, "compression_ratio": 1.2}
+        return SimpleNamespace(**{**base, **kw})
+
+    assert tiny_asr._verdict(seg()) == ""
+    assert "no_speech_prob" in tiny_asr._verdict(seg(no_speech_prob=0.9))
+    assert "avg_logprob" in tiny_asr._verdict(seg(avg_logprob=-1.6))
+    assert "compression_ratio" in tiny_asr._verdict(seg(compression_ratio=3.1))
+    assert tiny_asr._verdict(seg(text=" ...")) == "no words"
+
+
+def test_bad_inputs_name_the_problem(tiny_asr, tmp_path):
+    with pytest.raises(AudioError, match="no such audio file"):
+        tiny_asr.transcribe(tmp_path / "missing.wav")
+    junk = tmp_path / "junk.wav"
+    junk.write_bytes(b"this is not audio at all" * 10)
+    with pytest.raises(AudioError, match="junk.wav"):
+        tiny_asr.transcribe(junk)
+    with pytest.raises(AudioError, match="1-D"):
+        tiny_asr.transcribe(np.zeros((2, 3, 4), np.float32))
+    with pytest.raises(ASRError, match="no model.bin"):
+        Transcriber(tmp_path)
+    with pytest.raises(ASRError, match="whisper-nonexistent"):
+        resolve_model("whisper-nonexistent")
