@@ -1,0 +1,228 @@
+"""Offscreen rendering with PyBullet's TinyRenderer (CPU, no display): scene stills, head cameras, videos.
+
+``m2hri twin render <transcript.jsonl> --out video.mp4`` replays a session transcript in the twin and writes
+a video of both robots acting, with what they say as subtitles (OpenCV writes the file; install the vision
+extra).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from twin.world import World
+
+
+def render_view(
+    world: World,
+    eye: np.ndarray,
+    target: np.ndarray,
+    up: np.ndarray,
+    width: int,
+    height: int,
+    fov_deg: float = 50.0,
+    near: float = 0.05,
+    far: float = 20.0,
+) -> np.ndarray:
+    """One RGB frame (height, width, 3) uint8 from ``eye`` looking at ``target``."""
+    if not (8 <= width <= 4096 and 8 <= height <= 4096):
+        raise ValueError(f"image size must be within 8..4096 pixels, got {width}x{height}")
+    pb = world._pb
+    c = world.client_id
+    view = pb.computeViewMatrix(
+        [float(v) for v in eye], [float(v) for v in target], [float(v) for v in up], physicsClientId=c
+    )
+    proj = pb.computeProjectionMatrixFOV(fov_deg, width / height, near, far, physicsClientId=c)
+    _, _, rgba, _, _ = pb.getCameraImage(
+        width,
+        height,
+        view,
+        proj,
+        renderer=pb.ER_TINY_RENDERER,
+        lightDirection=[0.4, -0.6, 1.0],
+        shadow=0,
+        flags=pb.ER_NO_SEGMENTATION_MASK,
+        physicsClientId=c,
+    )
+    img = np.asarray(rgba, dtype=np.uint8).reshape(height, width, 4)
+    return np.ascontiguousarray(img[:, :, :3])
+
+
+def scene_camera(world: World, view: str = "overview") -> tuple[np.ndarray, np.ndarray]:
+    """Eye and target of a named scene camera: "overview" (behind and above the user) or "side"."""
+    xs = [s.pose[0] for s in world.states().values()]
+    ys = [s.pose[1] for s in world.states().values()]
+    if world.user is not None:
+        xs.append(world.user.pose[0])
+        ys.append(world.user.pose[1])
+    cx = float(np.mean(xs)) if xs else 0.0
+    cy = float(np.mean(ys)) if ys else 0.0
+    target = np.array([cx, cy, 0.35])
+    if view == "side":
+        eye = np.array([cx, cy - 2.2, 1.2])
+    elif view == "overview":
+        # from the user's side of the room, so the robots face the viewer
+        ux = world.user.pose[0] if world.user is not None else cx + 1.0
+        direction = 1.0 if ux >= cx else -1.0
+        eye = np.array([cx + direction * 2.3, cy - 1.0, 1.5])
+    else:
+        raise ValueError(f"unknown view {view!r}; use 'overview' or 'side'")
+    w, d = world.room_m
+    # stay inside the walls so the camera does not look at the back of a wall
+    eye[0] = float(np.clip(eye[0], -w / 2 + 0.1, w / 2 - 0.1))
+    eye[1] = float(np.clip(eye[1], -d / 2 + 0.1, d / 2 - 0.1))
+    return eye, target
+
+
+def render_scene(world: World, width: int = 640, height: int = 480, view: str = "overview") -> np.ndarray:
+    """A still of the scene from a named camera."""
+    eye, target = scene_camera(world, view)
+    return render_view(world, eye, target, np.array([0.0, 0.0, 1.0]), width, height, fov_deg=55.0)
+
+
+def save_png(path: str | Path, image: np.ndarray) -> None:
+    """Writes an RGB uint8 image as PNG (OpenCV if present, else Pillow)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        import cv2
+
+        if not cv2.imwrite(str(path), image[:, :, ::-1]):
+            raise OSError(f"OpenCV could not write {path}")
+    except ImportError:
+        from PIL import Image
+
+        Image.fromarray(image).save(path)
+
+
+# -- transcript to video --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class _Event:
+    turn: int
+    agent: str
+    action: dict[str, Any]
+
+
+def _read_transcript(path: Path) -> tuple[dict[str, Any], list[_Event]]:
+    start: dict[str, Any] | None = None
+    events: list[_Event] = []
+    with path.open(encoding="utf-8") as fh:
+        for n, line in enumerate(fh, 1):
+            if not line.strip():
+                continue
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError as exc:
+                raise ValueError(f"{path}:{n}: not JSON: {exc}") from None
+            if not isinstance(rec, dict):
+                raise ValueError(f"{path}:{n}: expected an object")
+            kind = rec.get("type")
+            if kind == "session_start" and start is None:
+                start = rec
+            elif kind == "execution":
+                result = rec.get("result") or {}
+                action = result.get("action")
+                if isinstance(action, dict) and result.get("ok", True):
+                    events.append(_Event(int(rec.get("turn", 0)), str(rec.get("agent", "")), action))
+    if start is None:
+        raise ValueError(f"{path}: no session_start record; is this a session transcript?")
+    return start, events
+
+
+def _subtitle(frame: np.ndarray, text: str, cv2: Any) -> np.ndarray:
+    out = frame.copy()
+    h, w = out.shape[:2]
+    words = text.split()
+    lines: list[str] = []
+    line = ""
+    for word in words:
+        if len(line) + len(word) + 1 > max(20, w // 11):
+            lines.append(line)
+            line = word
+        else:
+            line = f"{line} {word}".strip()
+    if line:
+        lines.append(line)
+    lines = lines[-3:]
+    y = h - 14 - 22 * (len(lines) - 1)
+    for ln in lines:
+        cv2.putText(out, ln, (12, y), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 4, cv2.LINE_AA)
+        cv2.putText(out, ln, (12, y), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (255, 255, 255), 1, cv2.LINE_AA)
+        y += 22
+    return out
+
+
+def transcript_frames(
+    transcript: str | Path, fps: float = 10.0, width: int = 480, height: int = 360, speech_wps: float = 2.5
+) -> Iterator[tuple[np.ndarray, str]]:
+    """Replays a transcript's executed actions in a fresh World; yields (frame, subtitle) at ``fps``."""
+    from twin.mirror import Mirror
+    from twin.world import UserSpec, World
+
+    path = Path(transcript)
+    start, events = _read_transcript(path)
+    agents = start.get("agents") or []
+    robots: dict[str, tuple[float, float, float]] = {}
+    robot_of: dict[str, str] = {}
+    for a in agents:
+        pose = tuple(float(v) for v in (a.get("pose") or (0.0, 0.0, 0.0)))
+        robots[str(a.get("robot_id", a.get("name")))] = pose  # type: ignore[assignment]
+        robot_of[str(a.get("name"))] = str(a.get("robot_id", a.get("name")))
+    twin_cfg = (start.get("config") or {}).get("twin") or {}
+    room = tuple(twin_cfg.get("room_m", (6.0, 6.0)))
+    user_pose = tuple(twin_cfg.get("user_pose", (1.2, 0.0, math.pi)))
+    user = UserSpec(user_pose, float(twin_cfg.get("user_face_height_m", 1.2)))  # type: ignore[arg-type]
+    with World(room_m=room, robots=robots, user=user) as world:  # type: ignore[arg-type]
+        world.ensure_scene()
+        mirror = Mirror(world)
+        dt = 1.0 / fps
+        yield world.scene_image(width, height), ""
+        for ev in events:
+            robot = robot_of.get(ev.agent, ev.agent)
+            if robot not in robots:
+                continue
+            name = ev.action.get("name")
+            params = ev.action.get("params") or {}
+            if name == "speak":
+                text = f"{ev.agent}: {params.get('text', '')}"
+                n = max(1, int(len(str(params.get("text", "")).split()) / speech_wps * fps))
+                frame = world.scene_image(width, height)
+                for _ in range(n):
+                    yield frame, text
+                continue
+            for _ in mirror.play(robot, ev.action, frame_dt_s=dt):
+                yield world.scene_image(width, height), f"[{ev.agent} {name}]"
+
+
+def render_transcript(
+    transcript: str | Path, out: str | Path, fps: float = 10.0, width: int = 480, height: int = 360
+) -> int:
+    """Writes the transcript's video to ``out`` (mp4); returns the number of frames."""
+    try:
+        import cv2
+    except ImportError as exc:
+        raise RuntimeError("writing a video needs OpenCV: pip install 'm2hri-edge[vision]'") from exc
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    writer = cv2.VideoWriter(str(out), cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, height))
+    if not writer.isOpened():
+        raise RuntimeError(f"OpenCV cannot write {out}")
+    count = 0
+    try:
+        for frame, text in transcript_frames(transcript, fps, width, height):
+            if text:
+                frame = _subtitle(frame, text, cv2)
+            writer.write(np.ascontiguousarray(frame[:, :, ::-1]))
+            count += 1
+    finally:
+        writer.release()
+    return count

@@ -1,0 +1,552 @@
+"""The twin's world: a room, two (or more) NAO robots, the user, and one PyBullet client that serves them all.
+
+A :class:`World` owns its own PyBullet DIRECT client (no GUI). One extra NAO body, the *probe*, stands far
+outside the room: the validator moves it through a trajectory's samples to get forward kinematics, the
+centre of mass and closest points between links, so validating never reloads a model. The scene bodies (the
+visible robots, the user with a face photo, the floor and walls) are built on the first render only, so a
+validation-only World (nao_client's) stays small. Close the World (or use it as a context manager) to
+disconnect its client.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+import threading
+from collections.abc import Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+
+import numpy as np
+
+from twin.library import DATA_DIR, NAO_JOINTS, Behaviours, load_behaviours
+from twin.limits import Limits, default_limits
+from twin.model import SOLE_CENTRE_X_M, SOLE_LENGTH_M, SOLE_WIDTH_M, NaoDescription, load_description
+from twin.state import RobotState
+
+# the probe stands this far away so it never meets the scene in a closest-point query or a camera view
+_PROBE_BASE = (500.0, 500.0, 1.0)
+# the seat of a sitting NAO: bottom of the pelvis box in the torso frame (see model._SHAPES["torso"])
+_SEAT_CORNERS = tuple((x, y, -0.086) for x in (-0.052, 0.032) for y in (-0.072, 0.072))
+FACE_TEXTURE = DATA_DIR / "user_face.png"
+# NAO V6 top camera: 67.4 deg diagonal field, 56.3 x 43.7 deg (horizontal x vertical)
+CAMERA_VFOV_DEG = 43.7
+
+
+@dataclass(frozen=True)
+class UserSpec:
+    """Where the user is and how tall: (x_m, y_m, theta_rad) with theta the direction the face looks."""
+
+    pose: tuple[float, float, float] = (1.2, 0.0, math.pi)
+    face_height_m: float = 1.2
+
+
+@dataclass(frozen=True)
+class ProbeResult:
+    """Kinematics of a batch of joint vectors, all in the torso (base) frame.
+
+    Attributes:
+        com: (n, 3) centre of mass.
+        soles: (n, 2, 4, 4) homogeneous transforms of the left and right sole frames.
+        min_distance: (n,) smallest closest distance between non-adjacent links (inf when none within range).
+        pair: for each sample, the (link, link) names of that closest pair, or None.
+    """
+
+    com: np.ndarray
+    soles: np.ndarray
+    min_distance: np.ndarray
+    pair: tuple[tuple[str, str] | None, ...]
+
+
+def _quat_to_matrix(q: tuple[float, float, float, float]) -> np.ndarray:
+    x, y, z, w = q
+    return np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def _matrix_to_quat(m: np.ndarray) -> tuple[float, float, float, float]:
+    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    if tr > 0:
+        s = math.sqrt(tr + 1.0) * 2
+        return ((m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s)
+    i = int(np.argmax([m[0, 0], m[1, 1], m[2, 2]]))
+    j, k = (i + 1) % 3, (i + 2) % 3
+    s = math.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k]) * 2
+    q = [0.0, 0.0, 0.0, 0.0]
+    q[i] = 0.25 * s
+    q[j] = (m[j, i] + m[i, j]) / s
+    q[k] = (m[k, i] + m[i, k]) / s
+    q[3] = (m[k, j] - m[j, k]) / s
+    return (q[0], q[1], q[2], q[3])
+
+
+def sole_corners() -> np.ndarray:
+    """(4, 3) corners of a sole in its sole frame (homogeneous w omitted)."""
+    hx, hy = SOLE_LENGTH_M / 2, SOLE_WIDTH_M / 2
+    cx = SOLE_CENTRE_X_M
+    return np.array([[cx - hx, -hy, 0.0], [cx + hx, -hy, 0.0], [cx + hx, hy, 0.0], [cx - hx, hy, 0.0]])
+
+
+def seat_corners() -> np.ndarray:
+    return np.array(_SEAT_CORNERS)
+
+
+class World:
+    """A room with robots and a user, backed by one PyBullet DIRECT client.
+
+    Args:
+        room_m: (width along x, depth along y); the room is centred on the origin.
+        robots: robot_id -> (x_m, y_m, theta_rad).
+        user: where the user is (None: an empty room).
+        behaviours: the gesture/posture library (default: the shipped one).
+        limits: the limits (default: NAO V6's).
+        initial_posture: the posture every robot starts in.
+        gaze_at_user: start each robot with its head turned to the user's face, as NAO's basic awareness does.
+    """
+
+    def __init__(
+        self,
+        room_m: tuple[float, float] = (6.0, 6.0),
+        robots: Mapping[str, tuple[float, float, float]] | None = None,
+        user: UserSpec | None = UserSpec(),
+        behaviours: Behaviours | None = None,
+        limits: Limits | None = None,
+        initial_posture: str = "StandInit",
+        gaze_at_user: bool = True,
+    ) -> None:
+        import pybullet as pb  # the twin extra; imported here so twin.library/limits work without it
+
+        if len(room_m) != 2 or min(room_m) <= 0:
+            raise ValueError(f"room_m must be two positive sizes, got {room_m!r}")
+        self._pb = pb
+        self.room_m = (float(room_m[0]), float(room_m[1]))
+        self.user = user
+        self.behaviours = behaviours or load_behaviours()
+        self.limits = limits or default_limits()
+        self.description: NaoDescription = load_description()
+        if self.description.joint_names != NAO_JOINTS:
+            raise RuntimeError(f"NAO model joints {self.description.joint_names} differ from the library's")
+        self.lock = threading.RLock()
+        self._client = pb.connect(pb.DIRECT)
+        self._urdf_path = self._write_urdf()
+        self._probe = self._load_nao(_PROBE_BASE)
+        self._link_index = {
+            pb.getJointInfo(self._probe, i, physicsClientId=self._client)[12].decode(): i
+            for i in range(pb.getNumJoints(self._probe, physicsClientId=self._client))
+        }
+        self._link_index["torso"] = -1
+        self._masses = np.array(
+            [
+                pb.getDynamicsInfo(self._probe, i, physicsClientId=self._client)[0]
+                for i in range(-1, len(NAO_JOINTS))
+            ]
+        )
+        base_inertial = np.array(pb.getDynamicsInfo(self._probe, -1, physicsClientId=self._client)[3])
+        # base link frame origin (the torso frame) in world coordinates; the probe never rotates
+        self._probe_origin = np.array(_PROBE_BASE) - base_inertial
+        self._pairs = self._collision_pairs()
+        self._states: dict[str, RobotState] = {}
+        self._scene: dict[str, int] | None = None
+        self._closed = False
+        for robot_id, pose in (robots or {}).items():
+            state = RobotState.in_posture(robot_id, self.behaviours, initial_posture, tuple(pose))
+            if gaze_at_user and user is not None:
+                state = state.with_joints(self.gaze_joints(state))
+            self._states[robot_id] = state
+
+    # -- lifecycle -------------------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Disconnects the PyBullet client; the World cannot be used afterwards."""
+        with self.lock:
+            if not self._closed:
+                self._closed = True
+                try:
+                    self._pb.disconnect(physicsClientId=self._client)
+                finally:
+                    try:
+                        os.unlink(self._urdf_path)
+                    except OSError:
+                        pass
+
+    def __enter__(self) -> World:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def __del__(self) -> None:  # a forgotten close must not leak a physics server
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - interpreter shutdown may have removed modules
+            pass
+
+    @property
+    def client_id(self) -> int:
+        return self._client
+
+    def _write_urdf(self) -> str:
+        # PyBullet loads URDF from a path only; the derived model lives in a temp file while this World does
+        fd, path = tempfile.mkstemp(prefix="m2hri_nao_", suffix=".urdf")
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(self.description.urdf)
+        return path
+
+    def _load_nao(self, base: tuple[float, float, float]) -> int:
+        pb = self._pb
+        return pb.loadURDF(
+            self._urdf_path, basePosition=base, useFixedBase=True, physicsClientId=self._client
+        )
+
+    def _collision_pairs(self) -> tuple[tuple[int, int, str, str], ...]:
+        """Non-adjacent pairs of links with collision shapes.
+
+        Two shaped links are adjacent when only shapeless links (joint housings such as the shoulder or the
+        pelvis) lie between them in the tree: their shapes meet at the joint by design.
+        """
+        shaped = set(self.description.collision_links)
+        parent = {j.child: j.parent for j in self.description.joints}
+
+        def shaped_ancestor(link: str) -> str | None:
+            node = parent.get(link)
+            while node is not None and node not in shaped:
+                node = parent.get(node)
+            return node
+
+        adjacent = {frozenset((link, a)) for link in shaped if (a := shaped_ancestor(link)) is not None}
+        names = sorted(shaped)
+        pairs = []
+        for i, a in enumerate(names):
+            for b in names[i + 1 :]:
+                if frozenset((a, b)) not in adjacent:
+                    pairs.append((self._link_index[a], self._link_index[b], a, b))
+        return tuple(pairs)
+
+    # -- robot states (the mirror writes them) ---------------------------------------------------
+
+    @property
+    def robot_ids(self) -> tuple[str, ...]:
+        return tuple(self._states)
+
+    def state(self, robot_id: str) -> RobotState:
+        """The current state of ``robot_id``."""
+        try:
+            return self._states[robot_id]
+        except KeyError:
+            raise KeyError(
+                f"unknown robot {robot_id!r}; robots are {', '.join(self._states) or 'none'}"
+            ) from None
+
+    def states(self) -> Mapping[str, RobotState]:
+        return MappingProxyType(dict(self._states))
+
+    def set_state(self, state: RobotState) -> None:
+        """Replaces the state of ``state.robot_id`` (adds the robot when it is new)."""
+        with self.lock:
+            self._states[state.robot_id] = state
+            if self._scene is not None:
+                self._place_scene_robot(state)
+
+    def others(self, robot_id: str) -> dict[str, tuple[float, float, float]]:
+        """Poses of every robot except ``robot_id``."""
+        return {rid: s.pose for rid, s in self._states.items() if rid != robot_id}
+
+    def gaze_joints(self, state: RobotState) -> dict[str, float]:
+        """HeadYaw/HeadPitch that point ``state``'s top camera at the user's face, clipped to the limits."""
+        if self.user is None:
+            return {}
+        ux, uy, _ = self.user.pose
+        x, y, th = state.pose
+        dx, dy = ux - x, uy - y
+        yaw = math.atan2(dy, dx) - th
+        yaw = math.atan2(math.sin(yaw), math.cos(yaw))
+        lo, hi = self.limits.joint_range["HeadYaw"]
+        yaw = min(max(yaw, lo), hi)
+        with self.lock:
+            eye = self._camera_height(state)
+        # NAO's HeadPitch is positive looking down
+        pitch = -math.atan2(self.user.face_height_m - eye, math.hypot(dx, dy))
+        plo, phi = self.limits.head_pitch_range(yaw)
+        pitch = min(max(pitch, plo + 1e-3), phi - 1e-3)
+        return {"HeadYaw": yaw, "HeadPitch": pitch}
+
+    # -- kinematics on the probe -----------------------------------------------------------------
+
+    def probe(self, qs: np.ndarray, check_pairs: bool = True) -> ProbeResult:
+        """Kinematics of each row of ``qs`` (joint vectors in :data:`NAO_JOINTS` order), in the torso frame."""
+        pb, c, body = self._pb, self._client, self._probe
+        qs = np.atleast_2d(np.asarray(qs, dtype=float))
+        n = len(qs)
+        com = np.empty((n, 3))
+        soles = np.empty((n, 2, 4, 4))
+        min_d = np.full(n, np.inf)
+        pairs: list[tuple[str, str] | None] = [None] * n
+        indices = list(range(len(NAO_JOINTS)))
+        l_ankle, r_ankle = self._link_index["l_ankle"], self._link_index["r_ankle"]
+        sole_offset = np.array(self.description.sole)
+        margin = self.limits.self_collision_margin_m
+        base_com = np.array(_PROBE_BASE) - self._probe_origin
+        with self.lock:
+            for k in range(n):
+                pb.resetJointStatesMultiDof(body, indices, [[v] for v in qs[k]], physicsClientId=c)
+                links = pb.getLinkStates(body, indices, computeForwardKinematics=1, physicsClientId=c)
+                link_com = np.array([s[0] for s in links]) - self._probe_origin
+                com[k] = (self._masses[0] * base_com + self._masses[1:] @ link_com) / self._masses.sum()
+                for side, idx in enumerate((l_ankle, r_ankle)):
+                    rot = _quat_to_matrix(links[idx][5])
+                    t = np.eye(4)
+                    t[:3, :3] = rot
+                    t[:3, 3] = np.array(links[idx][4]) - self._probe_origin + rot @ sole_offset
+                    soles[k, side] = t
+                if check_pairs:
+                    for ia, ib, na, nb in self._pairs:
+                        hits = pb.getClosestPoints(body, body, margin, ia, ib, physicsClientId=c)
+                        for h in hits:
+                            if h[8] < min_d[k]:
+                                min_d[k] = h[8]
+                                pairs[k] = (na, nb)
+        return ProbeResult(com, soles, min_d, tuple(pairs))
+
+    def closest_distances(self, q: np.ndarray, max_distance_m: float = 0.05) -> dict[tuple[str, str], float]:
+        """Closest distance of every non-adjacent link pair within ``max_distance_m`` (for tuning and tests)."""
+        pb, c, body = self._pb, self._client, self._probe
+        out: dict[tuple[str, str], float] = {}
+        with self.lock:
+            pb.resetJointStatesMultiDof(
+                body, list(range(len(NAO_JOINTS))), [[v] for v in q], physicsClientId=c
+            )
+            for ia, ib, na, nb in self._pairs:
+                hits = pb.getClosestPoints(body, body, max_distance_m, ia, ib, physicsClientId=c)
+                if hits:
+                    out[(na, nb)] = min(h[8] for h in hits)
+        return out
+
+    def base_in_ground(self, q: np.ndarray, support: str) -> np.ndarray:
+        """4x4 transform of the torso frame in the robot's ground frame (feet on the floor, or seated)."""
+        result = self.probe(q[None, :], check_pairs=False)
+        return base_in_ground(result.soles[0], support)
+
+    def _camera_height(self, state: RobotState) -> float:
+        from twin.trajectory import to_vector
+
+        support = "feet"
+        if state.posture in self.behaviours.postures:
+            support = self.behaviours.postures[state.posture].support
+        q = to_vector(state.joints)
+        t_gb = self.base_in_ground(q, support)
+        head = self._probe_link_frame(q, "Head")
+        cam = head @ _pose_matrix(*self.description.camera_top)
+        return float((t_gb @ cam)[2, 3])
+
+    def _probe_link_frame(self, q: np.ndarray, link: str) -> np.ndarray:
+        pb, c = self._pb, self._client
+        pb.resetJointStatesMultiDof(
+            self._probe, list(range(len(NAO_JOINTS))), [[v] for v in q], physicsClientId=c
+        )
+        s = pb.getLinkState(
+            self._probe, self._link_index[link], computeForwardKinematics=1, physicsClientId=c
+        )
+        t = np.eye(4)
+        t[:3, :3] = _quat_to_matrix(s[5])
+        t[:3, 3] = np.array(s[4]) - self._probe_origin
+        return t
+
+    # -- the visible scene -----------------------------------------------------------------------
+
+    def ensure_scene(self) -> None:
+        """Builds the floor, walls, robots and user bodies (once)."""
+        with self.lock:
+            if self._scene is not None:
+                return
+            self._scene = {}
+            self._build_room()
+            for state in self._states.values():
+                self._place_scene_robot(state)
+            if self.user is not None:
+                self._build_user(self.user)
+
+    def _build_room(self) -> None:
+        pb, c = self._pb, self._client
+        w, d = self.room_m
+        floor = pb.createVisualShape(
+            pb.GEOM_BOX, halfExtents=[w / 2, d / 2, 0.005], rgbaColor=[0.62, 0.56, 0.48, 1], physicsClientId=c
+        )
+        pb.createMultiBody(0, -1, floor, basePosition=[0, 0, -0.005], physicsClientId=c)
+        wall_h = 2.4
+        for (cx, cy, hx, hy), rgba in (
+            ((w / 2, 0, 0.02, d / 2), [0.80, 0.82, 0.85, 1]),
+            ((-w / 2, 0, 0.02, d / 2), [0.80, 0.82, 0.85, 1]),
+            ((0, d / 2, w / 2, 0.02), [0.74, 0.78, 0.82, 1]),
+            ((0, -d / 2, w / 2, 0.02), [0.74, 0.78, 0.82, 1]),
+        ):
+            shape = pb.createVisualShape(
+                pb.GEOM_BOX, halfExtents=[hx, hy, wall_h / 2], rgbaColor=rgba, physicsClientId=c
+            )
+            pb.createMultiBody(0, -1, shape, basePosition=[cx, cy, wall_h / 2], physicsClientId=c)
+
+    def _build_user(self, user: UserSpec) -> None:
+        """A seated-height person: body, head, and a face photo on the front of the head.
+
+        The face is a textured quad (not a textured sphere) so it shows only on the side the user faces:
+        a robot behind the user must not see a face.
+        """
+        pb, c = self._pb, self._client
+        assert self._scene is not None
+        x, y, th = user.pose
+        h = user.face_height_m
+        orn = pb.getQuaternionFromEuler([0, 0, th])
+        body_h = max(h - 0.18, 0.3)
+        torso = pb.createVisualShape(
+            pb.GEOM_CYLINDER, radius=0.2, length=body_h, rgbaColor=[0.2, 0.32, 0.55, 1], physicsClientId=c
+        )
+        self._scene["user_body"] = pb.createMultiBody(
+            0, -1, torso, basePosition=[x, y, body_h / 2], baseOrientation=orn, physicsClientId=c
+        )
+        head = pb.createVisualShape(
+            pb.GEOM_SPHERE, radius=0.11, rgbaColor=[0.45, 0.33, 0.22, 1], physicsClientId=c
+        )
+        self._scene["user_head"] = pb.createMultiBody(0, -1, head, basePosition=[x, y, h], physicsClientId=c)
+        half = 0.13
+        # quad in the x=0 plane facing +x of its body frame; uvs flip v so the photo is upright
+        verts = [[0, half, -half], [0, -half, -half], [0, -half, half], [0, half, half]]
+        uvs = [[0, 1], [1, 1], [1, 0], [0, 0]]
+        face = pb.createVisualShape(
+            pb.GEOM_MESH,
+            vertices=verts,
+            indices=[0, 1, 2, 0, 2, 3],
+            uvs=uvs,
+            normals=[[1, 0, 0]] * 4,
+            meshScale=[1, 1, 1],
+            physicsClientId=c,
+        )
+        fx, fy = x + 0.10 * math.cos(th), y + 0.10 * math.sin(th)
+        body = pb.createMultiBody(
+            0, -1, face, basePosition=[fx, fy, h], baseOrientation=orn, physicsClientId=c
+        )
+        tex = pb.loadTexture(str(FACE_TEXTURE), physicsClientId=c)
+        pb.changeVisualShape(body, -1, textureUniqueId=tex, rgbaColor=[1, 1, 1, 1], physicsClientId=c)
+        self._scene["user_face"] = body
+
+    def _place_scene_robot(self, state: RobotState) -> None:
+        from twin.trajectory import to_vector
+
+        pb, c = self._pb, self._client
+        assert self._scene is not None
+        key = f"robot:{state.robot_id}"
+        if key not in self._scene:
+            body = self._load_nao((0.0, 0.0, 0.3))
+            self._scene[key] = body
+            accent = _accent(len([k for k in self._scene if k.startswith("robot:")]) - 1)
+            for link in ("torso", "Head", "l_ankle", "r_ankle"):
+                pb.changeVisualShape(
+                    body,
+                    self._link_index[link],
+                    rgbaColor=accent if link != "Head" else [0.92, 0.92, 0.9, 1],
+                    physicsClientId=c,
+                )
+        body = self._scene[key]
+        q = to_vector(state.joints)
+        support = "feet"
+        if state.posture in self.behaviours.postures:
+            support = self.behaviours.postures[state.posture].support
+        t_gb = self.base_in_ground(q, support)
+        x, y, th = state.pose
+        t_wg = _pose_matrix((x, y, 0.0), (0.0, 0.0, th))
+        t_wb = t_wg @ t_gb
+        base_inertial = np.array(pb.getDynamicsInfo(body, -1, physicsClientId=c)[3])
+        com_pos = t_wb[:3, 3] + t_wb[:3, :3] @ base_inertial
+        pb.resetBasePositionAndOrientation(
+            body, com_pos.tolist(), _matrix_to_quat(t_wb[:3, :3]), physicsClientId=c
+        )
+        pb.resetJointStatesMultiDof(body, list(range(len(NAO_JOINTS))), [[v] for v in q], physicsClientId=c)
+
+    def head_camera_pose(self, robot_id: str) -> np.ndarray:
+        """4x4 world transform of ``robot_id``'s top camera (x forward, z up)."""
+        pb, c = self._pb, self._client
+        self.ensure_scene()
+        assert self._scene is not None
+        self._place_scene_robot(self.state(robot_id))
+        body = self._scene[f"robot:{robot_id}"]
+        s = pb.getLinkState(body, self._link_index["Head"], computeForwardKinematics=1, physicsClientId=c)
+        head = np.eye(4)
+        head[:3, :3] = _quat_to_matrix(s[5])
+        head[:3, 3] = s[4]
+        return head @ _pose_matrix(*self.description.camera_top)
+
+    def head_camera(self, robot_id: str, width: int = 320, height: int = 240) -> np.ndarray:
+        """What ``robot_id``'s top head camera sees: (height, width, 3) uint8 RGB, rendered by TinyRenderer."""
+        from twin.render import render_view
+
+        with self.lock:
+            cam = self.head_camera_pose(robot_id)
+            eye = cam[:3, 3]
+            target = eye + cam[:3, 0]
+            return render_view(
+                self, eye, target, cam[:3, 2], width, height, fov_deg=CAMERA_VFOV_DEG, near=0.03
+            )
+
+    def scene_image(self, width: int = 640, height: int = 480, view: str = "overview") -> np.ndarray:
+        """A still of the whole scene, (height, width, 3) uint8 RGB."""
+        from twin.render import render_scene
+
+        with self.lock:
+            self.ensure_scene()
+            return render_scene(self, width, height, view)
+
+
+def _accent(i: int) -> list[float]:
+    # NAO V6 ships with orange or blue trim; a third robot gets grey
+    return [[0.95, 0.45, 0.08, 1], [0.18, 0.45, 0.90, 1], [0.5, 0.5, 0.5, 1]][min(i, 2)]
+
+
+def _pose_matrix(xyz: tuple[float, float, float], rpy: tuple[float, float, float]) -> np.ndarray:
+    r, p, y = rpy
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
+    t = np.eye(4)
+    t[:3, :3] = np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+    t[:3, 3] = xyz
+    return t
+
+
+def ground_frame(soles: np.ndarray) -> np.ndarray:
+    """The ground frame in the torso frame for feet support: midway between the soles, left sole's axes."""
+    g = soles[0].copy()
+    g[:3, 3] = (soles[0][:3, 3] + soles[1][:3, 3]) / 2
+    return g
+
+
+def base_in_ground(soles: np.ndarray, support: str) -> np.ndarray:
+    """Transform of the torso frame in the ground frame (z up, origin on the floor)."""
+    if support == "feet":
+        return np.linalg.inv(ground_frame(soles))
+    # seated: the torso stays level, its seat on the floor
+    t = np.eye(4)
+    t[2, 3] = -_SEAT_CORNERS[0][2]
+    return t
+
+
+def world_from_config_values(
+    room_m: tuple[float, float],
+    user_pose: tuple[float, float, float] | None,
+    robots: Mapping[str, tuple[float, float, float]],
+    user_face_height_m: float = 1.2,
+    **kwargs: object,
+) -> World:
+    """A World from plain config values (what :class:`m2hri_edge.execution.twin.TwinGate` passes)."""
+    user = UserSpec(tuple(user_pose), user_face_height_m) if user_pose is not None else None  # type: ignore[arg-type]
+    return World(room_m=room_m, robots=robots, user=user, **kwargs)  # type: ignore[arg-type]
+
+
+__all__ = ["World", "UserSpec", "ProbeResult"]
