@@ -216,6 +216,8 @@ class BridgeConfig:
     # qi adapter: use ALAnimatedSpeech (speech with body language) instead of ALTextToSpeech
     animated_speech: bool = False
     naoqi_timeout_s: float = field(default=10.0, metadata=bounds(0.1, 600))
+    # twin adapter: fraction of each action's real duration it takes (0 = at once, 1 = real time)
+    twin_time_scale: float = field(default=0.0, metadata=bounds(0.0, 10.0))
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,163 @@
+"""BridgeExecutor: runs twin-approved actions on the robots through the bridge to nao_client.
+
+The session validates each action with ``TwinGate.review`` and passes the approval it got to
+:meth:`BridgeExecutor.execute_approved`. The plain :meth:`BridgeExecutor.execute` of the Executor
+contract has no approval and therefore refuses: an unapproved action never leaves this process
+(and nao_client would refuse it anyway).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Mapping
+from typing import Any
+
+from m2hri_edge.bridge.client import BridgeClient, BridgeError
+from m2hri_edge.bridge.protocol import Message
+from m2hri_edge.bridge.security import KeySettings
+from m2hri_edge.types import Action, ExecutionResult
+
+log = logging.getLogger(__name__)
+
+
+def result_from_reply(agent: str, action: Action, reply: Message, duration_s: float) -> ExecutionResult:
+    """Maps nao_client's final reply to an :class:`ExecutionResult`."""
+    body = reply.body
+    if reply.type == "done" and body.get("ok"):
+        results = body.get("results") or [{}]
+        detail = "; ".join(str(r.get("detail", "")) for r in results) or str(body.get("detail", "done"))
+        return ExecutionResult(agent, action, ok=True, detail=detail, duration_s=duration_s)
+    reason = str(body.get("reason", "failed"))
+    reasons = (reason, *(str(r) for r in body.get("reasons", ())))
+    detail = f"nao_client {reply.type} ({reason}): {body.get('detail', '')}"
+    return ExecutionResult(agent, action, ok=False, detail=detail, duration_s=duration_s, reasons=reasons)
+
+
+class BridgeExecutor:
+    """The Executor for real robots (or the twin behind nao_client), one client per endpoint.
+
+    Args:
+        cfg: the app config; uses ``agents`` (name -> robot_id) and the ``bridge`` section.
+
+    Example:
+        >>> verdict, approval = gate.review(robot_id, [action])[0]
+        >>> result = executor.execute_approved("Nova", action, approval)
+    """
+
+    def __init__(self, cfg: Any) -> None:
+        self.cfg = cfg
+        bridge = cfg.bridge
+        self._robots = {a.name: a.robot_id for a in cfg.agents}
+        self._endpoints = {rid: bridge.endpoints.get(rid, bridge.endpoint) for rid in self._robots.values()}
+        keys = KeySettings.from_config(bridge)
+        self._clients: dict[str, BridgeClient] = {}
+        try:
+            for endpoint in sorted(set(self._endpoints.values())):
+                self._clients[endpoint] = BridgeClient(
+                    endpoint,
+                    keys,
+                    timeout_ms=bridge.timeout_ms,
+                    retries=bridge.retries,
+                    heartbeat_ms=bridge.heartbeat_ms,
+                    max_message_bytes=bridge.max_message_bytes,
+                )
+        except Exception:
+            self.close()
+            raise
+
+    def client_for(self, agent: str) -> tuple[str, BridgeClient]:
+        """(robot_id, client) for an agent name."""
+        try:
+            robot = self._robots[agent]
+        except KeyError:
+            raise KeyError(f"unknown agent {agent!r}; agents are {', '.join(self._robots)}") from None
+        return robot, self._clients[self._endpoints[robot]]
+
+    def wait_connected(self, timeout_s: float = 5.0) -> bool:
+        """True once every nao_client endpoint answered a heartbeat."""
+        end = time.monotonic() + timeout_s
+        return all(c.wait_connected(max(0.0, end - time.monotonic())) for c in self._clients.values())
+
+    def execute(self, agent: str, action: Action) -> ExecutionResult:
+        """Refuses: the bridge only carries twin-approved actions (use :meth:`execute_approved`)."""
+        return ExecutionResult(
+            agent,
+            action,
+            ok=False,
+            detail="BridgeExecutor needs the twin's approval: call execute_approved(agent, action, approval) "
+            "with the approval from TwinGate.review",
+            reasons=("approval_missing",),
+        )
+
+    def execute_approved(
+        self, agent: str, action: Action, approval: Mapping[str, Any] | None
+    ) -> ExecutionResult:
+        """Sends one approved action and blocks until nao_client reports it done or refused."""
+        if approval is None:
+            return self.execute(agent, action)
+        robot, client = self.client_for(agent)
+        bridge = self.cfg.bridge
+        start = time.perf_counter()
+        try:
+            reply = client.command(
+                robot,
+                [(action.to_dict(), dict(approval))],
+                ttl_s=bridge.command_ttl_ms / 1000,
+                max_action_s=bridge.max_action_s,
+            )
+        except BridgeError as exc:
+            # the command may or may not be running on the robot: halt it rather than guess
+            self._try_stop(client, robot, f"no reply for {action.name}")
+            return ExecutionResult(
+                agent, action, ok=False, detail=str(exc), duration_s=time.perf_counter() - start,
+                reasons=("bridge_timeout",),
+            )
+        return result_from_reply(agent, action, reply, time.perf_counter() - start)
+
+    def frame(self, agent: str, camera: str = "top") -> Any:
+        """The robot's latest camera image as a numpy array (H, W, 3) uint8, or None on failure."""
+        import numpy as np
+
+        robot, client = self.client_for(agent)
+        try:
+            reply = client.frame(robot, camera)
+        except BridgeError as exc:
+            log.warning("no camera frame from %s: %s", agent, exc)
+            return None
+        if reply.type != "frame" or reply.blob is None:
+            log.warning("no camera frame from %s: %s", agent, reply.body.get("detail", reply.type))
+            return None
+        h, w = int(reply.body["height"]), int(reply.body["width"])
+        if len(reply.blob) != h * w * 3:
+            log.warning("camera frame from %s has %d bytes, expected %d", agent, len(reply.blob), h * w * 3)
+            return None
+        return np.frombuffer(reply.blob, dtype=np.uint8).reshape(h, w, 3).copy()
+
+    def events(self) -> list[dict[str, Any]]:
+        """Robot events since the last call, as {"robot", "agent", "event", "data"} dicts."""
+        by_robot = {rid: name for name, rid in self._robots.items()}
+        out = []
+        for client in self._clients.values():
+            for msg in client.events():
+                robot = str(msg.body["robot"])
+                out.append({"robot": robot, "agent": by_robot.get(robot), "event": msg.body["event"],
+                            "data": dict(msg.body.get("data", {}))})
+        return out
+
+    def stop(self) -> None:
+        """Emergency stop: halts every robot on every nao_client."""
+        for client in self._clients.values():
+            self._try_stop(client, "*", "emergency stop from the controller")
+
+    def _try_stop(self, client: BridgeClient, robot: str, reason: str) -> None:
+        try:
+            client.stop(robot, reason)
+        except BridgeError as exc:
+            log.error("stop did not reach nao_client at %s: %s", client.endpoint, exc)
+
+    def close(self) -> None:
+        """Closes all connections (does not stop the robots: nao_client's watchdog does that)."""
+        for client in self._clients.values():
+            client.close()
+        self._clients.clear()

@@ -1,0 +1,7 @@
+"""nao_client: runs beside the NAO robots and executes only twin-approved actions.
+
+It receives commands over the authenticated bridge (:mod:`nao_client.server`), checks each action's
+approval and re-validates it with the twin's validator (:mod:`nao_client.guard`), and drives the
+robots through an adapter (:mod:`nao_client.adapters`: NAOqi, the PyBullet twin, or a recording
+fake). Importing it needs neither the LLM stack nor torch.
+"""

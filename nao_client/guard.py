@@ -1,0 +1,143 @@
+"""Defence in depth in nao_client: the twin's approval must be valid, and the twin's validator must agree.
+
+The controller's twin approves each action with an HMAC (:mod:`twin.approval`) that names the
+robot and the action's hash and expires. nao_client checks that approval on arrival, then, just
+before running each action, runs the twin's pure validator itself against its own model of the
+robot (a validation-only :class:`twin.world.World` built from the same config), and advances that
+model after the action ran. So neither a forged command nor a controller whose twin is out of date
+makes a robot do something the twin would refuse now.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+import threading
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+APPROVAL_KEY_FILE = "approval.key"
+
+
+class GuardError(RuntimeError):
+    """The guard cannot be set up (for example the approval key is missing or unsafe)."""
+
+
+@dataclass(frozen=True)
+class Refusal:
+    """Why the guard refused: ``code`` is a bridge reason code, ``reasons`` the validator's codes."""
+
+    code: str
+    detail: str
+    reasons: tuple[str, ...] = ()
+
+
+def approval_key_path(keys_dir: str | Path) -> Path:
+    return Path(keys_dir) / APPROVAL_KEY_FILE
+
+
+def write_approval_key(keys_dir: str | Path, *, force: bool = False) -> Path:
+    """Writes a new random 32-byte approval key (hex, mode 0600) shared by the twin and nao_client."""
+    path = approval_key_path(keys_dir)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.exists():
+        if not force:
+            raise GuardError(f"{path} already exists; pass --force to replace it")
+        path.unlink()
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w", encoding="ascii") as f:
+        f.write(os.urandom(32).hex() + "\n")
+    return path
+
+
+def load_approval_key(keys_dir: str | Path) -> bytes:
+    """Reads the approval key after checking that only its owner can read it."""
+    path = approval_key_path(keys_dir)
+    try:
+        mode = path.stat().st_mode
+    except FileNotFoundError:
+        raise GuardError(
+            f"approval key {path} is missing; create it with `m2hri keys generate` and copy it to both ends"
+        ) from None
+    if mode & (stat.S_IRWXG | stat.S_IRWXO):
+        raise GuardError(
+            f"approval key {path} is readable by group or others (mode {stat.S_IMODE(mode):04o}); "
+            f"refusing to start. Run `chmod 600 {path}`"
+        )
+    text = path.read_text(encoding="ascii").strip()
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        raise GuardError(f"approval key {path} is not hex") from None
+    if len(key) < 16:
+        raise GuardError(f"approval key {path} is too short ({len(key)} bytes; at least 16)")
+    return key
+
+
+class Guard:
+    """Checks approvals and re-validates actions against nao_client's own twin model.
+
+    Args:
+        approval_key: the HMAC key the controller's twin signs with.
+        world: a validation-only twin World holding the served robots.
+        clock: wall-clock time source (tests pass a fake).
+    """
+
+    def __init__(self, approval_key: bytes, world: Any, clock: Callable[[], float] = time.time) -> None:
+        self._key = approval_key
+        self._world = world
+        self._clock = clock
+        self._lock = threading.Lock()
+        self._pending: dict[str, Any] = {}
+
+    @classmethod
+    def from_config(cls, cfg: Any, robots: Sequence[str], approval_key: bytes) -> Guard:
+        """A guard whose model places ``robots`` (and the other agents, as obstacles) as in ``cfg``."""
+        from twin.world import world_from_config_values
+
+        poses = {a.robot_id: tuple(a.pose) for a in cfg.agents}
+        world = world_from_config_values(cfg.twin.room_m, cfg.twin.user_pose, poses)
+        return cls(approval_key, world)
+
+    def check_approval(
+        self, robot_id: str, action: Mapping[str, Any], approval: Mapping[str, Any] | None
+    ) -> Refusal | None:
+        """None when ``approval`` is the twin's valid, unexpired approval of exactly this action."""
+        from twin.approval import ApprovalError, verify
+
+        if not approval:
+            return Refusal("approval_missing", "no twin approval came with the action")
+        try:
+            verify(dict(approval), robot_id, dict(action), key=self._key, now=self._clock())
+        except ApprovalError as exc:
+            return Refusal("approval_invalid", f"twin approval refused: {exc}")
+        return None
+
+    def validate(self, robot_id: str, action: Mapping[str, Any]) -> Refusal | None:
+        """None when the twin's validator accepts ``action`` from the robot's current modelled state."""
+        from twin.validator import validate
+
+        with self._lock:
+            verdict = validate(dict(action), self._world.state(robot_id), self._world.limits, self._world)
+            if verdict.accepted:
+                self._pending[robot_id] = verdict.end_state
+                return None
+        return Refusal("validation_failed", verdict.detail or ", ".join(verdict.reasons), tuple(verdict.reasons))
+
+    def commit(self, robot_id: str) -> None:
+        """Advances the modelled robot to the state its last validated action leaves (it just ran)."""
+        with self._lock:
+            end = self._pending.pop(robot_id, None)
+            if end is not None:
+                self._world.set_state(end)
+
+    def joints(self, robot_id: str) -> Mapping[str, float]:
+        """The modelled joint angles (the qi adapter resolves relative gestures from them)."""
+        with self._lock:
+            return dict(self._world.state(robot_id).joints)
+
+    def close(self) -> None:
+        self._world.close()
