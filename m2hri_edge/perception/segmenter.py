@@ -19,12 +19,34 @@ louder than the robot's own level measured during warm-up, which is weaker and d
 
 from __future__ import annotations
 
+import contextlib
 from collections import deque
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from m2hri_edge.perception.audio import SAMPLE_RATE, level_db, to_mono_float
+
+
+_BLAS: Any = None
+
+
+def _blas_single_thread() -> contextlib.AbstractContextManager[Any]:
+    """Limits OpenBLAS to one thread for the echo model's many small solves.
+
+    On two busy cores a threaded 128 x 128 solve spent ~40 ms waiting for its second thread (0.2 ms
+    single-threaded), so the detector fell behind real time. threadpoolctl is optional.
+    """
+    global _BLAS
+    if _BLAS is None:
+        try:
+            from threadpoolctl import ThreadpoolController
+
+            _BLAS = ThreadpoolController()
+        except ImportError:
+            _BLAS = False
+    return _BLAS.limit(limits=1, user_api="blas") if _BLAS else contextlib.nullcontext()
 
 
 @dataclass(frozen=True)
@@ -100,7 +122,7 @@ class UtteranceSegmenter:
         min_speech_ms: int = 250,
         max_utterance_s: float = 20.0,
         margin_db: float = 12.0,
-        min_level_db: float = -55.0,
+        min_level_db: float = -50.0,
         onset_ms: int = 60,
         pre_roll_ms: int = 200,
         calibration_ms: int = 200,
@@ -350,8 +372,9 @@ class BargeInDetector:
             self._has_ref = True
         else:
             ref_frames = [None] * len(mic_frames)
-        for m, r in zip(mic_frames, ref_frames, strict=True):
-            self._step(m.astype(np.float64), None if r is None else r.astype(np.float64))
+        with _blas_single_thread():
+            for m, r in zip(mic_frames, ref_frames, strict=True):
+                self._step(m.astype(np.float64), None if r is None else r.astype(np.float64))
         return self.triggered_s is not None
 
     def _step(self, mic: np.ndarray, ref: np.ndarray | None) -> None:
