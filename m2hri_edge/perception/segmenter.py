@@ -28,7 +28,6 @@ import numpy as np
 
 from m2hri_edge.perception.audio import SAMPLE_RATE, level_db, to_mono_float
 
-
 _BLAS: Any = None
 
 

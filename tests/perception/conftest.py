@@ -32,7 +32,11 @@ def speech_index() -> dict[str, dict[str, str]]:
 @pytest.fixture(scope="session")
 def user_lines(speech_index: dict[str, dict[str, str]]) -> list[tuple[Path, str]]:
     """(wav path, reference text) of the robot-directed user sentences."""
-    return [(SPEECH / name, meta["text"]) for name, meta in sorted(speech_index.items()) if name.startswith("user_")]
+    return [
+        (SPEECH / name, meta["text"])
+        for name, meta in sorted(speech_index.items())
+        if name.startswith("user_")
+    ]
 
 
 @pytest.fixture(scope="session")

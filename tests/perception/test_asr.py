@@ -42,8 +42,16 @@ def test_tiny_en_wer_is_reported_and_sane(tiny_asr, user_lines):
         ("digital silence", lambda rng: np.zeros(3 * SAMPLE_RATE, np.float32)),
         ("room hiss", lambda rng: (rng.standard_normal(3 * SAMPLE_RATE) * 0.003).astype(np.float32)),
         ("white noise", lambda rng: (rng.standard_normal(3 * SAMPLE_RATE) * 0.1).astype(np.float32)),
-        ("loud white noise", lambda rng: np.clip(rng.standard_normal(3 * SAMPLE_RATE) * 0.5, -1, 1).astype(np.float32)),
-        ("hum", lambda rng: (0.2 * np.sin(2 * np.pi * 100 * np.arange(3 * SAMPLE_RATE) / SAMPLE_RATE)).astype(np.float32)),
+        (
+            "loud white noise",
+            lambda rng: np.clip(rng.standard_normal(3 * SAMPLE_RATE) * 0.5, -1, 1).astype(np.float32),
+        ),
+        (
+            "hum",
+            lambda rng: (0.2 * np.sin(2 * np.pi * 100 * np.arange(3 * SAMPLE_RATE) / SAMPLE_RATE)).astype(
+                np.float32
+            ),
+        ),
     ],
 )
 def test_silence_and_noise_give_no_text(tiny_asr, name, make):

@@ -119,9 +119,7 @@ def _run(mic: np.ndarray, ref: np.ndarray | None, **kw) -> BargeInDetector:
     det = BargeInDetector(**kw)
     det.feed(_hiss(0.5, 0.001))  # the room before the robot speaks
     fired: list[float] = []
-    watch_barge_in(
-        _chunks(mic), det, fired.append, reference=None if ref is None else _chunks(ref)
-    )
+    watch_barge_in(_chunks(mic), det, fired.append, reference=None if ref is None else _chunks(ref))
     assert (det.triggered_s is not None) == bool(fired)
     return det
 
