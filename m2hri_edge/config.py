@@ -140,9 +140,10 @@ class MemoryConfig:
     index_switch_at: int = field(default=50_000, metadata=bounds(16, 100_000_000))
     hnsw_ef_search: int = field(default=96, metadata=bounds(8, 4096))
     ivf_nprobe: int = field(default=24, metadata=bounds(1, 4096))
-    # reciprocal rank fusion: score += weight / (rrf_k + rank) per signal
-    rrf_k: float = field(default=60.0, metadata=bounds(1.0, 1000.0))
-    weight_dense: float = field(default=1.0, metadata=bounds(0.0, 10.0))
+    # reciprocal rank fusion: score += weight / (rrf_k + rank) per signal; defaults chosen on the
+    # LoCoMo dev data (docs/BENCHMARKS.md, Memory), where BM25 is the stronger signal
+    rrf_k: float = field(default=10.0, metadata=bounds(1.0, 1000.0))
+    weight_dense: float = field(default=0.7, metadata=bounds(0.0, 10.0))
     weight_lexical: float = field(default=1.0, metadata=bounds(0.0, 10.0))
     # candidates each signal contributes before fusion
     candidates: int = field(default=50, metadata=bounds(1, 10_000))

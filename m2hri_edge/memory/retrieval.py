@@ -28,8 +28,8 @@ class RankWeights:
     recency: float = 0.2
     importance: float = 0.2
     recency_half_life_h: float = 72.0
-    rrf_k: float = 60.0
-    dense: float = 1.0
+    rrf_k: float = 10.0
+    dense: float = 0.7
     lexical: float = 1.0
 
 

@@ -1,0 +1,350 @@
+"""``m2hri eval memory``: LoCoMo evidence recall and answer F1 through an agent's real memory.
+
+Ingest path (documented, not the controller): every LoCoMo dialogue turn becomes one episodic memory
+of the conversation's user scope (``<sample_id>:<speaker_a>``), stored with :meth:`AgentMemory.ingest`
+into the same stores, embedder and indexes the session uses. The memory text is ``"<speaker>: <text>"``
+(plus ``[shares a photo of <caption>]`` when the turn shared an image, as LoCoMo's own baselines do); the
+previous turn is indexed with it as hidden context, so a reply like "Yes, last Saturday!" can be found by
+what it answers. Each memory cites exactly its own dialogue id, so recall is measured per turn.
+
+Evidence recall@k: for each question, the share of its evidence turns among the top-k memories' cited
+turns, averaged per category. Answer F1 (``--answers``): the chat model answers from the top-k memories;
+scored with LoCoMo's token F1 (normalized, Porter-stemmed tokens; multi-hop answers split at commas;
+adversarial questions count as right when the model says the information is not available).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import string
+import sys
+import tempfile
+import time
+from collections import Counter, defaultdict
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import Any
+
+from m2hri_edge.memory.records import MemoryRecord
+from m2hri_edge.memory.retrieval import MODES
+
+CATEGORIES = {1: "multi_hop", 2: "temporal", 3: "open_domain", 4: "single_hop", 5: "adversarial"}
+_EVIDENCE = re.compile(r"D\d+:\d+")
+_NO_ANSWER = "not mentioned"
+
+
+@dataclass(frozen=True)
+class Question:
+    """One LoCoMo question about one conversation."""
+
+    qid: str
+    user_id: str
+    text: str
+    answer: str
+    evidence: tuple[str, ...]
+    category: int
+
+
+@dataclass(frozen=True)
+class Conversation:
+    """One LoCoMo conversation as memories and questions."""
+
+    sample_id: str
+    user_id: str
+    records: tuple[MemoryRecord, ...]
+    questions: tuple[Question, ...]
+
+
+def _session_time(text: str) -> float:
+    """LoCoMo's "1:56 pm on 8 May, 2023" as unix time (UTC)."""
+    for fmt in ("%I:%M %p on %d %B, %Y", "%I:%M %p on %d %b, %Y"):
+        try:
+            return datetime.strptime(text.strip(), fmt).replace(tzinfo=timezone.utc).timestamp()
+        except ValueError:
+            continue
+    raise ValueError(f"unrecognized LoCoMo session time {text!r}")
+
+
+def load_locomo(path: str | Path, *, audited: Path | None = None) -> list[Conversation]:
+    """Reads ``locomo_dev.json``; with ``audited`` uses the corrected evidence of the audit file."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: cannot read LoCoMo data: {exc}") from None
+    fixes: dict[str, list[str]] = {}
+    if audited is not None:
+        for item in json.loads(Path(audited).read_text(encoding="utf-8")):
+            fixes[item["question_id"]] = list(item.get("correct_evidence") or [])
+    out = []
+    for ci, conv in enumerate(data):
+        c = conv["conversation"]
+        user = f"{conv['sample_id']}:{c['speaker_a']}"
+        records: list[MemoryRecord] = []
+        n_sessions = max(int(m.group(1)) for k in c if (m := re.fullmatch(r"session_(\d+)", k)))
+        for s in range(1, n_sessions + 1):
+            turns = c.get(f"session_{s}") or []
+            when = _session_time(c[f"session_{s}_date_time"])
+            previous = ""
+            for ti, turn in enumerate(turns):
+                text = f"{turn['speaker']}: {turn['text']}"
+                if turn.get("blip_caption"):
+                    text += f" [shares a photo of {turn['blip_caption']}]"
+                records.append(
+                    MemoryRecord(
+                        id=f"{conv['sample_id']}-{turn['dia_id']}",
+                        kind="episodic",
+                        user_id=user,
+                        text=text,
+                        source_text=turn["text"],
+                        session_id=f"{conv['sample_id']}/session_{s}",
+                        turn=ti,
+                        # turns of a session are a few seconds apart; keeps their order in time
+                        created_at=when + ti,
+                        importance=0.5,
+                        evidence=(turn["dia_id"],),
+                        context=previous,
+                    )
+                )
+                previous = text
+        questions = []
+        for qi, q in enumerate(conv["qa"]):
+            qid = f"locomo_{ci}_qa{qi}"
+            evidence = fixes.get(qid) or [e for item in q.get("evidence", []) for e in _EVIDENCE.findall(item)]
+            answer = q.get("answer", q.get("adversarial_answer", ""))
+            questions.append(Question(qid, user, q["question"], str(answer), tuple(evidence), int(q["category"])))
+        out.append(Conversation(conv["sample_id"], user, tuple(records), tuple(questions)))
+    return out
+
+
+def evidence_recall(retrieved: Sequence[Iterable[str]], evidence: Sequence[str]) -> float:
+    """Share of ``evidence`` turns cited by the retrieved memories."""
+    gold = set(evidence)
+    if not gold:
+        return float("nan")
+    cited = {e for hit in retrieved for e in hit}
+    return len(gold & cited) / len(gold)
+
+
+# ---------------------------------------------------------------------------------- LoCoMo's token F1
+def _normalize(text: str) -> str:
+    text = str(text).lower().replace(",", "")
+    text = "".join(ch for ch in text if ch not in set(string.punctuation))
+    text = re.sub(r"\b(a|an|the|and)\b", " ", text)
+    return " ".join(text.split())
+
+
+def token_f1(prediction: str, truth: str) -> float:
+    """LoCoMo's F1 of normalized, Porter-stemmed tokens."""
+    from nltk.stem import PorterStemmer
+
+    ps = PorterStemmer()
+    pred = [ps.stem(w) for w in _normalize(prediction).split()]
+    gold = [ps.stem(w) for w in _normalize(truth).split()]
+    common = Counter(pred) & Counter(gold)
+    same = sum(common.values())
+    if not same:
+        return 0.0
+    p, r = same / len(pred), same / len(gold)
+    return 2 * p * r / (p + r)
+
+
+def answer_f1(prediction: str, answer: str, category: int) -> float:
+    """LoCoMo's per-category answer score."""
+    if category == 5:
+        low = prediction.lower()
+        return 1.0 if ("no information available" in low or _NO_ANSWER in low) else 0.0
+    if category == 3:
+        answer = answer.split(";")[0].strip()
+    if category == 1:
+        preds = [p.strip() for p in prediction.split(",")]
+        golds = [g.strip() for g in answer.split(",")]
+        return sum(max(token_f1(p, g) for p in preds) for g in golds) / len(golds)
+    return token_f1(prediction, answer)
+
+
+_ANSWER_SYSTEM = (
+    "You answer questions about past conversations using only the memories given. Answer in a few words "
+    f"(a name, a date, a short phrase). If the memories do not contain the answer, say \"{_NO_ANSWER}\"."
+)
+
+
+def generate_answer(chat: Any, question: str, hits: Sequence[Any], *, max_tokens: int = 32) -> str:
+    """The chat model's short answer from retrieved memories (dated, one per line)."""
+    from m2hri_edge.backends.base import Message
+
+    lines = []
+    for h in hits:
+        when = h.provenance.get("created_at")
+        day = datetime.fromtimestamp(float(when), tz=timezone.utc).strftime("%d %B %Y") if when else ""
+        lines.append(f"[{day}] {h.text}")
+    prompt = "Memories:\n" + "\n".join(lines) + f"\n\nQuestion: {question}\nShort answer:"
+    result = chat.chat([Message("system", _ANSWER_SYSTEM), Message("user", prompt)], max_tokens=max_tokens)
+    return result.text.strip().splitlines()[0] if result.text.strip() else ""
+
+
+# -------------------------------------------------------------------------------------- the evaluation
+def evaluate(
+    conversations: Sequence[Conversation],
+    *,
+    embedder: Any,
+    modes: Sequence[str] = MODES,
+    ks: Sequence[int] = (5, 10),
+    limit: int | None = None,
+    chat: Any = None,
+    answer_k: int = 10,
+    answer_limit: int | None = None,
+    memory_cfg: Any = None,
+    data_dir: str | Path | None = None,
+) -> dict[str, Any]:
+    """Ingests the conversations into one agent's memory and measures retrieval (and answers).
+
+    Args:
+        conversations: from :func:`load_locomo`.
+        embedder: the sentence embedder (the session's real one for reported figures).
+        modes: retrieval modes to compare.
+        ks: cut-offs for evidence recall.
+        limit: questions per conversation (quick run).
+        chat: when given, answers the questions from hybrid retrieval and scores LoCoMo F1.
+        answer_k: memories the model answers from.
+        answer_limit: questions per conversation answered by the model.
+        memory_cfg: a :class:`MemoryConfig` (its ranking weights are used); long_term is forced on.
+        data_dir: where the temporary memory is written (a fresh temporary folder by default).
+    """
+    import dataclasses
+
+    from m2hri_edge.config import MemoryConfig
+    from m2hri_edge.memory.api import AgentMemory
+
+    cfg = memory_cfg or MemoryConfig()
+    with tempfile.TemporaryDirectory(prefix="m2hri-locomo-", dir=data_dir) as tmp:
+        cfg = dataclasses.replace(cfg, long_term=True, data_dir=tmp, fsync=False, snapshot_every=1_000_000)
+        t0 = time.perf_counter()
+        memory = AgentMemory("locomo", cfg, embedder=embedder, chat=None, session_id="locomo")
+        try:
+            n_mem = sum(memory.ingest(list(c.records)) for c in conversations)
+            ingest_s = time.perf_counter() - t0
+            per: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
+            latencies: list[float] = []
+            answers: dict[str, list[float]] = defaultdict(list)
+            n_q = 0
+            kmax = max(ks)
+            for conv in conversations:
+                qs = [q for q in conv.questions if q.evidence][: limit or None]
+                for qi, q in enumerate(qs):
+                    n_q += 1
+                    cat = CATEGORIES.get(q.category, str(q.category))
+                    for mode in modes:
+                        start = time.perf_counter()
+                        hits = memory.search(q.text, q.user_id, k=kmax, mode=mode)  # type: ignore[arg-type]
+                        if mode == "hybrid":
+                            latencies.append(time.perf_counter() - start)
+                        for k in ks:
+                            r = evidence_recall([h.provenance["evidence"] for h in hits[:k]], q.evidence)
+                            per[f"{mode}@{k}"][cat].append(r)
+                            per[f"{mode}@{k}"]["all"].append(r)
+                            if q.category != 5:
+                                per[f"{mode}@{k}"]["all_but_adversarial"].append(r)
+                    if chat is not None and (answer_limit is None or qi < answer_limit):
+                        hits = memory.search(q.text, q.user_id, k=answer_k, mode="hybrid")
+                        pred = generate_answer(chat, q.text, hits)
+                        f1 = answer_f1(pred, q.answer, q.category)
+                        answers[cat].append(f1)
+                        answers["all"].append(f1)
+                        if q.category != 5:
+                            answers["all_but_adversarial"].append(f1)
+        finally:
+            memory.close()
+    latencies.sort()
+
+    def pct(p: float) -> float:
+        return latencies[min(len(latencies) - 1, int(p * len(latencies)))] * 1000 if latencies else 0.0
+
+    return {
+        "conversations": len(conversations),
+        "memories": n_mem,
+        "questions": n_q,
+        "ingest_s": round(ingest_s, 2),
+        "hybrid_search_ms": {"p50": round(pct(0.5), 2), "p95": round(pct(0.95), 2)},
+        "evidence_recall": {
+            key: {cat: round(sum(v) / len(v), 4) for cat, v in sorted(cats.items())} for key, cats in per.items()
+        },
+        "counts": {cat: len(v) for cat, v in sorted(next(iter(per.values()), {}).items())},
+        **(
+            {"answer_f1": {cat: round(sum(v) / len(v), 4) for cat, v in sorted(answers.items())},
+             "answered": {cat: len(v) for cat, v in sorted(answers.items())}}
+            if answers
+            else {}
+        ),
+    }
+
+
+def format_table(result: dict[str, Any]) -> str:
+    """The evidence recall figures as a Markdown table (rows: mode@k, columns: category)."""
+    recall = result["evidence_recall"]
+    cats = [c for c in (*CATEGORIES.values(), "all_but_adversarial", "all") if any(c in v for v in recall.values())]
+    lines = ["| retrieval | " + " | ".join(cats) + " |", "|---" * (len(cats) + 1) + "|"]
+    for key in sorted(recall, key=lambda s: (s.split("@")[0] != "dense", s.split("@")[0] != "lexical", s)):
+        lines.append(f"| {key} | " + " | ".join(f"{recall[key].get(c, float('nan')):.3f}" for c in cats) + " |")
+    counts = result.get("counts", {})
+    lines.append("| questions | " + " | ".join(str(counts.get(c, 0)) for c in cats) + " |")
+    if "answer_f1" in result:
+        f1 = result["answer_f1"]
+        lines.append("| answer F1 (hybrid) | " + " | ".join(f"{f1[c]:.3f}" if c in f1 else "" for c in cats) + " |")
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------------------------ CLI
+def register_eval(eval_subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Adds ``m2hri eval memory`` to the ``eval`` command group."""
+    p = eval_subparsers.add_parser("memory", help="LoCoMo evidence recall@k (dense, lexical, hybrid) and answer F1")
+    p.add_argument("--data", required=True, type=Path, help="the eval/memory folder (holds locomo_dev.json)")
+    p.add_argument("--config", default=None, help="config naming the embedder, chat model and memory weights")
+    p.add_argument("--limit", type=int, default=None, help="questions per conversation (quick run)")
+    p.add_argument("--mode", choices=(*MODES, "all"), default="all", help="retrieval mode(s) to measure")
+    p.add_argument("--audited", action="store_true", help="use the audit file's corrected evidence")
+    p.add_argument("--answers", type=int, default=0, metavar="N",
+                   help="also answer N questions per conversation with the chat model and score LoCoMo F1")
+    p.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
+    p.set_defaults(func=_main)
+
+
+def _main(args: argparse.Namespace) -> int:
+    from m2hri_edge.backends.factory import make_chat_backend, make_embedder
+    from m2hri_edge.config import EmbedConfig, LLMConfig, MemoryConfig, load_config
+
+    data = args.data / "locomo_dev.json"
+    if not data.is_file():
+        print(f"error: {data} not found; --data must be the eval/memory folder", file=sys.stderr)
+        return 2
+    audit = args.data / "locomo_audit_dev.json" if args.audited else None
+    if audit is not None and not audit.is_file():
+        print(f"error: --audited needs {audit}", file=sys.stderr)
+        return 2
+    if args.config:
+        app = load_config(args.config)
+        embed_cfg, llm_cfg, mem_cfg = app.embed, app.llm, app.memory
+    else:
+        embed_cfg, llm_cfg, mem_cfg = EmbedConfig(), LLMConfig(), MemoryConfig()
+    conversations = load_locomo(data, audited=audit)
+    embedder = make_embedder(embed_cfg)
+    chat = make_chat_backend(llm_cfg) if args.answers else None
+    modes = MODES if args.mode == "all" else (args.mode,)
+    start = time.perf_counter()
+    result = evaluate(
+        conversations, embedder=embedder, modes=modes, limit=args.limit, chat=chat,
+        answer_limit=args.answers or None, memory_cfg=mem_cfg,
+    )
+    result["seconds"] = round(time.perf_counter() - start, 1)
+    result["embedder"] = embedder.model_id
+    if chat is not None:
+        result["chat_model"] = llm_cfg.model
+    print(format_table(result))
+    print(json.dumps({k: v for k, v in result.items() if k != "evidence_recall"}, indent=1))
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    return 0
