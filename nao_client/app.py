@@ -18,11 +18,12 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from m2hri_edge.bridge.keys import KeyFileError, load_approval_key
 from m2hri_edge.bridge.local import READY_PREFIX
 from m2hri_edge.bridge.security import SecurityError
 from m2hri_edge.config import AppConfig, ConfigError, config_from_dict, load_config
 from nao_client.adapters.base import AdapterError, RobotAdapter
-from nao_client.guard import Guard, GuardError, load_approval_key
+from nao_client.guard import Guard, GuardError
 from nao_client.server import NaoClientServer, ServerSettings
 
 log = logging.getLogger("nao_client")
@@ -134,7 +135,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             durations[name] = float(seconds)
         robots = [r for r in args.robots.split(",") if r]
         server = build_server(cfg, robots=robots, adapter=args.adapter, record_path=args.record, durations_s=durations)
-    except (ConfigError, SecurityError, GuardError, AdapterError, OSError, ValueError) as exc:
+    except (ConfigError, SecurityError, KeyFileError, GuardError, AdapterError, OSError, ValueError) as exc:
         print(f"nao_client: {exc}", file=sys.stderr)
         return 2
 

@@ -10,20 +10,15 @@ makes a robot do something the twin would refuse now.
 
 from __future__ import annotations
 
-import os
-import stat
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
-
-APPROVAL_KEY_FILE = "approval.key"
 
 
 class GuardError(RuntimeError):
-    """The guard cannot be set up (for example the approval key is missing or unsafe)."""
+    """The guard cannot be set up."""
 
 
 @dataclass(frozen=True)
@@ -33,48 +28,6 @@ class Refusal:
     code: str
     detail: str
     reasons: tuple[str, ...] = ()
-
-
-def approval_key_path(keys_dir: str | Path) -> Path:
-    return Path(keys_dir) / APPROVAL_KEY_FILE
-
-
-def write_approval_key(keys_dir: str | Path, *, force: bool = False) -> Path:
-    """Writes a new random 32-byte approval key (hex, mode 0600) shared by the twin and nao_client."""
-    path = approval_key_path(keys_dir)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    if path.exists():
-        if not force:
-            raise GuardError(f"{path} already exists; pass --force to replace it")
-        path.unlink()
-    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    with os.fdopen(fd, "w", encoding="ascii") as f:
-        f.write(os.urandom(32).hex() + "\n")
-    return path
-
-
-def load_approval_key(keys_dir: str | Path) -> bytes:
-    """Reads the approval key after checking that only its owner can read it."""
-    path = approval_key_path(keys_dir)
-    try:
-        mode = path.stat().st_mode
-    except FileNotFoundError:
-        raise GuardError(
-            f"approval key {path} is missing; create it with `m2hri keys generate` and copy it to both ends"
-        ) from None
-    if mode & (stat.S_IRWXG | stat.S_IRWXO):
-        raise GuardError(
-            f"approval key {path} is readable by group or others (mode {stat.S_IMODE(mode):04o}); "
-            f"refusing to start. Run `chmod 600 {path}`"
-        )
-    text = path.read_text(encoding="ascii").strip()
-    try:
-        key = bytes.fromhex(text)
-    except ValueError:
-        raise GuardError(f"approval key {path} is not hex") from None
-    if len(key) < 16:
-        raise GuardError(f"approval key {path} is too short ({len(key)} bytes; at least 16)")
-    return key
 
 
 class Guard:
@@ -113,7 +66,7 @@ class Guard:
         try:
             verify(dict(approval), robot_id, dict(action), key=self._key, now=self._clock())
         except ApprovalError as exc:
-            return Refusal("approval_invalid", f"twin approval refused: {exc}")
+            return Refusal("approval_invalid", f"twin approval refused ({exc.reason}): {exc}", (exc.reason,))
         return None
 
     def validate(self, robot_id: str, action: Mapping[str, Any]) -> Refusal | None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 from typing import Any
 
 
@@ -62,7 +63,6 @@ def _config(path: str | None) -> Any:
 def _generate(args: argparse.Namespace) -> int:
     from m2hri_edge.bridge import keys
     from m2hri_edge.bridge.security import KeySettings
-    from nao_client.guard import GuardError, write_approval_key
 
     cfg = _config(args.config)
     settings = KeySettings.from_config(cfg.bridge)
@@ -75,11 +75,12 @@ def _generate(args: argparse.Namespace) -> int:
         for name in (settings.client_key, settings.server_key):
             pub, sec = keys.generate(folder, name, force=args.force)
             print(f"{name}: public {pub}, secret {sec} (0600)")
-        allow = settings.allow_path if not args.dir else keys.public_path(folder, "x").parent / "authorized"
+        allow = Path(args.dir) / "authorized" if args.dir else settings.allow_path
         dst = keys.authorize(keys.public_path(folder, settings.client_key), allow)
         print(f"authorized {settings.client_key} for this machine's nao_client: {dst}")
-        print(f"approval key {write_approval_key(folder, force=args.force)} (0600; the twin and nao_client share it)")
-    except (keys.KeyFileError, GuardError) as exc:
+        approval = keys.write_approval_key(folder, force=args.force)
+        print(f"approval key {approval} (0600; the twin gate and nao_client share it)")
+    except keys.KeyFileError as exc:
         print(f"m2hri keys generate: {exc}", file=sys.stderr)
         return 2
     return 0

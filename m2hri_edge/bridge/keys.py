@@ -15,6 +15,7 @@ import stat
 from dataclasses import dataclass
 from pathlib import Path
 
+APPROVAL_KEY_FILE = "approval.key"
 _NAME_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
 
 
@@ -127,6 +128,8 @@ def check_private(path: str | Path) -> None:
         st = p.stat()
     except FileNotFoundError:
         raise KeyFileError(f"secret key {p} is missing; create it with `m2hri keys generate`") from None
+    if not stat.S_ISREG(st.st_mode):
+        raise KeyFileError(f"secret key {p} is not a regular file")
     if st.st_mode & (stat.S_IRWXG | stat.S_IRWXO):
         raise KeyFileError(
             f"secret key {p} is readable by group or others (mode {stat.S_IMODE(st.st_mode):04o}); "
@@ -164,3 +167,40 @@ def load_allow_list(allow_dir: str | Path) -> set[bytes]:
             "without one (authorize a controller with `m2hri keys authorize`)"
         )
     return keys
+
+
+# -- the twin's approval key (HMAC), shared by the controller's twin gate and nao_client ------------
+
+
+def approval_key_path(keys_dir: str | Path) -> Path:
+    return Path(keys_dir) / APPROVAL_KEY_FILE
+
+
+def write_approval_key(keys_dir: str | Path, *, force: bool = False) -> Path:
+    """Writes a new random 32-byte approval key (hex, mode 0600); returns its path."""
+    path = approval_key_path(keys_dir)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if path.exists():
+        if not force:
+            raise KeyFileError(f"{path} already exists; pass --force to replace it")
+        path.unlink()
+    _write_private(path, os.urandom(32).hex() + "\n")
+    return path
+
+
+def load_approval_key(keys_dir: str | Path) -> bytes:
+    """The approval key in ``keys_dir``, after checking that only its owner can read it.
+
+    Raises:
+        KeyFileError: missing, readable by group/others, not hex, or shorter than 16 bytes.
+    """
+    path = approval_key_path(keys_dir)
+    check_private(path)
+    text = path.read_text(encoding="ascii", errors="replace").strip()
+    try:
+        key = bytes.fromhex(text)
+    except ValueError:
+        raise KeyFileError(f"approval key {path} is not hex; recreate it with `m2hri keys generate`") from None
+    if len(key) < 16:
+        raise KeyFileError(f"approval key {path} is too short ({len(key)} bytes; at least 16)")
+    return key

@@ -32,16 +32,14 @@ def ensure_local_keys(cfg: Any) -> None:
     Only for one machine (twin-only mode): on a lab network, keys are made and exchanged by hand
     (docs/DEPLOY-NAO-LAB.md).
     """
-    from nao_client.guard import approval_key_path, write_approval_key
-
     s = KeySettings.from_config(cfg.bridge)
     for name in (s.client_key, s.server_key):
         if not keys.secret_path(s.keys_dir, name).exists():
             keys.generate(s.keys_dir, name)
     if not any(s.allow_path.glob("*.key")):
         keys.authorize(keys.public_path(s.keys_dir, s.client_key), s.allow_path)
-    if not approval_key_path(s.keys_dir).exists():
-        write_approval_key(s.keys_dir)
+    if not keys.approval_key_path(s.keys_dir).exists():
+        keys.write_approval_key(s.keys_dir)
 
 
 def _plain_config(cfg: Any) -> dict[str, Any]:

@@ -125,6 +125,8 @@ class QiAdapter:
                 if not self._motion.moveTo(0.0, 0.0, float(params["angle_rad"])):
                     raise AdapterError("moveTo was interrupted or failed")
                 return "turned"
+        except AdapterError:
+            raise
         except RuntimeError as exc:  # qi raises RuntimeError for remote errors and lost connections
             raise AdapterError(f"NAOqi error on {self.robot_id}: {exc}") from None
         raise AdapterError(f"unknown action {name!r}")
