@@ -165,6 +165,13 @@ class TwinConfig:
     room_m: tuple[float, float] = (6.0, 6.0)
     user_pose: tuple[float, float, float] = (1.2, 0.0, 3.14159)
     render: bool = False
+    # height of the centre of the user's face (1.2 m: an adult seated on a chair)
+    user_face_height_m: float = field(default=1.2, metadata=bounds(0.3, 2.2))
+    # robots start with the head turned to the user's face, as NAO's basic awareness does
+    gaze_at_user: bool = True
+    initial_posture: str = "StandInit"
+    # how long the twin's approval of an action stays valid for nao_client
+    approval_ttl_s: float = field(default=30.0, metadata=bounds(0.1, 3600.0))
 
 
 @dataclass(frozen=True)
@@ -407,8 +414,8 @@ def config_from_dict(data: dict[str, Any], source: str = "<memory>") -> AppConfi
     return dataclasses.replace(cfg, source=source)
 
 
-def load_config(path: str | Path) -> AppConfig:
-    """Reads and validates a TOML config file."""
+def load_config(path: str | Path, overrides: dict[str, dict[str, Any]] | None = None) -> AppConfig:
+    """Reads and validates a TOML config file; ``overrides`` (section -> {key: value}) are merged first."""
     path = Path(path)
     try:
         raw = path.read_bytes()
@@ -418,4 +425,8 @@ def load_config(path: str | Path) -> AppConfig:
         data = tomllib.loads(raw.decode("utf-8"))
     except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
         raise ConfigError(f"{path}: not valid TOML: {exc}") from None
-    return config_from_dict(data, str(path))
+    for section, values in (overrides or {}).items():
+        if not isinstance(data.get(section, {}), dict) or not isinstance(values, dict):
+            raise ConfigError(f"{path}: override of {section!r} must be a table")
+        data[section] = {**data.get(section, {}), **values}
+    return config_from_dict(data, str(path) + (" (with overrides)" if overrides else ""))

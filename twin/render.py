@@ -64,14 +64,14 @@ def scene_camera(world: World, view: str = "overview") -> tuple[np.ndarray, np.n
         ys.append(world.user.pose[1])
     cx = float(np.mean(xs)) if xs else 0.0
     cy = float(np.mean(ys)) if ys else 0.0
-    target = np.array([cx, cy, 0.35])
+    target = np.array([cx - 0.15, cy, 0.4])
     if view == "side":
         eye = np.array([cx, cy - 2.2, 1.2])
     elif view == "overview":
         # from the user's side of the room, so the robots face the viewer
         ux = world.user.pose[0] if world.user is not None else cx + 1.0
         direction = 1.0 if ux >= cx else -1.0
-        eye = np.array([cx + direction * 2.3, cy - 1.0, 1.5])
+        eye = np.array([cx + direction * 1.5, cy - 1.2, 1.25])
     else:
         raise ValueError(f"unknown view {view!r}; use 'overview' or 'side'")
     w, d = world.room_m

@@ -40,6 +40,8 @@ class UserSpec:
 
     pose: tuple[float, float, float] = (1.2, 0.0, math.pi)
     face_height_m: float = 1.2
+    # people look down at a 58 cm robot; the face plane tilts by this much (radians)
+    look_down_rad: float = 0.45
 
 
 @dataclass(frozen=True)
@@ -257,24 +259,44 @@ class World:
         """Poses of every robot except ``robot_id``."""
         return {rid: s.pose for rid, s in self._states.items() if rid != robot_id}
 
-    def gaze_joints(self, state: RobotState) -> dict[str, float]:
-        """HeadYaw/HeadPitch that point ``state``'s top camera at the user's face, clipped to the limits."""
+    def gaze_joints(self, state: RobotState, iterations: int = 4) -> dict[str, float]:
+        """HeadYaw/HeadPitch that centre the user's face in ``state``'s top camera, clipped to the limits.
+
+        Solved by a few fixed-point steps on the real kinematics, since the camera sits in front of and
+        above the head's axes and the torso may lean.
+        """
         if self.user is None:
             return {}
+        from twin.trajectory import to_vector
+
         ux, uy, _ = self.user.pose
         x, y, th = state.pose
-        dx, dy = ux - x, uy - y
-        yaw = math.atan2(dy, dx) - th
-        yaw = math.atan2(math.sin(yaw), math.cos(yaw))
-        lo, hi = self.limits.joint_range["HeadYaw"]
-        yaw = min(max(yaw, lo), hi)
+        target_w = np.array([ux, uy, self.user.face_height_m, 1.0])
+        t_wg = _pose_matrix((x, y, 0.0), (0.0, 0.0, th))
+        q = to_vector(state.joints)
+        yi, pi = NAO_JOINTS.index("HeadYaw"), NAO_JOINTS.index("HeadPitch")
+        ylo, yhi = self.limits.joint_range["HeadYaw"]
         with self.lock:
-            eye = self._camera_height(state)
-        # NAO's HeadPitch is positive looking down
-        pitch = -math.atan2(self.user.face_height_m - eye, math.hypot(dx, dy))
-        plo, phi = self.limits.head_pitch_range(yaw)
-        pitch = min(max(pitch, plo + 1e-3), phi - 1e-3)
-        return {"HeadYaw": yaw, "HeadPitch": pitch}
+            t_gb = self.base_in_ground(q, self._support_of(state))
+            for _ in range(iterations):
+                cam = (
+                    t_wg
+                    @ t_gb
+                    @ self._probe_link_frame(q, "Head")
+                    @ _pose_matrix(*self.description.camera_top)
+                )
+                rel = np.linalg.inv(cam) @ target_w
+                # NAO's HeadPitch is positive looking down
+                q[yi] = min(max(q[yi] + math.atan2(rel[1], rel[0]), ylo), yhi)
+                plo, phi = self.limits.head_pitch_range(float(q[yi]))
+                q[pi] = min(
+                    max(q[pi] - math.atan2(rel[2], math.hypot(rel[0], rel[1])), plo + 1e-3), phi - 1e-3
+                )
+        return {"HeadYaw": float(q[yi]), "HeadPitch": float(q[pi])}
+
+    def _support_of(self, state: RobotState) -> str:
+        posture = self.behaviours.postures.get(state.posture or "")
+        return posture.support if posture is not None else "feet"
 
     # -- kinematics on the probe -----------------------------------------------------------------
 
@@ -331,18 +353,6 @@ class World:
         """4x4 transform of the torso frame in the robot's ground frame (feet on the floor, or seated)."""
         result = self.probe(q[None, :], check_pairs=False)
         return base_in_ground(result.soles[0], support)
-
-    def _camera_height(self, state: RobotState) -> float:
-        from twin.trajectory import to_vector
-
-        support = "feet"
-        if state.posture in self.behaviours.postures:
-            support = self.behaviours.postures[state.posture].support
-        q = to_vector(state.joints)
-        t_gb = self.base_in_ground(q, support)
-        head = self._probe_link_frame(q, "Head")
-        cam = head @ _pose_matrix(*self.description.camera_top)
-        return float((t_gb @ cam)[2, 3])
 
     def _probe_link_frame(self, q: np.ndarray, link: str) -> np.ndarray:
         pb, c = self._pb, self._client
@@ -401,33 +411,40 @@ class World:
         x, y, th = user.pose
         h = user.face_height_m
         orn = pb.getQuaternionFromEuler([0, 0, th])
-        body_h = max(h - 0.18, 0.3)
+        body_h = max(h - 0.22, 0.3)
         torso = pb.createVisualShape(
-            pb.GEOM_CYLINDER, radius=0.2, length=body_h, rgbaColor=[0.2, 0.32, 0.55, 1], physicsClientId=c
+            pb.GEOM_CYLINDER, radius=0.16, length=body_h, rgbaColor=[0.2, 0.32, 0.55, 1], physicsClientId=c
         )
         self._scene["user_body"] = pb.createMultiBody(
             0, -1, torso, basePosition=[x, y, body_h / 2], baseOrientation=orn, physicsClientId=c
         )
+        # the back of the head sits behind the face plane, so it never covers the photo
+        back = 0.04
         head = pb.createVisualShape(
-            pb.GEOM_SPHERE, radius=0.11, rgbaColor=[0.45, 0.33, 0.22, 1], physicsClientId=c
+            pb.GEOM_SPHERE, radius=0.1, rgbaColor=[0.45, 0.33, 0.22, 1], physicsClientId=c
         )
-        self._scene["user_head"] = pb.createMultiBody(0, -1, head, basePosition=[x, y, h], physicsClientId=c)
-        half = 0.13
-        # quad in the x=0 plane facing +x of its body frame; uvs flip v so the photo is upright
+        hx, hy = x - back * math.cos(th), y - back * math.sin(th)
+        self._scene["user_head"] = pb.createMultiBody(
+            0, -1, head, basePosition=[hx, hy, h], physicsClientId=c
+        )
+        half = 0.14
+        # a quad in the x=0 plane, wound to face +x of its body frame (the way the user looks); seen from
+        # there +y is the viewer's right, so u grows with y
         verts = [[0, half, -half], [0, -half, -half], [0, -half, half], [0, half, half]]
-        uvs = [[0, 1], [1, 1], [1, 0], [0, 0]]
+        uvs = [[1, 0], [0, 0], [0, 1], [1, 1]]
         face = pb.createVisualShape(
             pb.GEOM_MESH,
             vertices=verts,
-            indices=[0, 1, 2, 0, 2, 3],
+            indices=[0, 2, 1, 0, 3, 2],
             uvs=uvs,
             normals=[[1, 0, 0]] * 4,
             meshScale=[1, 1, 1],
             physicsClientId=c,
         )
-        fx, fy = x + 0.10 * math.cos(th), y + 0.10 * math.sin(th)
+        fx, fy = x + 0.07 * math.cos(th), y + 0.07 * math.sin(th)
+        face_orn = pb.getQuaternionFromEuler([0, user.look_down_rad, th])
         body = pb.createMultiBody(
-            0, -1, face, basePosition=[fx, fy, h], baseOrientation=orn, physicsClientId=c
+            0, -1, face, basePosition=[fx, fy, h], baseOrientation=face_orn, physicsClientId=c
         )
         tex = pb.loadTexture(str(FACE_TEXTURE), physicsClientId=c)
         pb.changeVisualShape(body, -1, textureUniqueId=tex, rgbaColor=[1, 1, 1, 1], physicsClientId=c)
