@@ -48,12 +48,10 @@ class Guard:
 
     @classmethod
     def from_config(cls, cfg: Any, robots: Sequence[str], approval_key: bytes) -> Guard:
-        """A guard whose model places ``robots`` (and the other agents, as obstacles) as in ``cfg``."""
-        from twin.world import world_from_config_values
+        """A guard whose model is the twin World the controller's gate builds from the same config."""
+        from m2hri_edge.execution.twin import world_from_config
 
-        poses = {a.robot_id: tuple(a.pose) for a in cfg.agents}
-        world = world_from_config_values(cfg.twin.room_m, cfg.twin.user_pose, poses)
-        return cls(approval_key, world)
+        return cls(approval_key, world_from_config(cfg))
 
     def check_approval(
         self, robot_id: str, action: Mapping[str, Any], approval: Mapping[str, Any] | None

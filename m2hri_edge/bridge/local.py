@@ -109,9 +109,13 @@ def spawn_local_client(
     cmd = [sys.executable, "-m", "nao_client", "--config-json", name, "--adapter", adapter, *extra_args]
     log_path = Path(name).with_suffix(".log")
     # stderr to a file: a pipe nobody reads would fill up and block nao_client
+    env = dict(os.environ)
+    # the child imports the same packages as this process, installed or run from a checkout
+    root = str(Path(__file__).resolve().parents[2])
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH", "")) if p)
     with log_path.open("w", encoding="utf-8") as log_file:
         process = subprocess.Popen(
-            cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=log_file, text=True
+            cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=log_file, text=True, env=env
         )
     bound = _wait_ready(process, ready_timeout_s)
     if bound is None:

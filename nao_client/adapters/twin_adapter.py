@@ -1,10 +1,10 @@
 """The twin adapter: nao_client drives PyBullet NAO twins instead of real robots (twin-only mode).
 
 All robots served by one process share one :class:`TwinRoom` (one twin World, so each robot's
-camera sees the other). An action runs by letting the twin's validator resolve it from the twin
-robot's current state and moving the robot to the state it leaves, taking ``time_scale`` times
-the action's real duration (0: at once), interruptible by :meth:`TwinAdapter.stop`. The twin's
-head camera gives the frames.
+camera sees the other). An action runs through the twin's mirror: it is resolved from the twin
+robot's current state with the validator's own trajectory code and played, taking ``time_scale``
+times its real duration (0: jump to the end at once), interruptible by :meth:`TwinAdapter.stop`.
+The twin's head camera gives the frames.
 """
 
 from __future__ import annotations
@@ -23,10 +23,11 @@ class TwinRoom:
     _shared_lock: ClassVar[threading.Lock] = threading.Lock()
 
     def __init__(self, cfg: Any) -> None:
-        from twin.world import world_from_config_values
+        from m2hri_edge.execution.twin import world_from_config
+        from twin.mirror import Mirror
 
-        poses = {a.robot_id: tuple(a.pose) for a in cfg.agents}
-        self.world = world_from_config_values(cfg.twin.room_m, cfg.twin.user_pose, poses)
+        self.world = world_from_config(cfg)
+        self.mirror = Mirror(self.world)
         self.time_scale = float(cfg.bridge.twin_time_scale)
         self.users = 0
 
@@ -63,22 +64,27 @@ class TwinAdapter:
         self.performed: list[dict[str, Any]] = []
 
     def perform(self, action: Mapping[str, Any]) -> str:
-        from twin.validator import validate
+        from twin.mirror import MirrorError
 
         self._stop.clear()
-        world = self.room.world
-        with world.lock:
-            verdict = validate(dict(action), world.state(self.robot_id), world.limits, world)
-        if not verdict.accepted:
+        scale = self.room.time_scale
+        try:
+            if scale <= 0:
+                verdict = self.room.mirror.apply(self.robot_id, dict(action))
+                duration = verdict.duration_s
+            else:
+                # step through the motion so a stop leaves the twin where the robot would be
+                duration = 0.0
+                last = 0.0
+                for t in self.room.mirror.play(self.robot_id, dict(action), frame_dt_s=0.05):
+                    if self._stop.wait((t - last) * scale):
+                        raise AdapterError(f"{action['name']} stopped after {t:.2f} s")
+                    last = duration = t
+        except MirrorError as exc:
             # the guard accepted it against its own model: the two models disagree
-            raise AdapterError(f"the twin cannot do {action['name']}: {verdict.detail}")
-        wait_s = verdict.duration_s * self.room.time_scale
-        if wait_s > 0 and self._stop.wait(wait_s):
-            raise AdapterError(f"{action['name']} stopped")
-        if verdict.end_state is not None:
-            world.set_state(verdict.end_state)
+            raise AdapterError(f"the twin cannot do it: {exc}") from None
         self.performed.append(dict(action))
-        return f"twin {action['name']} ({verdict.duration_s:.1f} s)"
+        return f"twin {action['name']} ({duration:.1f} s)"
 
     def stop(self) -> None:
         self.stops += 1
