@@ -93,6 +93,7 @@ class CueExtractor:
         detect_bodies: also run the HOG person detector (counts people whose face is not visible).
         max_side_px: larger frames are downscaled to this before detection, for speed.
         body_min_weight: HOG detections below this SVM score are ignored (they are mostly clutter).
+        face_min_weight: face detections below this cascade score are ignored.
 
     Example:
         >>> CueExtractor().cues(frame)
@@ -106,6 +107,7 @@ class CueExtractor:
         detect_bodies: bool = True,
         max_side_px: int = 640,
         body_min_weight: float = 1.2,
+        face_min_weight: float = 2.5,
     ) -> None:
         try:
             import cv2
@@ -126,6 +128,7 @@ class CueExtractor:
         self.min_face_px = min_face_px
         self.max_side_px = max_side_px
         self.body_min_weight = body_min_weight
+        self.face_min_weight = face_min_weight
         # cascade objects are not documented as thread-safe
         self._lock = threading.Lock()
 
@@ -137,25 +140,33 @@ class CueExtractor:
             grey = cv2.resize(grey, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
         return grey
 
-    def _faces(self, grey: np.ndarray) -> list[Face]:
-        cv2 = self._cv2
-        eq = cv2.equalizeHist(grey)
+    def _detect(self, cascade: Any, grey: np.ndarray) -> list[Box]:
         size = (self.min_face_px, self.min_face_px)
-        frontal = [tuple(int(v) for v in b) for b in self._frontal.detectMultiScale(eq, 1.1, 5, minSize=size)]
-        faces = [Face(b, True) for b in frontal]  # type: ignore[arg-type]
+        found = cascade.detectMultiScale3(grey, 1.1, 5, minSize=size, outputRejectLevels=True)
+        boxes, _, weights = found
+        # the cascade's final-stage score separates faces (4-8 on photos and twin renders) from the
+        # clutter that merely survives grouping (about 1)
+        return [
+            (int(b[0]), int(b[1]), int(b[2]), int(b[3]))
+            for b, w in zip(boxes, np.ravel(weights), strict=True)
+            if w >= self.face_min_weight
+        ]
+
+    def _faces(self, grey: np.ndarray) -> list[Face]:
+        # no histogram equalisation: on renders and plain rooms (large flat walls) it flattens the face
+        # itself and the cascade misses it
+        faces = [Face(b, True) for b in self._detect(self._frontal, grey)]
         if faces:
             # profiles cost twice a frontal pass; they only matter when nobody looks at this robot
             return faces
         # the profile cascade knows one side only; the mirrored image finds the other
-        w = eq.shape[1]
-        profiles = [
-            tuple(int(v) for v in b) for b in self._profile.detectMultiScale(eq, 1.15, 5, minSize=size)
-        ]
-        for x, y, bw, bh in self._profile.detectMultiScale(cv2.flip(eq, 1), 1.15, 5, minSize=size):
-            profiles.append((int(w - x - bw), int(y), int(bw), int(bh)))
+        w = grey.shape[1]
+        profiles = self._detect(self._profile, grey)
+        for x, y, bw, bh in self._detect(self._profile, self._cv2.flip(grey, 1)):
+            profiles.append((w - x - bw, y, bw, bh))
         for p in profiles:
             if all(_overlap(p, f.box) < 0.3 for f in faces):
-                faces.append(Face(p, False))  # type: ignore[arg-type]
+                faces.append(Face(p, False))
         return faces
 
     def _bodies(self, grey: np.ndarray, faces: list[Face]) -> list[Box]:

@@ -1,0 +1,63 @@
+"""Who is speaking: names from spoken introductions, enrolled users, and what is not a name."""
+
+from __future__ import annotations
+
+import pytest
+
+from m2hri_edge.perception.identity import IdentityTracker, find_name, user_slug
+
+
+@pytest.mark.parametrize(
+    "text, name",
+    [
+        ("Hello robot, my name is Alex.", "Alex"),
+        ("hi, my name is alex", "Alex"),
+        ("I'm Maria, nice to meet you", "Maria"),
+        ("I am Jean-Luc.", "Jean-Luc"),
+        ("You can call me Sam", "Sam"),
+        ("Nova, this is Priya speaking", "Priya"),
+    ],
+)
+def test_introductions_give_the_name(text, name):
+    intro = find_name(text)
+    assert intro is not None and intro.name == name and intro.user_id == user_slug(name)
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "I'm tired today",
+        "I am feeling a little tired today.",
+        "i'm maria",  # lower case and not enrolled: could be anything the ASR heard
+        "What is your name?",
+        "It's a nice day",
+        "I'm Nova",  # a robot's name is never the user's
+        "",
+    ],
+)
+def test_things_that_are_not_introductions(text):
+    assert find_name(text, exclude=("Nova", "Echo")) is None
+
+
+def test_enrolled_names_match_case_insensitively():
+    intro = find_name("i'm maria", enrolled=("Maria", "Alex"))
+    assert intro is not None and intro.enrolled and intro.name == "Maria" and intro.user_id == "maria"
+    assert find_name("i'm tired", enrolled=("Maria",)) is None
+
+
+def test_tracker_keeps_the_speaker_until_someone_else_introduces_themselves():
+    tracker = IdentityTracker("participant", enrolled=("Alex",), exclude=("Nova",))
+    assert tracker.update("Hello there") == ("participant", None)
+    user, note = tracker.update("My name is alex.")
+    assert user == "alex" and note is not None and "Alex" in note and "enrolled" in note
+    assert tracker.update("What can you do?") == ("alex", None)
+    assert tracker.update("I'm Alex") == ("alex", None)  # same person again: no new note
+    user, note = tracker.update("Hi, I'm Bea.")
+    assert user == "bea" and "new user" in (note or "")
+    tracker.reset()
+    assert tracker.user_id == "participant"
+
+
+def test_slugs():
+    assert user_slug("Jean Luc") == "jean-luc"
+    assert user_slug("  ") == "participant"
