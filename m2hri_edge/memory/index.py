@@ -9,6 +9,7 @@ when it switches. FAISS is imported on first use so the package imports without 
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass
 from typing import Any, Literal
 
@@ -29,12 +30,21 @@ class IndexParams:
     ivf_nprobe: int = 24
 
 
+_BULK = 10_000  # adds at least this large use every core; everything else runs on one
+
+
 def _faiss() -> Any:
     try:
         import faiss
     except ImportError as exc:  # pragma: no cover - depends on the environment
         raise ImportError("long-term memory needs faiss: pip install 'm2hri-edge[embed]'") from exc
     return faiss
+
+
+def _threads(n: int) -> None:
+    # one query gains nothing from OpenMP, and on a loaded machine its spin-waiting threads turn a
+    # 0.6 ms search into 15 ms at the 95th percentile; bulk adds (HNSW builds) do gain from them
+    _faiss().omp_set_num_threads(n)
 
 
 class VectorIndex:
@@ -85,13 +95,19 @@ class VectorIndex:
         vectors = np.ascontiguousarray(vectors, dtype=np.float32).reshape(-1, self.dim)
         if not vectors.shape[0]:
             return
-        if self.kind == "flat" and self.params.kind in ("auto", "ivf") and len(self) + vectors.shape[0] >= self.params.switch_at:
-            data = np.concatenate([self._all_vectors(), vectors])
+        switch = self.kind == "flat" and self.params.kind in ("auto", "ivf")
+        if switch and len(self) + vectors.shape[0] >= self.params.switch_at:
+            vectors = np.concatenate([self._all_vectors(), vectors])
             self.kind = "hnsw" if self.params.kind == "auto" else "ivf"
-            self._index = self._make(self.kind, data)
-            self._index.add(data)
-            return
-        self._index.add(vectors)
+            self._index = self._make(self.kind, vectors)
+        bulk = vectors.shape[0] >= _BULK and self.kind != "flat"
+        if bulk:
+            _threads(os.cpu_count() or 1)
+        try:
+            self._index.add(vectors)
+        finally:
+            if bulk:
+                _threads(1)
 
     def search(self, query: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
         """Top ``k`` by inner product: (similarities descending, ids)."""
@@ -103,6 +119,7 @@ class VectorIndex:
         if self.kind == "hnsw":
             # efSearch below k would return fewer than k results
             self._index.hnsw.efSearch = max(self.params.hnsw_ef_search, k)
+        _threads(1)
         sims, ids = self._index.search(q, k)
         keep = ids[0] >= 0
         return sims[0][keep], ids[0][keep].astype(np.int64)

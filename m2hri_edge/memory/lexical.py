@@ -118,7 +118,8 @@ class BM25:
             touched.append(rows)
         if not touched:
             return np.zeros(0, np.float32), np.zeros(0, np.int64)
-        cand = np.unique(np.concatenate(touched))
+        # nonzero over the dense accumulator is O(n) but far cheaper than sorting long postings
+        cand = np.flatnonzero(acc) if sum(t.shape[0] for t in touched) > n // 8 else np.unique(np.concatenate(touched))
         cand_scores = acc[cand]
         if cand.shape[0] > k:
             top = np.argpartition(-cand_scores, k - 1)[:k]

@@ -1,0 +1,185 @@
+"""``m2hri memory show|search|export|forget|reembed|bench``: an operator's view of agents' memories."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    """Adds the ``memory`` command group."""
+    parser = subparsers.add_parser("memory", help="inspect, search, export or forget agents' long-term memory")
+    sub = parser.add_subparsers(dest="memory_command", metavar="WHAT")
+
+    def common(p: argparse.ArgumentParser, *, agent: bool = True) -> None:
+        p.add_argument("--config", default=None, help="config file (its [memory] data_dir and [embed] model)")
+        p.add_argument("--data-dir", default=None, help="memory folder (overrides the config's memory.data_dir)")
+        if agent:
+            p.add_argument("--agent", required=True, help="agent name (its folder under the data dir)")
+
+    show = sub.add_parser("show", help="list an agent's memories (newest last)")
+    common(show)
+    show.add_argument("--user", default=None, help="only memories about this user")
+    show.add_argument("--history", action="store_true", help="include superseded memories")
+    show.add_argument("--limit", type=int, default=50, help="at most this many (newest); 0 = all")
+    show.set_defaults(func=_show)
+
+    search = sub.add_parser("search", help="what recall would return for a query")
+    common(search)
+    search.add_argument("--user", required=True, help="the user scope to search")
+    search.add_argument("query", help="the query text")
+    search.add_argument("-k", type=int, default=None, help="number of hits (default: memory.top_k)")
+    search.add_argument("--mode", choices=("hybrid", "dense", "lexical"), default="hybrid")
+    search.set_defaults(func=_search)
+
+    export = sub.add_parser("export", help="write an agent's memories as JSON lines (no vectors)")
+    common(export)
+    export.add_argument("--user", default=None, help="only memories about this user")
+    export.add_argument("--out", type=Path, default=None, help="output file (default: stdout)")
+    export.set_defaults(func=_export)
+
+    forget = sub.add_parser("forget", help="remove everything about a user from every agent's memory")
+    common(forget, agent=False)
+    forget.add_argument("--user", required=True, help="the user to forget")
+    forget.set_defaults(func=_forget)
+
+    reembed = sub.add_parser("reembed", help="rebuild an agent's stores with the configured embedding model")
+    common(reembed)
+    reembed.set_defaults(func=_reembed)
+
+    bench = sub.add_parser("bench", help="retrieval latency and ingest throughput at growing store sizes")
+    bench.add_argument("--sizes", default="1000,10000,100000", help="comma-separated store sizes")
+    bench.add_argument("--queries", type=int, default=200, help="queries per size")
+    bench.add_argument("--dim", type=int, default=384, help="vector dimension")
+    bench.add_argument("--index", choices=("auto", "flat", "hnsw", "ivf"), default="auto")
+    bench.add_argument("--chroma-python", default=None,
+                       help="a Python that has chromadb installed: also measure ChromaDB on the same vectors")
+    bench.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
+    bench.set_defaults(func=_bench)
+    parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
+
+
+def _settings(args: argparse.Namespace) -> tuple[Any, Any]:
+    """(MemoryConfig, EmbedConfig) from --config / --data-dir."""
+    import dataclasses
+
+    from m2hri_edge.config import EmbedConfig, MemoryConfig, load_config
+
+    if args.config:
+        app = load_config(args.config)
+        mem, emb = app.memory, app.embed
+    else:
+        mem, emb = MemoryConfig(), EmbedConfig()
+    mem = dataclasses.replace(mem, long_term=True, data_dir=args.data_dir or mem.data_dir)
+    return mem, emb
+
+
+def _open(args: argparse.Namespace, *, embed: bool) -> Any:
+    from m2hri_edge.memory.api import AgentMemory, list_agents
+
+    mem, emb = _settings(args)
+    if args.agent not in list_agents(mem.data_dir):
+        known = ", ".join(list_agents(mem.data_dir)) or "none"
+        raise SystemExit(f"error: no memory for agent {args.agent!r} under {mem.data_dir} (agents: {known})")
+    embedder = None
+    if embed:
+        from m2hri_edge.backends.factory import make_embedder
+
+        embedder = make_embedder(emb)
+    return AgentMemory(args.agent, mem, embedder=embedder, chat=None, session_id="cli")
+
+
+def _line(rec: Any) -> str:
+    when = time.strftime("%Y-%m-%d %H:%M", time.gmtime(rec.created_at))
+    flag = "" if rec.status == "active" else f" [{rec.status} by {rec.superseded_by}]"
+    return f"{rec.id}  {when}  {rec.kind:<8}  user={rec.user_id}  imp={rec.importance:.2f}  {rec.text}{flag}"
+
+
+def _show(args: argparse.Namespace) -> int:
+    with _open(args, embed=False) as memory:
+        recs = sorted(memory.records(args.user, include_history=args.history), key=lambda r: r.created_at)
+        if args.limit:
+            recs = recs[-args.limit :]
+        for rec in recs:
+            print(_line(rec))
+        print(f"{len(recs)} memories shown; {json.dumps(memory.stats())}", file=sys.stderr)
+    return 0
+
+
+def _search(args: argparse.Namespace) -> int:
+    with _open(args, embed=args.mode != "lexical") as memory:
+        hits = memory.search(args.query, args.user, k=args.k, mode=args.mode)
+        for h in hits:
+            p = h.provenance
+            print(f"{h.score:6.3f}  {h.kind:<8}  dense#{p['dense_rank']}  bm25#{p['lexical_rank']}  {p['id']}  {h.text}")
+        if not hits:
+            print(f"no memories of {args.user!r} match", file=sys.stderr)
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    with _open(args, embed=False) as memory:
+        recs = memory.records(args.user, include_history=True)
+        lines = [json.dumps(r.to_dict(), ensure_ascii=False) for r in recs]
+    text = "\n".join(lines) + ("\n" if lines else "")
+    if args.out:
+        args.out.write_text(text, encoding="utf-8")
+        print(f"wrote {len(lines)} memories to {args.out}", file=sys.stderr)
+    else:
+        sys.stdout.write(text)
+    return 0
+
+
+def _forget(args: argparse.Namespace) -> int:
+    from m2hri_edge.memory.api import forget_user
+
+    mem, _ = _settings(args)
+    removed = forget_user(mem.data_dir, args.user)
+    for agent, n in removed.items():
+        print(f"{agent}: removed {n} memories about {args.user!r}")
+    if not removed:
+        print(f"no agent memories under {mem.data_dir}")
+    return 0
+
+
+def _reembed(args: argparse.Namespace) -> int:
+    import dataclasses
+    import shutil
+
+    from m2hri_edge.backends.factory import make_embedder
+    from m2hri_edge.memory.api import AgentMemory, agent_dir
+
+    mem, emb = _settings(args)
+    with _open(args, embed=False) as old:
+        records = old.records(include_history=True)
+    embedder = make_embedder(emb)
+    src = agent_dir(mem.data_dir, args.agent)
+    staging = Path(mem.data_dir) / f".reembed-{args.agent}"
+    shutil.rmtree(staging, ignore_errors=True)
+    staging.mkdir(parents=True)
+    tmp_cfg = dataclasses.replace(mem, data_dir=str(staging))
+    with AgentMemory(args.agent, tmp_cfg, embedder=embedder, chat=None, session_id="reembed") as new:
+        for rec in records:
+            # history first would be deduplicated against its successor's identical text; add one by one
+            new.stores[rec.kind].add([rec], embedder.embed([rec.index_text]))
+    backup = src.with_name(f"{args.agent}.before-reembed-{int(time.time())}")
+    src.rename(backup)
+    (staging / args.agent).rename(src)
+    shutil.rmtree(staging, ignore_errors=True)
+    print(f"re-embedded {len(records)} memories of {args.agent} with {embedder.model_id}; old stores kept in {backup}")
+    return 0
+
+
+def _bench(args: argparse.Namespace) -> int:
+    from m2hri_edge.memory.bench import run_bench
+
+    sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
+    result = run_bench(sizes, queries=args.queries, dim=args.dim, index=args.index, chroma_python=args.chroma_python)
+    print(json.dumps(result, indent=1))
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    return 0
