@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from types import MappingProxyType
 from typing import Any
 
 from twin.library import NAO_JOINTS, Behaviours
+
+# "keep the current posture name" (None is a meaningful value: the posture is unknown)
+KEEP: Any = type("Keep", (), {"__repr__": lambda self: "KEEP"})()
 
 
 @dataclass(frozen=True)
@@ -26,7 +29,6 @@ class RobotState:
     joints: Mapping[str, float]
     posture: str | None = "StandInit"
     pose: tuple[float, float, float] = (0.0, 0.0, 0.0)
-    extra: Mapping[str, Any] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
         missing = [j for j in NAO_JOINTS if j not in self.joints]
@@ -51,11 +53,11 @@ class RobotState:
             )
         return cls(robot_id, dict(behaviours.postures[posture].joints), posture, pose)
 
-    def with_joints(self, joints: Mapping[str, float], posture: str | None | bool = True) -> RobotState:
-        """A copy with ``joints`` updated; ``posture=True`` keeps the posture name."""
+    def with_joints(self, joints: Mapping[str, float], posture: str | None = KEEP) -> RobotState:
+        """A copy with ``joints`` updated and the posture name kept (or replaced by ``posture``)."""
         merged = dict(self.joints)
         merged.update(joints)
-        return replace(self, joints=merged, posture=self.posture if posture is True else posture)
+        return replace(self, joints=merged, posture=self.posture if posture is KEEP else posture)
 
     def with_pose(self, pose: tuple[float, float, float]) -> RobotState:
         return replace(self, pose=pose)

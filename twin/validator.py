@@ -38,7 +38,7 @@ import numpy as np
 
 from twin.library import Gesture
 from twin.limits import ACTION_BOUNDS, Limits
-from twin.state import RobotState
+from twin.state import KEEP, RobotState
 from twin.trajectory import (
     Trajectory,
     gesture_trajectory,
@@ -217,7 +217,7 @@ def validate(action: Mapping[str, Any], state: RobotState, limits: Limits, world
             f"head: pitch {pitch:.3f} rad is not allowed at yaw {yaw:.3f} rad (allowed {lo:.3f}..{hi:.3f})",
         )
     traj = head_trajectory(start, yaw, pitch, duration)
-    return check_trajectory(traj, state, limits, world, posture=True, what="head")
+    return check_trajectory(traj, state, limits, world, what="head")
 
 
 def validate_gesture(gesture: Gesture, state: RobotState, limits: Limits, world: World) -> Verdict:
@@ -234,7 +234,7 @@ def validate_gesture(gesture: Gesture, state: RobotState, limits: Limits, world:
         else "feet"
     )
     traj = Trajectory(traj.times, traj.q, (support,) * (len(traj.times) - 1))
-    return check_trajectory(traj, state, limits, world, posture=True, what=f"gesture {gesture.name}")
+    return check_trajectory(traj, state, limits, world, what=f"gesture {gesture.name}")
 
 
 def _standing(state: RobotState, world: World) -> bool:
@@ -247,13 +247,13 @@ def check_trajectory(
     state: RobotState,
     limits: Limits,
     world: World,
-    posture: str | None | bool = True,
+    posture: str | None = KEEP,
     what: str = "trajectory",
 ) -> Verdict:
     """Joint, coupling, velocity, self-collision and balance checks along a trajectory.
 
     Args:
-        posture: the posture name the trajectory ends in, True to keep the state's posture.
+        posture: the posture name the trajectory ends in (default: keep the state's posture).
     """
     problems = _Problems()
     if not np.all(np.isfinite(traj.q)) or not np.all(np.isfinite(traj.times)):
@@ -300,8 +300,9 @@ def check_trajectory(
             "self_collision",
             f"{what}: {a} and {b} come within {probe.min_distance[k] * 1000:.0f} mm at t={times[k]:.2f} s",
         )
+    hulls: dict[bytes, np.ndarray] = {}
     for k, support in enumerate(supports):
-        margin, why = support_margin(probe.com[k], probe.soles[k], support)
+        margin, why = support_margin(probe.com[k], probe.soles[k], support, hulls)
         if margin < limits.balance_margin_m:
             problems.add(
                 "balance",
@@ -310,7 +311,7 @@ def check_trajectory(
             break
     if problems:
         return problems.verdict()
-    end = state.with_joints(to_mapping(traj.final), posture=state.posture if posture is True else posture)
+    end = state.with_joints(to_mapping(traj.final), posture=posture)
     return Verdict(True, (), f"{what}: ok", end, traj.duration_s, traj)
 
 
@@ -345,19 +346,30 @@ def polygon_margin(point: np.ndarray, hull: np.ndarray) -> float:
     return float(np.min(np.sum((point[None, :] - a) * normal, axis=1)))
 
 
-def support_margin(com: np.ndarray, soles: np.ndarray, support: str) -> tuple[float, str]:
+def _rigid_inverse(t: np.ndarray) -> np.ndarray:
+    inv = np.eye(4)
+    inv[:3, :3] = t[:3, :3].T
+    inv[:3, 3] = -t[:3, :3].T @ t[:3, 3]
+    return inv
+
+
+def support_margin(
+    com: np.ndarray, soles: np.ndarray, support: str, hulls: dict[bytes, np.ndarray] | None = None
+) -> tuple[float, str]:
     """How far the centre of mass is inside the support polygon (metres; negative outside).
 
     Args:
         com: centre of mass in the torso frame.
         soles: (2, 4, 4) sole frames in the torso frame.
         support: "feet" (both soles flat on the floor) or "seated" (seat and heels).
+        hulls: a cache of support polygons by foot placement; while the legs hold still (an arm gesture)
+            every sample has the same polygon.
     """
     from twin.world import ground_frame, seat_corners, sole_corners
 
-    corners = np.c_[sole_corners(), np.ones(4)]
+    corners = np.hstack([sole_corners(), np.ones((4, 1))])
     if support == "feet":
-        g_inv = np.linalg.inv(ground_frame(soles))
+        g_inv = _rigid_inverse(ground_frame(soles))
         rel = g_inv @ soles[1]
         tilt = math.acos(max(-1.0, min(1.0, rel[2, 2])))
         if tilt > _FLAT_TILT_RAD or abs(rel[2, 3]) > _FLAT_HEIGHT_M:
@@ -365,11 +377,25 @@ def support_margin(com: np.ndarray, soles: np.ndarray, support: str) -> tuple[fl
                 -1.0,
                 f"the feet are not both flat on the floor (tilt {tilt:.2f} rad, step {rel[2, 3] * 1000:.0f} mm)",
             )
-        pts = np.vstack([(g_inv @ soles[s] @ corners.T).T[:, :2] for s in (0, 1)])
-        com_g = (g_inv @ np.r_[com, 1.0])[:2]
-        return polygon_margin(com_g, convex_hull(pts)), ""
-    pts = np.vstack([(soles[s] @ corners.T).T[:, :2] for s in (0, 1)] + [seat_corners()[:, :2]])
-    return polygon_margin(com[:2], convex_hull(pts)), ""
+        com_xy = (g_inv[:3, :3] @ com + g_inv[:3, 3])[:2]
+        key = b"f" + np.round(rel, 5).tobytes()
+        hull = hulls.get(key) if hulls is not None else None
+        if hull is None:
+            # in the ground frame the polygon depends only on where the right foot is relative to the left
+            g = g_inv @ soles[0]
+            pts = np.vstack([(g @ corners.T).T[:, :2], (rel @ corners.T).T[:, :2]])
+            hull = convex_hull(pts)
+            if hulls is not None:
+                hulls[key] = hull
+        return polygon_margin(com_xy, hull), ""
+    key = b"s" + np.round(soles, 5).tobytes()
+    hull = hulls.get(key) if hulls is not None else None
+    if hull is None:
+        pts = np.vstack([(soles[s] @ corners.T).T[:, :2] for s in (0, 1)] + [seat_corners()[:, :2]])
+        hull = convex_hull(pts)
+        if hulls is not None:
+            hulls[key] = hull
+    return polygon_margin(com[:2], hull), ""
 
 
 def _check_speech(text: str, state: RobotState, limits: Limits) -> Verdict:

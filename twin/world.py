@@ -221,13 +221,25 @@ class World:
                 node = parent.get(node)
             return node
 
+        def chain(link: str) -> list[str]:
+            out = [link]
+            while out[-1] in parent:
+                out.append(parent[out[-1]])
+            return out
+
         adjacent = {frozenset((link, a)) for link in shaped if (a := shaped_ancestor(link)) is not None}
         names = sorted(shaped)
         pairs = []
+        joints = []
         for i, a in enumerate(names):
             for b in names[i + 1 :]:
                 if frozenset((a, b)) not in adjacent:
                     pairs.append((self._link_index[a], self._link_index[b], a, b))
+                    # the joints between the two links: only they change the pair's relative pose
+                    ca, cb = chain(a), chain(b)
+                    between = set(ca).symmetric_difference(cb)
+                    joints.append(np.array(sorted(self._link_index[n] for n in between), dtype=int))
+        self._pair_joints = tuple(joints)
         return tuple(pairs)
 
     # -- robot states (the mirror writes them) ---------------------------------------------------
@@ -314,6 +326,8 @@ class World:
         sole_offset = np.array(self.description.sole)
         margin = self.limits.self_collision_margin_m
         base_com = np.array(_PROBE_BASE) - self._probe_origin
+        moving = np.ptp(qs, axis=0) > 1e-12 if n > 1 else np.zeros(len(NAO_JOINTS), dtype=bool)
+        moving_pairs = [p for p, js in zip(self._pairs, self._pair_joints, strict=True) if moving[js].any()]
         with self.lock:
             for k in range(n):
                 pb.resetJointStatesMultiDof(body, indices, [[v] for v in qs[k]], physicsClientId=c)
@@ -327,7 +341,9 @@ class World:
                     t[:3, 3] = np.array(links[idx][4]) - self._probe_origin + rot @ sole_offset
                     soles[k, side] = t
                 if check_pairs:
-                    for ia, ib, na, nb in self._pairs:
+                    # a pair whose joints hold still keeps its distance: check it at the first sample only
+                    todo = self._pairs if k == 0 else moving_pairs
+                    for ia, ib, na, nb in todo:
                         hits = pb.getClosestPoints(body, body, margin, ia, ib, physicsClientId=c)
                         for h in hits:
                             if h[8] < min_d[k]:
@@ -552,18 +568,6 @@ def base_in_ground(soles: np.ndarray, support: str) -> np.ndarray:
     t = np.eye(4)
     t[2, 3] = -_SEAT_CORNERS[0][2]
     return t
-
-
-def world_from_config_values(
-    room_m: tuple[float, float],
-    user_pose: tuple[float, float, float] | None,
-    robots: Mapping[str, tuple[float, float, float]],
-    user_face_height_m: float = 1.2,
-    **kwargs: object,
-) -> World:
-    """A World from plain config values (what :class:`m2hri_edge.execution.twin.TwinGate` passes)."""
-    user = UserSpec(tuple(user_pose), user_face_height_m) if user_pose is not None else None  # type: ignore[arg-type]
-    return World(room_m=room_m, robots=robots, user=user, **kwargs)  # type: ignore[arg-type]
 
 
 __all__ = ["World", "UserSpec", "ProbeResult"]
