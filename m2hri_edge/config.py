@@ -247,6 +247,8 @@ class PerceptionConfig:
     asr_no_speech_max: float = field(default=0.6, metadata=bounds(0.0, 1.0))
     asr_logprob_min: float = field(default=-1.0, metadata=bounds(-10.0, 0.0))
     asr_compression_max: float = field(default=2.4, metadata=bounds(1.0, 10.0))
+    # bias recognition towards the robots' names and the enrolled users' names
+    asr_hotwords: bool = True
     # microphone end-of-utterance detection
     mic_device: str = ""
     end_silence_ms: int = field(default=600, metadata=bounds(100, 5000))

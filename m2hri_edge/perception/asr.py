@@ -19,6 +19,7 @@ from __future__ import annotations
 import os
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -106,6 +107,8 @@ class Transcriber:
         logprob_min: drop a segment whose mean token log-probability is below this.
         compression_max: drop a segment whose text compresses better than this (a repetition loop).
         vad: run the Silero VAD filter before decoding.
+        hotwords: names to favour (the robots', enrolled users'): espeak-ng "Nova" is otherwise heard
+            as "No, but" by tiny.en. Passed to Whisper as a prefix prompt on every window.
     """
 
     def __init__(
@@ -119,6 +122,7 @@ class Transcriber:
         logprob_min: float = -1.0,
         compression_max: float = 2.4,
         vad: bool = True,
+        hotwords: Sequence[str] = (),
     ) -> None:
         path = Path(model_path)
         if not (path / "model.bin").is_file():
@@ -140,10 +144,11 @@ class Transcriber:
         self.logprob_min = logprob_min
         self.compression_max = compression_max
         self.vad = vad
+        self.hotwords = tuple(w.strip() for w in hotwords if w.strip())
         self._lock = threading.Lock()
 
     @classmethod
-    def from_config(cls, cfg: PerceptionConfig) -> Transcriber:
+    def from_config(cls, cfg: PerceptionConfig, hotwords: Sequence[str] = ()) -> Transcriber:
         """Builds the recognizer named by ``cfg.asr_model``."""
         return cls(
             resolve_model(cfg.asr_model),
@@ -153,6 +158,7 @@ class Transcriber:
             no_speech_max=cfg.asr_no_speech_max,
             logprob_min=cfg.asr_logprob_min,
             compression_max=cfg.asr_compression_max,
+            hotwords=hotwords,
         )
 
     def _verdict(self, seg: Any) -> str:
@@ -191,6 +197,7 @@ class Transcriber:
                     condition_on_previous_text=False,
                     without_timestamps=True,
                     temperature=0.0,
+                    hotwords=", ".join(self.hotwords) or None,
                 )
                 decoded = list(raw)  # the generator decodes lazily
             except Exception as exc:  # ctranslate2 errors are plain RuntimeErrors

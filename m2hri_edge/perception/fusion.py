@@ -66,7 +66,8 @@ class Perception:
         if self._transcriber is None:
             from m2hri_edge.perception.asr import Transcriber
 
-            self._transcriber = Transcriber.from_config(self.pcfg)
+            names = [*self.identity.exclude, *self.pcfg.users] if self.pcfg.asr_hotwords else []
+            self._transcriber = Transcriber.from_config(self.pcfg, hotwords=names)
         return self._transcriber
 
     @property

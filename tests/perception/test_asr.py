@@ -59,6 +59,20 @@ def test_silence_and_noise_give_no_text(tiny_asr, name, make):
     assert text == "", f"{name} was transcribed as {text!r}: {info.segments}"
 
 
+def test_robot_names_as_hotwords(tiny_asr, speech_index):
+    """espeak-ng's "Nova" is "No, but" to plain tiny.en; with the robots' names as hotwords it is Nova."""
+    from pathlib import Path
+
+    wav = Path(__file__).resolve().parents[1] / "fixtures" / "speech" / "turn_02.wav"
+    assert not tiny_asr.transcribe(wav)[0].startswith("Nova")
+    biased = Transcriber(tiny_asr.model_path, hotwords=["Nova", "Orion"])
+    assert biased.transcribe(wav)[0] == speech_index["turn_02.wav"]["text"]
+    # the bias must not make noise or silence speak
+    noise = (np.random.default_rng(5).standard_normal(3 * SAMPLE_RATE) * 0.1).astype(np.float32)
+    assert biased.transcribe(noise)[0] == ""
+    assert biased.transcribe(np.zeros(2 * SAMPLE_RATE, np.float32))[0] == ""
+
+
 def test_noise_gives_no_text_without_vad_either(tiny_asr):
     """The segment guards alone (VAD off) still keep noise out."""
     asr = Transcriber(tiny_asr.model_path, vad=False)
