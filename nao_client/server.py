@@ -90,6 +90,7 @@ class _RobotWorker:
         self.jobs: queue.Queue[_Job | None] = queue.Queue(maxsize=server.settings.queue_depth)
         self.stop_epoch = 0
         self.busy = False
+        self.camera_lock = threading.Lock()
         self.thread = threading.Thread(target=self._run, name=f"nao-client-{self.robot_id}", daemon=True)
 
     def _run(self) -> None:
@@ -122,6 +123,8 @@ class _RobotWorker:
     def _execute(self, push: zmq.Socket, job: _Job) -> None:
         body = job.msg.body
         if job.stop_epoch != self.stop_epoch:
+            # journaled: a retry after a restart must not bring a cancelled command back
+            self.server.journal.ended(job.msg.id, False)
             self._final(push, job, "rejected", reason="stopped", detail="cancelled by a stop before it started")
             return
         if time.time() > body["deadline"]:
@@ -295,19 +298,32 @@ class NaoClientServer:
 
     # -- motion control --------------------------------------------------------------------
 
-    def stop_all(self, why: str, robots: list[str] | None = None) -> list[str]:
-        """Halts the given robots (default: all), cancelling their queued commands."""
-        stopped = []
-        for rid in robots or list(self.workers):
+    def stop_all(self, why: str, robots: list[str] | None = None, bound_s: float = 1.0) -> list[str]:
+        """Halts the given robots (default: all) at once, cancelling their queued commands.
+
+        Each robot is stopped on its own thread and this waits at most ``bound_s``: a robot whose
+        link hangs must not delay stopping the other (nor SIGTERM's 2 s exit).
+        """
+        chosen = robots or list(self.workers)
+        threads = []
+        for rid in chosen:
             worker = self.workers[rid]
             worker.stop_epoch += 1
-            try:
-                worker.adapter.stop()
-            except Exception:  # a robot that cannot be reached must not stop the others
-                log.exception("stop failed on %s", rid)
-            stopped.append(rid)
-        log.warning("stopped %s: %s", ", ".join(stopped), why)
-        return stopped
+            t = threading.Thread(target=self._stop_one, args=(worker,), name=f"stop-{rid}", daemon=True)
+            t.start()
+            threads.append(t)
+        end = time.monotonic() + bound_s
+        for t in threads:
+            t.join(max(0.0, end - time.monotonic()))
+        log.warning("stopped %s: %s", ", ".join(chosen), why)
+        return chosen
+
+    @staticmethod
+    def _stop_one(worker: _RobotWorker) -> None:
+        try:
+            worker.adapter.stop()
+        except Exception:  # a robot that cannot be reached must not stop the others
+            log.exception("stop failed on %s", worker.robot_id)
 
     def _watchdog(self, now: float) -> None:
         if self.last_controller and now - self.last_controller > self.settings.watchdog_ms / 1000:
@@ -384,6 +400,10 @@ class NaoClientServer:
             self._reply(ident, "error", msg.id, reason="unknown_robot", detail=self._unknown(robot))
             return
         camera = msg.body.get("camera", "top")
+        # one grab in flight per robot: a flood of requests must not become a flood of threads
+        if not worker.camera_lock.acquire(blocking=False):
+            self._reply(ident, "error", msg.id, reason="busy", detail=f"a frame of {robot} is being read")
+            return
         threading.Thread(target=self._grab_frame, args=(worker, ident, msg.id, camera), daemon=True).start()
 
     def _grab_frame(self, worker: _RobotWorker, ident: bytes, msg_id: str, camera: str) -> None:
@@ -406,6 +426,7 @@ class NaoClientServer:
             pass  # shutting down
         finally:
             push.close(0)
+            worker.camera_lock.release()
 
     def _unknown(self, robot: str) -> str:
         return f"robot {robot!r} is not served here; this nao_client serves {', '.join(sorted(self.workers))}"
@@ -427,8 +448,9 @@ class NaoClientServer:
                 frames = self._reply(ident, "done", msg.id, ok=True, results=[],
                                      detail="completed before nao_client restarted")
             else:
+                what = "while this command ran" if past == "started" else "after this command failed or was cancelled"
                 frames = self._reply(ident, "error", msg.id, reason="interrupted",
-                                     detail="nao_client restarted while this command ran; it is not run again")
+                                     detail=f"nao_client restarted {what}; it is not run again")
             self.cache.put(msg.id, frames, finished=True)
             return
         refusal = self._admit(body)

@@ -219,9 +219,14 @@ def command(
     )
 
 
-def encode(body: Mapping[str, Any], blob: bytes | None = None) -> list[bytes]:
-    """The ZMQ frames for ``body`` (checked against its schema first, so a bug never goes out)."""
-    _validate(body)
+def encode(body: Mapping[str, Any], blob: bytes | None = None, *, check: bool = False) -> list[bytes]:
+    """The ZMQ frames for ``body``.
+
+    The receiver always validates; ``check=True`` validates here too (tests do, to catch a sender's
+    bug at its source; on the hot path it would double the schema cost of every message).
+    """
+    if check:
+        _validate(body)
     raw = canonical_json(body).encode("utf-8")
     frames = [raw]
     if blob is not None:

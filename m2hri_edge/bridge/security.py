@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import logging
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -38,6 +39,15 @@ class KeySettings:
         return cls(bridge.keys_dir, bridge.client_key, bridge.server_key, bridge.allow_dir, bridge.insecure)
 
 
+_ENDPOINT_RE = re.compile(r"^(tcp://(\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.*-]+):[0-9]{1,5}|ipc://.+|inproc://.+)$")
+
+
+def check_endpoint(endpoint: str, what: str = "bridge.endpoint") -> None:
+    """Raises :class:`SecurityError` unless ``endpoint`` looks like ``tcp://HOST:PORT`` (or ipc://)."""
+    if not isinstance(endpoint, str) or not _ENDPOINT_RE.match(endpoint):
+        raise SecurityError(f"{what}: {endpoint!r} is not a ZMQ endpoint; use tcp://HOST:PORT, e.g. tcp://192.168.1.20:5757")
+
+
 def check_insecure_endpoint(endpoint: str) -> None:
     """Plain ZMQ is allowed on loopback only: anything else raises :class:`SecurityError`."""
     if not endpoint.startswith(_LOOPBACK_PREFIXES):
@@ -71,6 +81,7 @@ def secure_server(ctx: Any, socket: Any, settings: KeySettings, endpoint: str) -
         SecurityError: a key is missing or readable by others, the allow-list is empty, or
             insecure mode on a non-loopback endpoint.
     """
+    check_endpoint(endpoint, "bridge.bind")
     if settings.insecure:
         check_insecure_endpoint(endpoint)
         log.warning("bridge running WITHOUT encryption or authentication (insecure test mode)")
@@ -94,6 +105,7 @@ def secure_server(ctx: Any, socket: Any, settings: KeySettings, endpoint: str) -
 
 def secure_client(socket: Any, settings: KeySettings, endpoint: str) -> None:
     """Makes ``socket`` a CURVE client that talks only to the pinned nao_client public key."""
+    check_endpoint(endpoint)
     if settings.insecure:
         check_insecure_endpoint(endpoint)
         return

@@ -163,7 +163,7 @@ class QiAdapter:
                 futures.append(getattr(service, method)(_async=True))
             except RuntimeError as exc:
                 log.error("%s: %s failed: %s", self.robot_id, method, exc)
-        deadline = time.monotonic() + min(1.0, self.timeout_s)
+        deadline = time.monotonic() + min(0.5, self.timeout_s)
         for f in futures:
             f.wait(max(1, int((deadline - time.monotonic()) * 1000)))
 

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import os
 import sys
-import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
@@ -20,25 +18,6 @@ from nao_client.adapters.recording import RecordingAdapter  # noqa: E402
 from nao_client.guard import Guard  # noqa: E402
 from nao_client.server import NaoClientServer, ServerSettings  # noqa: E402
 from nao_client.testing import lab_config  # noqa: E402
-
-SPEAK = {"name": "speak", "params": {"text": "hello"}}
-
-
-def wait_for(predicate: Callable[[], bool], timeout_s: float = 5.0, step_s: float = 0.01) -> bool:
-    """Polls ``predicate`` until it holds or ``timeout_s`` passes; never blocks longer."""
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if predicate():
-            return True
-        time.sleep(step_s)
-    return predicate()
-
-
-def child_env() -> dict[str, str]:
-    """Environment for subprocesses that import the repo's packages."""
-    env = dict(os.environ)
-    env["PYTHONPATH"] = os.pathsep.join(p for p in (str(REPO), env.get("PYTHONPATH", "")) if p)
-    return env
 
 
 @pytest.fixture

@@ -6,7 +6,6 @@ import time
 
 import numpy as np
 import pytest
-from conftest import SPEAK
 
 from m2hri_edge.bridge.executor import BridgeExecutor
 from m2hri_edge.bridge.keys import load_approval_key
@@ -15,6 +14,8 @@ from m2hri_edge.execution.base import Executor
 from m2hri_edge.execution.twin import TwinGate
 from m2hri_edge.types import Action
 from nao_client.testing import lab_config
+
+SPEAK = {"name": "speak", "params": {"text": "hello"}}
 
 
 @pytest.fixture

@@ -9,7 +9,6 @@ import sys
 
 import pytest
 import zmq.auth
-from conftest import child_env
 
 from m2hri_edge.bridge import keys
 from m2hri_edge.bridge.security import KeySettings, SecurityError, check_insecure_endpoint, secure_server
@@ -116,7 +115,7 @@ def test_cli_generate_and_authorize(tmp_path, capsys):
 
 
 def test_nao_client_with_a_0644_secret_fails_at_start_up_with_a_clear_message(tmp_path):
-    from nao_client.testing import lab_config
+    from nao_client.testing import child_env, lab_config
 
     cfg = lab_config(tmp_path)
     sec = keys.secret_path(cfg.bridge.keys_dir, "nao_client")

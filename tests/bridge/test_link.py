@@ -9,16 +9,17 @@ import time
 
 import pytest
 import zmq
-from conftest import SPEAK, wait_for
 
 from m2hri_edge.bridge import keys, protocol
 from m2hri_edge.bridge.client import BridgeTimeout
 from m2hri_edge.bridge.security import KeySettings
 from nao_client.adapters.base import RobotEvent
 from nao_client.adapters.recording import RecordingAdapter
-from nao_client.testing import approve
+from nao_client.testing import approve, wait_for
 
 HEAD = {"name": "head", "params": {"yaw_rad": 0.3, "pitch_rad": 0.0, "duration_s": 1.0}}
+
+SPEAK = {"name": "speak", "params": {"text": "hello"}}
 
 
 def raw_dealer(cfg, endpoint: str, ctx: zmq.Context) -> zmq.Socket:

@@ -13,11 +13,10 @@ import time
 from pathlib import Path
 
 import pytest
-from conftest import child_env, wait_for
 
 from m2hri_edge.bridge.local import spawn_local_client
 from nao_client.adapters.recording import RecordingAdapter
-from nao_client.testing import approve, free_port, lab_config
+from nao_client.testing import approve, child_env, free_port, lab_config, wait_for
 
 WALK = {"name": "walk_to", "params": {"x_m": -0.2, "y_m": 0.0, "theta_rad": 0.0}}
 

@@ -42,7 +42,7 @@ def test_every_reply_type_round_trips():
         protocol.message("event", "e", robot="nao_a", event="fall", data={}),
     ]
     for body in bodies:
-        assert decode(encode(body), allowed=protocol.REPLY_TYPES).body == body
+        assert decode(encode(body, check=True), allowed=protocol.REPLY_TYPES).body == body
     frame = protocol.message("frame", "f", robot="nao_a", width=2, height=1, encoding="rgb8")
     msg = decode(encode(frame, b"\x00" * 6), max_blob_bytes=100, allowed=protocol.REPLY_TYPES)
     assert msg.blob == b"\x00" * 6
@@ -105,7 +105,7 @@ def test_infinite_times_are_refused():
 
 def test_encode_refuses_a_body_that_breaks_the_schema():
     with pytest.raises(ProtocolError):
-        encode({"v": 1, "type": "ack", "id": "x"})  # ack needs robot
+        encode({"v": 1, "type": "ack", "id": "x"}, check=True)  # ack needs robot
 
 
 def test_reply_cache_is_bounded_and_evicts_finished_entries_first():

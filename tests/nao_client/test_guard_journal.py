@@ -5,14 +5,13 @@ from __future__ import annotations
 import threading
 
 import pytest
-from conftest import eventually
 
 from m2hri_edge.bridge.keys import load_approval_key
 from nao_client.adapters.base import AdapterError
 from nao_client.adapters.twin_adapter import TwinAdapter, TwinRoom
 from nao_client.guard import Guard
 from nao_client.journal import Journal
-from nao_client.testing import approve, lab_config
+from nao_client.testing import approve, lab_config, wait_for
 
 SIT = {"name": "posture", "params": {"name": "Sit"}}
 WAVE = {"name": "gesture", "params": {"name": "wave"}}
@@ -80,7 +79,7 @@ def test_twin_adapter_stop_leaves_the_twin_mid_motion(tmp_path):
         errors: list = []
         t = threading.Thread(target=lambda: _run(a, walk, errors))
         t.start()
-        assert eventually(lambda: room.world.state("nao_a").pose != start, 5)
+        assert wait_for(lambda: room.world.state("nao_a").pose != start, 5)
         a.stop()
         t.join(5)
         assert errors and "stopped" in str(errors[0])

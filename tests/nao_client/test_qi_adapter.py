@@ -6,7 +6,6 @@ import threading
 import time
 
 import pytest
-from conftest import eventually
 
 pytest.importorskip("qi", reason="the qi adapter needs `pip install qi==3.1.5` (the nao extra)")
 
@@ -17,7 +16,7 @@ from nao_client.adapters.base import AdapterError  # noqa: E402
 from nao_client.adapters.qi_adapter import QiAdapter  # noqa: E402
 from nao_client.guard import Guard  # noqa: E402
 from nao_client.server import NaoClientServer, ServerSettings  # noqa: E402
-from nao_client.testing import FakeNaoqi, approve, lab_config  # noqa: E402
+from nao_client.testing import FakeNaoqi, approve, lab_config, wait_for  # noqa: E402
 from twin.library import load_behaviours  # noqa: E402
 
 
@@ -97,7 +96,7 @@ def test_camera_frame_and_events(adapter, naoqi):
     naoqi.memory["robotHasFallen"] = 1.0
     naoqi.memory["MiddleTactilTouched"] = 1.0
     got: list = []
-    assert eventually(lambda: got.extend(adapter.poll_events()) or {"fall", "touch"} <= {e.kind for e in got})
+    assert wait_for(lambda: got.extend(adapter.poll_events()) or {"fall", "touch"} <= {e.kind for e in got})
     assert any(e.kind == "battery" and e.data["charge"] == pytest.approx(0.9) for e in got)
 
 
@@ -134,9 +133,9 @@ def test_nao_client_drives_naoqi_end_to_end_and_the_watchdog_stops_it(tmp_path):
 
         t = threading.Thread(target=walk_and_wait)
         t.start()
-        assert eventually(lambda: bool(fake.calls_to("ALMotion.moveTo")))
+        assert wait_for(lambda: bool(fake.calls_to("ALMotion.moveTo")))
         client.close()  # the controller goes silent mid-walk
-        assert eventually(lambda: bool(fake.calls_to("ALMotion.stopMove")), 3.0)
+        assert wait_for(lambda: bool(fake.calls_to("ALMotion.stopMove")), 3.0)
         stopped_after = fake.calls_to("ALMotion.stopMove")[0][0] - fake.calls_to("ALMotion.moveTo")[0][0]
         assert stopped_after < 0.4 + 0.5
         t.join(5)
