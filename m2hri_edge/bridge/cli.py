@@ -22,6 +22,7 @@ def register(subparsers: Any) -> None:
     gen.add_argument("--config", help="app config (keys_dir, key names); default: built-in defaults")
     gen.add_argument("--dir", help="keys folder (default: bridge.keys_dir)")
     gen.add_argument("--name", help="generate only this key pair")
+    gen.add_argument("--approval", action="store_true", help="generate only the twin approval key")
     gen.add_argument("--force", action="store_true", help="replace existing keys")
     gen.set_defaults(func=_generate)
     auth = ksub.add_parser("authorize", help="allow a controller's public key on this nao_client")
@@ -68,6 +69,10 @@ def _generate(args: argparse.Namespace) -> int:
     settings = KeySettings.from_config(cfg.bridge)
     folder = args.dir or settings.keys_dir
     try:
+        if args.approval:
+            path = keys.write_approval_key(folder, force=args.force)
+            print(f"approval key {path} (0600; copy it to nao_client's keys folder over a private channel)")
+            return 0
         if args.name:
             pub, sec = keys.generate(folder, args.name, force=args.force)
             print(f"public key {pub} (share it)\nsecret key {sec} (mode 0600, never copy it off this machine)")

@@ -112,6 +112,8 @@ def test_cli_generate_and_authorize(tmp_path, capsys):
     assert keys.load_allow_list(lab / "authorized") == {keys.load_public(ctl / "controller.key")}
     assert m2hri(["keys", "generate", "--dir", str(ctl)]) == 2
     assert "already exists" in capsys.readouterr().err
+    assert m2hri(["keys", "generate", "--dir", str(lab), "--approval"]) == 0
+    assert mode(lab / "approval.key") == 0o600
 
 
 def test_nao_client_with_a_0644_secret_fails_at_start_up_with_a_clear_message(tmp_path):

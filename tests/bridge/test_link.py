@@ -390,3 +390,22 @@ def test_flood_of_ten_thousand_commands_keeps_memory_bounded(cfg, make_server):
     assert peak_cache <= 256 and peak_queue <= 8
     assert len(server.adapters["nao_a"].performed) == finals
     assert rss_growth_mb < 64, rss_growth_mb
+
+
+def test_cli_status_reports_the_link_and_the_clock_offset(cfg, make_server, tmp_path, capsys):
+    from m2hri_edge.cli import main as m2hri
+
+    server = make_server(cfg)
+    config = tmp_path / "lab.toml"
+    traits = "openness = 3, conscientiousness = 3, extraversion = 3, agreeableness = 3, neuroticism = 3"
+    config.write_text(
+        f"[[agents]]\nname = 'A'\nrobot_id = 'nao_a'\npersonality = {{{traits}}}\n"
+        f"[bridge]\nendpoint = '{server.endpoint}'\nkeys_dir = '{cfg.bridge.keys_dir}'\n"
+        "timeout_ms = 300\nretries = 1\n"
+    )
+    assert m2hri(["bridge", "status", "--config", str(config)]) == 0
+    out = capsys.readouterr().out
+    assert "nao_client answers" in out and "ms from ours" in out
+    server.close()
+    assert m2hri(["bridge", "status", "--config", str(config), "--timeout-s", "1"]) == 1
+    assert "NOT reachable" in capsys.readouterr().out

@@ -98,3 +98,20 @@ def _run(adapter, action, errors) -> None:
         adapter.perform(action)
     except AdapterError as exc:
         errors.append(exc)
+
+
+def test_nao_client_imports_without_the_llm_stack():
+    import subprocess
+    import sys
+
+    from nao_client.testing import child_env
+
+    code = (
+        "import sys, nao_client.app, nao_client.server, nao_client.adapters.twin_adapter, "
+        "m2hri_edge.bridge.executor, m2hri_edge.bridge.local, m2hri_edge.execution.twin\n"
+        "heavy = [m for m in ('torch', 'llama_cpp', 'sentence_transformers', 'faiss', 'transformers') if m in sys.modules]\n"
+        "print(heavy)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=child_env())
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]"
