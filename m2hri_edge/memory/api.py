@@ -207,8 +207,7 @@ class AgentMemory:
         per_store = []
         for kind in kinds:
             store = self.stores[kind]
-            cands = store.search(qvec, text if mode != "dense" else None, scopes, n)
-            per_store.append((cands, store.table.records))
+            per_store.append(store.search(qvec, text if mode != "dense" else None, scopes, n))
         return fuse(per_store, k=k, weights=self.weights, mode=mode, now=time.time() if now is None else now)
 
     # ------------------------------------------------------------------------------------ storage
@@ -266,14 +265,7 @@ class AgentMemory:
                     self._idle.notify_all()
 
     def _nearest(self, kind: Kind, user_id: str, vec: np.ndarray, k: int) -> list[tuple[MemoryRecord, float]]:
-        store = self.stores[kind]
-        cands = store.search(vec, None, [user_id], k)
-        out = []
-        for row, sim in cands.dense:
-            rec = store.record(row)
-            if rec is not None:
-                out.append((rec, sim))
-        return out
+        return self.stores[kind].search(vec, None, [user_id], k).dense
 
     def _find_hash(self, kind: Kind, user_id: str, hash_: str) -> str | None:
         return self.stores[kind].find_hash(hash_)
@@ -410,6 +402,12 @@ class NullMemory:
 
     def close(self, timeout_s: float = 30.0) -> None:
         return None
+
+    def __enter__(self) -> NullMemory:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 def open_memory(

@@ -25,7 +25,7 @@ import time
 from collections import Counter, defaultdict
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -63,7 +63,7 @@ def _session_time(text: str) -> float:
     """LoCoMo's "1:56 pm on 8 May, 2023" as unix time (UTC)."""
     for fmt in ("%I:%M %p on %d %B, %Y", "%I:%M %p on %d %b, %Y"):
         try:
-            return datetime.strptime(text.strip(), fmt).replace(tzinfo=timezone.utc).timestamp()
+            return datetime.strptime(text.strip(), fmt).replace(tzinfo=UTC).timestamp()
         except ValueError:
             continue
     raise ValueError(f"unrecognized LoCoMo session time {text!r}")
@@ -180,7 +180,7 @@ def generate_answer(chat: Any, question: str, hits: Sequence[Any], *, max_tokens
     lines = []
     for h in hits:
         when = h.provenance.get("created_at")
-        day = datetime.fromtimestamp(float(when), tz=timezone.utc).strftime("%d %B %Y") if when else ""
+        day = datetime.fromtimestamp(float(when), tz=UTC).strftime("%d %B %Y") if when else ""
         lines.append(f"[{day}] {h.text}")
     prompt = "Memories:\n" + "\n".join(lines) + f"\n\nQuestion: {question}\nShort answer:"
     result = chat.chat([Message("system", _ANSWER_SYSTEM), Message("user", prompt)], max_tokens=max_tokens)

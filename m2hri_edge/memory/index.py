@@ -80,7 +80,6 @@ class VectorIndex:
             sample = train if train.shape[0] <= 64 * nlist else train[rng.choice(train.shape[0], 64 * nlist, replace=False)]
             index.train(np.ascontiguousarray(sample, dtype=np.float32))
             index.nprobe = self.params.ivf_nprobe
-            index._m2hri_quantizer = quantizer  # keep the quantizer alive as long as the index
             return index
         raise ValueError(f"unknown index kind {kind!r}; use one of auto, flat, hnsw, ivf")
 

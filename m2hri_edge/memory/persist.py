@@ -163,26 +163,30 @@ class Table:
         return len(self.row_of)
 
     # ------------------------------------------------------------------------------------ open/replay
+    def _reembed_command(self) -> str:
+        agent = self.directory.parent
+        return f"m2hri memory reembed --data-dir {agent.parent} --agent {agent.name}"
+
     def _check_model(self, path: Path, model_id: str, dim: int) -> None:
         if int(dim) != self.dim:
             raise EmbeddingMismatchError(
                 f"{path}: vectors have dimension {dim} but the embedder {self.model_id!r} gives {self.dim}; "
-                f"re-embed with `m2hri memory reembed --data-dir {self.directory.parent.parent}` or use the "
-                f"model the store was built with ({model_id!r})"
+                f"re-embed with `{self._reembed_command()}` or use the model the store was built with "
+                f"({model_id!r})"
             )
         if model_id != self.model_id:
             raise EmbeddingMismatchError(
                 f"{path}: built with embedding model {model_id!r}, but {self.model_id!r} is configured; "
-                f"re-embed with `m2hri memory reembed --data-dir {self.directory.parent.parent}` or configure "
-                f"{model_id!r}"
+                f"re-embed with `{self._reembed_command()}` or configure {model_id!r}"
             )
 
     def _load(self) -> None:
+        for stale in (self.snapshot_path.with_suffix(".m2m.tmp"), self.journal_path.with_suffix(".log.tmp")):
+            # a temporary file is only ever renamed once complete; one left behind is a crash's leftover
+            stale.unlink(missing_ok=True)
         if self.snapshot_path.exists():
             self._read_snapshot()
         replay = self._read_journal()
-        if replay.header is not None:
-            self._check_model(self.journal_path, replay.header["model_id"], replay.header["dim"])
         for op, vecs in replay.ops:
             if op["seq"] <= self.snapshot_seq:
                 continue  # already in the snapshot (crash between snapshot rename and journal reset)
@@ -262,6 +266,9 @@ class Table:
                 )
             nl = body.index(b"\n")
             op = json.loads(body[:nl])
+            if op.get("op") == "header":
+                # before any vector is parsed: a wrong dimension must say so, not look like damage
+                self._check_model(path, op["model_id"], op["dim"])
             raw = body[nl + 1 :]
             vecs = None
             if raw:
@@ -357,10 +364,11 @@ class Table:
 
     def add(self, records: Sequence[MemoryRecord], vectors: np.ndarray) -> list[int]:
         """Appends records with their vectors (one journal frame); returns their rows."""
-        vectors = np.asarray(vectors, dtype=np.float32).reshape(-1, self.dim) if len(records) else None
         if not records:
             return []
-        assert vectors is not None
+        vectors = np.asarray(vectors, dtype=np.float32)
+        if vectors.ndim == 1 and len(records) == 1:
+            vectors = vectors[None]
         if vectors.shape != (len(records), self.dim):
             raise ValueError(f"expected {len(records)} vectors of dimension {self.dim}, got {vectors.shape}")
         if not np.all(np.isfinite(vectors)):

@@ -44,7 +44,7 @@ class _Fused:
 
 
 def fuse(
-    per_store: Sequence[tuple[Candidates, Sequence[MemoryRecord | None]]],
+    per_store: Sequence[Candidates],
     *,
     k: int,
     weights: RankWeights,
@@ -54,7 +54,7 @@ def fuse(
     """Fuses candidates of several stores into the top ``k`` hits.
 
     Args:
-        per_store: for each store, its candidates and its table's records (row -> record).
+        per_store: each store's candidates.
         k: how many hits to return.
         weights: fusion and ranking weights.
         mode: "hybrid" (both signals), "dense" or "lexical" only (for evaluation).
@@ -62,8 +62,8 @@ def fuse(
     """
     if mode not in MODES:
         raise ValueError(f"retrieval mode {mode!r} is not allowed; use one of {', '.join(MODES)}")
-    dense = [(sim, row, recs) for cands, recs in per_store for row, sim in cands.dense]
-    lexical = [(score, row, recs) for cands, recs in per_store for row, score in cands.lexical]
+    dense = [(sim, rec) for cands in per_store for rec, sim in cands.dense]
+    lexical = [(score, rec) for cands in per_store for rec, score in cands.lexical]
     # the dense similarity is comparable across stores (same embedder), and so roughly is BM25
     dense.sort(key=lambda x: -x[0])
     lexical.sort(key=lambda x: -x[0])
@@ -74,10 +74,7 @@ def fuse(
     if mode in ("hybrid", "lexical"):
         signals.append(("lexical", lexical, weights.lexical))
     for name, ranked, w in signals:
-        for rank, (score, row, recs) in enumerate(ranked, start=1):
-            rec = recs[row]
-            if rec is None:
-                continue
+        for rank, (score, rec) in enumerate(ranked, start=1):
             f = fused.get(rec.id)
             if f is None:
                 f = fused[rec.id] = _Fused(rec)

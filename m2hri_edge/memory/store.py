@@ -37,10 +37,13 @@ class _Scope:
 
 @dataclass(frozen=True)
 class Candidates:
-    """Raw search results of one store: table rows with their similarity / BM25 score, best first."""
+    """Raw search results of one store: records with their similarity / BM25 score, best first.
 
-    dense: list[tuple[int, float]]
-    lexical: list[tuple[int, float]]
+    Records, not row numbers: a snapshot may renumber rows as soon as the store's lock is released.
+    """
+
+    dense: list[tuple[MemoryRecord, float]]
+    lexical: list[tuple[MemoryRecord, float]]
 
 
 class MemoryStore:
@@ -216,8 +219,8 @@ class MemoryStore:
 
     def search(self, query_vec: np.ndarray | None, query_text: str | None, users: Sequence[str], n: int) -> Candidates:
         """Up to ``n`` active candidates per signal from the given user scopes."""
-        dense: list[tuple[int, float]] = []
-        lexical: list[tuple[int, float]] = []
+        dense: list[tuple[MemoryRecord, float]] = []
+        lexical: list[tuple[MemoryRecord, float]] = []
         with self.lock:
             for user in users:
                 scope = self.scopes.get(user)
@@ -234,14 +237,16 @@ class MemoryStore:
         lexical.sort(key=lambda x: -x[1])
         return Candidates(dense[:n], lexical[:n])
 
-    def _resolve(self, scope: _Scope, local: np.ndarray, scores: np.ndarray, user: str) -> list[tuple[int, float]]:
+    def _resolve(
+        self, scope: _Scope, local: np.ndarray, scores: np.ndarray, user: str
+    ) -> list[tuple[MemoryRecord, float]]:
         out = []
         for lid, score in zip(local.tolist(), scores.tolist(), strict=True):
             row = scope.rows[lid]
             rec = self.table.records[row] if row >= 0 else None
             # the user check is redundant by construction; it stays as the last line of defence
             if rec is not None and rec.status == "active" and rec.user_id == user:
-                out.append((row, float(score)))
+                out.append((rec, float(score)))
         return out
 
     def records(self, user_id: str | None = None, *, include_history: bool = False) -> list[MemoryRecord]:
