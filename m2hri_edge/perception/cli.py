@@ -56,18 +56,16 @@ def _cues(args: argparse.Namespace) -> int:
     import numpy as np
 
     from m2hri_edge.perception.camera import CueExtractor, FrameError
+    from m2hri_edge.perception.sources import SourceError, load_frames
 
-    try:
-        from PIL import Image
-    except ImportError:
-        print("m2hri cues: reading images needs pillow (pip install pillow)", file=sys.stderr)
-        return 2
     pcfg = _perception_config(args)
-    extractor = CueExtractor(min_face_px=pcfg.min_face_px, detect_bodies=pcfg.detect_bodies)
     try:
-        frames = [np.asarray(Image.open(p).convert("RGB")) for p in args.images]
-        report = extractor.analyse(np.stack(frames) if len(frames) > 1 else frames[0])
-    except (OSError, FrameError, ValueError) as exc:
+        extractor = CueExtractor(min_face_px=pcfg.min_face_px, detect_bodies=pcfg.detect_bodies)
+        frames = [load_frames(p) for p in args.files]
+        clip = frames[0] if len(frames) == 1 else np.stack(frames)
+        report = extractor.analyse(clip)
+    except (ImportError, SourceError, FrameError, ValueError) as exc:
+        # ValueError: images of different sizes given as one clip
         print(f"m2hri cues: {exc}", file=sys.stderr)
         return 2
     print(json.dumps(report.to_dict()) if args.json else (report.cues.describe() or "nothing seen"))
@@ -115,8 +113,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--json", action="store_true", help="one JSON object per file with segments and timing")
     p.set_defaults(func=_transcribe)
 
-    c = subparsers.add_parser("cues", help="print the camera cues found in an image (several images: a clip)")
-    c.add_argument("images", nargs="+", metavar="IMAGE", help="PNG/JPEG frames, oldest first")
+    c = subparsers.add_parser("cues", help="print the camera cues in an image, a video, or images as a clip")
+    c.add_argument(
+        "files", nargs="+", metavar="IMAGE_OR_VIDEO", help="PNG/JPEG frames oldest first, or one video"
+    )
     c.add_argument("--config", help="a config TOML whose [perception] section to use")
     c.add_argument("--json", action="store_true", help="the full report as JSON")
     c.set_defaults(func=_cues)

@@ -1,0 +1,176 @@
+"""Perception benchmarks for docs/BENCHMARKS.md: ASR speed and accuracy, cue extraction, endpointing delay.
+
+Run from the repository root (needs the installed Whisper models, OpenCV, scikit-image and the twin)::
+
+    python -m m2hri_edge.perception.benchmark --threads 2
+
+Every figure is from this one run; the output is Markdown ready to paste.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from m2hri_edge.perception.audio import SAMPLE_RATE, read_wav
+
+REPO = Path(__file__).resolve().parents[2]
+SPEECH = REPO / "tests" / "fixtures" / "speech"
+
+
+def _pct(values: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(values, dtype=np.float64), q))
+
+
+def bench_asr(models: list[str], threads: int) -> list[str]:
+    """RTF per clip and on a 7-9 s clip, and WER, for each model."""
+    from m2hri_edge.perception.asr import Transcriber, resolve_model
+    from m2hri_edge.perception.wer import word_error_rate
+
+    index = json.loads((SPEECH / "index.json").read_text(encoding="utf-8"))
+    lines = [(SPEECH / n, m["text"]) for n, m in sorted(index.items()) if n.startswith("user_")]
+    long_clip = np.concatenate([read_wav(p) for p, _ in lines[3:6]])
+    rows = [
+        "| model | WER (8 sentences) | RTF per clip p50 / p90 (2-3 s clips) | RTF on one "
+        f"{long_clip.size / SAMPLE_RATE:.1f} s clip (best of 3) | load s |",
+        "|---|---|---|---|---|",
+    ]
+    for name in models:
+        t0 = time.perf_counter()
+        asr = Transcriber(resolve_model(name), threads=threads)
+        load = time.perf_counter() - t0
+        asr.transcribe(lines[0][0])  # warm-up: first call allocates
+        pairs, rtfs = [], []
+        for path, ref in lines:
+            text, info = asr.transcribe(path)
+            pairs.append((ref, text))
+            rtfs.append(info.rtf)
+        long_rtf = min(asr.transcribe(long_clip)[1].rtf for _ in range(3))
+        rows.append(
+            f"| {name} | {word_error_rate(pairs):.1%} | {_pct(rtfs, 50):.3f} / {_pct(rtfs, 90):.3f} | "
+            f"{long_rtf:.3f} | {load:.2f} |"
+        )
+    return rows
+
+
+def bench_cues(repeats: int) -> list[str]:
+    """Cue extraction time per frame on a photo, a twin render and a webcam-sized frame."""
+    import math as _m
+
+    from skimage import data
+
+    from m2hri_edge.perception.camera import CueExtractor
+
+    frames: dict[str, np.ndarray] = {"astronaut photo 512x512": np.ascontiguousarray(data.astronaut())}
+    try:
+        from twin.world import UserSpec, World
+
+        with World(robots={"nao_a": (0.0, 0.6, 0.0)}, user=UserSpec((1.2, 0.6, _m.pi))) as world:
+            frames["twin head camera 320x240"] = world.head_camera("nao_a", 320, 240)
+            t0 = time.perf_counter()
+            for _ in range(repeats):
+                world.head_camera("nao_a", 320, 240)
+            render_s = (time.perf_counter() - t0) / repeats
+    except ImportError:
+        render_s = math.nan
+    canvas = np.full((480, 640, 3), 90, np.uint8)
+    canvas[:, 64:576] = np.ascontiguousarray(data.astronaut())[16:496]
+    frames["webcam-sized 640x480"] = canvas
+    rows = [
+        "| frame | cues p50 ms | p90 ms | found |",
+        "|---|---|---|---|",
+    ]
+    for detect_bodies in (True, False):
+        ex = CueExtractor(detect_bodies=detect_bodies)
+        for label, frame in frames.items():
+            ex.analyse(frame)
+            times, cues = [], None
+            for _ in range(repeats):
+                rep = ex.analyse(frame)
+                times.append(rep.elapsed_s * 1000)
+                cues = rep.cues
+            assert cues is not None
+            tag = "" if detect_bodies else " (detect_bodies = false)"
+            rows.append(
+                f"| {label}{tag} | {_pct(times, 50):.1f} | {_pct(times, 90):.1f} | "
+                f"faces={cues.faces} facing={cues.user_facing} |"
+            )
+    if not math.isnan(render_s):
+        rows.append(
+            f"\nRendering one 320x240 head-camera frame in the twin: {render_s * 1000:.1f} ms (mean)."
+        )
+    return rows
+
+
+def bench_endpointing(noise_levels: tuple[float, ...] = (0.001, 0.005, 0.02)) -> list[str]:
+    """End-of-speech detection delay over the fixture sentences, and the segmenter's and detector's cost."""
+    from m2hri_edge.perception.segmenter import BargeInDetector, UtteranceSegmenter
+
+    rng = np.random.default_rng(0)
+    wavs = sorted(SPEECH.glob("user_*.wav"))
+    rows = [
+        "| background noise (RMS) | SNR dB (median) | detected | delay p50 s | p90 s | max s |",
+        "|---|---|---|---|---|---|",
+    ]
+    cost_s = audio_s = 0.0
+    for level in noise_levels:
+        delays, snrs, found = [], [], 0
+        for wav in wavs:
+            speech = read_wav(wav)
+            loud = np.nonzero(np.abs(speech) > 0.02)[0]
+            speech_end = (loud[-1] + 1) / SAMPLE_RATE
+            lead = 1.0
+            signal = np.concatenate([np.zeros(int(lead * SAMPLE_RATE)), speech, np.zeros(2 * SAMPLE_RATE)])
+            signal = (signal + rng.standard_normal(signal.size) * level).astype(np.float32)
+            snrs.append(20 * math.log10(np.sqrt(np.mean(speech[loud[0] : loud[-1]] ** 2)) / level))
+            seg = UtteranceSegmenter()
+            t0 = time.perf_counter()
+            utts = [u for i in range(0, signal.size, 320) for u in seg.feed(signal[i : i + 320])]
+            cost_s += time.perf_counter() - t0
+            audio_s += signal.size / SAMPLE_RATE
+            if len(utts) == 1:
+                found += 1
+                delays.append(utts[0].detected_s - (lead + speech_end))
+        rows.append(
+            f"| {level} | {_pct(snrs, 50):.0f} | {found}/{len(wavs)} | {_pct(delays, 50):.3f} | "
+            f"{_pct(delays, 90):.3f} | {max(delays):.3f} |"
+        )
+    robot = read_wav(SPEECH / "robot_01.wav")
+    det = BargeInDetector()
+    det.robot_started()
+    t0 = time.perf_counter()
+    for i in range(0, robot.size - 320, 320):
+        det.feed(robot[i : i + 320] * 0.5, robot[i : i + 320])
+    barge_rtf = (time.perf_counter() - t0) / (robot.size / SAMPLE_RATE)
+    rows.append(
+        f"\nEndpointing cost: {cost_s / audio_s:.4f} s per second of audio; barge-in detector with the "
+        f"playback reference (128-tap echo model): {barge_rtf:.4f} s per second of audio."
+    )
+    return rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--models", nargs="+", default=["whisper-tiny-en", "whisper-base"])
+    parser.add_argument("--repeats", type=int, default=20)
+    args = parser.parse_args(argv)
+    print(f"### ASR ({args.threads} threads, int8, greedy, VAD on)\n")
+    print("\n".join(bench_asr(args.models, args.threads)))
+    print("\n### Camera cues per frame\n")
+    print("\n".join(bench_cues(args.repeats)))
+    print("\n### End-of-speech detection (end_silence_ms = 600, 20 ms frames)\n")
+    print("\n".join(bench_endpointing()))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
