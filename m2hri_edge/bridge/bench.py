@@ -74,13 +74,51 @@ def _one_mode(root: str, insecure: bool, n: int, throughput_n: int) -> dict[str,
     }
 
 
+def _raw_echo(curve: bool, n: int, size: int = 400) -> list[float]:
+    """Round trips of a bare DEALER -> ROUTER echo: the transport's own cost, without the protocol."""
+    import zmq
+
+    ctx = zmq.Context()
+    router, dealer = ctx.socket(zmq.ROUTER), ctx.socket(zmq.DEALER)
+    for sock in (router, dealer):
+        sock.linger = 0
+    if curve:
+        server_pub, server_sec = zmq.curve_keypair()
+        client_pub, client_sec = zmq.curve_keypair()
+        router.curve_secretkey, router.curve_publickey, router.curve_server = server_sec, server_pub, True
+        dealer.curve_secretkey, dealer.curve_publickey, dealer.curve_serverkey = client_sec, client_pub, server_pub
+    port = router.bind_to_random_port("tcp://127.0.0.1")
+    dealer.connect(f"tcp://127.0.0.1:{port}")
+
+    def echo() -> None:
+        for _ in range(n + 20):
+            router.send_multipart(router.recv_multipart())
+
+    t = threading.Thread(target=echo, daemon=True)
+    t.start()
+    payload = b"x" * size
+    out = []
+    for i in range(n + 20):
+        t0 = time.perf_counter()
+        dealer.send(payload)
+        dealer.recv()
+        if i >= 20:
+            out.append(time.perf_counter() - t0)
+    t.join(5)
+    router.close(0)
+    dealer.close(0)
+    ctx.term()
+    return out
+
+
 def run_bench(n: int = 2000, throughput_n: int = 5000) -> str:
-    """Both modes; returns a Markdown table."""
+    """Both modes; returns Markdown tables."""
     rows = []
     with tempfile.TemporaryDirectory() as root:
         for insecure in (False, True):
             r = _one_mode(f"{root}/{'plain' if insecure else 'curve'}", insecure, n, throughput_n)
             rows.append((("off (insecure)" if insecure else "on"), r))
+    raw = {curve: _raw_echo(curve, n) for curve in (True, False)}
     lines = [
         "| CURVE | round trip p50 | p99 | mean | commands/s (8 callers) |",
         "|---|---|---|---|---|",
@@ -90,4 +128,14 @@ def run_bench(n: int = 2000, throughput_n: int = 5000) -> str:
             f"| {label} | {r['p50_ms']:.2f} ms | {r['p99_ms']:.2f} ms | {r['mean_ms']:.2f} ms | {r['per_s']:.0f} |"
         )
     lines.append(f"\n{rows[0][1]['n']} round trips per mode, {rows[0][1]['throughput_n']} commands in the throughput run.")
+    lines += [
+        "",
+        "| bare ZMQ echo (400 B, one process) | p50 | p99 | mean |",
+        "|---|---|---|---|",
+    ]
+    for curve, values in raw.items():
+        lines.append(
+            f"| CURVE {'on' if curve else 'off'} | {_percentile(values, 0.5) * 1e6:.0f} us | "
+            f"{_percentile(values, 0.99) * 1e6:.0f} us | {statistics.fmean(values) * 1e6:.0f} us |"
+        )
     return "\n".join(lines)
