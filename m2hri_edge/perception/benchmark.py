@@ -29,32 +29,35 @@ def _pct(values: list[float], q: float) -> float:
 
 
 def bench_asr(models: list[str], threads: int) -> list[str]:
-    """RTF per clip and on a 7-9 s clip, and WER, for each model."""
+    """WER (with and without the robots' names as hotwords) and RTF per clip and on a longer clip."""
     from m2hri_edge.perception.asr import Transcriber, resolve_model
     from m2hri_edge.perception.wer import word_error_rate
 
     index = json.loads((SPEECH / "index.json").read_text(encoding="utf-8"))
-    lines = [(SPEECH / n, m["text"]) for n, m in sorted(index.items()) if n.startswith("user_")]
-    long_clip = np.concatenate([read_wav(p) for p, _ in lines[3:6]])
+    lines = [(SPEECH / n, m["text"]) for n, m in sorted(index.items()) if not n.startswith("robot_")]
+    long_clip = np.concatenate([read_wav(SPEECH / f"user_0{i}.wav") for i in (4, 5, 6)])
     rows = [
-        "| model | WER (8 sentences) | RTF per clip p50 / p90 (2-3 s clips) | RTF on one "
-        f"{long_clip.size / SAMPLE_RATE:.1f} s clip (best of 3) | load s |",
-        "|---|---|---|---|---|",
+        f"| model | WER, {len(lines)} sentences, names as hotwords (as Perception runs it) | WER without "
+        f"hotwords | RTF per clip p50 / p90 (1.8-3.1 s clips) | RTF on one {long_clip.size / SAMPLE_RATE:.1f} s "
+        "clip (best of 3) | load s |",
+        "|---|---|---|---|---|---|",
     ]
     for name in models:
         t0 = time.perf_counter()
-        asr = Transcriber(resolve_model(name), threads=threads)
+        plain = Transcriber(resolve_model(name), threads=threads)
         load = time.perf_counter() - t0
-        asr.transcribe(lines[0][0])  # warm-up: first call allocates
+        asr = Transcriber(resolve_model(name), threads=threads, hotwords=["Nova", "Orion"])
+        asr.transcribe(lines[0][0])  # warm-up: the first call allocates
         pairs, rtfs = [], []
         for path, ref in lines:
             text, info = asr.transcribe(path)
             pairs.append((ref, text))
             rtfs.append(info.rtf)
+        plain_wer = word_error_rate([(ref, plain.transcribe(path)[0]) for path, ref in lines])
         long_rtf = min(asr.transcribe(long_clip)[1].rtf for _ in range(3))
         rows.append(
-            f"| {name} | {word_error_rate(pairs):.1%} | {_pct(rtfs, 50):.3f} / {_pct(rtfs, 90):.3f} | "
-            f"{long_rtf:.3f} | {load:.2f} |"
+            f"| {name} | {word_error_rate(pairs):.1%} | {plain_wer:.1%} | {_pct(rtfs, 50):.3f} / "
+            f"{_pct(rtfs, 90):.3f} | {long_rtf:.3f} | {load:.2f} |"
         )
     return rows
 

@@ -46,6 +46,12 @@ def user_lines(speech_index: dict[str, dict[str, str]]) -> list[tuple[Path, str]
 
 
 @pytest.fixture(scope="session")
+def directed_lines(speech_index: dict[str, dict[str, str]]) -> list[tuple[Path, str]]:
+    """All robot-directed sentences: the user lines and the scenario turns that name a robot."""
+    return [(SPEECH / n, m["text"]) for n, m in sorted(speech_index.items()) if not n.startswith("robot_")]
+
+
+@pytest.fixture(scope="session")
 def tiny_asr():
     from m2hri_edge.perception.asr import Transcriber
 

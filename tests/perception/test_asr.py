@@ -19,19 +19,24 @@ def _wer(asr: Transcriber, lines) -> tuple[float, list[tuple[str, str]]]:
     return word_error_rate(pairs), pairs
 
 
-def test_base_wer_on_robot_directed_sentences(base_asr, user_lines):
-    wer, pairs = _wer(base_asr, user_lines)
-    print(f"\nwhisper-base WER {wer:.3f} over {len(pairs)} sentences")
+def _report(label: str, wer: float, pairs: list[tuple[str, str]]) -> None:
+    print(f"\n{label}: WER {wer:.3f} over {len(pairs)} sentences")
     for ref, hyp in pairs:
         print(f"  {ref!r} -> {hyp!r}")
+
+
+def test_base_wer_on_robot_directed_sentences(base_asr, directed_lines):
+    # as Perception runs it: the robots' names as hotwords
+    asr = Transcriber(base_asr.model_path, hotwords=["Nova", "Orion"])
+    wer, pairs = _wer(asr, directed_lines)
+    _report("whisper-base", wer, pairs)
     assert wer <= 0.15, pairs
 
 
-def test_tiny_en_wer_is_reported_and_sane(tiny_asr, user_lines):
-    wer, pairs = _wer(tiny_asr, user_lines)
-    print(f"\nwhisper-tiny-en WER {wer:.3f} over {len(pairs)} sentences")
-    for ref, hyp in pairs:
-        print(f"  {ref!r} -> {hyp!r}")
+def test_tiny_en_wer_is_reported_and_sane(tiny_asr, directed_lines):
+    asr = Transcriber(tiny_asr.model_path, hotwords=["Nova", "Orion"])
+    wer, pairs = _wer(asr, directed_lines)
+    _report("whisper-tiny-en", wer, pairs)
     # tiny.en is the CI model: weaker than base but it must still get most words right
     assert wer <= 0.25, pairs
 
