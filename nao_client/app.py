@@ -24,6 +24,7 @@ from m2hri_edge.bridge.security import SecurityError
 from m2hri_edge.config import AppConfig, ConfigError, config_from_dict, load_config
 from nao_client.adapters.base import AdapterError, RobotAdapter
 from nao_client.guard import Guard, GuardError
+from nao_client.options import add_arguments
 from nao_client.server import NaoClientServer, ServerSettings
 
 log = logging.getLogger("nao_client")
@@ -102,20 +103,12 @@ def _load(args: argparse.Namespace) -> AppConfig:
 def main(argv: Sequence[str] | None = None) -> int:
     """``python -m nao_client``: serve until SIGTERM or SIGINT; exit 2 on a refused start-up."""
     parser = argparse.ArgumentParser(prog="nao_client", description="Runs approved actions on the NAOs.")
-    src = parser.add_mutually_exclusive_group(required=True)
-    src.add_argument("--config", help="the app config TOML (agents + [bridge])")
-    src.add_argument("--config-json", help=argparse.SUPPRESS)  # how `m2hri run` hands over its config
-    parser.add_argument("--robots", default="", help="comma-separated robot ids to serve (default: bridge.robots)")
-    parser.add_argument("--adapter", choices=("qi", "twin", "recording"), help="overrides bridge.adapter")
-    parser.add_argument("--bind", help="overrides bridge.bind (tcp://HOST:PORT; port 0 picks a free one)")
-    parser.add_argument("--insecure", action="store_true",
-                        help="plain ZMQ without CURVE: loopback tests only")
-    parser.add_argument("--record", help="recording adapter: append every call to this JSONL file")
-    parser.add_argument("--duration", action="append", default=[], metavar="ACTION=SECONDS",
-                        help="recording adapter: simulated duration of an action")
-    parser.add_argument("--state-dir", help="overrides bridge.state_dir (the command journal)")
-    parser.add_argument("-v", "--verbose", action="store_true")
-    args = parser.parse_args(argv)
+    add_arguments(parser)
+    return run(parser.parse_args(argv))
+
+
+def run(args: argparse.Namespace) -> int:
+    """Serves with parsed :func:`add_arguments` options; never returns normally once serving."""
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
                         format="%(asctime)s nao_client %(levelname)s %(message)s", stream=sys.stderr)
     try:
@@ -149,13 +142,20 @@ def main(argv: Sequence[str] | None = None) -> int:
     serve.start()
     while serve.is_alive():
         serve.join(0.1)  # the main thread must stay free to run the signal handler
-    for a in server.adapters.values():
-        try:
-            a.close()
-        except Exception:  # closing is best effort; motion is already stopped
-            log.exception("closing the adapter of %s failed", a.robot_id)
-    server.guard.close()
+    # closing a NAOqi session can hang on a dead link: give it half a second, motion is already stopped
+    closer = threading.Thread(target=_close_all, args=(server,), daemon=True)
+    closer.start()
+    closer.join(0.5)
     sys.stdout.flush()
     sys.stderr.flush()
     # native threads (libqi, PyBullet) may keep the interpreter from exiting; motion is stopped, so leave now
     os._exit(0)
+
+
+def _close_all(server: NaoClientServer) -> None:
+    for a in server.adapters.values():
+        try:
+            a.close()
+        except Exception:  # closing is best effort
+            log.exception("closing the adapter of %s failed", a.robot_id)
+    server.guard.close()

@@ -376,9 +376,11 @@ class NaoClientServer:
                     self._reply(ident, "error", exc.msg_id, reason=exc.reason, detail=exc.detail[:300])
                 continue
             self.last_controller = time.monotonic()
-            if len(self.peers) > 64 and ident not in self.peers:
-                self.peers.pop(next(iter(self.peers)))
+            # most recently heard last; a reconnecting DEALER gets a new identity, so keep this bounded
+            self.peers.pop(ident, None)
             self.peers[ident] = self.last_controller
+            if len(self.peers) > 64:
+                self.peers.pop(next(iter(self.peers)))
             handler = getattr(self, f"_on_{msg.type}")
             handler(ident, msg)
 

@@ -217,7 +217,10 @@ def lab_config(root: Any, *, insecure: bool = False, robots: tuple[str, ...] = (
     section.update(bridge)
     cfg = config_from_dict({"agents": agents, "bridge": section}, "<test>")
     # the approval key is needed in insecure mode too: insecure only drops CURVE, never the approval check
-    ensure_local_keys(cfg) if not insecure else _approval_key_only(cfg)
+    if insecure:
+        _approval_key_only(cfg)
+    else:
+        ensure_local_keys(cfg)
     return cfg
 
 

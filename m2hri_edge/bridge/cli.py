@@ -35,8 +35,10 @@ def register(subparsers: Any) -> None:
 
     bridge = subparsers.add_parser("bridge", help="nao_client server, link status, emergency stop, benchmark")
     bsub = bridge.add_subparsers(dest="bridge_command", metavar="ACTION")
-    serve = bsub.add_parser("serve", help="run nao_client (same as python -m nao_client)", add_help=False)
-    serve.add_argument("rest", nargs=argparse.REMAINDER)
+    serve = bsub.add_parser("serve", help="run nao_client (same as python -m nao_client)")
+    from nao_client.options import add_arguments
+
+    add_arguments(serve)
     serve.set_defaults(func=_serve)
     status = bsub.add_parser("status", help="check that nao_client answers, and the clock offset")
     status.add_argument("--config", required=True)
@@ -107,9 +109,9 @@ def _authorize(args: argparse.Namespace) -> int:
 
 
 def _serve(args: argparse.Namespace) -> int:
-    from nao_client.app import main
+    from nao_client.app import run
 
-    return main(args.rest)
+    return run(args)
 
 
 def _status(args: argparse.Namespace) -> int:

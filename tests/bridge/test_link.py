@@ -409,3 +409,39 @@ def test_cli_status_reports_the_link_and_the_clock_offset(cfg, make_server, tmp_
     server.close()
     assert m2hri(["bridge", "status", "--config", str(config), "--timeout-s", "1"]) == 1
     assert "NOT reachable" in capsys.readouterr().out
+
+
+def test_controller_refuses_to_start_with_a_readable_secret(cfg, make_client):
+    import os
+
+    from m2hri_edge.bridge.client import BridgeClient
+    from m2hri_edge.bridge.security import SecurityError
+
+    os.chmod(keys.secret_path(cfg.bridge.keys_dir, "controller"), 0o640)
+    with pytest.raises(SecurityError, match="bridge client refuses to start: .*mode 0640"):
+        BridgeClient("tcp://127.0.0.1:5757", KeySettings.from_config(cfg.bridge))
+    with pytest.raises(SecurityError, match="not a ZMQ endpoint"):
+        BridgeClient("192.168.1.20:5757", KeySettings.from_config(cfg.bridge))
+
+
+def test_one_nao_client_per_robot_routes_each_agent_to_its_own(cfg, make_server):
+    from m2hri_edge.bridge.executor import BridgeExecutor
+    from m2hri_edge.bridge.keys import load_approval_key
+    from m2hri_edge.types import Action
+    from nao_client.guard import Guard
+
+    servers = {}
+    for rid in ("nao_a", "nao_b"):
+        guard = Guard.from_config(cfg, [rid], load_approval_key(cfg.bridge.keys_dir))
+        servers[rid] = make_server(cfg, {rid: RecordingAdapter(rid)}, guard)
+    routed = cfg.with_overrides(bridge={"endpoints": {rid: s.endpoint for rid, s in servers.items()},
+                                        "endpoint": "tcp://127.0.0.1:1"})
+    executor = BridgeExecutor(routed)
+    try:
+        for agent, rid in (("Agent0", "nao_a"), ("Agent1", "nao_b")):
+            result = executor.execute_approved(agent, Action(**SPEAK), approve(cfg, rid, SPEAK))
+            assert result.ok, result.detail
+    finally:
+        executor.close()
+    assert servers["nao_a"].adapters["nao_a"].performed == [SPEAK]
+    assert servers["nao_b"].adapters["nao_b"].performed == [SPEAK]
