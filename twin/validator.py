@@ -270,6 +270,16 @@ def check_trajectory(
             f"{what}: {names[j]}={traj.q[k, j]:.3f} rad at t={traj.times[k]:.2f} s is outside "
             f"{lower[j]:.3f}..{upper[j]:.3f}",
         )
+    # NAO drives both HipYawPitch joints with one motor
+    lhyp, rhyp = names.index("LHipYawPitch"), names.index("RHipYawPitch")
+    split = np.abs(traj.q[:, lhyp] - traj.q[:, rhyp]) > 1e-3
+    if split.any():
+        k = int(np.flatnonzero(split)[0])
+        problems.add(
+            "joint_limit",
+            f"{what}: LHipYawPitch ({traj.q[k, lhyp]:.3f}) and RHipYawPitch ({traj.q[k, rhyp]:.3f}) differ at "
+            f"t={traj.times[k]:.2f} s; NAO moves them with one motor",
+        )
     speed = traj.segment_peak_speed()
     max_speed = np.array([limits.joint_velocity[j] for j in names]) * limits.velocity_scale
     fast = speed > max_speed + _TOL
@@ -365,7 +375,7 @@ def support_margin(
         hulls: a cache of support polygons by foot placement; while the legs hold still (an arm gesture)
             every sample has the same polygon.
     """
-    from twin.world import ground_frame, seat_corners, sole_corners
+    from twin.world import ground_frame, sole_corners
 
     corners = np.hstack([sole_corners(), np.ones((4, 1))])
     if support == "feet":
@@ -388,11 +398,16 @@ def support_margin(
             if hulls is not None:
                 hulls[key] = hull
         return polygon_margin(com_xy, hull), ""
+    from twin.world import seated_contacts
+
+    # sitting or sitting down: the seat and the feet share the weight. The footprint of both, seen along
+    # the torso's vertical axis, is the support polygon: an approximation that holds while the torso stays
+    # near upright, which every seated posture and transition in the library keeps
+    seat, feet = seated_contacts(soles)
     key = b"s" + np.round(soles, 5).tobytes()
     hull = hulls.get(key) if hulls is not None else None
     if hull is None:
-        pts = np.vstack([(soles[s] @ corners.T).T[:, :2] for s in (0, 1)] + [seat_corners()[:, :2]])
-        hull = convex_hull(pts)
+        hull = convex_hull(np.vstack([seat, feet])[:, :2])
         if hulls is not None:
             hulls[key] = hull
     return polygon_margin(com[:2], hull), ""

@@ -83,6 +83,12 @@ def test_beyond_a_joint_limit_is_rejected(world: World, limits: Limits, standing
     assert "RShoulderPitch" in verdict.detail
 
 
+def test_the_hip_yaw_pitch_joints_move_together(world: World, limits: Limits, standing: RobotState) -> None:
+    g = hand_made("split_hips", (1.5, {"LHipYawPitch": -0.3}), rest_at=3.0)
+    verdict = validate_gesture(g, standing, limits, world)
+    assert "joint_limit" in verdict.reasons and "one motor" in verdict.detail
+
+
 def test_an_arm_through_the_torso_is_a_self_collision(
     world: World, limits: Limits, standing: RobotState
 ) -> None:
