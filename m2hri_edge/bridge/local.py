@@ -78,6 +78,8 @@ class LocalClient:
         if self.process.stdout is not None:
             self.process.stdout.close()
         self._config_file.unlink(missing_ok=True)
+        if self.process.returncode == 0:
+            self.log_path.unlink(missing_ok=True)  # kept after a failure, for the post-mortem
         return int(self.process.returncode)
 
     def __enter__(self) -> LocalClient:

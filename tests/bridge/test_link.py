@@ -445,3 +445,38 @@ def test_one_nao_client_per_robot_routes_each_agent_to_its_own(cfg, make_server)
         executor.close()
     assert servers["nao_a"].adapters["nao_a"].performed == [SPEAK]
     assert servers["nao_b"].adapters["nao_b"].performed == [SPEAK]
+
+
+def test_live_server_survives_malformed_and_oversized_frames_from_an_allowed_peer(cfg, make_server, make_client):
+    import random
+
+    server = make_server(cfg, max_message_bytes=4096)
+    ctx = zmq.Context()
+    sock = raw_dealer(cfg, server.endpoint, ctx)
+    sock.sndtimeo = 2000
+    rng = random.Random(5)
+    valid = protocol.encode(protocol.command("nao_a", [(SPEAK, approve(cfg, "nao_a", SPEAK))], ttl_s=5.0))[0]
+    errors = 0
+    try:
+        for i in range(3000):
+            if i % 3 == 0:
+                junk = bytearray(valid)
+                for _ in range(3):
+                    junk[rng.randrange(len(junk))] = rng.randrange(256)
+                sock.send_multipart([bytes(junk)])
+            elif i % 3 == 1:
+                sock.send_multipart([bytes(rng.randrange(256) for _ in range(rng.randint(0, 64)))] * rng.randint(1, 4))
+            else:
+                sock.send_multipart([b'{"v": 1, "type": "heartbeat", "id": "h", "x": ' + b"1" * rng.randint(1, 30) + b"}"])
+            while sock.poll(0):
+                errors += json.loads(sock.recv_multipart()[0])["type"] == "error"
+        # an oversized frame makes libzmq drop the connection; the DEALER reconnects by itself
+        sock.send_multipart([b"x" * 10_000])
+    finally:
+        sock.close(0)
+        ctx.term()
+    assert errors > 0  # peers that spoke the protocol were told what was wrong
+    # a mutation that only touched a timestamp is still the one approved command, run at most once
+    assert server.adapters["nao_a"].performed in ([], [SPEAK])
+    client = make_client(cfg, server.endpoint)
+    assert client.command("nao_a", [(SPEAK, approve(cfg, "nao_a", SPEAK))], ttl_s=5.0).type == "done"

@@ -115,3 +115,14 @@ def test_nao_client_imports_without_the_llm_stack():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=child_env())
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
+
+
+def test_served_robots_come_from_the_flag_then_the_config(cfg):
+    from m2hri_edge.config import ConfigError
+    from nao_client.app import served_robots
+
+    assert served_robots(cfg) == ["nao_a", "nao_b"]
+    assert served_robots(cfg, ["nao_b"]) == ["nao_b"]
+    assert served_robots(cfg.with_overrides(bridge={"robots": ("nao_a",)})) == ["nao_a"]
+    with pytest.raises(ConfigError, match="bridge.robots: unknown robot 'nao_z'; robots are nao_a, nao_b"):
+        served_robots(cfg, ["nao_z"])
