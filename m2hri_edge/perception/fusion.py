@@ -15,6 +15,7 @@ Example::
 from __future__ import annotations
 
 import os
+import time
 from collections.abc import Iterable, Mapping
 from typing import TYPE_CHECKING
 
@@ -59,6 +60,8 @@ class Perception:
         self._cues = cues
         self._describer = describer
         self.last_asr: TranscriptInfo | None = None
+        # seconds spent per part in the last observe(): "asr", "cues" (all agents), "vlm"
+        self.last_timings: dict[str, float] = {}
 
     @property
     def transcriber(self) -> Transcriber:
@@ -103,15 +106,21 @@ class Perception:
         """One agent's cues from its frame or clip (empty cues when there is no frame)."""
         if frame is None or self.pcfg.vision == "none":
             return VisualCues()
+        t0 = time.perf_counter()
         cues = self.cue_extractor.cues(frame)
+        t1 = time.perf_counter()
+        self.last_timings["cues"] = self.last_timings.get("cues", 0.0) + t1 - t0
         if self.pcfg.vision == "vlm":
             scene = self.describer.describe(frame).text
             cues = VisualCues(**{**cues.to_dict(), "scene": scene or None})
+            self.last_timings["vlm"] = self.last_timings.get("vlm", 0.0) + time.perf_counter() - t1
         return cues
 
     def hear(self, audio: str | os.PathLike[str] | np.ndarray) -> str:
         """The accepted transcript of an utterance ("" for silence or noise)."""
+        t0 = time.perf_counter()
         text, info = self.transcriber.transcribe(audio)
+        self.last_timings["asr"] = time.perf_counter() - t0
         self.last_asr = info
         return text
 
@@ -145,6 +154,7 @@ class Perception:
             raise ValueError(f"frames for unknown agent {unknown[0]!r}; agents are {', '.join(self.agents)}")
         if audio is None and text is None:
             raise ValueError("observe needs text or audio")
+        self.last_timings = {}
         if audio is not None:
             heard, source = self.hear(audio), "asr"
         else:

@@ -34,12 +34,14 @@ def test_each_agent_gets_its_own_view(make_config, fixture_image):
         "Nova": fixture_image("twin_user_facing.png"),
         "Echo": fixture_image("twin_user_turned_away.png"),
     }
-    obs = Perception(make_config()).observe(2, "participant", "Can you wave?", frames=frames)
+    p = Perception(make_config())
+    obs = p.observe(2, "participant", "Can you wave?", frames=frames)
     assert obs["Nova"].text == obs["Echo"].text == "Can you wave?"
     assert obs["Nova"].cues.user_facing is True and obs["Nova"].cues.faces == 1
     assert obs["Echo"].cues.user_facing is False
     assert "the user is looking at you" in obs["Nova"].render()
     assert "the user is not looking at you" in obs["Echo"].render()
+    assert p.last_timings["cues"] > 0 and "asr" not in p.last_timings
 
 
 def test_twin_head_cameras_through_perception(make_config):

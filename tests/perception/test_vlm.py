@@ -45,7 +45,8 @@ def test_perception_puts_the_scene_into_the_cues(tiny_vlm_dir, fixture_image, ma
     frame = fixture_image("twin_user_facing.png")
     obs = Perception(cfg).observe(1, "participant", "hello", frames={"Nova": frame})
     expected = TransformersVLM(tiny_vlm_dir, max_new_tokens=4).describe(frame, "Who is here?").text
-    assert obs["Nova"].cues.scene == (expected or None)
+    assert expected  # random weights still write some tokens
+    assert obs["Nova"].cues.scene == expected
     assert obs["Nova"].cues.user_facing is True  # the camera cues are kept beside the description
     assert obs["Echo"].cues == type(obs["Echo"].cues)()  # no frame: nothing seen, nothing described
 
