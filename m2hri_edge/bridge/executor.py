@@ -39,14 +39,18 @@ class BridgeExecutor:
 
     Args:
         cfg: the app config; uses ``agents`` (name -> robot_id) and the ``bridge`` section.
+        mirror: the controller twin's mirror (``TwinGate.mirror``): each action that ran is applied
+            to it, so the gate reviews the next actions from where the robot really is.
 
     Example:
+        >>> executor = BridgeExecutor(cfg, mirror=gate.mirror)
         >>> verdict, approval = gate.review(robot_id, [action])[0]
         >>> result = executor.execute_approved("Nova", action, approval)
     """
 
-    def __init__(self, cfg: Any) -> None:
+    def __init__(self, cfg: Any, mirror: Any | None = None) -> None:
         self.cfg = cfg
+        self.mirror = mirror
         bridge = cfg.bridge
         self._robots = {a.name: a.robot_id for a in cfg.agents}
         self._endpoints = {rid: bridge.endpoints.get(rid, bridge.endpoint) for rid in self._robots.values()}
@@ -113,7 +117,16 @@ class BridgeExecutor:
                 agent, action, ok=False, detail=str(exc), duration_s=time.perf_counter() - start,
                 reasons=("bridge_timeout",),
             )
-        return result_from_reply(agent, action, reply, time.perf_counter() - start)
+        result = result_from_reply(agent, action, reply, time.perf_counter() - start)
+        if result.ok and self.mirror is not None:
+            self._mirror(robot, action)
+        return result
+
+    def _mirror(self, robot: str, action: Action) -> None:
+        try:
+            self.mirror.apply(robot, action.to_dict())
+        except Exception as exc:  # the robot did it; a twin that cannot follow must be heard about
+            log.error("the controller's twin could not mirror %s on %s: %s", action, robot, exc)
 
     def frame(self, agent: str, camera: str = "top") -> Any:
         """The robot's latest camera image as a numpy array (H, W, 3) uint8, or None on failure."""

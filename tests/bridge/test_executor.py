@@ -22,8 +22,8 @@ SPEAK = {"name": "speak", "params": {"text": "hello"}}
 def twin_only(tmp_path):
     cfg = lab_config(tmp_path, adapter="twin")
     handle = spawn_local_client(cfg, adapter="twin", ready_timeout_s=60)
-    executor = BridgeExecutor(handle.cfg)
     gate = TwinGate(handle.cfg, approval_key=load_approval_key(cfg.bridge.keys_dir))
+    executor = BridgeExecutor(handle.cfg, mirror=gate.mirror)
     yield handle, executor, gate
     executor.close()
     gate.close()
@@ -57,7 +57,8 @@ def test_policy_runs_through_the_whole_chain_and_both_twins_agree(twin_only):
         result = executor.execute_approved("Agent0", action, approval)
         assert result.ok, result.detail
         assert result.detail.startswith("twin ")
-        gate.mirror.apply("nao_a", action.to_dict())  # what the session does after a success
+    # the controller's twin followed (mirror=gate.mirror), so review continues from the new pose
+    assert gate.world.state("nao_a").pose[0] < -0.25
     # nao_client's twin camera sees exactly what the controller's twin predicts
     frame = executor.frame("Agent0")
     assert frame.shape == (240, 320, 3) and frame.dtype == np.uint8 and frame.std() > 5
