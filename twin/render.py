@@ -165,7 +165,7 @@ def transcript_frames(
     transcript: str | Path, fps: float = 10.0, width: int = 480, height: int = 360, speech_wps: float = 2.5
 ) -> Iterator[tuple[np.ndarray, str]]:
     """Replays a transcript's executed actions in a fresh World; yields (frame, subtitle) at ``fps``."""
-    from twin.mirror import Mirror
+    from twin.mirror import Mirror, MirrorError
     from twin.world import UserSpec, World
 
     path = Path(transcript)
@@ -199,8 +199,15 @@ def transcript_frames(
                 for _ in range(n):
                     yield frame, text
                 continue
-            for _ in mirror.play(robot, ev.action, frame_dt_s=dt):
-                yield world.scene_image(width, height), f"[{ev.agent} {name}]"
+            try:
+                for _ in mirror.play(robot, ev.action, frame_dt_s=dt):
+                    yield world.scene_image(width, height), f"[{ev.agent} {name}]"
+            except MirrorError as exc:
+                # the transcript says it ran, but the twin's state disagrees: show that instead of stopping
+                yield (
+                    world.scene_image(width, height),
+                    f"[{ev.agent} {name}: not shown, {exc.verdict.reasons}]",
+                )
 
 
 def render_transcript(

@@ -131,8 +131,8 @@ def posture_trajectory(
 ) -> Trajectory:
     """The move from ``start`` to posture ``goal`` along the library's transition graph.
 
-    From an unknown posture the robot first goes to the nearest posture (in joint space) that has the same
-    support, as NAOqi's goToPosture does. Every segment is slowed where needed to stay under ``max_speed``.
+    From an unknown posture the robot first settles into the nearest posture (in joint space), as NAOqi's
+    goToPosture does. Every segment is slowed where needed to stay under ``max_speed``.
     """
     if goal not in behaviours.postures:
         raise KeyError(f"unknown posture {goal!r}; postures are {', '.join(sorted(behaviours.postures))}")

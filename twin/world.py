@@ -317,6 +317,8 @@ class World:
     def probe(self, qs: np.ndarray, check_pairs: bool = True) -> ProbeResult:
         """Kinematics of each row of ``qs`` (joint vectors in :data:`NAO_JOINTS` order), in the torso frame."""
         pb, c, body = self._pb, self._client, self._probe
+        if self._closed:
+            raise RuntimeError("this World is closed")
         qs = np.atleast_2d(np.asarray(qs, dtype=float))
         n = len(qs)
         com = np.empty((n, 3))

@@ -87,6 +87,13 @@ def test_render_turns_a_transcript_into_a_video(tmp_path: Path) -> None:
                 "duration_s": 0,
             },
         },
+        # reported as run, but the twin (robots 1 m apart) rejects it: one frame says so, the render goes on
+        {
+            "type": "execution",
+            "turn": 1,
+            "agent": "Orion",
+            "result": {"action": {"name": "walk_to", "params": {"x_m": 0.0, "y_m": 1.0}}, "ok": True},
+        },
         {"type": "session_end", "turn": 1},
     ]
     transcript.write_text("\n".join(json.dumps(r) for r in records) + "\n", encoding="utf-8")
@@ -97,8 +104,9 @@ def test_render_turns_a_transcript_into_a_video(tmp_path: Path) -> None:
     cap = cv2.VideoCapture(str(out))
     frames = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
     cap.release()
-    # 1 still + speech (2 words at 2.5 words/s -> 4 frames at 5 fps) + the nod (1.5 s -> 8 frames); the failed wave is skipped
-    assert frames == 1 + 4 + 8
+    # 1 still + speech (2 words at 2.5 words/s -> 4 frames at 5 fps) + the nod (1.5 s -> 8 frames) + 1 frame
+    # for the walk the twin rejects; the failed wave is skipped
+    assert frames == 1 + 4 + 8 + 1
 
 
 def test_render_of_a_non_transcript_fails_cleanly(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -73,3 +73,11 @@ def test_play_steps_through_the_motion_and_ends_at_the_end_state(fresh: World) -
     )
     assert len(walk) == 5
     assert fresh.state("nao-b").pose[0] == pytest.approx(-0.5)
+
+
+def test_a_closed_world_says_so() -> None:
+    w = World(robots={"nao-a": (0.0, 0.0, 0.0)}, user=None)
+    w.close()
+    w.close()  # closing twice is harmless
+    with pytest.raises(RuntimeError, match="closed"):
+        Mirror(w).apply("nao-a", {"name": "gesture", "params": {"name": "wave"}})
