@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from m2hri_edge.bridge.client import BridgeClient, BridgeError
@@ -48,9 +48,10 @@ class BridgeExecutor:
         >>> result = executor.execute_approved("Nova", action, approval)
     """
 
-    def __init__(self, cfg: Any, mirror: Any | None = None) -> None:
+    def __init__(self, cfg: Any, mirror: Any | None = None, echo: Callable[[str], None] | None = None) -> None:
         self.cfg = cfg
         self.mirror = mirror
+        self.echo = echo
         bridge = cfg.bridge
         self._robots = {a.name: a.robot_id for a in cfg.agents}
         self._endpoints = {rid: bridge.endpoints.get(rid, bridge.endpoint) for rid in self._robots.values()}
@@ -102,6 +103,9 @@ class BridgeExecutor:
             return self.execute(agent, action)
         robot, client = self.client_for(agent)
         bridge = self.cfg.bridge
+        if self.echo is not None:
+            # shown as the robot starts, like the recording executor's output
+            self.echo(f"{agent}: {action.params.get('text', '')}" if action.name == "speak" else f"  [{agent} {action}]")
         start = time.perf_counter()
         try:
             reply = client.command(
@@ -174,3 +178,66 @@ class BridgeExecutor:
         for client in self._clients.values():
             client.close()
         self._clients.clear()
+
+
+def bridge_approval_key(cfg: Any) -> bytes:
+    """The approval key the twin gate must sign with for this bridge (pass it to ``TwinGate``).
+
+    In twin-only mode (``bridge.spawn_client``) the local keys are created first when missing.
+    """
+    from m2hri_edge.bridge import keys
+
+    if cfg.bridge.spawn_client:
+        from m2hri_edge.bridge.local import ensure_local_keys
+
+        if cfg.bridge.insecure:
+            if not keys.approval_key_path(cfg.bridge.keys_dir).exists():
+                keys.write_approval_key(cfg.bridge.keys_dir)
+        else:
+            ensure_local_keys(cfg)
+    return keys.load_approval_key(cfg.bridge.keys_dir)
+
+
+def open_bridge_executor(
+    cfg: Any,
+    echo: Callable[[str], None] | None = None,
+    gate: Any | None = None,
+    connect_timeout_s: float = 10.0,
+) -> tuple[BridgeExecutor, Callable[[], None]]:
+    """The bridge executor for ``m2hri run``, and the function that closes it.
+
+    With ``bridge.spawn_client`` it first starts nao_client on loopback (adapter ``bridge.adapter``,
+    normally the twin); otherwise it connects to the configured nao_client. ``gate`` (a TwinGate
+    signing with :func:`bridge_approval_key`) gets each action that ran mirrored into its twin.
+
+    Raises:
+        BridgeError: nao_client did not answer within ``connect_timeout_s``.
+    """
+    handle = None
+    run_cfg = cfg
+    if cfg.bridge.spawn_client:
+        from m2hri_edge.bridge.local import spawn_local_client
+
+        handle = spawn_local_client(cfg, adapter=cfg.bridge.adapter)
+        run_cfg = handle.cfg
+    try:
+        executor = BridgeExecutor(run_cfg, mirror=getattr(gate, "mirror", None), echo=echo)
+    except Exception:
+        if handle is not None:
+            handle.stop()
+        raise
+    if not executor.wait_connected(connect_timeout_s):
+        executor.close()
+        if handle is not None:
+            handle.stop()
+        raise BridgeError(
+            f"nao_client at {run_cfg.bridge.endpoint} did not answer within {connect_timeout_s:.0f} s; "
+            "check `m2hri bridge status`, its keys (m2hri keys authorize) and that it runs"
+        )
+
+    def close() -> None:
+        executor.close()
+        if handle is not None:
+            handle.stop()
+
+    return executor, close

@@ -96,3 +96,30 @@ def test_timeout_when_nao_client_is_gone_is_bounded_and_reported(twin_only):
     assert elapsed < 2 * (b.retries + 2) * b.timeout_ms / 1000
     assert not result.ok and result.reasons == ("bridge_timeout",)
     assert "allow-list" in result.detail
+
+
+def test_open_bridge_executor_starts_the_local_twin_client_for_m2hri_run(tmp_path):
+    from m2hri_edge.bridge.executor import bridge_approval_key, open_bridge_executor
+
+    cfg = lab_config(tmp_path, adapter="twin", spawn_client=True)
+    gate = TwinGate(cfg, approval_key=bridge_approval_key(cfg))
+    lines: list[str] = []
+    executor, close = open_bridge_executor(cfg, echo=lines.append, gate=gate)
+    try:
+        speak, nod = Action("speak", {"text": "Hi!"}), Action("gesture", {"name": "nod"})
+        for action in (speak, nod):
+            (_, approval), = gate.review("Agent1", [action])
+            assert executor.execute_approved("Agent1", action, approval).ok
+        assert lines == ["Agent1: Hi!", "  [Agent1 gesture(name='nod')]"]
+    finally:
+        close()
+        gate.close()
+
+
+def test_open_bridge_executor_fails_clearly_when_nothing_answers(tmp_path):
+    from m2hri_edge.bridge.client import BridgeError
+    from m2hri_edge.bridge.executor import open_bridge_executor
+
+    cfg = lab_config(tmp_path, spawn_client=False, endpoint="tcp://127.0.0.1:1")
+    with pytest.raises(BridgeError, match="did not answer within 1 s"):
+        open_bridge_executor(cfg, connect_timeout_s=1.0)
