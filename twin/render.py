@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import tomllib
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -138,6 +139,20 @@ def _read_transcript(path: Path) -> tuple[dict[str, Any], list[_Event]]:
     return start, events
 
 
+def _twin_section(config: Any, transcript: Path) -> dict[str, Any]:
+    """The [twin] settings of a session: inline in the transcript, or in the config file it names."""
+    if isinstance(config, dict):
+        return dict(config.get("twin") or {})
+    if isinstance(config, str) and config:
+        for candidate in (Path(config), transcript.parent / config):
+            if candidate.is_file():
+                try:
+                    return dict(tomllib.loads(candidate.read_text(encoding="utf-8")).get("twin") or {})
+                except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError):
+                    break
+    return {}
+
+
 def _subtitle(frame: np.ndarray, text: str, cv2: Any) -> np.ndarray:
     out = frame.copy()
     h, w = out.shape[:2]
@@ -177,7 +192,7 @@ def transcript_frames(
         pose = tuple(float(v) for v in (a.get("pose") or (0.0, 0.0, 0.0)))
         robots[str(a.get("robot_id", a.get("name")))] = pose  # type: ignore[assignment]
         robot_of[str(a.get("name"))] = str(a.get("robot_id", a.get("name")))
-    twin_cfg = (start.get("config") or {}).get("twin") or {}
+    twin_cfg = _twin_section(start.get("config"), path)
     room = tuple(twin_cfg.get("room_m", (6.0, 6.0)))
     user_pose = tuple(twin_cfg.get("user_pose", (1.2, 0.0, math.pi)))
     user = UserSpec(user_pose, float(twin_cfg.get("user_face_height_m", 1.2)))  # type: ignore[arg-type]

@@ -114,3 +114,23 @@ def test_render_of_a_non_transcript_fails_cleanly(tmp_path: Path, capsys: pytest
     bad.write_text('{"type": "user", "turn": 1}\n', encoding="utf-8")
     assert main(["twin", "render", str(bad), "--out", str(tmp_path / "v.mp4")]) == 1
     assert "session_start" in capsys.readouterr().err
+
+
+def test_render_reads_the_room_from_the_config_file_a_transcript_names(tmp_path: Path) -> None:
+    from twin.render import _twin_section, transcript_frames
+
+    cfg = tmp_path / "lab.toml"
+    cfg.write_text("[twin]\nroom_m = [3.0, 2.0]\nuser_pose = [1.0, 0.0, 3.14159]\n", encoding="utf-8")
+    transcript = tmp_path / "t.jsonl"
+    start = {
+        "type": "session_start",
+        "turn": 0,
+        "config": str(cfg),
+        "agents": [{"name": "Nova", "robot_id": "a"}],
+    }
+    transcript.write_text(json.dumps(start) + "\n", encoding="utf-8")
+    assert _twin_section(str(cfg), transcript)["room_m"] == [3.0, 2.0]
+    assert _twin_section({"twin": {"room_m": [4, 4]}}, transcript) == {"room_m": [4, 4]}
+    assert _twin_section("missing.toml", transcript) == {}
+    frames = list(transcript_frames(transcript, width=64, height=48))
+    assert len(frames) == 1 and frames[0][0].shape == (48, 64, 3)
