@@ -20,6 +20,8 @@ import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 # Geometry of the primitive shapes, per link, in the link's own frame (metres). Kinds: "box" (half extents),
 # "capsule" along x or z (radius, half length of the straight part), "sphere" (radius).
 # Collision shapes are a few millimetres slimmer than the visuals so resting contacts (arm beside torso)
@@ -67,6 +69,13 @@ SOLE_LENGTH_M = 0.160
 SOLE_WIDTH_M = 0.088
 # sole centre relative to the sole frame (the ankle's projection): NAO's foot reaches further forward
 SOLE_CENTRE_X_M = 0.022
+
+
+def sole_corners() -> np.ndarray:
+    """(4, 3) corners of a sole in its sole frame (the ankle's projection on the floor)."""
+    hx, hy = SOLE_LENGTH_M / 2, SOLE_WIDTH_M / 2
+    cx = SOLE_CENTRE_X_M
+    return np.array([[cx - hx, -hy, 0.0], [cx + hx, -hy, 0.0], [cx + hx, hy, 0.0], [cx - hx, hy, 0.0]])
 
 
 class ModelError(RuntimeError):

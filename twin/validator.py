@@ -38,6 +38,7 @@ import numpy as np
 
 from twin.library import Gesture
 from twin.limits import ACTION_BOUNDS, Limits
+from twin.model import sole_corners
 from twin.state import KEEP, RobotState
 from twin.trajectory import (
     Trajectory,
@@ -69,6 +70,7 @@ _RANGE_REASON = {"head": {"yaw_rad": "joint_limit", "pitch_rad": "joint_limit", 
 _FLAT_TILT_RAD = 0.05
 _FLAT_HEIGHT_M = 0.01
 _TOL = 1e-6
+_SOLE_CORNERS = np.hstack([sole_corners(), np.ones((4, 1))])
 
 
 @dataclass(frozen=True)
@@ -310,7 +312,7 @@ def check_trajectory(
             "self_collision",
             f"{what}: {a} and {b} come within {probe.min_distance[k] * 1000:.0f} mm at t={times[k]:.2f} s",
         )
-    hulls: dict[bytes, np.ndarray] = {}
+    hulls: dict[bytes, Edges] = {}
     for k, support in enumerate(supports):
         margin, why = support_margin(probe.com[k], probe.soles[k], support, hulls)
         if margin < limits.balance_margin_m:
@@ -347,13 +349,20 @@ def convex_hull(points: np.ndarray) -> np.ndarray:
     return np.array(lower[:-1] + upper[:-1])
 
 
-def polygon_margin(point: np.ndarray, hull: np.ndarray) -> float:
-    """Signed distance from ``point`` to the edges of a convex CCW polygon (positive inside)."""
-    a = hull
-    b = np.roll(hull, -1, axis=0)
-    edge = b - a
+Edges = tuple[np.ndarray, np.ndarray]
+
+
+def polygon_edges(hull: np.ndarray) -> Edges:
+    """Start points and inward unit normals of a convex CCW polygon's edges."""
+    edge = np.roll(hull, -1, axis=0) - hull
     normal = np.stack([-edge[:, 1], edge[:, 0]], axis=1) / np.linalg.norm(edge, axis=1)[:, None]
-    return float(np.min(np.sum((point[None, :] - a) * normal, axis=1)))
+    return hull, normal
+
+
+def polygon_margin(point: np.ndarray, hull: np.ndarray | Edges) -> float:
+    """Signed distance from ``point`` to the edges of a convex CCW polygon (positive inside)."""
+    a, normal = hull if isinstance(hull, tuple) else polygon_edges(hull)
+    return float(np.min(((point[0] - a[:, 0]) * normal[:, 0]) + ((point[1] - a[:, 1]) * normal[:, 1])))
 
 
 def _rigid_inverse(t: np.ndarray) -> np.ndarray:
@@ -364,7 +373,7 @@ def _rigid_inverse(t: np.ndarray) -> np.ndarray:
 
 
 def support_margin(
-    com: np.ndarray, soles: np.ndarray, support: str, hulls: dict[bytes, np.ndarray] | None = None
+    com: np.ndarray, soles: np.ndarray, support: str, hulls: dict[bytes, Edges] | None = None
 ) -> tuple[float, str]:
     """How far the centre of mass is inside the support polygon (metres; negative outside).
 
@@ -375,9 +384,8 @@ def support_margin(
         hulls: a cache of support polygons by foot placement; while the legs hold still (an arm gesture)
             every sample has the same polygon.
     """
-    from twin.world import ground_frame, sole_corners
+    from twin.world import ground_frame
 
-    corners = np.hstack([sole_corners(), np.ones((4, 1))])
     if support == "feet":
         g_inv = _rigid_inverse(ground_frame(soles))
         rel = g_inv @ soles[1]
@@ -393,8 +401,8 @@ def support_margin(
         if hull is None:
             # in the ground frame the polygon depends only on where the right foot is relative to the left
             g = g_inv @ soles[0]
-            pts = np.vstack([(g @ corners.T).T[:, :2], (rel @ corners.T).T[:, :2]])
-            hull = convex_hull(pts)
+            pts = np.vstack([(g @ _SOLE_CORNERS.T).T[:, :2], (rel @ _SOLE_CORNERS.T).T[:, :2]])
+            hull = polygon_edges(convex_hull(pts))
             if hulls is not None:
                 hulls[key] = hull
         return polygon_margin(com_xy, hull), ""
@@ -407,7 +415,7 @@ def support_margin(
     key = b"s" + np.round(soles, 5).tobytes()
     hull = hulls.get(key) if hulls is not None else None
     if hull is None:
-        hull = convex_hull(np.vstack([seat, feet])[:, :2])
+        hull = polygon_edges(convex_hull(np.vstack([seat, feet])[:, :2]))
         if hulls is not None:
             hulls[key] = hull
     return polygon_margin(com[:2], hull), ""

@@ -22,7 +22,7 @@ import numpy as np
 
 from twin.library import DATA_DIR, NAO_JOINTS, Behaviours, load_behaviours
 from twin.limits import Limits, default_limits
-from twin.model import SOLE_CENTRE_X_M, SOLE_LENGTH_M, SOLE_WIDTH_M, NaoDescription, load_description
+from twin.model import NaoDescription, load_description, sole_corners
 from twin.state import RobotState
 
 # the probe stands this far away so it never meets the scene in a closest-point query or a camera view
@@ -88,13 +88,6 @@ def _matrix_to_quat(m: np.ndarray) -> tuple[float, float, float, float]:
     q[k] = (m[k, i] + m[i, k]) / s
     q[3] = (m[k, j] - m[j, k]) / s
     return (q[0], q[1], q[2], q[3])
-
-
-def sole_corners() -> np.ndarray:
-    """(4, 3) corners of a sole in its sole frame (homogeneous w omitted)."""
-    hx, hy = SOLE_LENGTH_M / 2, SOLE_WIDTH_M / 2
-    cx = SOLE_CENTRE_X_M
-    return np.array([[cx - hx, -hy, 0.0], [cx + hx, -hy, 0.0], [cx + hx, hy, 0.0], [cx - hx, hy, 0.0]])
 
 
 def seat_corners() -> np.ndarray:
