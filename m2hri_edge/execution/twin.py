@@ -106,6 +106,19 @@ class TwinGate:
                 out.append((verdict, approval))
         return out
 
+    def commit(self, robot_id: str, verdict: Verdict) -> None:
+        """Advances the twin to the state an accepted action leaves, once the robot has run it.
+
+        The bridge's executor calls this after nao_client reports success, so the next review starts from
+        where the real robot is; in twin-only mode :class:`TwinExecutor` does it itself.
+        """
+        if not verdict.accepted or verdict.end_state is None:
+            raise ValueError(f"only an accepted verdict can be committed, got {verdict.reasons}")
+        robot = self.robot_id(robot_id)
+        if verdict.end_state.robot_id != robot:
+            raise ValueError(f"the verdict is for robot {verdict.end_state.robot_id!r}, not {robot!r}")
+        self.world.set_state(verdict.end_state)
+
     def head_camera(self, agent_or_robot: str, width: int = 320, height: int = 240) -> np.ndarray:
         """The robot's top head-camera view, (height, width, 3) uint8 RGB."""
         return self.world.head_camera(self.robot_id(agent_or_robot), width, height)

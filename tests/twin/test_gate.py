@@ -102,3 +102,17 @@ def test_the_shipped_twin_ci_config_builds_a_gate() -> None:
         assert set(g.world.robot_ids) == {a.robot_id for a in cfg.agents}
         ((v, approval),) = g.review(cfg.agents[0].name, [Action("gesture", {"name": "wave"})])
         assert v.accepted and approval is not None
+
+
+def test_commit_advances_the_twin_to_what_the_robot_just_did(gate: TwinGate) -> None:
+    ((sit, _), (wave, _)) = gate.review(
+        "Nova", [Action("posture", {"name": "Sit"}), Action("speak", {"text": "hi"})]
+    )
+    gate.commit("Nova", sit)
+    assert gate.world.state("nao_a").posture == "Sit"
+    ((again, _),) = gate.review("Nova", [Action("gesture", {"name": "wave"})])
+    assert again.reasons == ("wrong_posture",)
+    with pytest.raises(ValueError, match="accepted"):
+        gate.commit("Nova", again)
+    with pytest.raises(ValueError, match="nao_a"):
+        gate.commit("Orion", sit)
