@@ -34,8 +34,11 @@ class RobotState:
         missing = [j for j in NAO_JOINTS if j not in self.joints]
         if missing:
             raise ValueError(f"RobotState {self.robot_id!r}: joints missing {', '.join(missing)}")
-        object.__setattr__(self, "joints", MappingProxyType({j: float(self.joints[j]) for j in NAO_JOINTS}))
+        joints = {j: float(self.joints[j]) for j in NAO_JOINTS}
         x, y, th = (float(v) for v in self.pose)
+        if not all(math.isfinite(v) for v in (*joints.values(), x, y, th)):
+            raise ValueError(f"RobotState {self.robot_id!r}: joint angles and pose must be finite")
+        object.__setattr__(self, "joints", MappingProxyType(joints))
         object.__setattr__(self, "pose", (x, y, math.atan2(math.sin(th), math.cos(th))))
 
     @classmethod

@@ -130,7 +130,20 @@ class World:
         if self.description.joint_names != NAO_JOINTS:
             raise RuntimeError(f"NAO model joints {self.description.joint_names} differ from the library's")
         self.lock = threading.RLock()
+        self._closed = True  # until the client exists: close() and __del__ have nothing to release
+        self._urdf_path = ""
         self._client = pb.connect(pb.DIRECT)
+        self._closed = False
+        try:
+            self._setup(robots or {}, initial_posture, gaze_at_user)
+        except BaseException:
+            self.close()
+            raise
+
+    def _setup(
+        self, robots: Mapping[str, tuple[float, float, float]], initial_posture: str, gaze_at_user: bool
+    ) -> None:
+        pb = self._pb
         self._urdf_path = self._write_urdf()
         self._probe = self._load_nao(_PROBE_BASE)
         self._link_index = {
@@ -150,10 +163,9 @@ class World:
         self._pairs = self._collision_pairs()
         self._states: dict[str, RobotState] = {}
         self._scene: dict[str, int] | None = None
-        self._closed = False
-        for robot_id, pose in (robots or {}).items():
+        for robot_id, pose in robots.items():
             state = RobotState.in_posture(robot_id, self.behaviours, initial_posture, tuple(pose))
-            if gaze_at_user and user is not None:
+            if gaze_at_user and self.user is not None:
                 state = state.with_joints(self.gaze_joints(state))
             self._states[robot_id] = state
 
@@ -167,10 +179,11 @@ class World:
                 try:
                     self._pb.disconnect(physicsClientId=self._client)
                 finally:
-                    try:
-                        os.unlink(self._urdf_path)
-                    except OSError:
-                        pass
+                    if self._urdf_path:
+                        try:
+                            os.unlink(self._urdf_path)
+                        except OSError:
+                            pass
 
     def __enter__(self) -> World:
         return self

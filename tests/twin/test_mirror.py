@@ -81,3 +81,16 @@ def test_a_closed_world_says_so() -> None:
     w.close()  # closing twice is harmless
     with pytest.raises(RuntimeError, match="closed"):
         Mirror(w).apply("nao-a", {"name": "gesture", "params": {"name": "wave"}})
+
+
+def test_bad_world_and_state_inputs_fail_clearly(lib: Behaviours) -> None:
+    from twin.state import RobotState
+
+    with pytest.raises(KeyError, match="Handstand"):
+        World(robots={"nao-a": (0.0, 0.0, 0.0)}, initial_posture="Handstand")
+    with pytest.raises(ValueError, match="room_m"):
+        World(room_m=(0.0, 3.0))
+    with pytest.raises(ValueError, match="finite"):
+        RobotState.in_posture("nao-a", lib, "Stand", (float("nan"), 0.0, 0.0))
+    with pytest.raises(ValueError, match="missing"):
+        RobotState("nao-a", {"HeadYaw": 0.0})
