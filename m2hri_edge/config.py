@@ -260,7 +260,6 @@ class PerceptionConfig:
     barge_in_ms: int = field(default=200, metadata=bounds(40, 3000))
     # camera cues
     min_face_px: int = field(default=20, metadata=bounds(8, 1000))
-    detect_bodies: bool = True
     # enrolled users: names the identity tracker maps spoken introductions onto
     users: tuple[str, ...] = ()
 

@@ -89,21 +89,19 @@ def bench_cues(repeats: int) -> list[str]:
         "| frame | cues p50 ms | p90 ms | found |",
         "|---|---|---|---|",
     ]
-    for detect_bodies in (True, False):
-        ex = CueExtractor(detect_bodies=detect_bodies)
-        for label, frame in frames.items():
-            ex.analyse(frame)
-            times, cues = [], None
-            for _ in range(repeats):
-                rep = ex.analyse(frame)
-                times.append(rep.elapsed_s * 1000)
-                cues = rep.cues
-            assert cues is not None
-            tag = "" if detect_bodies else " (detect_bodies = false)"
-            rows.append(
-                f"| {label}{tag} | {_pct(times, 50):.1f} | {_pct(times, 90):.1f} | "
-                f"faces={cues.faces} facing={cues.user_facing} |"
-            )
+    ex = CueExtractor()
+    for label, frame in frames.items():
+        ex.analyse(frame)
+        times, cues = [], None
+        for _ in range(repeats):
+            rep = ex.analyse(frame)
+            times.append(rep.elapsed_s * 1000)
+            cues = rep.cues
+        assert cues is not None
+        rows.append(
+            f"| {label} | {_pct(times, 50):.1f} | {_pct(times, 90):.1f} | "
+            f"faces={cues.faces} facing={cues.user_facing} |"
+        )
     if not math.isnan(render_s):
         rows.append(
             f"\nRendering one 320x240 head-camera frame in the twin: {render_s * 1000:.1f} ms (mean)."

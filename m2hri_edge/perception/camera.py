@@ -3,8 +3,10 @@
 Each robot sees the room through its own camera, so each gets its own cues. A *frontal* face in a
 robot's camera means the user is looking at that robot, which the coordinator reads as evidence of
 whom the user addresses. Detection uses the Haar cascades that ``opencv-python-headless<5`` ships
-(frontal and profile faces) and OpenCV's built-in HOG person detector; waving is read from motion
-beside the face over a short clip of frames.
+(frontal and profile faces); people are counted by their faces, frontal or profile. OpenCV's HOG
+person detector was tried and left out: it needs whole standing bodies, which a robot 58 cm tall
+rarely sees, and it reported a phantom person in the test photo. Waving is read from motion beside
+the face over a short clip of frames.
 
 Frames are ``uint8`` arrays, H x W x 3 RGB (or RGBA, or H x W grey); a clip is T x H x W x 3, oldest
 first, and its last frame is the one analysed for faces. OpenCV is imported on first use.
@@ -42,7 +44,6 @@ class CueReport(Record):
 
     cues: VisualCues
     faces: tuple[Face, ...]
-    bodies: tuple[Box, ...]
     size: tuple[int, int]
     elapsed_s: float
     hand_motion: float = 0.0
@@ -90,10 +91,10 @@ class CueExtractor:
 
     Args:
         min_face_px: smallest face side searched (pixels of the analysed frame).
-        detect_bodies: also run the HOG person detector (counts people whose face is not visible).
         max_side_px: larger frames are downscaled to this before detection, for speed.
-        body_min_weight: HOG detections below this SVM score are ignored (they are mostly clutter).
         face_min_weight: face detections below this cascade score are ignored.
+        scale_step: ratio between the cascade's search scales; 1.2 found the same faces as 1.1 on the
+            test photos and twin renders in a third of the time.
 
     Example:
         >>> CueExtractor().cues(frame)
@@ -104,10 +105,9 @@ class CueExtractor:
         self,
         *,
         min_face_px: int = 20,
-        detect_bodies: bool = True,
         max_side_px: int = 640,
-        body_min_weight: float = 1.2,
         face_min_weight: float = 2.5,
+        scale_step: float = 1.2,
     ) -> None:
         try:
             import cv2
@@ -121,14 +121,10 @@ class CueExtractor:
             raise RuntimeError(
                 f"OpenCV's Haar cascades are missing from {root}; use opencv-python-headless<5"
             )
-        self._hog = None
-        if detect_bodies:
-            self._hog = cv2.HOGDescriptor()
-            self._hog.setSVMDetector(cv2.HOGDescriptor_getDefaultPeopleDetector())
         self.min_face_px = min_face_px
         self.max_side_px = max_side_px
-        self.body_min_weight = body_min_weight
         self.face_min_weight = face_min_weight
+        self.scale_step = scale_step
         # cascade objects are not documented as thread-safe
         self._lock = threading.Lock()
 
@@ -142,7 +138,7 @@ class CueExtractor:
 
     def _detect(self, cascade: Any, grey: np.ndarray) -> list[Box]:
         size = (self.min_face_px, self.min_face_px)
-        found = cascade.detectMultiScale3(grey, 1.1, 5, minSize=size, outputRejectLevels=True)
+        found = cascade.detectMultiScale3(grey, self.scale_step, 5, minSize=size, outputRejectLevels=True)
         boxes, _, weights = found
         # the cascade's final-stage score separates faces (4-8 on photos and twin renders) from the
         # clutter that merely survives grouping (about 1)
@@ -169,16 +165,6 @@ class CueExtractor:
                 faces.append(Face(p, False))
         return faces
 
-    def _bodies(self, grey: np.ndarray, faces: list[Face]) -> list[Box]:
-        if self._hog is None or grey.shape[0] < 128 or grey.shape[1] < 64:
-            return []
-        rects, weights = self._hog.detectMultiScale(grey, winStride=(8, 8), padding=(8, 8), scale=1.05)
-        out: list[Box] = []
-        for r, wt in zip(rects, np.ravel(weights), strict=True):
-            if wt >= self.body_min_weight:
-                out.append(tuple(int(v) for v in r))  # type: ignore[arg-type]
-        return out
-
     def _hand_motion(self, greys: list[np.ndarray], face: Box) -> tuple[float, float]:
         """Motion beside the face (hand zones) and on the face itself, as moving-pixel fractions."""
         cv2 = self._cv2
@@ -201,14 +187,13 @@ class CueExtractor:
         return best, face_motion
 
     def analyse(self, frames: Any) -> CueReport:
-        """Detects faces, people and waving in a frame or clip; see the module docstring for shapes."""
+        """Detects faces and waving in a frame or clip; see the module docstring for shapes."""
         t0 = time.perf_counter()
         clip = as_frames(frames)
         with self._lock:
             greys = [self._grey(f) for f in clip[-8:]]
             grey = greys[-1]
             faces = self._faces(grey)
-            bodies = self._bodies(grey, faces)
             main = max(faces, key=lambda f: (f.frontal, f.box[2] * f.box[3]), default=None)
             gesture = None
             hand = 0.0
@@ -217,26 +202,16 @@ class CueExtractor:
                 # the whole picture moving (the robot turning its head) is not a wave
                 if hand > 0.04 and face_motion < 0.5 * hand:
                     gesture = "waving"
-        # a body that contains a detected face is that same person
-        lone_bodies = [b for b in bodies if all(_overlap(f.box, b) < 0.5 for f in faces)]
-        people = len(faces) + len(lone_bodies)
-        width = grey.shape[1]
-        if main is not None:
-            position = _position(main.box[0] + main.box[2] / 2, width)
-        elif bodies:
-            b = max(bodies, key=lambda r: r[2] * r[3])
-            position = _position(b[0] + b[2] / 2, width)
-        else:
-            position = None
+        position = _position(main.box[0] + main.box[2] / 2, grey.shape[1]) if main is not None else None
         cues = VisualCues(
             faces=len(faces),
             user_facing=any(f.frontal for f in faces),
             user_position=position,
-            people=people,
+            people=len(faces),
             gesture=gesture,
         )
         size = (int(grey.shape[1]), int(grey.shape[0]))
-        return CueReport(cues, tuple(faces), tuple(bodies), size, time.perf_counter() - t0, round(hand, 4))
+        return CueReport(cues, tuple(faces), size, time.perf_counter() - t0, round(hand, 4))
 
     def cues(self, frames: Any) -> VisualCues:
         """Just the cues of :meth:`analyse`."""

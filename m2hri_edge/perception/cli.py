@@ -60,7 +60,7 @@ def _cues(args: argparse.Namespace) -> int:
 
     pcfg = _perception_config(args)
     try:
-        extractor = CueExtractor(min_face_px=pcfg.min_face_px, detect_bodies=pcfg.detect_bodies)
+        extractor = CueExtractor(min_face_px=pcfg.min_face_px)
         frames = [load_frames(p) for p in args.files]
         clip = frames[0] if len(frames) == 1 else np.stack(frames)
         report = extractor.analyse(clip)

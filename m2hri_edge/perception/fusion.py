@@ -79,9 +79,7 @@ class Perception:
         if self._cues is None:
             from m2hri_edge.perception.camera import CueExtractor
 
-            self._cues = CueExtractor(
-                min_face_px=self.pcfg.min_face_px, detect_bodies=self.pcfg.detect_bodies
-            )
+            self._cues = CueExtractor(min_face_px=self.pcfg.min_face_px)
         return self._cues
 
     @property
