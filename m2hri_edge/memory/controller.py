@@ -35,11 +35,11 @@ EXTRACT_SCHEMA: dict[str, Any] = {
     "properties": {
         "facts": {
             "type": "array",
-            "maxItems": 4,
+            "maxItems": 3,
             "items": {
                 "type": "object",
                 "properties": {
-                    "fact": {"type": "string", "minLength": 3, "maxLength": 160},
+                    "fact": {"type": "string", "minLength": 3, "maxLength": 120},
                     "importance": {"type": "integer", "minimum": 1, "maximum": 5},
                 },
                 "required": ["fact", "importance"],
@@ -53,12 +53,30 @@ EXTRACT_SCHEMA: dict[str, Any] = {
 }
 
 _EXTRACT_SYSTEM = (
-    "You keep the long-term memory of {agent}, a social robot. From the conversation turn below, list the "
-    "facts worth remembering about the user: preferences (likes, dislikes, favourites), identity, family and "
-    "friends, plans, possessions, places, health, work. Write each fact as one short sentence about "
-    '"the user", using only what the user said. Do not record facts about the robots, greetings or '
-    "small talk; return an empty list when there is nothing to remember. Rate each fact's importance from "
-    "1 (trivial) to 5 (essential), and rate how memorable the whole turn is as episode_importance."
+    "You extract facts about a user from what the user just said to a robot. Write each fact as one short "
+    'sentence that starts with "The user". Keep only what the user stated about themselves: name, likes and '
+    "dislikes, favourites, family, friends, pets, work, plans, habits, health. Never invent facts, never "
+    "describe the robot, skip greetings and small talk. Return an empty list when the user stated no fact. "
+    "importance: 1 (trivial) to 5 (essential to remember); episode_importance: how memorable the turn is."
+)
+# one example with facts and one without: small models copy the shape far better than they follow rules
+_EXTRACT_EXAMPLES = (
+    Message("user", 'The user (sam) said: "I\'m Sam, and I really like jazz. My sister lives in Lyon."'),
+    Message(
+        "assistant",
+        json.dumps(
+            {
+                "facts": [
+                    {"fact": "The user is named Sam", "importance": 4},
+                    {"fact": "The user really likes jazz", "importance": 3},
+                    {"fact": "The user's sister lives in Lyon", "importance": 3},
+                ],
+                "episode_importance": 3,
+            }
+        ),
+    ),
+    Message("user", 'The user (sam) said: "Hello! How are you today?"'),
+    Message("assistant", json.dumps({"facts": [], "episode_importance": 1})),
 )
 
 _DECIDE_SYSTEM = (
@@ -159,12 +177,13 @@ class MemoryController:
         self.neighbours = neighbours
 
     # ------------------------------------------------------------------------------------ model calls
-    def _ask(self, system: str, user: str, schema: dict[str, Any]) -> dict[str, Any] | None:
+    def _ask(
+        self, system: str, user: str, schema: dict[str, Any], examples: Sequence[Message] = ()
+    ) -> dict[str, Any] | None:
         assert self.chat is not None
         try:
-            result = self.chat.chat(
-                [Message("system", system), Message("user", user)], schema=schema, max_tokens=self.max_tokens
-            )
+            messages = [Message("system", system), *examples, Message("user", user)]
+            result = self.chat.chat(messages, schema=schema, max_tokens=self.max_tokens)
             data = json.loads(result.text)
             jsonschema.validate(data, schema)
             return data
@@ -177,7 +196,9 @@ class MemoryController:
         """Candidate facts (text, importance 0..1) and the episode's importance."""
         if self.chat is None:
             return [], 0.5
-        data = self._ask(_EXTRACT_SYSTEM.format(agent=self.agent), turn.render(), EXTRACT_SCHEMA)
+        # only the user's words: facts come from what the user said, and a shorter prompt is faster
+        said = f'The user ({turn.user_id}) said: "{turn.user_text.strip()}"'
+        data = self._ask(_EXTRACT_SYSTEM, said, EXTRACT_SCHEMA, _EXTRACT_EXAMPLES)
         if data is None:
             return [], 0.5
         facts = []

@@ -298,6 +298,83 @@ def format_table(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+# ------------------------------------------------------------------------------ scripted preference recall
+def scenario_recall(
+    path: str | Path,
+    *,
+    embedder: Any,
+    chat: Any = None,
+    memory_cfg: Any = None,
+    limit: int | None = None,
+    agent: str = "Nova",
+) -> dict[str, Any]:
+    """Memory's share of a scenario's ``checks.recall`` words: does recall put them in the planner's prompt?
+
+    Each session is stored (through :meth:`AgentMemory.remember`, so through the controller when ``chat`` is
+    given, episodes only otherwise) and the memory closed, as a process ending would; the next session
+    reopens it and, for each turn with checks, looks for every expected word in the rendered recall. This
+    is the memory half of the scenario: the planner must still use what it is given. With few memories per
+    user a top-5 recall returns nearly all of them, so the rates at k=1 and k=2 are reported too.
+    """
+    import dataclasses
+
+    import yaml
+
+    from m2hri_edge.config import MemoryConfig
+    from m2hri_edge.memory.api import open_memory
+    from m2hri_edge.memory.records import MemoryTurn, render_hits
+    from m2hri_edge.types import Observation
+
+    doc = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    sessions = doc.get("sessions") or [{"user_id": "participant", "turns": doc.get("turns", [])}]
+    overrides = (doc.get("config_overrides") or {}).get("memory", {})
+    base = dataclasses.replace(memory_cfg or MemoryConfig(), **overrides)
+    ks = sorted({1, 2, base.top_k})
+    found = dict.fromkeys(ks, 0)
+    expected = 0
+    misses: list[str] = []
+    users_seen: list[str] = []
+    with tempfile.TemporaryDirectory(prefix="m2hri-scenario-") as tmp:
+        cfg = dataclasses.replace(base, data_dir=tmp)
+        for si, session in enumerate(sessions):
+            user = session["user_id"]
+            if user not in users_seen:
+                users_seen.append(user)
+            if limit is not None and len(users_seen) > limit:
+                break
+            memory = open_memory(agent, cfg, embedder=embedder, chat=chat, session_id=f"s{si}")
+            try:
+                for ti, turn in enumerate(session["turns"]):
+                    words = (turn.get("checks") or {}).get("recall") or []
+                    if words:
+                        obs = Observation(agent=agent, turn=ti, user_id=user, text=turn["say"])
+                        hits = memory.recall(obs, k=max(ks))
+                        for w in words:
+                            expected += 1
+                            for k in ks:
+                                if w.casefold() in render_hits(hits[:k]).casefold():
+                                    found[k] += 1
+                                elif k == base.top_k:
+                                    misses.append(f"{user}: {turn['say']!r} -> {w!r} not recalled")
+                    memory.remember(MemoryTurn(user, f"s{si}", ti, turn["say"]))
+                memory.flush(600)
+            finally:
+                memory.close(600)
+    return {
+        "scenario": str(path),
+        "long_term": cfg.long_term,
+        "controller": "llm" if chat is not None else "episodes only",
+        "users": min(len(users_seen), limit or len(users_seen)),
+        "expected": expected,
+        "top_k": base.top_k,
+        "recalled": found[base.top_k],
+        "recall_rate": round(found[base.top_k] / expected, 4) if expected else None,
+        # stricter: is the preference in the first one or two memories?
+        "recall_rate_at": {str(k): round(found[k] / expected, 4) if expected else None for k in ks},
+        "misses": misses,
+    }
+
+
 # ------------------------------------------------------------------------------------------------ CLI
 def register_eval(eval_subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Adds ``m2hri eval memory`` to the ``eval`` command group."""
@@ -311,6 +388,15 @@ def register_eval(eval_subparsers: argparse._SubParsersAction) -> None:  # type:
                    help="also answer N questions per conversation with the chat model and score LoCoMo F1")
     p.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
     p.set_defaults(func=_main)
+    sc = eval_subparsers.add_parser(
+        "memory-scenario", help="share of a scenario's checks.recall words that memory recall brings back"
+    )
+    sc.add_argument("--script", required=True, type=Path, help="scenario YAML (e.g. scenarios/memory_preferences.yaml)")
+    sc.add_argument("--config", default=None, help="config naming the embedder, chat model and memory settings")
+    sc.add_argument("--controller", action="store_true", help="store through the LLM controller (else episodes only)")
+    sc.add_argument("--limit", type=int, default=None, help="first N users only")
+    sc.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
+    sc.set_defaults(func=_scenario_main)
 
 
 def _main(args: argparse.Namespace) -> int:
@@ -345,6 +431,31 @@ def _main(args: argparse.Namespace) -> int:
         result["chat_model"] = llm_cfg.model
     print(format_table(result))
     print(json.dumps({k: v for k, v in result.items() if k != "evidence_recall"}, indent=1))
+    if args.json:
+        args.json.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    return 0
+
+
+def _scenario_main(args: argparse.Namespace) -> int:
+    from m2hri_edge.backends.factory import make_chat_backend, make_embedder
+    from m2hri_edge.config import EmbedConfig, LLMConfig, MemoryConfig, load_config
+
+    if not args.script.is_file():
+        print(f"error: --script {args.script} not found", file=sys.stderr)
+        return 2
+    if args.config:
+        app = load_config(args.config)
+        embed_cfg, llm_cfg, mem_cfg = app.embed, app.llm, app.memory
+    else:
+        embed_cfg, llm_cfg, mem_cfg = EmbedConfig(), LLMConfig(), MemoryConfig()
+    chat = make_chat_backend(llm_cfg) if args.controller else None
+    start = time.perf_counter()
+    result = scenario_recall(args.script, embedder=make_embedder(embed_cfg), chat=chat, memory_cfg=mem_cfg,
+                             limit=args.limit)
+    result["seconds"] = round(time.perf_counter() - start, 1)
+    if chat is not None:
+        result["chat_model"] = llm_cfg.model
+    print(json.dumps(result, indent=1))
     if args.json:
         args.json.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
     return 0

@@ -34,7 +34,7 @@ def _obs(user: str, text: str, agent: str = "nao_a") -> Observation:
 
 def _prefs(user_line: str) -> list[tuple[str, int]]:
     """Scripted extraction: 'my favourite X is Y' -> a fact."""
-    text = user_line.split(":", 1)[1].strip().rstrip(".")
+    text = user_line.split(":", 1)[1].strip().strip('"').rstrip(".")
     if "favourite" in text:
         return [(text.replace("My", "The user's").replace("my", "the user's"), 4)]
     return []
