@@ -12,9 +12,9 @@ What happens to a command, in order:
 2. a known id gets its cached reply again (a retry or duplicate never runs twice); an id that the
    journal shows was started before a restart gets "interrupted";
 3. deadline, clock skew, robot, and the twin's approval of every step are checked -> "rejected";
-4. "ack", then the robot's worker re-checks the deadline, re-validates each step with the twin's
-   validator against its own model of the robot, executes it, sends "progress" per step and
-   "done" (or "rejected"/"error") at the end.
+4. "ack", then the robot's worker re-checks the deadline and, per step, the approval (it may
+   have expired in the queue) and the twin's validator against its own model of the robot,
+   executes the step, sends "progress" per step and "done" (or "rejected"/"error") at the end.
 """
 
 from __future__ import annotations
@@ -89,7 +89,6 @@ class _RobotWorker:
         self.robot_id = adapter.robot_id
         self.jobs: queue.Queue[_Job | None] = queue.Queue(maxsize=server.settings.queue_depth)
         self.stop_epoch = 0
-        self.busy = False
         self.camera_lock = threading.Lock()
         self.thread = threading.Thread(target=self._run, name=f"nao-client-{self.robot_id}", daemon=True)
 
@@ -102,14 +101,11 @@ class _RobotWorker:
                 job = self.jobs.get()
                 if job is None:
                     return
-                self.busy = True
                 try:
                     self._execute(push, job)
                 except Exception as exc:  # a bug must not kill the robot's worker
                     log.exception("command %s failed unexpectedly", job.msg.id)
                     self._final(push, job, "error", reason="adapter_failed", detail=f"internal error: {exc}")
-                finally:
-                    self.busy = False
         finally:
             push.close(0)
 
@@ -140,10 +136,12 @@ class _RobotWorker:
         try:
             for index, step in enumerate(body["steps"]):
                 action = step["action"]
-                refusal = guard.validate(self.robot_id, action)
+                # the approval again (it may have expired in the queue), then the validator
+                refusal = guard.check_approval(self.robot_id, action, step.get("approval"))
+                refusal = refusal or guard.validate(self.robot_id, action)
                 if refusal is not None:
                     self._final(
-                        push, job, "rejected", reason="validation_failed", step=index,
+                        push, job, "rejected", reason=refusal.code, step=index,
                         reasons=list(refusal.reasons), detail=f"step {index} {action['name']}: {refusal.detail}",
                     )
                     return

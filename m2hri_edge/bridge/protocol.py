@@ -313,19 +313,20 @@ class ReplyCache:
 
     An entry is created when a command is accepted (state "running", reply = its ack) and
     replaced by its final reply when it finishes. When full, the oldest finished entry goes first.
+    The reply is whatever the owner stores (nao_client keeps the encoded frames, to resend as is).
     """
 
     capacity: int = 4096
-    _entries: dict[str, tuple[bool, dict[str, Any]]] = field(default_factory=dict)
+    _entries: dict[str, tuple[bool, Any]] = field(default_factory=dict)
 
     def __len__(self) -> int:
         return len(self._entries)
 
-    def get(self, msg_id: str) -> tuple[bool, dict[str, Any]] | None:
+    def get(self, msg_id: str) -> tuple[bool, Any] | None:
         """(finished, reply) for a known id, else None."""
         return self._entries.get(msg_id)
 
-    def put(self, msg_id: str, reply: dict[str, Any], *, finished: bool) -> None:
+    def put(self, msg_id: str, reply: Any, *, finished: bool) -> None:
         self._entries.pop(msg_id, None)
         self._entries[msg_id] = (finished, reply)
         if len(self._entries) > self.capacity:

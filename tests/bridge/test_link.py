@@ -480,3 +480,19 @@ def test_live_server_survives_malformed_and_oversized_frames_from_an_allowed_pee
     assert server.adapters["nao_a"].performed in ([], [SPEAK])
     client = make_client(cfg, server.endpoint)
     assert client.command("nao_a", [(SPEAK, approve(cfg, "nao_a", SPEAK))], ttl_s=5.0).type == "done"
+
+
+def test_approval_that_expires_while_queued_is_refused_at_execution(cfg, make_server, make_client):
+    walk = {"name": "walk_to", "params": {"x_m": -0.1, "y_m": 0.0, "theta_rad": 0.0}}
+    adapters = {r: RecordingAdapter(r, {"walk_to": 0.6}) for r in ("nao_a", "nao_b")}
+    server = make_server(cfg, adapters)
+    client = make_client(cfg, server.endpoint)
+    t = threading.Thread(target=client.command, args=("nao_a", [(walk, approve(cfg, "nao_a", walk))]),
+                         kwargs={"ttl_s": 5.0})
+    t.start()
+    assert wait_for(lambda: len(adapters["nao_a"].started) == 1)
+    late = client.command("nao_a", [(SPEAK, approve(cfg, "nao_a", SPEAK, ttl_s=0.3))], ttl_s=5.0)
+    t.join(5)
+    assert late.type == "rejected" and late.body["reason"] == "approval_invalid"
+    assert "expired" in late.body["detail"]
+    assert adapters["nao_a"].performed == [walk]
