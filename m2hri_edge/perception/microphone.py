@@ -154,6 +154,7 @@ class SpeechInput:
         on_barge_in: called with the interrupted agent's name, from the reading thread.
         pre_roll_s: audio kept to replay into the segmenter after a barge-in.
         max_pending: finished utterances kept when nobody collects them (oldest dropped).
+        barge_in: False ignores the microphone while a robot talks (no interruptions).
     """
 
     def __init__(
@@ -165,8 +166,10 @@ class SpeechInput:
         on_barge_in: Callable[[str], None] | None = None,
         pre_roll_s: float = 0.5,
         max_pending: int = 8,
+        barge_in: bool = True,
     ) -> None:
         self.source = source
+        self.barge_in = barge_in
         self.segmenter = segmenter
         self.detector = detector
         self.on_barge_in = on_barge_in
@@ -224,7 +227,7 @@ class SpeechInput:
         with self._lock:
             self._remember(chunk)
             if self._speaking is not None and not self._barged:
-                if self.detector.feed(chunk):
+                if self.barge_in and self.detector.feed(chunk):
                     self._barged = True
                     fired = self._speaking
                     self._interrupted.append(fired)
@@ -274,3 +277,15 @@ class SpeechInput:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+
+
+def open_speech_input(cfg: PerceptionConfig, on_barge_in: Callable[[str], None] | None = None) -> SpeechInput:
+    """The configured microphone as a started :class:`SpeechInput` (raises MicrophoneError)."""
+    mic = Microphone(cfg.mic_device or None)
+    return SpeechInput(
+        mic.chunks(),
+        segmenter_from_config(cfg),
+        barge_in_from_config(cfg),
+        on_barge_in=on_barge_in,
+        barge_in=cfg.barge_in,
+    ).start()

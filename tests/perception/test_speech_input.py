@@ -72,6 +72,19 @@ def test_barge_in_stops_the_robot_and_keeps_the_users_words(voices, tiny_asr):
     assert word_error_rate([("Can you wave your hand at me?", text)]) <= 0.3, text
 
 
+def test_barge_in_can_be_switched_off(voices):
+    rng = np.random.default_rng(3)
+    robot, user = voices
+    fired: list[str] = []
+    inp = SpeechInput(None, UtteranceSegmenter(), BargeInDetector(), on_barge_in=fired.append, barge_in=False)
+    _feed(inp, _hiss(0.5, rng))
+    inp.robot_started("Nova")
+    _feed(inp, np.pad(user, (SAMPLE_RATE, 0)) + _hiss(1.0 + user.size / SAMPLE_RATE, rng))
+    inp.robot_stopped("Nova")
+    _feed(inp, _hiss(1.0, rng))
+    assert fired == [] and inp.pop_interrupted() == () and inp.next_utterance(timeout_s=0) is None
+
+
 def test_thread_mode_reads_the_source(voices):
     rng = np.random.default_rng(2)
     _, user = voices
@@ -84,3 +97,20 @@ def test_thread_mode_reads_the_source(voices):
     assert inp.error is None
     with pytest.raises(ValueError, match="needs a source"):
         SpeechInput(None, UtteranceSegmenter(), BargeInDetector()).start()
+
+
+def test_open_speech_input_without_a_microphone_is_a_clear_error():
+    from m2hri_edge.config import PerceptionConfig
+    from m2hri_edge.perception.microphone import MicrophoneError, open_speech_input
+
+    inp = None
+    try:
+        inp = open_speech_input(PerceptionConfig(mic_device="no-such-device"))
+        # the stream opens in the reading thread: its failure surfaces as .error
+        assert inp.next_utterance(timeout_s=2) is None
+        assert isinstance(inp.error, MicrophoneError)
+    except MicrophoneError:
+        pass  # sounddevice or PortAudio missing: refused at once
+    finally:
+        if inp is not None:
+            inp.stop()
