@@ -85,6 +85,9 @@ class LLMConfig:
     temperature: float = field(default=0.0, metadata=bounds(0.0, 2.0))
     seed: int = 0
     timeout_s: float = field(default=60.0, metadata=bounds(0.1, 3600))
+    # llama_cpp only: RAM for saved KV states, so each agent's stable prompt prefix is reused
+    # across turns even when other agents and the coordinator ran in between (0 = off)
+    prompt_cache_mb: int = field(default=256, metadata=bounds(0, 65536))
     # openai_http only: base URL of a local OpenAI-compatible server
     url: str = ""
     # replay only: a JSONL file of canned replies

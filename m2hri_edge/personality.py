@@ -157,6 +157,7 @@ _VIOLATIONS: tuple[tuple[str, re.Pattern[str]], ...] = (
 )
 
 _SENTENCE = re.compile(r"[^.!?\n]+[.!?]*")
+_LIST_MARK = re.compile(r"(^|\s)(\d+[.)]|[-*\u2022])\s+")
 
 
 def character_violations(text: str) -> list[str]:
@@ -170,10 +171,11 @@ def character_violations(text: str) -> list[str]:
 
 def scrub(text: str, max_words: int) -> str:
     """Removes out-of-character sentences and cuts to ``max_words`` at a sentence end if possible."""
-    kept = [s.strip() for s in _SENTENCE.findall(text.replace("\n", " ")) if s.strip()]
-    kept = [re.sub(r"^(\d+[.)]|[-*\u2022])\s+", "", s) for s in kept]
-    kept = [re.sub(r"(\*\*|__|`|#{1,6}\s)", "", s) for s in kept]
-    kept = [s for s in kept if not character_violations(s) and re.search(r"\w", s)]
+    # list items become sentences of their own, so a list never survives as a list
+    text = _LIST_MARK.sub(". ", text.replace("\n", " "))
+    text = re.sub(r"(\*\*|__|`|#{1,6}\s)", "", text)
+    kept = [s.strip(" ,;:") for s in _SENTENCE.findall(text)]
+    kept = [s for s in kept if re.search(r"[A-Za-z]", s) and not character_violations(s)]
     out: list[str] = []
     words = 0
     for s in kept:

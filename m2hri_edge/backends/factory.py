@@ -13,7 +13,8 @@ def make_chat_backend(cfg: LLMConfig) -> ChatBackend:
         from m2hri_edge.model_manager import resolve
 
         return LlamaCppChat(
-            resolve(cfg.model), n_ctx=cfg.n_ctx, n_threads=cfg.n_threads, n_batch=cfg.n_batch, seed=cfg.seed
+            resolve(cfg.model), n_ctx=cfg.n_ctx, n_threads=cfg.n_threads, n_batch=cfg.n_batch, seed=cfg.seed,
+            prompt_cache_mb=cfg.prompt_cache_mb,
         )
     if cfg.backend == "openai_http":
         from m2hri_edge.backends.openai_http import OpenAIHTTPChat

@@ -32,9 +32,10 @@ class LlamaCppChat:
         n_threads: int = 2,
         n_batch: int = 256,
         seed: int = 0,
+        prompt_cache_mb: int = 0,
     ) -> None:
         try:
-            from llama_cpp import Llama
+            from llama_cpp import Llama, LlamaRAMCache
         except ImportError as exc:  # pragma: no cover - depends on the environment
             raise BackendError(
                 "llama-cpp-python is not installed; run scripts/setup.sh (it builds it with the CPU flags it needs)"
@@ -55,6 +56,8 @@ class LlamaCppChat:
             logits_all=False,
             verbose=False,
         )
+        if prompt_cache_mb > 0:
+            self._llm.set_cache(LlamaRAMCache(capacity_bytes=prompt_cache_mb << 20))
 
     def count_tokens(self, text: str) -> int:
         with self._lock:

@@ -31,6 +31,7 @@ from m2hri_edge.working_memory import WorkingMemory
 log = logging.getLogger(__name__)
 
 _LETTERS = "ABCDEFGH"
+_ANYONE = "*"  # key of llm_probe's answer: probability that somebody should answer
 
 
 @dataclass(frozen=True)
@@ -50,7 +51,10 @@ class LLMProbeError(RuntimeError):
 def llm_probe(
     chat: ChatBackend, text: str, names: Sequence[str], context: Sequence[str], *, max_tokens: int = 2
 ) -> dict[str, float]:
-    """Asks the chat model who should answer; returns agent -> probability (both counts for each).
+    """Asks the chat model who should answer.
+
+    Returns agent -> probability (an answer of "both" counts for each) and ``"*"`` -> probability
+    that anybody should answer.
 
     The probability comes from the first generated token's log-probabilities over the option
     letters, not from a number the model writes (those are 0.5 almost always).
@@ -82,7 +86,9 @@ def llm_probe(
             raise LLMProbeError(f"no option letter in the model's answer {result.text[:40]!r}")
     total = sum(mass)
     both = mass[len(names)] / total
-    return {n: mass[i] / total + both for i, n in enumerate(names)}
+    out = {n: mass[i] / total + both for i, n in enumerate(names)}
+    out[_ANYONE] = 1.0 - mass[-1] / total
+    return out
 
 
 class Coordinator:
@@ -112,30 +118,37 @@ class Coordinator:
 
     def features(
         self, text: str, candidates: Sequence[Candidate], memory: WorkingMemory, addressing: Addressing
-    ) -> dict[str, dict[str, float]]:
-        """The feature vector x_i of every agent (without the model probability)."""
+    ) -> tuple[dict[str, float], dict[str, dict[str, float]]]:
+        """x_t for the turn and x_i for every agent (model probabilities left at 0)."""
         names = {c.name for c in candidates}
         last = memory.last_robot_speaker(names)
+        lines = list(memory)
         sims = {c.name: self.similarity.max_similarity(text, memory.said_by(c.name)[-4:]) for c in candidates}
-        shared = turn_features(text)
         anyone_named = bool(addressing.named)
-        out: dict[str, dict[str, float]] = {}
+        turn = {
+            "any_named": float(anyone_named),
+            "robot_spoke_last": float(bool(lines) and lines[-1].speaker in names),
+            "max_sim": max(sims.values(), default=0.0),
+            **turn_features(text),
+            "any_facing": float(any(c.observation.cues.user_facing for c in candidates)),
+            "llm_respond": 0.0,
+        }
+        per_agent: dict[str, dict[str, float]] = {}
         for c in candidates:
             others = [s for n, s in sims.items() if n != c.name]
             facing = c.observation.cues.user_facing
             faced_elsewhere = any(o.observation.cues.user_facing for o in candidates if o.name != c.name)
-            out[c.name] = {
+            per_agent[c.name] = {
                 "named": float(c.name in addressing.named),
                 "other_named": float(anyone_named and c.name not in addressing.named),
                 "last_speaker": float(last == c.name),
                 "sim": sims[c.name],
                 "sim_margin": sims[c.name] - (max(others) if others else 0.0),
-                **shared,
                 "facing": 1.0 if facing else (-1.0 if faced_elsewhere else 0.0),
                 "volunteer": c.volunteer,
-                "llm": 0.0,
+                "llm_share": 0.0,
             }
-        return out
+        return turn, per_agent
 
     def decide(self, turn: int, text: str, candidates: Sequence[Candidate], memory: WorkingMemory) -> Decision:
         """Selects the agents that answer ``text``, in order, with scores and reasons."""
@@ -145,14 +158,14 @@ class Coordinator:
         addressing = find_addressing(
             text, {c.name: (c.name, *c.aliases) for c in candidates}, self.cfg.name_match_threshold
         )
-        feats = self.features(text, candidates, memory, addressing)
+        turn_x, feats = self.features(text, candidates, memory, addressing)
         cap = min(self.cfg.top_k, self.max_robot_turns)
         decided = addressing.decided
         if decided is not None and not addressing.everyone:
-            scores = self._scores(feats, addressing, llm=None, selected=set(decided))
+            scores = self._scores(turn_x, feats, addressing, llm=None, selected=set(decided))
             return Decision(turn, decided[:cap], scores, "name", self.tau, time.perf_counter() - start)
         if addressing.everyone:
-            scores = self._scores(feats, addressing, llm=None, selected={c.name for c in candidates})
+            scores = self._scores(turn_x, feats, addressing, llm=None, selected={c.name for c in candidates})
             order = tuple(s.agent for s in sorted(scores, key=lambda s: -s.score))
             return Decision(turn, order[:cap], scores, "all", self.tau, time.perf_counter() - start)
 
@@ -166,16 +179,17 @@ class Coordinator:
         if error:
             named = tuple(n for n in addressing.named)
             log.warning("turn %d: coordinator model failed (%s); failing closed to %s", turn, error, named or "nobody")
-            scores = self._scores(feats, addressing, llm=None, selected=set(named))
+            scores = self._scores(turn_x, feats, addressing, llm=None, selected=set(named))
             return Decision(turn, named[:cap], scores, "fail_closed", self.tau, time.perf_counter() - start, error)
 
         chance = 1.0 / max(1, len(candidates))
         if llm is not None:
-            for name, p in llm.items():
-                feats[name]["llm"] = p - chance
-        raw = {n: self.model.score(f) for n, f in feats.items()}
+            turn_x["llm_respond"] = llm.get(_ANYONE, 0.5) - 0.5
+            for name in feats:
+                feats[name]["llm_share"] = llm.get(name, chance) - chance
+        raw = self.model.scores(turn_x, feats)
         chosen = [n for n, r in sorted(raw.items(), key=lambda kv: -kv[1]) if r >= self.tau][:cap]
-        scores = self._scores(feats, addressing, llm=llm, selected=set(chosen))
+        scores = self._scores(turn_x, feats, addressing, llm=llm, selected=set(chosen))
         return Decision(turn, tuple(chosen), scores, "model", self.tau, time.perf_counter() - start)
 
     def _probe(self, text: str, names: list[str], context: list[str]) -> dict[str, float]:
@@ -185,17 +199,19 @@ class Coordinator:
 
     def _scores(
         self,
+        turn_x: Mapping[str, float],
         feats: Mapping[str, Mapping[str, float]],
         addressing: Addressing,
         *,
         llm: Mapping[str, float] | None,
         selected: set[str],
     ) -> tuple[AgentScore, ...]:
-        out = []
-        for name, f in feats.items():
-            r = self.model.score(f)
-            out.append(AgentScore(name, round(r, 4), name in selected, _reason(name, f, r, self.tau, addressing, llm), dict(f)))
-        return tuple(out)
+        raw = self.model.scores(turn_x, feats)
+        return tuple(
+            AgentScore(name, round(raw[name], 4), name in selected,
+                       _reason(name, f, raw[name], self.tau, addressing, llm), {**turn_x, **f})
+            for name, f in feats.items()
+        )
 
     def close(self) -> None:
         self._pool.shutdown(wait=False, cancel_futures=True)

@@ -20,18 +20,28 @@ import numpy as np
 
 from m2hri_edge.backends.base import Embedder
 
-FEATURES = (
-    "named",  # this agent's name was heard in the utterance
+# Turn-level: are the robots being spoken to at all? (fitted on respond-or-silent data)
+RESPOND_FEATURES = (
+    "any_named",  # some robot's name was heard
+    "robot_spoke_last",  # the line before the user's was a robot's
+    "max_sim",  # best similarity of the utterance to any robot's recent lines
+    "question",  # the utterance asks something
+    "second_person",  # the utterance says "you"
+    "any_facing",  # the user faces one of the robots
+    "llm_respond",  # the chat model's probability that somebody answers, minus 0.5
+)
+# Per agent: which robot is it for? (fitted on two-candidate addressee data)
+ADDRESS_FEATURES = (
+    "named",  # this agent's name was heard
     "other_named",  # another agent's name was heard and this one's was not
     "last_speaker",  # this agent spoke last among the robots
     "sim",  # max cosine similarity of the utterance to this agent's recent lines
     "sim_margin",  # sim minus the best other agent's sim
-    "question",  # the utterance asks something
-    "second_person",  # the utterance says "you"
     "facing",  # +1 the user faces this robot, -1 faces another one, 0 unknown
     "volunteer",  # personality prior for speaking up: (extraversion - 3) / 2
-    "llm",  # the chat model's probability that this agent should answer, minus chance
+    "llm_share",  # the chat model's probability for this agent, minus chance
 )
+FEATURES = RESPOND_FEATURES + ADDRESS_FEATURES
 
 _QUESTION = re.compile(r"\?|^(what|why|how|who|where|when|which|can|could|would|will|do|does|did|is|are|should|tell)\b", re.I)
 _YOU = re.compile(r"\b(you|your|yours|yourself|u)\b", re.I)
@@ -72,22 +82,45 @@ class SimilarityCache:
         return float(np.max(vecs[1:] @ vecs[0]))
 
 
+def _sigmoid(z: float) -> float:
+    return 1.0 / (1.0 + math.exp(-max(-60.0, min(60.0, z))))
+
+
 @dataclass(frozen=True)
 class ScoreModel:
-    """Logistic weights over :data:`FEATURES`, the threshold tau, and where they came from."""
+    """Two fitted logistic parts and the threshold tau.
 
-    weights: Mapping[str, float]
-    bias: float
+    r_i = P(the robots are addressed | turn) * share_i / max_j share_j, where share is a softmax
+    of the per-agent address logits. The most likely addressee gets the full respond probability;
+    another robot only gets near it when the evidence for both is close.
+    """
+
+    respond: Mapping[str, float]
+    respond_bias: float
+    address: Mapping[str, float]
     tau: float
     provenance: Mapping[str, str | float | int] = field(default_factory=dict)
 
-    def score(self, features: Mapping[str, float]) -> float:
-        z = self.bias + sum(self.weights.get(k, 0.0) * float(v) for k, v in features.items())
-        return 1.0 / (1.0 + math.exp(-max(-60.0, min(60.0, z))))
+    def p_respond(self, features: Mapping[str, float]) -> float:
+        return _sigmoid(self.respond_bias + sum(self.respond.get(k, 0.0) * v for k, v in features.items()))
+
+    def shares(self, per_agent: Mapping[str, Mapping[str, float]]) -> dict[str, float]:
+        logits = {a: sum(self.address.get(k, 0.0) * v for k, v in f.items()) for a, f in per_agent.items()}
+        top = max(logits.values(), default=0.0)
+        exp = {a: math.exp(z - top) for a, z in logits.items()}
+        total = sum(exp.values()) or 1.0
+        return {a: e / total for a, e in exp.items()}
+
+    def scores(self, turn: Mapping[str, float], per_agent: Mapping[str, Mapping[str, float]]) -> dict[str, float]:
+        """r_i for every agent."""
+        p = self.p_respond(turn)
+        shares = self.shares(per_agent)
+        best = max(shares.values(), default=1.0) or 1.0
+        return {a: p * s / best for a, s in shares.items()}
 
     @property
     def uses_llm(self) -> bool:
-        return abs(self.weights.get("llm", 0.0)) > 1e-9
+        return abs(self.respond.get("llm_respond", 0.0)) > 1e-9 or abs(self.address.get("llm_share", 0.0)) > 1e-9
 
     @classmethod
     def load(cls, path: str | Path) -> ScoreModel:
@@ -96,21 +129,25 @@ class ScoreModel:
         try:
             data = tomllib.loads(path.read_text(encoding="utf-8"))
             model = data["model"]
-            weights = {str(k): float(v) for k, v in model["weights"].items()}
-            unknown = sorted(set(weights) - set(FEATURES))
-            if unknown:
-                raise ValueError(f"unknown feature {unknown[0]!r}; features are {', '.join(FEATURES)}")
+            respond = {str(k): float(v) for k, v in model["respond"].items()}
+            address = {str(k): float(v) for k, v in model["address"].items()}
+            for part, known in ((respond, RESPOND_FEATURES), (address, ADDRESS_FEATURES)):
+                unknown = sorted(set(part) - set(known))
+                if unknown:
+                    raise ValueError(f"unknown feature {unknown[0]!r}; features are {', '.join(known)}")
             tau = float(model["tau"])
             if not 0.0 <= tau <= 1.0:
                 raise ValueError(f"tau must be in 0..1, got {tau}")
-            return cls(weights, float(model["bias"]), tau, dict(data.get("provenance", {})))
+            return cls(respond, float(model["respond_bias"]), address, tau, dict(data.get("provenance", {})))
         except (OSError, KeyError, TypeError, ValueError, tomllib.TOMLDecodeError) as exc:
             raise ValueError(f"{path}: not a coordinator weights file: {exc}") from None
 
     def save(self, path: str | Path, header: str = "") -> None:
         lines = [f"# {h}" for h in header.splitlines()] if header else []
-        lines += ["[model]", f"bias = {self.bias:.6f}", f"tau = {self.tau:.4f}", "", "[model.weights]"]
-        lines += [f"{k} = {self.weights.get(k, 0.0):.6f}" for k in FEATURES]
+        lines += ["[model]", f"tau = {self.tau:.4f}", f"respond_bias = {self.respond_bias:.6f}", "", "[model.respond]"]
+        lines += [f"{k} = {self.respond.get(k, 0.0):.6f}" for k in RESPOND_FEATURES]
+        lines += ["", "[model.address]"]
+        lines += [f"{k} = {self.address.get(k, 0.0):.6f}" for k in ADDRESS_FEATURES]
         lines += ["", "[provenance]"]
         for k, v in self.provenance.items():
             lines.append(f"{k} = {v!r}" if isinstance(v, (int, float)) else f'{k} = "{v}"')
@@ -118,11 +155,11 @@ class ScoreModel:
 
 
 def fit_logistic(
-    x: np.ndarray, y: np.ndarray, *, l2: float = 1.0, iters: int = 50
+    x: np.ndarray, y: np.ndarray, *, l2: float = 1.0, iters: int = 50, intercept: bool = True
 ) -> tuple[np.ndarray, float]:
     """L2-regularized logistic regression by Newton's method (no intercept penalty)."""
     n, d = x.shape
-    xb = np.hstack([x, np.ones((n, 1))])
+    xb = np.hstack([x, np.ones((n, 1)) if intercept else np.zeros((n, 1))])
     w = np.zeros(d + 1)
     reg = np.full(d + 1, l2)
     reg[-1] = 0.0

@@ -1,0 +1,400 @@
+"""A conversation session: one user, several robot agents, one turn after another.
+
+For each user turn the session runs the data path in order and logs every stage to the JSONL
+transcript: input checks -> perception (one observation per agent) -> memory recall ->
+coordination -> for each selected agent in turn: planning, twin validation, execution ->
+memory storage (off the response path).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import re
+import threading
+import time
+import unicodedata
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+from m2hri_edge.agent import Agent
+from m2hri_edge.backends.base import ChatBackend, Embedder
+from m2hri_edge.config import AppConfig
+from m2hri_edge.coordination.coordinator import Coordinator, LocalDecider
+from m2hri_edge.coordination.scoring import ScoreModel, SimilarityCache
+from m2hri_edge.execution.base import Executor, RecordingExecutor
+from m2hri_edge.planning.actions import ActionLibrary
+from m2hri_edge.planning.planner import Planner
+from m2hri_edge.types import (
+    Action,
+    Decision,
+    ExecutionResult,
+    Observation,
+    Policy,
+    Utterance,
+    VisualCues,
+    new_id,
+)
+from m2hri_edge.working_memory import WorkingMemory
+
+log = logging.getLogger(__name__)
+
+USER = "User"
+
+
+class ActionGate(Protocol):
+    """Validates a policy before anything moves (the twin implements it)."""
+
+    def review(self, robot_id: str, actions: Sequence[Action]) -> list[tuple[Any, Any]]:
+        """One (verdict, approval) per action, judged against the state the previous ones leave."""
+        ...
+
+
+class Perceiver(Protocol):
+    """Turns the user's input and each robot's camera into one observation per agent."""
+
+    def observe(self, turn: int, user_id: str, text: str | None = None, audio: Any = None,
+                frames: Mapping[str, Any] | None = None) -> dict[str, Observation]:
+        ...
+
+
+@dataclass
+class AgentTurn:
+    """What one selected agent did in one turn."""
+
+    agent: str
+    policy: Policy
+    results: list[ExecutionResult] = field(default_factory=list)
+    plan_s: float = 0.0
+    first_action_s: float | None = None
+
+
+@dataclass
+class TurnResult:
+    """Everything one user turn produced."""
+
+    turn: int
+    text: str
+    decision: Decision
+    answers: list[AgentTurn]
+    observations: dict[str, Observation]
+    timings: dict[str, float]
+    problems: list[str]
+
+    @property
+    def speakers(self) -> tuple[str, ...]:
+        """Agents that actually said or did something, in order."""
+        return tuple(a.agent for a in self.answers if a.policy.actions)
+
+
+class Transcript:
+    """Append-only JSONL log of a session; every line is flushed as it is written."""
+
+    def __init__(self, path: Path | None) -> None:
+        self.path = path
+        self._fh = None
+        self._lock = threading.Lock()
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._fh = path.open("a", encoding="utf-8")
+
+    def write(self, kind: str, turn: int, **payload: Any) -> None:
+        if self._fh is None:
+            return
+        line = json.dumps({"type": kind, "turn": turn, "t": round(time.time(), 3), **payload}, ensure_ascii=False,
+                          default=str)
+        with self._lock:
+            self._fh.write(line + "\n")
+            self._fh.flush()
+
+    def close(self) -> None:
+        if self._fh is not None:
+            self._fh.close()
+            self._fh = None
+
+
+_CONTROL = re.compile(r"[\x00-\x08\x0b-\x1f\x7f]")
+
+
+def clean_input(raw: str | bytes, max_chars: int) -> tuple[str, list[str]]:
+    """Makes user input safe to process; returns the text and what had to be fixed.
+
+    Non-UTF-8 bytes are replaced (never dropped silently: a problem is reported), control
+    characters removed, and the text cut to ``max_chars``.
+    """
+    problems: list[str] = []
+    if isinstance(raw, bytes):
+        try:
+            raw = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            problems.append(f"input was not valid UTF-8 (byte {exc.start}); invalid bytes replaced")
+            raw = raw.decode("utf-8", errors="replace")
+    text = unicodedata.normalize("NFC", raw)
+    if _CONTROL.search(text):
+        problems.append("control characters removed from input")
+        text = _CONTROL.sub(" ", text)
+    text = " ".join(text.split())
+    if len(text) > max_chars:
+        problems.append(f"input of {len(text)} characters cut to {max_chars}")
+        text = text[:max_chars]
+    if not text:
+        problems.append("empty input: nobody answers")
+    return text, problems
+
+
+class Session:
+    """Runs turns through the whole loop. Build one with :func:`build_session`."""
+
+    def __init__(
+        self,
+        cfg: AppConfig,
+        agents: Sequence[Agent],
+        coordinator: Coordinator | LocalDecider,
+        executor: Executor,
+        *,
+        gate: ActionGate | None = None,
+        perception: Perceiver | None = None,
+        transcript: Transcript | None = None,
+        on_event: Callable[[str, dict[str, Any]], None] | None = None,
+        session_id: str | None = None,
+    ) -> None:
+        self.cfg = cfg
+        self.agents = {a.name: a for a in agents}
+        self.coordinator = coordinator
+        self.executor = executor
+        self.gate = gate
+        self.perception = perception
+        self.transcript = transcript or Transcript(None)
+        self.on_event = on_event
+        self.working_memory = WorkingMemory(cfg.session.working_memory_turns)
+        self.session_id = session_id or new_id()
+        self.user_id = cfg.session.user_id
+        self.turn_index = 0
+        self._log("session_start", 0, session_id=self.session_id, config=cfg.source,
+                  coordination=cfg.session.coordination, long_term_memory=cfg.memory.long_term,
+                  agents=[{"name": a.name, "robot_id": a.robot_id, "pose": list(a.profile.pose),
+                           "personality": a.personality.as_dict()} for a in agents])
+
+    # -- one turn -----------------------------------------------------------------------------------
+
+    def turn(
+        self,
+        raw: str | bytes = "",
+        *,
+        user_id: str | None = None,
+        audio: Any = None,
+        frames: Mapping[str, Any] | None = None,
+    ) -> TurnResult:
+        """Runs one user turn; never raises because of what the user said."""
+        self.turn_index += 1
+        t = self.turn_index
+        timings: dict[str, float] = {}
+        start = time.perf_counter()
+        user_id = user_id or self.user_id
+        text, problems = clean_input(raw, self.cfg.session.max_input_chars)
+        for p in problems:
+            log.warning("turn %d: %s", t, p)
+
+        mark = time.perf_counter()
+        if self.perception is not None and (audio is not None or frames):
+            observations = self.perception.observe(t, user_id, text=text or None, audio=audio, frames=frames)
+            if audio is not None:
+                text = next(iter(observations.values())).text if observations else ""
+        else:
+            observations = {n: Observation(n, t, user_id, text, VisualCues(), "text") for n in self.agents}
+        timings["perception"] = time.perf_counter() - mark
+        self._log("user", t, text=text, user_id=user_id, problems=problems)
+        for name, obs in observations.items():
+            self._log("observation", t, agent=name, observation=obs.to_dict())
+
+        mark = time.perf_counter()
+        recalled = {n: self.agents[n].recall(observations[n]) for n in self.agents}
+        timings["retrieval"] = time.perf_counter() - mark
+
+        mark = time.perf_counter()
+        candidates = [a.candidate(observations[a.name]) for a in self.agents.values()]
+        decision = self.coordinator.decide(t, text, candidates, self.working_memory)
+        timings["coordinator"] = time.perf_counter() - mark
+        self._log("decision", t, decision=decision.to_dict())
+        if text:
+            self.working_memory.add(Utterance(USER, text, t))
+
+        answers: list[AgentTurn] = []
+        for name in decision.selected:
+            answers.append(self._answer(self.agents[name], observations[name], recalled[name][0], t, start))
+        timings["planner"] = sum(a.plan_s for a in answers)
+        timings["execution"] = sum(r.duration_s for a in answers for r in a.results)
+        firsts = [a.first_action_s for a in answers if a.first_action_s is not None]
+        if firsts:
+            timings["first_action"] = firsts[0]
+        timings["total"] = time.perf_counter() - start
+        self._log("timing", t, stages={k: round(v, 4) for k, v in timings.items()})
+        self._remember(t, user_id, text, answers)
+        return TurnResult(t, text, decision, answers, observations, timings, problems)
+
+    def _answer(self, agent: Agent, observation: Observation, memories: str, t: int, turn_start: float) -> AgentTurn:
+        others = [n for n in self.agents if n != agent.name]
+        mark = time.perf_counter()
+        review = self._review_fn(agent)
+        policy = agent.plan(observation, self.working_memory.lines(), others, memories, review)
+        plan_s = time.perf_counter() - mark
+        self._log("policy", t, agent=agent.name, policy=policy.to_dict(), plan_s=round(plan_s, 4))
+        result = AgentTurn(agent.name, policy, plan_s=plan_s)
+        approvals = self._approvals(agent, policy)
+        for action, approval in zip(policy.actions, approvals, strict=True):
+            if result.first_action_s is None:
+                result.first_action_s = time.perf_counter() - turn_start
+            res = self._execute(agent, action, approval)
+            result.results.append(res)
+            self._log("execution", t, agent=agent.name, result=res.to_dict())
+            if not res.ok:
+                log.warning("%s: %s failed: %s; the rest of the policy is dropped", agent.name, action, res.detail)
+                break
+        if policy.speech:
+            self.working_memory.add(Utterance(agent.name, policy.speech, t))
+        return result
+
+    def _review_fn(self, agent: Agent) -> Callable[[tuple[Action, ...]], list[str]] | None:
+        if self.gate is None:
+            return None
+        gate = self.gate
+
+        def review(actions: tuple[Action, ...]) -> list[str]:
+            verdicts = gate.review(agent.robot_id, actions)
+            out = []
+            for action, (verdict, _) in zip(actions, verdicts, strict=True):
+                self._log("verdict", self.turn_index, agent=agent.name, action=action.to_dict(),
+                          accepted=bool(verdict.accepted), reasons=list(verdict.reasons))
+                if not verdict.accepted:
+                    out.append(f"{action} rejected ({', '.join(verdict.reasons)}{': ' + verdict.detail if verdict.detail else ''})")
+            return out
+
+        return review
+
+    def _approvals(self, agent: Agent, policy: Policy) -> list[Any]:
+        """Approvals for the final policy (re-reviewed: the planner may have scrubbed its speech)."""
+        if self.gate is None or not policy.actions:
+            return [None] * len(policy.actions)
+        verdicts = self.gate.review(agent.robot_id, policy.actions)
+        return [approval if verdict.accepted else _REJECTED for verdict, approval in verdicts]
+
+    def _execute(self, agent: Agent, action: Action, approval: Any) -> ExecutionResult:
+        if approval is _REJECTED:
+            return ExecutionResult(agent.name, action, ok=False, detail="twin rejected the final policy")
+        try:
+            execute_approved = getattr(self.executor, "execute_approved", None)
+            if approval is not None and execute_approved is not None:
+                return execute_approved(agent.name, action, approval)
+            return self.executor.execute(agent.name, action)
+        except Exception as exc:  # a robot failure must not end the session
+            log.error("%s: executing %s raised %s", agent.name, action, exc)
+            return ExecutionResult(agent.name, action, ok=False, detail=f"{type(exc).__name__}: {exc}")
+
+    def _remember(self, t: int, user_id: str, text: str, answers: list[AgentTurn]) -> None:
+        if not text:
+            return
+        replies = [(a.agent, a.policy.speech) for a in answers if a.policy.speech]
+        for agent in self.agents.values():
+            if agent.memory is None:
+                continue
+            from m2hri_edge.memory import MemoryTurn
+
+            try:
+                agent.memory.remember(MemoryTurn(user_id=user_id, session_id=self.session_id, turn=t,
+                                                 user_text=text, replies=replies, timestamp=time.time()))
+            except Exception as exc:
+                log.error("%s: could not queue the memory write: %s", agent.name, exc)
+
+    def _log(self, kind: str, turn: int, **payload: Any) -> None:
+        self.transcript.write(kind, turn, **payload)
+        if self.on_event is not None:
+            self.on_event(kind, {"turn": turn, **payload})
+
+    def reset(self) -> None:
+        """Starts a new session with empty working memory (long-term memory stays)."""
+        self.working_memory.reset()
+        self.session_id = new_id()
+        self._log("session_start", self.turn_index, session_id=self.session_id, reset=True)
+
+    def close(self) -> None:
+        for agent in self.agents.values():
+            if agent.memory is not None:
+                agent.memory.flush(30.0)
+                agent.memory.close()
+        closer = getattr(self.coordinator, "close", None)
+        if closer:
+            closer()
+        self._log("session_end", self.turn_index)
+        self.transcript.close()
+
+
+_REJECTED = object()
+
+
+# ------------------------------------------------------------------------------------------------
+
+
+@dataclass
+class Components:
+    """The shared heavy parts a session is built from (reusable across sessions in one process)."""
+
+    chat: ChatBackend
+    embedder: Embedder
+    library: ActionLibrary
+
+
+def load_components(cfg: AppConfig, *, chat: ChatBackend | None = None, embedder: Embedder | None = None,
+                    library: ActionLibrary | None = None) -> Components:
+    """Creates the chat model, the embedder and the action library named in ``cfg``."""
+    from m2hri_edge.backends.factory import make_chat_backend, make_embedder
+
+    return Components(
+        chat=chat or make_chat_backend(cfg.llm),
+        embedder=embedder or make_embedder(cfg.embed),
+        library=library or ActionLibrary.from_twin(cfg.planner.max_speech_chars),
+    )
+
+
+def build_session(
+    cfg: AppConfig,
+    components: Components,
+    *,
+    executor: Executor | None = None,
+    gate: ActionGate | None = None,
+    perception: Perceiver | None = None,
+    transcript_path: Path | None = None,
+    echo: Callable[[str], None] | None = None,
+) -> Session:
+    """Wires one session from a config and shared components."""
+    planner = Planner(components.chat, components.library, cfg.planner, n_ctx=cfg.llm.n_ctx,
+                      max_tokens=cfg.llm.max_tokens)
+    memories: dict[str, Any] = {}
+    session_id = new_id()
+    if cfg.memory.long_term:
+        from m2hri_edge.memory import open_memory
+
+        for a in cfg.agents:
+            memories[a.name] = open_memory(a.name, cfg.memory, embedder=components.embedder, chat=components.chat,
+                                           session_id=session_id)
+    agents = [Agent(a, components.library, planner, memories.get(a.name)) for a in cfg.agents]
+    coordinator: Coordinator | LocalDecider
+    if cfg.session.coordination == "none":
+        coordinator = LocalDecider(components.chat, cfg.coordinator)
+    else:
+        model = ScoreModel.load(resolve_path(cfg, cfg.coordinator.weights_file))
+        coordinator = Coordinator(cfg.coordinator, model, SimilarityCache(components.embedder), components.chat,
+                                  max_robot_turns=cfg.session.max_consecutive_robot_turns,
+                                  llm_timeout_s=cfg.llm.timeout_s)
+    return Session(cfg, agents, coordinator, executor or RecordingExecutor(echo), gate=gate, perception=perception,
+                   transcript=Transcript(transcript_path), session_id=session_id)
+
+
+def resolve_path(cfg: AppConfig, value: str) -> Path:
+    """A path from config: absolute, relative to the working directory, or to the repository."""
+    p = Path(value)
+    if p.is_absolute() or p.exists():
+        return p
+    repo = Path(__file__).resolve().parents[1]
+    return repo / p

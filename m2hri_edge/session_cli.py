@@ -1,0 +1,217 @@
+"""``m2hri run`` (interactive or scripted conversations) and ``m2hri replay`` (read a transcript)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from m2hri_edge.config import AppConfig, ConfigError, load_config
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    run = subparsers.add_parser("run", help="talk with the robots (interactive, or a scripted scenario)")
+    run.add_argument("--config", default="configs/twin-ci.toml", help="TOML config (default: %(default)s)")
+    run.add_argument("--script", type=Path, default=None, help="a scenario YAML file to run instead of typing")
+    run.add_argument("--runs-dir", type=Path, default=None, help="where to write runs/<timestamp>/ (default from config)")
+    run.add_argument("--coordination", choices=["calibrated", "none"], default=None, help="override session.coordination")
+    run.add_argument("--memory", choices=["on", "off"], default=None, help="override memory.long_term")
+    run.add_argument("--quiet", action="store_true", help="print only the robots' lines")
+    run.set_defaults(func=_run)
+    replay = subparsers.add_parser("replay", help="print a transcript readably")
+    replay.add_argument("transcript", type=Path)
+    replay.add_argument("--details", action="store_true", help="also show observations, scores and timings")
+    replay.set_defaults(func=_replay)
+
+
+def make_run_dir(base: Path) -> Path:
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    path = base / stamp
+    n = 1
+    while path.exists():
+        n += 1
+        path = base / f"{stamp}-{n}"
+    path.mkdir(parents=True)
+    return path
+
+
+def _overrides(args: argparse.Namespace, extra: dict[str, dict[str, Any]] | None = None) -> dict[str, dict[str, Any]]:
+    out: dict[str, dict[str, Any]] = {k: dict(v) for k, v in (extra or {}).items()}
+    if args.coordination:
+        out.setdefault("session", {})["coordination"] = args.coordination
+    if args.memory:
+        out.setdefault("memory", {})["long_term"] = args.memory == "on"
+    return out
+
+
+def open_runtime(cfg: AppConfig, transcript: Path | None, echo: Callable[[str], None] | None, components: Any = None):
+    """Builds a session with the gate and executor the config asks for. Returns (session, cleanup)."""
+    from m2hri_edge.session import build_session, load_components
+
+    components = components or load_components(cfg)
+    gate = executor = None
+    closers: list[Callable[[], None]] = []
+    if cfg.twin.enabled or cfg.execution.executor == "twin":
+        from m2hri_edge.execution.twin import TwinExecutor, TwinGate
+
+        gate = TwinGate(cfg)
+        closers.append(gate.close)
+        if cfg.execution.executor == "twin":
+            executor = TwinExecutor(gate)
+    if cfg.execution.executor == "bridge":
+        from m2hri_edge.bridge.executor import open_bridge_executor
+
+        executor, close_bridge = open_bridge_executor(cfg, echo=echo)
+        closers.insert(0, close_bridge)
+    if executor is None:
+        from m2hri_edge.execution.base import RecordingExecutor
+
+        executor = RecordingExecutor(echo)
+    session = build_session(cfg, components, executor=executor, gate=gate, transcript_path=transcript, echo=echo)
+
+    def cleanup() -> None:
+        session.close()
+        for close in closers:
+            close()
+
+    return session, cleanup
+
+
+def _run(args: argparse.Namespace) -> int:
+    logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    scenario = None
+    try:
+        if args.script:
+            from m2hri_edge.scenario import ScenarioError, load_scenario
+
+            try:
+                scenario = load_scenario(args.script)
+            except ScenarioError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                return 2
+        cfg = load_config(args.config, _overrides(args, scenario.config_overrides if scenario else None))
+        if scenario:
+            load_scenario(args.script, {a.name for a in cfg.agents})
+    except (ConfigError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    run_dir = make_run_dir(args.runs_dir or Path(cfg.session.runs_dir))
+    transcript = run_dir / "transcript.jsonl"
+    print(f"loading models for {', '.join(a.name for a in cfg.agents)} ...", file=sys.stderr)
+    session, cleanup = open_runtime(cfg, transcript, echo=print)
+    try:
+        if scenario is None:
+            code = _interactive(session)
+        else:
+            code = _scripted(session, scenario, quiet=args.quiet)
+    finally:
+        cleanup()
+    print(f"transcript: {transcript}", file=sys.stderr)
+    return code
+
+
+def _interactive(session: Any) -> int:
+    names = ", ".join(session.agents)
+    print(f"Talking with {names}. Type your line; an empty line or Ctrl-D ends the session.", file=sys.stderr)
+    while True:
+        try:
+            line = sys.stdin.buffer.readline()
+        except KeyboardInterrupt:
+            break
+        if not line or not line.strip():
+            break
+        result = session.turn(line.rstrip(b"\r\n"))
+        if not result.decision.selected:
+            print(f"  (nobody answers: {result.decision.rule})")
+    return 0
+
+
+def _scripted(session: Any, scenario: Any, *, quiet: bool) -> int:
+    from tqdm import tqdm
+
+    total = sum(len(s.turns) for s in scenario.sessions)
+    expected = matched = 0
+    bar = tqdm(total=total, desc=scenario.name, unit="turn", file=sys.stderr, disable=quiet)
+    for i, scripted in enumerate(scenario.sessions):
+        if i:
+            session.reset()
+        for turn in scripted.turns:
+            if not quiet:
+                tqdm.write(f"{scripted.user_id}: {turn.say}")
+            result = session.turn(turn.say, user_id=scripted.user_id, audio=turn.audio,
+                                  frames=_frames(turn.images) if turn.images else None)
+            if turn.expect is not None:
+                expected += 1
+                ok = set(result.speakers) == set(turn.expect)
+                matched += ok
+                session.transcript.write("expectation", result.turn, expect=list(turn.expect),
+                                         answered=list(result.speakers), ok=ok)
+            bar.update(1)
+    bar.close()
+    if expected:
+        print(f"expected responders matched in {matched}/{expected} turns", file=sys.stderr)
+    return 0
+
+
+def _frames(images: dict[str, Path]) -> dict[str, Any]:
+    import numpy as np
+    from PIL import Image
+
+    return {agent: np.asarray(Image.open(p).convert("RGB")) for agent, p in images.items()}
+
+
+def _replay(args: argparse.Namespace) -> int:
+    try:
+        lines = args.transcript.read_text(encoding="utf-8").splitlines()
+    except OSError as exc:
+        print(f"error: cannot read {args.transcript}: {exc.strerror}", file=sys.stderr)
+        return 2
+    for n, raw in enumerate(lines, 1):
+        try:
+            rec = json.loads(raw)
+        except json.JSONDecodeError:
+            print(f"{args.transcript}:{n}: not JSON, skipped", file=sys.stderr)
+            continue
+        print(format_record(rec, details=args.details), end="")
+    return 0
+
+
+def format_record(rec: dict[str, Any], *, details: bool = False) -> str:
+    """One transcript record as text ("" for records shown only with details)."""
+    kind, turn = rec.get("type"), rec.get("turn")
+    if kind == "session_start":
+        agents = ", ".join(f"{a['name']} ({a['robot_id']})" for a in rec.get("agents", []))
+        return f"=== session {rec.get('session_id', '')} {agents}\n"
+    if kind == "user":
+        return f"\n[{turn}] {rec.get('user_id', 'user')}: {rec.get('text', '')}\n"
+    if kind == "decision":
+        d = rec["decision"]
+        who = ", ".join(d["selected"]) or "nobody"
+        out = f"    -> {who} ({d['rule']})\n"
+        if details:
+            out += "".join(f"       {s['agent']}: r={s['score']:.2f} {s['reason']}\n" for s in d["scores"])
+        return out
+    if kind == "execution":
+        r = rec["result"]
+        a = r["action"]
+        mark = "" if r["ok"] else f"  [FAILED: {r.get('detail', '')}]"
+        if a["name"] == "speak":
+            return f"  {rec['agent']}: {a['params'].get('text', '')}{mark}\n"
+        args = ", ".join(f"{k}={v}" for k, v in a["params"].items())
+        return f"  {rec['agent']} *{a['name']}({args})*{mark}\n"
+    if kind == "verdict" and not rec.get("accepted"):
+        return f"    twin rejected {rec['action']['name']} for {rec['agent']}: {', '.join(rec.get('reasons', []))}\n"
+    if kind == "policy" and rec["policy"].get("fallback"):
+        return f"    {rec['agent']}: planner fell back ({'; '.join(rec['policy'].get('errors', []))[:160]})\n"
+    if details and kind == "observation":
+        return f"    {rec['agent']} sees: {rec['observation'].get('cues', {})}\n"
+    if details and kind == "timing":
+        return "    timing: " + ", ".join(f"{k}={v:.2f}s" for k, v in rec["stages"].items()) + "\n"
+    if kind == "session_end":
+        return "=== end\n"
+    return ""

@@ -1,0 +1,126 @@
+"""The planner: validated policies, one retry with the errors fed back, safe fallback, character, twin replans."""
+
+from __future__ import annotations
+
+from m2hri_edge.backends.fakes import ReplayChat
+from m2hri_edge.config import Personality, PlannerConfig
+from m2hri_edge.planning.planner import Planner, PlanRequest, is_echo, system_prompt
+from m2hri_edge.types import Observation
+
+from .conftest import policy, say
+
+NOVA = Personality(openness=4, conscientiousness=3, extraversion=5, agreeableness=4, neuroticism=2)
+ORION = Personality(openness=2, conscientiousness=4, extraversion=1, agreeableness=2, neuroticism=3)
+
+
+def request(text="Do you like music?", context=()):
+    return PlanRequest(Observation("Nova", 1, "alex", text), tuple(context), "", ("Orion",))
+
+
+def make(chat, library, n_ctx=2048, **cfg):
+    return Planner(chat, library, PlannerConfig(**cfg), n_ctx=n_ctx, max_tokens=200)
+
+
+def test_valid_policy_is_executed_in_order(library):
+    chat = ReplayChat([policy({"do": "gesture", "name": "wave"}, say("Hello there, friend!"))])
+    p = make(chat, library).plan("Nova", NOVA, request())
+    assert [a.name for a in p.actions] == ["gesture", "speak"]
+    assert not p.fallback and p.attempts == 1
+    # the schema given to the model is the library's, limited by personality
+    schema = chat.calls[0]["schema"]
+    assert schema["properties"]["actions"]["maxItems"] <= 5
+
+
+def test_invalid_reply_is_retried_once_with_the_error(library):
+    chat = ReplayChat([policy({"do": "dance"}), policy(say("Sure, I love music!"))])
+    p = make(chat, library).plan("Nova", NOVA, request())
+    assert p.speech == "Sure, I love music!" and p.attempts == 2 and not p.fallback
+    feedback = chat.calls[1]["messages"][-1].content
+    assert "unknown action 'dance', should be one of: speak" in feedback
+
+
+def test_garbage_twice_gives_the_safe_fallback(library):
+    chat = ReplayChat(["not json at all", '{"actions": [{"do": "walk_to", "x_m": 99, "y_m": 0, "theta_rad": 0}]}'])
+    p = make(chat, library).plan("Nova", NOVA, request())
+    assert p.actions == () and p.fallback and p.attempts == 2
+    assert any("not valid JSON" in e for e in p.errors) and any("out of range" in e for e in p.errors)
+
+
+def test_partial_policy_is_never_executed(library):
+    chat = ReplayChat([policy(say("hi"), {"do": "head", "yaw_rad": 9, "pitch_rad": 0, "duration_s": 1})] * 2)
+    p = make(chat, library).plan("Nova", NOVA, request())
+    assert p.actions == () and p.fallback
+
+
+def test_out_of_character_reply_is_regenerated_then_scrubbed(library):
+    chat = ReplayChat([policy(say("As an AI language model, I do not listen to music.")),
+                       policy(say("As an AI I have no taste. But drums are fun!"))])
+    p = make(chat, library).plan("Nova", NOVA, request())
+    assert p.attempts == 2
+    assert "Stay in character" in chat.calls[1]["messages"][-1].content
+    assert p.speech == "But drums are fun!"
+    assert any("out of character" in e for e in p.errors)
+
+
+def test_echo_of_the_user_is_not_said(library):
+    chat = ReplayChat([policy(say("Do you like music?")), policy({"do": "gesture", "name": "nod"}, say("Do you like music?"))])
+    p = make(chat, library).plan("Nova", NOVA, request())
+    assert p.speech == "" and [a.name for a in p.actions] == ["gesture"]
+    assert is_echo("what do you both think about painting", ["User: What do you both think about painting?"])
+    assert not is_echo("I think painting is fun", ["What do you both think about painting?"])
+
+
+def test_low_extraversion_gets_a_tighter_length_limit(library):
+    chat = ReplayChat([policy(say("Fine."))] * 2)
+    planner = make(chat, library)
+    planner.plan("Nova", NOVA, request())
+    planner.plan("Orion", ORION, request())
+    nova_max = chat.calls[0]["schema"]["properties"]["actions"]["items"]["anyOf"][0]["properties"]["text"]["maxLength"]
+    orion_max = chat.calls[1]["schema"]["properties"]["actions"]["items"]["anyOf"][0]["properties"]["text"]["maxLength"]
+    assert orion_max < nova_max
+    assert chat.calls[1]["max_tokens"] < chat.calls[0]["max_tokens"]
+
+
+def test_long_speech_is_cut_to_the_word_limit(library):
+    words = " ".join(["ok"] * 9)  # short words: within the character limit, over the word limit
+    chat = ReplayChat([policy(say(f"{words}. {words}."))])
+    p = make(chat, library).plan("Orion", ORION, request())
+    assert 0 < len(p.speech.split()) <= 14
+
+
+def test_twin_rejection_replans_once_then_keeps_only_speech(library):
+    chat = ReplayChat([policy({"do": "gesture", "name": "wave"}, say("Hi!")), policy({"do": "gesture", "name": "shrug"}, say("Hello!"))])
+    seen = []
+
+    def review(actions):
+        seen.append(actions)
+        return [f"{a} rejected (balance)" for a in actions if a.name == "gesture"]
+
+    p = make(chat, library).plan("Nova", NOVA, request(), review)
+    assert len(seen) == 2 and p.fallback
+    assert [a.name for a in p.actions] == ["speak"] and p.speech == "Hello!"
+    assert "cannot do that safely" in chat.calls[1]["messages"][-1].content
+
+
+def test_prompt_too_long_drops_oldest_working_memory_first(library):
+    context = [f"User: line number {i} " + "blah " * 30 for i in range(40)]
+    chat = ReplayChat([policy(say("Okay then."))])
+    planner = make(chat, library, n_ctx=1200)
+    msgs = planner.messages("Nova", NOVA, request(context=context), max_tokens=100)
+    total = sum(chat.count_tokens(m.content) for m in msgs)
+    assert total <= 1200 - 100
+    assert "line number 39" in msgs[1].content and "line number 0 " not in msgs[1].content
+    assert planner.plan("Nova", NOVA, request(context=context)).speech == "Okay then."
+
+
+def test_prompts_of_two_agents_differ_by_exactly_their_personality(library):
+    a = system_prompt("Nova", NOVA, library, ["Orion"])
+    b = system_prompt("Nova", ORION, library, ["Orion"])
+    diff = [(x, y) for x, y in zip(a.splitlines(), b.splitlines(), strict=True) if x != y]
+    assert diff and all(x.startswith(("Your character", "Show it", "Say at most")) for x, _ in diff)
+
+
+def test_backend_failure_is_a_fallback_not_a_crash(library):
+    chat = ReplayChat([])  # raises BackendError on the first call
+    p = make(chat, library).plan("Nova", NOVA, request())
+    assert p.fallback and p.actions == () and "backend" in p.errors[0]
