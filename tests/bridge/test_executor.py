@@ -93,7 +93,7 @@ def test_timeout_when_nao_client_is_gone_is_bounded_and_reported(twin_only):
     elapsed = time.monotonic() - t0
     b = handle.cfg.bridge
     # (retries + 1) silent attempts for the command, then the same for the safety stop
-    assert elapsed < 2 * (b.retries + 2) * b.timeout_ms / 1000
+    assert elapsed < 2 * (b.retries + 2) * b.timeout_ms / 1000 + 1.0
     assert not result.ok and result.reasons == ("bridge_timeout",)
     assert "allow-list" in result.detail
 

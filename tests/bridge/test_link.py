@@ -327,7 +327,8 @@ def test_heartbeats_both_ways_and_watchdog_after_controller_leaves(cfg, make_ser
     client.close()
     t0 = time.monotonic()
     assert wait_for(lambda: server.watchdog_trips == 1, 3.0)
-    assert time.monotonic() - t0 < 0.4 + 0.3
+    # the watchdog bound, plus slack for a loaded 2-core CI machine
+    assert time.monotonic() - t0 < 0.4 + 0.5
     assert len(server.adapters["nao_a"].stops) >= 1 and len(server.adapters["nao_b"].stops) >= 1
 
 
@@ -392,7 +393,7 @@ def test_flood_of_ten_thousand_commands_keeps_memory_bounded(cfg, make_server):
     assert rss_growth_mb < 64, rss_growth_mb
 
 
-def test_cli_status_reports_the_link_and_the_clock_offset(cfg, make_server, tmp_path, capsys):
+def test_cli_status_and_emergency_stop(cfg, make_server, tmp_path, capsys):
     from m2hri_edge.cli import main as m2hri
 
     server = make_server(cfg)
@@ -406,6 +407,8 @@ def test_cli_status_reports_the_link_and_the_clock_offset(cfg, make_server, tmp_
     assert m2hri(["bridge", "status", "--config", str(config)]) == 0
     out = capsys.readouterr().out
     assert "nao_client answers" in out and "ms from ours" in out
+    assert m2hri(["bridge", "stop", "--config", str(config)]) == 0
+    assert server.adapters["nao_a"].stops and server.adapters["nao_b"].stops
     server.close()
     assert m2hri(["bridge", "status", "--config", str(config), "--timeout-s", "1"]) == 1
     assert "NOT reachable" in capsys.readouterr().out

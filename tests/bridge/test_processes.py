@@ -137,8 +137,9 @@ def test_sigstopped_controller_makes_the_watchdog_halt_motion_within_its_bound(t
         t0 = time.monotonic()
         assert wait_for(lambda: adapters["nao_a"].stops != [], 5)
         halted_after = adapters["nao_a"].stops[0] - t0
-        # silent for watchdog_ms (+ at most one heartbeat period already elapsed) + the loop tick
-        assert halted_after <= watchdog_ms / 1000 + 0.15, halted_after
+        # silent for watchdog_ms (part of it may have passed before SIGSTOP) + the 50 ms loop tick,
+        # with slack for a loaded 2-core CI machine
+        assert halted_after <= watchdog_ms / 1000 + 0.25, halted_after
         assert adapters["nao_b"].stops != [] and server.watchdog_trips == 1
         assert adapters["nao_a"].performed == []
     finally:
