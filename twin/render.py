@@ -72,7 +72,7 @@ def scene_camera(world: World, view: str = "overview") -> tuple[np.ndarray, np.n
         # from the user's side of the room, so the robots face the viewer
         ux = world.user.pose[0] if world.user is not None else cx + 1.0
         direction = 1.0 if ux >= cx else -1.0
-        eye = np.array([cx + direction * 1.5, cy - 1.2, 1.25])
+        eye = np.array([cx + direction * 1.9, cy - 1.3, 1.6])
     else:
         raise ValueError(f"unknown view {view!r}; use 'overview' or 'side'")
     w, d = world.room_m

@@ -444,6 +444,14 @@ class World:
         self._scene["user_body"] = pb.createMultiBody(
             0, -1, torso, basePosition=[x, y, body_h / 2], baseOrientation=orn, physicsClientId=c
         )
+        # a narrow neck: the shoulders stay low enough not to hide the chin from a 58 cm robot's camera
+        neck = pb.createVisualShape(
+            pb.GEOM_CYLINDER, radius=0.05, length=0.16, rgbaColor=[0.45, 0.33, 0.22, 1], physicsClientId=c
+        )
+        back_x, back_y = x - 0.05 * math.cos(th), y - 0.05 * math.sin(th)
+        self._scene["user_neck"] = pb.createMultiBody(
+            0, -1, neck, basePosition=[back_x, back_y, body_h + 0.06], physicsClientId=c
+        )
         # the back of the head sits behind the face plane, so it never covers the photo
         back = 0.04
         head = pb.createVisualShape(
