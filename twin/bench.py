@@ -65,7 +65,7 @@ def main(argv: list[str] | None = None) -> int:
         "scene 320x240": lambda: world.scene_image(320, 240),
         "head camera 320x240": lambda: world.head_camera("nao-a", 320, 240),
     }
-    render_rows = [(label, _percentiles(fn, max(10, args.repeats // 3))) for label, fn in render.items()]
+    render_rows = [(label, _percentiles(fn, max(2, args.repeats // 3))) for label, fn in render.items()]
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     world.close()
 

@@ -134,3 +134,11 @@ def test_render_reads_the_room_from_the_config_file_a_transcript_names(tmp_path:
     assert _twin_section("missing.toml", transcript) == {}
     frames = list(transcript_frames(transcript, width=64, height=48))
     assert len(frames) == 1 and frames[0][0].shape == (48, 64, 3)
+
+
+def test_the_benchmark_script_runs(capsys: pytest.CaptureFixture[str]) -> None:
+    from twin import bench
+
+    assert bench.main(["--repeats", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "gesture wave" in out and "head camera 320x240" in out and "Peak RSS" in out
