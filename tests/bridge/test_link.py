@@ -329,7 +329,7 @@ def test_heartbeats_both_ways_and_watchdog_after_controller_leaves(cfg, make_ser
     assert wait_for(lambda: server.watchdog_trips == 1, 3.0)
     # the watchdog bound, plus slack for a loaded 2-core CI machine
     assert time.monotonic() - t0 < 0.4 + 0.5
-    assert len(server.adapters["nao_a"].stops) >= 1 and len(server.adapters["nao_b"].stops) >= 1
+    assert wait_for(lambda: server.adapters["nao_a"].stops != [] and server.adapters["nao_b"].stops != [], 1.0)
 
 
 def test_robot_events_reach_the_controller_and_a_fall_stops_that_robot(cfg, make_server, make_client):
@@ -341,7 +341,8 @@ def test_robot_events_reach_the_controller_and_a_fall_stops_that_robot(cfg, make
     got: list = []
     assert wait_for(lambda: got.extend(client.events()) or len(got) >= 2, 3.0)
     assert {(m.body["robot"], m.body["event"]) for m in got} == {("nao_b", "fall"), ("nao_a", "battery")}
-    assert len(server.adapters["nao_b"].stops) == 1 and server.adapters["nao_a"].stops == []
+    assert wait_for(lambda: len(server.adapters["nao_b"].stops) == 1, 1.0)
+    assert server.adapters["nao_a"].stops == []
 
 
 def test_camera_frame_travels_back_as_rgb_bytes(cfg, make_server, make_client):

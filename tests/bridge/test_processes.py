@@ -140,7 +140,8 @@ def test_sigstopped_controller_makes_the_watchdog_halt_motion_within_its_bound(t
         # silent for watchdog_ms (part of it may have passed before SIGSTOP) + the 50 ms loop tick,
         # with slack for a loaded 2-core CI machine
         assert halted_after <= watchdog_ms / 1000 + 0.25, halted_after
-        assert adapters["nao_b"].stops != [] and server.watchdog_trips == 1
+        # both robots are stopped in parallel; the other one's stop may land a moment later
+        assert wait_for(lambda: adapters["nao_b"].stops != [], 1.0) and server.watchdog_trips == 1
         assert adapters["nao_a"].performed == []
     finally:
         os.kill(proc.pid, signal.SIGCONT)
