@@ -192,16 +192,23 @@ class AgentMemory:
         mode: Mode = "hybrid",
         now: float | None = None,
         kinds: Sequence[Kind] = KINDS,
+        query_vec: np.ndarray | None = None,
     ) -> list[MemoryHit]:
-        """Ranked memories of ``user_id`` for ``text`` without marking them accessed."""
+        """Ranked memories of ``user_id`` for ``text`` without marking them accessed.
+
+        ``query_vec`` is ``text``'s embedding when the caller already has it (batch evaluation).
+        """
         k = self.cfg.top_k if k is None else int(k)
         if k <= 0 or not text.strip():
             return []
         qvec = None
         if mode != "lexical":
-            if self.embedder is None:
+            if query_vec is not None:
+                qvec = np.asarray(query_vec, dtype=np.float32)
+            elif self.embedder is None:
                 raise MemoryStoreError("dense search needs an embedder; use mode='lexical'")
-            qvec = self.embedder.embed([text])[0]
+            else:
+                qvec = self.embedder.embed([text])[0]
         n = max(self.cfg.candidates, k)
         scopes = self.scopes(user_id)
         per_store = []

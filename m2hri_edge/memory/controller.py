@@ -90,6 +90,16 @@ _DECIDE_SYSTEM = (
     "First write one short sentence of reasoning, then the verdict."
 )
 
+_DECIDE_EXAMPLES = (
+    Message("user", "Stored memories:\n1. The user's favourite colour is blue\n2. The user has a dog\n\n"
+                    "New fact: The user's favourite colour is now red"),
+    Message("assistant", json.dumps({"reasoning": "Memory 1 is about the same thing, the favourite colour, and "
+                                     "the new fact changes it.", "verdict": "UPDATE", "target": "1"})),
+    Message("user", "Stored memories:\n1. The user plays the piano\n\nNew fact: The user is learning Spanish"),
+    Message("assistant", json.dumps({"reasoning": "The new fact is about something no memory mentions.",
+                                     "verdict": "ADD", "target": "none"})),
+)
+
 
 def decide_schema(n_neighbours: int) -> dict[str, Any]:
     """Schema of a verdict about a candidate compared with ``n_neighbours`` numbered memories."""
@@ -216,7 +226,7 @@ class MemoryController:
             return "ADD", "", "no model to compare with; kept"
         listing = "\n".join(f"{i}. {rec.text}" for i, (rec, _) in enumerate(neighbours, start=1))
         prompt = f"Stored memories:\n{listing}\n\nNew fact: {candidate}"
-        data = self._ask(_DECIDE_SYSTEM, prompt, decide_schema(len(neighbours)))
+        data = self._ask(_DECIDE_SYSTEM, prompt, decide_schema(len(neighbours)), _DECIDE_EXAMPLES)
         if data is None:
             return "ADD", "", "verdict unusable; kept the new fact"
         verdict: Verdict = data["verdict"]
