@@ -109,6 +109,68 @@ def bench_cues(repeats: int) -> list[str]:
     return rows
 
 
+def room_echo(ref: np.ndarray, delay_ms: float = 40.0, gain: float = 0.5, seed: int = 0) -> np.ndarray:
+    """A robot's voice as a microphone 1-2 m away hears it: delayed, two reflections, a reverb tail.
+
+    The direct-to-reverberant ratio is about 14 dB, as in a small furnished room.
+    """
+    rng = np.random.default_rng(seed)
+    d = int(delay_ms * SAMPLE_RATE / 1000)
+    ir = np.zeros(d + 4000)
+    ir[d], ir[d + 40], ir[d + 110] = 1.0, 0.5, -0.3
+    n = ir.size - d - 160
+    ir[d + 160 :] += rng.standard_normal(n) * np.exp(-np.arange(n) / 800) * 0.012
+    return (gain * np.convolve(ref, ir)[: ref.size]).astype(np.float32)
+
+
+def bench_barge_in() -> list[str]:
+    """Barge-in: false alarms on the robot's echo alone, and reaction time to a user talking over it."""
+    from m2hri_edge.perception.segmenter import BargeInDetector
+
+    rng = np.random.default_rng(0)
+    users = [read_wav(w) for w in sorted(SPEECH.glob("user_*.wav"))]
+
+    def hiss(n: int) -> np.ndarray:
+        return (rng.standard_normal(n) * 0.002).astype(np.float32)
+
+    def run(mic: np.ndarray, ref: np.ndarray | None) -> float | None:
+        det = BargeInDetector()
+        det.robot_started()
+        for i in range(0, mic.size - 320, 320):
+            det.feed(mic[i : i + 320], None if ref is None else ref[i : i + 320])
+        return det.triggered_s
+
+    rows = [
+        "| robot voice | mode | false alarms, echo only (18 rooms) | user vs echo | fired | reaction p50 s | p90 s |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for name in ("robot_01", "robot_02"):
+        robot = read_wav(SPEECH / f"{name}.wav")
+        for with_ref, gains in ((True, (0.5, 0.25)), (False, (1.0, 2.0))):
+            ref = robot if with_ref else None
+            rooms = [(d, g, s) for d in (20, 60) for g in (0.2, 0.5, 1.0) for s in (0, 1, 2)]
+            false = sum(
+                run(room_echo(robot, d, g, seed=s) + hiss(robot.size), ref) is not None for d, g, s in rooms
+            )
+            for gain in gains:
+                delays = []
+                for k, user in enumerate(users):
+                    mic = room_echo(robot, 40, 0.5, seed=k % 3) + hiss(robot.size)
+                    part = user[: mic.size - SAMPLE_RATE] * gain
+                    mic[SAMPLE_RATE : SAMPLE_RATE + part.size] += part
+                    onset = np.nonzero(np.abs(user) > 0.02)[0][0] / SAMPLE_RATE
+                    t = run(mic, ref)
+                    if t is not None and t >= 1.0:
+                        delays.append(t - 1.0 - onset)
+                p50 = f"{_pct(delays, 50):.2f}" if delays else "-"
+                p90 = f"{_pct(delays, 90):.2f}" if delays else "-"
+                rows.append(
+                    f"| {name} | {'playback reference' if with_ref else 'no reference'} | {false}/{len(rooms)} | "
+                    f"{20 * math.log10(gain / 0.5):+.0f} dB | {len(delays)}/{len(users)} | {p50} | {p90} |"
+                )
+    return rows
+
+
 def bench_endpointing(noise_levels: tuple[float, ...] = (0.001, 0.005, 0.02)) -> list[str]:
     """End-of-speech detection delay over the fixture sentences, and the segmenter's and detector's cost."""
     from m2hri_edge.perception.segmenter import BargeInDetector, UtteranceSegmenter
@@ -170,6 +232,10 @@ def main(argv: list[str] | None = None) -> int:
     print("\n".join(bench_cues(args.repeats)))
     print("\n### End-of-speech detection (end_silence_ms = 600, 20 ms frames)\n")
     print("\n".join(bench_endpointing()))
+    print(
+        "\n### Barge-in (trigger_ms = 200; robot echo through a simulated room, 14 dB direct-to-reverberant)\n"
+    )
+    print("\n".join(bench_barge_in()))
     return 0
 
 

@@ -10,11 +10,13 @@ The microphone also hears the robot, so a plain level test would let the robot i
 the robot's playback signal is available (the reference), the detector estimates the echo path from
 reference to microphone (a coarse delay by cross-correlation, then a short FIR filter fitted by
 recursive least squares while only the robot talks) and subtracts the predicted echo. What is left is
-the user plus an echo residual whose size relative to the echo (the echo return loss enhancement,
-ERLE) it learns; user speech is residual energy well above that expectation, sustained for
-``trigger_ms``. Adaptation freezes while the user talks (double-talk), so the user's voice is not
+the user plus an echo residual, mostly the room's reverberation beyond the filter. That tail outlives
+each syllable, so the residual is judged against the echo's envelope (its peak over the last
+``envelope_ms``) less a learned echo return loss enhancement (ERLE); user speech is residual energy
+``margin_db`` above that expectation, sustained for ``trigger_ms``. Adaptation freezes while the user talks (double-talk), so the user's voice is not
 learned as echo. Without a reference it falls back to requiring the microphone to be ``margin_db``
-louder than the robot's own level measured during warm-up, which is weaker and documented as such.
+louder than the robot's own level measured during warm-up (``no_ref_margin_db``), which is weaker:
+a user speaking at the robot's level is not heard (docs/BENCHMARKS.md has the figures).
 """
 
 from __future__ import annotations
@@ -261,6 +263,9 @@ class BargeInDetector:
     Args:
         trigger_ms: sustained user speech needed to fire.
         margin_db: residual energy above the learned echo residual that counts as user speech.
+        no_ref_margin_db: without a reference, how much louder than the robot's own level (the 90th
+            percentile of the warm-up frames) the microphone must be.
+        envelope_ms: window of the echo envelope the residual is judged against.
         floor_margin_db: and above the room noise floor by at least this.
         warmup_ms: at the start of robot speech, time spent learning the echo (no firing).
         max_delay_ms: longest playback-to-microphone delay searched.
@@ -275,6 +280,8 @@ class BargeInDetector:
         frame_ms: int = 20,
         trigger_ms: int = 200,
         margin_db: float = 8.0,
+        no_ref_margin_db: float = 4.0,
+        envelope_ms: int = 200,
         floor_margin_db: float = 12.0,
         warmup_ms: int = 300,
         max_delay_ms: int = 150,
@@ -290,6 +297,8 @@ class BargeInDetector:
         self.taps = taps
         self.forget = forget
         self.margin_db = margin_db
+        self.no_ref_margin_db = no_ref_margin_db
+        self._env_frames = max(1, round(envelope_ms / frame_ms))
         self.floor_margin_db = floor_margin_db
         self.floor_db = -60.0
         self._mic_buf = _FrameBuffer(self.frame_len)
@@ -310,6 +319,7 @@ class BargeInDetector:
         self._p = np.zeros(self.taps)
         self._h = np.zeros(self.taps)
         self.erle_db: float | None = None
+        self._echo_env: deque[float] = deque(maxlen=self._env_frames)
         self.robot_level_db: float | None = None
         self._frames_in = 0
         self._active = 0
@@ -392,15 +402,18 @@ class BargeInDetector:
             x = self._regressors(self._ref_hist, self.delay)
             echo = x @ self._h
             residual_db = level_db(mic - echo)
-            echo_db = level_db(echo)
-            expected = max(self.floor_db, echo_db - (self.erle_db or 0.0))
+            self._echo_env.append(level_db(echo))
+            # the reverb tail outlives each syllable, so the residual follows the echo's recent peak,
+            # not its current level: judge against the envelope over the last ~200 ms
+            env_db = max(self._echo_env)
+            expected = max(self.floor_db, env_db - (self.erle_db or 0.0))
             user = (
                 residual_db > expected + self.margin_db and residual_db > self.floor_db + self.floor_margin_db
             )
             if not user:
                 self._adapt(x, mic)
-                if echo_db > self.floor_db + self.floor_margin_db:
-                    erle = echo_db - residual_db
+                if env_db > self.floor_db + self.floor_margin_db:
+                    erle = env_db - residual_db
                     self.erle_db = (
                         erle if self.erle_db is None else self.erle_db + 0.05 * (erle - self.erle_db)
                     )
@@ -412,7 +425,7 @@ class BargeInDetector:
                     self._since_delay = 0
         else:
             robot = self.robot_level_db if self.robot_level_db is not None else self.floor_db
-            user = level > robot + self.margin_db and level > self.floor_db + self.floor_margin_db
+            user = level > robot + self.no_ref_margin_db and level > self.floor_db + self.floor_margin_db
         self._active = self._active + 1 if user else max(0, self._active - 1)
         if self._active >= self._trigger_frames and self.triggered_s is None:
             self.triggered_s = self._frames_in * self.frame_s
@@ -432,10 +445,13 @@ class BargeInDetector:
         rows = [(self._regressors(h, self.delay), m) for m, h in self._warm]
         for x, m in rows:
             self._adapt(x, m)
-        erles = [
-            level_db(x @ self._h) - level_db(m - x @ self._h)
-            for x, m in rows
-            if level_db(x @ self._h) > self.floor_db + self.floor_margin_db
-        ]
+        erles = []
+        env: deque[float] = deque(maxlen=self._env_frames)
+        for x, m in rows:
+            echo = x @ self._h
+            env.append(level_db(echo))
+            if max(env) > self.floor_db + self.floor_margin_db:
+                erles.append(max(env) - level_db(m - echo))
         self.erle_db = float(np.median(erles)) if erles else 0.0
+        self._echo_env = env
         self._warm = []

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from m2hri_edge.perception.audio import SAMPLE_RATE, read_wav
+from m2hri_edge.perception.benchmark import room_echo
 from m2hri_edge.perception.microphone import utterances, watch_barge_in
 from m2hri_edge.perception.segmenter import BargeInDetector, UtteranceSegmenter
 
@@ -99,15 +100,7 @@ def test_segmented_utterance_transcribes(tiny_asr, user_speech):
 # -- barge-in ---------------------------------------------------------------------------------
 
 
-def _room(ref: np.ndarray, delay_ms: float = 40.0, gain: float = 0.5, seed: int = 0) -> np.ndarray:
-    """The robot's voice as the microphone hears it: delayed, with reflections and a reverb tail."""
-    rng = np.random.default_rng(seed)
-    d = int(delay_ms * SAMPLE_RATE / 1000)
-    ir = np.zeros(d + 4000)
-    ir[d], ir[d + 40], ir[d + 110] = 1.0, 0.5, -0.3
-    n = ir.size - d - 160
-    ir[d + 160 :] += rng.standard_normal(n) * np.exp(-np.arange(n) / 800) * 0.012
-    return (gain * np.convolve(ref, ir)[: ref.size]).astype(np.float32)
+_room = room_echo
 
 
 @pytest.fixture(scope="module")
@@ -132,13 +125,17 @@ def _with_user(echo: np.ndarray, user: np.ndarray, at_s: float, gain: float = 0.
     return mix
 
 
+@pytest.mark.parametrize("robot", ["robot_01", "robot_02"])
 @pytest.mark.parametrize("gain", [0.2, 0.5, 1.0])
-@pytest.mark.parametrize("delay_ms", [20.0, 90.0])
-def test_robots_own_voice_never_triggers_barge_in(robot_voice, gain, delay_ms):
-    echo = _room(robot_voice, delay_ms, gain) + _hiss(robot_voice.size / SAMPLE_RATE, 0.002)
-    det = _run(echo, robot_voice)
+@pytest.mark.parametrize("delay_ms, room", [(20.0, 0), (90.0, 1), (60.0, 2)])
+def test_robots_own_voice_never_triggers_barge_in(robot, gain, delay_ms, room):
+    voice = read_wav(SPEECH / f"{robot}.wav")
+    echo = _room(voice, delay_ms, gain, seed=room) + _hiss(voice.size / SAMPLE_RATE, 0.002)
+    det = _run(echo, voice)
     assert det.triggered_s is None
     assert det.delay is not None and abs(det.delay + det.taps // 8 - delay_ms * 16) <= 16
+    # nor without the reference (the robot's own level sets the bar)
+    assert _run(echo, None).triggered_s is None
 
 
 def test_user_speaking_over_the_robot_triggers_barge_in(robot_voice):
