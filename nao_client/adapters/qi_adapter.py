@@ -69,8 +69,11 @@ class QiAdapter:
         self._joint_state = joint_state
         self._session = qi.Session()
         future = self._session.connect(url, _async=True)
-        if not future.wait(int(timeout_s * 1000)) or future.hasError():
-            detail = future.error() if future.isFinished() and future.hasError() else f"no answer in {timeout_s} s"
+        # wait() returns the state (Running on timeout), and hasError() blocks until the end
+        future.wait(int(timeout_s * 1000))
+        if not future.isFinished() or future.hasError():
+            detail = future.error() if future.isFinished() else f"no answer in {timeout_s} s"
+            self._session.close()
             raise AdapterError(f"cannot reach NAOqi of {robot_id} at {url}: {detail}")
         try:
             self._motion = self._session.service("ALMotion")

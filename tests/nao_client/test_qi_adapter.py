@@ -103,6 +103,16 @@ def test_camera_frame_and_events(adapter, naoqi):
 def test_unreachable_naoqi_and_missing_services_fail_clearly(naoqi):
     with pytest.raises(AdapterError, match="cannot reach NAOqi of nao_a"):
         QiAdapter("nao_a", "tcp://127.0.0.1:1", timeout_s=2.0)
+    # a port that accepts but never speaks NAOqi (a wrong address): bounded by the timeout
+    import socket
+
+    with socket.socket() as silent:
+        silent.bind(("127.0.0.1", 0))
+        silent.listen(1)
+        t0 = time.monotonic()
+        with pytest.raises(AdapterError, match="no answer in 0.5 s"):
+            QiAdapter("nao_a", f"tcp://127.0.0.1:{silent.getsockname()[1]}", timeout_s=0.5)
+        assert time.monotonic() - t0 < 3.0
     partial = FakeNaoqi(services=("ALTextToSpeech",))
     try:
         with pytest.raises(AdapterError, match="lacks a service"):
