@@ -1,0 +1,81 @@
+"""Memory on the real components: all-MiniLM-L6-v2 embeddings and the llama.cpp chat models."""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import pytest
+
+from m2hri_edge.config import LLMConfig, MemoryConfig
+from m2hri_edge.memory import AgentMemory, MemoryRecord, MemoryTurn
+from m2hri_edge.types import Observation
+
+pytestmark = pytest.mark.model
+
+DISTRACTORS = [
+    "I went to the dentist on Monday and it was fine.",
+    "My brother is moving to Berlin next month.",
+    "The weather has been rainy all week.",
+    "I am reading a book about the history of Rome.",
+    "My car needs new tyres before winter.",
+    "We watched a documentary about whales yesterday.",
+    "I started a new job at the library.",
+    "My neighbour's cat keeps visiting our garden.",
+    "I have a meeting with my manager tomorrow morning.",
+    "Last summer we travelled to Portugal by train.",
+]
+
+
+def _chat(name: str) -> Any:
+    from m2hri_edge.backends.factory import make_chat_backend
+
+    try:
+        return make_chat_backend(LLMConfig(model=name, n_ctx=2048))
+    except Exception as exc:  # noqa: BLE001 - missing model or llama.cpp: skip with the fix
+        pytest.skip(f"chat model {name} not usable ({exc}); run `m2hri models install {name}`")
+
+
+def test_preference_is_found_by_meaning_among_distractors(tmp_path: Any, real_embedder: Any) -> None:
+    cfg = MemoryConfig(long_term=True, data_dir=str(tmp_path), fsync=False)
+    texts = [*DISTRACTORS, "Sushi is my favourite food, I could eat it every day."]
+    recs = [MemoryRecord(id=f"e{i}", kind="episodic", user_id="maya", text=f'maya said: "{t}"') for i, t in enumerate(texts)]
+    recs.append(MemoryRecord(id="other", kind="episodic", user_id="leo", text='leo said: "I love ramen more than anything."'))
+    with AgentMemory("Nova", cfg, embedder=real_embedder, chat=None, session_id="s") as mem:
+        mem.ingest(recs)
+        hits = mem.recall(Observation(agent="Nova", turn=1, user_id="maya", text="What should we have for dinner tonight?"), k=3)
+        dense = mem.search("What would I like to eat?", "maya", k=1, mode="dense")
+    assert "e10" in [h.id for h in hits], [h.text for h in hits]
+    assert dense[0].id == "e10"
+    assert all(h.provenance["user_id"] == "maya" for h in hits)
+
+
+def test_controller_pipeline_with_the_smallest_model(tmp_path: Any, real_embedder: Any) -> None:
+    chat = _chat("smollm2-135m-instruct-q4_1")
+    cfg = MemoryConfig(long_term=True, data_dir=str(tmp_path), fsync=False, controller_max_tokens=120)
+    with AgentMemory("Nova", cfg, embedder=real_embedder, chat=chat, session_id="s1") as mem:
+        mem.remember(MemoryTurn("maya", "s1", 1, "My favourite colour is teal.", (("Nova", "Teal is lovely!"),)))
+        mem.remember(MemoryTurn("maya", "s1", 2, "I have two cats called Pixel and Byte.", ()))
+        assert mem.flush(300)
+        recs = mem.records("maya")
+    # the 135M model's facts may be poor; the pipeline must still be sound: constrained JSON, episodes kept
+    assert not mem.errors, mem.errors
+    assert [r.turn for r in recs if r.kind == "episodic"] == [1, 2]
+    for r in recs:
+        assert r.user_id == "maya" and r.text.strip() and 0.0 <= r.importance <= 1.0
+    assert {op.verdict for op in mem.decisions} <= {"ADD", "UPDATE", "DELETE", "NOOP"}
+    assert sum(op.kind == "episodic" and op.verdict == "ADD" for op in mem.decisions) == 2
+
+
+@pytest.mark.slow
+def test_controller_extracts_and_updates_a_preference_with_qwen_0_5b(tmp_path: Any, real_embedder: Any) -> None:
+    chat = _chat("qwen2.5-coder-0.5b-instruct-q4_k_m")
+    cfg = dataclasses.replace(MemoryConfig(long_term=True, data_dir=str(tmp_path), fsync=False))
+    with AgentMemory("Nova", cfg, embedder=real_embedder, chat=chat, session_id="s1") as mem:
+        mem.remember(MemoryTurn("maya", "s1", 1, "Hi, I'm Maya. My favourite colour is teal.", ()))
+        assert mem.flush(300)
+        facts = [r.text for r in mem.records("maya") if r.kind == "semantic"]
+    assert any("teal" in f.lower() for f in facts), facts
+    with AgentMemory("Nova", cfg, embedder=real_embedder, chat=None, session_id="s2") as mem:
+        hits = mem.recall(Observation(agent="Nova", turn=1, user_id="maya", text="Which colour do I like?"), k=2)
+    assert any("teal" in h.text.lower() for h in hits)
