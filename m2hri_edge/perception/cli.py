@@ -11,6 +11,18 @@ import sys
 from typing import Any
 
 
+def _hotwords(args: argparse.Namespace) -> list[str]:
+    """Names to favour: ``--hotword`` values, plus the robots and enrolled users of ``--config``."""
+    words = list(getattr(args, "hotword", None) or [])
+    if args.config:
+        from m2hri_edge.config import load_config
+
+        cfg = load_config(args.config)
+        if cfg.perception.asr_hotwords:
+            words += [n for a in cfg.agents for n in (a.name, *a.aliases)] + list(cfg.perception.users)
+    return list(dict.fromkeys(words))
+
+
 def _perception_config(args: argparse.Namespace) -> Any:
     from m2hri_edge.config import PerceptionConfig, load_config
 
@@ -33,7 +45,7 @@ def _transcribe(args: argparse.Namespace) -> int:
     from m2hri_edge.perception.audio import AudioError
 
     try:
-        asr = Transcriber.from_config(_perception_config(args))
+        asr = Transcriber.from_config(_perception_config(args), hotwords=_hotwords(args))
         results = [(path, *asr.transcribe(path)) for path in args.files]
     except (ConfigError, ASRError, AudioError) as exc:
         print(f"m2hri transcribe: {exc}", file=sys.stderr)
@@ -83,7 +95,7 @@ def _listen(args: argparse.Namespace) -> int:
 
     pcfg = _perception_config(args)
     try:
-        asr = Transcriber.from_config(pcfg)
+        asr = Transcriber.from_config(pcfg, hotwords=_hotwords(args))
         mic = Microphone(pcfg.mic_device or None)
         print("listening; Ctrl-C to stop", file=sys.stderr)
         for n, utt in enumerate(
@@ -110,6 +122,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p.add_argument("--model", help="ASR model: a manifest name or a folder (default: perception.asr_model)")
     p.add_argument("--config", help="a config TOML whose [perception] section to use")
     p.add_argument("--threads", type=int, help="CPU threads for decoding")
+    p.add_argument(
+        "--hotword", action="append", help="a name to favour (repeatable); --config adds the robots'"
+    )
     p.add_argument("--json", action="store_true", help="one JSON object per file with segments and timing")
     p.set_defaults(func=_transcribe)
 
@@ -125,6 +140,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     mic.add_argument("--config", help="a config TOML whose [perception] section to use")
     mic.add_argument("--model", help="ASR model: a manifest name or a folder")
     mic.add_argument("--threads", type=int, help="CPU threads for decoding")
+    mic.add_argument("--hotword", action="append", help="a name to favour (repeatable)")
     mic.add_argument("--seconds", type=float, help="stop after this long")
     mic.add_argument("--count", type=int, default=0, help="stop after this many utterances")
     mic.set_defaults(func=_listen)

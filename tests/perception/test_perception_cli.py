@@ -40,6 +40,17 @@ def test_transcribe_json(capsys, user_lines, installed_model):
     assert record["text"] == ref and record["segments"][0]["rejected"] == "" and record["rtf"] > 0
 
 
+@pytest.mark.model
+def test_transcribe_with_the_configs_robot_names(capsys, installed_model):
+    installed_model("whisper-tiny-en")
+    wav = REPO / "tests" / "fixtures" / "speech" / "turn_02.wav"
+    assert main(["transcribe", "--config", str(REPO / "configs" / "twin-ci.toml"), str(wav)]) == 0
+    assert capsys.readouterr().out.splitlines()[0] == "Nova, can you wave at me?"
+    args = ["transcribe", "--model", "whisper-tiny-en", "--hotword", "Nova", "--hotword", "Orion", str(wav)]
+    assert main(args) == 0
+    assert capsys.readouterr().out.startswith("Nova")
+
+
 def test_transcribe_errors_are_one_line_and_exit_2(tmp_path, capsys):
     assert main(["transcribe", "--model", str(tmp_path), "x.wav"]) == 2
     assert "no model.bin" in capsys.readouterr().err
