@@ -69,8 +69,11 @@ def _session_time(text: str) -> float:
     raise ValueError(f"unrecognized LoCoMo session time {text!r}")
 
 
-def load_locomo(path: str | Path, *, audited: Path | None = None) -> list[Conversation]:
-    """Reads ``locomo_dev.json``; with ``audited`` uses the corrected evidence of the audit file."""
+def load_locomo(path: str | Path, *, audited: Path | None = None, context: bool = True) -> list[Conversation]:
+    """Reads ``locomo_dev.json``; with ``audited`` uses the corrected evidence of the audit file.
+
+    ``context=False`` indexes each turn alone (the ablation of the previous-turn context).
+    """
     path = Path(path)
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
@@ -107,7 +110,7 @@ def load_locomo(path: str | Path, *, audited: Path | None = None) -> list[Conver
                         created_at=when + ti,
                         importance=0.5,
                         evidence=(turn["dia_id"],),
-                        context=previous,
+                        context=previous if context else "",
                     )
                 )
                 previous = text
@@ -395,6 +398,7 @@ def register_eval(eval_subparsers: argparse._SubParsersAction) -> None:  # type:
     p.add_argument("--limit", type=int, default=None, help="questions per conversation (quick run)")
     p.add_argument("--mode", choices=(*MODES, "all"), default="all", help="retrieval mode(s) to measure")
     p.add_argument("--audited", action="store_true", help="use the audit file's corrected evidence")
+    p.add_argument("--no-context", action="store_true", help="index each turn without the previous one (ablation)")
     p.add_argument("--answers", type=int, default=0, metavar="N",
                    help="also answer N questions per conversation with the chat model and score LoCoMo F1")
     p.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
@@ -427,7 +431,7 @@ def _main(args: argparse.Namespace) -> int:
         embed_cfg, llm_cfg, mem_cfg = app.embed, app.llm, app.memory
     else:
         embed_cfg, llm_cfg, mem_cfg = EmbedConfig(), LLMConfig(), MemoryConfig()
-    conversations = load_locomo(data, audited=audit)
+    conversations = load_locomo(data, audited=audit, context=not args.no_context)
     embedder = make_embedder(embed_cfg)
     chat = make_chat_backend(llm_cfg) if args.answers else None
     modes = MODES if args.mode == "all" else (args.mode,)
