@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# Sets up m2hri-edge on a fresh machine, offline except for PyPI (and Debian for one optional tool):
+# a virtual environment in .venv, the pinned CPU torch, llama-cpp-python built for CPUs whose VMs
+# forbid AMX, the package with every extra, and the models the twin-ci preset and the tests need.
+# Safe to run again: finished steps are skipped.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+PYTHON=${PYTHON:-python3}
+VENV=${VENV:-.venv}
+
+step() { printf '\n== %s\n' "$*" >&2; }
+
+if [ ! -x "$VENV/bin/python" ]; then
+  step "creating $VENV"
+  "$PYTHON" -m venv "$VENV"
+fi
+PY="$VENV/bin/python"
+"$PY" -m pip install -q --upgrade pip
+
+step "torch 2.13.0 (CPU build; any other torch pulls several GB of CUDA)"
+"$PY" -c 'import torch, sys; sys.exit(torch.__version__.split("+")[0] != "2.13.0")' 2>/dev/null \
+  || "$PY" -m pip install -q torch==2.13.0
+
+step "llama-cpp-python 0.3.36 (compiles for 6-8 minutes the first time; pip caches the wheel)"
+if ! "$PY" -c 'import llama_cpp' 2>/dev/null; then
+  # -march=native picks AMX kernels that segfault in VMs that advertise but forbid AMX
+  CMAKE_BUILD_PARALLEL_LEVEL=${CMAKE_BUILD_PARALLEL_LEVEL:-2} \
+  CMAKE_ARGS="-DGGML_NATIVE=OFF -DGGML_AVX=ON -DGGML_AVX2=ON -DGGML_FMA=ON -DGGML_F16C=ON -DGGML_BMI2=ON \
+-DGGML_AVX512=ON -DGGML_AVX512_VBMI=ON -DGGML_AVX512_VNNI=ON -DGGML_AVX512_BF16=ON -DGGML_AVX_VNNI=ON" \
+    "$PY" -m pip install -q llama-cpp-python==0.3.36
+fi
+
+step "m2hri-edge and its extras"
+"$PY" -m pip install -q -e ".[llm,embed,twin,bridge,nao,asr,vision,vlm,test]"
+
+step "models for configs/twin-ci.toml and the tests"
+"$PY" -m m2hri_edge.cli models install --config configs/twin-ci.toml --no-progress
+"$PY" -m m2hri_edge.cli models install smollm2-135m-instruct-q4_1 whisper-base --no-progress
+"$PY" -m m2hri_edge.cli models list
