@@ -175,7 +175,7 @@ class CueExtractor:
             (min(W, x + w + w // 4), max(0, y - 2 * h), min(W, x + 4 * w), min(H, y + 2 * h)),
         ]
         blurred = [cv2.GaussianBlur(g, (5, 5), 0) for g in greys]
-        best = face_motion = 0.0
+        best = 0.0
         diffs = [cv2.absdiff(a, b) > 25 for a, b in zip(blurred[:-1], blurred[1:], strict=True)]
         for x0, y0, x1, y1 in zones:
             if x1 - x0 < 4 or y1 - y0 < 4:

@@ -63,6 +63,12 @@ class Perception:
         # seconds spent per part in the last observe(): "asr", "cues" (all agents), "vlm"
         self.last_timings: dict[str, float] = {}
 
+    def reset(self, user_id: str | None = None) -> None:
+        """A new session: forget who introduced themselves (back to ``user_id`` or the config's)."""
+        default = user_id or self.cfg.session.user_id
+        self.identity = IdentityTracker(default, self.identity.enrolled, self.identity.exclude)
+        self.last_asr, self.last_timings = None, {}
+
     @property
     def transcriber(self) -> Transcriber:
         """The speech recognizer, loaded on first use."""

@@ -75,6 +75,9 @@ def test_spoken_introduction_changes_the_user_for_later_turns(make_config):
     assert p.observe(3, "participant", "I'm Nova bot")["Nova"].user_id == "alex"
     # the caller starting another user's session resets the identity
     assert p.observe(1, "bea", "Hello")["Nova"].user_id == "bea"
+    p.observe(2, "bea", "My name is Carl")
+    p.reset()
+    assert p.observe(1, "participant", "Hello")["Nova"].user_id == "participant"
 
 
 def test_interruption_is_noted_for_the_interrupted_agent_only(make_config):
