@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections import OrderedDict
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -39,12 +40,17 @@ class Guard:
         clock: wall-clock time source (tests pass a fake).
     """
 
-    def __init__(self, approval_key: bytes, world: Any, clock: Callable[[], float] = time.time) -> None:
+    def __init__(
+        self, approval_key: bytes, world: Any, clock: Callable[[], float] = time.time, max_used: int = 65536
+    ) -> None:
         self._key = approval_key
         self._world = world
         self._clock = clock
         self._lock = threading.Lock()
         self._pending: dict[str, Any] = {}
+        # approval id -> its expiry: an approval covers one execution, not every command that carries it
+        self._used: OrderedDict[str, float] = OrderedDict()
+        self._max_used = max_used
 
     @classmethod
     def from_config(cls, cfg: Any, robots: Sequence[str], approval_key: bytes) -> Guard:
@@ -65,7 +71,23 @@ class Guard:
             verify(dict(approval), robot_id, dict(action), key=self._key, now=self._clock())
         except ApprovalError as exc:
             return Refusal("approval_invalid", f"twin approval refused ({exc.reason}): {exc}", (exc.reason,))
+        with self._lock:
+            if approval["id"] in self._used:
+                return Refusal("approval_invalid", "twin approval refused (reused): it was already used once",
+                               ("reused",))
         return None
+
+    def consume(self, approval: Mapping[str, Any]) -> bool:
+        """Marks a verified approval used; False when it already was (a replay)."""
+        now = self._clock()
+        with self._lock:
+            while self._used and (next(iter(self._used.values())) < now or len(self._used) >= self._max_used):
+                self._used.popitem(last=False)  # expired approvals fail verify() anyway
+            key = str(approval["id"])
+            if key in self._used:
+                return False
+            self._used[key] = float(approval["expires_at"])
+            return True
 
     def validate(self, robot_id: str, action: Mapping[str, Any]) -> Refusal | None:
         """None when the twin's validator accepts ``action`` from the robot's current modelled state."""

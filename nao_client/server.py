@@ -35,7 +35,7 @@ from m2hri_edge.bridge import protocol
 from m2hri_edge.bridge.protocol import Message, ProtocolError, ReplyCache
 from m2hri_edge.bridge.security import KeySettings, secure_server
 from nao_client.adapters.base import AdapterError, RobotAdapter
-from nao_client.guard import Guard
+from nao_client.guard import Guard, Refusal
 from nao_client.journal import Journal
 
 log = logging.getLogger(__name__)
@@ -138,6 +138,8 @@ class _RobotWorker:
                 action = step["action"]
                 # the approval again (it may have expired in the queue), then the validator
                 refusal = guard.check_approval(self.robot_id, action, step.get("approval"))
+                if refusal is None and not guard.consume(step["approval"]):
+                    refusal = Refusal("approval_invalid", "twin approval refused (reused): already used", ("reused",))
                 refusal = refusal or guard.validate(self.robot_id, action)
                 if refusal is not None:
                     self._final(

@@ -33,11 +33,12 @@ def _one_mode(root: str, insecure: bool, n: int, throughput_n: int) -> dict[str,
     try:
         client.wait_connected(10)
         action = {"name": "speak", "params": {"text": "ok"}}
-        approval = approve(cfg, "nao_a", action, ttl_s=3600)
-        for _ in range(50):  # warm-up
+        # nao_client accepts each approval once, as the twin gate issues one per action
+        approvals = [approve(cfg, "nao_a", action, ttl_s=3600) for _ in range(n + 50)]
+        for approval in approvals[:50]:  # warm-up
             client.command("nao_a", [(action, approval)], ttl_s=10)
         rtt = []
-        for _ in range(n):
+        for approval in approvals[50:]:
             t0 = time.perf_counter()
             reply = client.command("nao_a", [(action, approval)], ttl_s=10)
             rtt.append(time.perf_counter() - t0)
@@ -50,6 +51,7 @@ def _one_mode(root: str, insecure: bool, n: int, throughput_n: int) -> dict[str,
         def caller() -> None:
             nonlocal done
             for _ in range(per_thread):
+                approval = approve(cfg, "nao_a", action, ttl_s=3600)
                 if client.command("nao_a", [(action, approval)], ttl_s=30).type == "done":
                     with lock:
                         done += 1

@@ -95,9 +95,12 @@ def authorize(public_key_file: str | Path, allow_dir: str | Path, *, name: str |
     label = name or src.name.removesuffix(".key")
     _check_name(label)
     folder = Path(allow_dir)
-    folder.mkdir(parents=True, exist_ok=True)
+    if not folder.exists():
+        folder.mkdir(parents=True)
+        os.chmod(folder, 0o755)  # explicit: a umask of 002 would leave it group-writable, which is refused
     dst = folder / f"{label}.key"
     dst.write_text(_cert_text(public, None), encoding="ascii")
+    os.chmod(dst, 0o644)
     return dst
 
 
@@ -160,6 +163,14 @@ def load_allow_list(allow_dir: str | Path) -> set[bytes]:
         raise KeyFileError(
             f"allow-list folder {folder} is missing; authorize a controller with `m2hri keys authorize`"
         )
+    # whoever can write here can let a controller in: the folder and its files must be the owner's alone
+    for item in (folder, *sorted(folder.glob("*.key"))):
+        mode = stat.S_IMODE(item.stat().st_mode)
+        if mode & (stat.S_IWGRP | stat.S_IWOTH):
+            raise KeyFileError(
+                f"{item} is writable by group or others (mode {mode:04o}); anyone could authorize a "
+                f"controller. Run `chmod go-w {item}`"
+            )
     keys = {load_public(p) for p in sorted(folder.glob("*.key"))}
     if not keys:
         raise KeyFileError(

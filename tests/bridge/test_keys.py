@@ -65,12 +65,20 @@ def test_public_file_in_place_of_a_secret_is_refused(tmp_path):
 def test_empty_or_missing_allow_list_refuses_to_accept_anyone(tmp_path):
     with pytest.raises(keys.KeyFileError, match="missing"):
         keys.load_allow_list(tmp_path / "authorized")
-    (tmp_path / "authorized").mkdir()
+    (tmp_path / "authorized").mkdir(mode=0o755)
+    os.chmod(tmp_path / "authorized", 0o755)
     with pytest.raises(keys.KeyFileError, match="will not accept any client"):
         keys.load_allow_list(tmp_path / "authorized")
     keys.generate(tmp_path, "controller")
     keys.authorize(tmp_path / "controller.key", tmp_path / "authorized")
     assert keys.load_allow_list(tmp_path / "authorized") == {keys.load_public(tmp_path / "controller.key")}
+    os.chmod(tmp_path / "authorized", 0o777)
+    with pytest.raises(keys.KeyFileError, match="writable by group or others"):
+        keys.load_allow_list(tmp_path / "authorized")
+    os.chmod(tmp_path / "authorized", 0o755)
+    os.chmod(tmp_path / "authorized" / "controller.key", 0o666)
+    with pytest.raises(keys.KeyFileError, match="chmod go-w"):
+        keys.load_allow_list(tmp_path / "authorized")
 
 
 def test_server_refuses_to_start_with_an_empty_allow_list(tmp_path):

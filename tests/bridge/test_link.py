@@ -245,6 +245,19 @@ def test_action_without_a_valid_approval_is_rejected(cfg, make_server, make_clie
     assert server.adapters["nao_a"].started == []
 
 
+def test_an_approval_runs_one_command_only(cfg, make_server, make_client):
+    server = make_server(cfg)
+    client = make_client(cfg, server.endpoint)
+    approval = approve(cfg, "nao_a", SPEAK)
+    assert client.command("nao_a", [(SPEAK, approval)], ttl_s=5.0).type == "done"
+    replay = client.command("nao_a", [(SPEAK, approval)], ttl_s=5.0)  # a new command id, the same approval
+    assert replay.type == "rejected" and replay.body["reason"] == "approval_invalid"
+    assert "reused" in replay.body["detail"]
+    twice = client.command("nao_a", [(SPEAK, a := approve(cfg, "nao_a", SPEAK)), (SPEAK, a)], ttl_s=5.0)
+    assert twice.type == "rejected" and twice.body["step"] == 1
+    assert server.adapters["nao_a"].performed == [SPEAK, SPEAK]  # the first command and step 0 of the last
+
+
 def test_nao_client_revalidates_even_a_correctly_signed_action(cfg, make_server, make_client):
     server = make_server(cfg)
     client = make_client(cfg, server.endpoint)
@@ -359,28 +372,27 @@ def test_flood_of_ten_thousand_commands_keeps_memory_bounded(cfg, make_server):
     server = make_server(cfg, reply_cache=256, queue_depth=8)
     ctx = zmq.Context()
     sock = raw_dealer(cfg, server.endpoint, ctx)
-    sock.sndtimeo = 5000
-    approval = approve(cfg, "nao_a", SPEAK, ttl_s=120)
     n = 10_000
+    approvals = [approve(cfg, "nao_a", SPEAK, ttl_s=120) for _ in range(n)]
     rss_before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     finals = busy = sent = 0
     peak_cache = peak_queue = 0
     end = time.monotonic() + 90
     try:
         while (finals + busy < n) and time.monotonic() < end:
-            if sent < n and sock.poll(0, zmq.POLLOUT):
-                for _ in range(100):
-                    body = protocol.command("nao_a", [(SPEAK, approval)], ttl_s=60.0, msg_id=f"flood-{sent}")
-                    sock.send_multipart(protocol.encode(body))
-                    sent += 1
-                    if sent == n:
-                        break
+            for _ in range(min(100, n - sent)):
+                body = protocol.command("nao_a", [(SPEAK, approvals[sent])], ttl_s=60.0, msg_id=f"flood-{sent}")
+                try:
+                    sock.send_multipart(protocol.encode(body), zmq.NOBLOCK)
+                except zmq.Again:
+                    break  # nao_client is behind: read its replies first (backpressure, not loss)
+                sent += 1
             while sock.poll(1):
                 kind = json.loads(sock.recv_multipart()[0])
                 if kind["type"] == "done":
                     finals += 1
                 elif kind["type"] == "rejected":
-                    assert kind["reason"] == "busy"
+                    assert kind["reason"] == "busy", kind
                     busy += 1
             peak_cache = max(peak_cache, len(server.cache))
             peak_queue = max(peak_queue, server.workers["nao_a"].jobs.qsize())
@@ -388,9 +400,9 @@ def test_flood_of_ten_thousand_commands_keeps_memory_bounded(cfg, make_server):
         sock.close(0)
         ctx.term()
     rss_growth_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss_before) / 1024
-    assert finals + busy == n, (finals, busy)
-    assert peak_cache <= 256 and peak_queue <= 8
-    assert len(server.adapters["nao_a"].performed) == finals
+    assert finals + busy == n, (sent, finals, busy, server.dropped)
+    assert peak_cache <= 256 and peak_queue <= 8, (peak_cache, peak_queue)
+    assert len(server.adapters["nao_a"].performed) == finals, (len(server.adapters["nao_a"].performed), finals)
     assert rss_growth_mb < 64, rss_growth_mb
 
 

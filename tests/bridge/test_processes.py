@@ -75,7 +75,8 @@ def test_sigterm_stops_motion_and_exits_within_two_seconds(tmp_path, spawn, make
     cfg = lab_config(tmp_path)
     log = tmp_path / "calls.jsonl"
     handle = spawn(cfg, "--record", str(log), "--duration", "walk_to=30")
-    client = make_client(cfg, handle.endpoint, retries=0)
+    client = make_client(cfg, handle.endpoint, retries=5)
+    assert client.wait_connected(10)
     threading.Thread(
         target=lambda: _ignore(client.command, "nao_a", [(WALK, approve(cfg, "nao_a", WALK))], ttl_s=5.0),
         daemon=True,
