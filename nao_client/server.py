@@ -206,9 +206,14 @@ class NaoClientServer:
         self.pull.linger = 0
         self.pull.bind(self.wake_endpoint)
         self.cache = ReplyCache(settings.reply_cache)
-        self.journal = Journal(
-            f"{settings.state_dir}/journal-{'-'.join(sorted(self.adapters))}.log", settings.reply_cache
-        )
+        try:
+            self.journal = Journal(
+                f"{settings.state_dir}/journal-{'-'.join(sorted(self.adapters))}.log", settings.reply_cache
+            )
+        except OSError as exc:
+            self._close_sockets()
+            raise OSError(f"bridge.state_dir {settings.state_dir!r}: cannot write the command journal: {exc}") from None
+        self._finish_lock = threading.Lock()
         self.workers = {rid: _RobotWorker(self, a) for rid, a in self.adapters.items()}
         self.peers: dict[bytes, float] = {}
         self.last_controller = 0.0  # monotonic time of the last controller message; 0 = none yet
@@ -275,9 +280,10 @@ class NaoClientServer:
             self._finish()
 
     def _finish(self) -> None:
-        if self._closed:
-            return
-        self._closed = True
+        with self._finish_lock:  # the loop's exit and close() may both get here
+            if self._closed:
+                return
+            self._closed = True
         self.stop_all("nao_client shutting down")
         for worker in self.workers.values():
             try:

@@ -104,6 +104,7 @@ class BridgeClient:
         self._submit: queue.Queue[_Pending] = queue.Queue()
         self._wake_r, self._wake_w = os.pipe()
         os.set_blocking(self._wake_r, False)
+        os.set_blocking(self._wake_w, False)
         self._events: collections.deque[Message] = collections.deque(maxlen=256)
         self.last_heard = 0.0
         self.sent = 0
@@ -184,7 +185,7 @@ class BridgeClient:
             body, protocol.encode(body), tuple(final_types), time.monotonic() + budget_s, on_reply
         )
         self._submit.put(pending)
-        os.write(self._wake_w, b"x")
+        self._wake()
         # the I/O thread enforces the budget; this outer bound only guards against a dead thread
         if not pending.done.wait(budget_s + self.timeout_s + 1.0):
             raise BridgeTimeout(f"bridge client thread for {self.endpoint} did not answer")
@@ -198,16 +199,19 @@ class BridgeClient:
         if self._closing.is_set():
             return
         self._closing.set()
-        try:
-            os.write(self._wake_w, b"x")
-        except OSError:
-            pass
+        self._wake()
         self._thread.join(2.0)
         for fd in (self._wake_r, self._wake_w):
             try:
                 os.close(fd)
             except OSError:
                 pass
+
+    def _wake(self) -> None:
+        try:
+            os.write(self._wake_w, b"x")
+        except (BlockingIOError, OSError):
+            pass  # a full pipe wakes the loop anyway; a closed one means the client is closing
 
     # -- I/O thread ------------------------------------------------------------------------
 
@@ -249,6 +253,12 @@ class BridgeClient:
                 p.error = BridgeError(f"bridge client failed: {exc}")
                 p.done.set()
         finally:
+            while True:  # requests handed over while the loop was ending
+                try:
+                    p = self._submit.get_nowait()
+                except queue.Empty:
+                    break
+                pending[p.body["id"]] = p
             for p in pending.values():
                 if not p.done.is_set():
                     p.error = BridgeError(f"bridge client for {self.endpoint} closed while waiting")
