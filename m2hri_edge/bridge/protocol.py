@@ -297,7 +297,8 @@ def _validate(body: Mapping[str, Any]) -> None:
     validator = _VALIDATORS.get(kind) if isinstance(kind, str) else None
     if validator is None:
         raise ProtocolError("bad_message", f"unknown message type {kind!r}")
-    error = jsonschema.exceptions.best_match(validator.iter_errors(body))
+    # is_valid is the fast path; the (slower) error search only runs for a message being refused
+    error = None if validator.is_valid(body) else jsonschema.exceptions.best_match(validator.iter_errors(body))
     if error is not None:
         where = "/".join(str(p) for p in error.absolute_path) or "(message)"
         raise ProtocolError("bad_message", f"{kind} {where}: {error.message[:200]}")
