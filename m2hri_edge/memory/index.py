@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
@@ -82,6 +83,32 @@ class VectorIndex:
             index.nprobe = self.params.ivf_nprobe
             return index
         raise ValueError(f"unknown index kind {kind!r}; use one of auto, flat, hnsw, ivf")
+
+    def save(self, path: Path) -> None:
+        """Writes the index to ``path`` (via a temporary name, renamed when complete)."""
+        tmp = path.with_suffix(path.suffix + ".tmp")
+        _faiss().write_index(self._index, str(tmp))
+        os.replace(tmp, path)
+
+    @classmethod
+    def load(cls, path: Path, dim: int, params: IndexParams) -> VectorIndex:
+        """Reads an index written by :meth:`save`; the caller checks it belongs to its data."""
+        faiss = _faiss()
+        index = faiss.read_index(str(path))
+        if index.d != dim:
+            raise ValueError(f"{path}: index of dimension {index.d}, expected {dim}")
+        self = cls.__new__(cls)
+        self.dim, self.params = dim, params
+        if isinstance(index, faiss.IndexHNSWFlat):
+            self.kind = "hnsw"
+            index.hnsw.efSearch = params.hnsw_ef_search
+        elif isinstance(index, faiss.IndexIVFFlat):
+            self.kind = "ivf"
+            index.nprobe = params.ivf_nprobe
+        else:
+            self.kind = "flat"
+        self._index = index
+        return self
 
     def _all_vectors(self) -> np.ndarray:
         n = len(self)

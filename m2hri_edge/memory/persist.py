@@ -139,6 +139,9 @@ class Table:
         self.seq = 0
         self.snapshot_seq = 0
         self.journal_ops = 0
+        # rows 0..snapshot_count-1 came from the snapshot whose SHA-256 is snapshot_digest (index caches key on it)
+        self.snapshot_count = 0
+        self.snapshot_digest = ""
         # bumped whenever rows are renumbered (a snapshot dropped tombstones): derived indexes rebuild
         self.generation = 0
         self._journal_fd: int | None = None
@@ -235,6 +238,8 @@ class Table:
         self.count = n
         self.row_of = {r.id: i for i, r in enumerate(records)}
         self.seq = self.snapshot_seq = int(header["seq"])
+        self.snapshot_count = n
+        self.snapshot_digest = digest.hex()
 
     def _read_journal(self) -> _Replay:
         out = _Replay()
@@ -448,6 +453,8 @@ class Table:
             os.replace(tmp, self.snapshot_path)
             _fsync_dir(self.directory)
             self.snapshot_seq = self.seq
+            self.snapshot_count = len(records)
+            self.snapshot_digest = digest.hexdigest()
             if self._journal_fd is not None:
                 os.close(self._journal_fd)
             self._reset_journal()

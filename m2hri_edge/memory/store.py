@@ -8,6 +8,9 @@ rebuilt from it on open.
 
 from __future__ import annotations
 
+import hashlib
+import json
+import os
 from array import array
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
@@ -92,14 +95,16 @@ class MemoryStore:
             else:
                 self.scopes.pop(only_user, None)
             for user, rows in by_user.items():
-                self._index_rows(user, rows)
+                cached = self._load_index_cache(user, rows) if only_user is None else 0
+                self._index_rows(user, rows, dense_from=cached)
 
-    def _index_rows(self, user: str, rows: Sequence[int]) -> None:
+    def _index_rows(self, user: str, rows: Sequence[int], *, dense_from: int = 0) -> None:
         scope = self.scopes.get(user)
         if scope is None:
             scope = self.scopes[user] = _Scope(VectorIndex(self.table.dim, self.index_params))
         recs = [self.table.records[r] for r in rows]
-        scope.dense.add(self.table.vectors[np.asarray(rows, dtype=np.int64)])
+        if dense_from < len(rows):
+            scope.dense.add(self.table.vectors[np.asarray(rows[dense_from:], dtype=np.int64)])
         scope.lexical.add([r.index_text for r in recs if r is not None])
         scope.rows.extend(rows)
         for r in recs:
@@ -191,17 +196,78 @@ class MemoryStore:
             self.hashes = {h: i for h, i in self.hashes.items() if i not in gone}
             if ids or self.table.journal_ops:
                 # a snapshot drops the tombstones and resets the journal: no byte of the user's text remains
-                self._apply_remap(self.table.snapshot())
+                self._snapshot()
             return len(ids)
 
     def _maybe_snapshot(self) -> None:
-        if self.table.journal_ops >= self.snapshot_every:
-            self._apply_remap(self.table.snapshot())
+        ops = self.table.journal_ops
+        # a large store rewrites its snapshot only after a tenth of it has changed
+        if ops >= self.snapshot_every and ops * 10 >= len(self.table):
+            self._snapshot()
+
+    def _snapshot(self) -> None:
+        self._apply_remap(self.table.snapshot())
+        self._save_index_cache()
 
     def snapshot(self) -> None:
         """Writes a snapshot now (e.g. on close, so the next open replays nothing)."""
         with self.lock:
-            self._apply_remap(self.table.snapshot())
+            self._snapshot()
+
+    # ---------------------------------------------------------------------------------- index cache
+    # Rebuilding an HNSW index of 10^6 entries takes many minutes, so large indexes are saved beside the
+    # snapshot. A cache is used only when it names the current snapshot's SHA-256 and lists exactly the
+    # rows a rebuild would index, so it cannot pair a vector with another memory; anything else rebuilds.
+    @property
+    def _cache_dir(self) -> Path:
+        return self.table.directory / "index-cache"
+
+    @staticmethod
+    def _cache_key(user: str) -> str:
+        return hashlib.sha256(user.encode()).hexdigest()[:24]
+
+    def _save_index_cache(self) -> None:
+        keep: set[str] = set()
+        digest = self.table.snapshot_digest
+        for user, scope in self.scopes.items():
+            rows = np.frombuffer(scope.rows, dtype=np.int64) if len(scope.rows) else None
+            if rows is None or scope.dense.kind == "flat" or scope.inactive or rows.min() < 0:
+                continue
+            self._cache_dir.mkdir(mode=0o700, exist_ok=True)
+            key = self._cache_key(user)
+            scope.dense.save(self._cache_dir / f"{key}.faiss")
+            np.save(self._cache_dir / f"{key}.rows.npy", rows)
+            meta = self._cache_dir / f"{key}.json"
+            tmp = meta.with_suffix(".json.tmp")
+            tmp.write_text(json.dumps({"snapshot_sha256": digest, "entries": int(rows.shape[0])}))
+            os.replace(tmp, meta)  # written last: a cache without it is ignored
+            keep.update({f"{key}.faiss", f"{key}.rows.npy", f"{key}.json"})
+        if self._cache_dir.is_dir():
+            for f in self._cache_dir.iterdir():
+                if f.name not in keep:
+                    f.unlink(missing_ok=True)
+
+    def _load_index_cache(self, user: str, rows: Sequence[int]) -> int:
+        """Loads the user's cached dense index if it is valid; returns how many of ``rows`` it covers."""
+        key = self._cache_key(user)
+        meta_path = self._cache_dir / f"{key}.json"
+        if not self.table.snapshot_digest or not meta_path.is_file():
+            return 0
+        try:
+            meta = json.loads(meta_path.read_text())
+            if meta.get("snapshot_sha256") != self.table.snapshot_digest:
+                return 0
+            cached_rows = np.load(self._cache_dir / f"{key}.rows.npy")
+            n = int(cached_rows.shape[0])
+            if n > len(rows) or not np.array_equal(cached_rows, np.asarray(rows[:n], dtype=np.int64)):
+                return 0
+            dense = VectorIndex.load(self._cache_dir / f"{key}.faiss", self.table.dim, self.index_params)
+            if len(dense) != n:
+                return 0
+        except (OSError, ValueError, RuntimeError):
+            return 0  # a damaged cache is only a slower open
+        self.scopes[user] = _Scope(dense)
+        return n
 
     def close(self) -> None:
         self.table.close()

@@ -9,6 +9,7 @@ import threading
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from memory_fakes import scripted_chat
 
@@ -283,3 +284,33 @@ def test_reads_stay_correct_during_writes(mem_cfg: MemoryConfig, embedder: HashE
     mem.close()
     assert not errors, errors[:3]
     assert n == 600 - 7
+
+
+def test_large_indexes_reopen_from_a_verified_cache(mem_cfg: MemoryConfig, embedder: HashEmbedder, monkeypatch: pytest.MonkeyPatch) -> None:
+    from m2hri_edge.memory.index import VectorIndex
+
+    cfg = dataclasses.replace(mem_cfg, index_switch_at=100)
+    recs = [MemoryRecord(id=f"m{i}", kind="episodic", user_id="alice" if i < 300 else "bob", text=f"note {i} topic{i}")
+            for i in range(400)]
+    with AgentMemory("nao_a", cfg, embedder=embedder, chat=None, session_id="s") as mem:
+        mem.ingest(recs)
+        before = [h.id for h in mem.search("note 123 topic123", "alice", k=5, mode="dense")]
+    cache = Path(mem_cfg.data_dir) / "nao_a" / "episodic" / "index-cache"
+    assert len(list(cache.glob("*.faiss"))) == 2  # alice (300) and bob (100) are HNSW; flat ones are not cached
+    added: list[int] = []
+    real_add = VectorIndex.add
+    monkeypatch.setattr(VectorIndex, "add", lambda self, v: (added.append(len(v)), real_add(self, v))[1])
+    with AgentMemory("nao_a", cfg, embedder=embedder, chat=None, session_id="s") as mem:
+        assert added == [], "the cached HNSW indexes were rebuilt"
+        assert [h.id for h in mem.search("note 123 topic123", "alice", k=5, mode="dense")] == before
+        mem.ingest([MemoryRecord(id="new", kind="episodic", user_id="alice", text="note new topicnew")])
+        assert mem.search("note new topicnew", "alice", k=1, mode="dense")[0].id == "new"
+    # a cache that does not list exactly the rows a rebuild would index is ignored
+    rows_file = next(cache.glob("*.rows.npy"))
+    np.save(rows_file, np.arange(5))
+    added.clear()
+    with AgentMemory("nao_a", cfg, embedder=embedder, chat=None, session_id="s") as mem:
+        assert added, "a tampered cache was used"
+        assert mem.search("note 123 topic123", "alice", k=1, mode="dense")[0].id == "m123"
+        mem.forget("alice")
+    assert len(list(cache.glob("*.faiss"))) == 1, "the forgotten user's index stayed on disk"
