@@ -67,8 +67,8 @@ def _pct(values: list[float], p: float) -> float:
     return values[min(len(values) - 1, int(p * len(values)))] if values else 0.0
 
 
-def bench_store(n: int, *, queries: int, dim: int, index: str, workdir: Path) -> dict[str, Any]:
-    """Figures for one store size."""
+def bench_store(n: int, *, queries: int, dim: int, index: str, workdir: Path, batch: int = 1000) -> dict[str, Any]:
+    """Figures for one store size (entries are added ``batch`` at a time, one journal write each)."""
     vecs, texts = synthetic_corpus(n, dim)
     qv, qt = _queries(vecs, texts, queries)
     directory = workdir / f"store-{n}"
@@ -76,7 +76,6 @@ def bench_store(n: int, *, queries: int, dim: int, index: str, workdir: Path) ->
                         index=IndexParams(kind=index), fsync=True, snapshot_every=10**9)  # type: ignore[arg-type]
     now = time.time()
     t0 = time.perf_counter()
-    batch = 1000
     for start in range(0, n, batch):
         recs = [MemoryRecord(id=f"m{i}", kind="episodic", user_id=_USER, text=texts[i], created_at=now)
                 for i in range(start, min(n, start + batch))]
@@ -114,6 +113,7 @@ def bench_store(n: int, *, queries: int, dim: int, index: str, workdir: Path) ->
     np.save(workdir / f"exact-{n}.npy", exact)
     return {
         "entries": n,
+        "batch": batch,
         "index": kind,
         "ingest_per_s": round(n / ingest_s),
         "snapshot_s": round(snapshot_s, 2),
@@ -139,17 +139,20 @@ _CHROMA = textwrap.dedent(
         col.add(ids=[str(i) for i in range(s, min(len(vecs), s + step))], embeddings=vecs[s:s + step].tolist(),
                 metadatas=[{"user_id": "bench-user"}] * len(vecs[s:s + step]))
     add_s = time.perf_counter() - t0
-    lat = []; rec = []
-    for i in range(len(qv)):
-        t = time.perf_counter()
-        res = col.query(query_embeddings=[qv[i].tolist()], n_results=10, where={"user_id": "bench-user"})
-        lat.append((time.perf_counter() - t) * 1000)
-        got = {int(x) for x in res["ids"][0]}
-        rec.append(len(got & set(exact[i].tolist())) / 10)
-    lat.sort()
-    print(json.dumps({"ingest_per_s": round(len(vecs) / add_s), "p50": round(lat[len(lat) // 2], 3),
-                      "p95": round(lat[min(len(lat) - 1, int(0.95 * len(lat)))], 3),
-                      "recall_at_10": round(float(np.mean(rec)), 4), "version": chromadb.__version__}))
+    out = {"ingest_per_s": round(len(vecs) / add_s), "version": chromadb.__version__}
+    # scoped as recall is (a metadata filter on the user), and unscoped (the index alone)
+    for name, where in (("scoped", {"user_id": "bench-user"}), ("unscoped", None)):
+        lat = []; rec = []
+        for i in range(len(qv)):
+            t = time.perf_counter()
+            res = col.query(query_embeddings=[qv[i].tolist()], n_results=10, where=where)
+            lat.append((time.perf_counter() - t) * 1000)
+            got = {int(x) for x in res["ids"][0]}
+            rec.append(len(got & set(exact[i].tolist())) / 10)
+        lat.sort()
+        out[name] = {"p50": round(lat[len(lat) // 2], 3), "p95": round(lat[min(len(lat) - 1, int(0.95 * len(lat)))], 3),
+                     "recall_at_10": round(float(np.mean(rec)), 4)}
+    print(json.dumps(out))
     """
 )
 
@@ -170,14 +173,14 @@ def bench_chroma(python: str, workdir: Path, n: int) -> dict[str, Any]:
 
 
 def run_bench(sizes: list[int], *, queries: int = 200, dim: int = 384, index: str = "auto",
-              chroma_python: str | None = None) -> dict[str, Any]:
-    """Figures for each size (and ChromaDB's, when a Python with chromadb is given)."""
+              chroma_python: str | None = None, chroma_max: int = 100_000, batch: int = 1000) -> dict[str, Any]:
+    """Figures for each size (and ChromaDB's up to ``chroma_max``, when a Python with chromadb is given)."""
     results = []
     with tempfile.TemporaryDirectory(prefix="m2hri-membench-") as tmp:
         work = Path(tmp)
         for n in sizes:
-            row = bench_store(n, queries=queries, dim=dim, index=index, workdir=work)
-            if chroma_python:
+            row = bench_store(n, queries=queries, dim=dim, index=index, workdir=work, batch=batch)
+            if chroma_python and n <= chroma_max:
                 row["chromadb"] = bench_chroma(chroma_python, work, n)
             print(json.dumps(row), file=sys.stderr, flush=True)
             results.append(row)

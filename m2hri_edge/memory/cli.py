@@ -58,6 +58,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     bench.add_argument("--index", choices=("auto", "flat", "hnsw", "ivf"), default="auto")
     bench.add_argument("--chroma-python", default=None,
                        help="a Python that has chromadb installed: also measure ChromaDB on the same vectors")
+    bench.add_argument("--chroma-max", type=int, default=100_000, help="largest size measured with ChromaDB")
+    bench.add_argument("--batch", type=int, default=1000, help="entries per write")
     bench.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
     bench.set_defaults(func=_bench)
     parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
@@ -178,7 +180,8 @@ def _bench(args: argparse.Namespace) -> int:
     from m2hri_edge.memory.bench import run_bench
 
     sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
-    result = run_bench(sizes, queries=args.queries, dim=args.dim, index=args.index, chroma_python=args.chroma_python)
+    result = run_bench(sizes, queries=args.queries, dim=args.dim, index=args.index, chroma_python=args.chroma_python,
+                       chroma_max=args.chroma_max, batch=args.batch)
     print(json.dumps(result, indent=1))
     if args.json:
         args.json.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
