@@ -3,8 +3,9 @@
 One loop thread owns the ROUTER socket (ZMQ sockets are not thread-safe); each robot has a worker
 thread with a bounded queue that runs its commands in order, so two robots act at the same time
 while one robot never runs two commands at once. Workers hand replies back to the loop over an
-inproc PUSH/PULL pair. The loop also answers heartbeats, runs the watchdog (stops all motion when
-no controller message arrived for ``watchdog_ms``) and forwards robot events to the controllers.
+inproc PUSH/PULL pair. The loop also answers heartbeats and sends its own to the controllers it
+hears from, runs the watchdog (stops all motion when no controller message arrived for
+``watchdog_ms``) and forwards robot events to the controllers.
 
 What happens to a command, in order:
 
@@ -262,8 +263,8 @@ class NaoClientServer:
         poller = zmq.Poller()
         poller.register(self.router, zmq.POLLIN)
         poller.register(self.pull, zmq.POLLIN)
-        tick_ms = max(5, min(50, self.settings.watchdog_ms // 10))
-        next_events = 0.0
+        tick_ms = max(5, min(50, self.settings.watchdog_ms // 10, self.settings.heartbeat_ms))
+        next_events = next_beat = 0.0
         try:
             while not self._shutdown.is_set():
                 ready = dict(poller.poll(tick_ms))
@@ -276,6 +277,11 @@ class NaoClientServer:
                 if now >= next_events:
                     self._forward_events()
                     next_events = now + 0.1
+                if now >= next_beat:
+                    # nao_client's own heartbeat: controllers learn it is alive even if their pings are lost
+                    for ident in self._live_peers():
+                        self._reply(ident, "heartbeat", None, server_time=time.time())
+                    next_beat = now + self.settings.heartbeat_ms / 1000
         finally:
             self._finish()
 
@@ -498,9 +504,13 @@ class NaoClientServer:
                 return refusal.code, f"step {index} {step['action']['name']}: {refusal.detail}"
         return None
 
-    def _forward_events(self) -> None:
+    def _live_peers(self) -> list[bytes]:
+        """Controllers heard from within ten heartbeat periods."""
         horizon = time.monotonic() - 10 * self.settings.heartbeat_ms / 1000
-        live = [ident for ident, seen in self.peers.items() if seen >= horizon]
+        return [ident for ident, seen in self.peers.items() if seen >= horizon]
+
+    def _forward_events(self) -> None:
+        live = self._live_peers()
         for rid, worker in self.workers.items():
             try:
                 events = worker.adapter.poll_events()

@@ -512,3 +512,23 @@ def test_approval_that_expires_while_queued_is_refused_at_execution(cfg, make_se
     assert late.type == "rejected" and late.body["reason"] == "approval_invalid"
     assert "expired" in late.body["detail"]
     assert adapters["nao_a"].performed == [walk]
+
+
+def test_nao_client_sends_its_own_heartbeats_to_a_controller_it_heard(cfg, make_server):
+    server = make_server(cfg)  # heartbeat_ms = 100
+    ctx = zmq.Context()
+    sock = raw_dealer(cfg, server.endpoint, ctx)
+    try:
+        sock.send_multipart(protocol.encode(protocol.message("heartbeat", "ping-1")))
+        beats = []
+        end = time.monotonic() + 2.0
+        while time.monotonic() < end and len(beats) < 4:
+            if sock.poll(50):
+                body = json.loads(sock.recv_multipart()[0])
+                if body["type"] == "heartbeat" and body["id"] != "ping-1":
+                    beats.append(time.monotonic())
+    finally:
+        sock.close(0)
+        ctx.term()
+    assert len(beats) == 4  # unsolicited, about every heartbeat_ms, without further pings
+    assert beats[-1] - beats[0] < 3 * 0.1 + 0.3
