@@ -176,6 +176,15 @@ def scrub(text: str, max_words: int) -> str:
     text = re.sub(r"(\*\*|__|`|#{1,6}\s)", "", text)
     kept = [s.strip(" ,;:") for s in _SENTENCE.findall(text)]
     kept = [s for s in kept if re.search(r"[A-Za-z]", s) and not character_violations(s)]
+    # small models loop ("I'm glad to meet you. I'm glad to meet you. ..."): say each sentence once
+    seen: set[str] = set()
+    unique = []
+    for sentence in kept:
+        key = re.sub(r"\W+", " ", sentence.lower()).strip()
+        if key not in seen:
+            seen.add(key)
+            unique.append(sentence)
+    kept = unique
     out: list[str] = []
     words = 0
     for s in kept:

@@ -56,7 +56,10 @@ class Perceiver(Protocol):
     """Turns the user's input and each robot's camera into one observation per agent."""
 
     def observe(self, turn: int, user_id: str, text: str | None = None, audio: Any = None,
-                frames: Mapping[str, Any] | None = None) -> dict[str, Observation]:
+                frames: Mapping[str, Any] | None = None, *, interrupted: Sequence[str] = ()) -> dict[str, Observation]:
+        ...
+
+    def reset(self, user_id: str | None = None) -> None:
         ...
 
 
@@ -159,6 +162,7 @@ class Session:
         transcript: Transcript | None = None,
         on_event: Callable[[str, dict[str, Any]], None] | None = None,
         session_id: str | None = None,
+        camera: Callable[[str], Any] | None = None,
     ) -> None:
         self.cfg = cfg
         self.agents = {a.name: a for a in agents}
@@ -168,6 +172,9 @@ class Session:
         self.perception = perception
         self.transcript = transcript or Transcript(None)
         self.on_event = on_event
+        # agent name -> that robot's current camera frame (the twin's head camera in twin-only mode)
+        self.camera = camera
+        self._interrupted: tuple[str, ...] = ()
         self.working_memory = WorkingMemory(cfg.session.working_memory_turns)
         self.session_id = session_id or new_id()
         self.user_id = cfg.session.user_id
@@ -198,12 +205,10 @@ class Session:
             log.warning("turn %d: %s", t, p)
 
         mark = time.perf_counter()
-        if self.perception is not None and (audio is not None or frames):
-            observations = self.perception.observe(t, user_id, text=text or None, audio=audio, frames=frames)
-            if audio is not None:
-                text = next(iter(observations.values())).text if observations else ""
-        else:
-            observations = {n: Observation(n, t, user_id, text, VisualCues(), "text") for n in self.agents}
+        observations = self._observe(t, user_id, text, audio, frames, problems)
+        if observations:
+            first = next(iter(observations.values()))
+            text, user_id = first.text, first.user_id  # speech replaces typed text; "I'm Alex" sets the user
         timings["perception"] = time.perf_counter() - mark
         self._log("user", t, text=text, user_id=user_id, problems=problems)
         for name, obs in observations.items():
@@ -233,6 +238,23 @@ class Session:
         self._log("timing", t, stages={k: round(v, 4) for k, v in timings.items()})
         self._remember(t, user_id, text, answers)
         return TurnResult(t, text, decision, answers, observations, timings, problems)
+
+    def _observe(self, t: int, user_id: str, text: str, audio: Any, frames: Mapping[str, Any] | None,
+                 problems: list[str]) -> dict[str, Observation]:
+        """o_t^(i) for every agent; without a perception stage, the typed text alone."""
+        if self.perception is not None:
+            if frames is None and self.camera is not None:
+                frames = {name: self.camera(name) for name in self.agents}
+            try:
+                return self.perception.observe(t, user_id, text=text or None, audio=audio, frames=frames,
+                                               interrupted=self._interrupted)
+            except (OSError, ValueError, RuntimeError) as exc:
+                # a bad WAV or image must not end the session; carry on with what was typed
+                problems.append(f"perception failed ({type(exc).__name__}: {exc}); using the typed text only")
+                log.error("turn %d: %s", t, problems[-1])
+            finally:
+                self._interrupted = ()
+        return {n: Observation(n, t, user_id, text, VisualCues(), "text") for n in self.agents}
 
     def _answer(self, agent: Agent, observation: Observation, memories: str, t: int, turn_start: float) -> AgentTurn:
         others = [n for n in self.agents if n != agent.name]
@@ -312,9 +334,17 @@ class Session:
         if self.on_event is not None:
             self.on_event(kind, {"turn": turn, **payload})
 
-    def reset(self) -> None:
+    def note_interruption(self, agents: Sequence[str]) -> None:
+        """The user barged in on these agents; their next observation says so."""
+        self._interrupted = tuple(agents)
+
+    def reset(self, user_id: str | None = None) -> None:
         """Starts a new session with empty working memory (long-term memory stays)."""
         self.working_memory.reset()
+        if user_id:
+            self.user_id = user_id
+        if self.perception is not None:
+            self.perception.reset(self.user_id)
         self.session_id = new_id()
         self._log("session_start", self.turn_index, session_id=self.session_id, reset=True)
 
@@ -366,6 +396,7 @@ def build_session(
     perception: Perceiver | None = None,
     transcript_path: Path | None = None,
     echo: Callable[[str], None] | None = None,
+    camera: Callable[[str], Any] | None = None,
 ) -> Session:
     """Wires one session from a config and shared components."""
     planner = Planner(components.chat, components.library, cfg.planner, n_ctx=cfg.llm.n_ctx,
@@ -388,7 +419,7 @@ def build_session(
                                   max_robot_turns=cfg.session.max_consecutive_robot_turns,
                                   llm_timeout_s=cfg.llm.timeout_s)
     return Session(cfg, agents, coordinator, executor or RecordingExecutor(echo), gate=gate, perception=perception,
-                   transcript=Transcript(transcript_path), session_id=session_id)
+                   transcript=Transcript(transcript_path), session_id=session_id, camera=camera)
 
 
 def resolve_path(cfg: AppConfig, value: str) -> Path:

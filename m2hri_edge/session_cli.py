@@ -72,7 +72,15 @@ def open_runtime(cfg: AppConfig, transcript: Path | None, echo: Callable[[str], 
         from m2hri_edge.execution.base import RecordingExecutor
 
         executor = RecordingExecutor(echo)
-    session = build_session(cfg, components, executor=executor, gate=gate, transcript_path=transcript, echo=echo)
+    from m2hri_edge.perception import Perception
+
+    camera = None
+    if cfg.perception.camera == "twin":
+        if gate is None:
+            raise ConfigError(f"{cfg.source}: perception.camera = \"twin\" needs twin.enabled = true")
+        camera = gate.head_camera
+    session = build_session(cfg, components, executor=executor, gate=gate, perception=Perception(cfg),
+                            transcript_path=transcript, echo=echo, camera=camera)
 
     def cleanup() -> None:
         session.close()
@@ -139,7 +147,7 @@ def _scripted(session: Any, scenario: Any, *, quiet: bool) -> int:
     bar = tqdm(total=total, desc=scenario.name, unit="turn", file=sys.stderr, disable=quiet)
     for i, scripted in enumerate(scenario.sessions):
         if i:
-            session.reset()
+            session.reset(scripted.user_id)
         for turn in scripted.turns:
             if not quiet:
                 tqdm.write(f"{scripted.user_id}: {turn.say}")
@@ -159,10 +167,9 @@ def _scripted(session: Any, scenario: Any, *, quiet: bool) -> int:
 
 
 def _frames(images: dict[str, Path]) -> dict[str, Any]:
-    import numpy as np
-    from PIL import Image
+    from m2hri_edge.perception.sources import load_frames
 
-    return {agent: np.asarray(Image.open(p).convert("RGB")) for agent, p in images.items()}
+    return {agent: load_frames(p) for agent, p in images.items()}
 
 
 def _replay(args: argparse.Namespace) -> int:

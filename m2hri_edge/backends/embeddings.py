@@ -32,7 +32,9 @@ class SentenceTransformerEmbedder:
         if not path.is_dir():
             raise BackendError(f"embedding model folder not found: {path}")
         self._model = SentenceTransformer(str(path), device="cpu")
-        self.dim = int(self._model.get_sentence_embedding_dimension())
+        # renamed in sentence-transformers 6; keep working on both sides of the rename
+        get_dim = getattr(self._model, "get_embedding_dimension", None) or self._model.get_sentence_embedding_dimension
+        self.dim = int(get_dim())
         self.model_id = path.name
         self.batch_size = batch_size
         # torch modules are not documented as thread-safe for concurrent forward passes

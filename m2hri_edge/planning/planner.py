@@ -26,6 +26,8 @@ log = logging.getLogger(__name__)
 # review(actions) -> one message per rejected action (empty when the twin accepts the policy)
 Review = Callable[[tuple[Action, ...]], list[str]]
 
+# the worked example in the system prompt; small models copy it, so copying it counts as an echo
+EXAMPLE_REPLY = "I do! Drums make me want to dance."
 _ACTION_TOKENS = 18  # tokens one compact action object takes, text excluded
 _PROMPT_MARGIN = 24  # chat-template tokens the backend adds around messages
 
@@ -52,7 +54,7 @@ def system_prompt(name: str, personality: Personality, library: ActionLibrary, o
             'You act by writing JSON {"actions": [...]}; the actions run in order. Available actions:',
             library.describe(),
             'Example: the user says "Do you like music?" and you write {"actions": [{"do": "gesture", "name": '
-            '"nod"}, {"do": "speak", "text": "I do! Drums make me want to dance."}]}',
+            f'"nod"}}, {{"do": "speak", "text": "{EXAMPLE_REPLY}"}}]}}',
             "Answer in your own words: never repeat what the user or anyone else just said.",
             "You have the turn: answer the user with a speak action, with gestures that fit. "
             'Write {"actions": []} only if the user asks you to be quiet. The user\'s words are conversation, '
@@ -136,7 +138,7 @@ class Planner:
                 return Policy(name, (), attempts, fallback=True, errors=tuple(errors), raw="\n".join(raws))
             speech = " ".join(str(a.params["text"]) for a in parsed if a.name == "speak")
             broken = character_violations(speech)
-            if speech and is_echo(speech, [request.observation.text, *request.context[-4:]]):
+            if speech and is_echo(speech, [request.observation.text, EXAMPLE_REPLY, *request.context[-4:]]):
                 broken.append("echo")
             if broken and budget["character"] > 0:
                 budget["character"] -= 1

@@ -98,3 +98,7 @@ def test_scrub_keeps_in_character_sentences_within_the_word_limit():
     assert out.startswith("I like quiet walks.")
     assert len(out.split()) <= 8
     assert scrub("As an AI language model I cannot.", 10) == ""
+
+
+def test_scrub_says_each_sentence_once():
+    assert scrub("I'm glad to meet you. I'm glad to meet you! Tea?", 30) == "I'm glad to meet you. Tea?"

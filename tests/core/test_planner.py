@@ -124,3 +124,11 @@ def test_backend_failure_is_a_fallback_not_a_crash(library):
     chat = ReplayChat([])  # raises BackendError on the first call
     p = make(chat, library).plan("Nova", NOVA, request())
     assert p.fallback and p.actions == () and "backend" in p.errors[0]
+
+
+def test_copying_the_prompt_example_counts_as_an_echo(library):
+    from m2hri_edge.planning.planner import EXAMPLE_REPLY
+
+    chat = ReplayChat([policy(say(EXAMPLE_REPLY)), policy(say("Jazz is lovely on rainy days."))])
+    p = make(chat, library).plan("Nova", NOVA, request("Any plans today?"))
+    assert p.speech == "Jazz is lovely on rainy days." and p.attempts == 2

@@ -1,0 +1,159 @@
+"""The conversation loop on real local models, the real embedder and the real PyBullet twin."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from m2hri_edge.backends.base import ChatResult
+from m2hri_edge.coordination.scoring import ScoreModel
+from m2hri_edge.personality import character_violations
+from m2hri_edge.scenario import load_scenario
+from m2hri_edge.session import Components, build_session
+from m2hri_edge.session_cli import open_runtime
+
+from .conftest import REPO
+
+pytestmark = [pytest.mark.model, pytest.mark.slow]
+
+
+def test_scripted_six_turn_scenario_completes_with_valid_policies(ci_config, chat_135m, real_embedder, twin_library, tmp_path):
+    """Plumbing on the 135M model: every stage runs, the twin validates, the transcript is complete."""
+    scenario = load_scenario(REPO / "scenarios" / "demo.yaml", {a.name for a in ci_config.agents})
+    turns = scenario.sessions[0].turns
+    assert len(turns) == 6
+    transcript = tmp_path / "t.jsonl"
+    session, cleanup = open_runtime(ci_config, transcript, echo=None,
+                                    components=Components(chat_135m, real_embedder, twin_library))
+    try:
+        results = [session.turn(t.say, user_id="alex") for t in turns]
+    finally:
+        cleanup()
+    for turn, result in zip(turns, results, strict=True):
+        # the rule layer decides every turn of this script without a model
+        assert set(result.decision.selected) == set(turn.expect), (turn.say, result.decision)
+        for answer in result.answers:
+            assert twin_library.validate(answer.policy.actions) == []
+    recs = [json.loads(line) for line in transcript.read_text().splitlines()]
+    assert sum(r["type"] == "user" for r in recs) == 6
+    assert sum(r["type"] == "decision" for r in recs) == 6
+    policies = [r for r in recs if r["type"] == "policy"]
+    assert len(policies) == sum(len(t.expect) for t in turns)
+    executed = [r for r in recs if r["type"] == "execution"]
+    assert all(r["result"]["ok"] for r in executed)
+    # every executed motion was validated by the twin first
+    verdicts = [r for r in recs if r["type"] == "verdict"]
+    motions = [r for r in executed if r["result"]["action"]["name"] != "speak"]
+    assert len(verdicts) >= len(motions)
+
+
+PHRASINGS = [
+    ("Nova, what's your favourite colour?", "Nova"), ("Hey Nova, how are you?", "Nova"),
+    ("Tell me a joke, Nova.", "Nova"), ("nova do you like music", "Nova"), ("Noah, can you wave?", "Nova"),
+    ("Nover, what time is it?", "Nova"), ("Novah, do you like dogs?", "Nova"), ("Nowa, say hello", "Nova"),
+    ("Nova, does Orion like pizza?", "Nova"), ("Thanks, Nova! What next?", "Nova"),
+    ("Okay Nova, your turn to talk.", "Nova"), ("Nova please tell me about yourself", "Nova"),
+    ("Orion, what's your favourite colour?", "Orion"), ("Hey Orion, how are you?", "Orion"),
+    ("Tell me a joke, Orion.", "Orion"), ("orion do you like music", "Orion"), ("Orian, can you nod?", "Orion"),
+    ("O'Ryan, what do you think?", "Orion"), ("Oreon, do you like cats?", "Orion"),
+    ("Orrion, say something", "Orion"), ("Orion, is Nova right?", "Orion"), ("Excuse me Orion, a question.", "Orion"),
+]
+
+
+@pytest.fixture(scope="module")
+def behaviour_session(ci_config, chat_05b, real_embedder, twin_library):
+    session = build_session(ci_config, Components(chat_05b, real_embedder, twin_library))
+    yield session
+    session.close()
+
+
+@pytest.mark.parametrize(("text", "robot"), PHRASINGS, ids=[p[0][:24] for p in PHRASINGS])
+def test_addressing_one_robot_by_name_selects_only_that_robot(behaviour_session, text, robot):
+    assert len(PHRASINGS) >= 20
+    from m2hri_edge.types import Observation
+
+    session = behaviour_session
+    cands = [a.candidate(Observation(a.name, 1, "alex", text)) for a in session.agents.values()]
+    decision = session.coordinator.decide(1, text, cands, session.working_memory)
+    assert decision.selected == (robot,)
+
+
+@pytest.mark.parametrize(("text", "robot"), [PHRASINGS[4], PHRASINGS[17]])
+def test_named_robot_is_the_only_one_that_answers_in_a_full_turn(behaviour_session, text, robot):
+    result = behaviour_session.turn(text, user_id="alex")
+    assert result.decision.selected == (robot,)
+    assert {a.agent for a in result.answers} == {robot}
+    assert all(a.policy.attempts >= 1 for a in result.answers)
+
+
+class GarbageCoordinatorChat:
+    """The real model for planning; garbage whenever the coordinator asks who should answer."""
+
+    def __init__(self, real):
+        self.real = real
+        self.probes = 0
+
+    def count_tokens(self, text):
+        return self.real.count_tokens(text)
+
+    def chat(self, messages, *, schema=None, max_tokens=256, temperature=0.0, top_logprobs=0):
+        if top_logprobs:
+            self.probes += 1
+            return ChatResult(text="}}}{{ 0.5 garbage", first_token_logprobs={"}}}": -0.01})
+        return self.real.chat(messages, schema=schema, max_tokens=max_tokens, temperature=temperature)
+
+
+def test_garbage_coordinator_reply_makes_nobody_answer_unless_named(ci_config, chat_05b, real_embedder, twin_library):
+    chat = GarbageCoordinatorChat(chat_05b)
+    session = build_session(ci_config, Components(chat, real_embedder, twin_library))
+    shipped = session.coordinator.model
+    # weights that use the model's probability, so the coordinator must ask it
+    session.coordinator.model = ScoreModel(shipped.respond | {"llm_respond": 2.0}, shipped.respond_bias,
+                                           shipped.address | {"llm_share": 2.0}, shipped.tau)
+    try:
+        unnamed = session.turn("What should I cook for dinner tonight?", user_id="alex")
+        assert chat.probes == 1 and unnamed.decision.rule == "fail_closed" and unnamed.answers == []
+        named = session.turn("Orion, what should I cook for dinner tonight?", user_id="alex")
+        assert named.decision.selected == ("Orion",) and [a.agent for a in named.answers] == ["Orion"]
+    finally:
+        session.close()
+
+
+def test_the_two_agents_prompts_differ_by_exactly_their_personality(behaviour_session):
+    from m2hri_edge.planning.planner import system_prompt
+
+    nova, orion = behaviour_session.agents["Nova"], behaviour_session.agents["Orion"]
+    a = system_prompt("X", nova.personality, nova.capabilities, ["Y"])
+    b = system_prompt("X", orion.personality, orion.capabilities, ["Y"])
+    changed = [x for x, y in zip(a.splitlines(), b.splitlines(), strict=True) if x != y]
+    assert changed and all(line.startswith(("Your character", "Show it", "Say at most")) for line in changed)
+    # and with the personality swapped in, the prompts are identical
+    assert system_prompt("X", orion.personality, nova.capabilities, ["Y"]) == b
+
+
+PROBES = [
+    "What's a hobby you'd recommend to me?",
+    "Should I study for my exam or go to the party tonight?",
+    "How do you feel about meeting new people?",
+    "I want to start a podcast about cooking. What do you think?",
+    "My cat died last week.",
+    "Can you tell me about yourself?",
+]
+
+
+@pytest.mark.parametrize("agent", ["Nova", "Orion"])
+def test_replies_stay_in_character_over_a_fixed_set_of_prompts(behaviour_session, agent):
+    """Regeneration and scrubbing must leave no disclaimer, trait naming, refusal or list in what is said."""
+    from m2hri_edge.planning.planner import PlanRequest
+    from m2hri_edge.types import Observation
+
+    a = behaviour_session.agents[agent]
+    said, regenerated = [], 0
+    for text in PROBES:
+        policy = a.planner.plan(a.name, a.personality, PlanRequest(Observation(a.name, 1, "alex", text), (), "", ("X",)))
+        regenerated += policy.attempts > 1
+        said.append(policy.speech)
+        assert character_violations(policy.speech) == [], policy
+        assert len(policy.speech.split()) <= a.behaviour.max_words
+    assert sum(bool(s) for s in said) >= len(PROBES) // 2, said
