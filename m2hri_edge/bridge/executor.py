@@ -9,6 +9,7 @@ contract has no approval and therefore refuses: an unapproved action never leave
 from __future__ import annotations
 
 import logging
+import threading
 import time
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -163,9 +164,15 @@ class BridgeExecutor:
         return out
 
     def stop(self) -> None:
-        """Emergency stop: halts every robot on every nao_client."""
-        for client in self._clients.values():
-            self._try_stop(client, "*", "emergency stop from the controller")
+        """Emergency stop: halts every robot on every nao_client (all at once, each bounded)."""
+        threads = [
+            threading.Thread(target=self._try_stop, args=(c, "*", "emergency stop from the controller"), daemon=True)
+            for c in self._clients.values()
+        ]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
 
     def _try_stop(self, client: BridgeClient, robot: str, reason: str) -> None:
         try:
