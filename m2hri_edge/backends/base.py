@@ -68,7 +68,11 @@ class ChatBackend(Protocol):
         temperature: float = 0.0,
         top_logprobs: int = 0,
     ) -> ChatResult:
-        """Completes ``messages``; with ``schema`` the output is JSON text valid for it."""
+        """Completes ``messages``; with ``schema`` the output is JSON text valid for it.
+
+        With ``top_logprobs`` > 0 the call is a probe: only the first token is generated and
+        ``first_token_logprobs`` holds the most likely first tokens.
+        """
         ...
 
     def count_tokens(self, text: str) -> int:

@@ -59,6 +59,19 @@ class LlamaCppChat:
         if prompt_cache_mb > 0:
             self._llm.set_cache(LlamaRAMCache(capacity_bytes=prompt_cache_mb << 20))
 
+    def _first_position_logprobs(self, k: int) -> dict[str, float]:
+        import numpy as np
+
+        logits = np.ctypeslib.as_array(self._llm._ctx.get_logits(), shape=(self._llm.n_vocab(),)).astype(np.float64)
+        top = logits.max()
+        logprobs = logits - (top + math.log(float(np.exp(logits - top).sum())))
+        out: dict[str, float] = {}
+        for idx in np.argsort(-logprobs)[:k]:
+            token = self._llm.detokenize([int(idx)]).decode("utf-8", errors="replace")
+            # several token ids can print the same; their probabilities add up
+            out[token] = float(np.logaddexp(out[token], logprobs[idx])) if token in out else float(logprobs[idx])
+        return out
+
     def count_tokens(self, text: str) -> int:
         with self._lock:
             return len(self._llm.tokenize(text.encode("utf-8", errors="replace"), add_bos=False, special=True))
@@ -81,23 +94,21 @@ class LlamaCppChat:
         if schema is not None:
             kwargs["response_format"] = {"type": "json_object", "schema": schema}
         if top_logprobs:
-            kwargs["logprobs"] = True
-            kwargs["top_logprobs"] = top_logprobs
+            # llama-cpp-python's own logprobs need logits_all=True (logits for every prompt token,
+            # a large cost on every call); one generated token leaves the context holding exactly
+            # the logits of the first position, which is all a probe needs
+            kwargs["max_tokens"] = 1
         start = time.perf_counter()
+        first: dict[str, float] = {}
         with self._lock:
             try:
                 out = self._llm.create_chat_completion(**kwargs)
             except ValueError as exc:
                 # llama-cpp-python raises ValueError for prompts longer than the context (#416)
                 raise BackendError(f"llama.cpp refused the request: {exc}") from exc
+            if top_logprobs:
+                first = self._first_position_logprobs(top_logprobs)
         choice = out["choices"][0]
-        first: dict[str, float] = {}
-        content = (choice.get("logprobs") or {}).get("content") or []
-        if content:
-            for alt in content[0].get("top_logprobs", []):
-                lp = float(alt["logprob"])
-                if math.isfinite(lp):
-                    first[alt["token"]] = lp
         usage = out.get("usage", {})
         return ChatResult(
             # grammar-constrained output can trail whitespace until max_tokens (llama-cpp-python #637)

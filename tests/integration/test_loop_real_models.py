@@ -157,3 +157,12 @@ def test_replies_stay_in_character_over_a_fixed_set_of_prompts(behaviour_session
         assert character_violations(policy.speech) == [], policy
         assert len(policy.speech.split()) <= a.behaviour.max_words
     assert sum(bool(s) for s in said) >= len(PROBES) // 2, said
+
+
+def test_coordinator_probe_reads_real_token_probabilities(chat_05b):
+    from m2hri_edge.coordination.coordinator import _ANYONE, llm_probe
+
+    probs = llm_probe(chat_05b, "Orion, what do you think?", ["Nova", "Orion"], ["User: hello", "Nova: Hi there!"])
+    assert set(probs) == {"Nova", "Orion", _ANYONE}
+    assert all(0.0 <= p <= 1.0 + 1e-9 for p in probs.values())
+    assert probs["Nova"] != probs["Orion"]  # a real distribution, not a typed 0.5
