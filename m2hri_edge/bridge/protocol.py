@@ -328,10 +328,10 @@ class ReplyCache:
         return self._entries.get(msg_id)
 
     def put(self, msg_id: str, reply: Any, *, finished: bool) -> None:
-        self._entries.pop(msg_id, None)
-        self._entries[msg_id] = (finished, reply)
-        if len(self._entries) > self.capacity:
+        # evict first, so the size never exceeds the capacity, not even between two statements
+        if self._entries.pop(msg_id, None) is None and len(self._entries) >= self.capacity:
             self._evict()
+        self._entries[msg_id] = (finished, reply)
 
     def _evict(self) -> None:
         # dicts keep insertion order: the first finished entry is the oldest finished one
