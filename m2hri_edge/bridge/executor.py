@@ -14,7 +14,7 @@ import time
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from m2hri_edge.bridge.client import BridgeClient, BridgeError
+from m2hri_edge.bridge.client import BridgeClient, BridgeError, BridgeTimeout
 from m2hri_edge.bridge.protocol import Message
 from m2hri_edge.bridge.security import KeySettings
 from m2hri_edge.types import Action, ExecutionResult
@@ -120,7 +120,7 @@ class BridgeExecutor:
             self._try_stop(client, robot, f"no reply for {action.name}")
             return ExecutionResult(
                 agent, action, ok=False, detail=str(exc), duration_s=time.perf_counter() - start,
-                reasons=("bridge_timeout",),
+                reasons=("bridge_timeout" if isinstance(exc, BridgeTimeout) else "bridge_error",),
             )
         result = result_from_reply(agent, action, reply, time.perf_counter() - start)
         if result.ok and self.mirror is not None:
