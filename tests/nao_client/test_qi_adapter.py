@@ -156,3 +156,38 @@ def test_nao_client_drives_naoqi_end_to_end_and_the_watchdog_stops_it(tmp_path):
         adapter.close()
         guard.close()
         fake.close()
+
+
+def test_sigterm_with_the_qi_adapter_stops_the_robot_and_exits_within_two_seconds(tmp_path):
+    import dataclasses
+    import signal
+
+    from m2hri_edge.bridge.local import spawn_local_client
+
+    fake = FakeNaoqi(motion_s=30.0)
+    cfg = lab_config(tmp_path, robots=("nao_a",))
+    agents = tuple(dataclasses.replace(a, address=fake.url) for a in cfg.agents)
+    cfg = dataclasses.replace(cfg, agents=agents)
+    handle = spawn_local_client(cfg, adapter="qi", ready_timeout_s=60)
+    client = BridgeClient(handle.endpoint, KeySettings.from_config(cfg.bridge), timeout_ms=300, heartbeat_ms=100)
+    try:
+        walk = {"name": "walk_to", "params": {"x_m": -0.5, "y_m": 0.0, "theta_rad": 0.0}}
+        threading.Thread(target=_quietly, args=(client.command, "nao_a", [(walk, approve(cfg, "nao_a", walk))]),
+                         kwargs={"ttl_s": 5.0}, daemon=True).start()
+        assert wait_for(lambda: bool(fake.calls_to("ALMotion.moveTo")), 10)
+        t0 = time.monotonic()
+        handle.process.send_signal(signal.SIGTERM)
+        code = handle.process.wait(5)
+        assert code == 0 and time.monotonic() - t0 < 2.0
+        assert fake.calls_to("ALMotion.stopMove") and fake.calls_to("ALTextToSpeech.stopAll")
+    finally:
+        client.close()
+        handle.stop()
+        fake.close()
+
+
+def _quietly(fn, *args, **kw):
+    try:
+        fn(*args, **kw)
+    except Exception:  # noqa: BLE001 - nao_client goes away on purpose
+        pass
