@@ -202,7 +202,7 @@ class BridgeConfig:
     # twin-only mode: `m2hri run` starts nao_client (twin adapter) on loopback itself
     spawn_client: bool = True
     # robot_id -> endpoint, for one nao_client per robot; robots not listed use ``endpoint``
-    endpoints: dict[str, str] = field(default_factory=dict)
+    endpoints: dict[str, str] = field(default_factory=dict, hash=False)  # hash=False keeps the config hashable
     bind: str = ""
     # key pair names in keys_dir: the controller's, and nao_client's (whose public key the controller pins)
     client_key: str = field(default="controller", metadata=bounds(min_len=1))
