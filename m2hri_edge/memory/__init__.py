@@ -2,20 +2,31 @@
 
 The session calls :func:`open_memory` once per agent, :meth:`AgentMemory.recall` before planning
 (rendered into the planner prompt with :func:`render_hits`) and :meth:`AgentMemory.remember` after the
-robots answered. FAISS and torch are imported only when a store is opened or an embedder is built.
+robots answered. Names are imported on first use (PEP 562), so ``import m2hri_edge.memory.persist`` (the
+crash test's writer) stays light, and FAISS and torch load only when a store or an embedder is built.
 """
 
-from m2hri_edge.memory.api import (
-    AgentMemory,
-    MemoryLockedError,
-    NullMemory,
-    forget_user,
-    list_agents,
-    open_memory,
-)
-from m2hri_edge.memory.persist import CorruptStoreError, EmbeddingMismatchError, MemoryStoreError
-from m2hri_edge.memory.records import SHARED_SCOPE, MemoryHit, MemoryRecord, MemoryTurn, render_hits
+from __future__ import annotations
 
+import importlib
+from typing import TYPE_CHECKING, Any
+
+_EXPORTS = {
+    "AgentMemory": "api",
+    "MemoryLockedError": "api",
+    "NullMemory": "api",
+    "forget_user": "api",
+    "list_agents": "api",
+    "open_memory": "api",
+    "CorruptStoreError": "persist",
+    "EmbeddingMismatchError": "persist",
+    "MemoryStoreError": "persist",
+    "SHARED_SCOPE": "records",
+    "MemoryHit": "records",
+    "MemoryRecord": "records",
+    "MemoryTurn": "records",
+    "render_hits": "records",
+}
 __all__ = [
     "SHARED_SCOPE",
     "AgentMemory",
@@ -32,3 +43,22 @@ __all__ = [
     "open_memory",
     "render_hits",
 ]
+
+if TYPE_CHECKING:
+    from m2hri_edge.memory.api import (
+        AgentMemory,
+        MemoryLockedError,
+        NullMemory,
+        forget_user,
+        list_agents,
+        open_memory,
+    )
+    from m2hri_edge.memory.persist import CorruptStoreError, EmbeddingMismatchError, MemoryStoreError
+    from m2hri_edge.memory.records import SHARED_SCOPE, MemoryHit, MemoryRecord, MemoryTurn, render_hits
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'm2hri_edge.memory' has no attribute {name!r}")
+    return getattr(importlib.import_module(f"m2hri_edge.memory.{module}"), name)
