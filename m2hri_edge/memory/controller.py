@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import json
 import logging
+import threading
+import weakref
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Literal
@@ -139,6 +141,10 @@ class WriteOp:
     reasoning: str = ""
 
 
+# chat backend -> {prompt: extraction}; weak keys, so a new backend never sees an old one's answers
+_EXTRACTIONS: weakref.WeakKeyDictionary[Any, dict[str, dict[str, Any]]] = weakref.WeakKeyDictionary()
+_EXTRACTIONS_LOCK = threading.Lock()
+
 # (kind, user_id, vector, k) -> nearest active memories of that user with their cosine similarity
 Nearest = Callable[[Kind, str, np.ndarray, int], list[tuple[MemoryRecord, float]]]
 Embed = Callable[[Sequence[str]], np.ndarray]
@@ -208,7 +214,21 @@ class MemoryController:
             return [], 0.5
         # only the user's words: facts come from what the user said, and a shorter prompt is faster
         said = f'The user ({turn.user_id}) said: "{turn.user_text.strip()}"'
-        data = self._ask(_EXTRACT_SYSTEM, said, EXTRACT_SCHEMA, _EXTRACT_EXAMPLES)
+        # every agent's controller asks the same question of the same greedy model about the same turn;
+        # the first answer serves them all, halving the background load on the one shared model
+        with _EXTRACTIONS_LOCK:
+            try:
+                cache = _EXTRACTIONS.setdefault(self.chat, {})
+            except TypeError:  # a backend that cannot be weakly referenced is simply not shared
+                cache = {}
+            data = cache.get(said)
+        if data is None:
+            data = self._ask(_EXTRACT_SYSTEM, said, EXTRACT_SCHEMA, _EXTRACT_EXAMPLES)
+            if data is not None:
+                with _EXTRACTIONS_LOCK:
+                    cache[said] = data
+                    while len(cache) > 64:
+                        cache.pop(next(iter(cache)))
         if data is None:
             return [], 0.5
         facts = []

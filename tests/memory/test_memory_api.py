@@ -314,3 +314,16 @@ def test_large_indexes_reopen_from_a_verified_cache(mem_cfg: MemoryConfig, embed
         assert mem.search("note 123 topic123", "alice", k=1, mode="dense")[0].id == "m123"
         mem.forget("alice")
     assert len(list(cache.glob("*.faiss"))) == 1, "the forgotten user's index stayed on disk"
+
+
+def test_agents_share_one_extraction_per_turn(mem_cfg: MemoryConfig, embedder: HashEmbedder) -> None:
+    chat = scripted_chat(_prefs)
+    a = AgentMemory("nao_a", mem_cfg, embedder=embedder, chat=chat, session_id="s1")
+    b = AgentMemory("nao_b", mem_cfg, embedder=embedder, chat=chat, session_id="s1")
+    for mem in (a, b):
+        mem.remember(_turn("alice", "My favourite colour is purple"))
+        mem.flush(10)
+    assert len([c for c in chat.calls if "facts" in c["schema"]["properties"]]) == 1
+    assert [r.text for r in a.records("alice") if r.kind == "semantic"] == [r.text for r in b.records("alice") if r.kind == "semantic"]
+    a.close()
+    b.close()
