@@ -56,17 +56,24 @@ def open_runtime(cfg: AppConfig, transcript: Path | None, echo: Callable[[str], 
     components = components or load_components(cfg)
     gate = executor = None
     closers: list[Callable[[], None]] = []
-    if cfg.twin.enabled or cfg.execution.executor == "twin":
+    bridged = cfg.execution.executor == "bridge"
+    if cfg.twin.enabled or cfg.execution.executor != "recording":
         from m2hri_edge.execution.twin import TwinExecutor, TwinGate
 
-        gate = TwinGate(cfg)
+        key = None
+        if bridged:
+            # nao_client checks the twin's approvals with the key shared through the bridge's keys_dir
+            from m2hri_edge.bridge.executor import bridge_approval_key
+
+            key = bridge_approval_key(cfg)
+        gate = TwinGate(cfg, approval_key=key)
         closers.append(gate.close)
         if cfg.execution.executor == "twin":
             executor = TwinExecutor(gate)
-    if cfg.execution.executor == "bridge":
+    if bridged:
         from m2hri_edge.bridge.executor import open_bridge_executor
 
-        executor, close_bridge = open_bridge_executor(cfg, echo=echo)
+        executor, close_bridge = open_bridge_executor(cfg, echo=echo, gate=gate)
         closers.insert(0, close_bridge)
     if executor is None:
         from m2hri_edge.execution.base import RecordingExecutor

@@ -12,6 +12,24 @@ from typing import Any
 from m2hri_edge.backends.base import BackendError, ChatResult, Message
 
 
+def _compact_state_cache(capacity_bytes: int) -> Any:
+    """A RAM cache of KV states, keyed by token prefix, that stays within its capacity.
+
+    llama-cpp-python's ``LlamaRAMCache`` stores, with every state, a copy of the logits of up to
+    ``n_batch`` positions (about 150 MB for Qwen's 151k vocabulary) and does not count them against
+    its capacity, so memory grows by that much per cached turn. With ``logits_all=False`` those
+    logits are never read back; one row is kept (``load_state`` broadcasts it).
+    """
+    from llama_cpp import LlamaRAMCache
+
+    class CompactRAMCache(LlamaRAMCache):
+        def __setitem__(self, key: Any, value: Any) -> None:
+            value.scores = value.scores[-1:].copy()
+            super().__setitem__(key, value)
+
+    return CompactRAMCache(capacity_bytes=capacity_bytes)
+
+
 class LlamaCppChat:
     """One quantized GGUF model behind a lock.
 
@@ -35,7 +53,7 @@ class LlamaCppChat:
         prompt_cache_mb: int = 0,
     ) -> None:
         try:
-            from llama_cpp import Llama, LlamaRAMCache
+            from llama_cpp import Llama
         except ImportError as exc:  # pragma: no cover - depends on the environment
             raise BackendError(
                 "llama-cpp-python is not installed; run scripts/setup.sh (it builds it with the CPU flags it needs)"
@@ -57,7 +75,7 @@ class LlamaCppChat:
             verbose=False,
         )
         if prompt_cache_mb > 0:
-            self._llm.set_cache(LlamaRAMCache(capacity_bytes=prompt_cache_mb << 20))
+            self._llm.set_cache(_compact_state_cache(prompt_cache_mb << 20))
 
     def _first_position_logprobs(self, k: int) -> dict[str, float]:
         import numpy as np

@@ -1,0 +1,160 @@
+"""``m2hri bench loop``: per-turn latency by stage over a fixed scripted conversation.
+
+Runs a scenario (default ``scenarios/demo.yaml``, repeated ``--rounds`` times) through the real
+session with the twin validating, and reports p50/p95 per stage, the time from the user's input to
+the first action being ready, generation speed of the chat model, and peak RSS, as JSON and as a
+Markdown table for docs/BENCHMARKS.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import resource
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("bench", help="benchmarks (writes JSON; prints a Markdown table)")
+    sub = parser.add_subparsers(dest="bench_command", metavar="WHAT")
+    loop = sub.add_parser("loop", help="per-turn latency by stage over a scripted conversation")
+    loop.add_argument("--config", default="configs/twin-ci.toml")
+    loop.add_argument("--model", default=None, help="override llm.model (a manifest name or a GGUF path)")
+    loop.add_argument("--threads", type=int, default=2)
+    loop.add_argument("--script", type=Path, default=Path("scenarios/demo.yaml"))
+    loop.add_argument("--rounds", type=int, default=2, help="times the scenario is repeated (one session each)")
+    loop.add_argument("--limit", type=int, default=None, help="stop after this many turns in all")
+    loop.add_argument("--prompt-cache-mb", type=int, default=None, help="override llm.prompt_cache_mb")
+    loop.add_argument("--json", type=Path, default=None)
+    loop.set_defaults(func=_loop)
+    parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
+
+
+class MeteredChat:
+    """Wraps a chat backend and records tokens and time of every call."""
+
+    def __init__(self, inner: Any) -> None:
+        self.inner = inner
+        self.calls: list[dict[str, float]] = []
+
+    def count_tokens(self, text: str) -> int:
+        return self.inner.count_tokens(text)
+
+    def chat(self, messages, **kwargs):  # type: ignore[no-untyped-def]
+        result = self.inner.chat(messages, **kwargs)
+        self.calls.append({"prompt": result.prompt_tokens, "completion": result.completion_tokens,
+                           "s": result.latency_s, "probe": float(bool(kwargs.get("top_logprobs")))})
+        return result
+
+
+def percentiles(values: Sequence[float]) -> dict[str, float]:
+    if not values:
+        return {}
+    arr = np.asarray(values, dtype=float)
+    return {"p50": float(np.percentile(arr, 50)), "p95": float(np.percentile(arr, 95)), "n": len(values)}
+
+
+def generation_speed(chat: Any, *, prompt_tokens: int = 400, gen_tokens: int = 128) -> dict[str, float]:
+    """Prompt and generation tokens/s, measured the way OFFLINE-STACK.md did (400 in, 128 out)."""
+    from m2hri_edge.backends.base import Message
+
+    words = " ".join(f"w{i}" for i in range(prompt_tokens // 2))
+    msgs = [Message("user", f"Here are words: {words}. Count to one hundred in words, separated by commas.")]
+    first = chat.chat(msgs, max_tokens=1)
+    full = chat.chat([Message("user", msgs[0].content + " ")], max_tokens=gen_tokens)
+    prompt_s = first.latency_s
+    gen_s = max(1e-6, full.latency_s - prompt_s)
+    return {"prompt_tokens": first.prompt_tokens, "prompt_tok_s": first.prompt_tokens / max(prompt_s, 1e-6),
+            "gen_tokens": full.completion_tokens, "gen_tok_s": full.completion_tokens / gen_s}
+
+
+def _loop(args: argparse.Namespace) -> int:
+    from m2hri_edge.backends.factory import make_chat_backend, make_embedder
+    from m2hri_edge.config import load_config
+    from m2hri_edge.planning.actions import ActionLibrary
+    from m2hri_edge.scenario import load_scenario
+    from m2hri_edge.session import Components
+    from m2hri_edge.session_cli import open_runtime
+
+    overrides: dict[str, dict[str, Any]] = {"llm": {"n_threads": args.threads}}
+    if args.model:
+        overrides["llm"]["model"] = args.model
+    if args.prompt_cache_mb is not None:
+        overrides["llm"]["prompt_cache_mb"] = args.prompt_cache_mb
+    cfg = load_config(args.config, overrides)
+    scenario = load_scenario(args.script, {a.name for a in cfg.agents})
+    t0 = time.perf_counter()
+    chat = MeteredChat(make_chat_backend(cfg.llm))
+    components = Components(chat, make_embedder(cfg.embed), ActionLibrary.from_twin(cfg.planner.max_speech_chars))
+    load_s = time.perf_counter() - t0
+    stages: dict[str, list[float]] = {}
+    per_plan: list[float] = []
+    turns = 0
+    session, cleanup = open_runtime(cfg, None, echo=None, components=components)
+    try:
+        for r in range(args.rounds):
+            for scripted in scenario.sessions:
+                session.reset(scripted.user_id)
+                for turn in scripted.turns:
+                    if args.limit is not None and turns >= args.limit:
+                        break
+                    result = session.turn(turn.say, user_id=scripted.user_id)
+                    turns += 1
+                    for k, v in result.timings.items():
+                        stages.setdefault(k, []).append(v)
+                    per_plan.extend(a.plan_s for a in result.answers)
+                    print(f"round {r + 1} turn {turns}: {result.timings.get('total', 0):.1f}s "
+                          f"{', '.join(result.speakers) or 'nobody'}", file=sys.stderr)
+        calls = list(chat.calls)
+        speed = generation_speed(chat.inner)
+    finally:
+        cleanup()
+    plan_calls = [c for c in calls if not c["probe"]]
+    report = {
+        "command": "m2hri bench loop " + " ".join(sys.argv[3:]) if len(sys.argv) > 3 else "m2hri bench loop",
+        "model": cfg.llm.model,
+        "threads": args.threads,
+        "prompt_cache_mb": cfg.llm.prompt_cache_mb,
+        "machine": f"{platform.machine()} {platform.processor() or ''} {_cpus()} CPUs".strip(),
+        "turns": turns,
+        "load_s": load_s,
+        "stages_s": {k: percentiles(v) for k, v in stages.items()},
+        "plan_s": percentiles(per_plan),
+        "planner_calls": len(plan_calls),
+        "planner_prompt_tokens": percentiles([c["prompt"] for c in plan_calls]),
+        "planner_completion_tokens": percentiles([c["completion"] for c in plan_calls]),
+        "coordinator_probes": len(calls) - len(plan_calls),
+        **speed,
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+    }
+    text = json.dumps(report, indent=2)
+    print(text)
+    if args.json:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(text + "\n", encoding="utf-8")
+    print(markdown_row(report), file=sys.stderr)
+    return 0
+
+
+def _cpus() -> int:
+    import os
+
+    return len(os.sched_getaffinity(0))
+
+
+def markdown_row(r: dict[str, Any]) -> str:
+    s = r["stages_s"]
+
+    def cell(name: str) -> str:
+        v = s.get(name)
+        return f"{v['p50']:.2f} / {v['p95']:.2f}" if v else "-"
+
+    return (f"| {r['model']} | {r['turns']} | {cell('coordinator')} | {cell('planner')} | {cell('first_action')} | "
+            f"{cell('execution')} | {cell('total')} | {r['prompt_tok_s']:.0f} | {r['gen_tok_s']:.1f} | {r['peak_rss_mb']:.0f} |")
