@@ -36,12 +36,18 @@ def served_robots(cfg: AppConfig, only: Sequence[str] = ()) -> list[str]:
     chosen = list(only or cfg.bridge.robots or known)
     unknown = [r for r in chosen if r not in known]
     if unknown:
-        raise ConfigError(f"{cfg.source}: bridge.robots: unknown robot {unknown[0]!r}; robots are {', '.join(known)}")
+        raise ConfigError(
+            f"{cfg.source}: bridge.robots: unknown robot {unknown[0]!r}; robots are {', '.join(known)}"
+        )
     return chosen
 
 
 def build_adapters(
-    cfg: AppConfig, robots: Sequence[str], kind: str, guard: Guard, record_path: str | None = None,
+    cfg: AppConfig,
+    robots: Sequence[str],
+    kind: str,
+    guard: Guard,
+    record_path: str | None = None,
     durations_s: dict[str, float] | None = None,
 ) -> dict[str, RobotAdapter]:
     """One adapter per robot: "qi" (real NAOs at each agent's ``address``), "twin" or "recording"."""
@@ -53,10 +59,15 @@ def build_adapters(
                 from nao_client.adapters.qi_adapter import QiAdapter
 
                 if not agent.address:
-                    raise ConfigError(f"{cfg.source}: agents.{agent.name}.address: the NAOqi URL is needed for the qi adapter")
+                    raise ConfigError(
+                        f"{cfg.source}: agents.{agent.name}.address: the NAOqi URL is needed for the qi adapter"
+                    )
                 adapters[rid] = QiAdapter(
-                    rid, agent.address, animated_speech=cfg.bridge.animated_speech,
-                    timeout_s=cfg.bridge.naoqi_timeout_s, joint_state=lambda r=rid: guard.joints(r),
+                    rid,
+                    agent.address,
+                    animated_speech=cfg.bridge.animated_speech,
+                    timeout_s=cfg.bridge.naoqi_timeout_s,
+                    joint_state=lambda r=rid: guard.joints(r),
                 )
             elif kind == "twin":
                 from nao_client.adapters.twin_adapter import TwinAdapter, TwinRoom
@@ -77,8 +88,13 @@ def build_adapters(
 
 
 def build_server(
-    cfg: AppConfig, *, robots: Sequence[str] = (), adapter: str | None = None, record_path: str | None = None,
-    durations_s: dict[str, float] | None = None, **overrides: Any,
+    cfg: AppConfig,
+    *,
+    robots: Sequence[str] = (),
+    adapter: str | None = None,
+    record_path: str | None = None,
+    durations_s: dict[str, float] | None = None,
+    **overrides: Any,
 ) -> NaoClientServer:
     """A ready (bound, not yet serving) server for ``cfg``."""
     chosen = served_robots(cfg, robots)
@@ -109,8 +125,11 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 def run(args: argparse.Namespace) -> int:
     """Serves with parsed :func:`add_arguments` options; never returns normally once serving."""
-    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING,
-                        format="%(asctime)s nao_client %(levelname)s %(message)s", stream=sys.stderr)
+    logging.basicConfig(
+        level=logging.INFO if args.verbose else logging.WARNING,
+        format="%(asctime)s nao_client %(levelname)s %(message)s",
+        stream=sys.stderr,
+    )
     try:
         cfg = _load(args)
         bridge_changes: dict[str, Any] = {}
@@ -127,7 +146,9 @@ def run(args: argparse.Namespace) -> int:
             name, _, seconds = item.partition("=")
             durations[name] = float(seconds)
         robots = [r for r in args.robots.split(",") if r]
-        server = build_server(cfg, robots=robots, adapter=args.adapter, record_path=args.record, durations_s=durations)
+        server = build_server(
+            cfg, robots=robots, adapter=args.adapter, record_path=args.record, durations_s=durations
+        )
     except (ConfigError, SecurityError, KeyFileError, GuardError, AdapterError, OSError, ValueError) as exc:
         print(f"nao_client: {exc}", file=sys.stderr)
         return 2

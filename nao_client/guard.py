@@ -73,8 +73,11 @@ class Guard:
             return Refusal("approval_invalid", f"twin approval refused ({exc.reason}): {exc}", (exc.reason,))
         with self._lock:
             if approval["id"] in self._used:
-                return Refusal("approval_invalid", "twin approval refused (reused): it was already used once",
-                               ("reused",))
+                return Refusal(
+                    "approval_invalid",
+                    "twin approval refused (reused): it was already used once",
+                    ("reused",),
+                )
         return None
 
     def consume(self, approval: Mapping[str, Any]) -> bool:
@@ -98,7 +101,9 @@ class Guard:
             if verdict.accepted:
                 self._pending[robot_id] = verdict.end_state
                 return None
-        return Refusal("validation_failed", verdict.detail or ", ".join(verdict.reasons), tuple(verdict.reasons))
+        return Refusal(
+            "validation_failed", verdict.detail or ", ".join(verdict.reasons), tuple(verdict.reasons)
+        )
 
     def commit(self, robot_id: str) -> None:
         """Advances the modelled robot to the state its last validated action leaves (it just ran)."""

@@ -64,7 +64,7 @@ class Journal:
         self._lines = len(self._ids)
 
     def status(self, cmd_id: str) -> str | None:
-        """"started" (interrupted if not running now), "ok", "fail", or None if never seen."""
+        """ "started" (interrupted if not running now), "ok", "fail", or None if never seen."""
         with self._lock:
             return self._ids.get(cmd_id)
 

@@ -122,11 +122,19 @@ class _RobotWorker:
         if job.stop_epoch != self.stop_epoch:
             # journaled: a retry after a restart must not bring a cancelled command back
             self.server.journal.ended(job.msg.id, False)
-            self._final(push, job, "rejected", reason="stopped", detail="cancelled by a stop before it started")
+            self._final(
+                push, job, "rejected", reason="stopped", detail="cancelled by a stop before it started"
+            )
             return
         if time.time() > body["deadline"]:
             late = time.time() - body["deadline"]
-            self._final(push, job, "rejected", reason="expired", detail=f"deadline passed {late:.3f} s before it could start")
+            self._final(
+                push,
+                job,
+                "rejected",
+                reason="expired",
+                detail=f"deadline passed {late:.3f} s before it could start",
+            )
             return
         guard = self.server.guard
         journal = self.server.journal
@@ -140,24 +148,43 @@ class _RobotWorker:
                 # the approval again (it may have expired in the queue), then the validator
                 refusal = guard.check_approval(self.robot_id, action, step.get("approval"))
                 if refusal is None and not guard.consume(step["approval"]):
-                    refusal = Refusal("approval_invalid", "twin approval refused (reused): already used", ("reused",))
+                    refusal = Refusal(
+                        "approval_invalid", "twin approval refused (reused): already used", ("reused",)
+                    )
                 refusal = refusal or guard.validate(self.robot_id, action)
                 if refusal is not None:
                     self._final(
-                        push, job, "rejected", reason=refusal.code, step=index,
-                        reasons=list(refusal.reasons), detail=f"step {index} {action['name']}: {refusal.detail}",
+                        push,
+                        job,
+                        "rejected",
+                        reason=refusal.code,
+                        step=index,
+                        reasons=list(refusal.reasons),
+                        detail=f"step {index} {action['name']}: {refusal.detail}",
                     )
                     return
                 if job.stop_epoch != self.stop_epoch:
-                    self._final(push, job, "rejected", reason="stopped", step=index, detail=f"stopped before step {index}")
+                    self._final(
+                        push,
+                        job,
+                        "rejected",
+                        reason="stopped",
+                        step=index,
+                        detail=f"stopped before step {index}",
+                    )
                     return
                 t0 = time.perf_counter()
                 try:
                     detail = self.adapter.perform(action)
                 except AdapterError as exc:
                     reason = "stopped" if job.stop_epoch != self.stop_epoch else "adapter_failed"
-                    self._final(push, job, "rejected" if reason == "stopped" else "error", reason=reason,
-                                detail=f"step {index} {action['name']}: {exc}")
+                    self._final(
+                        push,
+                        job,
+                        "rejected" if reason == "stopped" else "error",
+                        reason=reason,
+                        detail=f"step {index} {action['name']}: {exc}",
+                    )
                     return
                 guard.commit(self.robot_id)
                 result = {"ok": True, "detail": str(detail)[:500], "duration_s": time.perf_counter() - t0}
@@ -213,7 +240,9 @@ class NaoClientServer:
             )
         except OSError as exc:
             self._close_sockets()
-            raise OSError(f"bridge.state_dir {settings.state_dir!r}: cannot write the command journal: {exc}") from None
+            raise OSError(
+                f"bridge.state_dir {settings.state_dir!r}: cannot write the command journal: {exc}"
+            ) from None
         self._finish_lock = threading.Lock()
         self.workers = {rid: _RobotWorker(self, a) for rid, a in self.adapters.items()}
         self.peers: dict[bytes, float] = {}
@@ -429,12 +458,20 @@ class NaoClientServer:
             try:
                 frame = worker.adapter.frame(camera)
                 body = protocol.message(
-                    "frame", msg_id, robot=worker.robot_id, camera=camera, width=frame.width,
-                    height=frame.height, encoding="rgb8", ok=True,
+                    "frame",
+                    msg_id,
+                    robot=worker.robot_id,
+                    camera=camera,
+                    width=frame.width,
+                    height=frame.height,
+                    encoding="rgb8",
+                    ok=True,
                 )
                 frames = protocol.encode(body, frame.rgb)
             except Exception as exc:
-                frames = protocol.encode(protocol.message("error", msg_id, reason="adapter_failed", detail=f"camera: {exc}"))
+                frames = protocol.encode(
+                    protocol.message("error", msg_id, reason="adapter_failed", detail=f"camera: {exc}")
+                )
             push.send_multipart([ident, b"P", *frames])
         except zmq.ZMQError:
             pass  # shutting down
@@ -459,12 +496,22 @@ class NaoClientServer:
         if past is not None:
             # seen before a restart: never run it again
             if past == "ok":
-                frames = self._reply(ident, "done", msg.id, ok=True, results=[],
-                                     detail="completed before nao_client restarted")
+                frames = self._reply(
+                    ident, "done", msg.id, ok=True, results=[], detail="completed before nao_client restarted"
+                )
             else:
-                what = "while this command ran" if past == "started" else "after this command failed or was cancelled"
-                frames = self._reply(ident, "error", msg.id, reason="interrupted",
-                                     detail=f"nao_client restarted {what}; it is not run again")
+                what = (
+                    "while this command ran"
+                    if past == "started"
+                    else "after this command failed or was cancelled"
+                )
+                frames = self._reply(
+                    ident,
+                    "error",
+                    msg.id,
+                    reason="interrupted",
+                    detail=f"nao_client restarted {what}; it is not run again",
+                )
             self.cache.put(msg.id, frames, finished=True)
             return
         refusal = self._admit(body)
@@ -479,8 +526,13 @@ class NaoClientServer:
             worker.jobs.put_nowait(job)
         except queue.Full:
             # not cached: the same command may be retried once the queue has room
-            self._reply(ident, "rejected", msg.id, reason="busy",
-                        detail=f"{body['robot']} already has {self.settings.queue_depth} commands queued")
+            self._reply(
+                ident,
+                "rejected",
+                msg.id,
+                reason="busy",
+                detail=f"{body['robot']} already has {self.settings.queue_depth} commands queued",
+            )
             return
         frames = self._reply(ident, "ack", msg.id, robot=body["robot"], queued=worker.jobs.qsize())
         self.cache.put(msg.id, frames, finished=False)

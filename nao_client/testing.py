@@ -74,7 +74,9 @@ def _services(fake: FakeNaoqi) -> dict[str, Any]:
     @qi.multiThreaded()
     class Motion(_Recorder):
         def angleInterpolation(self, names: Any, angles: Any, times: Any, absolute: bool) -> None:  # noqa: N802
-            self._rec("ALMotion.angleInterpolation", list(names), _plain(angles), _plain(times), bool(absolute))
+            self._rec(
+                "ALMotion.angleInterpolation", list(names), _plain(angles), _plain(times), bool(absolute)
+            )
             fake.interrupt.clear()
             fake.interrupt.wait(fake.motion_s)
 
@@ -105,7 +107,9 @@ def _services(fake: FakeNaoqi) -> dict[str, Any]:
 
     class VideoDevice(_Recorder):
         def subscribeCamera(self, name: str, index: int, resolution: int, colorspace: int, fps: int) -> str:  # noqa: N802
-            self._rec("ALVideoDevice.subscribeCamera", str(name), int(index), int(resolution), int(colorspace))
+            self._rec(
+                "ALVideoDevice.subscribeCamera", str(name), int(index), int(resolution), int(colorspace)
+            )
             return f"{name}_handle"
 
         @qi.bind(image_sig, (qi.String,))
@@ -148,7 +152,9 @@ class FakeNaoqi:
         motion_s / speech_s: how long moves and speech last unless stopped.
     """
 
-    def __init__(self, motion_s: float = 0.0, speech_s: float = 0.0, services: tuple[str, ...] | None = None) -> None:
+    def __init__(
+        self, motion_s: float = 0.0, speech_s: float = 0.0, services: tuple[str, ...] | None = None
+    ) -> None:
         import qi
 
         self.motion_s = motion_s
@@ -185,7 +191,9 @@ class FakeNaoqi:
         self.close()
 
 
-def lab_config(root: Any, *, insecure: bool = False, robots: tuple[str, ...] = ("nao_a", "nao_b"), **bridge: Any) -> Any:
+def lab_config(
+    root: Any, *, insecure: bool = False, robots: tuple[str, ...] = ("nao_a", "nao_b"), **bridge: Any
+) -> Any:
     """A two-robot app config for tests: keys (unless insecure) and state under ``root``, port 0."""
     from pathlib import Path
 
@@ -199,7 +207,10 @@ def lab_config(root: Any, *, insecure: bool = False, robots: tuple[str, ...] = (
             "name": f"Agent{i}",
             "robot_id": rid,
             "pose": list(poses[i % 2]),
-            "personality": {t: 3 for t in ("openness", "conscientiousness", "extraversion", "agreeableness", "neuroticism")},
+            "personality": {
+                t: 3
+                for t in ("openness", "conscientiousness", "extraversion", "agreeableness", "neuroticism")
+            },
         }
         for i, rid in enumerate(robots)
     ]

@@ -29,7 +29,9 @@ def _one_mode(root: str, insecure: bool, n: int, throughput_n: int) -> dict[str,
     cfg = lab_config(root, insecure=insecure, robots=("nao_a",), timeout_ms=2000, heartbeat_ms=500)
     # nao_client in its own process, as on the lab machine: the two ends do not share one GIL
     handle = spawn_local_client(cfg, adapter="recording")
-    client = BridgeClient(handle.endpoint, KeySettings.from_config(cfg.bridge), timeout_ms=2000, heartbeat_ms=500)
+    client = BridgeClient(
+        handle.endpoint, KeySettings.from_config(cfg.bridge), timeout_ms=2000, heartbeat_ms=500
+    )
     try:
         client.wait_connected(10)
         action = {"name": "speak", "params": {"text": "ok"}}
@@ -88,7 +90,11 @@ def _raw_echo(curve: bool, n: int, size: int = 400) -> list[float]:
         server_pub, server_sec = zmq.curve_keypair()
         client_pub, client_sec = zmq.curve_keypair()
         router.curve_secretkey, router.curve_publickey, router.curve_server = server_sec, server_pub, True
-        dealer.curve_secretkey, dealer.curve_publickey, dealer.curve_serverkey = client_sec, client_pub, server_pub
+        dealer.curve_secretkey, dealer.curve_publickey, dealer.curve_serverkey = (
+            client_sec,
+            client_pub,
+            server_pub,
+        )
     port = router.bind_to_random_port("tcp://127.0.0.1")
     dealer.connect(f"tcp://127.0.0.1:{port}")
 
@@ -129,7 +135,9 @@ def run_bench(n: int = 2000, throughput_n: int = 5000) -> str:
         lines.append(
             f"| {label} | {r['p50_ms']:.2f} ms | {r['p99_ms']:.2f} ms | {r['mean_ms']:.2f} ms | {r['per_s']:.0f} |"
         )
-    lines.append(f"\n{rows[0][1]['n']} round trips per mode, {rows[0][1]['throughput_n']} commands in the throughput run.")
+    lines.append(
+        f"\n{rows[0][1]['n']} round trips per mode, {rows[0][1]['throughput_n']} commands in the throughput run."
+    )
     lines += [
         "",
         "| bare ZMQ echo (400 B, one process) | p50 | p99 | mean |",

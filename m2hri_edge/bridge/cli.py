@@ -77,7 +77,9 @@ def _generate(args: argparse.Namespace) -> int:
             return 0
         if args.name:
             pub, sec = keys.generate(folder, args.name, force=args.force)
-            print(f"public key {pub} (share it)\nsecret key {sec} (mode 0600, never copy it off this machine)")
+            print(
+                f"public key {pub} (share it)\nsecret key {sec} (mode 0600, never copy it off this machine)"
+            )
             return 0
         for name in (settings.client_key, settings.server_key):
             pub, sec = keys.generate(folder, name, force=args.force)
@@ -127,14 +129,21 @@ def _status(args: argparse.Namespace) -> int:
     worst = 0
     for endpoint in endpoints:
         try:
-            with BridgeClient(endpoint, KeySettings.from_config(b), timeout_ms=b.timeout_ms, retries=b.retries,
-                              heartbeat_ms=b.heartbeat_ms) as client:
+            with BridgeClient(
+                endpoint,
+                KeySettings.from_config(b),
+                timeout_ms=b.timeout_ms,
+                retries=b.retries,
+                heartbeat_ms=b.heartbeat_ms,
+            ) as client:
                 sent = time.time()
                 reply = client.request(message("heartbeat"), ("heartbeat",), args.timeout_s)
                 rtt = time.time() - sent
                 offset = float(reply.body.get("server_time", sent)) - (sent + rtt / 2)
-                print(f"{endpoint}: nao_client answers; round trip {rtt * 1000:.1f} ms, "
-                      f"its clock is {offset * 1000:+.1f} ms from ours")
+                print(
+                    f"{endpoint}: nao_client answers; round trip {rtt * 1000:.1f} ms, "
+                    f"its clock is {offset * 1000:+.1f} ms from ours"
+                )
                 if abs(offset) * 1000 > b.max_clock_skew_ms / 2:
                     print("  WARNING: clocks differ by more than half of bridge.max_clock_skew_ms; run NTP")
                     worst = max(worst, 1)

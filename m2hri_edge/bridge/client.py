@@ -123,7 +123,9 @@ class BridgeClient:
     @property
     def server_alive(self) -> bool:
         """True when nao_client answered within the last three heartbeat periods."""
-        return self.last_heard > 0 and time.monotonic() - self.last_heard < 3 * self.heartbeat_s + self.timeout_s
+        return (
+            self.last_heard > 0 and time.monotonic() - self.last_heard < 3 * self.heartbeat_s + self.timeout_s
+        )
 
     def wait_connected(self, timeout_s: float) -> bool:
         """Waits until a heartbeat reply came back (the handshake and allow-list passed)."""
@@ -154,7 +156,9 @@ class BridgeClient:
         budget = ttl_s + max_action_s * len(steps)
         return self.request(body, protocol.FINAL_TYPES, budget, on_reply)
 
-    def stop(self, robot: str = "*", reason: str = "stop requested", timeout_s: float | None = None) -> Message:
+    def stop(
+        self, robot: str = "*", reason: str = "stop requested", timeout_s: float | None = None
+    ) -> Message:
         """Halts ``robot`` ("*" = all robots of this nao_client)."""
         body = protocol.message("stop", robot=robot, reason=reason)
         return self.request(body, ("stopped", "error"), timeout_s or self.timeout_s * (self.retries + 1))

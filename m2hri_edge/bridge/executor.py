@@ -49,7 +49,9 @@ class BridgeExecutor:
         >>> result = executor.execute_approved("Nova", action, approval)
     """
 
-    def __init__(self, cfg: Any, mirror: Any | None = None, echo: Callable[[str], None] | None = None) -> None:
+    def __init__(
+        self, cfg: Any, mirror: Any | None = None, echo: Callable[[str], None] | None = None
+    ) -> None:
         self.cfg = cfg
         self.mirror = mirror
         self.echo = echo
@@ -106,7 +108,11 @@ class BridgeExecutor:
         bridge = self.cfg.bridge
         if self.echo is not None:
             # shown as the robot starts, like the recording executor's output
-            self.echo(f"{agent}: {action.params.get('text', '')}" if action.name == "speak" else f"  [{agent} {action}]")
+            self.echo(
+                f"{agent}: {action.params.get('text', '')}"
+                if action.name == "speak"
+                else f"  [{agent} {action}]"
+            )
         start = time.perf_counter()
         try:
             reply = client.command(
@@ -119,7 +125,11 @@ class BridgeExecutor:
             # the command may or may not be running on the robot: halt it rather than guess
             self._try_stop(client, robot, f"no reply for {action.name}")
             return ExecutionResult(
-                agent, action, ok=False, detail=str(exc), duration_s=time.perf_counter() - start,
+                agent,
+                action,
+                ok=False,
+                detail=str(exc),
+                duration_s=time.perf_counter() - start,
                 reasons=("bridge_timeout" if isinstance(exc, BridgeTimeout) else "bridge_error",),
             )
         result = result_from_reply(agent, action, reply, time.perf_counter() - start)
@@ -159,14 +169,22 @@ class BridgeExecutor:
         for client in self._clients.values():
             for msg in client.events():
                 robot = str(msg.body["robot"])
-                out.append({"robot": robot, "agent": by_robot.get(robot), "event": msg.body["event"],
-                            "data": dict(msg.body.get("data", {}))})
+                out.append(
+                    {
+                        "robot": robot,
+                        "agent": by_robot.get(robot),
+                        "event": msg.body["event"],
+                        "data": dict(msg.body.get("data", {})),
+                    }
+                )
         return out
 
     def stop(self) -> None:
         """Emergency stop: halts every robot on every nao_client (all at once, each bounded)."""
         threads = [
-            threading.Thread(target=self._try_stop, args=(c, "*", "emergency stop from the controller"), daemon=True)
+            threading.Thread(
+                target=self._try_stop, args=(c, "*", "emergency stop from the controller"), daemon=True
+            )
             for c in self._clients.values()
         ]
         for t in threads:

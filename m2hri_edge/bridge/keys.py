@@ -211,7 +211,9 @@ def load_approval_key(keys_dir: str | Path) -> bytes:
     try:
         key = bytes.fromhex(text)
     except ValueError:
-        raise KeyFileError(f"approval key {path} is not hex; recreate it with `m2hri keys generate`") from None
+        raise KeyFileError(
+            f"approval key {path} is not hex; recreate it with `m2hri keys generate`"
+        ) from None
     if len(key) < 16:
         raise KeyFileError(f"approval key {path} is too short ({len(key)} bytes; at least 16)")
     return key

@@ -126,7 +126,9 @@ def spawn_local_client(
         Path(name).unlink(missing_ok=True)
         err = log_path.read_text(encoding="utf-8", errors="replace").strip()[-2000:]
         raise RuntimeError(f"nao_client did not start (exit {process.returncode}): {err}")
-    return LocalClient(process, cfg.with_overrides(bridge={"endpoint": bound, "bind": ""}), Path(name), log_path)
+    return LocalClient(
+        process, cfg.with_overrides(bridge={"endpoint": bound, "bind": ""}), Path(name), log_path
+    )
 
 
 def _wait_ready(process: subprocess.Popen[str], timeout_s: float) -> str | None:
@@ -142,7 +144,7 @@ def _wait_ready(process: subprocess.Popen[str], timeout_s: float) -> str | None:
             if not line:
                 return None  # exited
             if line.startswith(READY_PREFIX):
-                return line[len(READY_PREFIX):].split()[0]
+                return line[len(READY_PREFIX) :].split()[0]
     finally:
         sel.close()
     return None

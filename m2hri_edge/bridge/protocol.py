@@ -215,7 +215,9 @@ def command(
         robot=robot,
         issued_at=issued,
         deadline=issued + ttl_s,
-        steps=[{"action": {"name": a["name"], "params": dict(a["params"])}, "approval": ap} for a, ap in steps],
+        steps=[
+            {"action": {"name": a["name"], "params": dict(a["params"])}, "approval": ap} for a, ap in steps
+        ],
     )
 
 
@@ -266,7 +268,9 @@ def decode(
     msg_id = body.get("id") if isinstance(body.get("id"), str) and len(body["id"]) <= 64 else None
     if body.get("v") != PROTOCOL_VERSION:
         raise ProtocolError(
-            "unsupported_version", f"protocol version {body.get('v')!r}; this end speaks {PROTOCOL_VERSION}", msg_id
+            "unsupported_version",
+            f"protocol version {body.get('v')!r}; this end speaks {PROTOCOL_VERSION}",
+            msg_id,
         )
     kind = body.get("type")
     if not isinstance(kind, str) or not _TYPE_RE.match(kind) or kind not in SCHEMAS:
@@ -284,7 +288,9 @@ def decode(
             raise ProtocolError("bad_message", f"a {kind!r} message has no binary part", msg_id)
         blob = bytes(frames[1])
         if len(blob) > max_blob_bytes:
-            raise ProtocolError("bad_message", f"binary part of {len(blob)} bytes exceeds {max_blob_bytes}", msg_id)
+            raise ProtocolError(
+                "bad_message", f"binary part of {len(blob)} bytes exceeds {max_blob_bytes}", msg_id
+            )
     return Message(body, blob)
 
 
@@ -298,7 +304,9 @@ def _validate(body: Mapping[str, Any]) -> None:
     if validator is None:
         raise ProtocolError("bad_message", f"unknown message type {kind!r}")
     # is_valid is the fast path; the (slower) error search only runs for a message being refused
-    error = None if validator.is_valid(body) else jsonschema.exceptions.best_match(validator.iter_errors(body))
+    error = (
+        None if validator.is_valid(body) else jsonschema.exceptions.best_match(validator.iter_errors(body))
+    )
     if error is not None:
         where = "/".join(str(p) for p in error.absolute_path) or "(message)"
         raise ProtocolError("bad_message", f"{kind} {where}: {error.message[:200]}")

@@ -45,7 +45,9 @@ _ENDPOINT_RE = re.compile(r"^(tcp://(\[[0-9a-fA-F:]+\]|[A-Za-z0-9_.*-]+):[0-9]{1
 def check_endpoint(endpoint: str, what: str = "bridge.endpoint") -> None:
     """Raises :class:`SecurityError` unless ``endpoint`` looks like ``tcp://HOST:PORT`` (or ipc://)."""
     if not isinstance(endpoint, str) or not _ENDPOINT_RE.match(endpoint):
-        raise SecurityError(f"{what}: {endpoint!r} is not a ZMQ endpoint; use tcp://HOST:PORT, e.g. tcp://192.168.1.20:5757")
+        raise SecurityError(
+            f"{what}: {endpoint!r} is not a ZMQ endpoint; use tcp://HOST:PORT, e.g. tcp://192.168.1.20:5757"
+        )
 
 
 def check_insecure_endpoint(endpoint: str) -> None:

@@ -30,7 +30,9 @@ class Frame:
 
     def __post_init__(self) -> None:
         if len(self.rgb) != self.width * self.height * 3:
-            raise ValueError(f"frame of {self.width}x{self.height} needs {self.width * self.height * 3} bytes, got {len(self.rgb)}")
+            raise ValueError(
+                f"frame of {self.width}x{self.height} needs {self.width * self.height * 3} bytes, got {len(self.rgb)}"
+            )
 
 
 @dataclass(frozen=True)

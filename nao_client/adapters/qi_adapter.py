@@ -93,7 +93,9 @@ class QiAdapter:
         self._events: collections.deque[RobotEvent] = collections.deque(maxlen=64)
         self._closed = threading.Event()
         self._event_period_s = event_period_s
-        self._events_thread = threading.Thread(target=self._watch_events, name=f"qi-events-{robot_id}", daemon=True)
+        self._events_thread = threading.Thread(
+            target=self._watch_events, name=f"qi-events-{robot_id}", daemon=True
+        )
         if self._memory is not None:
             self._events_thread.start()
 
@@ -116,7 +118,10 @@ class QiAdapter:
             if name == "head":
                 d = float(params.get("duration_s", 1.0))
                 self._motion.angleInterpolation(
-                    ["HeadYaw", "HeadPitch"], [float(params["yaw_rad"]), float(params["pitch_rad"])], [d, d], True
+                    ["HeadYaw", "HeadPitch"],
+                    [float(params["yaw_rad"]), float(params["pitch_rad"])],
+                    [d, d],
+                    True,
                 )
                 return "head moved"
             if name == "walk_to":
@@ -161,7 +166,11 @@ class QiAdapter:
     def stop(self) -> None:
         # fire all three at once and wait briefly: a dead link must not hold up the watchdog
         futures = []
-        for service, method in ((self._motion, "stopMove"), (self._motion, "killAll"), (self._tts, "stopAll")):
+        for service, method in (
+            (self._motion, "stopMove"),
+            (self._motion, "killAll"),
+            (self._tts, "stopAll"),
+        ):
             try:
                 futures.append(getattr(service, method)(_async=True))
             except RuntimeError as exc:
@@ -179,7 +188,11 @@ class QiAdapter:
             handle = self._camera_handles.get(camera)
             if handle is None:
                 handle = self._video.subscribeCamera(
-                    f"m2hri_{self.robot_id}_{camera}", _CAMERA_INDEX[camera], _RESOLUTION_QVGA, _COLORSPACE_RGB, 5
+                    f"m2hri_{self.robot_id}_{camera}",
+                    _CAMERA_INDEX[camera],
+                    _RESOLUTION_QVGA,
+                    _COLORSPACE_RGB,
+                    5,
                 )
                 self._camera_handles[camera] = handle
             image = self._video.getImageRemote(handle)

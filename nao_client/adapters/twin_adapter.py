@@ -56,7 +56,9 @@ class TwinAdapter:
 
     def __init__(self, robot_id: str, room: TwinRoom) -> None:
         if robot_id not in room.world.robot_ids:
-            raise AdapterError(f"the twin has no robot {robot_id!r}; it has {', '.join(room.world.robot_ids)}")
+            raise AdapterError(
+                f"the twin has no robot {robot_id!r}; it has {', '.join(room.world.robot_ids)}"
+            )
         self.robot_id = robot_id
         self.room = room
         self._stop = threading.Event()

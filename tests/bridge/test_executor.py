@@ -69,7 +69,7 @@ def test_policy_runs_through_the_whole_chain_and_both_twins_agree(twin_only):
 def test_rejected_action_gets_no_approval_and_never_reaches_nao_client(twin_only):
     _, executor, gate = twin_only
     bad = Action("head", {"yaw_rad": 1.9, "pitch_rad": 0.5, "duration_s": 1.0})
-    (verdict, approval), = gate.review("nao_a", [bad])
+    ((verdict, approval),) = gate.review("nao_a", [bad])
     assert not verdict.accepted and approval is None
     result = executor.execute_approved("Agent0", bad, approval)
     assert not result.ok and result.reasons == ("approval_missing",)
@@ -77,7 +77,7 @@ def test_rejected_action_gets_no_approval_and_never_reaches_nao_client(twin_only
 
 def test_an_approval_is_bound_to_its_action(twin_only):
     _, executor, gate = twin_only
-    (_, approval), = gate.review("nao_a", [Action("speak", {"text": "approved words"})])
+    ((_, approval),) = gate.review("nao_a", [Action("speak", {"text": "approved words"})])
     result = executor.execute_approved("Agent0", Action("speak", {"text": "other words"}), approval)
     assert not result.ok and result.reasons[0] == "approval_invalid"
     assert "action_changed" in result.detail
@@ -85,7 +85,7 @@ def test_an_approval_is_bound_to_its_action(twin_only):
 
 def test_timeout_when_nao_client_is_gone_is_bounded_and_reported(twin_only):
     handle, executor, gate = twin_only
-    (_, approval), = gate.review("nao_b", [Action(**SPEAK)])
+    ((_, approval),) = gate.review("nao_b", [Action(**SPEAK)])
     handle.process.kill()
     handle.process.wait(5)
     t0 = time.monotonic()
@@ -108,7 +108,7 @@ def test_open_bridge_executor_starts_the_local_twin_client_for_m2hri_run(tmp_pat
     try:
         speak, nod = Action("speak", {"text": "Hi!"}), Action("gesture", {"name": "nod"})
         for action in (speak, nod):
-            (_, approval), = gate.review("Agent1", [action])
+            ((_, approval),) = gate.review("Agent1", [action])
             assert executor.execute_approved("Agent1", action, approval).ok
         assert lines == ["Agent1: Hi!", "  [Agent1 gesture(name='nod')]"]
     finally:

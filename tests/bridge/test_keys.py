@@ -116,7 +116,9 @@ def test_cli_generate_and_authorize(tmp_path, capsys):
     assert m2hri(["keys", "generate", "--dir", str(ctl)]) == 0
     assert mode(ctl / "controller.key_secret") == 0o600 and mode(ctl / "approval.key") == 0o600
     assert (ctl / "authorized" / "controller.key").exists()
-    assert m2hri(["keys", "authorize", str(ctl / "controller.key"), "--allow-dir", str(lab / "authorized")]) == 0
+    assert (
+        m2hri(["keys", "authorize", str(ctl / "controller.key"), "--allow-dir", str(lab / "authorized")]) == 0
+    )
     assert keys.load_allow_list(lab / "authorized") == {keys.load_public(ctl / "controller.key")}
     assert m2hri(["keys", "generate", "--dir", str(ctl)]) == 2
     assert "already exists" in capsys.readouterr().err
@@ -139,7 +141,10 @@ def test_nao_client_with_a_0644_secret_fails_at_start_up_with_a_clear_message(tm
     )
     run = subprocess.run(
         [sys.executable, "-m", "nao_client", "--config", str(config)],
-        capture_output=True, text=True, timeout=60, env=child_env(),
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=child_env(),
     )
     assert run.returncode == 2
     assert "refuses to start" in run.stderr and "mode 0644" in run.stderr and "chmod 600" in run.stderr

@@ -64,7 +64,9 @@ def test_unknown_key_delivers_nothing(cfg, make_server, make_client, tmp_path):
     server = make_server(cfg)
     intruder_dir = tmp_path / "intruder"
     keys.generate(intruder_dir, "controller")
-    (intruder_dir / "nao_client.key").write_bytes(keys.public_path(cfg.bridge.keys_dir, "nao_client").read_bytes())
+    (intruder_dir / "nao_client.key").write_bytes(
+        keys.public_path(cfg.bridge.keys_dir, "nao_client").read_bytes()
+    )
     intruder = make_client(cfg, server.endpoint, keys=KeySettings(str(intruder_dir)), retries=1)
     with pytest.raises(BridgeTimeout, match="allow-list"):
         intruder.command("nao_a", [(SPEAK, approve(cfg, "nao_a", SPEAK))], ttl_s=5.0)
@@ -85,7 +87,9 @@ def test_plain_client_delivers_nothing_to_a_curve_server(cfg, make_server, make_
 
 def test_raw_tcp_bytes_deliver_nothing(cfg, make_server, make_client):
     server = make_server(cfg)
-    command = protocol.encode(protocol.command("nao_a", [(SPEAK, approve(cfg, "nao_a", SPEAK))], ttl_s=5.0))[0]
+    command = protocol.encode(protocol.command("nao_a", [(SPEAK, approve(cfg, "nao_a", SPEAK))], ttl_s=5.0))[
+        0
+    ]
     greeting = b"\xff" + b"\x00" * 8 + b"\x7f\x03\x00NULL" + b"\x00" * 16 + b"\x00" * 32
     for payload in (command, b"\x00" * 4096, greeting + command, b"GET / HTTP/1.0\r\n\r\n"):
         with socket.create_connection(("127.0.0.1", server.port), timeout=2) as s:
@@ -109,7 +113,9 @@ def test_duplicated_command_executes_once_and_gets_the_cached_reply(cfg, make_se
     ctx = zmq.Context()
     sock = raw_dealer(cfg, server.endpoint, ctx)
     try:
-        frames = protocol.encode(protocol.command("nao_a", [(SPEAK, approve(cfg, "nao_a", SPEAK))], ttl_s=5.0))
+        frames = protocol.encode(
+            protocol.command("nao_a", [(SPEAK, approve(cfg, "nao_a", SPEAK))], ttl_s=5.0)
+        )
         sock.send_multipart(frames)
         sock.send_multipart(frames)
         first = recv_all(sock, 3)
@@ -201,8 +207,11 @@ def test_command_whose_deadline_passes_in_the_queue_never_starts(cfg, make_serve
     server = make_server(cfg, adapters)
     client = make_client(cfg, server.endpoint)
     results: dict[str, object] = {}
-    t = threading.Thread(target=lambda: results.update(
-        walk=client.command("nao_a", [(walk, approve(cfg, "nao_a", walk))], ttl_s=5.0)))
+    t = threading.Thread(
+        target=lambda: results.update(
+            walk=client.command("nao_a", [(walk, approve(cfg, "nao_a", walk))], ttl_s=5.0)
+        )
+    )
     t.start()
     assert wait_for(lambda: len(adapters["nao_a"].started) == 1)
     late = client.command("nao_a", [(SPEAK, approve(cfg, "nao_a", SPEAK))], ttl_s=0.2)
@@ -314,8 +323,11 @@ def test_stop_halts_the_running_command_and_cancels_the_queue(cfg, make_server, 
     client = make_client(cfg, server.endpoint)
     replies: list = []
     threads = [
-        threading.Thread(target=lambda: replies.append(
-            client.command("nao_a", [(walk, approve(cfg, "nao_a", walk))], ttl_s=5.0)))
+        threading.Thread(
+            target=lambda: replies.append(
+                client.command("nao_a", [(walk, approve(cfg, "nao_a", walk))], ttl_s=5.0)
+            )
+        )
         for _ in range(3)
     ]
     for t in threads:
@@ -342,7 +354,9 @@ def test_heartbeats_both_ways_and_watchdog_after_controller_leaves(cfg, make_ser
     assert wait_for(lambda: server.watchdog_trips == 1, 3.0)
     # the watchdog bound, plus slack for a loaded 2-core CI machine
     assert time.monotonic() - t0 < 0.4 + 0.5
-    assert wait_for(lambda: server.adapters["nao_a"].stops != [] and server.adapters["nao_b"].stops != [], 1.0)
+    assert wait_for(
+        lambda: server.adapters["nao_a"].stops != [] and server.adapters["nao_b"].stops != [], 1.0
+    )
 
 
 def test_robot_events_reach_the_controller_and_a_fall_stops_that_robot(cfg, make_server, make_client):
@@ -381,7 +395,9 @@ def test_flood_of_ten_thousand_commands_keeps_memory_bounded(cfg, make_server):
     try:
         while (finals + busy < n) and time.monotonic() < end:
             for _ in range(min(100, n - sent)):
-                body = protocol.command("nao_a", [(SPEAK, approvals[sent])], ttl_s=60.0, msg_id=f"flood-{sent}")
+                body = protocol.command(
+                    "nao_a", [(SPEAK, approvals[sent])], ttl_s=60.0, msg_id=f"flood-{sent}"
+                )
                 try:
                     sock.send_multipart(protocol.encode(body), zmq.NOBLOCK)
                 except zmq.Again:
@@ -402,7 +418,10 @@ def test_flood_of_ten_thousand_commands_keeps_memory_bounded(cfg, make_server):
     rss_growth_mb = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - rss_before) / 1024
     assert finals + busy == n, (sent, finals, busy, server.dropped)
     assert peak_cache <= 256 and peak_queue <= 8, (peak_cache, peak_queue)
-    assert len(server.adapters["nao_a"].performed) == finals, (len(server.adapters["nao_a"].performed), finals)
+    assert len(server.adapters["nao_a"].performed) == finals, (
+        len(server.adapters["nao_a"].performed),
+        finals,
+    )
     assert rss_growth_mb < 64, rss_growth_mb
 
 
@@ -450,8 +469,9 @@ def test_one_nao_client_per_robot_routes_each_agent_to_its_own(cfg, make_server)
     for rid in ("nao_a", "nao_b"):
         guard = Guard.from_config(cfg, [rid], load_approval_key(cfg.bridge.keys_dir))
         servers[rid] = make_server(cfg, {rid: RecordingAdapter(rid)}, guard)
-    routed = cfg.with_overrides(bridge={"endpoints": {rid: s.endpoint for rid, s in servers.items()},
-                                        "endpoint": "tcp://127.0.0.1:1"})
+    routed = cfg.with_overrides(
+        bridge={"endpoints": {rid: s.endpoint for rid, s in servers.items()}, "endpoint": "tcp://127.0.0.1:1"}
+    )
     executor = BridgeExecutor(routed)
     try:
         for agent, rid in (("Agent0", "nao_a"), ("Agent1", "nao_b")):
@@ -463,7 +483,9 @@ def test_one_nao_client_per_robot_routes_each_agent_to_its_own(cfg, make_server)
     assert servers["nao_b"].adapters["nao_b"].performed == [SPEAK]
 
 
-def test_live_server_survives_malformed_and_oversized_frames_from_an_allowed_peer(cfg, make_server, make_client):
+def test_live_server_survives_malformed_and_oversized_frames_from_an_allowed_peer(
+    cfg, make_server, make_client
+):
     import random
 
     server = make_server(cfg, max_message_bytes=4096)
@@ -481,9 +503,13 @@ def test_live_server_survives_malformed_and_oversized_frames_from_an_allowed_pee
                     junk[rng.randrange(len(junk))] = rng.randrange(256)
                 sock.send_multipart([bytes(junk)])
             elif i % 3 == 1:
-                sock.send_multipart([bytes(rng.randrange(256) for _ in range(rng.randint(0, 64)))] * rng.randint(1, 4))
+                sock.send_multipart(
+                    [bytes(rng.randrange(256) for _ in range(rng.randint(0, 64)))] * rng.randint(1, 4)
+                )
             else:
-                sock.send_multipart([b'{"v": 1, "type": "heartbeat", "id": "h", "x": ' + b"1" * rng.randint(1, 30) + b"}"])
+                sock.send_multipart(
+                    [b'{"v": 1, "type": "heartbeat", "id": "h", "x": ' + b"1" * rng.randint(1, 30) + b"}"]
+                )
             while sock.poll(0):
                 errors += json.loads(sock.recv_multipart()[0])["type"] == "error"
         # an oversized frame makes libzmq drop the connection; the DEALER reconnects by itself
@@ -503,8 +529,9 @@ def test_approval_that_expires_while_queued_is_refused_at_execution(cfg, make_se
     adapters = {r: RecordingAdapter(r, {"walk_to": 0.6}) for r in ("nao_a", "nao_b")}
     server = make_server(cfg, adapters)
     client = make_client(cfg, server.endpoint)
-    t = threading.Thread(target=client.command, args=("nao_a", [(walk, approve(cfg, "nao_a", walk))]),
-                         kwargs={"ttl_s": 5.0})
+    t = threading.Thread(
+        target=client.command, args=("nao_a", [(walk, approve(cfg, "nao_a", walk))]), kwargs={"ttl_s": 5.0}
+    )
     t.start()
     assert wait_for(lambda: len(adapters["nao_a"].started) == 1)
     late = client.command("nao_a", [(SPEAK, approve(cfg, "nao_a", SPEAK, ttl_s=0.3))], ttl_s=5.0)

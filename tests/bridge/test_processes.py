@@ -52,8 +52,11 @@ def test_restart_mid_command_never_runs_it_twice(tmp_path, spawn, make_client):
     first = spawn(cfg, "--record", str(log), "--duration", "walk_to=5")
     client = make_client(cfg, first.endpoint)
     out: dict = {}
-    t = threading.Thread(target=lambda: out.update(
-        reply=client.command("nao_a", [(WALK, approve(cfg, "nao_a", WALK))], ttl_s=10.0)))
+    t = threading.Thread(
+        target=lambda: out.update(
+            reply=client.command("nao_a", [(WALK, approve(cfg, "nao_a", WALK))], ttl_s=10.0)
+        )
+    )
     t.start()
     assert wait_for(lambda: any(r["kind"] == "start" for r in records(log)), 10)
     first.process.kill()  # SIGKILL: no clean shutdown, no reply
@@ -128,8 +131,12 @@ def test_sigstopped_controller_makes_the_watchdog_halt_motion_within_its_bound(t
     cfg_file.write_text(json.dumps(data))
     script = tmp_path / "controller.py"
     script.write_text(CONTROLLER)
-    proc = subprocess.Popen([sys.executable, str(script), str(cfg_file), server.endpoint], env=child_env(),
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        [sys.executable, str(script), str(cfg_file), server.endpoint],
+        env=child_env(),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
     try:
         assert wait_for(lambda: len(adapters["nao_a"].started) == 1, 30), proc.stderr
         time.sleep(3 * watchdog_ms / 1000)  # heartbeats keep the walk going while the controller lives

@@ -151,13 +151,19 @@ def _json_value(rng: random.Random, depth: int = 0):
         return None
     if kind == "list":
         return [_json_value(rng, depth + 1) for _ in range(rng.randint(0, 4))]
-    return {rng.choice(list(valid_command()) + ["x"]): _json_value(rng, depth + 1) for _ in range(rng.randint(0, 6))}
+    return {
+        rng.choice(list(valid_command()) + ["x"]): _json_value(rng, depth + 1)
+        for _ in range(rng.randint(0, 6))
+    }
 
 
 def test_decoder_fuzz_twenty_thousand_inputs_never_crash():
     rng = random.Random(20261214)
-    seeds = [encode(valid_command())[0], encode(protocol.message("heartbeat", "h"))[0],
-             encode(protocol.message("stop", "s", robot="*"))[0]]
+    seeds = [
+        encode(valid_command())[0],
+        encode(protocol.message("heartbeat", "h"))[0],
+        encode(protocol.message("stop", "s", robot="*"))[0],
+    ]
     accepted = refused = 0
     for i in range(20_000):
         r = i % 4
@@ -186,11 +192,15 @@ def test_decoder_fuzz_twenty_thousand_inputs_never_crash():
 
 
 @settings(max_examples=400, deadline=None, suppress_health_check=[HealthCheck.too_slow])
-@given(st.recursive(
-    st.none() | st.booleans() | st.integers() | st.floats(allow_nan=True) | st.text(max_size=20),
-    lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=10), children, max_size=5),
-    max_leaves=20,
-))
+@given(
+    st.recursive(
+        st.none() | st.booleans() | st.integers() | st.floats(allow_nan=True) | st.text(max_size=20),
+        lambda children: (
+            st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=10), children, max_size=5)
+        ),
+        max_leaves=20,
+    )
+)
 def test_decoder_property_any_json_is_decoded_or_refused(value):
     raw = json.dumps(value, allow_nan=True).encode()
     try:

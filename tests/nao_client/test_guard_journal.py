@@ -32,7 +32,9 @@ def guard(cfg):
 def test_guard_accepts_only_the_exact_approved_action(cfg, guard):
     assert guard.check_approval("nao_a", WAVE, approve(cfg, "nao_a", WAVE)) is None
     assert guard.check_approval("nao_a", WAVE, None).code == "approval_missing"
-    refusal = guard.check_approval("nao_a", {"name": "gesture", "params": {"name": "bow"}}, approve(cfg, "nao_a", WAVE))
+    refusal = guard.check_approval(
+        "nao_a", {"name": "gesture", "params": {"name": "bow"}}, approve(cfg, "nao_a", WAVE)
+    )
     assert refusal.code == "approval_invalid" and refusal.reasons == ("action_changed",)
     wrong_key = Guard(b"x" * 32, guard._world)
     assert wrong_key.check_approval("nao_a", WAVE, approve(cfg, "nao_a", WAVE)).reasons == ("bad_mac",)
@@ -112,7 +114,9 @@ def test_nao_client_imports_without_the_llm_stack():
         "heavy = [m for m in ('torch', 'llama_cpp', 'sentence_transformers', 'faiss', 'transformers') if m in sys.modules]\n"
         "print(heavy)\n"
     )
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=child_env())
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, env=child_env()
+    )
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]"
 

@@ -127,7 +127,9 @@ def test_nao_client_drives_naoqi_end_to_end_and_the_watchdog_stops_it(tmp_path):
     guard = Guard.from_config(cfg, ["nao_a"], load_approval_key(cfg.bridge.keys_dir))
     adapter = QiAdapter("nao_a", fake.url, joint_state=lambda: guard.joints("nao_a"))
     server = NaoClientServer(ServerSettings.from_config(cfg.bridge), {"nao_a": adapter}, guard).start()
-    client = BridgeClient(server.endpoint, KeySettings.from_config(cfg.bridge), timeout_ms=300, heartbeat_ms=100)
+    client = BridgeClient(
+        server.endpoint, KeySettings.from_config(cfg.bridge), timeout_ms=300, heartbeat_ms=100
+    )
     try:
         speak = {"name": "speak", "params": {"text": "Hi from the bridge"}}
         assert client.command("nao_a", [(speak, approve(cfg, "nao_a", speak))], ttl_s=5.0).type == "done"
@@ -169,11 +171,17 @@ def test_sigterm_with_the_qi_adapter_stops_the_robot_and_exits_within_two_second
     agents = tuple(dataclasses.replace(a, address=fake.url) for a in cfg.agents)
     cfg = dataclasses.replace(cfg, agents=agents)
     handle = spawn_local_client(cfg, adapter="qi", ready_timeout_s=60)
-    client = BridgeClient(handle.endpoint, KeySettings.from_config(cfg.bridge), timeout_ms=300, heartbeat_ms=100)
+    client = BridgeClient(
+        handle.endpoint, KeySettings.from_config(cfg.bridge), timeout_ms=300, heartbeat_ms=100
+    )
     try:
         walk = {"name": "walk_to", "params": {"x_m": -0.5, "y_m": 0.0, "theta_rad": 0.0}}
-        threading.Thread(target=_quietly, args=(client.command, "nao_a", [(walk, approve(cfg, "nao_a", walk))]),
-                         kwargs={"ttl_s": 5.0}, daemon=True).start()
+        threading.Thread(
+            target=_quietly,
+            args=(client.command, "nao_a", [(walk, approve(cfg, "nao_a", walk))]),
+            kwargs={"ttl_s": 5.0},
+            daemon=True,
+        ).start()
         assert wait_for(lambda: bool(fake.calls_to("ALMotion.moveTo")), 10)
         t0 = time.monotonic()
         handle.process.send_signal(signal.SIGTERM)
