@@ -38,7 +38,8 @@ def main() -> None:
     while True:
         live = [r.id for _, r in table.live_records()]
         roll = rng.random()
-        if roll < 0.7 or not live:
+        # bounded, so a fast machine's 100 trials do not grow the table (and each reopen) without end
+        if (roll < 0.7 or not live) and len(live) < 2000:
             n = rng.randint(1, 3)
             recs = [
                 MemoryRecord(id=f"s{seed}-{i}-{j}", kind="episodic", user_id=f"user{rng.randint(0, 2)}",
@@ -47,7 +48,7 @@ def main() -> None:
             ]
             table.add(recs, np.stack([vector_for(r.text) for r in recs]))
             print("A", *[r.id for r in recs], flush=True)
-        elif roll < 0.82:
+        elif roll < 0.82 or len(live) >= 2000 and roll < 0.9:
             rid = rng.choice(live)
             table.delete([rid])
             print("D", rid, flush=True)
