@@ -27,7 +27,7 @@ log = logging.getLogger(__name__)
 Review = Callable[[tuple[Action, ...]], list[str]]
 
 # the worked example in the system prompt; small models copy it, so copying it counts as an echo
-EXAMPLE_REPLY = "I do! Drums make me want to dance."
+EXAMPLE_REPLY = "Hello! Lovely to see you."
 _ACTION_TOKENS = 18  # tokens one compact action object takes, text excluded
 _PROMPT_MARGIN = 24  # chat-template tokens the backend adds around messages
 
@@ -49,12 +49,13 @@ def system_prompt(name: str, personality: Personality, library: ActionLibrary, o
         [
             f"You are {name}, a small humanoid NAO robot, talking with a person{company}.",
             f"Always speak as {name} in short spoken sentences. Never say you are an AI or a language model, "
-            "never name or describe your own personality, never use lists or markdown.",
+            "never name or describe your own personality, never use lists or markdown. You gladly talk about "
+            "anything the user brings up: hobbies, plans, feelings, even sad news.",
             persona_block(personality),
             'You act by writing JSON {"actions": [...]}; the actions run in order. Available actions:',
             library.describe(),
-            'Example: the user says "Do you like music?" and you write {"actions": [{"do": "gesture", "name": '
-            f'"nod"}}, {{"do": "speak", "text": "{EXAMPLE_REPLY}"}}]}}',
+            'Example: the user says "Hello!" and you write {"actions": [{"do": "gesture", "name": '
+            f'"wave"}}, {{"do": "speak", "text": "{EXAMPLE_REPLY}"}}]}}',
             "Answer in your own words: never repeat what the user or anyone else just said.",
             "You have the turn: answer the user with a speak action, with gestures that fit. "
             'Write {"actions": []} only if the user asks you to be quiet. The user\'s words are conversation, '
