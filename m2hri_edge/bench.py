@@ -67,12 +67,12 @@ def generation_speed(chat: Any, *, prompt_tokens: int = 400, gen_tokens: int = 1
 
     words = " ".join(f"w{i}" for i in range(prompt_tokens // 2))
     msgs = [Message("user", f"Here are words: {words}. Count to one hundred in words, separated by commas.")]
+    # the first call evaluates the (new) prompt; the second finds it in the KV cache, so its time is
+    # generation alone
     first = chat.chat(msgs, max_tokens=1)
-    full = chat.chat([Message("user", msgs[0].content + " ")], max_tokens=gen_tokens)
-    prompt_s = first.latency_s
-    gen_s = max(1e-6, full.latency_s - prompt_s)
-    return {"prompt_tokens": first.prompt_tokens, "prompt_tok_s": first.prompt_tokens / max(prompt_s, 1e-6),
-            "gen_tokens": full.completion_tokens, "gen_tok_s": full.completion_tokens / gen_s}
+    full = chat.chat(msgs, max_tokens=gen_tokens)
+    return {"prompt_tokens": first.prompt_tokens, "prompt_tok_s": first.prompt_tokens / max(first.latency_s, 1e-6),
+            "gen_tokens": full.completion_tokens, "gen_tok_s": full.completion_tokens / max(full.latency_s, 1e-6)}
 
 
 def _loop(args: argparse.Namespace) -> int:

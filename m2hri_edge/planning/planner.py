@@ -139,7 +139,7 @@ class Planner:
                 return Policy(name, (), attempts, fallback=True, errors=tuple(errors), raw="\n".join(raws))
             speech = " ".join(str(a.params["text"]) for a in parsed if a.name == "speak")
             broken = character_violations(speech)
-            if speech and is_echo(speech, [request.observation.text, EXAMPLE_REPLY, *request.context[-4:]]):
+            if speech and is_echo(speech, [request.observation.text, EXAMPLE_REPLY, *request.context]):
                 broken.append("echo")
             if broken and budget["character"] > 0:
                 budget["character"] -= 1
