@@ -34,7 +34,42 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     loop.add_argument("--prompt-cache-mb", type=int, default=None, help="override llm.prompt_cache_mb")
     loop.add_argument("--json", type=Path, default=None)
     loop.set_defaults(func=_loop)
+    cache = sub.add_parser("cache", help="planner call time with and without the KV-state cache")
+    cache.add_argument("--config", default="configs/twin-ci.toml")
+    cache.add_argument("--model", default=None)
+    cache.add_argument("--cache-mb", type=int, default=256)
+    cache.add_argument("--turns", type=int, default=4)
+    cache.set_defaults(func=_cache)
     parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
+
+
+def _cache(args: argparse.Namespace) -> int:
+    """Two agents alternating, as in a conversation; each call is one constrained planner call."""
+    from m2hri_edge.backends.llama_cpp import LlamaCppChat
+    from m2hri_edge.config import load_config
+    from m2hri_edge.model_manager import resolve
+    from m2hri_edge.planning import ActionLibrary, Planner, PlanRequest
+    from m2hri_edge.types import Observation
+
+    cfg = load_config(args.config)
+    path = resolve(args.model or cfg.llm.model)
+    library = ActionLibrary.from_twin()
+    lines = ["Hi there!", "What do you like?", "Tell me about cats.", "Bye now.", "Any plans?", "Why?"]
+    report: dict[str, Any] = {"model": path.name}
+    for mb in (0, args.cache_mb):
+        chat = LlamaCppChat(path, n_ctx=cfg.llm.n_ctx, n_threads=cfg.llm.n_threads, prompt_cache_mb=mb)
+        planner = Planner(chat, library, cfg.planner, n_ctx=cfg.llm.n_ctx, max_tokens=cfg.llm.max_tokens)
+        times = []
+        for text in (lines * 4)[: args.turns]:
+            for a in cfg.agents:
+                request = PlanRequest(Observation(a.name, 1, "user", text), (), "", ("X",))
+                msgs = planner.messages(a.name, a.personality, request, 60)
+                result = chat.chat(msgs, schema=library.schema(max_actions=3), max_tokens=30)
+                times.append(round(result.latency_s, 2))
+        report[f"cache_{mb}mb_s"] = times
+        report[f"cache_{mb}mb_p50_after_first_turn"] = float(np.median(times[len(cfg.agents):]))
+    print(json.dumps(report, indent=2))
+    return 0
 
 
 class MeteredChat:

@@ -201,6 +201,9 @@ class Session:
         start = time.perf_counter()
         user_id = user_id or self.user_id
         text, problems = clean_input(raw, self.cfg.session.max_input_chars)
+        if audio is not None:
+            # the words come from speech; nothing typed is expected
+            problems = [p for p in problems if not p.startswith("empty input")]
         for p in problems:
             log.warning("turn %d: %s", t, p)
 

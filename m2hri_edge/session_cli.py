@@ -21,6 +21,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     run.add_argument("--runs-dir", type=Path, default=None, help="where to write runs/<timestamp>/ (default from config)")
     run.add_argument("--coordination", choices=["calibrated", "none"], default=None, help="override session.coordination")
     run.add_argument("--memory", choices=["on", "off"], default=None, help="override memory.long_term")
+    run.add_argument("--audio-file", type=Path, nargs="+", default=None, metavar="WAV",
+                     help="speak to the robots from WAV files, one user turn each")
+    run.add_argument("--audio", action="store_true", help="speak to the robots through the microphone")
     run.add_argument("--quiet", action="store_true", help="print only the robots' lines")
     run.set_defaults(func=_run)
     replay = subparsers.add_parser("replay", help="print a transcript readably")
@@ -120,7 +123,11 @@ def _run(args: argparse.Namespace) -> int:
     print(f"loading models for {', '.join(a.name for a in cfg.agents)} ...", file=sys.stderr)
     session, cleanup = open_runtime(cfg, transcript, echo=print)
     try:
-        if scenario is None:
+        if args.audio_file:
+            code = _audio_files(session, args.audio_file)
+        elif args.audio:
+            code = _microphone(session, cfg)
+        elif scenario is None:
             code = _interactive(session)
         else:
             code = _scripted(session, scenario, quiet=args.quiet)
@@ -143,6 +150,36 @@ def _interactive(session: Any) -> int:
         result = session.turn(line.rstrip(b"\r\n"))
         if not result.decision.selected:
             print(f"  (nobody answers: {result.decision.rule})")
+    return 0
+
+
+def _audio_files(session: Any, paths: list[Path]) -> int:
+    for path in paths:
+        result = session.turn(audio=path)
+        user = next(iter(result.observations.values())).user_id if result.observations else "user"
+        print(f"{user}: {result.text or '(nothing heard)'}")
+        for problem in result.problems:
+            print(f"  ({problem})")
+    return 0
+
+
+def _microphone(session: Any, cfg: AppConfig) -> int:
+    from m2hri_edge.perception.microphone import open_speech_input
+
+    # barge-in: the user talking over a robot stops its motion and speech at once
+    speech = open_speech_input(cfg.perception, on_barge_in=lambda agent: session.executor.stop())
+    print("Listening; Ctrl-C ends the session.", file=sys.stderr)
+    try:
+        while True:
+            utterance = speech.next_utterance(timeout_s=None)
+            if utterance is None:
+                break
+            session.note_interruption(speech.pop_interrupted())
+            session.turn(audio=utterance.audio)
+    except KeyboardInterrupt:
+        pass
+    finally:
+        speech.stop()
     return 0
 
 

@@ -142,3 +142,45 @@ def test_import_needs_no_heavy_library():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=REPO, timeout=60)
     assert out.stdout.strip() == "ok", out.stderr
+
+
+class FakePerception:
+    """Hears a fixed sentence in any audio, and introduces the user once."""
+
+    def __init__(self, heard):
+        self.heard = heard
+
+    def observe(self, turn, user_id, text=None, audio=None, frames=None, *, interrupted=()):
+        from m2hri_edge.types import Observation
+
+        words = self.heard if audio is not None else (text or "")
+        who = "alex" if "I'm Alex" in words else user_id
+        return {n: Observation(n, turn, who, words, source="asr" if audio is not None else "text")
+                for n in ("Nova", "Orion")}
+
+    def reset(self, user_id=None):
+        pass
+
+
+def test_speech_replaces_typed_text_and_sets_the_user(tmp_path, library):
+    cfg = config_from_dict(two_agents(), "test")
+    s = build_session(cfg, Components(ReplayChat(responder=responder), HashEmbedder(), library),
+                      perception=FakePerception("Orion, I'm Alex."))
+    r = s.turn(audio=tmp_path / "x.wav")
+    assert r.text == "Orion, I'm Alex." and r.speakers == ("Orion",) and r.problems == []
+    assert r.observations["Nova"].user_id == "alex"
+    s.close()
+
+
+class BrokenPerception(FakePerception):
+    def observe(self, *a, **k):
+        raise ValueError("x.wav: not a WAV file")
+
+
+def test_bad_audio_falls_back_to_the_typed_text(library):
+    cfg = config_from_dict(two_agents(), "test")
+    s = build_session(cfg, Components(ReplayChat(responder=responder), HashEmbedder(), library),
+                      perception=BrokenPerception(""))
+    r = s.turn("Nova, hi", audio="x.wav")
+    assert r.speakers == ("Nova",) and "perception failed" in r.problems[0]
+    s.close()
