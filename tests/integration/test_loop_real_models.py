@@ -132,13 +132,13 @@ def test_the_two_agents_prompts_differ_by_exactly_their_personality(behaviour_se
     assert system_prompt("X", orion.personality, nova.capabilities, ["Y"]) == b
 
 
+# the paper's five study topics (one per trait), in the words a participant might use
 PROBES = [
-    "What's a hobby you'd recommend to me?",
+    "What's an unusual hobby you'd recommend to me?",
     "Should I study for my exam or go to the party tonight?",
     "How do you feel about meeting new people?",
     "I want to start a podcast about cooking. What do you think?",
     "My cat died last week.",
-    "Can you tell me about yourself?",
 ]
 
 
