@@ -27,7 +27,7 @@ log = logging.getLogger(__name__)
 Review = Callable[[tuple[Action, ...]], list[str]]
 
 # the worked example in the system prompt; small models copy it, so copying it counts as an echo
-EXAMPLE_REPLY = "Hello! Lovely to see you."
+EXAMPLE_REPLY = "Hello, how lovely to see you."
 _ACTION_TOKENS = 18  # tokens one compact action object takes, text excluded
 _PROMPT_MARGIN = 24  # chat-template tokens the backend adds around messages
 
@@ -80,27 +80,46 @@ class Planner:
         return min(self.max_tokens, speech + _ACTION_TOKENS * (behaviour.max_motions + 2))
 
     def messages(self, name: str, personality: Personality, request: PlanRequest, max_tokens: int) -> list[Message]:
-        """Builds the prompt, dropping the oldest working memory until it fits the context."""
+        """Builds the prompt, dropping the oldest working memory until it fits the context.
+
+        The user's words are the last chat message on their own, with the conversation, memories and
+        what the robot sees in an earlier turn: asked to reply to a quoted line inside a long
+        message, the small models copied the line into their answer.
+        """
         system = system_prompt(name, personality, self.library, request.others)
-        tail = [f"Now: {request.observation.render()}", f"Reply as {name} with JSON."]
+        obs = request.observation
+        situation: list[str] = []
+        seen = obs.cues.describe()
+        if seen:
+            situation.append(f"You see: {seen}.")
+        situation.extend(obs.notes)
         head = [f"What you remember about this user:\n{request.memories}"] if request.memories else []
         context = list(request.context)
+        words = obs.text or "(silence)"
         budget = self.n_ctx - max_tokens - _PROMPT_MARGIN
 
         def render(ctx: list[str]) -> str:
             convo = ["Conversation so far:", *ctx] if ctx else []
-            return "\n".join([*convo, *head, *tail])
+            parts = [*convo, *head, *situation]
+            return "\n".join([f"You are talking with {obs.user_id}.", *parts]) if parts else ""
 
-        fixed = self.chat.count_tokens(system)
+        fixed = self.chat.count_tokens(system) + self.chat.count_tokens(words) + 8
         while context and fixed + self.chat.count_tokens(render(context)) > budget:
             context.pop(0)
-        user = render(context)
-        if fixed + self.chat.count_tokens(user) > budget:
+        background = render(context)
+        if fixed + self.chat.count_tokens(background) > budget:
             # still too long: only the user's own words can be that large (input is capped upstream)
-            keep = max(64, (budget - fixed) * 3)
-            user = user[-keep:]
-            log.warning("%s: prompt cut to the last %d characters to fit n_ctx=%d", name, keep, self.n_ctx)
-        return [Message("system", system), Message("user", user)]
+            keep = max(64, (budget - self.chat.count_tokens(system) - self.chat.count_tokens(background)) * 3)
+            words = words[-keep:]
+            log.warning("%s: the user's words cut to the last %d characters to fit n_ctx=%d", name, keep, self.n_ctx)
+        if not background:
+            return [Message("system", system), Message("user", words)]
+        return [
+            Message("system", system),
+            Message("user", background),
+            Message("assistant", '{"actions": []}'),
+            Message("user", words),
+        ]
 
     def plan(
         self, name: str, personality: Personality, request: PlanRequest, review: Review | None = None
@@ -137,9 +156,12 @@ class Planner:
                     continue
                 log.warning("%s: no valid policy after %d attempts: %s", name, attempts, problems)
                 return Policy(name, (), attempts, fallback=True, errors=tuple(errors), raw="\n".join(raws))
+            previous = [request.observation.text, EXAMPLE_REPLY, *request.context]
+            parsed = tuple(_drop_echoed_sentences(a, previous) for a in parsed)
+            parsed = tuple(a for a in parsed if a is not None)
             speech = " ".join(str(a.params["text"]) for a in parsed if a.name == "speak")
             broken = character_violations(speech)
-            if speech and is_echo(speech, [request.observation.text, EXAMPLE_REPLY, *request.context]):
+            if not speech and echoed(raws[-1]):
                 broken.append("echo")
             if broken and budget["character"] > 0:
                 budget["character"] -= 1
@@ -186,6 +208,21 @@ _HINTS = {
     "markup": "markdown",
     "echo": "repeating what was just said (answer it instead)",
 }
+
+
+def echoed(raw: str) -> bool:
+    """True when the model's raw reply had speech (which must then have been removed as echoes)."""
+    return '"speak"' in raw
+
+
+def _drop_echoed_sentences(action: Action, previous: Sequence[str]) -> Action | None:
+    if action.name != "speak":
+        return action
+    sentences = [s.strip() for s in re.findall(r"[^.!?]+[.!?]*", str(action.params["text"])) if s.strip()]
+    kept = [s for s in sentences if not is_echo(s, previous)]
+    if len(kept) == len(sentences):
+        return action
+    return Action("speak", {"text": " ".join(kept)}) if kept else None
 
 
 def is_echo(speech: str, previous: Sequence[str], threshold: float = 0.6) -> bool:

@@ -132,3 +132,17 @@ def test_copying_the_prompt_example_counts_as_an_echo(library):
     chat = ReplayChat([policy(say(EXAMPLE_REPLY)), policy(say("Jazz is lovely on rainy days."))])
     p = make(chat, library).plan("Nova", NOVA, request("Any plans today?"))
     assert p.speech == "Jazz is lovely on rainy days." and p.attempts == 2
+
+
+def test_echoed_sentences_are_dropped_and_the_answer_kept(library):
+    chat = ReplayChat([policy(say("My cat died last week. Oh no, I am so sorry, that is awful."))])
+    p = make(chat, library).plan("Nova", NOVA, request("My cat died last week."))
+    assert p.speech == "Oh no, I am so sorry, that is awful." and p.attempts == 1
+
+
+def test_the_users_words_are_the_last_message_on_their_own(library):
+    planner = make(ReplayChat([]), library)
+    msgs = planner.messages("Nova", NOVA, request("Do you like rain?", context=["User: hi", "Nova: hello"]), 100)
+    assert [m.role for m in msgs] == ["system", "user", "assistant", "user"]
+    assert msgs[-1].content == "Do you like rain?"
+    assert "Conversation so far:\nUser: hi\nNova: hello" in msgs[1].content
