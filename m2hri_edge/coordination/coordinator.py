@@ -21,7 +21,7 @@ import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
-from m2hri_edge.backends.base import BackendError, ChatBackend, Message
+from m2hri_edge.backends.base import BackendError, ChatBackend, ChatResult, Message
 from m2hri_edge.config import CoordinatorConfig
 from m2hri_edge.coordination.addressing import Addressing, find_addressing
 from m2hri_edge.coordination.scoring import ScoreModel, SimilarityCache, turn_features
@@ -73,22 +73,35 @@ def llm_probe(
         + "\nAnswer with one letter."
     )
     result = chat.chat([Message("user", prompt)], max_tokens=max_tokens, top_logprobs=10)
-    mass = [0.0] * len(options)
-    for token, lp in result.first_token_logprobs.items():
-        t = token.strip().rstrip(")").upper()
-        if len(t) == 1 and t in _LETTERS[: len(options)]:
-            mass[_LETTERS.index(t)] += math.exp(lp)
-    if sum(mass) < 1e-4:
-        first = result.text.strip()[:1].upper()
-        if first and first in _LETTERS[: len(options)]:
-            mass[_LETTERS.index(first)] = 1.0
-        else:
-            raise LLMProbeError(f"no option letter in the model's answer {result.text[:40]!r}")
+    mass = letter_mass(result, len(options))
+    if mass is None:
+        raise LLMProbeError(f"no option letter in the model's answer {result.text[:40]!r}")
     total = sum(mass)
     both = mass[len(names)] / total
     out = {n: mass[i] / total + both for i, n in enumerate(names)}
     out[_ANYONE] = 1.0 - mass[-1] / total
     return out
+
+
+def letter_mass(result: ChatResult, n_options: int) -> list[float] | None:
+    """Probability mass of each option letter A, B, ... at the first generated position.
+
+    Falls back to the generated letter itself when no letter is among the likely first tokens
+    (a backend without log-probabilities); None when there is no letter at all.
+    """
+    letters = _LETTERS[:n_options]
+    mass = [0.0] * n_options
+    for token, lp in result.first_token_logprobs.items():
+        t = token.strip().rstrip(")").upper()
+        if len(t) == 1 and t in letters:
+            mass[letters.index(t)] += math.exp(lp)
+    if sum(mass) >= 1e-4:
+        return mass
+    first = result.text.strip()[:1].upper()
+    if first and first in letters:
+        mass[letters.index(first)] = 1.0
+        return mass
+    return None
 
 
 class Coordinator:
@@ -278,10 +291,9 @@ class LocalDecider:
             result = self.chat.chat([Message("user", prompt)], max_tokens=self.cfg.max_tokens, top_logprobs=10)
         except BackendError as exc:
             return 1.0, f"model failed ({exc}); answers"
-        yes = sum(math.exp(lp) for t, lp in result.first_token_logprobs.items() if t.strip().upper().startswith("A"))
-        no = sum(math.exp(lp) for t, lp in result.first_token_logprobs.items() if t.strip().upper().startswith("B"))
-        if yes + no < 1e-4:
-            head = result.text.strip()[:1].upper()
-            return (1.0 if head != "B" else 0.0), f"model said {result.text[:10]!r}"
-        p = yes / (yes + no)
+        mass = letter_mass(result, 2)
+        if mass is None:
+            # nothing parseable: without a coordinator there is nobody to hold the robot back
+            return 1.0, f"model said {result.text[:10]!r}; answers"
+        p = mass[0] / sum(mass)
         return p, f"own model p(yes)={p:.2f}"
