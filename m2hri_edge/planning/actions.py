@@ -85,7 +85,6 @@ class ActionLibrary:
     def from_twin(cls, max_speech_chars: int = 240) -> ActionLibrary:
         """The library as the twin's behaviour data defines it."""
         from twin.library import load_behaviours
-
         from twin.limits import ACTION_BOUNDS
 
         behaviours = load_behaviours()
@@ -102,12 +101,13 @@ class ActionLibrary:
 
     # -- schema -----------------------------------------------------------------------------------
 
-    def schema(self, *, max_actions: int, max_chars: int | None = None, max_motions: int | None = None) -> dict[str, Any]:
+    def schema(self, *, max_actions: int, max_chars: int | None = None, min_actions: int = 0) -> dict[str, Any]:
         """The JSON schema of a policy: ``{"actions": [ {"do": ..., params...}, ... ]}``.
 
-        ``max_motions`` is enforced by :meth:`parse`; JSON schema cannot count items by kind.
+        A policy may be empty (stay silent); ``min_actions`` narrows that for a model that was asked
+        to answer. Limits by kind (motions per reply) are enforced after parsing: JSON schema cannot
+        count items by kind.
         """
-        del max_motions
         limit = min(max_chars or self.max_speech_chars, self.max_speech_chars)
         variants = []
         for spec in self.specs.values():
@@ -129,7 +129,8 @@ class ActionLibrary:
             )
         return {
             "type": "object",
-            "properties": {"actions": {"type": "array", "items": {"anyOf": variants}, "maxItems": max_actions}},
+            "properties": {"actions": {"type": "array", "items": {"anyOf": variants}, "maxItems": max_actions,
+                                       **({"minItems": min_actions} if min_actions else {})}},
             "required": ["actions"],
             "additionalProperties": False,
         }

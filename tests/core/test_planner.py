@@ -140,9 +140,27 @@ def test_echoed_sentences_are_dropped_and_the_answer_kept(library):
     assert p.speech == "Oh no, I am so sorry, that is awful." and p.attempts == 1
 
 
-def test_the_users_words_are_the_last_message_on_their_own(library):
+def test_the_users_words_end_the_prompt_unquoted(library):
     planner = make(ReplayChat([]), library)
     msgs = planner.messages("Nova", NOVA, request("Do you like rain?", context=["User: hi", "Nova: hello"]), 100)
-    assert [m.role for m in msgs] == ["system", "user", "assistant", "user"]
-    assert msgs[-1].content == "Do you like rain?"
+    assert [m.role for m in msgs] == ["system", "user"]
+    assert msgs[-1].content.endswith("\n\nDo you like rain?") and '"Do you like rain?"' not in msgs[-1].content
     assert "Conversation so far:\nUser: hi\nNova: hello" in msgs[1].content
+    assert planner.messages("Nova", NOVA, request("Hi!"), 100)[-1].content == "Hi!"
+
+
+def test_motions_beyond_the_personality_limit_are_dropped_in_order(library):
+    chat = ReplayChat([policy({"do": "gesture", "name": "wave"}, say("Hi."), {"do": "gesture", "name": "nod"})])
+    p = make(chat, library).plan("Orion", ORION, request())  # extraversion 1: one motion per reply
+    assert [str(a) for a in p.actions] == ["gesture(name='wave')", "speak(text='Hi.')"] and p.attempts == 1
+    assert any("beyond this personality's limit" in e for e in p.errors)
+    assert chat.calls[0]["schema"]["properties"]["actions"]["minItems"] == 1
+
+
+def test_the_word_limit_holds_across_speak_actions_and_nothing_is_said_twice(library):
+    chat = ReplayChat([policy(say("I like parks and long quiet walks."), say("I like parks and long quiet walks."),
+                              say("I also like zoos and beaches and museums and many other places."))])
+    p = make(chat, library).plan("Orion", ORION, request())  # at most 14 words
+    texts = [a.params["text"] for a in p.actions if a.name == "speak"]
+    assert texts[0] == "I like parks and long quiet walks." and len(set(texts)) == len(texts)
+    assert len(p.speech.split()) <= 14
