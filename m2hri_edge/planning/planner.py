@@ -229,11 +229,17 @@ def echoed(raw: str) -> bool:
 def _drop_echoed_sentences(action: Action, previous: Sequence[str]) -> Action | None:
     if action.name != "speak":
         return action
-    sentences = [s.strip() for s in re.findall(r"[^.!?]+[.!?]*", str(action.params["text"])) if s.strip()]
-    kept = [s for s in sentences if not is_echo(s, previous)]
+    sentences = _sentences(str(action.params["text"]))
+    # sentence against sentence: a copied question inside a longer line is still a copy
+    earlier = [s for line in previous for s in _sentences(line.split(":", 1)[-1])] + list(previous)
+    kept = [s for s in sentences if not is_echo(s, earlier)]
     if len(kept) == len(sentences):
         return action
     return Action("speak", {"text": " ".join(kept)}) if kept else None
+
+
+def _sentences(text: str) -> list[str]:
+    return [s.strip() for s in re.findall(r"[^.!?]+[.!?]*", text) if s.strip()]
 
 
 def is_echo(speech: str, previous: Sequence[str], threshold: float = 0.6) -> bool:
@@ -255,17 +261,16 @@ def _hint_text(codes: Sequence[str]) -> str:
 def _limit_speech(actions: tuple[Action, ...], max_words: int) -> tuple[Action, ...]:
     """Scrubs every speak action and holds the whole reply to ``max_words``, saying nothing twice."""
     out: list[Action] = []
-    said: set[str] = set()
+    said: list[str] = []
     budget = max_words
     for a in actions:
         if a.name != "speak":
             out.append(a)
             continue
         text = scrub(str(a.params["text"]), budget) if budget > 0 else ""
-        key = re.sub(r"\W+", " ", text.lower()).strip()
-        if not text or key in said:
+        if not text or is_echo(text, list(said)):
             continue
-        said.add(key)
+        said.append(text)
         budget -= len(text.split())
         out.append(Action("speak", {"text": text}))
     return tuple(out)

@@ -164,3 +164,11 @@ def test_the_word_limit_holds_across_speak_actions_and_nothing_is_said_twice(lib
     texts = [a.params["text"] for a in p.actions if a.name == "speak"]
     assert texts[0] == "I like parks and long quiet walks." and len(set(texts)) == len(texts)
     assert len(p.speech.split()) <= 14
+
+
+def test_a_copied_sentence_inside_a_longer_line_is_dropped(library):
+    context = ["User: What about painting?", "Orion: Alex, you know how to paint? It is a calm, slow hobby."]
+    chat = ReplayChat([policy(say("Alex, you know how to paint? I would rather sculpt clay."),
+                              say("Alex, do you know how to paint? Yes."))])
+    p = make(chat, library).plan("Nova", NOVA, request("What about painting?", context=context))
+    assert p.speech == "I would rather sculpt clay. Yes."
