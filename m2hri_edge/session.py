@@ -175,6 +175,8 @@ class Session:
         # agent name -> that robot's current camera frame (the twin's head camera in twin-only mode)
         self.camera = camera
         self._interrupted: tuple[str, ...] = ()
+        # agent -> (actions, verdicts) of the planner's last twin review in this turn
+        self._reviewed: dict[str, tuple[tuple[Action, ...], list[tuple[Any, Any]]]] = {}
         self.working_memory = WorkingMemory(cfg.session.working_memory_turns)
         self.session_id = session_id or new_id()
         self.user_id = cfg.session.user_id
@@ -288,6 +290,7 @@ class Session:
 
         def review(actions: tuple[Action, ...]) -> list[str]:
             verdicts = gate.review(agent.robot_id, actions)
+            self._reviewed[agent.name] = (actions, verdicts)
             out = []
             for action, (verdict, _) in zip(actions, verdicts, strict=True):
                 self._log("verdict", self.turn_index, agent=agent.name, action=action.to_dict(),
@@ -299,10 +302,15 @@ class Session:
         return review
 
     def _approvals(self, agent: Agent, policy: Policy) -> list[Any]:
-        """Approvals for the final policy (re-reviewed: the planner may have scrubbed its speech)."""
+        """Approvals for the final policy: the planner's last review when it judged exactly these
+        actions, else a fresh review (the planner's fallback keeps only part of what it reviewed)."""
+        reviewed = self._reviewed.pop(agent.name, None)
         if self.gate is None or not policy.actions:
             return [None] * len(policy.actions)
-        verdicts = self.gate.review(agent.robot_id, policy.actions)
+        if reviewed is not None and reviewed[0] == policy.actions:
+            verdicts = reviewed[1]
+        else:
+            verdicts = self.gate.review(agent.robot_id, policy.actions)
         return [approval if verdict.accepted else _REJECTED for verdict, approval in verdicts]
 
     def _execute(self, agent: Agent, action: Action, approval: Any) -> ExecutionResult:

@@ -184,3 +184,26 @@ def test_bad_audio_falls_back_to_the_typed_text(library):
     r = s.turn("Nova, hi", audio="x.wav")
     assert r.speakers == ("Nova",) and "perception failed" in r.problems[0]
     s.close()
+
+
+class CountingGate:
+    """Accepts everything and counts reviews."""
+
+    def __init__(self):
+        self.reviews = 0
+
+    def review(self, robot_id, actions):
+        from types import SimpleNamespace
+
+        self.reviews += 1
+        return [(SimpleNamespace(accepted=True, reasons=(), detail=""), {"id": i}) for i, _ in enumerate(actions)]
+
+
+def test_the_final_policy_is_not_validated_twice(library):
+    cfg = config_from_dict(two_agents(), "test")
+    gate = CountingGate()
+    s = build_session(cfg, Components(ReplayChat(responder=responder), HashEmbedder(), library), gate=gate)
+    r = s.turn("Nova, hello")
+    assert r.speakers == ("Nova",) and gate.reviews == 1
+    assert all(res.ok for res in r.answers[0].results)
+    s.close()
