@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 import threading
 import weakref
 from collections.abc import Callable, Sequence
@@ -25,7 +26,7 @@ import jsonschema
 import numpy as np
 
 from m2hri_edge.backends.base import BackendError, ChatBackend, Message
-from m2hri_edge.memory.records import Kind, MemoryRecord, MemoryTurn
+from m2hri_edge.memory.records import Kind, MemoryRecord, MemoryTurn, third_person
 
 log = logging.getLogger(__name__)
 
@@ -151,6 +152,48 @@ Embed = Callable[[Sequence[str]], np.ndarray]
 FindHash = Callable[[Kind, str, str], str | None]
 
 
+# importance of the episode of a turn that only asked questions (no model call rates it)
+QUESTION_IMPORTANCE = 0.25
+_SENTENCE = re.compile(r"[^.!?]+[.!?]*")
+_WORD = re.compile(r"[a-z0-9]+(?:'[a-z]+)?")
+# words an extraction adds around what the user said ("The user's favourite ... is", "The user enjoys")
+_FRAME_WORDS = frozenset(
+    "the a an and or but of to in on at for with by from as about this that these those it its is are was "
+    "were be been being has have had do does did not no very really also just so too user user's users "
+    "named name called favourite favorite favourites likes like liked loves love enjoys enjoy enjoyed "
+    "prefers prefer wants want thinks think feels feel works work spends spend most some all lot lots "
+    "their them they he she his her him can could would will should may might".split()
+)
+
+
+def statements(text: str) -> str:
+    """The user's words without their questions: a question asks about facts, it does not state them."""
+    return " ".join(s.strip() for s in _SENTENCE.findall(text) if s.strip() and not s.strip().endswith("?"))
+
+
+def _stem(word: str) -> str:
+    for suffix in ("'s", "ing", "es", "ed", "s"):
+        if word.endswith(suffix) and len(word) - len(suffix) >= 3:
+            return word[: -len(suffix)][:6]
+    return word[:6]
+
+
+def ungrounded_words(fact: str, source: str) -> list[str]:
+    """The fact's content words that nothing in ``source`` supports (compared by a crude stem)."""
+    said = {_stem(w) for w in _WORD.findall(source.casefold())}
+    return [w for w in _WORD.findall(fact.casefold()) if w not in _FRAME_WORDS and _stem(w) not in said]
+
+
+def grounded(fact: str, source: str) -> bool:
+    """True when the fact restates what the user said: at most a third of its content words are new.
+
+    Small models fill a slot they were not given ("Do you remember my favourite colour?" came back as
+    "The user's favourite colour is red"); such a fact names a value the user never said.
+    """
+    content = [w for w in _WORD.findall(fact.casefold()) if w not in _FRAME_WORDS]
+    return bool(content) and len(ungrounded_words(fact, source)) <= len(content) // 3
+
+
 def episode_text(turn: MemoryTurn, *, max_reply_chars: int = 160) -> str:
     """The episodic memory of a turn: who said what."""
     parts = [f'{turn.user_id} said: "{turn.user_text.strip()}"']
@@ -209,11 +252,18 @@ class MemoryController:
             return None
 
     def extract(self, turn: MemoryTurn) -> tuple[list[tuple[str, float]], float]:
-        """Candidate facts (text, importance 0..1) and the episode's importance."""
+        """Candidate facts (text, importance 0..1) and the episode's importance.
+
+        Only the user's statements are shown to the model (a turn that only asks questions costs no
+        call); each fact it returns is kept in the third person and only when it is grounded in them.
+        """
         if self.chat is None:
             return [], 0.5
+        stated = statements(turn.user_text)
+        if not stated:
+            return [], QUESTION_IMPORTANCE
         # only the user's words: facts come from what the user said, and a shorter prompt is faster
-        said = f'The user ({turn.user_id}) said: "{turn.user_text.strip()}"'
+        said = f'The user ({turn.user_id}) said: "{stated}"'
         # every agent's controller asks the same question of the same greedy model about the same turn;
         # the first answer serves them all, halving the background load on the one shared model
         with _EXTRACTIONS_LOCK:
@@ -234,7 +284,11 @@ class MemoryController:
         facts = []
         seen = set()
         for item in data["facts"]:
-            text = " ".join(str(item["fact"]).split())
+            text = third_person(" ".join(str(item["fact"]).split()))
+            if not grounded(text, stated):
+                log.info("memory controller of %s: dropped a fact the user did not state: %r (new words: %s)",
+                         self.agent, text, ", ".join(ungrounded_words(text, stated)))
+                continue
             if text and text.casefold() not in seen:
                 seen.add(text.casefold())
                 facts.append((text, (int(item["importance"]) - 1) / 4.0))

@@ -28,6 +28,32 @@ def normalize_text(text: str) -> str:
     return _WS.sub(" ", text.casefold()).strip()
 
 
+# first-person words of a user's line, as a third person would report them
+_FIRST_PERSON = (
+    (re.compile(r"\bI'm\b|\bI am\b", re.I), "{who} is"),
+    (re.compile(r"\bI've\b|\bI have\b", re.I), "{who} has"),
+    (re.compile(r"\bI'd\b", re.I), "{who} would"),
+    (re.compile(r"\bI'll\b", re.I), "{who} will"),
+    (re.compile(r"\bmyself\b", re.I), "{who}"),
+    (re.compile(r"\bmine\b", re.I), "{who}'s"),
+    (re.compile(r"\bmy\b", re.I), "{who}'s"),
+    (re.compile(r"\bme\b", re.I), "{who}"),
+    (re.compile(r"\bI\b"), "{who}"),
+)
+_QUOTE = re.compile(r'^(?P<who>[^"]+?) said: "(?P<said>[^"]*)"')
+
+
+def third_person(text: str, who: str = "the user") -> str:
+    """``text`` said by a user, with its first-person words turned into ``who``.
+
+    A small model copies what it is shown: shown "My favourite colour is teal", a robot says it as
+    its own favourite; shown "the user's favourite colour is teal", it tells the user.
+    """
+    for pattern, repl in _FIRST_PERSON:
+        text = pattern.sub(repl.format(who=who), text)
+    return text[:1].upper() + text[1:] if text else text
+
+
 def content_hash(user_id: str, text: str) -> str:
     """Hash of a memory's normalized text within one user's scope (exact-duplicate filter)."""
     return hashlib.sha256(f"{user_id}\x00{normalize_text(text)}".encode()).hexdigest()[:32]
@@ -190,5 +216,11 @@ def render_hits(hits: list[MemoryHit], *, max_chars: int = 200) -> str:
         when = hit.provenance.get("created_at")
         stamp = time.strftime("%Y-%m-%d", time.gmtime(float(when))) if when else ""
         tag = "fact" if hit.kind == "semantic" else f"episode {stamp}".strip()
+        if hit.kind == "episodic":
+            # the user's own words in reported form, so the robot never says them as its own
+            quote = _QUOTE.match(text)
+            if quote:
+                said = third_person(quote["said"], quote["who"])
+                text = f'{quote["who"]} said: "{said}"{text[quote.end():]}'
         lines.append(f"- ({tag}) {text}")
     return "\n".join(lines)

@@ -327,3 +327,33 @@ def test_agents_share_one_extraction_per_turn(mem_cfg: MemoryConfig, embedder: H
     assert [r.text for r in a.records("alice") if r.kind == "semantic"] == [r.text for r in b.records("alice") if r.kind == "semantic"]
     a.close()
     b.close()
+
+
+def test_questions_cost_no_extraction_and_invented_values_are_dropped(mem_cfg: MemoryConfig, embedder: HashEmbedder) -> None:
+    # a small model asked about "Do you remember my favourite colour?" answered with a colour it made up
+    def invent(line: str) -> list[tuple[str, int]]:
+        return [("The user's favourite colour is red", 4), ("My favourite food is paella", 4)]
+
+    chat = scripted_chat(invent)
+    with AgentMemory("nao_a", mem_cfg, embedder=embedder, chat=chat, session_id="s1") as mem:
+        mem.remember(_turn("alice", "Do you remember my favourite colour?", 1))
+        mem.flush(10)
+        assert not chat.calls, "a turn of questions only states no fact: no model call"
+        mem.remember(_turn("alice", "My favourite food is paella. What is yours?", 2))
+        mem.flush(10)
+        facts = [r.text for r in mem.records("alice") if r.kind == "semantic"]
+        episodes = [r for r in mem.records("alice") if r.kind == "episodic"]
+    # the question never reaches the model; the fact it states is kept in the third person
+    assert chat.calls[-1]["messages"][-1].content == 'The user (alice) said: "My favourite food is paella."'
+    assert facts == ["The user's favourite food is paella"]
+    assert len(episodes) == 2
+
+
+def test_recalled_episodes_report_the_users_words_in_the_third_person(mem_cfg: MemoryConfig, embedder: HashEmbedder) -> None:
+    with AgentMemory("nao_a", mem_cfg, embedder=embedder, chat=None, session_id="s1") as mem:
+        mem.remember(MemoryTurn("alice", "s1", 1, "I'm Alice and my favourite colour is teal.", (("nao_a", "I like teal too."),)))
+        mem.flush(10)
+        hits = mem.recall(_obs("alice", "what colour do I like?"), k=3)
+    text = render_hits(hits)
+    assert 'alice said: "Alice is Alice and alice\'s favourite colour is teal."' in text
+    assert "my favourite" not in text and 'nao_a replied: "I like teal too."' in text

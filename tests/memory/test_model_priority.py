@@ -115,8 +115,8 @@ def test_memory_writes_delay_a_planner_call_by_at_most_the_call_in_flight(tmp_pa
     finally:
         for memory in memories:
             memory.close()
-    memory_calls = [entry for entry in chat.log if entry[0] == "memory"]
-    assert len(memory_calls) >= 18, "every queued turn still reaches the controller"
+    extracted = {c["messages"][-1].content for c in chat.inner.calls if "facts" in c["schema"]["properties"]}
+    assert len(extracted) == 9, "every queued turn still reaches the controller (once for both robots)"
     # at most the one memory call running when the planner asked, never the writes waiting behind it
     assert max(waits) <= call_s * 1.25, f"planner waited {max(waits):.3f} s (one memory call is {call_s} s)"
 
