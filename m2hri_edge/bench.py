@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from m2hri_edge import roofline
+from m2hri_edge.backends.base import PrefillChat
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -114,6 +115,27 @@ class MeteredChat:
             self.calls.append({"prompt": 0.0, "completion": pieces, "s": time.perf_counter() - start, "probe": 0.0})
 
 
+class MeteredPrefillChat(MeteredChat):
+    """A :class:`MeteredChat` around a backend that can continue a given opening (``PrefillChat``)."""
+
+    def stream_after(self, prefix, messages, **kwargs):  # type: ignore[no-untyped-def]
+        """Passes the continuation through, counting its generated pieces (the prefix is not generated)."""
+        start = time.perf_counter()
+        pieces = -1
+        try:
+            for piece in self.inner.stream_after(prefix, messages, **kwargs):
+                pieces += 1
+                yield piece
+        finally:
+            self.calls.append({"prompt": 0.0, "completion": max(pieces, 0), "s": time.perf_counter() - start,
+                               "probe": 0.0})
+
+
+def metered(inner: Any) -> MeteredChat:
+    """The metering wrapper with the same optional capabilities as ``inner``."""
+    return MeteredPrefillChat(inner) if isinstance(inner, PrefillChat) else MeteredChat(inner)
+
+
 def percentiles(values: Sequence[float]) -> dict[str, float]:
     if not values:
         return {}
@@ -138,6 +160,7 @@ def generation_speed(chat: Any, *, prompt_tokens: int = 400, gen_tokens: int = 1
 # each variant switches off one latency measure of issue 8, so its effect on the p50 shows alone
 ABLATIONS: tuple[tuple[str, dict[str, dict[str, Any]]], ...] = (
     ("no streaming (whole policy, then execute)", {"planner": {"stream": False}}),
+    ("no speech-first opening in the prompt", {"planner": {"speech_first": False}}),
     ("no turn-taking cue", {"session": {"turn_cue": False}}),
     ("recall before the coordinator", {"session": {"concurrent_recall": False}}),
     ("no prompt pre-evaluation between turns", {"planner": {"prewarm": False}}),
@@ -160,7 +183,7 @@ def _loop(args: argparse.Namespace) -> int:
     cfg = load_config(args.config, overrides)
     scenario = load_scenario(args.script, {a.name for a in cfg.agents})
     t0 = time.perf_counter()
-    chat = MeteredChat(make_chat_backend(cfg.llm))
+    chat = metered(make_chat_backend(cfg.llm))
     embedder = make_embedder(cfg.embed)
     library = ActionLibrary.from_twin(cfg.planner.max_speech_chars)
     load_s = time.perf_counter() - t0
@@ -183,14 +206,14 @@ def _loop(args: argparse.Namespace) -> int:
             variant = load_config(args.config, {k: {**overrides.get(k, {}), **v} for k, v in {**overrides, **change}.items()})
             # a fresh model instance per variant: KV states cached by an earlier variant's identical
             # prompts would otherwise make every later variant look warm
-            vchat = MeteredChat(make_chat_backend(variant.llm))
+            vchat = metered(make_chat_backend(variant.llm))
             print(f"ablation: {label}", file=sys.stderr)
             report["ablations"][label] = _run_rounds(variant, Components(vchat, embedder, library), scenario, args)
             del vchat
         # measured again last, the baseline shows how much of a difference is only the order
         print("ablation: everything on, again", file=sys.stderr)
         report["ablations"]["everything on, again (order check)"] = _run_rounds(
-            cfg, Components(MeteredChat(make_chat_backend(cfg.llm)), embedder, library), scenario, args)
+            cfg, Components(metered(make_chat_backend(cfg.llm)), embedder, library), scenario, args)
     text = json.dumps(report, indent=2)
     print(text)
     if args.json:
@@ -239,6 +262,8 @@ def _run_rounds(cfg: Any, components: Any, scenario: Any, args: argparse.Namespa
     return {
         "turns": turns,
         "stream": cfg.planner.stream,
+        # the opening is in the prompt only with a backend that can continue one (llama.cpp)
+        "speech_first": bool(cfg.planner.stream and cfg.planner.speech_first and isinstance(chat, PrefillChat)),
         "turn_cue": cfg.session.turn_cue,
         "concurrent_recall": cfg.session.concurrent_recall,
         "prewarm": cfg.planner.prewarm,

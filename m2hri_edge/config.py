@@ -142,6 +142,9 @@ class PlannerConfig:
     stream: bool = True
     # evaluate each agent's next prompt prefix (system prompt + conversation) between turns
     prewarm: bool = True
+    # streamed replies open with speech; a backend that can continue a given opening (llama.cpp)
+    # evaluates '{"actions": [{"do": "speak", "text": "' with the prompt instead of generating it
+    speech_first: bool = True
 
 
 @dataclass(frozen=True)

@@ -105,6 +105,30 @@ class StreamingChat(Protocol):
 
 
 @runtime_checkable
+class PrefillChat(Protocol):
+    """A streaming backend that can be handed the beginning of its reply.
+
+    Optional: with it the planner writes the fixed opening of a speech-first policy into the prompt.
+    ``prefix`` is evaluated with the prompt in one batch instead of being generated one decode step
+    per token, and the model continues it under ``schema`` (prefix and continuation together are one
+    document the schema accepts). The first piece yielded is ``prefix`` itself, so the pieces joined
+    are the whole reply, as with ``stream``.
+    """
+
+    def stream_after(
+        self,
+        prefix: str,
+        messages: Sequence[Message],
+        *,
+        schema: dict[str, Any] | None = None,
+        max_tokens: int = 256,
+        temperature: float = 0.0,
+    ) -> Iterator[str]:
+        """Yields ``prefix``, then the model's continuation of it in pieces."""
+        ...
+
+
+@runtime_checkable
 class PrefixCache(Protocol):
     """A chat backend that keeps evaluated prompts (KV states) and reuses their longest common prefix.
 

@@ -108,6 +108,41 @@ class ReplayChat:
         )
 
 
+
+class PrefillReplayChat(ReplayChat):
+    """A :class:`ReplayChat` that can be handed the beginning of its reply (``PrefillChat``).
+
+    ``prefilled`` records each prefix it was given.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.prefilled: list[str] = []
+
+    def stream_after(
+        self,
+        prefix: str,
+        messages: Sequence[Message],
+        *,
+        schema: dict[str, Any] | None = None,
+        max_tokens: int = 256,
+        temperature: float = 0.0,
+    ) -> Iterator[str]:
+        """The scripted reply, which must begin with ``prefix``, in pieces, the prefix first.
+
+        A scripted reply that begins otherwise is an error: a real backend constrained by the same
+        prefix could never have written it.
+        """
+        text = self.chat(messages, schema=schema, max_tokens=max_tokens, temperature=temperature).text
+        if not text.startswith(prefix):
+            raise BackendError(f"scripted reply {text[:60]!r} does not begin with the prefix {prefix!r}")
+        self.prefilled.append(prefix)
+        yield prefix
+        rest = text[len(prefix):]
+        for i in range(0, len(rest), self.chunk_chars):
+            yield rest[i : i + self.chunk_chars]
+
+
 class HashEmbedder:
     """Bag-of-words embeddings from hashed, lower-cased tokens.
 

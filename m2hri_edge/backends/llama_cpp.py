@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections.abc import Iterator, Sequence
@@ -30,6 +31,29 @@ def _compact_state_cache(capacity_bytes: int) -> Any:
     return CompactRAMCache(capacity_bytes=capacity_bytes)
 
 
+def _llama_class() -> Any:
+    """``llama_cpp.Llama`` whose next sampler starts with its grammar advanced over given tokens.
+
+    llama.cpp's grammar sampler only sees the tokens it samples. A reply whose opening is written
+    into the prompt (:meth:`LlamaCppChat.stream_after`) must first walk the grammar over that
+    opening, or the grammar would demand it again. ``generate`` builds a fresh sampler per call,
+    right before sampling, so the tokens are accepted there.
+    """
+    from llama_cpp import Llama
+
+    class _Llama(Llama):  # type: ignore[misc]
+        accept_first: list[int] = []
+
+        def _init_sampler(self, *args: Any, **kwargs: Any) -> Any:
+            sampler = super()._init_sampler(*args, **kwargs)
+            pending, self.accept_first = self.accept_first, []
+            for token in pending:
+                sampler.accept(token)
+            return sampler
+
+    return _Llama
+
+
 class LlamaCppChat:
     """One quantized GGUF model behind a lock.
 
@@ -53,7 +77,7 @@ class LlamaCppChat:
         prompt_cache_mb: int = 0,
     ) -> None:
         try:
-            from llama_cpp import Llama
+            Llama = _llama_class()
         except ImportError as exc:  # pragma: no cover - depends on the environment
             raise BackendError(
                 "llama-cpp-python is not installed; run scripts/setup.sh (it builds it with the CPU flags it needs)"
@@ -77,6 +101,7 @@ class LlamaCppChat:
         )
         if prompt_cache_mb > 0:
             self._llm.set_cache(_compact_state_cache(prompt_cache_mb << 20))
+        self._formatter: Any = None
 
     def _first_position_logprobs(self, k: int) -> dict[str, float]:
         import numpy as np
@@ -130,6 +155,77 @@ class LlamaCppChat:
                     chunks.close()
             except ValueError as exc:
                 raise BackendError(f"llama.cpp refused the request: {exc}") from exc
+
+    def _render(self, messages: Sequence[Message]) -> tuple[list[int], Any]:
+        """The prompt tokens ``create_chat_completion`` would evaluate for ``messages``, and the
+        formatter's answer (stop strings, stopping criteria): the same tokens, so KV states cached by
+        either path serve the other."""
+        from llama_cpp import llama_chat_format
+
+        if self._formatter is None:
+            template = self._llm.metadata.get("tokenizer.chat_template")
+            if not template:
+                raise BackendError(f"{self.model_path.name} has no chat template to continue a reply in")
+            llm = self._llm
+            eos, bos = llm.token_eos(), llm.token_bos()
+            # the same arguments llama-cpp-python gives the model's own template handler
+            self._formatter = llama_chat_format.Jinja2ChatFormatter(
+                template=template,
+                eos_token=llm._model.token_get_text(eos) if eos != -1 else "",
+                bos_token=llm._model.token_get_text(bos) if bos != -1 else "",
+                stop_token_ids=[eos],
+            )
+        rendered = self._formatter(messages=[m.to_dict() for m in messages])
+        tokens = self._llm.tokenize(rendered.prompt.encode("utf-8"), add_bos=not rendered.added_special, special=True)
+        return tokens, rendered
+
+    def stream_after(
+        self,
+        prefix: str,
+        messages: Sequence[Message],
+        *,
+        schema: dict[str, Any] | None = None,
+        max_tokens: int = 256,
+        temperature: float = 0.0,
+    ) -> Iterator[str]:
+        """Yields ``prefix``, then the model's continuation of it (see ``PrefillChat``).
+
+        The prefix's tokens follow the rendered prompt and are evaluated with it; the schema's grammar
+        is walked over them before the first token is sampled. The prefix must be a beginning the
+        schema's grammar accepts (llama.cpp aborts the process on a token its grammar rejects), which
+        is why only fixed, tested openings are passed here.
+        """
+        from llama_cpp import LlamaGrammar
+
+        grammar = LlamaGrammar.from_json_schema(json.dumps(schema), verbose=False) if schema is not None else None
+        with self._lock:
+            prompt, rendered = self._render(messages)
+            opening = self._llm.tokenize(prefix.encode("utf-8"), add_bos=False, special=False)
+            stop = rendered.stop if isinstance(rendered.stop, list) else [rendered.stop] if rendered.stop else []
+            try:
+                self._llm.accept_first = list(opening) if grammar is not None else []
+                chunks = self._llm.create_completion(
+                    prompt=prompt + opening,
+                    grammar=grammar,
+                    stream=True,
+                    max_tokens=max_tokens,
+                    temperature=temperature,
+                    top_k=1 if temperature == 0.0 else 40,
+                    stop=stop,
+                    stopping_criteria=rendered.stopping_criteria,
+                )
+                yield prefix
+                try:
+                    for chunk in chunks:
+                        piece = chunk["choices"][0].get("text")
+                        if piece:
+                            yield piece
+                finally:
+                    chunks.close()
+            except ValueError as exc:
+                raise BackendError(f"llama.cpp refused the request: {exc}") from exc
+            finally:
+                self._llm.accept_first = []
 
     def warm(self, messages: Sequence[Message]) -> None:
         """Evaluates ``messages`` into the KV-state cache (nothing to do without one).

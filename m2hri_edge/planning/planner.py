@@ -15,7 +15,7 @@ import re
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
-from m2hri_edge.backends.base import BackendError, ChatBackend, Message, StreamingChat
+from m2hri_edge.backends.base import BackendError, ChatBackend, Message, PrefillChat, StreamingChat
 from m2hri_edge.config import Personality, PlannerConfig
 from m2hri_edge.personality import Behaviour, behaviour_of, character_violations, persona_block, scrub
 from m2hri_edge.planning.actions import MOTION_ACTIONS, ActionLibrary
@@ -31,6 +31,9 @@ Dispatch = Callable[[Action], "str | None"]
 
 # the worked example in the system prompt; small models copy it, so copying it counts as an echo
 EXAMPLE_REPLY = "Hello, how lovely to see you."
+# a speech-first policy's fixed opening: with a PrefillChat backend it is evaluated with the prompt
+# (one batch) instead of generated, and the model starts on the first word of its answer
+SPEECH_OPENING = '{"actions": [{"do": "speak", "text": "'
 _ACTION_TOKENS = 18  # tokens one compact action object takes, text excluded
 _PROMPT_MARGIN = 24  # chat-template tokens the backend adds around messages
 
@@ -219,6 +222,18 @@ class Planner:
                 return Policy(name, speech_only, attempts, fallback=True, errors=tuple(errors), raw="\n".join(raws))
             return Policy(name, actions, attempts, fallback=False, errors=tuple(errors), raw="\n".join(raws))
 
+    def speech_opening(self) -> str:
+        """The opening the reply is continued from, or "" when it is generated as a whole.
+
+        Only for a backend that can continue a given beginning, and only with the library's own
+        ``speak`` action (``do`` then ``text``: the order the schema's grammar writes them in).
+        """
+        speak = self.library.specs.get("speak")
+        if not (self.cfg.speech_first and isinstance(self.chat, PrefillChat) and speak is not None
+                and list(speak.params) == ["text"]):
+            return ""
+        return SPEECH_OPENING
+
     def _plan_streaming(self, name: str, personality: Personality, request: PlanRequest,
                         dispatch: Dispatch) -> Policy:
         """Streams the reply and dispatches each action as soon as it is complete and valid.
@@ -242,7 +257,12 @@ class Planner:
             checks = _StreamChecks(self.library, behaviour, max_chars, previous, dispatch, budget)
             parser = PolicyStream()
             retry: tuple[str, list[str]] | None = None
-            stream = self.chat.stream(messages, schema=schema, max_tokens=max_tokens)
+            opening = self.speech_opening()
+            if opening:
+                assert isinstance(self.chat, PrefillChat)
+                stream = self.chat.stream_after(opening, messages, schema=schema, max_tokens=max_tokens)
+            else:
+                stream = self.chat.stream(messages, schema=schema, max_tokens=max_tokens)
             try:
                 for chunk in stream:
                     for piece in parser.feed(chunk):

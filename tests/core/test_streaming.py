@@ -184,6 +184,39 @@ def test_motions_beyond_the_personality_limit_are_never_dispatched(library):
     assert any("beyond this personality's limit" in e for e in p.errors)
 
 
+def test_speech_first_continues_the_opening_and_speaks_before_any_motion(library):
+    from m2hri_edge.backends.fakes import PrefillReplayChat
+    from m2hri_edge.planning.planner import SPEECH_OPENING
+
+    chat = PrefillReplayChat([policy(say("I do love music, jazz most of all."), WAVE)])
+    rec = Recorder(SimpleNamespace(yielded=0))
+    p = make(chat, library).plan("Nova", NOVA, request(), dispatch=rec)
+    assert chat.prefilled == [SPEECH_OPENING]
+    assert [a.name for a in p.actions] == ["speak", "gesture"] and p.actions == tuple(rec.accepted)
+    assert not p.fallback and p.raw.startswith(SPEECH_OPENING)
+
+
+def test_speech_first_retries_are_continued_from_the_opening_too(library):
+    from m2hri_edge.backends.fakes import PrefillReplayChat
+    from m2hri_edge.planning.planner import SPEECH_OPENING
+
+    # the first reply only repeats the user's question: it is regenerated, again from the opening
+    chat = PrefillReplayChat([policy(say("Do you like music?")), policy(say("I love music, jazz above all."))])
+    p = make(chat, library).plan("Nova", NOVA, request(), dispatch=Recorder(SimpleNamespace(yielded=0)))
+    assert chat.prefilled == [SPEECH_OPENING, SPEECH_OPENING] and p.attempts == 2
+    assert [a.params["text"] for a in p.actions] == ["I love music, jazz above all."]
+
+
+def test_speech_first_off_or_without_a_prefill_backend_generates_the_whole_reply(library):
+    from m2hri_edge.backends.fakes import PrefillReplayChat
+
+    chat = PrefillReplayChat([policy(WAVE, say("Hello there, friend."))])
+    planner = Planner(chat, library, PlannerConfig(speech_first=False), n_ctx=2048, max_tokens=200)
+    p = planner.plan("Nova", NOVA, request(), dispatch=Recorder(SimpleNamespace(yielded=0)))
+    assert chat.prefilled == [] and [a.name for a in p.actions] == ["gesture", "speak"]
+    assert make(ReplayChat(), library).speech_opening() == ""
+
+
 def test_a_backend_without_streaming_plans_the_whole_policy(library):
     class Plain:
         def __init__(self):

@@ -19,12 +19,13 @@ def test_bench_loop_reports_each_latency_measure_switched_off(tmp_path, capsys):
     assert main(["bench", "loop", "--config", str(CI_CONFIG), "--model", PLUMBING, "--rounds", "1",
                  "--limit", "2", "--ablate", "--json", str(out)]) == 0
     report = json.loads(out.read_text())
-    assert report["turns"] == 2 and report["stream"] and report["turn_cue"]
+    assert report["turns"] == 2 and report["stream"] and report["turn_cue"] and report["speech_first"]
     # the first two demo turns name a robot: the split by decision rule sees them as "named"
     assert report["stages_s"]["first_action_named"]["n"] == 2 and "first_action_other" not in report["stages_s"]
     assert report["stages_s"]["cue"]["p50"] < report["stages_s"]["first_action"]["p50"]
     variants = report["ablations"]
-    assert len(variants) == 6
+    assert len(variants) == 7
+    assert not variants["no speech-first opening in the prompt"]["speech_first"]
     assert not variants["no streaming (whole policy, then execute)"]["stream"]
     assert "cue" not in variants["no turn-taking cue"]["stages_s"]
     assert all(v["turns"] == 2 for v in variants.values())

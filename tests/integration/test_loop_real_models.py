@@ -222,3 +222,30 @@ def test_between_turns_the_next_prompt_is_evaluated_ahead(ci_config, chat_05b, r
         "Nova", session.agents["Nova"].personality, "alex", ["User: x"], ["Orion"])[0].content)
     # only the user's new words and the chat template were evaluated, not the system prompt and conversation
     assert evaluated < prompt / 4, (evaluated, prompt)
+
+
+def test_replies_continued_from_the_speech_opening_fit_every_schema_the_planner_makes(chat_135m, chat_05b,
+                                                                                        twin_library):
+    """The grammar is walked over the opening for every personality's limits (a token it rejected would
+    abort the process), and the 0.5B's continuation is a whole, valid, speech-first policy."""
+    import jsonschema
+
+    from m2hri_edge.config import Personality, PlannerConfig
+    from m2hri_edge.planning.planner import SPEECH_OPENING, Planner, PlanRequest
+    from m2hri_edge.types import Observation
+
+    request = PlanRequest(Observation("Nova", 1, "alex", "Do you like music?"), (), "", ("Orion",))
+    # extraversion sets the reply's limits (speech length, motions, actions)
+    traits = [Personality(openness=3, conscientiousness=3, extraversion=e, agreeableness=3, neuroticism=3)
+              for e in (1, 3, 5)]
+    for chat in (chat_135m, chat_05b):
+        planner = Planner(chat, twin_library, PlannerConfig(), n_ctx=2048, max_tokens=200)
+        assert planner.speech_opening() == SPEECH_OPENING
+        for personality in traits if chat is chat_135m else traits[:1]:
+            _, limits, schema, messages = planner._prepare("Nova", personality, request)
+            tokens = 8 if chat is chat_135m else limits[0]
+            text = "".join(chat.stream_after(SPEECH_OPENING, messages, schema=schema, max_tokens=tokens))
+            assert text.startswith(SPEECH_OPENING) and len(text) > len(SPEECH_OPENING)
+    reply = json.loads(text)  # the 0.5B's whole reply
+    jsonschema.validate(reply, schema)
+    assert reply["actions"][0]["do"] == "speak" and reply["actions"][0]["text"].strip()
