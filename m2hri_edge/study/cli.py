@@ -21,6 +21,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     count = run.add_mutually_exclusive_group()
     count.add_argument("--variations", type=int, default=None, help="how many user-script variations (default 20)")
     count.add_argument("--limit", type=int, default=None, help="the same as --variations")
+    run.add_argument("--model", default=None, help="override llm.model: a manifest name or a .gguf path")
     run.add_argument("--seed", type=int, default=0, help="seed of the variations (default: %(default)s)")
     run.add_argument("--out", type=Path, default=Path("runs/study"), help="run folders go here (default: %(default)s)")
     run.add_argument("--resume", action="store_true", help="keep finished runs, redo unfinished ones")
@@ -62,7 +63,7 @@ def _run(args: argparse.Namespace) -> int:
         _positive(args.turns, "--turns")
         block = load_block(args.block)
         opts = RunOptions(args.config, args.out, n, args.seed, args.resume, args.video, args.executor, args.turns,
-                          tuple(args.condition or ()))
+                          tuple(args.condition or ()), args.model)
         folders = run_block(block, opts, progress=lambda line: print(line, file=sys.stderr))
     except (BlockError, ConfigError, StudyRunError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)

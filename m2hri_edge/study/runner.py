@@ -42,6 +42,7 @@ class RunOptions:
     executor: str | None = None  # overrides execution.executor (recording saves the bridge's start-up)
     max_turns: int | None = None  # cut every session to its first turns (smoke runs)
     conditions: tuple[str, ...] = ()  # empty: all of the block's conditions
+    model: str | None = None  # overrides llm.model (a manifest name or a .gguf path)
 
 
 def run_dir(out: Path, block: str, condition: str, variation: Variation) -> Path:
@@ -57,13 +58,15 @@ def is_finished(path: Path) -> bool:
 
 
 def variation_config(config: Path, overrides: Mapping[str, Mapping[str, Any]], variation: Variation, folder: Path,
-                     executor: str | None) -> AppConfig:
+                     executor: str | None, model: str | None = None) -> AppConfig:
     """The config one run uses: the file, the condition's overrides, a private memory folder, the block's personalities."""
     merged: dict[str, dict[str, Any]] = {k: dict(v) for k, v in overrides.items()}
     # every run gets its own long-term memory, so no variation can recall another's user
     merged.setdefault("memory", {})["data_dir"] = str(folder / "memory")
     if executor:
         merged.setdefault("execution", {})["executor"] = executor
+    if model:
+        merged.setdefault("llm", {})["model"] = model
     cfg = load_config(config, merged)
     if not variation.personalities:
         return cfg
@@ -105,7 +108,8 @@ def run_block(block: Block, opts: RunOptions, *, components: Any = None,
             if not opts.resume:
                 raise StudyRunError(f"{folder} holds an unfinished run; pass --resume to redo it")
             shutil.rmtree(folder)  # an interrupted run: its transcripts end mid-way and its memory is partial
-        cfg = variation_config(opts.config, block.conditions[condition], variation, folder, opts.executor)
+        cfg = variation_config(opts.config, block.conditions[condition], variation, folder, opts.executor,
+                               opts.model)
         if components is None:
             from m2hri_edge.session import load_components
 

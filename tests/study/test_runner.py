@@ -50,6 +50,8 @@ def test_variation_config_applies_condition_personalities_and_a_private_memory(t
     assert high.extraversion == low.extraversion == high.openness == 3
     assert cfg.memory.long_term and cfg.memory.data_dir == str(tmp_path / "run" / "memory")
     assert cfg.execution.executor == "recording"
+    bigger = variation_config(CONFIG, {}, v, tmp_path / "run", None, "qwen2.5-coder-1.5b-instruct-q4_k_m")
+    assert bigger.llm.model == "qwen2.5-coder-1.5b-instruct-q4_k_m" and cfg.llm.model != bigger.llm.model
 
 
 def test_resume_skips_finished_variations(tmp_path: Path) -> None:
