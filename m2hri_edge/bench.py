@@ -234,8 +234,12 @@ def _run_rounds(cfg: Any, components: Any, scenario: Any, args: argparse.Namespa
     stages: dict[str, list[float]] = {}
     per_plan: list[float] = []
     turns = 0
+    mark = time.perf_counter()
     session, cleanup = open_runtime(cfg, None, echo=None, components=components)
     try:
+        # as `m2hri run` does: the first turn comes once the system prompts are evaluated
+        session.ready()
+        ready_s = time.perf_counter() - mark
         for r in range(args.rounds):
             for scripted in scenario.sessions:
                 session.reset(scripted.user_id)
@@ -268,6 +272,7 @@ def _run_rounds(cfg: Any, components: Any, scenario: Any, args: argparse.Namespa
         "concurrent_recall": cfg.session.concurrent_recall,
         "prewarm": cfg.planner.prewarm,
         "pause_s": args.pause_s,
+        "ready_s": ready_s,
         "stages_s": {k: percentiles(v) for k, v in stages.items()},
         "plan_s": percentiles(per_plan),
         "planner_calls": len(plan_calls),

@@ -310,6 +310,21 @@ class Session:
             prefix = agent.planner.prompt_prefix(agent.name, agent.personality, self._last_user, lines, others)
             self._warm_pool.submit(self._warm, agent.planner.chat, prefix)
 
+    def ready(self, timeout: float | None = None) -> bool:
+        """Waits until the prompt pre-evaluations queued so far have run; False if ``timeout`` passed first.
+
+        At start-up that is each agent's system prompt, the longest part of its first prompt: a
+        session that waits for it before the user's first words answers the first turn as fast
+        as the later ones (the start-up itself then takes that long; ``bench loop`` reports it).
+        """
+        if self._warm_pool is None:
+            return True
+        try:
+            self._warm_pool.submit(lambda: None).result(timeout)
+        except TimeoutError:
+            return False
+        return True
+
     def _warm(self, chat: Any, prefix: list[Any]) -> None:
         if self._in_turn.is_set():
             return

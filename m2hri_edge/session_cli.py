@@ -123,6 +123,8 @@ def _run(args: argparse.Namespace) -> int:
     print(f"loading models for {', '.join(a.name for a in cfg.agents)} ...", file=sys.stderr)
     session, cleanup = open_runtime(cfg, transcript, echo=print)
     try:
+        # the robots take the floor once their system prompts are evaluated, not on the user's first turn
+        session.ready()
         if args.audio_file:
             code = _audio_files(session, args.audio_file)
         elif args.audio:

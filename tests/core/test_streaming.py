@@ -355,3 +355,25 @@ def test_stop_drops_queued_actions_and_stops_the_robots(library):
     s.actions.join()
     assert ("Nova", "should never run") not in s.executor.log
     s.close()
+
+
+def test_ready_waits_for_the_system_prompts_to_be_evaluated(library):
+    class SlowCache(ReplayChat):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            self.warmed = []
+            self.release = threading.Event()
+
+        def warm(self, messages):
+            self.release.wait(10)
+            self.warmed.append(messages[0].content.split(",")[0])
+
+    chat = SlowCache([policy(say("Hello there, friend."))])
+    session = build_session(config_from_dict(two_agents(), "t"), Components(chat, HashEmbedder(), library))
+    try:
+        assert session.ready(timeout=0.05) is False  # still evaluating
+        chat.release.set()
+        assert session.ready(timeout=10) is True
+        assert chat.warmed == ["You are Nova", "You are Orion"]
+    finally:
+        session.close()
