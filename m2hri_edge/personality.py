@@ -94,13 +94,19 @@ class Behaviour:
         max_words: upper bound on words per reply.
         max_motions: upper bound on gestures/head moves/postures per reply.
         volunteer: prior in [-1, 1] for answering when not addressed (the coordinator's feature).
-        filler: a short turn-holding cue ("Hmm.") or "" for robots that hold the floor silently.
+        fillers: short turn-holding cues ("Hmm."), said in turn so none repeats on every turn; empty
+            for robots that hold the floor silently (they nod).
     """
 
     max_words: int
     max_motions: int
     volunteer: float
-    filler: str
+    fillers: tuple[str, ...]
+
+    @property
+    def filler(self) -> str:
+        """The first filler, or "" for a robot that holds the floor silently."""
+        return self.fillers[0] if self.fillers else ""
 
     @property
     def max_chars(self) -> int:
@@ -115,7 +121,8 @@ def behaviour_of(p: Personality) -> Behaviour:
         max_words={1: 14, 2: 22, 3: 30, 4: 40, 5: 50}[e],
         max_motions={1: 1, 2: 1, 3: 2, 4: 2, 5: 3}[e],
         volunteer=(e - 3) / 2,
-        filler={1: "", 2: "", 3: "Hmm.", 4: "Hmm!", 5: "Ooh!"}[e],
+        fillers={1: (), 2: (), 3: ("Hmm.", "Well."), 4: ("Hmm!", "Oh!", "Well!"),
+                 5: ("Ooh!", "Oh!", "Hmm!", "Well!")}[e],
     )
 
 

@@ -189,6 +189,7 @@ class Session:
         # actions run on one worker in dispatch order; planning goes on meanwhile
         self.actions = ActionQueue()
         self._dispatchers: dict[str, _Dispatcher] = {}
+        self._cues_given: dict[str, int] = {}  # agent -> fillers said so far (they are taken in turn)
         self._streaming = cfg.planner.stream and all(isinstance(a.planner.chat, StreamingChat) for a in agents)
         self._recall_pool = ThreadPoolExecutor(1, thread_name_prefix="m2hri-recall") \
             if cfg.session.concurrent_recall else None
@@ -358,14 +359,19 @@ class Session:
                   timings: dict[str, float]) -> tuple[Action, ...]:
         """Shows at once that a robot has taken the turn, as people do while they think of a reply.
 
-        Rule-chosen by personality, never by the model: an extraverted robot says its short filler
-        ("Hmm!"), the others nod. The twin validates the cue like any action.
+        Rule-chosen by personality, never by the model: an extraverted robot says one of its short
+        fillers ("Hmm!"), taking them in turn, the others nod. The twin validates the cue like any action.
         """
         if not self.cfg.session.turn_cue or not decision.selected:
             return ()
         agent = self.agents[decision.selected[0]]
-        filler = behaviour_of(agent.personality).filler
-        cue = Action("speak", {"text": filler}) if filler else Action("gesture", {"name": "nod"})
+        fillers = behaviour_of(agent.personality).fillers
+        if fillers:
+            given = self._cues_given.get(agent.name, 0)
+            self._cues_given[agent.name] = given + 1
+            cue = Action("speak", {"text": fillers[given % len(fillers)]})
+        else:
+            cue = Action("gesture", {"name": "nod"})
         rejected = self._dispatcher(agent, t, turn_start).offer(cue, cue=True)
         if rejected:
             log.info("%s: no turn-taking cue: %s", agent.name, rejected)

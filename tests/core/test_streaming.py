@@ -256,6 +256,9 @@ def test_the_cue_runs_first_and_fits_the_personality(library):
     assert s.executor.log[len(names)][1].name == "gesture"  # extraversion 1: a nod
     assert s.executor.log[len(names)][1].params["name"] == "nod"
     assert "Ooh!" not in " ".join(s.working_memory.lines())  # the cue is not part of the conversation
+    # the fillers are taken in turn: the same "Ooh!" on every turn would sound canned
+    fillers = [s.turn("Nova, and then?").answers[0].cue[0].params["text"] for _ in range(4)]
+    assert fillers[0] != "Ooh!" and len(set(fillers)) == 4 and all(f.endswith("!") for f in fillers)
     s.close()
 
 
