@@ -34,6 +34,9 @@ EXAMPLE_REPLY = "Hello, how lovely to see you."
 # a speech-first policy's fixed opening: with a PrefillChat backend it is evaluated with the prompt
 # (one batch) instead of generated, and the model starts on the first word of its answer
 SPEECH_OPENING = '{"actions": [{"do": "speak", "text": "'
+# a refused reply is retried from the opening plus a discourse marker: the small coder models refuse
+# with "I'm sorry, but I can't assist with that.", and begun with "Well," they answer instead
+AFTER_REFUSAL = "Well, "
 _ACTION_TOKENS = 18  # tokens one compact action object takes, text excluded
 _PROMPT_MARGIN = 24  # chat-template tokens the backend adds around messages
 
@@ -252,12 +255,12 @@ class Planner:
         errors: list[str] = []
         raws: list[str] = []
         attempts = 0
+        opening = self.speech_opening()
         while True:
             attempts += 1
             checks = _StreamChecks(self.library, behaviour, max_chars, previous, dispatch, budget)
             parser = PolicyStream()
             retry: tuple[str, list[str]] | None = None
-            opening = self.speech_opening()
             if opening:
                 assert isinstance(self.chat, PrefillChat)
                 stream = self.chat.stream_after(opening, messages, schema=schema, max_tokens=max_tokens)
@@ -294,6 +297,8 @@ class Planner:
                 budget[retry[0]] -= 1
                 errors.extend(_describe(*retry))
                 messages = _retry(messages, parser.text, retry[0], retry[1], name)
+                if opening and "refusal" in retry[1]:
+                    opening = SPEECH_OPENING + AFTER_REFUSAL
                 continue
             if retry is not None:
                 errors.extend(_describe(*retry))

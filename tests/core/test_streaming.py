@@ -207,6 +207,19 @@ def test_speech_first_retries_are_continued_from_the_opening_too(library):
     assert [a.params["text"] for a in p.actions] == ["I love music, jazz above all."]
 
 
+def test_a_refusal_is_retried_from_the_opening_and_a_discourse_marker(library):
+    from m2hri_edge.backends.fakes import PrefillReplayChat
+    from m2hri_edge.planning.planner import AFTER_REFUSAL, SPEECH_OPENING
+
+    chat = PrefillReplayChat([policy(say("I'm sorry, but I can't assist with that.")),
+                              policy(say("Well, taxidermy sounds like a bold new skill."))])
+    p = make(chat, library).plan("Nova", NOVA, request("I signed up for a taxidermy class."),
+                                 dispatch=Recorder(SimpleNamespace(yielded=0)))
+    assert chat.prefilled == [SPEECH_OPENING, SPEECH_OPENING + AFTER_REFUSAL]
+    assert [a.params["text"] for a in p.actions] == ["Well, taxidermy sounds like a bold new skill."]
+    assert "refusing" in chat.calls[1]["messages"][-1].content
+
+
 def test_speech_first_off_or_without_a_prefill_backend_generates_the_whole_reply(library):
     from m2hri_edge.backends.fakes import PrefillReplayChat
 

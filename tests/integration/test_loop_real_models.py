@@ -231,7 +231,7 @@ def test_replies_continued_from_the_speech_opening_fit_every_schema_the_planner_
     import jsonschema
 
     from m2hri_edge.config import Personality, PlannerConfig
-    from m2hri_edge.planning.planner import SPEECH_OPENING, Planner, PlanRequest
+    from m2hri_edge.planning.planner import AFTER_REFUSAL, SPEECH_OPENING, Planner, PlanRequest
     from m2hri_edge.types import Observation
 
     request = PlanRequest(Observation("Nova", 1, "alex", "Do you like music?"), (), "", ("Orion",))
@@ -244,8 +244,9 @@ def test_replies_continued_from_the_speech_opening_fit_every_schema_the_planner_
         for personality in traits if chat is chat_135m else traits[:1]:
             _, limits, schema, messages = planner._prepare("Nova", personality, request)
             tokens = 8 if chat is chat_135m else limits[0]
-            text = "".join(chat.stream_after(SPEECH_OPENING, messages, schema=schema, max_tokens=tokens))
-            assert text.startswith(SPEECH_OPENING) and len(text) > len(SPEECH_OPENING)
+            for opening in (SPEECH_OPENING, SPEECH_OPENING + AFTER_REFUSAL):  # the first try, a refusal's retry
+                text = "".join(chat.stream_after(opening, messages, schema=schema, max_tokens=tokens))
+                assert text.startswith(opening) and len(text) > len(opening)
     reply = json.loads(text)  # the 0.5B's whole reply
     jsonschema.validate(reply, schema)
     assert reply["actions"][0]["do"] == "speak" and reply["actions"][0]["text"].strip()
