@@ -138,6 +138,9 @@ class PlannerConfig:
     max_actions: int = field(default=4, metadata=bounds(1, 12))
     max_speech_chars: int = field(default=240, metadata=bounds(16, 2000))
     regenerate_out_of_character: int = field(default=1, metadata=bounds(0, 5))
+    # a reply regenerated because it echoed or broke character is sampled at this temperature: greedy
+    # decoding of nearly the same prompt writes nearly the same reply again (the 1.5B repeated its echo)
+    retry_temperature: float = field(default=0.7, metadata=bounds(0.0, 2.0))
     # hand each action to the twin and the robot as soon as the model has written it
     stream: bool = True
     # evaluate each agent's next prompt prefix (system prompt + conversation) between turns

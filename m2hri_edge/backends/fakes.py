@@ -91,7 +91,8 @@ class ReplayChat:
         top_logprobs: int = 0,
     ) -> ChatResult:
         with self._lock:
-            self.calls.append({"messages": list(messages), "schema": schema, "max_tokens": max_tokens})
+            self.calls.append({"messages": list(messages), "schema": schema, "max_tokens": max_tokens,
+                               "temperature": temperature})
             if self._responder is not None:
                 text = self._responder(messages, schema)
             elif self._replies:

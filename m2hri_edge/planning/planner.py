@@ -173,10 +173,11 @@ class Planner:
         attempts = 0
         budget = {"format": self.cfg.retries, "character": self.cfg.regenerate_out_of_character, "twin": 1}
         actions: tuple[Action, ...] | None = None
+        temperature = 0.0  # greedy; a regeneration samples (see PlannerConfig.retry_temperature)
         while True:
             attempts += 1
             try:
-                result = self.chat.chat(messages, schema=schema, max_tokens=max_tokens)
+                result = self.chat.chat(messages, schema=schema, max_tokens=max_tokens, temperature=temperature)
             except BackendError as exc:
                 errors.append(f"backend: {exc}")
                 log.warning("%s: planner backend failed: %s", name, exc)
@@ -205,6 +206,7 @@ class Planner:
                 budget["character"] -= 1
                 errors.append("out of character: " + ", ".join(broken))
                 messages = _retry(messages, result.text, "character", broken, name)
+                temperature = self.cfg.retry_temperature
                 continue
             actions = _limit_speech(parsed, behaviour.max_words)
             if broken:
@@ -256,6 +258,7 @@ class Planner:
         raws: list[str] = []
         attempts = 0
         opening = self.speech_opening()
+        temperature = 0.0  # greedy; a regeneration samples (see PlannerConfig.retry_temperature)
         while True:
             attempts += 1
             checks = _StreamChecks(self.library, behaviour, max_chars, previous, dispatch, budget)
@@ -263,9 +266,10 @@ class Planner:
             retry: tuple[str, list[str]] | None = None
             if opening:
                 assert isinstance(self.chat, PrefillChat)
-                stream = self.chat.stream_after(opening, messages, schema=schema, max_tokens=max_tokens)
+                stream = self.chat.stream_after(opening, messages, schema=schema, max_tokens=max_tokens,
+                                                temperature=temperature)
             else:
-                stream = self.chat.stream(messages, schema=schema, max_tokens=max_tokens)
+                stream = self.chat.stream(messages, schema=schema, max_tokens=max_tokens, temperature=temperature)
             try:
                 for chunk in stream:
                     for piece in parser.feed(chunk):
@@ -297,6 +301,8 @@ class Planner:
                 budget[retry[0]] -= 1
                 errors.extend(_describe(*retry))
                 messages = _retry(messages, parser.text, retry[0], retry[1], name)
+                if retry[0] == "character":
+                    temperature = self.cfg.retry_temperature
                 if opening and "refusal" in retry[1]:
                     opening = SPEECH_OPENING + AFTER_REFUSAL
                 continue

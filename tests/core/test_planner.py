@@ -58,6 +58,7 @@ def test_out_of_character_reply_is_regenerated_then_scrubbed(library):
     p = make(chat, library).plan("Nova", NOVA, request())
     assert p.attempts == 2
     assert "Stay in character" in chat.calls[1]["messages"][-1].content
+    assert [c["temperature"] for c in chat.calls] == [0.0, PlannerConfig().retry_temperature]
     assert p.speech == "But drums are fun!"
     assert any("out of character" in e for e in p.errors)
 

@@ -205,6 +205,8 @@ def test_speech_first_retries_are_continued_from_the_opening_too(library):
     p = make(chat, library).plan("Nova", NOVA, request(), dispatch=Recorder(SimpleNamespace(yielded=0)))
     assert chat.prefilled == [SPEECH_OPENING, SPEECH_OPENING] and p.attempts == 2
     assert [a.params["text"] for a in p.actions] == ["I love music, jazz above all."]
+    # greedy decoding of nearly the same prompt would write the same echo again: the retry samples
+    assert [c["temperature"] for c in chat.calls] == [0.0, PlannerConfig().retry_temperature] and PlannerConfig().retry_temperature > 0
 
 
 def test_a_refusal_is_retried_from_the_opening_and_a_discourse_marker(library):
