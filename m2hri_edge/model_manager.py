@@ -894,7 +894,7 @@ def models_for_config(config_path: str | Path, manifest: Manifest) -> list[str]:
     wanted: list[tuple[str, str]] = []
     if cfg.llm.backend == "llama_cpp":
         wanted.append(("llm.model", cfg.llm.model))
-    if cfg.embed.backend == "sentence_transformers":
+    if cfg.embed.backend in ("sentence_transformers", "numpy"):
         wanted.append(("embed.model", cfg.embed.model))
     if cfg.perception.asr_model:
         wanted.append(("perception.asr_model", cfg.perception.asr_model))

@@ -49,6 +49,11 @@ def make_embedder(cfg: EmbedConfig) -> Embedder:
         from m2hri_edge.model_manager import resolve
 
         return SentenceTransformerEmbedder(resolve(cfg.model))
+    if cfg.backend == "numpy":
+        from m2hri_edge.backends.minilm_numpy import NumpyMiniLMEmbedder
+        from m2hri_edge.model_manager import resolve
+
+        return NumpyMiniLMEmbedder(resolve(cfg.model))
     if cfg.backend == "hash":
         from m2hri_edge.backends.fakes import HashEmbedder
 
