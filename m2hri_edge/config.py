@@ -92,6 +92,9 @@ class LLMConfig:
     # llama_cpp only: RAM for saved KV states, so each agent's stable prompt prefix is reused
     # across turns even when other agents and the coordinator ran in between (0 = off)
     prompt_cache_mb: int = field(default=256, metadata=bounds(0, 65536))
+    # llama_cpp only: a folder where each agent's evaluated system prompt is kept (backends/kv_states.py),
+    # so the next start-up reads it instead of evaluating it again ("" = off; needs prompt_cache_mb > 0)
+    kv_state_dir: str = ""
     # openai_http only: base URL of an OpenAI-compatible server (docs/SHARED-SERVER.md)
     url: str = ""
     # openai_http only: resends after a refused connection or a 5xx, with doubling backoff from 0.5 s
@@ -115,7 +118,7 @@ class EmbedConfig:
     opens with the other.
     """
 
-    backend: Literal["sentence_transformers", "numpy", "hash"] = "sentence_transformers"
+    backend: Literal["sentence_transformers", "numpy", "hash"] = "numpy"
     model: str = "all-minilm-l6-v2"
 
 

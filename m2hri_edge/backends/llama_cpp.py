@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import logging
 import math
 import time
 from collections.abc import Iterator, Sequence
@@ -11,6 +12,8 @@ from typing import Any
 
 from m2hri_edge.backends.base import BackendError, ChatResult, Message
 from m2hri_edge.backends.model_lock import ModelLock
+
+log = logging.getLogger(__name__)
 
 
 def _compact_state_cache(capacity_bytes: int) -> Any:
@@ -75,6 +78,7 @@ class LlamaCppChat:
         n_batch: int = 256,
         seed: int = 0,
         prompt_cache_mb: int = 0,
+        state_dir: str | Path | None = None,
     ) -> None:
         try:
             Llama = _llama_class()
@@ -102,6 +106,14 @@ class LlamaCppChat:
         if prompt_cache_mb > 0:
             self._llm.set_cache(_compact_state_cache(prompt_cache_mb << 20))
         self._formatter: Any = None
+        # evaluated system prompts on disk (kv_states.py), so the next process starts warm
+        self._states = None
+        if state_dir and prompt_cache_mb > 0:
+            import llama_cpp
+
+            from m2hri_edge.backends.kv_states import StateFiles
+
+            self._states = StateFiles(state_dir, path, n_ctx=n_ctx, n_batch=n_batch, build=llama_cpp.__version__)
 
     def _first_position_logprobs(self, k: int) -> dict[str, float]:
         import numpy as np
@@ -231,12 +243,27 @@ class LlamaCppChat:
         """Evaluates ``messages`` into the KV-state cache (nothing to do without one).
 
         llama-cpp-python restores the cached state with the longest common token prefix and truncates
-        it there, so the template tokens that end this prompt cost nothing later.
+        it there, so the template tokens that end this prompt cost nothing later. A system prompt on
+        its own (the start-up warm-up) is also kept on disk with ``state_dir``, and read back from there
+        by the next process instead of being evaluated again.
         """
         if self._llm.cache is None:
             return
         with self._lock:
+            stable = self._states is not None and len(messages) == 1
+            tokens = self._render(messages)[0] if stable else []
+            if stable and self._states is not None:
+                state = self._states.load(tokens)
+                if state is not None:
+                    self._llm.cache[state.input_ids[: state.n_tokens].tolist()] = state
+                    return
             self._llm.create_chat_completion(**self._request(messages, None, 1, 0.0))
+            if stable and self._states is not None:
+                try:
+                    # the state just cached (logits already cut to one row), not a fresh full copy
+                    self._states.save(tokens, self._llm.cache[tokens])
+                except (KeyError, OSError) as exc:  # a full disk costs the next start-up time, nothing else
+                    log.warning("could not keep the evaluated system prompt on disk: %s", exc)
 
     def chat(
         self,

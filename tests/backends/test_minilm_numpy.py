@@ -2,8 +2,8 @@
 
 What matters to a user: the vectors are the ones sentence-transformers gives (so memory stores built with
 either backend open with the other), torch is never imported, and a broken model folder says which file
-is missing. ``test_speed_and_memory_of_both_backends`` prints latency, throughput and peak RSS of both
-(run with ``-s`` to see them); it asserts nothing about speed.
+is missing. ``test_the_numpy_backend_needs_far_less_memory_and_reports_both_speeds`` checks the peak RSS and prints
+latency and throughput of both (run with ``-s`` to see them); it asserts nothing about speed.
 """
 
 from __future__ import annotations
@@ -294,7 +294,7 @@ def _peak_rss_mb(backend: str, model_path: Path) -> tuple[float, float]:
 
 @pytest.mark.slow
 @pytest.mark.model
-def test_speed_and_memory_of_both_backends(
+def test_the_numpy_backend_needs_far_less_memory_and_reports_both_speeds(
     model_path: Path, numpy_embedder: NumpyMiniLMEmbedder, st_embedder: Any
 ) -> None:
     # the test sentences cycled (one in five runs past 256 tokens), and the ones of a conversational length
@@ -305,13 +305,17 @@ def test_speed_and_memory_of_both_backends(
         "",
         f"{'backend':<22} {'query p50 ms':>12} {'256 mixed /s':>13} {'256 short /s':>13} {'RSS base MB':>12} {'RSS peak MB':>12}",
     ]
+    peaks = {}
     for name, embedder in (("sentence_transformers", st_embedder), ("numpy", numpy_embedder)):
         base, peak = _peak_rss_mb(name, model_path)
+        peaks[name] = peak
         lines.append(
             f"{name:<22} {_p50_ms(embedder):>12.2f} {_per_s(embedder, mixed):>13.1f} {_per_s(embedder, short):>13.1f} "
             f"{base:>12.0f} {peak:>12.0f}"
         )
     print("\n".join(lines))
+    # the point of the backend (issue 8's peak RSS): torch is not loaded; speed is printed, not asserted
+    assert peaks["numpy"] < 0.6 * peaks["sentence_transformers"], peaks
 
 
 @pytest.mark.parametrize(

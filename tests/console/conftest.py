@@ -101,7 +101,7 @@ def study_config_file(root: Path) -> Path:
     text = (REPO / "configs" / "twin-ci.toml").read_text(encoding="utf-8")
     for old, new in (
         ('backend = "llama_cpp"', 'backend = "replay"'),
-        ('backend = "sentence_transformers"', 'backend = "hash"'),
+        ('backend = "numpy"', 'backend = "hash"'),
         ("use_llm = true", "use_llm = false"),
         ('keys_dir = "data/keys"', f'keys_dir = "{root / "study-keys"}"'),
     ):
