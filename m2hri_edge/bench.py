@@ -295,10 +295,10 @@ def ablation_table(r: dict[str, Any]) -> str:
         v = run["stages_s"].get(stage)
         return f"{v['p50']:.2f}" if v else "-"
 
-    rows = ["| variant | cue | first action named / other | first speech named / other | total | calls per plan |",
-            "|---|---|---|---|---|---|"]
+    rows = ["| variant | ready | cue | first action named / other | first speech named / other | total | calls per plan |",
+            "|---|---|---|---|---|---|---|"]
     for label, run in [("everything on", r), *r.get("ablations", {}).items()]:
-        rows.append(f"| {label} | {p50(run, 'cue')} | {p50(run, 'first_action_named')} / {p50(run, 'first_action_other')} "
+        rows.append(f"| {label} | {run.get('ready_s', float('nan')):.1f} | {p50(run, 'cue')} | {p50(run, 'first_action_named')} / {p50(run, 'first_action_other')} "
                     f"| {p50(run, 'first_speech_named')} / {p50(run, 'first_speech_other')} | {p50(run, 'total')} "
                     f"| {run['planner_calls_per_plan']:.2f} |")
     return "\n".join(rows)
