@@ -42,6 +42,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                            "take time with real robots and people (0: turns back to back)")
     loop.add_argument("--ablate", action="store_true",
                       help="also run with each latency measure switched off in turn (same process, same model)")
+    loop.add_argument("--only", action="append", default=None, metavar="WORDS",
+                      help="with --ablate: only the variants whose label contains WORDS (repeatable); "
+                           "the order check always runs")
     loop.add_argument("--json", type=Path, default=None)
     loop.set_defaults(func=_loop)
     cache = sub.add_parser("cache", help="planner call time with and without the KV-state cache")
@@ -169,6 +172,12 @@ ABLATIONS: tuple[tuple[str, dict[str, dict[str, Any]]], ...] = (
 
 
 def _loop(args: argparse.Namespace) -> int:
+    chosen = [(label, change) for label, change in ABLATIONS
+              if not args.only or any(words in label for words in args.only)]
+    if args.only and not chosen:
+        print(f"error: --only {args.only} matches no variant; they are: "
+              + "; ".join(label for label, _ in ABLATIONS), file=sys.stderr)
+        return 2
     from m2hri_edge.backends.factory import make_chat_backend, make_embedder
     from m2hri_edge.config import load_config
     from m2hri_edge.planning.actions import ActionLibrary
@@ -202,7 +211,7 @@ def _loop(args: argparse.Namespace) -> int:
     }
     if args.ablate:
         report["ablations"] = {}
-        for label, change in ABLATIONS:
+        for label, change in chosen:
             variant = load_config(args.config, {k: {**overrides.get(k, {}), **v} for k, v in {**overrides, **change}.items()})
             # a fresh model instance per variant: KV states cached by an earlier variant's identical
             # prompts would otherwise make every later variant look warm

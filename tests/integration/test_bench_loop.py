@@ -31,3 +31,9 @@ def test_bench_loop_reports_each_latency_measure_switched_off(tmp_path, capsys):
     assert all(v["turns"] == 2 for v in variants.values())
     table = capsys.readouterr().err
     assert "| everything on |" in table and "| no KV prompt cache |" in table
+
+
+def test_bench_loop_only_refuses_a_variant_that_does_not_exist_before_loading_anything(capsys):
+    assert main(["bench", "loop", "--config", str(CI_CONFIG), "--ablate", "--only", "no such measure"]) == 2
+    err = capsys.readouterr().err
+    assert "matches no variant" in err and "no speech-first opening in the prompt" in err
