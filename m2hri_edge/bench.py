@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from m2hri_edge import roofline
-from m2hri_edge.backends.base import PrefillChat
+from m2hri_edge.backends.base import PrefillChat, PrefixCache
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -118,8 +118,11 @@ class MeteredChat:
             self.calls.append({"prompt": 0.0, "completion": pieces, "s": time.perf_counter() - start, "probe": 0.0})
 
 
-class MeteredPrefillChat(MeteredChat):
-    """A :class:`MeteredChat` around a backend that can continue a given opening (``PrefillChat``)."""
+class _MeteredPrefill:
+    """Metering of ``stream_after`` (``PrefillChat``), for a backend that has it."""
+
+    inner: Any
+    calls: list[dict[str, float]]
 
     def stream_after(self, prefix, messages, **kwargs):  # type: ignore[no-untyped-def]
         """Passes the continuation through, counting its generated pieces (the prefix is not generated)."""
@@ -134,9 +137,25 @@ class MeteredPrefillChat(MeteredChat):
                                "probe": 0.0})
 
 
+class _MeteredWarm:
+    """``warm`` (``PrefixCache``) passed through, for a backend that has it."""
+
+    inner: Any
+
+    def warm(self, messages):  # type: ignore[no-untyped-def]
+        self.inner.warm(messages)
+
+
 def metered(inner: Any) -> MeteredChat:
-    """The metering wrapper with the same optional capabilities as ``inner``."""
-    return MeteredPrefillChat(inner) if isinstance(inner, PrefillChat) else MeteredChat(inner)
+    """The metering wrapper with exactly the optional capabilities of ``inner``.
+
+    The session decides from the backend's capabilities whether to stream from an opening and whether to
+    pre-evaluate prompts; a wrapper lacking one would measure a session users never run.
+    """
+    mixins = tuple(m for m, protocol in ((_MeteredPrefill, PrefillChat), (_MeteredWarm, PrefixCache))
+                   if isinstance(inner, protocol))
+    cls = type("MeteredChat", (*mixins, MeteredChat), {}) if mixins else MeteredChat
+    return cls(inner)
 
 
 def percentiles(values: Sequence[float]) -> dict[str, float]:
