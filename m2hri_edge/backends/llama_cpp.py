@@ -57,6 +57,17 @@ def _llama_class() -> Any:
     return _Llama
 
 
+def _pieces(chunks: Any, text_of: Any) -> Iterator[str]:
+    """The non-empty text pieces of a llama-cpp-python stream; closing this closes (stops) the stream."""
+    try:
+        for chunk in chunks:
+            piece = text_of(chunk["choices"][0])
+            if piece:
+                yield piece
+    finally:
+        chunks.close()
+
+
 class LlamaCppChat:
     """One quantized GGUF model behind a lock.
 
@@ -158,13 +169,7 @@ class LlamaCppChat:
         with self._lock:
             try:
                 chunks = self._llm.create_chat_completion(**kwargs, stream=True)
-                try:
-                    for chunk in chunks:
-                        piece = chunk["choices"][0].get("delta", {}).get("content")
-                        if piece:
-                            yield piece
-                finally:
-                    chunks.close()
+                yield from _pieces(chunks, lambda choice: choice.get("delta", {}).get("content"))
             except ValueError as exc:
                 raise BackendError(f"llama.cpp refused the request: {exc}") from exc
 
@@ -227,13 +232,7 @@ class LlamaCppChat:
                     stopping_criteria=rendered.stopping_criteria,
                 )
                 yield prefix
-                try:
-                    for chunk in chunks:
-                        piece = chunk["choices"][0].get("text")
-                        if piece:
-                            yield piece
-                finally:
-                    chunks.close()
+                yield from _pieces(chunks, lambda choice: choice.get("text"))
             except ValueError as exc:
                 raise BackendError(f"llama.cpp refused the request: {exc}") from exc
             finally:
