@@ -104,37 +104,34 @@ class MeteredChat:
 
     def stream(self, messages, **kwargs):  # type: ignore[no-untyped-def]
         """Passes the inner stream through, counting its pieces (one per token for llama.cpp)."""
-        start = time.perf_counter()
-        pieces = 0
         if not hasattr(self.inner, "stream"):  # a backend that cannot stream hands out its whole reply
             kwargs.pop("top_logprobs", None)
             yield self.chat(messages, **kwargs).text
             return
+        yield from self._metered(self.inner.stream(messages, **kwargs))
+
+    def _metered(self, pieces: Any, *, given: int = 0) -> Any:
+        """Passes a stream's pieces through and records the call; its first ``given`` pieces were not generated."""
+        start = time.perf_counter()
+        n = 0
         try:
-            for piece in self.inner.stream(messages, **kwargs):
-                pieces += 1
+            for piece in pieces:
+                n += 1
                 yield piece
         finally:
-            self.calls.append({"prompt": 0.0, "completion": pieces, "s": time.perf_counter() - start, "probe": 0.0})
+            self.calls.append({"prompt": 0.0, "completion": max(n - given, 0), "s": time.perf_counter() - start,
+                               "probe": 0.0})
 
 
 class _MeteredPrefill:
     """Metering of ``stream_after`` (``PrefillChat``), for a backend that has it."""
 
     inner: Any
-    calls: list[dict[str, float]]
+    _metered: Any
 
     def stream_after(self, prefix, messages, **kwargs):  # type: ignore[no-untyped-def]
-        """Passes the continuation through, counting its generated pieces (the prefix is not generated)."""
-        start = time.perf_counter()
-        pieces = -1
-        try:
-            for piece in self.inner.stream_after(prefix, messages, **kwargs):
-                pieces += 1
-                yield piece
-        finally:
-            self.calls.append({"prompt": 0.0, "completion": max(pieces, 0), "s": time.perf_counter() - start,
-                               "probe": 0.0})
+        """Passes the continuation through, counting its generated pieces (the prefix, yielded first, is not)."""
+        yield from self._metered(self.inner.stream_after(prefix, messages, **kwargs), given=1)
 
 
 class _MeteredWarm:

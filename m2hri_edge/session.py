@@ -28,7 +28,6 @@ from m2hri_edge.coordination.coordinator import Coordinator, LocalDecider
 from m2hri_edge.coordination.scoring import ScoreModel, SimilarityCache
 from m2hri_edge.execution.base import Executor, RecordingExecutor
 from m2hri_edge.execution.queue import ActionQueue
-from m2hri_edge.personality import behaviour_of
 from m2hri_edge.planning.actions import ActionLibrary
 from m2hri_edge.planning.planner import Planner
 from m2hri_edge.types import (
@@ -365,7 +364,7 @@ class Session:
         if not self.cfg.session.turn_cue or not decision.selected:
             return ()
         agent = self.agents[decision.selected[0]]
-        fillers = behaviour_of(agent.personality).fillers
+        fillers = agent.behaviour.fillers
         if fillers:
             given = self._cues_given.get(agent.name, 0)
             self._cues_given[agent.name] = given + 1

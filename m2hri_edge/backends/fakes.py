@@ -78,6 +78,10 @@ class ReplayChat:
     ) -> Iterator[str]:
         """The same reply as :meth:`chat`, in pieces of ``chunk_chars`` characters."""
         text = self.chat(messages, schema=schema, max_tokens=max_tokens, temperature=temperature).text
+        yield from self._pieces(text)
+
+    def _pieces(self, text: str) -> Iterator[str]:
+        """``text`` in pieces of ``chunk_chars`` characters."""
         for i in range(0, len(text), self.chunk_chars):
             yield text[i : i + self.chunk_chars]
 
@@ -109,7 +113,6 @@ class ReplayChat:
         )
 
 
-
 class PrefillReplayChat(ReplayChat):
     """A :class:`ReplayChat` that can be handed the beginning of its reply (``PrefillChat``).
 
@@ -139,9 +142,7 @@ class PrefillReplayChat(ReplayChat):
             raise BackendError(f"scripted reply {text[:60]!r} does not begin with the prefix {prefix!r}")
         self.prefilled.append(prefix)
         yield prefix
-        rest = text[len(prefix):]
-        for i in range(0, len(rest), self.chunk_chars):
-            yield rest[i : i + self.chunk_chars]
+        yield from self._pieces(text[len(prefix):])
 
 
 class HashEmbedder:

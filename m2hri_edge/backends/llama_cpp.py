@@ -248,19 +248,20 @@ class LlamaCppChat:
         """
         if self._llm.cache is None:
             return
+        # only a system prompt on its own is the same from one process to the next
+        states = self._states if len(messages) == 1 else None
         with self._lock:
-            stable = self._states is not None and len(messages) == 1
-            tokens = self._render(messages)[0] if stable else []
-            if stable and self._states is not None:
-                state = self._states.load(tokens)
+            tokens = self._render(messages)[0] if states is not None else []
+            if states is not None:
+                state = states.load(tokens)
                 if state is not None:
                     self._llm.cache[state.input_ids[: state.n_tokens].tolist()] = state
                     return
             self._llm.create_chat_completion(**self._request(messages, None, 1, 0.0))
-            if stable and self._states is not None:
+            if states is not None:
                 try:
                     # the state just cached (logits already cut to one row), not a fresh full copy
-                    self._states.save(tokens, self._llm.cache[tokens])
+                    states.save(tokens, self._llm.cache[tokens])
                 except (KeyError, OSError) as exc:  # a full disk costs the next start-up time, nothing else
                     log.warning("could not keep the evaluated system prompt on disk: %s", exc)
 

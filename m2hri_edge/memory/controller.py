@@ -289,7 +289,7 @@ class MemoryController:
                 log.info("memory controller of %s: dropped a fact the user did not state: %r (new words: %s)",
                          self.agent, text, ", ".join(ungrounded_words(text, stated)))
                 continue
-            if text and text.casefold() not in seen:
+            if text.casefold() not in seen:  # grounded: never empty
                 seen.add(text.casefold())
                 facts.append((text, (int(item["importance"]) - 1) / 4.0))
         return facts, (int(data["episode_importance"]) - 1) / 4.0

@@ -176,15 +176,13 @@ def test_embedding_never_imports_torch(model_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr
 
 
+# the files a model folder holds at its top level (1_Pooling/ aside)
+_TOP_FILES = ("config.json", "modules.json", "sentence_bert_config.json", "tokenizer.json", "model.safetensors")
+
+
 def _fake_folder(folder: Path, missing: str) -> Path:
     """A model folder with every file present (empty) except ``missing``: the check runs before any parsing."""
-    for name in (
-        "config.json",
-        "modules.json",
-        "sentence_bert_config.json",
-        "tokenizer.json",
-        "model.safetensors",
-    ):
+    for name in _TOP_FILES:
         if name != missing:
             (folder / name).write_text("")
     return folder
@@ -203,13 +201,7 @@ def test_a_missing_folder_is_named(tmp_path: Path) -> None:
 
 @pytest.mark.model
 def test_a_missing_pooling_config_is_named(tmp_path: Path, model_path: Path) -> None:
-    for name in (
-        "config.json",
-        "modules.json",
-        "sentence_bert_config.json",
-        "tokenizer.json",
-        "model.safetensors",
-    ):
+    for name in _TOP_FILES:
         (tmp_path / name).symlink_to(model_path / name)
     with pytest.raises(BackendError, match=r"has no 1_Pooling/config\.json"):
         NumpyMiniLMEmbedder(tmp_path)
