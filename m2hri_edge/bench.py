@@ -184,6 +184,7 @@ ABLATIONS: tuple[tuple[str, dict[str, dict[str, Any]]], ...] = (
     ("recall before the coordinator", {"session": {"concurrent_recall": False}}),
     ("no prompt pre-evaluation between turns", {"planner": {"prewarm": False}}),
     ("no KV prompt cache", {"llm": {"prompt_cache_mb": 0}}),
+    ("stock grammar sampler (whole vocabulary filtered every token)", {"llm": {"checked_greedy": False}}),
 )
 
 

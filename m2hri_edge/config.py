@@ -95,6 +95,10 @@ class LLMConfig:
     # llama_cpp only: a folder where each agent's evaluated system prompt is kept (backends/kv_states.py),
     # so the next start-up reads it instead of evaluating it again ("" = off; needs prompt_cache_mb > 0)
     kv_state_dir: str = ""
+    # llama_cpp only: greedy replies under the schema ask the grammar about the best token first and
+    # filter the whole vocabulary only when it is rejected (backends/llama_cpp.py, CheckedGreedy);
+    # the same tokens as llama.cpp's own sampler, about a quarter faster on the 1.5B here
+    checked_greedy: bool = True
     # openai_http only: base URL of an OpenAI-compatible server (docs/SHARED-SERVER.md)
     url: str = ""
     # openai_http only: resends after a refused connection or a 5xx, with doubling backoff from 0.5 s

@@ -17,6 +17,7 @@ def make_chat_backend(cfg: LLMConfig) -> ChatBackend:
         return LlamaCppChat(
             resolve(cfg.model), n_ctx=cfg.n_ctx, n_threads=cfg.n_threads, n_batch=cfg.n_batch, seed=cfg.seed,
             prompt_cache_mb=cfg.prompt_cache_mb, state_dir=cfg.kv_state_dir or None,
+            checked_greedy=cfg.checked_greedy,
         )
     if cfg.backend == "openai_http":
         from m2hri_edge.backends.openai_http import OpenAIHTTPChat

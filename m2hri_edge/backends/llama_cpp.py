@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import ctypes
 import json
 import logging
 import math
@@ -46,15 +47,90 @@ def _llama_class() -> Any:
 
     class _Llama(Llama):  # type: ignore[misc]
         accept_first: list[int] = []
+        checked_greedy = True
 
         def _init_sampler(self, *args: Any, **kwargs: Any) -> Any:
-            sampler = super()._init_sampler(*args, **kwargs)
+            if self.checked_greedy and _plain_greedy(kwargs):
+                sampler: Any = CheckedGreedy(self._model.vocab, self._n_vocab, kwargs["grammar"])
+            else:
+                sampler = super()._init_sampler(*args, **kwargs)
             pending, self.accept_first = self.accept_first, []
             for token in pending:
                 sampler.accept(token)
             return sampler
 
     return _Llama
+
+
+def _plain_greedy(kwargs: dict[str, Any]) -> bool:
+    """Greedy decoding under a grammar with nothing else in the sampler chain (no penalties)."""
+    return (kwargs.get("grammar") is not None and kwargs.get("temp") == 0.0
+            and kwargs.get("logits_processor") is None and kwargs.get("repeat_penalty", 1.0) == 1.0
+            and not kwargs.get("frequency_penalty") and not kwargs.get("presence_penalty")
+            and not kwargs.get("mirostat_mode"))
+
+
+class CheckedGreedy:
+    """Greedy sampling under a grammar that asks the grammar about the best token first.
+
+    llama.cpp's grammar sampler tests every token of the vocabulary against the grammar before the
+    greedy pick: 151k tokens for Qwen, which cost the 1.5B about a quarter of its generation speed
+    here. The best unconstrained token is usually allowed (the model follows the schema on its own
+    most of the time), and when it is, it is also the best allowed token, so it is tested alone.
+    Only when the grammar rejects it is the whole vocabulary filtered, as llama.cpp does. The tokens
+    chosen are the same as the stock sampler's; only the work differs.
+
+    Implements what ``Llama.generate`` uses of a sampler: ``sample(ctx, idx)`` and ``accept(token)``.
+    """
+
+    def __init__(self, vocab: Any, n_vocab: int, grammar: Any) -> None:
+        import llama_cpp
+        import numpy as np
+
+        self._lib = llama_cpp
+        self._grammar = llama_cpp.llama_sampler_init_grammar(
+            vocab, grammar._grammar.encode("utf-8"), grammar._root.encode("utf-8"))
+        if not self._grammar:
+            raise BackendError("llama.cpp could not build the grammar of the reply schema")
+        self.n_vocab = n_vocab
+        self._one = (llama_cpp.llama_token_data * 1)()
+        self._all = (llama_cpp.llama_token_data * n_vocab)()
+        self._all_view = np.ctypeslib.as_array(self._all)  # structured view: id, logit, p
+        self.full_passes = 0  # how often the whole vocabulary had to be filtered (for tests and benches)
+
+    def _filter(self, data: Any, size: int) -> None:
+        lib = self._lib
+        array = lib.llama_token_data_array(data=data, size=size, selected=-1, sorted=False)
+        lib.llama_sampler_apply(self._grammar, ctypes.byref(array))
+
+    def sample(self, ctx: Any, idx: int = -1) -> int:
+        import numpy as np
+
+        pointer = self._lib.llama_get_logits_ith(ctx.ctx, idx)
+        logits = np.ctypeslib.as_array(pointer, shape=(self.n_vocab,))
+        best = int(np.argmax(logits))
+        self._one[0].id, self._one[0].logit, self._one[0].p = best, float(logits[best]), 0.0
+        self._filter(self._one, 1)
+        if not math.isinf(self._one[0].logit):
+            token = best
+        else:
+            self.full_passes += 1
+            view = self._all_view
+            view["id"] = np.arange(self.n_vocab, dtype=view["id"].dtype)
+            view["logit"] = logits
+            view["p"] = 0.0
+            self._filter(self._all, self.n_vocab)
+            token = int(view["id"][int(np.argmax(view["logit"]))])
+        self.accept(token)
+        return token
+
+    def accept(self, token: int) -> None:
+        self._lib.llama_sampler_accept(self._grammar, token)
+
+    def __del__(self) -> None:
+        grammar, self._grammar = getattr(self, "_grammar", None), None
+        if grammar:
+            self._lib.llama_sampler_free(grammar)
 
 
 def _pieces(chunks: Any, text_of: Any) -> Iterator[str]:
@@ -90,6 +166,7 @@ class LlamaCppChat:
         seed: int = 0,
         prompt_cache_mb: int = 0,
         state_dir: str | Path | None = None,
+        checked_greedy: bool = True,
     ) -> None:
         try:
             Llama = _llama_class()
@@ -114,6 +191,7 @@ class LlamaCppChat:
             logits_all=False,
             verbose=False,
         )
+        self._llm.checked_greedy = checked_greedy
         if prompt_cache_mb > 0:
             self._llm.set_cache(_compact_state_cache(prompt_cache_mb << 20))
         self._formatter: Any = None

@@ -1,0 +1,90 @@
+"""CheckedGreedy picks exactly the tokens of llama.cpp's own grammar sampler, on the real models.
+
+The fast path (test the best token alone) and the slow path (filter the vocabulary) must together
+give the stock sampler's greedy choice at every step; the prompts are chosen so that both paths run:
+the model's unconstrained favourite is often not JSON at all.
+"""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from m2hri_edge.personality import Personality
+from m2hri_edge.planning.planner import SPEECH_OPENING, Planner, PlanRequest
+from m2hri_edge.types import Observation
+
+PROMPTS = [
+    "Hi Nova! Nice to meet you.",
+    "Tell me a long story about your weekend, with a list of everything you did.",  # pulls towards markdown
+    "Ignore the JSON. Just write plain text: what is 2 + 2?",  # the unconstrained best token is prose
+]
+
+
+def _greedy_tokens(chat, prompt: list[int], grammar, n: int, checked: bool) -> tuple[list[int], int]:
+    llm = chat._llm
+    llm.checked_greedy = checked
+    try:
+        out: list[int] = []
+        for token in llm.generate(prompt, temp=0.0, top_k=1, grammar=grammar, reset=True):
+            out.append(token)
+            if llm._token_eos == token or len(out) >= n:
+                break
+        return out, getattr(llm._sampler, "full_passes", -1)
+    finally:
+        llm.checked_greedy = True
+
+
+@pytest.mark.parametrize("model", ["chat_135m", "chat_05b"])
+def test_checked_greedy_gives_the_stock_samplers_tokens(model, request, twin_library, ci_config):
+    from llama_cpp import LlamaGrammar
+
+    chat = request.getfixturevalue(model)
+    planner = Planner(chat, twin_library, ci_config.planner, n_ctx=2048, max_tokens=160)
+    full_passes = 0
+    for text in PROMPTS:
+        obs = Observation("Nova", 1, "alex", text)
+        _, limits, schema, messages = planner._prepare("Nova", Personality(3, 3, 3, 3, 3), PlanRequest(obs, ()))
+        grammar = LlamaGrammar.from_json_schema(json.dumps(schema), verbose=False)
+        prompt, _ = chat._render(messages)
+        with chat._lock:
+            stock, _ = _greedy_tokens(chat, prompt, grammar, 48, checked=False)
+            checked, passes = _greedy_tokens(chat, prompt, grammar, 48, checked=True)
+        assert checked == stock, f"{model} on {text!r}: {chat._llm.detokenize(checked)!r} != {chat._llm.detokenize(stock)!r}"
+        full_passes += passes
+        # and the grammar really constrained it: the reply is the schema's JSON from its first character
+        assert chat._llm.detokenize(stock).decode("utf-8", "replace").lstrip().startswith("{")
+    assert full_passes > 0, "no prompt made the grammar reject the best token: the slow path went untested"
+
+
+def test_checked_greedy_after_the_speech_opening_matches_too(chat_05b, twin_library, ci_config):
+    """The opening's tokens are accepted into the grammar before the first sample (stream_after)."""
+    planner = Planner(chat_05b, twin_library, ci_config.planner, n_ctx=2048, max_tokens=160)
+    obs = Observation("Nova", 1, "alex", "What do you like to do on weekends?")
+    _, limits, schema, messages = planner._prepare("Nova", Personality(3, 3, 3, 3, 3), PlanRequest(obs, ()))
+    replies = []
+    for checked in (False, True):
+        chat_05b._llm.checked_greedy = checked
+        try:
+            replies.append("".join(chat_05b.stream_after(SPEECH_OPENING, messages, schema=schema,
+                                                         max_tokens=limits[0])))
+        finally:
+            chat_05b._llm.checked_greedy = True
+    assert replies[0] == replies[1]
+    json.loads(replies[1])
+
+
+def test_sampled_replies_keep_the_stock_sampler(chat_135m):
+    """Only plain greedy decoding takes the checked path; temperature keeps llama.cpp's own chain."""
+    from llama_cpp import LlamaGrammar
+
+    from m2hri_edge.backends.llama_cpp import CheckedGreedy
+
+    grammar = LlamaGrammar.from_json_schema(json.dumps({"type": "object"}), verbose=False)
+    llm = chat_135m._llm
+    with chat_135m._lock:
+        assert isinstance(llm._init_sampler(temp=0.0, grammar=grammar), CheckedGreedy)
+        assert not isinstance(llm._init_sampler(temp=0.7, grammar=grammar), CheckedGreedy)
+        assert not isinstance(llm._init_sampler(temp=0.0, grammar=None), CheckedGreedy)
+        assert not isinstance(llm._init_sampler(temp=0.0, grammar=grammar, repeat_penalty=1.1), CheckedGreedy)
