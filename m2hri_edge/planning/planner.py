@@ -19,7 +19,7 @@ from m2hri_edge.backends.base import BackendError, ChatBackend, Message, Prefill
 from m2hri_edge.config import Personality, PlannerConfig
 from m2hri_edge.personality import Behaviour, behaviour_of, character_violations, persona_block, scrub
 from m2hri_edge.planning.actions import MOTION_ACTIONS, ActionLibrary
-from m2hri_edge.planning.stream import Piece, PolicyStream
+from m2hri_edge.planning.stream import Piece, PolicyStream, without_cut_sentence
 from m2hri_edge.types import Action, Observation, Policy
 
 log = logging.getLogger(__name__)
@@ -92,7 +92,9 @@ class Planner:
 
         The user's words end the last message, unquoted, after the conversation, memories and what
         the robot sees in parentheses: asked to reply to a quoted line ('The user says: "..."'),
-        the small models copied the line into their answer.
+        the small models copied the line into their answer. When the conversation's last line is
+        those same words (the session adds the user's line before the robots answer), it is left
+        out: said twice, it only costs prompt evaluation on the response path.
         """
         system = system_prompt(name, personality, self.library, request.others)
         obs = request.observation
@@ -104,6 +106,8 @@ class Planner:
         head = [f"What you remember about this user:\n{request.memories}"] if request.memories else []
         context = list(request.context)
         words = obs.text or "(silence)"
+        if context and context[-1].split(": ", 1)[-1] == words:
+            context.pop()
         budget = self.n_ctx - max_tokens - _PROMPT_MARGIN
 
         def render(ctx: list[str]) -> str:
@@ -196,7 +200,8 @@ class Planner:
                 log.warning("%s: no valid policy after %d attempts: %s", name, attempts, problems)
                 return Policy(name, (), attempts, fallback=True, errors=tuple(errors), raw="\n".join(raws))
             previous = [request.observation.text, EXAMPLE_REPLY, *request.context]
-            parsed = tuple(_drop_echoed_sentences(a, previous) for a in parsed)
+            parsed = tuple(_without_cut_sentence(a, max_chars) for a in parsed)
+            parsed = tuple(_drop_echoed_sentences(a, previous) for a in parsed if a is not None)
             parsed = tuple(a for a in parsed if a is not None)
             speech = " ".join(str(a.params["text"]) for a in parsed if a.name == "speak")
             broken = character_violations(speech)
@@ -262,7 +267,7 @@ class Planner:
         while True:
             attempts += 1
             checks = _StreamChecks(self.library, behaviour, max_chars, previous, dispatch, budget)
-            parser = PolicyStream()
+            parser = PolicyStream(max_chars=max_chars)
             retry: tuple[str, list[str]] | None = None
             if opening:
                 assert isinstance(self.chat, PrefillChat)
@@ -433,6 +438,13 @@ def _cap_motions(actions: tuple[Action, ...], limit: int) -> tuple[tuple[Action,
 def echoed(raw: str) -> bool:
     """True when the model's raw reply had speech (which must then have been removed as echoes)."""
     return '"speak"' in raw
+
+
+def _without_cut_sentence(action: Action, max_chars: int) -> Action | None:
+    if action.name != "speak":
+        return action
+    text = without_cut_sentence(str(action.params["text"]), max_chars)
+    return Action("speak", {"text": text}) if text else None
 
 
 def _drop_echoed_sentences(action: Action, previous: Sequence[str]) -> Action | None:

@@ -7,7 +7,8 @@ while the rest is still being generated. A long ``speak`` is split once: its fir
 out as soon as that sentence ends, and the rest when the object closes.
 
 Only complete, well-formed objects come out; what the stream is in the middle of when it ends (a
-reply cut by ``max_tokens``) is never handed out.
+reply cut by ``max_tokens``) is never handed out. Neither is the unfinished last sentence of a speech
+that the schema's length cap cut off ("... new skills. It"): see :func:`without_cut_sentence`.
 """
 
 from __future__ import annotations
@@ -18,7 +19,20 @@ from dataclasses import dataclass
 from typing import Any
 
 _SENTENCE_END = ".!?"
-_MIN_FIRST_SENTENCE_WORDS = 3  # "Oh." alone is not worth a separate utterance
+_MIN_FIRST_SENTENCE_WORDS = 2  # "Oh." alone is not worth a separate utterance; "Hello, Alex!" is
+
+
+def without_cut_sentence(text: str, max_chars: int) -> str:
+    """``text`` without the sentence the length cap ``max_chars`` cut off in the middle.
+
+    The schema's grammar stops a speech at ``max_chars`` characters wherever it is; said aloud, the
+    fragment is a word or two that mean nothing. Speech shorter than the cap, or ending in a
+    sentence's punctuation, comes back unchanged; a single cut sentence becomes "".
+    """
+    if len(text) < max_chars or text.rstrip()[-1:] in tuple(_SENTENCE_END):
+        return text
+    ends = [i for i, ch in enumerate(text) if ch in _SENTENCE_END]
+    return text[: ends[-1] + 1] if ends else ""
 
 
 @dataclass(frozen=True)
@@ -38,8 +52,9 @@ class PolicyStream:
         [Piece(item={'do': 'gesture', 'name': 'nod'}, partial=False)]
     """
 
-    def __init__(self, split_speech: bool = True) -> None:
+    def __init__(self, split_speech: bool = True, max_chars: int | None = None) -> None:
         self.split_speech = split_speech
+        self.max_chars = max_chars  # the schema's cap on a speech (None: no cut sentences dropped)
         self.text = ""
         self._depth = 0
         self._in_string = False
@@ -51,7 +66,6 @@ class PolicyStream:
         self._speak = False
         self._speech_start: int | None = None  # index of the first character of a speak text
         self._said_up_to: int | None = None  # end of the part of that text already handed out
-        self._speech_end: int | None = None  # index of the quote that closed that text
 
     def feed(self, chunk: str) -> Iterator[Piece]:
         """Consumes ``chunk`` and yields the pieces it completes, in order."""
@@ -76,7 +90,7 @@ class PolicyStream:
                 self._object_start = i
                 self._speak = False
                 self._value_position = False
-                self._speech_start = self._said_up_to = self._speech_end = None
+                self._speech_start = self._said_up_to = None
         elif ch in "}]":
             self._depth -= 1
             if ch == "}" and self._depth == 2 and self._object_start is not None:
@@ -106,10 +120,8 @@ class PolicyStream:
                 self._key = _decode(raw) or ""
             elif self._key == "do":
                 self._speak = _decode(raw) == "speak"
-        if self._speech_start is not None:
-            self._speech_end = i
-            if self._said_up_to is None:
-                self._speech_start = None
+        if self._said_up_to is None:
+            self._speech_start = None  # a speech said whole, at its object's close
         return None
 
     def _first_sentence(self, i: int) -> Piece | None:
@@ -132,13 +144,18 @@ class PolicyStream:
             return None
         if not isinstance(item, dict):
             return None
-        if self._said_up_to is not None and self._speech_end is not None:
-            rest = _decode(self.text[self._said_up_to : self._speech_end])
-            self._speech_start = self._said_up_to = self._speech_end = None
-            if not rest or not rest.strip():
-                return None
-            item = {**item, "text": rest.strip()}
-        return Piece(item)
+        if item.get("do") != "speak" or not isinstance(item.get("text"), str):
+            return Piece(item)
+        text = item["text"]
+        if self.max_chars is not None:
+            text = without_cut_sentence(text, self.max_chars)
+        if self._said_up_to is not None:
+            # the first sentence went out already; JSON escapes never straddle the split (a space)
+            first = _decode(self.text[self._speech_start : self._said_up_to]) or ""  # type: ignore[index]
+            self._speech_start = self._said_up_to = None
+            text = text[len(first) :]
+        text = text.strip()
+        return Piece({**item, "text": text}) if text else None
 
 
 def _decode(raw: str) -> str | None:

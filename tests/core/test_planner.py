@@ -150,6 +150,16 @@ def test_the_users_words_end_the_prompt_unquoted(library):
     assert planner.messages("Nova", NOVA, request("Hi!"), 100)[-1].content == "Hi!"
 
 
+def test_the_users_line_is_not_said_twice_when_it_ends_the_conversation(library):
+    planner = make(ReplayChat([]), library)
+    context = ["User: hi", "Nova: hello", "User: Do you like rain?"]
+    prompt = planner.messages("Nova", NOVA, request("Do you like rain?", context=context), 100)[-1].content
+    assert prompt.count("Do you like rain?") == 1 and prompt.endswith("Nova: hello)\n\nDo you like rain?")
+    # the second robot of a turn still sees the user's line before the first robot's answer
+    later = planner.messages("Orion", NOVA, request("Do you like rain?", context=[*context, "Nova: I do."]), 100)
+    assert "User: Do you like rain?\nNova: I do.)\n\nDo you like rain?" in later[-1].content
+
+
 def test_motions_beyond_the_personality_limit_are_dropped_in_order(library):
     chat = ReplayChat([policy({"do": "gesture", "name": "wave"}, say("Hi."), {"do": "gesture", "name": "nod"})])
     p = make(chat, library).plan("Orion", ORION, request())  # extraversion 1: one motion per reply

@@ -64,6 +64,48 @@ def test_a_short_first_sentence_waits_for_the_next_one():
     assert pieces[1] == Piece({"do": "speak", "text": "Tell me more."})
 
 
+def test_a_two_word_first_sentence_goes_out_alone():
+    pieces = feed_all(policy(say("Hello, Alex! It's nice to meet you too.")), 1)
+    assert pieces == [Piece({"do": "speak", "text": "Hello, Alex!"}, partial=True),
+                      Piece({"do": "speak", "text": "It's nice to meet you too."})]
+
+
+@pytest.mark.parametrize(("text", "kept"), [
+    ("I think painting is great. It", "I think painting is great."),  # cut at the cap: fragment dropped
+    ("Painting is calm and slow and", ""),  # one cut sentence: nothing to say
+    ("Short and unfinished", "Short and unfinished"),  # under the cap: never cut, kept as written
+    ("Painting is lovely, really!", "Painting is lovely, really!"),  # at the cap but complete
+])
+def test_a_speech_cut_by_the_length_cap_loses_only_its_unfinished_sentence(text, kept):
+    from m2hri_edge.planning.stream import without_cut_sentence
+
+    cap = 27 if len(text) >= 27 else 40
+    assert without_cut_sentence(text, cap) == kept
+
+
+def test_the_stream_never_hands_out_the_fragment_the_cap_left():
+    text = "I think learning to paint is a great way to grow. It"
+    stream = PolicyStream(max_chars=len(text))
+    pieces = [p for ch in policy(say(text), WAVE) for p in stream.feed(ch)]
+    assert pieces == [Piece({"do": "speak", "text": "I think learning to paint is a great way to grow."}, partial=True),
+                      Piece(WAVE)]
+    cut_alone = PolicyStream(max_chars=9)
+    assert list(cut_alone.feed(policy(say("Sure, I c")))) == []
+    assert list(PolicyStream().feed(policy(say("Sure, I c")))) == [Piece({"do": "speak", "text": "Sure, I c"})]
+
+
+def test_a_copied_sentence_and_the_caps_fragment_say_nothing_and_are_regenerated(library):
+    """The second robot copied the first one's sentence and the length cap cut what followed."""
+    nova = "I think learning to paint is a great way to express yourself."
+    chat = CountingStream([policy(say(nova + " It")), policy(say("I would rather try clay."))])
+    rec = Recorder(chat)
+    planner = Planner(chat, library, PlannerConfig(max_speech_chars=len(nova) + 3), n_ctx=2048, max_tokens=200)
+    req = PlanRequest(Observation("Orion", 1, "alex", "What do you both think?"),
+                      ("User: What do you both think?", f"Nova: {nova}"), "", ("Nova",))
+    p = planner.plan("Orion", ORION, req, dispatch=rec)
+    assert [a.params["text"] for a in rec.accepted] == ["I would rather try clay."] and p.attempts == 2
+
+
 def test_a_reply_cut_short_never_hands_out_the_unfinished_action():
     text = policy(WAVE, {"do": "head", "yaw_rad": 0.1, "pitch_rad": 0.0, "duration_s": 1.0})
     pieces = feed_all(text[: text.rindex("1.0")], 2)
