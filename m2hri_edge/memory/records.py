@@ -38,20 +38,62 @@ _FIRST_PERSON = (
     (re.compile(r"\bmine\b", re.I), "{who}'s"),
     (re.compile(r"\bmy\b", re.I), "{who}'s"),
     (re.compile(r"\bme\b", re.I), "{who}"),
-    (re.compile(r"\bI\b"), "{who}"),
 )
 _QUOTE = re.compile(r'^(?P<who>[^"]+?) said: "(?P<said>[^"]*)"')
+_THE_USER = re.compile(r"\b[Tt]he user\b")
+# a question's auxiliary before "I": "do I like" -> "does Ruth like"
+_INVERTED = re.compile(r"\b(do|don't|am|have|haven't|was|did|didn't|can|could|will|would|should)\s+I\b", re.I)
+_INVERTED_FORMS = {"do": "does", "don't": "doesn't", "am": "is", "have": "has", "haven't": "hasn't"}
+# "I" then its verb, perhaps after adverbs: "I really love" -> "Ruth really loves"
+_SUBJECT = re.compile(r"\bI((?:\s+(?:really|also|just|always|usually|often|never|mostly|absolutely|honestly|totally|"
+                      r"actually|still|sometimes|rarely|especially|truly|definitely|mainly|generally|normally|even))*)"
+                      r"(?:\s+([A-Za-z][A-Za-z']*))?")
+_SAME_FORM = {"can", "could", "will", "would", "shall", "should", "may", "might", "must", "can't", "cannot", "won't",
+              "wouldn't", "couldn't", "shouldn't", "did", "didn't", "was", "wasn't", "had", "hadn't"}
+_VERB_FORMS = {"do": "does", "don't": "doesn't", "have": "has", "haven't": "hasn't", "go": "goes"}
+
+
+def _third_person_verb(verb: str) -> str:
+    low = verb.lower()
+    if low in _VERB_FORMS:
+        return _VERB_FORMS[low]
+    if low in _SAME_FORM or low.endswith("ed") or "'" in low:
+        return verb
+    if re.search(r"(s|sh|ch|x|z|o)$", low):
+        return verb + "es"
+    if re.search(r"[^aeiou]y$", low):
+        return verb[:-1] + "ies"
+    return verb + "s"
 
 
 def third_person(text: str, who: str = "the user") -> str:
-    """``text`` said by a user, with its first-person words turned into ``who``.
+    """``text`` said by a user, with its first-person words turned into ``who`` and verbs to agree.
 
     A small model copies what it is shown: shown "My favourite colour is teal", a robot says it as
-    its own favourite; shown "the user's favourite colour is teal", it tells the user.
+    its own favourite; shown "the user's favourite colour is teal", it tells the user. Shown
+    "ruth spend most weekends", the 1.5B read broken reports; "Ruth spends most weekends" reads as
+    one person telling about another.
+
+    Example:
+        >>> third_person("Hi, I'm Ruth. I really love teal. What do I like?", "Ruth")
+        'Hi, this is Ruth. Ruth really loves teal. What does Ruth like?'
     """
+    text = re.sub(rf"\b(?:I'm|I am|my name is)\s+{re.escape(who)}\b", f"this is {who}", text, flags=re.I)
     for pattern, repl in _FIRST_PERSON:
         text = pattern.sub(repl.format(who=who), text)
+    text = _INVERTED.sub(lambda m: f"{_INVERTED_FORMS.get(m[1].lower(), m[1])} {who}", text)
+
+    def subject(m: re.Match[str]) -> str:
+        verb = f" {_third_person_verb(m[2])}" if m[2] else ""
+        return f"{who}{m[1]}{verb}"
+
+    text = _SUBJECT.sub(subject, text)
     return text[:1].upper() + text[1:] if text else text
+
+
+def display_name(user_id: str) -> str:
+    """How a user id reads in a prompt: "ruth" -> "Ruth"; ids that are not a plain name stay as they are."""
+    return user_id.capitalize() if re.fullmatch(r"[a-z]+", user_id) else user_id
 
 
 def content_hash(user_id: str, text: str) -> str:
@@ -207,12 +249,19 @@ class MemoryTurn:
 
 
 def render_hits(hits: list[MemoryHit], *, max_chars: int = 200) -> str:
-    """The recalled memories for the planner prompt: one short line per hit, empty when none."""
+    """The recalled memories for the planner prompt: one short line per hit, empty when none.
+
+    Facts come first (what is known about the user), then episodes (what happened), each in ranking
+    order. The user is named everywhere ("Ruth's favourite colour is teal", 'Ruth said: "What does
+    Ruth like?"'), never "the user" in one line and an id in the next.
+    """
     lines = []
-    for hit in hits:
+    for hit in sorted(hits, key=lambda h: h.kind != "semantic"):  # stable: ranking order within a kind
         text = _WS.sub(" ", hit.text).strip()
         if len(text) > max_chars:
             text = text[: max_chars - 1].rstrip() + "…"
+        user = hit.provenance.get("user_id")
+        name = display_name(str(user)) if user and user != SHARED_SCOPE else ""
         when = hit.provenance.get("created_at")
         stamp = time.strftime("%Y-%m-%d", time.gmtime(float(when))) if when else ""
         tag = "fact" if hit.kind == "semantic" else f"episode {stamp}".strip()
@@ -220,7 +269,10 @@ def render_hits(hits: list[MemoryHit], *, max_chars: int = 200) -> str:
             # the user's own words in reported form, so the robot never says them as its own
             quote = _QUOTE.match(text)
             if quote:
-                said = third_person(quote["said"], quote["who"])
-                text = f'{quote["who"]} said: "{said}"{text[quote.end():]}'
+                who = display_name(quote["who"])
+                said = third_person(quote["said"], who)
+                text = f'{who} said: "{said}"{text[quote.end():]}'
+        elif name:
+            text = _THE_USER.sub(name, text)
         lines.append(f"- ({tag}) {text}")
     return "\n".join(lines)

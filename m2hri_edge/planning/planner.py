@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 from m2hri_edge.backends.base import BackendError, ChatBackend, Message, PrefillChat, StreamingChat
 from m2hri_edge.config import Personality, PlannerConfig
+from m2hri_edge.memory.records import display_name
 from m2hri_edge.personality import Behaviour, behaviour_of, character_violations, persona_block, scrub
 from m2hri_edge.planning.actions import MOTION_ACTIONS, ActionLibrary
 from m2hri_edge.planning.stream import Piece, PolicyStream, without_cut_sentence
@@ -103,7 +104,8 @@ class Planner:
         if seen:
             situation.append(f"You see: {seen}.")
         situation.extend(obs.notes)
-        head = [f"What you remember about this user:\n{request.memories}"] if request.memories else []
+        user = display_name(obs.user_id)
+        head = [f"What you remember about {user}:\n{request.memories}"] if request.memories else []
         context = list(request.context)
         words = obs.text or "(silence)"
         if context and context[-1].split(": ", 1)[-1] == words:
@@ -113,7 +115,7 @@ class Planner:
         def render(ctx: list[str]) -> str:
             convo = ["Conversation so far:", *ctx] if ctx else []
             parts = [*convo, *head, *situation]
-            return "\n".join([f"You are talking with {obs.user_id}.", *parts]) if parts else ""
+            return "\n".join([f"You are talking with {user}.", *parts]) if parts else ""
 
         fixed = self.chat.count_tokens(system) + self.chat.count_tokens(words) + 8
         while context and fixed + self.chat.count_tokens(render(context)) > budget:
@@ -141,7 +143,7 @@ class Planner:
         system = system_prompt(name, personality, self.library, others)
         if not context:
             return [Message("system", system)]
-        head = "\n".join([f"You are talking with {user_id}.", "Conversation so far:", *context])
+        head = "\n".join([f"You are talking with {display_name(user_id)}.", "Conversation so far:", *context])
         return [Message("system", system), Message("user", f"({head}")]
 
     def _prepare(self, name: str, personality: Personality, request: PlanRequest

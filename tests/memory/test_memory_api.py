@@ -26,6 +26,7 @@ from m2hri_edge.memory import (
     open_memory,
     render_hits,
 )
+from m2hri_edge.memory.records import MemoryHit, third_person
 from m2hri_edge.types import Observation
 
 
@@ -355,5 +356,30 @@ def test_recalled_episodes_report_the_users_words_in_the_third_person(mem_cfg: M
         mem.flush(10)
         hits = mem.recall(_obs("alice", "what colour do I like?"), k=3)
     text = render_hits(hits)
-    assert 'alice said: "Alice is Alice and alice\'s favourite colour is teal."' in text
+    assert 'Alice said: "This is Alice and Alice\'s favourite colour is teal."' in text
     assert "my favourite" not in text and 'nao_a replied: "I like teal too."' in text
+
+
+@pytest.mark.parametrize(("said", "reported"), [
+    ("I spend most weekends on chess.", "Ruth spends most weekends on chess."),
+    ("What do I like to do in my free time?", "What does Ruth like to do in Ruth's free time?"),
+    ("I really love the colour teal, it's my favourite.", "Ruth really loves the colour teal, it's Ruth's favourite."),
+    ("I watch films and I study maths.", "Ruth watches films and Ruth studies maths."),
+    ("I've got a cat and I don't like dogs.", "Ruth has got a cat and Ruth doesn't like dogs."),
+    ("Can you suggest a dinner I would enjoy?", "Can you suggest a dinner Ruth would enjoy?"),
+    ("Which animals am I afraid of?", "Which animals is Ruth afraid of?"),
+    ("I play chess and I go hiking.", "Ruth plays chess and Ruth goes hiking."),
+])
+def test_reported_speech_names_the_user_and_agrees_with_the_verb(said: str, reported: str) -> None:
+    assert third_person(said, "Ruth") == reported
+
+
+def test_recalled_facts_name_the_user_and_come_before_episodes() -> None:
+    hits = [MemoryHit('ruth said: "I spend weekends on chess."', "episodic", 0.9, {"user_id": "ruth"}),
+            MemoryHit("The user's favourite colour is teal", "semantic", 0.5, {"user_id": "ruth"}),
+            MemoryHit("The user has a cat", "semantic", 0.4, {"user_id": "user-7"})]
+    assert render_hits(hits).splitlines() == [
+        "- (fact) Ruth's favourite colour is teal",
+        "- (fact) user-7 has a cat",  # an id that is not a plain name is shown as it is
+        '- (episode) Ruth said: "Ruth spends weekends on chess."',
+    ]
