@@ -611,7 +611,7 @@ def build_session(
 ) -> Session:
     """Wires one session from a config and shared components."""
     planner = Planner(components.chat, components.library, cfg.planner, n_ctx=cfg.llm.n_ctx,
-                      max_tokens=cfg.llm.max_tokens)
+                      max_tokens=cfg.llm.max_tokens, remembers=cfg.memory.long_term)
     memories: dict[str, Any] = {}
     session_id = new_id()
     if cfg.memory.long_term:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from m2hri_edge.backends.fakes import ReplayChat
 from m2hri_edge.config import Personality, PlannerConfig
-from m2hri_edge.planning.planner import Planner, PlanRequest, is_echo, system_prompt
+from m2hri_edge.planning.planner import MEMORY_RULE, Planner, PlanRequest, is_echo, system_prompt
 from m2hri_edge.types import Observation
 
 from .conftest import policy, say
@@ -119,6 +119,15 @@ def test_prompts_of_two_agents_differ_by_exactly_their_personality(library):
     b = system_prompt("Nova", ORION, library, ["Orion"])
     diff = [(x, y) for x, y in zip(a.splitlines(), b.splitlines(), strict=True) if x != y]
     assert diff and all(x.startswith(("Your character", "Show it", "Say at most")) for x, _ in diff)
+
+
+def test_only_agents_with_long_term_memory_are_told_to_answer_from_it(library):
+    assert MEMORY_RULE not in system_prompt("Nova", NOVA, library, ["Orion"])
+    assert system_prompt("Nova", NOVA, library, ["Orion"], remembers=True).endswith(MEMORY_RULE)
+    planner = Planner(ReplayChat(), library, PlannerConfig(), n_ctx=2048, max_tokens=200, remembers=True)
+    full = planner.messages("Nova", NOVA, request(), 100)
+    assert MEMORY_RULE in full[0].content
+    assert planner.prompt_prefix("Nova", NOVA, "alex", [], ("Orion",)) == full[:1]  # pre-evaluated as sent
 
 
 def test_backend_failure_is_a_fallback_not_a_crash(library):
