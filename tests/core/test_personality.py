@@ -73,6 +73,7 @@ def test_persona_block_shows_behaviour_not_only_adjectives():
         ("My extraversion makes me love parties!", "names_trait"),
         ("I'm extremely outgoing, so yes!", "names_trait"),
         ("I'm sorry, but I can't help with that.", "refusal"),
+        ("I'm sorry, but I don't have any information about what you like to eat.", "refusal"),
         ("Here are ideas: 1. paint 2. sing", "list"),
         ("- paint\n- sing", "list"),
         ("**Great** idea!", "markup"),
@@ -85,7 +86,8 @@ def test_character_violations_found(text, code):
 @pytest.mark.parametrize(
     "text",
     ["Oh no, what if the party runs late? I'd study.", "Painting? Sure. Quiet, simple fun.",
-     "That podcast idea has a weak hook, honestly.", "Wow! Let's try pottery on Mars!"],
+     "That podcast idea has a weak hook, honestly.", "Wow! Let's try pottery on Mars!",
+     "I don't know what you like to eat yet. Tell me?", "I'm sorry to hear that, I don't have any pets."],
 )
 def test_in_character_lines_pass(text):
     assert character_violations(text) == []
