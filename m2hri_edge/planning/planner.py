@@ -58,6 +58,9 @@ MEMORY_RULE = ("When the user asks what they like, or for a suggestion, answer f
                "them.")
 
 
+_FIRST_PERSON = re.compile(r"\b(I|me|my|mine|myself)\b", re.I)
+
+
 def system_prompt(name: str, personality: Personality, library: ActionLibrary, others: Sequence[str],
                   remembers: bool = False) -> str:
     """The stable prompt prefix of one agent. Only the name and the personality block differ between agents.
@@ -104,11 +107,13 @@ class Planner:
     def messages(self, name: str, personality: Personality, request: PlanRequest, max_tokens: int) -> list[Message]:
         """Builds the prompt, dropping the oldest working memory until it fits the context.
 
-        The user's words end the last message, unquoted, after the conversation, memories and what
+        The user's words close the last message, unquoted, after the conversation, memories and what
         the robot sees in parentheses: asked to reply to a quoted line ('The user says: "..."'),
         the small models copied the line into their answer. When the conversation's last line is
         those same words (the session adds the user's line before the robots answer), it is left
-        out: said twice, it only costs prompt evaluation on the response path.
+        out: said twice, it only costs prompt evaluation on the response path. With memories recalled,
+        words in the first person get a gloss after them: asked "What do I like to do in my free time?"
+        with the answer in its memories, the 1.5B answered about itself.
         """
         system = system_prompt(name, personality, self.library, request.others, self.remembers)
         obs = request.observation
@@ -141,8 +146,10 @@ class Planner:
             log.warning("%s: the user's words cut to the last %d characters to fit n_ctx=%d", name, keep, self.n_ctx)
         if not background:
             return [Message("system", system), Message("user", words)]
+        gloss = f"\n({user} means {user} by I, me and my, not you.)" \
+            if request.memories and _FIRST_PERSON.search(words) else ""
         # not a separate assistant turn: an acknowledging '{"actions": []}' there was copied as the reply
-        return [Message("system", system), Message("user", f"({background})\n\n{words}")]
+        return [Message("system", system), Message("user", f"({background})\n\n{words}{gloss}")]
 
     def prompt_prefix(self, name: str, personality: Personality, user_id: str, context: Sequence[str],
                       others: Sequence[str]) -> list[Message]:

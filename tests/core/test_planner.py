@@ -121,6 +121,18 @@ def test_prompts_of_two_agents_differ_by_exactly_their_personality(library):
     assert diff and all(x.startswith(("Your character", "Show it", "Say at most")) for x, _ in diff)
 
 
+def test_first_person_words_get_a_gloss_only_when_memories_came_with_them(library):
+    planner = make(ReplayChat([]), library)
+    asked = PlanRequest(Observation("Nova", 1, "ruth", "What do I like to do in my free time?"), (),
+                        "- (fact) Ruth spends most weekends on chess", ("Orion",))
+    prompt = planner.messages("Nova", NOVA, asked, 100)[-1].content
+    assert prompt.endswith("What do I like to do in my free time?\n(Ruth means Ruth by I, me and my, not you.)")
+    no_memories = PlanRequest(asked.observation, (), "", ("Orion",))
+    assert planner.messages("Nova", NOVA, no_memories, 100)[-1].content == "What do I like to do in my free time?"
+    about_you = PlanRequest(Observation("Nova", 1, "ruth", "Do you like chess?"), (), asked.memories, ("Orion",))
+    assert planner.messages("Nova", NOVA, about_you, 100)[-1].content.endswith("\n\nDo you like chess?")
+
+
 def test_only_agents_with_long_term_memory_are_told_to_answer_from_it(library):
     assert MEMORY_RULE not in system_prompt("Nova", NOVA, library, ["Orion"])
     assert system_prompt("Nova", NOVA, library, ["Orion"], remembers=True).endswith(MEMORY_RULE)
