@@ -297,6 +297,7 @@ def _run_rounds(cfg: Any, components: Any, scenario: Any, args: argparse.Namespa
         "turn_cue": cfg.session.turn_cue,
         "concurrent_recall": cfg.session.concurrent_recall,
         "prewarm": cfg.planner.prewarm,
+        "checked_greedy": cfg.llm.backend == "llama_cpp" and cfg.llm.checked_greedy,
         "pause_s": args.pause_s,
         "ready_s": ready_s,
         "stages_s": {k: percentiles(v) for k, v in stages.items()},

@@ -26,13 +26,17 @@ def without_cut_sentence(text: str, max_chars: int) -> str:
     """``text`` without the sentence the length cap ``max_chars`` cut off in the middle.
 
     The schema's grammar stops a speech at ``max_chars`` characters wherever it is; said aloud, the
-    fragment is a word or two that mean nothing. Speech shorter than the cap, or ending in a
-    sentence's punctuation, comes back unchanged; a single cut sentence becomes "".
+    fragment after the last complete sentence is a word or two that mean nothing. Speech shorter than
+    the cap, or ending in a sentence's punctuation, comes back unchanged. A speech that is one cut
+    sentence keeps its whole words (the last one may be cut): silence would say less than most of a
+    sentence.
     """
     if len(text) < max_chars or text.rstrip()[-1:] in tuple(_SENTENCE_END):
         return text
     ends = [i for i, ch in enumerate(text) if ch in _SENTENCE_END]
-    return text[: ends[-1] + 1] if ends else ""
+    if ends:
+        return text[: ends[-1] + 1]
+    return text[: text.rfind(" ")].rstrip(" ,;:") if " " in text.strip() else text
 
 
 @dataclass(frozen=True)

@@ -72,7 +72,7 @@ def test_a_two_word_first_sentence_goes_out_alone():
 
 @pytest.mark.parametrize(("text", "kept"), [
     ("I think painting is great. It", "I think painting is great."),  # cut at the cap: fragment dropped
-    ("Painting is calm and slow and", ""),  # one cut sentence: nothing to say
+    ("Painting is calm and slow and", "Painting is calm and slow"),  # one cut sentence: its whole words
     ("Short and unfinished", "Short and unfinished"),  # under the cap: never cut, kept as written
     ("Painting is lovely, really!", "Painting is lovely, really!"),  # at the cap but complete
 ])
@@ -90,7 +90,7 @@ def test_the_stream_never_hands_out_the_fragment_the_cap_left():
     assert pieces == [Piece({"do": "speak", "text": "I think learning to paint is a great way to grow."}, partial=True),
                       Piece(WAVE)]
     cut_alone = PolicyStream(max_chars=9)
-    assert list(cut_alone.feed(policy(say("Sure, I c")))) == []
+    assert list(cut_alone.feed(policy(say("Sure, I c")))) == [Piece({"do": "speak", "text": "Sure, I"})]
     assert list(PolicyStream().feed(policy(say("Sure, I c")))) == [Piece({"do": "speak", "text": "Sure, I c"})]
 
 

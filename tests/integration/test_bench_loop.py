@@ -20,11 +20,15 @@ def test_bench_loop_reports_each_latency_measure_switched_off(tmp_path, capsys):
                  "--limit", "2", "--ablate", "--json", str(out)]) == 0
     report = json.loads(out.read_text())
     assert report["turns"] == 2 and report["stream"] and report["turn_cue"] and report["speech_first"]
-    # the first two demo turns name a robot: the split by decision rule sees them as "named"
-    assert report["stages_s"]["first_action_named"]["n"] == 2 and "first_action_other" not in report["stages_s"]
+    # the first two demo turns name a robot: the split by decision rule sees them as "named" (the plumbing
+    # model's second reply may be dropped whole as an echo of the first robot's, so at least one is timed)
+    assert report["stages_s"]["cue_named"]["n"] == 2 and "cue_other" not in report["stages_s"]
+    assert report["stages_s"]["first_action_named"]["n"] >= 1 and "first_action_other" not in report["stages_s"]
     assert report["stages_s"]["cue"]["p50"] < report["stages_s"]["first_action"]["p50"]
     variants = report["ablations"]
-    assert len(variants) == 7
+    assert len(variants) == 8 and report["checked_greedy"]
+    stock = next(v for label, v in variants.items() if label.startswith("stock grammar sampler"))
+    assert not stock["checked_greedy"] and stock["turns"] == 2
     assert not variants["no speech-first opening in the prompt"]["speech_first"]
     assert not variants["no streaming (whole policy, then execute)"]["stream"]
     assert "cue" not in variants["no turn-taking cue"]["stages_s"]
