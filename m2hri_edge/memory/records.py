@@ -39,18 +39,20 @@ _FIRST_PERSON = (
     (re.compile(r"\bmy\b", re.I), "{who}'s"),
     (re.compile(r"\bme\b", re.I), "{who}"),
 )
+# a first-person word anywhere: what third_person rewrites
+FIRST_PERSON = re.compile(r"\b(I|me|my|mine|myself)\b", re.I)
 _QUOTE = re.compile(r'^(?P<who>[^"]+?) said: "(?P<said>[^"]*)"')
 _THE_USER = re.compile(r"\b[Tt]he user\b")
 # a question's auxiliary before "I": "do I like" -> "does Ruth like"
 _INVERTED = re.compile(r"\b(do|don't|am|have|haven't|was|did|didn't|can|could|will|would|should)\s+I\b", re.I)
-_INVERTED_FORMS = {"do": "does", "don't": "doesn't", "am": "is", "have": "has", "haven't": "hasn't"}
 # "I" then its verb, perhaps after adverbs: "I really love" -> "Ruth really loves"
 _SUBJECT = re.compile(r"\bI((?:\s+(?:really|also|just|always|usually|often|never|mostly|absolutely|honestly|totally|"
                       r"actually|still|sometimes|rarely|especially|truly|definitely|mainly|generally|normally|even))*)"
                       r"(?:\s+([A-Za-z][A-Za-z']*))?")
 _SAME_FORM = {"can", "could", "will", "would", "shall", "should", "may", "might", "must", "can't", "cannot", "won't",
               "wouldn't", "couldn't", "shouldn't", "did", "didn't", "was", "wasn't", "had", "hadn't"}
-_VERB_FORMS = {"do": "does", "don't": "doesn't", "have": "has", "haven't": "hasn't", "go": "goes"}
+# irregular third-person forms, after "I" and before it in a question ("am I" -> "is Ruth")
+_VERB_FORMS = {"do": "does", "don't": "doesn't", "am": "is", "have": "has", "haven't": "hasn't", "go": "goes"}
 
 
 def _third_person_verb(verb: str) -> str:
@@ -81,7 +83,7 @@ def third_person(text: str, who: str = "the user") -> str:
     text = re.sub(rf"\b(?:I'm|I am|my name is)\s+{re.escape(who)}\b", f"this is {who}", text, flags=re.I)
     for pattern, repl in _FIRST_PERSON:
         text = pattern.sub(repl.format(who=who), text)
-    text = _INVERTED.sub(lambda m: f"{_INVERTED_FORMS.get(m[1].lower(), m[1])} {who}", text)
+    text = _INVERTED.sub(lambda m: f"{_VERB_FORMS.get(m[1].lower(), m[1])} {who}", text)
 
     def subject(m: re.Match[str]) -> str:
         verb = f" {_third_person_verb(m[2])}" if m[2] else ""
@@ -260,8 +262,6 @@ def render_hits(hits: list[MemoryHit], *, max_chars: int = 200) -> str:
         text = _WS.sub(" ", hit.text).strip()
         if len(text) > max_chars:
             text = text[: max_chars - 1].rstrip() + "…"
-        user = hit.provenance.get("user_id")
-        name = display_name(str(user)) if user and user != SHARED_SCOPE else ""
         when = hit.provenance.get("created_at")
         stamp = time.strftime("%Y-%m-%d", time.gmtime(float(when))) if when else ""
         tag = "fact" if hit.kind == "semantic" else f"episode {stamp}".strip()
@@ -272,7 +272,7 @@ def render_hits(hits: list[MemoryHit], *, max_chars: int = 200) -> str:
                 who = display_name(quote["who"])
                 said = third_person(quote["said"], who)
                 text = f'{who} said: "{said}"{text[quote.end():]}'
-        elif name:
-            text = _THE_USER.sub(name, text)
+        elif (user := hit.provenance.get("user_id")) and user != SHARED_SCOPE:
+            text = _THE_USER.sub(display_name(str(user)), text)
         lines.append(f"- ({tag}) {text}")
     return "\n".join(lines)

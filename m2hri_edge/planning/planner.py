@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 from m2hri_edge.backends.base import BackendError, ChatBackend, Message, PrefillChat, StreamingChat
 from m2hri_edge.config import Personality, PlannerConfig
-from m2hri_edge.memory.records import display_name
+from m2hri_edge.memory.records import FIRST_PERSON, display_name
 from m2hri_edge.personality import Behaviour, behaviour_of, character_violations, persona_block, scrub
 from m2hri_edge.planning.actions import MOTION_ACTIONS, ActionLibrary
 from m2hri_edge.planning.stream import Piece, PolicyStream, without_cut_sentence
@@ -56,9 +56,6 @@ class PlanRequest:
 # itself and met a request for a suggestion with a question, though the answer was in its memories
 MEMORY_RULE = ("When the user asks what they like, or for a suggestion, answer from what you remember about "
                "them.")
-
-
-_FIRST_PERSON = re.compile(r"\b(I|me|my|mine|myself)\b", re.I)
 
 
 def system_prompt(name: str, personality: Personality, library: ActionLibrary, others: Sequence[str],
@@ -128,6 +125,8 @@ class Planner:
         words = obs.text or "(silence)"
         if context and context[-1].split(": ", 1)[-1] == words:
             context.pop()
+        gloss = f"\n({user} means {user} by I, me and my, not you.)" \
+            if request.memories and FIRST_PERSON.search(words) else ""
         budget = self.n_ctx - max_tokens - _PROMPT_MARGIN
 
         def render(ctx: list[str]) -> str:
@@ -135,19 +134,17 @@ class Planner:
             parts = [*convo, *head, *situation]
             return "\n".join([f"You are talking with {user}.", *parts]) if parts else ""
 
-        fixed = self.chat.count_tokens(system) + self.chat.count_tokens(words) + 8
+        fixed = self.chat.count_tokens(system) + self.chat.count_tokens(words + gloss) + 8
         while context and fixed + self.chat.count_tokens(render(context)) > budget:
             context.pop(0)
         background = render(context)
         if fixed + self.chat.count_tokens(background) > budget:
             # still too long: only the user's own words can be that large (input is capped upstream)
-            keep = max(64, (budget - self.chat.count_tokens(system) - self.chat.count_tokens(background)) * 3)
+            keep = max(64, (budget - self.chat.count_tokens(system) - self.chat.count_tokens(background + gloss)) * 3)
             words = words[-keep:]
             log.warning("%s: the user's words cut to the last %d characters to fit n_ctx=%d", name, keep, self.n_ctx)
         if not background:
             return [Message("system", system), Message("user", words)]
-        gloss = f"\n({user} means {user} by I, me and my, not you.)" \
-            if request.memories and _FIRST_PERSON.search(words) else ""
         # not a separate assistant turn: an acknowledging '{"actions": []}' there was copied as the reply
         return [Message("system", system), Message("user", f"({background})\n\n{words}{gloss}")]
 
