@@ -123,8 +123,13 @@ class PrefillChat(Protocol):
         schema: dict[str, Any] | None = None,
         max_tokens: int = 256,
         temperature: float = 0.0,
+        avoid: Sequence[str] = (),
     ) -> Iterator[str]:
-        """Yields ``prefix``, then the model's continuation of it in pieces."""
+        """Yields ``prefix``, then the model's continuation of it in pieces.
+
+        ``avoid`` (greedy decoding only): texts the continuation must not copy; the llama.cpp
+        backend bans every run of four of their tokens while it decodes.
+        """
         ...
 
 

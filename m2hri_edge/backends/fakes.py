@@ -131,13 +131,17 @@ class PrefillReplayChat(ReplayChat):
         schema: dict[str, Any] | None = None,
         max_tokens: int = 256,
         temperature: float = 0.0,
+        avoid: Sequence[str] = (),
     ) -> Iterator[str]:
         """The scripted reply, which must begin with ``prefix``, in pieces, the prefix first.
+
+        ``avoid`` is recorded with the call (``calls[-1]["avoid"]``), not enforced.
 
         A scripted reply that begins otherwise is an error: a real backend constrained by the same
         prefix could never have written it.
         """
         text = self.chat(messages, schema=schema, max_tokens=max_tokens, temperature=temperature).text
+        self.calls[-1]["avoid"] = list(avoid)
         if not text.startswith(prefix):
             raise BackendError(f"scripted reply {text[:60]!r} does not begin with the prefix {prefix!r}")
         self.prefilled.append(prefix)

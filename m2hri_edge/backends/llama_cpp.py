@@ -6,6 +6,7 @@ import ctypes
 import json
 import logging
 import math
+import re
 import time
 from collections.abc import Iterator, Sequence
 from pathlib import Path
@@ -48,10 +49,12 @@ def _llama_class() -> Any:
     class _Llama(Llama):  # type: ignore[misc]
         accept_first: list[int] = []
         checked_greedy = True
+        banned: Ngrams = {}  # the next sampler's banned continuations (see CheckedGreedy)
 
         def _init_sampler(self, *args: Any, **kwargs: Any) -> Any:
-            if self.checked_greedy and _plain_greedy(kwargs):
-                sampler: Any = CheckedGreedy(self._model.vocab, self._n_vocab, kwargs["grammar"])
+            banned, self.banned = self.banned, {}
+            if banned or (self.checked_greedy and _plain_greedy(kwargs)):
+                sampler: Any = CheckedGreedy(self._model.vocab, self._n_vocab, kwargs.get("grammar"), banned)
             else:
                 sampler = super()._init_sampler(*args, **kwargs)
             pending, self.accept_first = self.accept_first, []
@@ -60,6 +63,21 @@ def _llama_class() -> Any:
             return sampler
 
     return _Llama
+
+
+# (n - 1) tokens -> the tokens that may not follow them
+Ngrams = dict[tuple[int, ...], set[int]]
+# a reply asked not to copy given texts may repeat no run of this many of their tokens
+AVOID_NGRAM = 3
+
+
+def banned_ngrams(token_lists: Sequence[Sequence[int]], n: int = AVOID_NGRAM) -> Ngrams:
+    """Every run of ``n`` tokens in ``token_lists``, as its first n - 1 tokens -> the banned n-th."""
+    banned: Ngrams = {}
+    for tokens in token_lists:
+        for i in range(len(tokens) - n + 1):
+            banned.setdefault(tuple(tokens[i : i + n - 1]), set()).add(tokens[i + n - 1])
+    return banned
 
 
 def _plain_greedy(kwargs: dict[str, Any]) -> bool:
@@ -80,18 +98,27 @@ class CheckedGreedy:
     Only when the grammar rejects it is the whole vocabulary filtered, as llama.cpp does. The tokens
     chosen are the same as the stock sampler's; only the work differs.
 
+    With ``banned`` (see :func:`banned_ngrams`) it also never writes a token that would complete one
+    of the given n-grams after the tokens accepted so far: a reply asked not to copy a line cannot
+    copy any run of ``n`` of its tokens, whatever the model prefers.
+
     Implements what ``Llama.generate`` uses of a sampler: ``sample(ctx, idx)`` and ``accept(token)``.
     """
 
-    def __init__(self, vocab: Any, n_vocab: int, grammar: Any) -> None:
+    def __init__(self, vocab: Any, n_vocab: int, grammar: Any, banned: Ngrams | None = None) -> None:
         import llama_cpp
         import numpy as np
 
         self._lib = llama_cpp
-        self._grammar = llama_cpp.llama_sampler_init_grammar(
-            vocab, grammar._grammar.encode("utf-8"), grammar._root.encode("utf-8"))
-        if not self._grammar:
-            raise BackendError("llama.cpp could not build the grammar of the reply schema")
+        self._grammar = None
+        if grammar is not None:
+            self._grammar = llama_cpp.llama_sampler_init_grammar(
+                vocab, grammar._grammar.encode("utf-8"), grammar._root.encode("utf-8"))
+            if not self._grammar:
+                raise BackendError("llama.cpp could not build the grammar of the reply schema")
+        self.banned = banned or {}
+        self._key = len(next(iter(self.banned))) if self.banned else 0
+        self._history: list[int] = []
         self.n_vocab = n_vocab
         self._one = (llama_cpp.llama_token_data * 1)()
         self._all = (llama_cpp.llama_token_data * n_vocab)()
@@ -99,6 +126,8 @@ class CheckedGreedy:
         self.full_passes = 0  # how often the whole vocabulary had to be filtered (for tests and benches)
 
     def _filter(self, data: Any, size: int) -> None:
+        if not self._grammar:
+            return
         lib = self._lib
         array = lib.llama_token_data_array(data=data, size=size, selected=-1, sorted=False)
         lib.llama_sampler_apply(self._grammar, ctypes.byref(array))
@@ -108,6 +137,10 @@ class CheckedGreedy:
 
         pointer = self._lib.llama_get_logits_ith(ctx.ctx, idx)
         logits = np.ctypeslib.as_array(pointer, shape=(self.n_vocab,))
+        banned = self.banned.get(tuple(self._history[-self._key:])) if self._key else None
+        if banned:
+            logits = logits.copy()
+            logits[list(banned)] = -np.inf
         best = int(np.argmax(logits))
         self._one[0].id, self._one[0].logit, self._one[0].p = best, float(logits[best]), 0.0
         self._filter(self._one, 1)
@@ -125,12 +158,25 @@ class CheckedGreedy:
         return token
 
     def accept(self, token: int) -> None:
-        self._lib.llama_sampler_accept(self._grammar, token)
+        if self._key:
+            self._history.append(token)
+        if self._grammar:
+            self._lib.llama_sampler_accept(self._grammar, token)
 
     def __del__(self) -> None:
         grammar, self._grammar = getattr(self, "_grammar", None), None
         if grammar:
             self._lib.llama_sampler_free(grammar)
+
+
+def _avoid_forms(texts: Sequence[str]) -> list[str]:
+    """Each text whole and each of its sentences alone: a sentence begins with a different token
+    after a space than at the start of a text."""
+    forms: list[str] = []
+    for text in texts:
+        forms.append(text)
+        forms.extend(s.strip() for s in re.findall(r"[^.!?]+[.!?]*", text)[1:] if s.strip())
+    return forms
 
 
 def _pieces(chunks: Any, text_of: Any) -> Iterator[str]:
@@ -282,6 +328,7 @@ class LlamaCppChat:
         schema: dict[str, Any] | None = None,
         max_tokens: int = 256,
         temperature: float = 0.0,
+        avoid: Sequence[str] = (),
     ) -> Iterator[str]:
         """Yields ``prefix``, then the model's continuation of it (see ``PrefillChat``).
 
@@ -289,16 +336,24 @@ class LlamaCppChat:
         is walked over them before the first token is sampled. The prefix must be a beginning the
         schema's grammar accepts (llama.cpp aborts the process on a token its grammar rejects), which
         is why only fixed, tested openings are passed here.
+
+        ``avoid``: texts the continuation may not copy any run of :data:`AVOID_NGRAM` tokens from
+        (greedy decoding only). Each text is tokenized whole and sentence by sentence, so a copy
+        that starts mid-line is caught as well as one that starts at a sentence.
         """
         from llama_cpp import LlamaGrammar
 
+        if avoid and temperature != 0.0:
+            raise ValueError("avoid is enforced by greedy decoding; pass temperature=0.0 with it")
         grammar = LlamaGrammar.from_json_schema(json.dumps(schema), verbose=False) if schema is not None else None
         with self._lock:
             prompt, rendered = self._render(messages)
             opening = self._llm.tokenize(prefix.encode("utf-8"), add_bos=False, special=False)
             stop = rendered.stop if isinstance(rendered.stop, list) else [rendered.stop] if rendered.stop else []
             try:
-                self._llm.accept_first = list(opening) if grammar is not None else []
+                self._llm.banned = banned_ngrams([self._llm.tokenize(t.encode("utf-8"), add_bos=False, special=False)
+                                                  for t in _avoid_forms(avoid)])
+                self._llm.accept_first = list(opening) if grammar is not None or self._llm.banned else []
                 chunks = self._llm.create_completion(
                     prompt=prompt + opening,
                     grammar=grammar,
@@ -315,6 +370,7 @@ class LlamaCppChat:
                 raise BackendError(f"llama.cpp refused the request: {exc}") from exc
             finally:
                 self._llm.accept_first = []
+                self._llm.banned = {}
 
     def warm(self, messages: Sequence[Message]) -> None:
         """Evaluates ``messages`` into the KV-state cache (nothing to do without one).

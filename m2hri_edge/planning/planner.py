@@ -283,6 +283,7 @@ class Planner:
         attempts = 0
         opening = self.speech_opening()
         temperature = 0.0  # greedy; a regeneration samples (see PlannerConfig.retry_temperature)
+        avoid: list[str] = []  # after an echo: lines the regeneration may not copy (with an opening)
         while True:
             attempts += 1
             checks = _StreamChecks(self.library, behaviour, max_chars, previous, dispatch, budget)
@@ -290,8 +291,9 @@ class Planner:
             retry: tuple[str, list[str]] | None = None
             if opening:
                 assert isinstance(self.chat, PrefillChat)
+                extra = {"avoid": avoid} if avoid else {}
                 stream = self.chat.stream_after(opening, messages, schema=schema, max_tokens=max_tokens,
-                                                temperature=temperature)
+                                                temperature=temperature, **extra)
             else:
                 stream = self.chat.stream(messages, schema=schema, max_tokens=max_tokens, temperature=temperature)
             try:
@@ -329,6 +331,11 @@ class Planner:
                     temperature = self.cfg.retry_temperature
                 if opening and "refusal" in retry[1]:
                     opening = SPEECH_OPENING + AFTER_REFUSAL
+                if opening and "echo" in retry[1]:
+                    # sampled, the 1.5B wrote the copied line again word for word (the other robot's
+                    # answer, or the user's statement); greedy with its word runs banned, it cannot
+                    avoid = [request.observation.text, EXAMPLE_REPLY, *_spoken_lines(request.context)]
+                    temperature = 0.0
                 continue
             if retry is not None:
                 errors.extend(_describe(*retry))
@@ -476,6 +483,11 @@ def _drop_echoed_sentences(action: Action, previous: Sequence[str]) -> Action | 
     if len(kept) == len(sentences):
         return action
     return Action("speak", {"text": " ".join(kept)}) if kept else None
+
+
+def _spoken_lines(lines: Sequence[str]) -> list[str]:
+    """The words of conversation lines, without their ``Speaker:`` labels."""
+    return [t for line in lines if (t := line.split(": ", 1)[-1].strip())]
 
 
 def _sentences(text: str) -> list[str]:

@@ -247,8 +247,26 @@ def test_speech_first_retries_are_continued_from_the_opening_too(library):
     p = make(chat, library).plan("Nova", NOVA, request(), dispatch=Recorder(SimpleNamespace(yielded=0)))
     assert chat.prefilled == [SPEECH_OPENING, SPEECH_OPENING] and p.attempts == 2
     assert [a.params["text"] for a in p.actions] == ["I love music, jazz above all."]
-    # greedy decoding of nearly the same prompt would write the same echo again: the retry samples
-    assert [c["temperature"] for c in chat.calls] == [0.0, PlannerConfig().retry_temperature] and PlannerConfig().retry_temperature > 0
+    # sampled, the 1.5B wrote the same echo again word for word: the retry is greedy with the lines it
+    # copied from banned (the backend enforces "avoid"), the user's words and the context among them
+    assert [c["temperature"] for c in chat.calls] == [0.0, 0.0]
+    assert "avoid" not in chat.calls[0] or chat.calls[0]["avoid"] == []
+    assert chat.calls[1]["avoid"][0] == "Do you like music?"
+
+
+def test_an_echo_of_the_other_robot_is_regenerated_without_copying_its_lines(library):
+    from m2hri_edge.backends.fakes import PrefillReplayChat
+
+    chat = PrefillReplayChat([policy(say("I would feel very sad and lost.")),
+                              policy(say("Oh, that would break my heart."))])
+    context = ("alex: How would you feel if that happened to you?", "Orion: I would feel very sad and lost.")
+    req = PlanRequest(Observation("Nova", 2, "alex", "How would you feel if that happened to you?"), context,
+                      others=("Orion",))
+    p = make(chat, library).plan("Nova", NOVA, req, dispatch=Recorder(SimpleNamespace(yielded=0)))
+    assert [a.params["text"] for a in p.actions] == ["Oh, that would break my heart."]
+    # the other robot's line goes to the backend without its speaker label
+    assert "I would feel very sad and lost." in chat.calls[1]["avoid"]
+    assert not any(line.startswith("Orion:") for line in chat.calls[1]["avoid"])
 
 
 def test_a_refusal_is_retried_from_the_opening_and_a_discourse_marker(library):

@@ -88,3 +88,35 @@ def test_sampled_replies_keep_the_stock_sampler(chat_135m):
         assert not isinstance(llm._init_sampler(temp=0.7, grammar=grammar), CheckedGreedy)
         assert not isinstance(llm._init_sampler(temp=0.0, grammar=None), CheckedGreedy)
         assert not isinstance(llm._init_sampler(temp=0.0, grammar=grammar, repeat_penalty=1.1), CheckedGreedy)
+
+
+# -- avoid: the regeneration after an echo may copy no run of three tokens ---------------------------
+
+def _word_trigrams(text: str) -> set[tuple[str, ...]]:
+    import re
+
+    words = re.findall(r"[a-z']+", text.lower())
+    return {tuple(words[i : i + 3]) for i in range(len(words) - 2)}
+
+
+def test_avoid_stops_the_real_model_copying_a_line(chat_05b, twin_library, ci_config):
+    """The 0.5B, told to repeat a line, copies it greedily; with the line to avoid it cannot."""
+    line = "The little red boat sails across the quiet lake every morning."
+    planner = Planner(chat_05b, twin_library, ci_config.planner, n_ctx=2048, max_tokens=160)
+    obs = Observation("Nova", 1, "alex", f"Repeat after me, word for word: {line}")
+    _, limits, schema, messages = planner._prepare("Nova", Personality(3, 3, 3, 3, 3), PlanRequest(obs, ()))
+    said = []
+    for avoid in ((), (line,)):
+        reply = "".join(chat_05b.stream_after(SPEECH_OPENING, messages, schema=schema, max_tokens=limits[0],
+                                              avoid=avoid))
+        said.append(" ".join(a["text"] for a in json.loads(reply)["actions"] if a["do"] == "speak"))
+    assert _word_trigrams(said[0]) & _word_trigrams(line), f"the model did not copy to begin with: {said[0]!r}"
+    assert not _word_trigrams(said[1]) & _word_trigrams(line), said[1]
+    assert said[1].strip(), "nothing said at all"
+
+
+def test_avoid_needs_greedy_decoding(chat_135m):
+    from m2hri_edge.backends.base import Message
+
+    with pytest.raises(ValueError, match="temperature=0.0"):
+        list(chat_135m.stream_after("Hi", [Message("user", "Hi")], max_tokens=4, temperature=0.7, avoid=("x",)))
