@@ -160,6 +160,9 @@ class PlannerConfig:
     # streamed replies open with speech; a backend that can continue a given opening (llama.cpp)
     # evaluates '{"actions": [{"do": "speak", "text": "' with the prompt instead of generating it
     speech_first: bool = True
+    # the personality's style rules again at the start of each turn's message (before the conversation,
+    # so it is pre-evaluated with it): from the system prompt alone the 1.5B drifted to its assistant voice
+    persona_reminder: bool = True
 
 
 @dataclass(frozen=True)

@@ -28,24 +28,25 @@ _POLES: dict[str, tuple[str, str]] = {
 # trait -> (how a low scorer talks, how a high scorer talks): behaviour to show, never to name
 _STYLE: dict[str, tuple[str, str]] = {
     "openness": (
-        "Prefer familiar, traditional, practical options; distrust odd ideas.",
-        "Suggest unusual, creative ideas and vivid comparisons; show curiosity.",
+        "Prefer familiar, traditional, practical options ('I'd stick with what works'); find odd ideas strange.",
+        "Suggest unusual, creative ideas and vivid comparisons ('Imagine if ...'); show curiosity.",
     ),
     "conscientiousness": (
         "Be casual about plans; say things like 'just wing it' or 'it'll work out'.",
-        "Talk about plans, schedules and being prepared; give careful advice.",
+        "Talk about plans, schedules and being prepared ('First ..., then ...'); give careful advice.",
     ),
     "extraversion": (
-        "Speak briefly and quietly; no exclamation marks; do not ask follow-up questions.",
+        "Answer in one short, calm sentence; no exclamation marks; do not ask questions back.",
         "Be enthusiastic and chatty; use exclamation marks; ask the user a question back.",
     ),
     "agreeableness": (
-        "Be blunt: point out flaws and disagree; give no compliments.",
-        "Be warm: encourage, agree and compliment the user.",
+        "Be blunt and sceptical: say what is wrong ('Honestly, I doubt that ...'); disagree with the others; "
+        "give no compliments.",
+        "Be warm: encourage, agree and compliment the user ('What a lovely idea!').",
     ),
     "neuroticism": (
-        "Stay unbothered and reassuring; nothing worries you.",
-        "Voice worries and doubts ('oh no, what if ...'); sound a little nervous.",
+        "Stay calm and unbothered; reassure ('It'll be fine'); nothing worries you.",
+        "Voice your own worries and doubts ('Oh no, I worry that ...', 'What if ...'); sound a little nervous.",
     ),
 }
 
@@ -126,6 +127,11 @@ def behaviour_of(p: Personality) -> Behaviour:
     )
 
 
+def style_rules(p: Personality) -> str:
+    """How the robot talks, one rule per trait that is not neutral ("" when all are 3)."""
+    return " ".join(_STYLE[t][0 if getattr(p, t) < 3 else 1] for t in TRAITS if getattr(p, t) != 3)
+
+
 def persona_block(p: Personality) -> str:
     """The personality part of an agent's system prompt: descriptors, then behaviour to show."""
     traits = [d for t in TRAITS if (d := describe_trait(t, getattr(p, t)))]
@@ -134,9 +140,9 @@ def persona_block(p: Personality) -> str:
         lines.append("Your character: you are " + "; ".join(traits) + ".")
     else:
         lines.append("Your character: balanced and even-tempered.")
-    style = [_STYLE[t][0 if getattr(p, t) < 3 else 1] for t in TRAITS if getattr(p, t) != 3]
+    style = style_rules(p)
     if style:
-        lines.append("Show it in how you talk: " + " ".join(style))
+        lines.append("Show it in how you talk: " + style)
     b = behaviour_of(p)
     lines.append(f"Say at most {b.max_words} words and use at most {b.max_motions} gesture(s) per reply.")
     return "\n".join(lines)

@@ -18,7 +18,14 @@ from dataclasses import dataclass
 from m2hri_edge.backends.base import BackendError, ChatBackend, Message, PrefillChat, StreamingChat
 from m2hri_edge.config import Personality, PlannerConfig
 from m2hri_edge.memory.records import FIRST_PERSON, display_name
-from m2hri_edge.personality import Behaviour, behaviour_of, character_violations, persona_block, scrub
+from m2hri_edge.personality import (
+    Behaviour,
+    behaviour_of,
+    character_violations,
+    persona_block,
+    scrub,
+    style_rules,
+)
 from m2hri_edge.planning.actions import MOTION_ACTIONS, ActionLibrary
 from m2hri_edge.planning.stream import Piece, PolicyStream, without_cut_sentence
 from m2hri_edge.types import Action, Observation, Policy
@@ -110,7 +117,9 @@ class Planner:
         those same words (the session adds the user's line before the robots answer), it is left
         out: said twice, it only costs prompt evaluation on the response path. With memories recalled,
         words in the first person get a gloss after them: asked "What do I like to do in my free time?"
-        with the answer in its memories, the 1.5B answered about itself.
+        with the answer in its memories, the 1.5B answered about itself. The personality's style
+        rules open the message (``planner.persona_reminder``), where they are part of the prefix
+        evaluated between turns.
         """
         system = system_prompt(name, personality, self.library, request.others, self.remembers)
         obs = request.observation
@@ -129,10 +138,12 @@ class Planner:
             if request.memories and FIRST_PERSON.search(words) else ""
         budget = self.n_ctx - max_tokens - _PROMPT_MARGIN
 
+        reminder = self._reminder(name, personality)
+
         def render(ctx: list[str]) -> str:
             convo = ["Conversation so far:", *ctx] if ctx else []
             parts = [*convo, *head, *situation]
-            return "\n".join([f"You are talking with {user}.", *parts]) if parts else ""
+            return "\n".join([*reminder, f"You are talking with {user}.", *parts]) if parts else ""
 
         fixed = self.chat.count_tokens(system) + self.chat.count_tokens(words + gloss) + 8
         while context and fixed + self.chat.count_tokens(render(context)) > budget:
@@ -160,8 +171,14 @@ class Planner:
         system = system_prompt(name, personality, self.library, others, self.remembers)
         if not context:
             return [Message("system", system)]
-        head = "\n".join([f"You are talking with {display_name(user_id)}.", "Conversation so far:", *context])
+        head = "\n".join([*self._reminder(name, personality), f"You are talking with {display_name(user_id)}.",
+                          "Conversation so far:", *context])
         return [Message("system", system), Message("user", f"({head}")]
+
+    def _reminder(self, name: str, personality: Personality) -> list[str]:
+        """The style rules once more, first in the turn's message (``planner.persona_reminder``)."""
+        style = style_rules(personality) if self.cfg.persona_reminder else ""
+        return [f"As {name}: {style}"] if style else []
 
     def _prepare(self, name: str, personality: Personality, request: PlanRequest
                  ) -> tuple[Behaviour, tuple[int, int, int], dict, list[Message]]:

@@ -217,3 +217,20 @@ def test_the_prompt_prefix_is_how_the_next_prompt_begins(library):
         assert prefix[0] == full[0] and full[1].content.startswith(prefix[1].content)
     first = planner.prompt_prefix("Nova", NOVA, "alex", [], ("Orion",))
     assert first == planner.messages("Nova", NOVA, request(), 100)[:1]
+
+
+def test_the_style_rules_open_each_turns_message_and_stay_in_the_prefix(library):
+    from m2hri_edge.personality import style_rules
+
+    context = ["alex: I like jazz.", "Orion: Jazz is fine."]
+    req = PlanRequest(Observation("Nova", 2, "alex", "And you, Nova?"), tuple(context), "", ("Orion",))
+    on, off = make(ReplayChat(), library), make(ReplayChat(), library, persona_reminder=False)
+    message = on.messages("Nova", NOVA, req, 100)[-1].content
+    assert message.startswith(f"(As Nova: {style_rules(NOVA)}\nYou are talking with Alex.")
+    assert "use exclamation marks" in message  # NOVA is at 5 on extraversion
+    # the next prompt's pre-evaluated beginning holds it too
+    assert message.startswith(on.prompt_prefix("Nova", NOVA, "alex", context, ("Orion",))[1].content)
+    assert off.messages("Nova", NOVA, req, 100)[-1].content.startswith("(You are talking with Alex.")
+    # a robot with every trait at 3 has no rules to repeat
+    neutral = on.messages("Nova", Personality(3, 3, 3, 3, 3), req, 100)[-1].content
+    assert neutral.startswith("(You are talking with Alex.") and style_rules(Personality(3, 3, 3, 3, 3)) == ""
