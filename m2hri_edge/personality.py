@@ -37,7 +37,7 @@ _STYLE: dict[str, tuple[str, str]] = {
     ),
     "extraversion": (
         "Answer in one short, calm sentence; no exclamation marks; do not ask questions back.",
-        "Be enthusiastic and chatty; use exclamation marks; ask the user a question back.",
+        "Be enthusiastic and chatty; use exclamation marks; answer first, then ask the user a question back.",
     ),
     "agreeableness": (
         "Be blunt and sceptical: say what is wrong ('Honestly, I doubt that ...'); disagree with the others; "
