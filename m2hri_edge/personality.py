@@ -185,8 +185,13 @@ def character_violations(text: str) -> list[str]:
     return found
 
 
-def scrub(text: str, max_words: int) -> str:
-    """Removes out-of-character sentences and cuts to ``max_words`` at a sentence end if possible."""
+def scrub(text: str, max_words: int, *, cut_long: bool = True) -> str:
+    """Removes out-of-character sentences and cuts to ``max_words`` at a sentence end if possible.
+
+    A first sentence longer than ``max_words`` keeps its first words when ``cut_long`` (so a reply is
+    not silent); pass ``cut_long=False`` when something was said before it, and it is dropped instead
+    of spoken cut off ("We could also consider the frequency of the buses and.").
+    """
     # list items become sentences of their own, so a list never survives as a list
     text = _LIST_MARK.sub(". ", text.replace("\n", " "))
     text = re.sub(r"(\*\*|__|`|#{1,6}\s)", "", text)
@@ -206,7 +211,7 @@ def scrub(text: str, max_words: int) -> str:
     for s in kept:
         n = len(s.split())
         if words + n > max_words:
-            if not out:
+            if not out and cut_long:
                 # one long sentence: keep its first words rather than saying nothing
                 out.append(" ".join(s.split()[:max_words]).rstrip(",;:") + ".")
             break

@@ -237,7 +237,8 @@ class Planner:
                 return Policy(name, (), attempts, fallback=True, errors=tuple(errors), raw="\n".join(raws))
             previous = [request.observation.text, EXAMPLE_REPLY, *request.context]
             parsed = tuple(_without_cut_sentence(a, max_chars) for a in parsed)
-            parsed = tuple(_drop_echoed_sentences(a, previous) for a in parsed if a is not None)
+            user = display_name(request.observation.user_id)
+            parsed = tuple(_drop_echoed_sentences(a, previous, user) for a in parsed if a is not None)
             parsed = tuple(a for a in parsed if a is not None)
             speech = " ".join(str(a.params["text"]) for a in parsed if a.name == "speak")
             broken = character_violations(speech)
@@ -303,7 +304,8 @@ class Planner:
         avoid: list[str] = []  # after an echo: lines the regeneration may not copy (with an opening)
         while True:
             attempts += 1
-            checks = _StreamChecks(self.library, behaviour, max_chars, previous, dispatch, budget)
+            checks = _StreamChecks(self.library, behaviour, max_chars, previous, dispatch, budget,
+                                   user=display_name(request.observation.user_id))
             parser = PolicyStream(max_chars=max_chars)
             retry: tuple[str, list[str]] | None = None
             if opening:
@@ -403,8 +405,9 @@ class _StreamChecks:
     """
 
     def __init__(self, library: ActionLibrary, behaviour: Behaviour, max_chars: int, previous: Sequence[str],
-                 dispatch: Dispatch, budget: dict[str, int]) -> None:
+                 dispatch: Dispatch, budget: dict[str, int], user: str = "") -> None:
         self.library = library
+        self.user = user  # the user's name as the prompt gives it
         self.behaviour = behaviour
         self.max_chars = max_chars
         self.previous = list(previous)
@@ -438,7 +441,7 @@ class _StreamChecks:
                                   f"{self.behaviour.max_motions} motion(s)")
                 return None
         elif action.name == "speak":
-            kept = _drop_echoed_sentences(action, [*self.previous, *self._said])
+            kept = _drop_echoed_sentences(action, [*self.previous, *self._said], self.user)
             if kept is None:
                 self.echoed = True
                 return None
@@ -446,7 +449,8 @@ class _StreamChecks:
             if broken and (retry := self._fail("character", broken)) is not None:
                 return retry
             # scrub removes the sentences that break character and holds the word budget
-            text = scrub(str(kept.params["text"]), self._words_left) if self._words_left > 0 else ""
+            text = scrub(str(kept.params["text"]), self._words_left, cut_long=not self._said) \
+                if self._words_left > 0 else ""
             if not text or is_echo(text, self._said):
                 return None
             self._words_left -= len(text.split())
@@ -490,13 +494,21 @@ def _without_cut_sentence(action: Action, max_chars: int) -> Action | None:
     return Action("speak", {"text": text}) if text else None
 
 
-def _drop_echoed_sentences(action: Action, previous: Sequence[str]) -> Action | None:
+def claims_name(sentence: str, name: str) -> bool:
+    """True when ``sentence`` introduces the speaker as ``name`` ("I'm Priya.")."""
+    return bool(name) and re.search(rf"\b(i'm|i am|my name is|call me)\s+{re.escape(name)}\b", sentence,
+                                    re.I) is not None
+
+
+def _drop_echoed_sentences(action: Action, previous: Sequence[str], user: str = "") -> Action | None:
+    """The speech without the sentences that copy an earlier line, or that take the user's
+    introduction as the robot's own: told "Nova, Orion, I'm Priya.", the 1.5B answered "I'm Priya."."""
     if action.name != "speak":
         return action
     sentences = _sentences(str(action.params["text"]))
     # sentence against sentence: a copied question inside a longer line is still a copy
     earlier = [s for line in previous for s in _sentences(line.split(":", 1)[-1])] + list(previous)
-    kept = [s for s in sentences if not is_echo(s, earlier)]
+    kept = [s for s in sentences if not is_echo(s, earlier) and not claims_name(s, user)]
     if len(kept) == len(sentences):
         return action
     return Action("speak", {"text": " ".join(kept)}) if kept else None
@@ -536,7 +548,7 @@ def _limit_speech(actions: tuple[Action, ...], max_words: int) -> tuple[Action, 
         if a.name != "speak":
             out.append(a)
             continue
-        text = scrub(str(a.params["text"]), budget) if budget > 0 else ""
+        text = scrub(str(a.params["text"]), budget, cut_long=not said) if budget > 0 else ""
         if not text or is_echo(text, list(said)):
             continue
         said.append(text)

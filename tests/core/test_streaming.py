@@ -455,3 +455,36 @@ def test_ready_waits_for_the_system_prompts_to_be_evaluated(library):
         assert chat.warmed == ["You are Nova", "You are Orion"]
     finally:
         session.close()
+
+
+def test_a_robot_taking_the_users_introduction_as_its_own_is_regenerated(library):
+    from m2hri_edge.backends.fakes import PrefillReplayChat
+
+    chat = PrefillReplayChat([policy(say("I'm Priya.")), policy(say("Nice to meet you, Priya! Study first."))])
+    req = PlanRequest(Observation("Nova", 1, "priya", "Nova, Orion, I'm Priya. Study or party?"), (),
+                      others=("Orion",))
+    p = make(chat, library).plan("Nova", NOVA, req, dispatch=Recorder(SimpleNamespace(yielded=0)))
+    assert p.speech == "Nice to meet you, Priya! Study first."
+    assert p.attempts == 2 and any("echo" in e for e in p.errors)
+
+
+def test_only_the_sentence_claiming_the_users_name_is_dropped():
+    from m2hri_edge.planning.planner import _drop_echoed_sentences, claims_name
+    from m2hri_edge.types import Action
+
+    kept = _drop_echoed_sentences(Action("speak", {"text": "I'm Diego. Study tonight, party on Friday."}), [], "Diego")
+    assert kept.params["text"] == "Study tonight, party on Friday."
+    assert claims_name("Hi, I am Diego!", "Diego") and claims_name("my name is diego", "Diego")
+    assert not claims_name("I'm glad, Diego.", "Diego") and not claims_name("I'm Nova.", "Diego")
+    assert not claims_name("I'm Diego.", "")
+
+
+def test_a_later_sentence_over_the_word_budget_is_dropped_not_cut(library):
+    from m2hri_edge.backends.fakes import PrefillReplayChat
+
+    first = "I think we could start by looking at the routes that are most popular with riders."  # 16 words
+    second = "We could also consider the frequency of the buses and the time of day they run."  # 16 words
+    chat = PrefillReplayChat([policy(say(f"{first} {second}"))])
+    quiet = Personality(3, 3, 2, 3, 3)  # 22 words per reply
+    p = make(chat, library).plan("Orion", quiet, request(), dispatch=Recorder(SimpleNamespace(yielded=0)))
+    assert p.speech == first
