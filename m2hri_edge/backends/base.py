@@ -128,7 +128,7 @@ class PrefillChat(Protocol):
         """Yields ``prefix``, then the model's continuation of it in pieces.
 
         ``avoid`` (greedy decoding only): texts the continuation must not copy; the llama.cpp
-        backend bans every run of four of their tokens while it decodes.
+        backend bans every run of three of their tokens while it decodes (``AVOID_NGRAM``).
         """
         ...
 

@@ -68,6 +68,11 @@ def _third_person_verb(verb: str) -> str:
     return verb + "s"
 
 
+def introduction(name: str) -> re.Pattern[str]:
+    """Someone saying they are ``name``: "I'm Ruth", "I am Ruth", "my name is Ruth", "call me Ruth"."""
+    return re.compile(rf"\b(?:I'm|I am|my name is|call me)\s+{re.escape(name)}\b", re.I)
+
+
 def third_person(text: str, who: str = "the user") -> str:
     """``text`` said by a user, with its first-person words turned into ``who`` and verbs to agree.
 
@@ -80,7 +85,7 @@ def third_person(text: str, who: str = "the user") -> str:
         >>> third_person("Hi, I'm Ruth. I really love teal. What do I like?", "Ruth")
         'Hi, this is Ruth. Ruth really loves teal. What does Ruth like?'
     """
-    text = re.sub(rf"\b(?:I'm|I am|my name is)\s+{re.escape(who)}\b", f"this is {who}", text, flags=re.I)
+    text = introduction(who).sub(f"this is {who}", text)
     for pattern, repl in _FIRST_PERSON:
         text = pattern.sub(repl.format(who=who), text)
     text = _INVERTED.sub(lambda m: f"{_VERB_FORMS.get(m[1].lower(), m[1])} {who}", text)

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 from m2hri_edge.backends.base import BackendError, ChatBackend, Message, PrefillChat, StreamingChat
 from m2hri_edge.config import Personality, PlannerConfig
-from m2hri_edge.memory.records import FIRST_PERSON, display_name
+from m2hri_edge.memory.records import FIRST_PERSON, display_name, introduction
 from m2hri_edge.personality import (
     Behaviour,
     behaviour_of,
@@ -213,6 +213,8 @@ class Planner:
         attempts = 0
         budget = {"format": self.cfg.retries, "character": self.cfg.regenerate_out_of_character, "twin": 1}
         actions: tuple[Action, ...] | None = None
+        previous = [request.observation.text, EXAMPLE_REPLY, *request.context]
+        user = display_name(request.observation.user_id)
         temperature = 0.0  # greedy; a regeneration samples (see PlannerConfig.retry_temperature)
         while True:
             attempts += 1
@@ -235,9 +237,7 @@ class Planner:
                     continue
                 log.warning("%s: no valid policy after %d attempts: %s", name, attempts, problems)
                 return Policy(name, (), attempts, fallback=True, errors=tuple(errors), raw="\n".join(raws))
-            previous = [request.observation.text, EXAMPLE_REPLY, *request.context]
             parsed = tuple(_without_cut_sentence(a, max_chars) for a in parsed)
-            user = display_name(request.observation.user_id)
             parsed = tuple(_drop_echoed_sentences(a, previous, user) for a in parsed if a is not None)
             parsed = tuple(a for a in parsed if a is not None)
             speech = " ".join(str(a.params["text"]) for a in parsed if a.name == "speak")
@@ -295,6 +295,7 @@ class Planner:
         behaviour, limits, schema, messages = self._prepare(name, personality, request)
         max_tokens, max_chars, max_actions = limits
         previous = [request.observation.text, EXAMPLE_REPLY, *request.context]
+        user = display_name(request.observation.user_id)
         budget = {"format": self.cfg.retries, "character": self.cfg.regenerate_out_of_character, "twin": 1}
         errors: list[str] = []
         raws: list[str] = []
@@ -304,8 +305,7 @@ class Planner:
         avoid: list[str] = []  # after an echo: lines the regeneration may not copy (with an opening)
         while True:
             attempts += 1
-            checks = _StreamChecks(self.library, behaviour, max_chars, previous, dispatch, budget,
-                                   user=display_name(request.observation.user_id))
+            checks = _StreamChecks(self.library, behaviour, max_chars, previous, dispatch, budget, user=user)
             parser = PolicyStream(max_chars=max_chars)
             retry: tuple[str, list[str]] | None = None
             if opening:
@@ -496,8 +496,7 @@ def _without_cut_sentence(action: Action, max_chars: int) -> Action | None:
 
 def claims_name(sentence: str, name: str) -> bool:
     """True when ``sentence`` introduces the speaker as ``name`` ("I'm Priya.")."""
-    return bool(name) and re.search(rf"\b(i'm|i am|my name is|call me)\s+{re.escape(name)}\b", sentence,
-                                    re.I) is not None
+    return bool(name) and introduction(name).search(sentence) is not None
 
 
 def _drop_echoed_sentences(action: Action, previous: Sequence[str], user: str = "") -> Action | None:

@@ -369,6 +369,7 @@ def test_recalled_episodes_report_the_users_words_in_the_third_person(mem_cfg: M
     ("Can you suggest a dinner I would enjoy?", "Can you suggest a dinner Ruth would enjoy?"),
     ("Which animals am I afraid of?", "Which animals is Ruth afraid of?"),
     ("I play chess and I go hiking.", "Ruth plays chess and Ruth goes hiking."),
+    ("Call me Ruth. I love teal.", "This is Ruth. Ruth loves teal."),  # not "Call Ruth Ruth."
 ])
 def test_reported_speech_names_the_user_and_agrees_with_the_verb(said: str, reported: str) -> None:
     assert third_person(said, "Ruth") == reported
