@@ -20,17 +20,20 @@ import sys
 import tempfile
 import textwrap
 import time
+from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from m2hri_edge.memory.index import IndexParams
+from m2hri_edge.memory.index import IndexParams, _faiss
 from m2hri_edge.memory.records import MemoryRecord
 from m2hri_edge.memory.retrieval import RankWeights, fuse
 from m2hri_edge.memory.store import MemoryStore
 
 _USER = "bench-user"
+_WEIGHTS = RankWeights()
 
 
 def synthetic_corpus(n: int, dim: int, *, seed: int = 0) -> tuple[np.ndarray, list[str]]:
@@ -69,9 +72,26 @@ def _pct(values: list[float], p: float) -> float:
     return values[min(len(values) - 1, int(p * len(values)))] if values else 0.0
 
 
+def _recall_at_10(found: Sequence[np.ndarray], exact: np.ndarray) -> float:
+    return float(np.mean([len(set(f.tolist()) & set(e.tolist())) / 10 for f, e in zip(found, exact, strict=True)]))
+
+
+def _dense_query(store: MemoryStore, q: np.ndarray, now: float) -> tuple[float, np.ndarray]:
+    """One dense search + fusion: (milliseconds, the top-10 entry numbers)."""
+    t = time.perf_counter()
+    cands = store.search(q, None, [_USER], 50)
+    fuse([cands], k=10, weights=_WEIGHTS, mode="dense", now=now)
+    ms = (time.perf_counter() - t) * 1000
+    return ms, np.array([int(rec.id[1:]) for rec, _ in cands.dense[:10]])
+
+
 def bench_store(vecs: np.ndarray, texts: list[str], qv: np.ndarray, qt: list[str], exact: np.ndarray, *,
-                index: str, workdir: Path, batch: int = 1000) -> dict[str, Any]:
-    """Our store's figures on one corpus (entries are added ``batch`` at a time, one journal write each)."""
+                index: str, workdir: Path, batch: int = 1000, ef_search: Sequence[int] = ()) -> dict[str, Any]:
+    """Our store's figures on one corpus (entries are added ``batch`` at a time, one journal write each).
+
+    ``ef_search``: HNSW search depths to measure the dense query at as well, on the same index (the
+    latency/recall trade of ``memory.hnsw_ef_search``); ignored when the index is not HNSW.
+    """
     n, dim = vecs.shape
     queries = qv.shape[0]
     directory = workdir / f"store-{n}"
@@ -88,21 +108,32 @@ def bench_store(vecs: np.ndarray, texts: list[str], qv: np.ndarray, qt: list[str
     store.snapshot()
     snapshot_s = time.perf_counter() - t0
     kind = store.scopes[_USER].dense.kind
-    weights = RankWeights()
     dense_ms: list[float] = []
     hybrid_ms: list[float] = []
     found: list[np.ndarray] = []
     for i in range(queries):
-        t = time.perf_counter()
-        cands = store.search(qv[i], None, [_USER], 50)
-        fuse([cands], k=10, weights=weights, mode="dense", now=now)
-        dense_ms.append((time.perf_counter() - t) * 1000)
-        found.append(np.array([int(rec.id[1:]) for rec, _ in cands.dense[:10]]))
+        ms, top = _dense_query(store, qv[i], now)
+        dense_ms.append(ms)
+        found.append(top)
         t = time.perf_counter()
         cands = store.search(qv[i], qt[i], [_USER], 50)
-        fuse([cands], k=10, weights=weights, mode="hybrid", now=now)
+        fuse([cands], k=10, weights=_WEIGHTS, mode="hybrid", now=now)
         hybrid_ms.append((time.perf_counter() - t) * 1000)
-    recall = float(np.mean([len(set(f.tolist()) & set(e.tolist())) / 10 for f, e in zip(found, exact, strict=True)]))
+    recall = _recall_at_10(found, exact)
+    sweep = []
+    dense = store.scopes[_USER].dense
+    if kind == "hnsw":
+        default = dense.params
+        for ef in ef_search:
+            dense.params = replace(default, hnsw_ef_search=ef)
+            stats = _faiss().cvar.hnsw_stats
+            stats.reset()
+            runs = [_dense_query(store, q, now) for q in qv]
+            ms = [r[0] for r in runs]
+            sweep.append({"ef_search": ef, "dense_ms": {"p50": round(_pct(ms, 0.5), 3), "p95": round(_pct(ms, 0.95), 3)},
+                          "dense_recall_at_10": round(_recall_at_10([r[1] for r in runs], exact), 4),
+                          "distances_per_query": round(stats.ndis / max(1, len(qv)))})
+        dense.params = default
     store.close()
     t0 = time.perf_counter()
     reopened = MemoryStore(directory, kind="episodic", model_id="bench", dim=dim, index=IndexParams(kind=index))  # type: ignore[arg-type]
@@ -121,6 +152,7 @@ def bench_store(vecs: np.ndarray, texts: list[str], qv: np.ndarray, qt: list[str
         "dense_ms": {"p50": round(_pct(dense_ms, 0.5), 3), "p95": round(_pct(dense_ms, 0.95), 3)},
         "hybrid_ms": {"p50": round(_pct(hybrid_ms, 0.5), 3), "p95": round(_pct(hybrid_ms, 0.95), 3)},
         "dense_recall_at_10": round(recall, 4),
+        **({"ef_sweep": sweep} if sweep else {}),
     }
 
 
@@ -206,11 +238,14 @@ BACKENDS = ("ours", "chroma", "both")
 
 def run_bench(sizes: list[int], *, queries: int = 200, dim: int = 384, index: str = "auto",
               backend: str = "ours", chroma: str | None = None, chroma_budget_s: float = 900.0,
-              batch: int = 1000) -> dict[str, Any]:
+              batch: int = 1000, ef_search: Sequence[int] = ()) -> dict[str, Any]:
     """Figures for each size, of our store and/or ChromaDB on the same vectors and queries.
 
-    ``chroma`` is a Python with chromadb (this one when None and it has chromadb).
+    ``chroma`` is a Python with chromadb (this one when None and it has chromadb); ``ef_search`` adds
+    dense figures at other HNSW search depths (see :func:`bench_store`).
     """
+    if any(ef < 1 for ef in ef_search):
+        raise ValueError(f"--ef-search values must be positive integers, got {list(ef_search)}")
     if backend not in BACKENDS:
         raise ValueError(f"--backend {backend!r}: use one of {', '.join(BACKENDS)}")
     python = (chroma or chroma_python()) if backend != "ours" else None
@@ -225,7 +260,8 @@ def run_bench(sizes: list[int], *, queries: int = 200, dim: int = 384, index: st
             exact = _exact_top(vecs, qv, 10)
             row: dict[str, Any] = {"entries": n}
             if backend in ("ours", "both"):
-                row.update(bench_store(vecs, texts, qv, qt, exact, index=index, workdir=work, batch=batch))
+                row.update(bench_store(vecs, texts, qv, qt, exact, index=index, workdir=work, batch=batch,
+                                       ef_search=ef_search))
             if python is not None:
                 row["chromadb"] = bench_chroma(python, work, vecs, qv, exact, budget_s=chroma_budget_s)
             print(json.dumps(row), file=sys.stderr, flush=True)

@@ -63,6 +63,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     bench.add_argument("--chroma-budget-s", type=float, default=900.0,
                        help="ChromaDB stops ingesting after this many seconds and is measured where it got")
     bench.add_argument("--batch", type=int, default=1000, help="entries per write")
+    bench.add_argument("--ef-search", default="",
+                       help="comma-separated HNSW search depths to also measure the dense query at (HNSW sizes only)")
     bench.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
     bench.set_defaults(func=_bench)
     parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
@@ -179,13 +181,22 @@ def _reembed(args: argparse.Namespace) -> int:
     return 0
 
 
+def _integers(text: str, option: str) -> list[int]:
+    try:
+        return [int(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ValueError(f"{option} {text!r}: expected comma-separated integers") from None
+
+
 def _bench(args: argparse.Namespace) -> int:
     from m2hri_edge.memory.bench import run_bench
 
-    sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
     try:
+        sizes = _integers(args.sizes, "--sizes")
+        efs = _integers(args.ef_search, "--ef-search")
         result = run_bench(sizes, queries=args.queries, dim=args.dim, index=args.index, backend=args.backend,
-                           chroma=args.chroma_python, chroma_budget_s=args.chroma_budget_s, batch=args.batch)
+                           chroma=args.chroma_python, chroma_budget_s=args.chroma_budget_s, batch=args.batch,
+                           ef_search=efs)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

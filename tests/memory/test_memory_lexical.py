@@ -101,3 +101,19 @@ def test_bench_measures_our_store_and_chromadb_on_the_same_vectors() -> None:
     assert chroma["unscoped"]["recall_at_10"] > 0.9, "Chroma's HNSW should find nearly all exact neighbours"
     with pytest.raises(ValueError, match="--backend"):
         run_bench([10], backend="faiss")
+
+
+def test_bench_sweeps_hnsw_search_depth_on_one_index() -> None:
+    from m2hri_edge.memory.bench import run_bench
+
+    row = run_bench([2000], queries=30, dim=32, index="hnsw", ef_search=[50, 2000], batch=500)["sizes"][0]
+    assert row["index"] == "hnsw"
+    sweep = {r["ef_search"]: r for r in row["ef_sweep"]}
+    assert set(sweep) == {50, 2000}
+    # searching as deep as the store is large visits every entry: exact
+    assert sweep[2000]["dense_recall_at_10"] == 1.0
+    assert sweep[2000]["dense_recall_at_10"] >= sweep[50]["dense_recall_at_10"]
+    assert sweep[2000]["distances_per_query"] > 2 * sweep[50]["distances_per_query"], "the depth was not applied"
+    assert "ef_sweep" not in run_bench([300], queries=5, dim=32, index="flat", ef_search=[64])["sizes"][0]
+    with pytest.raises(ValueError, match="--ef-search"):
+        run_bench([10], ef_search=[0])
