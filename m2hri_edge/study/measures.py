@@ -284,6 +284,7 @@ class CoordinationCounts:
     implicit_multiple: float = 0
     turns: float = 0
     no_reply: float = 0
+    no_speech: float = 0  # turns where no robot said anything (a nod or cue only, or nothing): the system's only
     lines: float = 0
     repeated: float = 0
 
@@ -306,7 +307,8 @@ class CoordinationCounts:
         return {"overlap": rate(self.overlap, self.named), "appropriate": rate(self.appropriate, self.named),
                 "right_only": rate(self.right_only, self.named),
                 "implicit_multiple": rate(self.implicit_multiple, self.implicit),
-                "no_reply": rate(self.no_reply, self.turns), "repeated": rate(self.repeated, self.lines)}
+                "no_reply": rate(self.no_reply, self.turns), "no_speech": rate(self.no_speech, self.turns),
+                "repeated": rate(self.repeated, self.lines)}
 
 
 BASELINES = ("both_answer", "random_robot", "most_recent")
@@ -332,6 +334,7 @@ def coordination_counts(run: Mapping[str, Any]) -> dict[str, CoordinationCounts]
         out["both_answer"].add(addressed, set(agents))
         out["most_recent"].add(addressed, {last or agents[0]})
         _add_random(out["random_robot"], addressed, agents)
+        out["system"].no_speech += not any(turn.lines.values())
         for line in (line for lines in turn.lines.values() for line in lines):
             words = set(tokens(line))
             out["system"].lines += 1
@@ -374,5 +377,5 @@ def coordination_summary(runs: Iterable[Mapping[str, Any]]) -> tuple[dict[str, d
         for measure, value in counts["system"].rates().items():
             per_var[measure][run["condition"]][run["variation"]["id"]] = value
     paired = [pair(per_var[m], "coordinated", "uncoordinated", m)
-              for m in ("overlap", "appropriate", "right_only", "no_reply")]
+              for m in ("overlap", "appropriate", "right_only", "no_reply", "no_speech")]
     return totals, paired

@@ -141,10 +141,12 @@ def _coordination_md(totals: Mapping[str, Mapping[str, CoordinationCounts]],
                      paired: Sequence[PairedComparison]) -> str:
     rows = ["## Coordination: who answers", "",
             "Named turns address one robot by name. Overlap: more than one robot answered; appropriate: the "
-            "addressed robot answered; right only: it alone answered. Implicit turns name nobody. Baselines "
-            "are computed on the same turns (random robot: its expected value).", "",
-            "| condition | policy | named turns | overlap | appropriate | right only | implicit, >1 answer | no reply | repeated lines |",
-            "|---|---|---|---|---|---|---|---|---|"]
+            "addressed robot answered; right only: it alone answered. Implicit turns name nobody. No reply: no robot did anything; "
+            "no speech: no robot said anything (a nod or cue at most), counting the planner's silent fallbacks. "
+            "Baselines are computed on the same turns (random robot: its expected value).", "",
+            "| condition | policy | named turns | overlap | appropriate | right only | implicit, >1 answer | no reply "
+            "| no speech | repeated lines |",
+            "|---|---|---|---|---|---|---|---|---|---|"]
     for cond, counts in sorted(totals.items()):
         # the most-recent-speaker baseline follows each condition's own conversation, so each gets its baselines
         for policy in ("system", *BASELINES):
@@ -152,6 +154,7 @@ def _coordination_md(totals: Mapping[str, Mapping[str, CoordinationCounts]],
             rows.append(f"| {cond} | {policy} | {counts[policy].named:g} | "
                         f"{_pct(r['overlap'])} | {_pct(r['appropriate'])} | {_pct(r['right_only'])} | "
                         f"{_pct(r['implicit_multiple'])} | {_pct(r['no_reply'])} | "
+                        f"{_pct(r['no_speech']) if policy == 'system' else '-'} | "
                         f"{_pct(r['repeated']) if policy == 'system' else '-'} |")
     return "\n".join(rows + ["", "Per variation, paired:", "",
                              *_paired_rows(paired, ("with coordinator", "without")), "",

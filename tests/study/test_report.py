@@ -203,6 +203,8 @@ def test_coordination_measures_and_baselines_on_known_turns(tmp_path: Path) -> N
     bad = totals["uncoordinated"]["system"]
     assert (bad.named, bad.overlap, bad.appropriate, bad.right_only, bad.no_reply) == (3, 1, 1, 0, 1)
     assert bad.repeated == 1 and bad.lines == 4  # "Hello there." said again in turn 2
+    # a nod is a reply but not speech: coordinated turn 3; uncoordinated turn 3 had neither
+    assert totals["coordinated"]["system"].no_speech == 1 and bad.no_speech == 1
     base = totals["coordinated"]
     assert base["both_answer"].rates()["overlap"] == 1 and base["both_answer"].rates()["right_only"] == 0
     assert base["random_robot"].rates()["right_only"] == pytest.approx(0.5)
