@@ -296,11 +296,12 @@ class Planner:
         max_tokens, max_chars, max_actions = limits
         previous = [request.observation.text, EXAMPLE_REPLY, *request.context]
         user = display_name(request.observation.user_id)
-        budget = {"format": self.cfg.retries, "character": self.cfg.regenerate_out_of_character, "twin": 1}
         errors: list[str] = []
         raws: list[str] = []
         attempts = 0
         opening = self.speech_opening()
+        budget = {"format": self.cfg.retries, "character": self.cfg.regenerate_out_of_character, "twin": 1,
+                  "refusal": 1 if opening else 0}  # see _budget_key
         temperature = 0.0  # greedy; a regeneration samples (see PlannerConfig.retry_temperature)
         avoid: list[str] = []  # after an echo: lines the regeneration may not copy (with an opening)
         while True:
@@ -342,12 +343,13 @@ class Planner:
                     retry = ("format", problems)
                 elif checks.echoed and not checks.accepted:
                     retry = ("character", ["echo"])
-            if retry is not None and not checks.accepted and budget[retry[0]] > 0:
-                budget[retry[0]] -= 1
+            if retry is not None and not checks.accepted and budget[key := _budget_key(retry, budget)] > 0:
+                budget[key] -= 1
                 errors.extend(_describe(*retry))
                 messages = _retry(messages, parser.text, retry[0], retry[1], name)
                 if retry[0] == "character":
-                    temperature = self.cfg.retry_temperature
+                    # avoid is enforced greedily: once an echo set it, every later try stays greedy
+                    temperature = 0.0 if avoid else self.cfg.retry_temperature
                 if opening and "refusal" in retry[1]:
                     opening = SPEECH_OPENING + AFTER_REFUSAL
                 if opening and "echo" in retry[1]:
@@ -389,6 +391,16 @@ def _retry(messages: list[Message], reply: str, kind: str, problems: Sequence[st
     return [*messages, Message("assistant", reply[:400]), Message("user", ask)]
 
 
+def _budget_key(retry: tuple[str, list[str]], budget: dict[str, int]) -> str:
+    """Which retry budget a failed streamed reply draws on: its kind's, except that a refusal after the
+    character budget is spent gets one more try from the opening and "Well, " (the echo's regeneration
+    refused in 6 of the 14 silent turns of the 1.5B study runs of sessions 5 and 6)."""
+    kind, details = retry
+    if kind == "character" and not budget["character"] and "refusal" in details:
+        return "refusal"
+    return kind
+
+
 def _describe(kind: str, details: Sequence[str]) -> list[str]:
     if kind == "character":
         return ["out of character: " + ", ".join(details)]
@@ -422,7 +434,7 @@ class _StreamChecks:
         self._items = 0
 
     def _fail(self, kind: str, details: list[str]) -> tuple[str, list[str]] | None:
-        if not self.accepted and self.budget[kind] > 0:
+        if not self.accepted and self.budget[_budget_key((kind, details), self.budget)] > 0:
             return kind, details
         self.notes.extend(_describe(kind, details))
         return None

@@ -282,6 +282,35 @@ def test_a_refusal_is_retried_from_the_opening_and_a_discourse_marker(library):
     assert "refusing" in chat.calls[1]["messages"][-1].content
 
 
+def test_a_refusal_after_the_echo_regeneration_gets_one_more_try_and_stays_greedy(library):
+    from m2hri_edge.backends.fakes import PrefillReplayChat
+    from m2hri_edge.planning.planner import AFTER_REFUSAL, SPEECH_OPENING
+
+    # seen in the 1.5B study runs: the echo's regeneration refused, and the robot only nodded
+    chat = PrefillReplayChat([policy(say("Do you like music?")),
+                              policy(say("I'm sorry, but I can't assist with that.")),
+                              policy(say("Well, jazz is what I play most."))])
+    p = make(chat, library).plan("Nova", NOVA, request(), dispatch=Recorder(SimpleNamespace(yielded=0)))
+    assert p.attempts == 3 and not p.fallback
+    assert [a.params["text"] for a in p.actions] == ["Well, jazz is what I play most."]
+    assert chat.prefilled == [SPEECH_OPENING, SPEECH_OPENING, SPEECH_OPENING + AFTER_REFUSAL]
+    # the lines to avoid are kept, and avoid is only enforced greedily
+    assert [c["temperature"] for c in chat.calls] == [0.0, 0.0, 0.0]
+    assert chat.calls[2]["avoid"][0] == "Do you like music?"
+
+
+def test_a_second_refusal_is_not_retried_again(library):
+    from m2hri_edge.backends.fakes import PrefillReplayChat
+
+    refusal = "I'm sorry, but I can't assist with that."
+    chat = PrefillReplayChat([policy(say(refusal)), policy(say("Well, " + refusal)), policy(say("Well, " + refusal)),
+                              policy(say("Well, never reached."))])
+    p = make(chat, library).plan("Nova", NOVA, request("I signed up for a taxidermy class."),
+                                 dispatch=Recorder(SimpleNamespace(yielded=0)))
+    # one character regeneration, then one more for the refusal, then the planner gives up
+    assert p.attempts == 3 and not any(a.name == "speak" for a in p.actions)
+
+
 def test_speech_first_off_or_without_a_prefill_backend_generates_the_whole_reply(library):
     from m2hri_edge.backends.fakes import PrefillReplayChat
 
