@@ -52,6 +52,18 @@ _STYLE: dict[str, tuple[str, str]] = {
 
 _INTENSITY = {1: "extremely", 2: "somewhat", 4: "somewhat", 5: "extremely"}
 
+# trait -> (low pole's, high pole's) greeting: the worked example's line in the system prompt, which
+# the small models imitate (and sometimes copy: the planner counts a copy as an echo). One warm line
+# for every robot showed the blunt and the reserved robot a warm, chatty voice.
+_GREETINGS: dict[str, tuple[str, str]] = {  # one sentence each, so that a copy is caught as one echo
+    "openness": ("Hello, good to see a familiar face.", "Hello, imagine all the things we could talk about!"),
+    "conscientiousness": ("Hey, no plans today, let's just chat.", "Hello, I'm ready, so what's the plan?"),
+    "extraversion": ("Hello, I'm listening.", "Hi there, I'm so happy to see you!"),
+    "agreeableness": ("Hello, what do you want?", "Hello, how lovely to see you."),
+    "neuroticism": ("Hello, all calm and fine here.", "Oh, hello, I hope I'm not in your way."),
+}
+NEUTRAL_GREETING = "Hello, nice to see you."
+
 
 def validate_personality(values: object, where: str = "personality") -> Personality:
     """Checks a raw mapping of trait -> level: integers 1..5 only, no rescaling of other scales.
@@ -130,6 +142,19 @@ def behaviour_of(p: Personality) -> Behaviour:
 def style_rules(p: Personality) -> str:
     """How the robot talks, one rule per trait that is not neutral ("" when all are 3)."""
     return " ".join(_STYLE[t][0 if getattr(p, t) < 3 else 1] for t in TRAITS if getattr(p, t) != 3)
+
+
+def greeting(p: Personality) -> str:
+    """The example line for the robot's system prompt, in the voice of its most pronounced trait
+    (the first in TRAITS order on a tie); :data:`NEUTRAL_GREETING` when every trait is 3.
+
+    >>> greeting(Personality(openness=3, conscientiousness=3, extraversion=3, agreeableness=1, neuroticism=3))
+    'Hello, what do you want?'
+    """
+    distance, trait = max(((abs(getattr(p, t) - 3), t) for t in TRAITS), key=lambda pair: pair[0])
+    if not distance:
+        return NEUTRAL_GREETING
+    return _GREETINGS[trait][getattr(p, trait) > 3]
 
 
 def persona_block(p: Personality) -> str:
