@@ -71,6 +71,34 @@ Ngrams = dict[tuple[int, ...], set[int]]
 AVOID_NGRAM = 3
 
 
+# llama-cpp-python's JSON-schema converter lets a JSON string hold raw control characters (its issue
+# #1259; llama.cpp fixed its own converter in PR #5888): the 1.5B wrote a newline into a reply's text,
+# which is not JSON, and its greedy retry wrote the same newline again
+_LOOSE_CHAR = r'char ::= [^"\\] |'
+_STRICT_CHAR = r'char ::= [^"\\\x7F\x00-\x1F] |'
+
+
+def schema_gbnf(schema: dict[str, Any]) -> str:
+    """The GBNF grammar of a JSON schema, whose strings cannot hold control characters."""
+    from llama_cpp.llama_grammar import json_schema_to_gbnf
+
+    text = json_schema_to_gbnf(json.dumps(schema))
+    lines = text.splitlines()
+    for i, line in enumerate(lines):
+        if line.startswith("char ::= ") and not line.startswith(_STRICT_CHAR):
+            if not line.startswith(_LOOSE_CHAR):
+                raise BackendError(f"llama-cpp-python's JSON string rule changed, check it: {line[:80]}")
+            lines[i] = _STRICT_CHAR + line[len(_LOOSE_CHAR):]
+    return "\n".join(lines) + "\n"
+
+
+def schema_grammar(schema: dict[str, Any]) -> Any:
+    """A ``LlamaGrammar`` for a JSON schema (see :func:`schema_gbnf`)."""
+    from llama_cpp import LlamaGrammar
+
+    return LlamaGrammar.from_string(schema_gbnf(schema), verbose=False)
+
+
 def banned_ngrams(token_lists: Sequence[Sequence[int]], n: int = AVOID_NGRAM) -> Ngrams:
     """Every run of ``n`` tokens in ``token_lists``, as its first n - 1 tokens -> the banned n-th."""
     banned: Ngrams = {}
@@ -277,7 +305,7 @@ class LlamaCppChat:
             "top_k": 1 if temperature == 0.0 else 40,
         }
         if schema is not None:
-            kwargs["response_format"] = {"type": "json_object", "schema": schema}
+            kwargs["grammar"] = schema_grammar(schema)  # not response_format: see schema_gbnf
         return kwargs
 
     def stream(
@@ -341,11 +369,10 @@ class LlamaCppChat:
         (greedy decoding only). Each text is tokenized whole and sentence by sentence, so a copy
         that starts mid-line is caught as well as one that starts at a sentence.
         """
-        from llama_cpp import LlamaGrammar
 
         if avoid and temperature != 0.0:
             raise ValueError("avoid is enforced by greedy decoding; pass temperature=0.0 with it")
-        grammar = LlamaGrammar.from_json_schema(json.dumps(schema), verbose=False) if schema is not None else None
+        grammar = schema_grammar(schema) if schema is not None else None
         with self._lock:
             prompt, rendered = self._render(messages)
             opening = self._llm.tokenize(prefix.encode("utf-8"), add_bos=False, special=False)

@@ -75,6 +75,39 @@ def test_checked_greedy_after_the_speech_opening_matches_too(chat_05b, twin_libr
     json.loads(replies[1])
 
 
+def test_reply_strings_cannot_hold_a_raw_newline(chat_135m, twin_library, ci_config):
+    """llama-cpp-python's converter lets a JSON string hold control characters; the 1.5B wrote a raw
+    newline into a reply's text (invalid JSON) and greedily again on the retry."""
+    import math
+
+    from llama_cpp import LlamaGrammar
+
+    from m2hri_edge.backends.llama_cpp import CheckedGreedy, schema_gbnf, schema_grammar
+
+    planner = Planner(chat_135m, twin_library, ci_config.planner, n_ctx=2048, max_tokens=160)
+    obs = Observation("Nova", 1, "alex", "Write two lines.")
+    _, _, schema, _ = planner._prepare("Nova", Personality(3, 3, 3, 3, 3), PlanRequest(obs, ()))
+    assert any(line.startswith("char ::= [^\"\\\\\\x7F\\x00-\\x1F]") for line in schema_gbnf(schema).splitlines())
+    llm = chat_135m._llm
+    with chat_135m._lock:
+        written = llm.tokenize((SPEECH_OPENING + "Hi").encode(), add_bos=False, special=False)
+        (newline,) = llm.tokenize(b"\n", add_bos=False, special=False)
+        word = llm.tokenize(b" there", add_bos=False, special=False)[0]
+
+        def allowed(grammar, token: int) -> bool:
+            sampler = CheckedGreedy(llm._model.vocab, llm.n_vocab(), grammar)
+            for t in written:
+                sampler.accept(t)
+            sampler._one[0].id, sampler._one[0].logit, sampler._one[0].p = token, 0.0, 0.0
+            sampler._filter(sampler._one, 1)
+            return not math.isinf(sampler._one[0].logit)
+
+        assert allowed(schema_grammar(schema), word)
+        assert not allowed(schema_grammar(schema), newline)
+        # what the converter alone builds lets the newline through
+        assert allowed(LlamaGrammar.from_json_schema(json.dumps(schema), verbose=False), newline)
+
+
 def test_sampled_replies_keep_the_stock_sampler(chat_135m):
     """Only plain greedy decoding takes the checked path; temperature keeps llama.cpp's own chain."""
     from llama_cpp import LlamaGrammar
