@@ -353,7 +353,12 @@ class Planner:
             if retry is not None and not checks.accepted and budget[key := _budget_key(retry, budget)] > 0:
                 budget[key] -= 1
                 errors.extend(_describe(*retry))
-                messages = _retry(messages, parser.text, retry[0], retry[1], name)
+                if opening and retry[1] == ["echo"]:
+                    # shown its own reply cut at the length cap ("... AI may not"), the 1.5B continued
+                    # it ("be able to"); the n-gram ban below keeps the copy out without showing it
+                    messages = _ask_again(messages, name)
+                else:
+                    messages = _retry(messages, parser.text, retry[0], retry[1], name)
                 if retry[0] == "character":
                     # avoid is enforced greedily: once an echo set it, every later try stays greedy
                     temperature = 0.0 if avoid else self.cfg.retry_temperature
@@ -396,6 +401,13 @@ def _retry(messages: list[Message], reply: str, kind: str, problems: Sequence[st
     else:
         ask = "The robot cannot do that safely: " + "; ".join(problems) + ". Plan again without those movements, as JSON."
     return [*messages, Message("assistant", reply[:400]), Message("user", ask)]
+
+
+def _ask_again(messages: list[Message], name: str) -> list[Message]:
+    """The prompt again, its last message closed by a request to answer in the agent's own words."""
+    last = messages[-1]
+    ask = f"\n\n(Answer as {name} in your own words: do not repeat what anyone just said.)"
+    return [*messages[:-1], Message(last.role, last.content + ask)]
 
 
 def _budget_key(retry: tuple[str, list[str]], budget: dict[str, int]) -> str:

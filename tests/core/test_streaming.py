@@ -252,6 +252,11 @@ def test_speech_first_retries_are_continued_from_the_opening_too(library):
     assert [c["temperature"] for c in chat.calls] == [0.0, 0.0]
     assert "avoid" not in chat.calls[0] or chat.calls[0]["avoid"] == []
     assert chat.calls[1]["avoid"][0] == "Do you like music?"
+    # the echoed reply is not shown: shown a reply cut at the length cap, the 1.5B continued it
+    first, second = chat.calls[0]["messages"], chat.calls[1]["messages"]
+    assert [m.role for m in second] == [m.role for m in first]
+    assert second[-1].content.startswith(first[-1].content) and "own words" in second[-1].content
+    assert second[:-1] == first[:-1]
 
 
 def test_an_echo_of_the_other_robot_is_regenerated_without_copying_its_lines(library):
