@@ -163,8 +163,8 @@ class PlannerConfig:
     # the personality's style rules again at the start of each turn's message (before the conversation,
     # so it is pre-evaluated with it): from the system prompt alone the 1.5B drifted to its assistant voice
     persona_reminder: bool = True
-    # the system prompt's worked example says a greeting in the robot's own voice (personality.greeting)
-    # instead of one warm line for every robot
+    # the system prompt's worked example answers in the robot's own voice (personality.voiced_reply)
+    # instead of one warm greeting for every robot
     voiced_example: bool = False
 
 

@@ -52,17 +52,20 @@ _STYLE: dict[str, tuple[str, str]] = {
 
 _INTENSITY = {1: "extremely", 2: "somewhat", 4: "somewhat", 5: "extremely"}
 
-# trait -> (low pole's, high pole's) greeting: the worked example's line in the system prompt, which
-# the small models imitate (and sometimes copy: the planner counts a copy as an echo). One warm line
-# for every robot showed the blunt and the reserved robot a warm, chatty voice.
-_GREETINGS: dict[str, tuple[str, str]] = {  # one sentence each, so that a copy is caught as one echo
-    "openness": ("Hello, good to see a familiar face.", "Hello, imagine all the things we could talk about!"),
-    "conscientiousness": ("Hey, no plans today, let's just chat.", "Hello, I'm ready, so what's the plan?"),
-    "extraversion": ("Hello, I'm listening.", "Hi there, I'm so happy to see you!"),
-    "agreeableness": ("Hello, what do you want?", "Hello, how lovely to see you."),
-    "neuroticism": ("Hello, all calm and fine here.", "Oh, hello, I hope I'm not in your way."),
+# The worked example of the system prompt, in the robot's own voice: the user's line, then per trait the
+# (low pole's, high pole's) answer. The small models imitate the one example they are shown (and
+# sometimes copy it: the planner counts a copy as an echo); the same warm greeting for every robot
+# showed the blunt and the reserved robot a warm, chatty voice. The topic is none of the study's.
+VOICED_EXAMPLE_USER = "I'm going to paint my room bright yellow."
+_VOICED_REPLIES: dict[str, tuple[str, str]] = {  # one sentence each, so that a copy is caught as one echo
+    "openness": ("Yellow? I'd stick with plain white, it always works.",
+                 "Ooh, imagine a giant sunflower across one wall!"),
+    "conscientiousness": ("Sure, just grab a brush and wing it.", "First tape the edges, then do two thin coats."),
+    "extraversion": ("Yellow, that's nice.", "Yellow, how cheerful, which room is it?"),
+    "agreeableness": ("Honestly, bright yellow sounds like a mistake.", "What a lovely idea, it will look so cheerful!"),
+    "neuroticism": ("Sounds fine, paint can always be changed.", "Oh no, what if it looks awful once it dries?"),
 }
-NEUTRAL_GREETING = "Hello, nice to see you."
+NEUTRAL_REPLY = "Yellow sounds nice for a room."
 
 
 def validate_personality(values: object, where: str = "personality") -> Personality:
@@ -144,17 +147,17 @@ def style_rules(p: Personality) -> str:
     return " ".join(_STYLE[t][0 if getattr(p, t) < 3 else 1] for t in TRAITS if getattr(p, t) != 3)
 
 
-def greeting(p: Personality) -> str:
-    """The example line for the robot's system prompt, in the voice of its most pronounced trait
-    (the first in TRAITS order on a tie); :data:`NEUTRAL_GREETING` when every trait is 3.
+def voiced_reply(p: Personality) -> str:
+    """The example answer to :data:`VOICED_EXAMPLE_USER`, in the voice of the most pronounced trait
+    (the first in TRAITS order on a tie); :data:`NEUTRAL_REPLY` when every trait is 3.
 
-    >>> greeting(Personality(openness=3, conscientiousness=3, extraversion=3, agreeableness=1, neuroticism=3))
-    'Hello, what do you want?'
+    >>> voiced_reply(Personality(openness=3, conscientiousness=3, extraversion=3, agreeableness=1, neuroticism=3))
+    'Honestly, bright yellow sounds like a mistake.'
     """
     distance, trait = max(((abs(getattr(p, t) - 3), t) for t in TRAITS), key=lambda pair: pair[0])
     if not distance:
-        return NEUTRAL_GREETING
-    return _GREETINGS[trait][getattr(p, trait) > 3]
+        return NEUTRAL_REPLY
+    return _VOICED_REPLIES[trait][getattr(p, trait) > 3]
 
 
 def persona_block(p: Personality) -> str:

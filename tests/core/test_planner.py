@@ -156,23 +156,25 @@ def test_copying_the_prompt_example_counts_as_an_echo(library):
     assert p.speech == "Jazz is lovely on rainy days." and p.attempts == 2
 
 
-def test_a_voiced_example_greets_in_the_robots_own_voice_and_copying_it_is_an_echo(library):
+def test_a_voiced_example_answers_in_the_robots_own_voice_and_copying_it_is_an_echo(library):
     from m2hri_edge.config import Personality
-    from m2hri_edge.personality import NEUTRAL_GREETING, greeting
+    from m2hri_edge.personality import NEUTRAL_REPLY, VOICED_EXAMPLE_USER, voiced_reply
 
     neutral = {t: 3 for t in ("openness", "conscientiousness", "extraversion", "agreeableness", "neuroticism")}
     blunt, warm = Personality(**{**neutral, "agreeableness": 1}), Personality(**{**neutral, "agreeableness": 5})
-    assert greeting(blunt) == "Hello, what do you want?" and greeting(warm) == "Hello, how lovely to see you."
-    assert greeting(Personality(**neutral)) == NEUTRAL_GREETING
+    assert voiced_reply(blunt).startswith("Honestly") and voiced_reply(warm).startswith("What a lovely idea")
+    assert voiced_reply(Personality(**neutral)) == NEUTRAL_REPLY
     # the most pronounced trait speaks: extraversion 5 beats agreeableness 4
-    assert greeting(Personality(**{**neutral, "extraversion": 5, "agreeableness": 4})).startswith("Hi there,")
+    assert voiced_reply(Personality(**{**neutral, "extraversion": 5, "agreeableness": 4})).startswith("Yellow, how")
     voiced = Planner(ReplayChat(), library, PlannerConfig(voiced_example=True), n_ctx=2048, max_tokens=200)
     prompt = voiced.messages("Orion", blunt, request(), 100)[0].content
-    assert '"text": "Hello, what do you want?"' in prompt and "how lovely" not in prompt
+    assert f'the user says "{VOICED_EXAMPLE_USER}"' in prompt and voiced_reply(blunt) in prompt
+    assert "how lovely" not in prompt
     assert voiced.prompt_prefix("Orion", blunt, "alex", (), request().others)[0].content == prompt
-    # off (the default): one line for every robot
-    assert "how lovely" in make(ReplayChat(), library).messages("Orion", blunt, request(), 100)[0].content
-    chat = ReplayChat([policy(say("Hello, what do you want?")), policy(say("Jazz, mostly. Why?"))])
+    # off (the default): one greeting for every robot
+    default = make(ReplayChat(), library).messages("Orion", blunt, request(), 100)[0].content
+    assert 'the user says "Hello!"' in default and "how lovely" in default
+    chat = ReplayChat([policy(say(voiced_reply(blunt))), policy(say("Jazz, mostly. Why?"))])
     voiced.chat = chat
     p = voiced.plan("Orion", blunt, request("Any plans today?"))
     assert p.speech == "Jazz, mostly. Why?" and p.attempts == 2
