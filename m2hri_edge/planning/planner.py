@@ -491,7 +491,9 @@ class _StreamChecks:
             kept = _drop_echoed_sentences(action, [*self.previous, *self._said], self.user)
             if kept is None:
                 self.echoed = True
-                return None
+                # retried at once: left to the end of the reply, a gesture after it was dispatched first
+                # and the robot only gestured (7 turns of sessions 5 and 6, with no error noted)
+                return self._fail("character", ["echo"]) if not self._said else None
             broken = character_violations(str(kept.params["text"]))
             if broken and (retry := self._fail("character", broken)) is not None:
                 return retry

@@ -259,6 +259,25 @@ def test_speech_first_retries_are_continued_from_the_opening_too(library):
     assert second[:-1] == first[:-1]
 
 
+def test_an_echoed_first_speech_is_retried_before_the_gesture_after_it_goes_out(library):
+    from m2hri_edge.backends.fakes import PrefillReplayChat
+
+    # seen in the study: the whole line repeated the user, the gesture after it was dispatched, and
+    # the robot only pointed, with no error noted
+    chat = PrefillReplayChat([policy(say("I feel a bit nervous, but excited too!"), WAVE),
+                              policy(say("Nerves mean it matters to you."), WAVE)])
+    rec = Recorder(SimpleNamespace(yielded=0))
+    p = make(chat, library).plan("Nova", NOVA, request("I feel a bit nervous, but excited too!"), dispatch=rec)
+    assert p.attempts == 2 and p.speech == "Nerves mean it matters to you."
+    assert [a.name for a in rec.accepted] == ["speak", "gesture"]
+    # with no regeneration left the gesture still goes out, and the echo is noted
+    chat = PrefillReplayChat([policy(say("I feel a bit nervous, but excited too!"), WAVE)])
+    planner = Planner(chat, library, PlannerConfig(regenerate_out_of_character=0), n_ctx=2048, max_tokens=200)
+    p = planner.plan("Nova", NOVA, request("I feel a bit nervous, but excited too!"),
+                     dispatch=Recorder(SimpleNamespace(yielded=0)))
+    assert [a.name for a in p.actions] == ["gesture"] and any("echo" in e for e in p.errors)
+
+
 def test_an_echo_of_the_other_robot_is_regenerated_without_copying_its_lines(library):
     from m2hri_edge.backends.fakes import PrefillReplayChat
 
