@@ -49,12 +49,20 @@ def _llama_class() -> Any:
     class _Llama(Llama):  # type: ignore[misc]
         accept_first: list[int] = []
         checked_greedy = True
-        banned: Ngrams = {}  # the next sampler's banned continuations (see CheckedGreedy)
+        banned: Ngrams = {}  # the next sampler's banned continuations, in word forms (see CheckedGreedy)
+        _forms: WordForms | None = None
+
+        @property
+        def word_forms(self) -> WordForms:
+            if self._forms is None:
+                self._forms = WordForms(self._model.vocab, self._n_vocab)
+            return self._forms
 
         def _init_sampler(self, *args: Any, **kwargs: Any) -> Any:
             banned, self.banned = self.banned, {}
             if banned or (self.checked_greedy and _plain_greedy(kwargs)):
-                sampler: Any = CheckedGreedy(self._model.vocab, self._n_vocab, kwargs.get("grammar"), banned)
+                sampler: Any = CheckedGreedy(self._model.vocab, self._n_vocab, kwargs.get("grammar"), banned,
+                                             self.word_forms if banned else None)
             else:
                 sampler = super()._init_sampler(*args, **kwargs)
             pending, self.accept_first = self.accept_first, []
@@ -108,6 +116,40 @@ def banned_ngrams(token_lists: Sequence[Sequence[int]], n: int = AVOID_NGRAM) ->
     return banned
 
 
+class WordForms:
+    """Each token's word form: tokens whose text differs only in case and surrounding whitespace
+    (" two", "two", "Two") share one, so a ban on a run of forms bans every spelling of it.
+
+    Banned token by token, the 1.5B got round a copied "two hours per podcast episode" by writing
+    "Twohours per podcastepisode": the same words as other tokens. Tokens that print nothing but
+    whitespace (or nothing, as special tokens do) have :data:`BLANK` and are skipped in runs.
+    """
+
+    BLANK = 0
+
+    def __init__(self, vocab: Any, n_vocab: int) -> None:
+        import llama_cpp
+        import numpy as np
+
+        buffer = ctypes.create_string_buffer(256)
+        ids: dict[bytes, int] = {b"": self.BLANK}
+        forms = np.empty(n_vocab, np.int32)
+        for token in range(n_vocab):
+            n = llama_cpp.llama_token_to_piece(vocab, token, buffer, len(buffer), 0, False)
+            forms[token] = ids.setdefault(buffer.raw[: max(n, 0)].strip().lower(), len(ids))
+        self.forms = forms
+        self._order = np.argsort(forms, kind="stable")
+        self._starts = np.searchsorted(forms[self._order], np.arange(len(ids) + 1))
+
+    def of(self, tokens: Sequence[int]) -> list[int]:
+        """The forms of a token sequence, blanks left out."""
+        return [f for f in (int(self.forms[t]) for t in tokens) if f != self.BLANK]
+
+    def tokens(self, form: int) -> Any:
+        """Every token id of one form."""
+        return self._order[self._starts[form] : self._starts[form + 1]]
+
+
 def _plain_greedy(kwargs: dict[str, Any]) -> bool:
     """Greedy decoding under a grammar with nothing else in the sampler chain (no penalties)."""
     return (kwargs.get("grammar") is not None and kwargs.get("temp") == 0.0
@@ -126,14 +168,16 @@ class CheckedGreedy:
     Only when the grammar rejects it is the whole vocabulary filtered, as llama.cpp does. The tokens
     chosen are the same as the stock sampler's; only the work differs.
 
-    With ``banned`` (see :func:`banned_ngrams`) it also never writes a token that would complete one
-    of the given n-grams after the tokens accepted so far: a reply asked not to copy a line cannot
-    copy any run of ``n`` of its tokens, whatever the model prefers.
+    With ``banned`` (see :func:`banned_ngrams`, over :class:`WordForms`) it also never writes a token
+    whose form would complete one of the given n-grams after the forms accepted so far: a reply asked
+    not to copy a line cannot copy any run of ``n`` of its words' tokens, in any case or spacing,
+    whatever the model prefers.
 
     Implements what ``Llama.generate`` uses of a sampler: ``sample(ctx, idx)`` and ``accept(token)``.
     """
 
-    def __init__(self, vocab: Any, n_vocab: int, grammar: Any, banned: Ngrams | None = None) -> None:
+    def __init__(self, vocab: Any, n_vocab: int, grammar: Any, banned: Ngrams | None = None,
+                 forms: WordForms | None = None) -> None:
         import llama_cpp
         import numpy as np
 
@@ -145,6 +189,9 @@ class CheckedGreedy:
             if not self._grammar:
                 raise BackendError("llama.cpp could not build the grammar of the reply schema")
         self.banned = banned or {}
+        if self.banned and forms is None:
+            raise ValueError("banned n-grams are in word forms: pass the vocabulary's WordForms")
+        self._forms = forms
         self._key = len(next(iter(self.banned))) if self.banned else 0
         self._history: list[int] = []
         self.n_vocab = n_vocab
@@ -165,10 +212,7 @@ class CheckedGreedy:
 
         pointer = self._lib.llama_get_logits_ith(ctx.ctx, idx)
         logits = np.ctypeslib.as_array(pointer, shape=(self.n_vocab,))
-        banned = self.banned.get(tuple(self._history[-self._key:])) if self._key else None
-        if banned:
-            logits = logits.copy()
-            logits[list(banned)] = -np.inf
+        logits = self.without_banned(logits)
         best = int(np.argmax(logits))
         self._one[0].id, self._one[0].logit, self._one[0].p = best, float(logits[best]), 0.0
         self._filter(self._one, 1)
@@ -185,9 +229,22 @@ class CheckedGreedy:
         self.accept(token)
         return token
 
+    def without_banned(self, logits: Any) -> Any:
+        """``logits``, or a copy with -inf for every token that would complete a banned run."""
+        import numpy as np
+
+        banned = self.banned.get(tuple(self._history[-self._key:])) if self._key else None
+        if not banned:
+            return logits
+        assert self._forms is not None
+        logits = np.array(logits, dtype=np.float32)
+        for form in banned:
+            logits[self._forms.tokens(form)] = -np.inf
+        return logits
+
     def accept(self, token: int) -> None:
-        if self._key:
-            self._history.append(token)
+        if self._key and self._forms is not None:
+            self._history.extend(self._forms.of([token]))
         if self._grammar:
             self._lib.llama_sampler_accept(self._grammar, token)
 
@@ -266,6 +323,8 @@ class LlamaCppChat:
             verbose=False,
         )
         self._llm.checked_greedy = checked_greedy
+        # built now (about 0.6 s for Qwen's 151k tokens here), not on the first echo's regeneration
+        _ = self._llm.word_forms
         if prompt_cache_mb > 0:
             self._llm.set_cache(_compact_state_cache(prompt_cache_mb << 20))
         self._formatter: Any = None
@@ -378,8 +437,10 @@ class LlamaCppChat:
             opening = self._llm.tokenize(prefix.encode("utf-8"), add_bos=False, special=False)
             stop = rendered.stop if isinstance(rendered.stop, list) else [rendered.stop] if rendered.stop else []
             try:
-                self._llm.banned = banned_ngrams([self._llm.tokenize(t.encode("utf-8"), add_bos=False, special=False)
-                                                  for t in _avoid_forms(avoid)])
+                forms = self._llm.word_forms if avoid else None
+                self._llm.banned = banned_ngrams([forms.of(self._llm.tokenize(t.encode("utf-8"), add_bos=False,
+                                                                              special=False))
+                                                  for t in _avoid_forms(avoid)]) if forms else {}
                 self._llm.accept_first = list(opening) if grammar is not None or self._llm.banned else []
                 chunks = self._llm.create_completion(
                     prompt=prompt + opening,

@@ -148,6 +148,37 @@ def test_avoid_stops_the_real_model_copying_a_line(chat_05b, twin_library, ci_co
     assert said[1].strip(), "nothing said at all"
 
 
+def test_a_banned_run_is_banned_in_every_spelling_of_its_words(chat_05b):
+    """Banned token by token, the 1.5B wrote "Twohours per podcastepisode" for a banned
+    "two hours per podcast episode": the same words as other tokens (no space, capitalised)."""
+    import math
+
+    from m2hri_edge.backends.llama_cpp import CheckedGreedy, banned_ngrams
+
+    llm = chat_05b._llm
+    forms = llm.word_forms
+
+    def tokens(text: str) -> list[int]:
+        return llm.tokenize(text.encode(), add_bos=False, special=False)
+
+    spellings = [tokens(w) for w in (" two", "two", "Two", " Two", " TWO")]
+    assert all(len(t) == 1 for t in spellings) and len({t[0] for t in spellings}) == 5
+    assert len({forms.of(t)[0] for t in spellings}) == 1
+    banned = banned_ngrams([forms.of(tokens("It is two hours per podcast episode."))])
+    with chat_05b._lock:
+        def blocked(written: str, candidate: str) -> bool:
+            sampler = CheckedGreedy(llm._model.vocab, llm.n_vocab(), None, banned, forms)
+            for t in tokens(written):
+                sampler.accept(t)
+            logits = [0.0] * llm.n_vocab()
+            return any(math.isinf(sampler.without_banned(logits)[t]) for t in tokens(candidate)[:1])
+
+        assert blocked("Twohours", " per") and blocked(" Two hours", " per") and blocked("two hours", "per")
+        assert not blocked("Two days", " per") and not blocked("Twohours", " in")
+    with pytest.raises(ValueError, match="WordForms"):
+        CheckedGreedy(llm._model.vocab, llm.n_vocab(), None, banned)
+
+
 def test_avoid_needs_greedy_decoding(chat_135m):
     from m2hri_edge.backends.base import Message
 
