@@ -12,6 +12,7 @@ asks for one regeneration before it removes what is still out of character.
 from __future__ import annotations
 
 import re
+import unicodedata
 from dataclasses import dataclass
 
 from m2hri_edge.config import TRAITS, ConfigError, Personality, build_section
@@ -204,12 +205,22 @@ _SENTENCE = re.compile(r"[^.!?\n]+[.!?]*")
 _LIST_MARK = re.compile(r"(^|\s)(\d+[.)]|[-*\u2022])\s+")
 
 
+def _mixed_script(word: str) -> bool:
+    """True for a word whose letters come from more than one script ("Amара": Latin and Cyrillic)."""
+    scripts = {unicodedata.name(ch, "UNKNOWN").split(" ", 1)[0] for ch in word if ch.isalpha()}
+    return len(scripts) > 1
+
+
 def character_violations(text: str) -> list[str]:
     """Names the ways ``text`` breaks character (empty when it is fine)."""
     found = []
     for code, pattern in _VIOLATIONS:
         if pattern.search(text) and code not in found:
             found.append(code)
+    # banned from copying "I'm Amara.", the 1.5B wrote "I'm Amара." with two Cyrillic letters: no
+    # speech engine says that as English, and no English word mixes scripts
+    if any(_mixed_script(w) for w in re.findall(r"\w+", text)):
+        found.append("garbled")
     return found
 
 

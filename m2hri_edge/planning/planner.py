@@ -404,6 +404,7 @@ _HINTS = {
     "refusal": "refusing (this is a harmless chat)",
     "list": "lists",
     "markup": "markdown",
+    "garbled": "letters from other alphabets",
     "echo": "repeating what was just said (answer it instead)",
 }
 

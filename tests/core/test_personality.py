@@ -77,6 +77,7 @@ def test_persona_block_shows_behaviour_not_only_adjectives():
         ("Here are ideas: 1. paint 2. sing", "list"),
         ("- paint\n- sing", "list"),
         ("**Great** idea!", "markup"),
+        ("I'm Am\u0430\u0440a.", "garbled"),  # two Cyrillic letters inside a Latin name
     ],
 )
 def test_character_violations_found(text, code):
@@ -87,7 +88,8 @@ def test_character_violations_found(text, code):
     "text",
     ["Oh no, what if the party runs late? I'd study.", "Painting? Sure. Quiet, simple fun.",
      "That podcast idea has a weak hook, honestly.", "Wow! Let's try pottery on Mars!",
-     "I don't know what you like to eat yet. Tell me?", "I'm sorry to hear that, I don't have any pets."],
+     "I don't know what you like to eat yet. Tell me?", "I'm sorry to hear that, I don't have any pets.",
+     "Zo\u00eb loves cr\u00e8me br\u00fbl\u00e9e.", "Tokyo is \u6771\u4eac in Japanese."],
 )
 def test_in_character_lines_pass(text):
     assert character_violations(text) == []
