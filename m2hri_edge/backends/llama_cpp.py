@@ -134,10 +134,16 @@ class WordForms:
         buffer = ctypes.create_string_buffer(256)
         ids: dict[bytes, int] = {b"": self.BLANK}
         forms = np.empty(n_vocab, np.int32)
+        foreign = np.zeros(n_vocab, bool)
         for token in range(n_vocab):
             n = llama_cpp.llama_token_to_piece(vocab, token, buffer, len(buffer), 0, False)
-            forms[token] = ids.setdefault(buffer.raw[: max(n, 0)].strip().lower(), len(ids))
+            piece = buffer.raw[: max(n, 0)]
+            forms[token] = ids.setdefault(piece.strip().lower(), len(ids))
+            foreign[token] = _foreign(piece)
         self.forms = forms
+        # tokens with letters of another alphabet, or bytes of a character split over tokens: banned
+        # from copying, the 1.5B wrote "human评" and "a课堂" (Qwen's Chinese), or "Amара" (Cyrillic)
+        self.foreign = foreign
         self._order = np.argsort(forms, kind="stable")
         self._starts = np.searchsorted(forms[self._order], np.arange(len(ids) + 1))
 
@@ -148,6 +154,17 @@ class WordForms:
     def tokens(self, form: int) -> Any:
         """Every token id of one form."""
         return self._order[self._starts[form] : self._starts[form + 1]]
+
+
+def _foreign(piece: bytes) -> bool:
+    """True for a token that is not Latin-script text: a letter of another script, or undecodable bytes."""
+    import unicodedata
+
+    try:
+        text = piece.decode("utf-8")
+    except UnicodeDecodeError:
+        return True
+    return any(ch.isalpha() and not unicodedata.name(ch, "").startswith("LATIN") for ch in text)
 
 
 def _plain_greedy(kwargs: dict[str, Any]) -> bool:
@@ -230,15 +247,16 @@ class CheckedGreedy:
         return token
 
     def without_banned(self, logits: Any) -> Any:
-        """``logits``, or a copy with -inf for every token that would complete a banned run."""
+        """``logits``, or with a ban a copy with -inf for every token that would complete a banned run
+        and for every token of another alphabet (:attr:`WordForms.foreign`), the ban's other way out."""
         import numpy as np
 
-        banned = self.banned.get(tuple(self._history[-self._key:])) if self._key else None
-        if not banned:
+        if not self._key:
             return logits
         assert self._forms is not None
         logits = np.array(logits, dtype=np.float32)
-        for form in banned:
+        logits[self._forms.foreign] = -np.inf
+        for form in self.banned.get(tuple(self._history[-self._key:]), ()):
             logits[self._forms.tokens(form)] = -np.inf
         return logits
 

@@ -175,6 +175,9 @@ def test_a_banned_run_is_banned_in_every_spelling_of_its_words(chat_05b):
 
         assert blocked("Twohours", " per") and blocked(" Two hours", " per") and blocked("two hours", "per")
         assert not blocked("Two days", " per") and not blocked("Twohours", " in")
+        # nor can it write around the ban in another alphabet ("human评", "a课堂", "Amара")
+        assert blocked("human", "评") and blocked("a", "课堂") and blocked("Am", "ара")
+        assert not blocked("a", " caf\u00e9") and not blocked("human", " rating")
     with pytest.raises(ValueError, match="WordForms"):
         CheckedGreedy(llm._model.vocab, llm.n_vocab(), None, banned)
 
