@@ -341,8 +341,6 @@ class LlamaCppChat:
             verbose=False,
         )
         self._llm.checked_greedy = checked_greedy
-        # built now (about 0.6 s for Qwen's 151k tokens here), not on the first echo's regeneration
-        _ = self._llm.word_forms
         if prompt_cache_mb > 0:
             self._llm.set_cache(_compact_state_cache(prompt_cache_mb << 20))
         self._formatter: Any = None
@@ -446,7 +444,6 @@ class LlamaCppChat:
         (greedy decoding only). Each text is tokenized whole and sentence by sentence, so a copy
         that starts mid-line is caught as well as one that starts at a sentence.
         """
-
         if avoid and temperature != 0.0:
             raise ValueError("avoid is enforced by greedy decoding; pass temperature=0.0 with it")
         grammar = schema_grammar(schema) if schema is not None else None
@@ -455,10 +452,11 @@ class LlamaCppChat:
             opening = self._llm.tokenize(prefix.encode("utf-8"), add_bos=False, special=False)
             stop = rendered.stop if isinstance(rendered.stop, list) else [rendered.stop] if rendered.stop else []
             try:
-                forms = self._llm.word_forms if avoid else None
-                self._llm.banned = banned_ngrams([forms.of(self._llm.tokenize(t.encode("utf-8"), add_bos=False,
-                                                                              special=False))
-                                                  for t in _avoid_forms(avoid)]) if forms else {}
+                if avoid:
+                    forms = self._llm.word_forms
+                    self._llm.banned = banned_ngrams(
+                        [forms.of(self._llm.tokenize(t.encode("utf-8"), add_bos=False, special=False))
+                         for t in _avoid_forms(avoid)])
                 self._llm.accept_first = list(opening) if grammar is not None or self._llm.banned else []
                 chunks = self._llm.create_completion(
                     prompt=prompt + opening,
@@ -486,6 +484,10 @@ class LlamaCppChat:
         its own (the start-up warm-up) is also kept on disk with ``state_dir``, and read back from there
         by the next process instead of being evaluated again.
         """
+        with self._lock:
+            # the avoid ban's token forms (about 0.6 s for Qwen's 151k tokens here): built in the
+            # session's background warm-up, not on the first echo's regeneration nor for every backend
+            _ = self._llm.word_forms
         if self._llm.cache is None:
             return
         # only a system prompt on its own is the same from one process to the next

@@ -317,7 +317,8 @@ class Planner:
         assert isinstance(self.chat, StreamingChat)
         behaviour, limits, schema, messages = self._prepare(name, personality, request)
         max_tokens, max_chars, max_actions = limits
-        previous = [request.observation.text, self.example(personality).reply, *request.context]
+        example = self.example(personality).reply
+        previous = [request.observation.text, example, *request.context]
         user = display_name(request.observation.user_id)
         errors: list[str] = []
         raws: list[str] = []
@@ -383,7 +384,7 @@ class Planner:
                 if opening and "echo" in retry[1]:
                     # sampled, the 1.5B wrote the copied line again word for word (the other robot's
                     # answer, or the user's statement); greedy with its word runs banned, it cannot
-                    avoid = [request.observation.text, previous[1], *_spoken_lines(request.context)]
+                    avoid = [request.observation.text, example, *_spoken_lines(request.context)]
                     temperature = 0.0
                 continue
             if retry is not None:
