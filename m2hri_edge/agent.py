@@ -13,6 +13,7 @@ from typing import Any
 
 from m2hri_edge.config import AgentConfig, Personality
 from m2hri_edge.coordination.coordinator import Candidate
+from m2hri_edge.memory.records import MemoryHit, user_statements
 from m2hri_edge.personality import Behaviour, behaviour_of
 from m2hri_edge.planning.actions import ActionLibrary
 from m2hri_edge.planning.planner import Dispatch, Planner, PlanRequest, Review
@@ -78,7 +79,12 @@ class Agent:
         memories: str = "",
         review: Review | None = None,
         dispatch: Dispatch | None = None,
+        hits: Sequence[MemoryHit] = (),
     ) -> Policy:
-        """pi_t = Planner(o_t, c_t, m_t, B_i, Gamma_i); with ``dispatch``, actions run as they are planned."""
-        request = PlanRequest(observation, tuple(context), memories, tuple(others))
+        """pi_t = Planner(o_t, c_t, m_t, B_i, Gamma_i); with ``dispatch``, actions run as they are planned.
+
+        ``hits`` are the recalled memories ``memories`` was rendered from: what they say about the
+        user is what the planner's memory check looks for in the reply.
+        """
+        request = PlanRequest(observation, tuple(context), memories, tuple(others), tuple(user_statements(list(hits))))
         return self.planner.plan(self.name, self.personality, request, review, dispatch)

@@ -166,6 +166,9 @@ class PlannerConfig:
     # the system prompt's worked example answers in the robot's own voice (personality.voiced_reply)
     # instead of one warm greeting for every robot
     voiced_example: bool = False
+    # a reply to a question about the user that uses nothing recalled about them is planned once more,
+    # with what the memories say named at the end of the prompt (Planner.memory_keys)
+    memory_check: bool = True
 
 
 @dataclass(frozen=True)

@@ -262,7 +262,7 @@ class Session:
 
         answers: list[AgentTurn] = []
         for name in decision.selected:
-            answers.append(self._answer(self.agents[name], observations[name], recalled[name][0], t, start))
+            answers.append(self._answer(self.agents[name], observations[name], recalled[name], t, start))
         if answers and cue:
             answers[0].cue = cue
         self.actions.join()
@@ -379,15 +379,18 @@ class Session:
         self._log("cue", t, agent=agent.name, action=cue.to_dict(), at_s=round(timings["cue"], 4))
         return (cue,)
 
-    def _answer(self, agent: Agent, observation: Observation, memories: str, t: int, turn_start: float) -> AgentTurn:
+    def _answer(self, agent: Agent, observation: Observation, recalled: tuple[str, Any], t: int,
+                turn_start: float) -> AgentTurn:
         others = [n for n in self.agents if n != agent.name]
+        memories, hits = recalled
         dispatcher = self._dispatcher(agent, t, turn_start)
         mark = time.perf_counter()
         if self._streaming:
             policy = agent.plan(observation, self.working_memory.lines(), others, memories,
-                                dispatch=dispatcher.offer)
+                                dispatch=dispatcher.offer, hits=hits)
         else:
-            policy = agent.plan(observation, self.working_memory.lines(), others, memories, self._review_fn(agent))
+            policy = agent.plan(observation, self.working_memory.lines(), others, memories, self._review_fn(agent),
+                                hits=hits)
         plan_s = time.perf_counter() - mark
         self._log("policy", t, agent=agent.name, policy=policy.to_dict(), plan_s=round(plan_s, 4))
         if not self._streaming:

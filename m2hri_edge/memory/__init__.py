@@ -26,6 +26,7 @@ _EXPORTS = {
     "MemoryRecord": "records",
     "MemoryTurn": "records",
     "render_hits": "records",
+    "user_statements": "records",
 }
 __all__ = [
     "SHARED_SCOPE",
@@ -42,6 +43,7 @@ __all__ = [
     "list_agents",
     "open_memory",
     "render_hits",
+    "user_statements",
 ]
 
 if TYPE_CHECKING:
@@ -54,7 +56,14 @@ if TYPE_CHECKING:
         open_memory,
     )
     from m2hri_edge.memory.persist import CorruptStoreError, EmbeddingMismatchError, MemoryStoreError
-    from m2hri_edge.memory.records import SHARED_SCOPE, MemoryHit, MemoryRecord, MemoryTurn, render_hits
+    from m2hri_edge.memory.records import (
+        SHARED_SCOPE,
+        MemoryHit,
+        MemoryRecord,
+        MemoryTurn,
+        render_hits,
+        user_statements,
+    )
 
 
 def __getattr__(name: str) -> Any:

@@ -281,3 +281,23 @@ def render_hits(hits: list[MemoryHit], *, max_chars: int = 200) -> str:
             text = _THE_USER.sub(display_name(str(user)), text)
         lines.append(f"- ({tag}) {text}")
     return "\n".join(lines)
+
+
+def user_statements(hits: list[MemoryHit]) -> list[str]:
+    """What the recalled memories say about their user, in ranking order: each fact about the user
+    (named, as :func:`render_hits` names them) and the user's own words of each episode in reported
+    form; the robots' replies and the shared scope are left out. The planner's memory check looks for
+    these in a reply to a question about the user, and names them when it asks again.
+    """
+    out = []
+    for hit in hits:
+        user = hit.provenance.get("user_id")
+        if not user or user == SHARED_SCOPE:
+            continue
+        text = _WS.sub(" ", hit.text).strip()
+        if hit.kind == "semantic":
+            out.append(_THE_USER.sub(display_name(str(user)), text))
+        elif quote := _QUOTE.match(text):
+            who = display_name(quote["who"])
+            out.append(f'{who} said: "{third_person(quote["said"], who)}"')
+    return out

@@ -18,6 +18,7 @@ from typing import NamedTuple
 
 from m2hri_edge.backends.base import BackendError, ChatBackend, Message, PrefillChat, StreamingChat
 from m2hri_edge.config import Personality, PlannerConfig
+from m2hri_edge.memory.lexical import stem, tokenize
 from m2hri_edge.memory.records import FIRST_PERSON, display_name, introduction
 from m2hri_edge.personality import (
     VOICED_EXAMPLE_USER,
@@ -71,6 +72,7 @@ class PlanRequest:
     context: Sequence[str]  # working memory c_t, oldest first
     memories: str = ""  # m_t rendered by long-term memory ("" when off or nothing found)
     others: Sequence[str] = ()  # names of the other robots present
+    stated: Sequence[str] = ()  # what the recalled memories say about the user (memory.records.user_statements)
 
 
 # with long-term memory on: without it, the 1.5B answered "What do I like to do in my free time?" about
@@ -203,6 +205,20 @@ class Planner:
         style = style_rules(personality) if self.cfg.persona_reminder else ""
         return [f"As {name}: {style}"] if style else []
 
+    def memory_keys(self, name: str, request: PlanRequest) -> frozenset[str]:
+        """What shows a reply used the memories, when the memory check applies to this turn, else nothing.
+
+        It applies (``planner.memory_check``) when the user asks about themselves or for a suggestion
+        and the memories recalled say something about the user that the user's line does not. In the
+        1.5B memory-block runs, a third of such questions got a reply that used nothing recalled,
+        though the answer was in the prompt: a question back ("What genre do you prefer?"), a
+        suggestion that ignored the stored favourite, or the robot's own hobbies.
+        """
+        if not (self.cfg.memory_check and request.stated and asks_about_user(request.observation.text)):
+            return frozenset()
+        names = [request.observation.user_id, name, *request.others]
+        return memory_words(request.stated, request.observation.text, names)
+
     def _prepare(self, name: str, personality: Personality, request: PlanRequest
                  ) -> tuple[Behaviour, tuple[int, int, int], dict, list[Message]]:
         """The personality's limits (max tokens, speech characters, actions), the schema and the prompt."""
@@ -234,7 +250,9 @@ class Planner:
         errors: list[str] = []
         raws: list[str] = []
         attempts = 0
-        budget = {"format": self.cfg.retries, "character": self.cfg.regenerate_out_of_character, "twin": 1}
+        budget = {"format": self.cfg.retries, "character": self.cfg.regenerate_out_of_character, "twin": 1,
+                  "memory": 1}
+        keys = self.memory_keys(name, request)
         actions: tuple[Action, ...] | None = None
         previous = [request.observation.text, self.example(personality).reply, *request.context]
         user = display_name(request.observation.user_id)
@@ -279,6 +297,12 @@ class Planner:
             if "echo" in broken:
                 # a reply that only parrots the conversation says nothing; keep its motions
                 actions = tuple(a for a in actions if a.name != "speak")
+            if keys and not uses_memory(speech, keys):
+                errors.extend(_describe("memory", ["memory"]))
+                if budget["memory"] > 0:
+                    budget["memory"] -= 1
+                    messages = _remind(messages, user, request.stated)
+                    continue
             rejected = review(actions) if review is not None and actions else []
             if rejected and budget["twin"] > 0:
                 budget["twin"] -= 1
@@ -325,13 +349,16 @@ class Planner:
         attempts = 0
         opening = self.speech_opening()
         budget = {"format": self.cfg.retries, "character": self.cfg.regenerate_out_of_character, "twin": 1,
-                  "refusal": 1 if opening else 0}  # see _budget_key
+                  "refusal": 1 if opening else 0, "memory": 1}  # see _budget_key
+        keys = self.memory_keys(name, request)
         temperature = 0.0  # greedy; a regeneration samples (see PlannerConfig.retry_temperature)
         avoid: list[str] = []  # after an echo: lines the regeneration may not copy (with an opening)
         while True:
             attempts += 1
-            checks = _StreamChecks(self.library, behaviour, max_chars, previous, dispatch, budget, user=user)
-            parser = PolicyStream(max_chars=max_chars)
+            checks = _StreamChecks(self.library, behaviour, max_chars, previous, dispatch, budget, user=user,
+                                   memory_keys=keys)
+            # with the memory check on, the first speech is held until it is whole: it is what gets checked
+            parser = PolicyStream(split_speech=not keys, max_chars=max_chars)
             retry: tuple[str, list[str]] | None = None
             if opening:
                 assert isinstance(self.chat, PrefillChat)
@@ -370,7 +397,9 @@ class Planner:
             if retry is not None and not checks.accepted and budget[key := _budget_key(retry, budget)] > 0:
                 budget[key] -= 1
                 errors.extend(_describe(*retry))
-                if opening and retry[1] == ["echo"]:
+                if retry[0] == "memory":
+                    messages = _remind(messages, user, request.stated)
+                elif opening and retry[1] == ["echo"]:
                     # shown its own reply cut at the length cap ("... AI may not"), the 1.5B continued
                     # it ("be able to"); the n-gram ban below keeps the copy out without showing it
                     messages = _ask_again(messages, name)
@@ -428,6 +457,17 @@ def _ask_again(messages: list[Message], name: str) -> list[Message]:
     return [*messages[:-1], Message(last.role, last.content + ask)]
 
 
+def _remind(messages: list[Message], user: str, stated: Sequence[str]) -> list[Message]:
+    """The prompt again, its last message closed by what the memories say about the user.
+
+    Not shown its reply: what is asked is a different answer, not a correction of the first one.
+    """
+    last = messages[-1]
+    known = "; ".join(s.rstrip(".") for s in stated[:_REMIND_AT_MOST])
+    ask = f"\n\n(Answer {user} with what you remember: {known}.)"
+    return [*messages[:-1], Message(last.role, last.content + ask)]
+
+
 def _budget_key(retry: tuple[str, list[str]], budget: dict[str, int]) -> str:
     """Which retry budget a failed streamed reply draws on: its kind's, except that a refusal after the
     character budget is spent gets one more try from the opening and "Well, " (the echo's regeneration
@@ -443,6 +483,8 @@ def _describe(kind: str, details: Sequence[str]) -> list[str]:
         return ["out of character: " + ", ".join(details)]
     if kind == "twin":
         return [f"twin: {d}" for d in details]
+    if kind == "memory":
+        return ["the reply used nothing recalled about the user"]
     return list(details)
 
 
@@ -454,8 +496,10 @@ class _StreamChecks:
     """
 
     def __init__(self, library: ActionLibrary, behaviour: Behaviour, max_chars: int, previous: Sequence[str],
-                 dispatch: Dispatch, budget: dict[str, int], user: str = "") -> None:
+                 dispatch: Dispatch, budget: dict[str, int], user: str = "",
+                 memory_keys: frozenset[str] = frozenset()) -> None:
         self.library = library
+        self.memory_keys = memory_keys  # Planner.memory_keys: the first speech must use one
         self.user = user  # the user's name as the prompt gives it
         self.behaviour = behaviour
         self.max_chars = max_chars
@@ -504,6 +548,9 @@ class _StreamChecks:
                 if self._words_left > 0 else ""
             if not text or is_echo(text, self._said):
                 return None
+            if self.memory_keys and not self._said and not uses_memory(text, self.memory_keys) \
+                    and (retry := self._fail("memory", ["memory"])) is not None:
+                return retry
             self._words_left -= len(text.split())
             action = Action("speak", {"text": text})
         rejected = self.dispatch(action)
@@ -605,3 +652,43 @@ def _limit_speech(actions: tuple[Action, ...], max_words: int) -> tuple[Action, 
         budget -= len(text.split())
         out.append(Action("speak", {"text": text}))
     return tuple(out)
+
+
+# a question or request about the user, what the memory check applies to: "What do I like?", "What
+# should we eat tonight?", "Suggest a hobby for me."
+_ABOUT_US = re.compile(r"\b(I|me|my|mine|myself|we|us|our)\b", re.I)
+_REQUEST = re.compile(r"^\W*(?:please\s+)?(?:suggest|recommend|tell|remind|pick|choose|name|give)\b", re.I)
+_REMIND_AT_MOST = 4  # statements named when the planner asks again
+
+
+def asks_about_user(words: str) -> bool:
+    """True for a question or request that concerns the user: first person and a question mark, or an
+    imperative asking for a suggestion."""
+    return bool(_ABOUT_US.search(words)) and (words.rstrip().endswith("?") or bool(_REQUEST.match(words)))
+
+
+def _key(token: str) -> str:
+    # "hike" and "hiking" both become "hik" (the lexical stemmer leaves the e)
+    return token[:-1] if len(token) > 3 and token.endswith("e") else token
+
+
+# how a preference is held, or what kind of thing it is about, rather than what it is: never what shows a
+# reply used a memory ("What kind of food do you fancy?" names the food fact's kind, not its ramen)
+_HOLDING = frozenset(_key(stem(w)) for w in """favourite favorite like love enjoy prefer spend weekend time every day
+    always usually often named name said listen user big fan lot kind type sort food dish meal drink colour color
+    music song genre band activity hobby sport game animal pet film movie show book place""".split())
+
+
+def memory_words(stated: Sequence[str], words: str, names: Sequence[str] = ()) -> frozenset[str]:
+    """Stems of the content words of ``stated`` that the user's ``words`` and ``names`` do not contain.
+
+    For "What should we eat tonight?" and "Ines's favourite food is ramen": {"food", "ramen"}.
+    """
+    own = {_key(t) for t in tokenize(words)} | {_key(t) for n in names for t in tokenize(n)}
+    keys = {_key(t) for s in stated for t in tokenize(s)}
+    return frozenset(k for k in keys if len(k) >= 3 and k not in own and k not in _HOLDING)
+
+
+def uses_memory(speech: str, keys: frozenset[str]) -> bool:
+    """True when ``speech`` says one of the memory words ``keys`` (stems, as :func:`memory_words`)."""
+    return any(_key(t) in keys for t in tokenize(speech))

@@ -1,0 +1,145 @@
+"""The planner's memory check: a reply to a question about the user must use what was recalled about them."""
+
+from __future__ import annotations
+
+import pytest
+
+from m2hri_edge.backends.fakes import HashEmbedder, PrefillReplayChat, ReplayChat
+from m2hri_edge.config import Personality, PlannerConfig, config_from_dict
+from m2hri_edge.memory.records import MemoryHit, user_statements
+from m2hri_edge.planning.planner import Planner, PlanRequest, asks_about_user, memory_words, uses_memory
+from m2hri_edge.session import Components, build_session
+from m2hri_edge.types import Observation
+
+from .conftest import policy, say, two_agents
+
+NOVA = Personality(openness=4, conscientiousness=3, extraversion=5, agreeableness=4, neuroticism=2)
+WAVE = {"do": "gesture", "name": "wave"}
+RAMEN = ("Ines's favourite food is ramen", "Ines's favourite colour is orange")
+
+
+def ask(text: str = "What should we eat tonight?", stated=RAMEN) -> PlanRequest:
+    memories = "\n".join(f"- (fact) {s}" for s in stated)
+    return PlanRequest(Observation("Nova", 1, "ines", text), (), memories, ("Orion",), stated)
+
+
+class Dispatched(list):
+    def __call__(self, action):
+        self.append(action)
+        return None
+
+
+def make(chat, library, **cfg) -> Planner:
+    return Planner(chat, library, PlannerConfig(**cfg), n_ctx=2048, max_tokens=200)
+
+
+@pytest.mark.parametrize(("words", "about"), [
+    ("What should we eat tonight?", True),
+    ("Do you remember my favourite colour?", True),
+    ("Suggest a hobby activity for me this afternoon.", True),
+    ("Recommend me a film.", True),
+    ("My favourite food is ramen.", False),  # a statement: nothing to answer from memory
+    ("What is your favourite colour?", False),  # about the robot
+    ("Tell Orion a joke.", False),
+])
+def test_the_check_applies_to_questions_and_requests_about_the_user(words, about):
+    assert asks_about_user(words) is about
+
+
+def test_memory_words_are_what_the_user_did_not_just_say():
+    keys = memory_words(RAMEN, "What should we eat tonight?", ["ines", "Nova"])
+    assert keys == {"ramen", "orang"}
+    # (how a preference is held, its kind, the user's name and the question's own words never count)
+    assert memory_words(["Ines spends most weekends on hiking"], "Suggest a hobby.", ["ines"]) == {"hik"}
+    assert uses_memory("How about a hike up the hill?", frozenset({"hik"}))
+    assert uses_memory("K-pop, of course!", memory_words(["Chloe's favourite music is k-pop"], "Some music?"))
+    assert not uses_memory("What genre do you prefer?", memory_words(["Chloe's favourite music is k-pop"], "music?"))
+
+
+def test_statements_are_the_facts_and_the_users_own_words_never_the_robots():
+    hits = [MemoryHit("The user's favourite food is ramen", "semantic", 0.9, {"user_id": "ines"}),
+            MemoryHit('ines said: "I spend most weekends on hiking." Nova replied: "I love pasta!"', "episodic", 0.8,
+                      {"user_id": "ines"}),
+            MemoryHit("The robots meet at noon", "semantic", 0.7, {"user_id": "__shared__"})]
+    assert user_statements(hits) == ["Ines's favourite food is ramen",
+                                     'Ines said: "Ines spends most weekends on hiking."']
+
+
+def test_a_question_back_is_replanned_with_the_memories_named_before_anything_is_said(library):
+    chat = PrefillReplayChat([policy(say("Sure! What kind of food do you fancy?"), WAVE),
+                              policy(say("Ramen, of course: your favourite!"), WAVE)])
+    sent = Dispatched()
+    p = make(chat, library).plan("Nova", NOVA, ask(), dispatch=sent)
+    assert p.attempts == 2 and p.speech == "Ramen, of course: your favourite!"
+    assert [a.name for a in sent] == ["speak", "gesture"]  # the question back never went out
+    first, second = chat.calls[0]["messages"], chat.calls[1]["messages"]
+    assert second[:-1] == first[:-1] and second[-1].content.startswith(first[-1].content)
+    assert second[-1].content.endswith(
+        "(Answer Ines with what you remember: Ines's favourite food is ramen; Ines's favourite colour is orange.)")
+    assert any("used nothing recalled" in e for e in p.errors)
+
+
+def test_a_reply_that_uses_a_memory_is_not_checked_again(library):
+    chat = PrefillReplayChat([policy(say("Ramen tonight! Nothing beats it."))])
+    p = make(chat, library).plan("Nova", NOVA, ask(), dispatch=Dispatched())
+    assert p.attempts == 1 and not p.errors
+
+
+@pytest.mark.parametrize("request_", [
+    ask("My favourite food is ramen."),  # not a question about the user
+    ask(stated=()),  # nothing recalled
+    ask("What should we eat, ramen?", stated=RAMEN[:1]),  # the user named all there is: nothing left to check for
+])
+def test_no_check_without_a_question_about_the_user_and_something_to_use(library, request_):
+    chat = PrefillReplayChat([policy(say("Sure! What kind of food do you fancy?")), policy(say("never reached"))])
+    p = make(chat, library).plan("Nova", NOVA, request_, dispatch=Dispatched())
+    assert p.attempts == 1
+
+
+def test_the_check_can_be_switched_off_and_is_tried_once(library):
+    reply = policy(say("Sure! What kind of food do you fancy?"))
+    chat = PrefillReplayChat([reply, reply])
+    p = make(chat, library, memory_check=False).plan("Nova", NOVA, ask(), dispatch=Dispatched())
+    assert p.attempts == 1
+    # a second reply that still uses nothing is said: a question back is better than silence
+    chat = PrefillReplayChat([reply, reply, policy(say("never reached"))])
+    sent = Dispatched()
+    p = make(chat, library).plan("Nova", NOVA, ask(), dispatch=sent)
+    assert p.attempts == 2 and p.speech == "Sure! What kind of food do you fancy?" and len(sent) == 1
+
+
+def test_the_whole_policy_path_checks_too(library):
+    chat = ReplayChat([policy(say("I like pasta myself.")), policy(say("You love ramen, so ramen it is."))])
+    p = make(chat, library, stream=False).plan("Nova", NOVA, ask())
+    assert p.attempts == 2 and "ramen" in p.speech
+    assert "what you remember: Ines's favourite food is ramen" in chat.calls[1]["messages"][-1].content
+
+
+def test_a_session_checks_against_what_it_recalled(library, tmp_path):
+    """Session 1 stores a preference; in session 2 the first reply ignores it and is planned again."""
+    answers = iter([policy(say("Lovely to hear.")),  # session 1
+                    policy(say("Hmm, what are you in the mood for?")), policy(say("Ramen, I'd say!"))])
+    planned = []
+
+    def respond(messages, schema):
+        if "actions" not in str(schema):  # the memory controller's extraction and verdicts
+            return '{"facts": [], "episode_importance": 3}'
+        planned.append(messages)
+        return next(answers)
+
+    data = two_agents(memory={"long_term": True, "data_dir": str(tmp_path), "fsync": False},
+                      coordinator={"addressed_share": 0.95})
+    for name in ("s1", "s2"):
+        s = build_session(config_from_dict(data, "test"), Components(ReplayChat(responder=respond), HashEmbedder(),
+                                                                     library))
+        try:
+            if name == "s1":
+                s.turn("Nova, my favourite food is ramen.", user_id="ines")
+            else:
+                r = s.turn("Nova, what should we eat tonight?", user_id="ines")
+        finally:
+            s.close()
+    speech = [a.policy.speech for a in r.answers]
+    assert speech == ["Ramen, I'd say!"], speech
+    assert "(Answer Ines with what you remember: Ines said:" in planned[-1][-1].content
+    assert "ramen" in planned[-1][-1].content.rsplit("(Answer Ines", 1)[1]
