@@ -284,13 +284,13 @@ def render_hits(hits: list[MemoryHit], *, max_chars: int = 200) -> str:
 
 
 def user_statements(hits: list[MemoryHit]) -> list[str]:
-    """What the recalled memories say about their user, in ranking order: each fact about the user
+    """What the recalled memories say about their user, facts first, each in ranking order: each fact about the user
     (named, as :func:`render_hits` names them) and the user's own words of each episode in reported
     form; the robots' replies and the shared scope are left out. The planner's memory check looks for
     these in a reply to a question about the user, and names them when it asks again.
     """
     out = []
-    for hit in hits:
+    for hit in sorted(hits, key=lambda h: h.kind != "semantic"):  # facts first, as render_hits
         user = hit.provenance.get("user_id")
         if not user or user == SHARED_SCOPE:
             continue

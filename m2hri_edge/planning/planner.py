@@ -279,7 +279,8 @@ class Planner:
                 log.warning("%s: no valid policy after %d attempts: %s", name, attempts, problems)
                 return Policy(name, (), attempts, fallback=True, errors=tuple(errors), raw="\n".join(raws))
             parsed = tuple(_without_cut_sentence(a, max_chars) for a in parsed)
-            parsed = tuple(_drop_echoed_sentences(a, previous, user) for a in parsed if a is not None)
+            parsed = tuple(_drop_echoed_sentences(a, previous, user, request.observation.text, keys)
+                           for a in parsed if a is not None)
             parsed = tuple(a for a in parsed if a is not None)
             speech = " ".join(str(a.params["text"]) for a in parsed if a.name == "speak")
             broken = character_violations(speech)
@@ -399,6 +400,10 @@ class Planner:
                 errors.extend(_describe(*retry))
                 if retry[0] == "memory":
                     messages = _remind(messages, user, request.stated)
+                    if opening and checks.unused:
+                        # greedy, the named memories at the prompt's end changed nothing in 2 of the first
+                        # 8 of these retries: the same words again; banned, they cannot come back
+                        avoid = [*avoid, checks.unused]
                 elif opening and retry[1] == ["echo"]:
                     # shown its own reply cut at the length cap ("... AI may not"), the 1.5B continued
                     # it ("be able to"); the n-gram ban below keeps the copy out without showing it
@@ -509,6 +514,7 @@ class _StreamChecks:
         self.accepted: list[Action] = []
         self.notes: list[str] = []
         self.echoed = False
+        self.unused = ""  # a first speech that used no memory word
         self._motions = 0
         self._words_left = behaviour.max_words
         self._said: list[str] = []
@@ -534,7 +540,8 @@ class _StreamChecks:
                                   f"{self.behaviour.max_motions} motion(s)")
                 return None
         elif action.name == "speak":
-            kept = _drop_echoed_sentences(action, [*self.previous, *self._said], self.user)
+            kept = _drop_echoed_sentences(action, [*self.previous, *self._said], self.user, self.previous[0],
+                                          self.memory_keys)
             if kept is None:
                 self.echoed = True
                 # retried at once: left to the end of the reply, a gesture after it was dispatched first
@@ -548,9 +555,10 @@ class _StreamChecks:
                 if self._words_left > 0 else ""
             if not text or is_echo(text, self._said):
                 return None
-            if self.memory_keys and not self._said and not uses_memory(text, self.memory_keys) \
-                    and (retry := self._fail("memory", ["memory"])) is not None:
-                return retry
+            if self.memory_keys and not self._said and not uses_memory(text, self.memory_keys):
+                self.unused = text
+                if (retry := self._fail("memory", ["memory"])) is not None:
+                    return retry
             self._words_left -= len(text.split())
             action = Action("speak", {"text": text})
         rejected = self.dispatch(action)
@@ -597,15 +605,27 @@ def claims_name(sentence: str, name: str) -> bool:
     return bool(name) and introduction(name).search(sentence) is not None
 
 
-def _drop_echoed_sentences(action: Action, previous: Sequence[str], user: str = "") -> Action | None:
+def _drop_echoed_sentences(action: Action, previous: Sequence[str], user: str = "", asked: str = "",
+                           keys: frozenset[str] = frozenset()) -> Action | None:
     """The speech without the sentences that copy an earlier line, or that take the user's
-    introduction as the robot's own: told "Nova, Orion, I'm Priya.", the 1.5B answered "I'm Priya."."""
+    introduction as the robot's own: told "Nova, Orion, I'm Priya.", the 1.5B answered "I'm Priya.".
+
+    A sentence that says one of the memory words ``keys`` is not a copy of the user's question
+    ``asked``: "I like to play chess in my free time." answers "What do I like to do in my free time?"
+    with what was remembered, though most of its words are the question's.
+    """
     if action.name != "speak":
         return action
     sentences = _sentences(str(action.params["text"]))
     # sentence against sentence: a copied question inside a longer line is still a copy
     earlier = [s for line in previous for s in _sentences(line.split(":", 1)[-1])] + list(previous)
-    kept = [s for s in sentences if not is_echo(s, earlier) and not claims_name(s, user)]
+    question = {asked.strip(), *_sentences(asked)} if asked and keys else set()
+    besides = [e for e in earlier if e.split(":", 1)[-1].strip() not in question]
+
+    def copied(sentence: str) -> bool:
+        return is_echo(sentence, besides if question and uses_memory(sentence, keys) else earlier)
+
+    kept = [s for s in sentences if not copied(s) and not claims_name(s, user)]
     if len(kept) == len(sentences):
         return action
     return Action("speak", {"text": " ".join(kept)}) if kept else None
@@ -658,7 +678,7 @@ def _limit_speech(actions: tuple[Action, ...], max_words: int) -> tuple[Action, 
 # should we eat tonight?", "Suggest a hobby for me."
 _ABOUT_US = re.compile(r"\b(I|me|my|mine|myself|we|us|our)\b", re.I)
 _REQUEST = re.compile(r"^\W*(?:please\s+)?(?:suggest|recommend|tell|remind|pick|choose|name|give)\b", re.I)
-_REMIND_AT_MOST = 4  # statements named when the planner asks again
+_REMIND_AT_MOST = 3  # statements named when the planner asks again (facts come first)
 
 
 def asks_about_user(words: str) -> bool:

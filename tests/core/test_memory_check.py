@@ -63,6 +63,7 @@ def test_statements_are_the_facts_and_the_users_own_words_never_the_robots():
             MemoryHit("The robots meet at noon", "semantic", 0.7, {"user_id": "__shared__"})]
     assert user_statements(hits) == ["Ines's favourite food is ramen",
                                      'Ines said: "Ines spends most weekends on hiking."']
+    assert user_statements(hits[::-1])[0] == "Ines's favourite food is ramen"  # facts first
 
 
 def test_a_question_back_is_replanned_with_the_memories_named_before_anything_is_said(library):
@@ -77,6 +78,21 @@ def test_a_question_back_is_replanned_with_the_memories_named_before_anything_is
     assert second[-1].content.endswith(
         "(Answer Ines with what you remember: Ines's favourite food is ramen; Ines's favourite colour is orange.)")
     assert any("used nothing recalled" in e for e in p.errors)
+    # greedy, the same words came back in 2 of the first 8 of these retries: the unused reply is banned
+    assert chat.calls[1]["avoid"] == ["Sure! What kind of food do you fancy?"] and chat.calls[1]["temperature"] == 0.0
+
+
+def test_an_answer_in_the_words_of_the_question_is_not_an_echo_when_it_says_what_was_remembered(library):
+    """Seen in the 1.5B runs: the memory retry's right answer was dropped as a copy of the question."""
+    asked = ask("What do I like to do in my free time?", stated=("Ruth spends most weekends on chess",))
+    chat = PrefillReplayChat([policy(say("I like to play chess in my free time."))])
+    p = make(chat, library).plan("Nova", NOVA, asked, dispatch=Dispatched())
+    assert p.speech == "I like to play chess in my free time." and p.attempts == 1
+    # the same words with nothing remembered are still a copy of the question
+    chat = PrefillReplayChat([policy(say("I like to play chess in my free time.")), policy(say("Chess!"))])
+    p = make(chat, library).plan("Nova", NOVA, ask("What do I like to do in my free time?", stated=()),
+                                 dispatch=Dispatched())
+    assert p.attempts == 2 and any("echo" in e for e in p.errors)
 
 
 def test_a_reply_that_uses_a_memory_is_not_checked_again(library):
