@@ -303,6 +303,8 @@ class Planner:
                 if budget["memory"] > 0:
                     budget["memory"] -= 1
                     messages = _remind(messages, user, request.stated)
+                    # no ban on this path (it needs a PrefillChat): sampled, so the same words are unlikely
+                    temperature = self.cfg.retry_temperature
                     continue
             rejected = review(actions) if review is not None and actions else []
             if rejected and budget["twin"] > 0:

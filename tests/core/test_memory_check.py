@@ -129,6 +129,7 @@ def test_the_whole_policy_path_checks_too(library):
     p = make(chat, library, stream=False).plan("Nova", NOVA, ask())
     assert p.attempts == 2 and "ramen" in p.speech
     assert "what you remember: Ines's favourite food is ramen" in chat.calls[1]["messages"][-1].content
+    assert [c["temperature"] for c in chat.calls] == [0.0, PlannerConfig().retry_temperature]
 
 
 def test_a_session_checks_against_what_it_recalled(library, tmp_path):
