@@ -470,9 +470,25 @@ def _remind(messages: list[Message], user: str, stated: Sequence[str]) -> list[M
     Not shown its reply: what is asked is a different answer, not a correction of the first one.
     """
     last = messages[-1]
-    known = "; ".join(s.rstrip(".") for s in stated[:_REMIND_AT_MOST])
+    known = "; ".join(s.rstrip(".") for s in _worth_naming(stated))
     ask = f"\n\n(Answer {user} with what you remember: {known}.)"
     return [*messages[:-1], Message(last.role, last.content + ask)]
+
+
+def _worth_naming(stated: Sequence[str]) -> list[str]:
+    """The first statements (facts come first) that each add a memory word the earlier ones lack: a
+    greeting the user's reported words repeat a fact in ("Hi, this is Ruth. Ruth really loves the colour
+    teal ...") was recited whole; a preference stored only as the user's words is still named."""
+    named: list[str] = []
+    covered: set[str] = set()
+    for statement in stated:
+        words = memory_words([statement], "")
+        if words - covered:
+            named.append(statement)
+            covered |= words
+        if len(named) == _REMIND_AT_MOST:
+            break
+    return named
 
 
 def _budget_key(retry: tuple[str, list[str]], budget: dict[str, int]) -> str:
@@ -680,7 +696,7 @@ def _limit_speech(actions: tuple[Action, ...], max_words: int) -> tuple[Action, 
 # should we eat tonight?", "Suggest a hobby for me."
 _ABOUT_US = re.compile(r"\b(I|me|my|mine|myself|we|us|our)\b", re.I)
 _REQUEST = re.compile(r"^\W*(?:please\s+)?(?:suggest|recommend|tell|remind|pick|choose|name|give)\b", re.I)
-_REMIND_AT_MOST = 3  # statements named when the planner asks again (facts come first)
+_REMIND_AT_MOST = 4  # statements named when the planner asks again (_worth_naming)
 
 
 def asks_about_user(words: str) -> bool:

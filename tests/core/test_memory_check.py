@@ -160,3 +160,15 @@ def test_a_session_checks_against_what_it_recalled(library, tmp_path):
     assert speech == ["Ramen, I'd say!"], speech
     assert "(Answer Ines with what you remember: Ines said:" in planned[-1][-1].content
     assert "ramen" in planned[-1][-1].content.rsplit("(Answer Ines", 1)[1]
+
+
+def test_the_reminder_names_facts_and_only_the_reported_words_that_add_to_them(library):
+    stated = ("Ruth's favourite colour is teal", "Ruth's favourite drink is green tea",
+              'Ruth said: "Hi, this is Ruth. Ruth really loves the colour teal, it\'s Ruth\'s favourite."',
+              'Ruth said: "Ruth spends most weekends on knitting."')
+    chat = PrefillReplayChat([policy(say("Sure! What would you like?")), policy(say("Knitting, of course."))])
+    make(chat, library).plan("Nova", NOVA, ask("What do I like to do in my free time?", stated), dispatch=Dispatched())
+    assert chat.calls[1]["messages"][-1].content.endswith(
+        "(Answer Ines with what you remember: Ruth's favourite colour is teal; Ruth's favourite drink is green tea; "
+        'Ruth said: "Ruth spends most weekends on knitting."'
+        ".)")
