@@ -720,7 +720,7 @@ _HOLDING = frozenset(_key(stem(w)) for w in """favourite favorite like love enjo
 def memory_words(stated: Sequence[str], words: str, names: Sequence[str] = ()) -> frozenset[str]:
     """Stems of the content words of ``stated`` that the user's ``words`` and ``names`` do not contain.
 
-    For "What should we eat tonight?" and "Ines's favourite food is ramen": {"food", "ramen"}.
+    For "What should we eat tonight?" and "Ines's favourite food is ramen": {"ramen"}.
     """
     own = {_key(t) for t in tokenize(words)} | {_key(t) for n in names for t in tokenize(n)}
     keys = {_key(t) for s in stated for t in tokenize(s)}
