@@ -27,7 +27,7 @@ from typing import Any
 
 import numpy as np
 
-from m2hri_edge.memory.index import IndexParams, _faiss
+from m2hri_edge.memory.index import IndexParams, faiss_module
 from m2hri_edge.memory.records import MemoryRecord
 from m2hri_edge.memory.retrieval import RankWeights, fuse
 from m2hri_edge.memory.store import MemoryStore
@@ -126,7 +126,7 @@ def bench_store(vecs: np.ndarray, texts: list[str], qv: np.ndarray, qt: list[str
         default = dense.params
         for ef in ef_search:
             dense.params = replace(default, hnsw_ef_search=ef)
-            stats = _faiss().cvar.hnsw_stats
+            stats = faiss_module().cvar.hnsw_stats
             stats.reset()
             runs = [_dense_query(store, q, now) for q in qv]
             ms = [r[0] for r in runs]

@@ -34,7 +34,7 @@ class IndexParams:
 _BULK = 10_000  # adds at least this large use every core; everything else runs on one
 
 
-def _faiss() -> Any:
+def faiss_module() -> Any:
     try:
         import faiss
     except ImportError as exc:  # pragma: no cover - depends on the environment
@@ -45,7 +45,7 @@ def _faiss() -> Any:
 def _threads(n: int) -> None:
     # one query gains nothing from OpenMP, and on a loaded machine its spin-waiting threads turn a
     # 0.6 ms search into 15 ms at the 95th percentile; bulk adds (HNSW builds) do gain from them
-    _faiss().omp_set_num_threads(n)
+    faiss_module().omp_set_num_threads(n)
 
 
 class VectorIndex:
@@ -64,7 +64,7 @@ class VectorIndex:
         return int(self._index.ntotal)
 
     def _make(self, kind: str, train: np.ndarray | None) -> Any:
-        faiss = _faiss()
+        faiss = faiss_module()
         if kind == "flat":
             return faiss.IndexFlatIP(self.dim)
         if kind == "hnsw":
@@ -87,13 +87,13 @@ class VectorIndex:
     def save(self, path: Path) -> None:
         """Writes the index to ``path`` (via a temporary name, renamed when complete)."""
         tmp = path.with_suffix(path.suffix + ".tmp")
-        _faiss().write_index(self._index, str(tmp))
+        faiss_module().write_index(self._index, str(tmp))
         os.replace(tmp, path)
 
     @classmethod
     def load(cls, path: Path, dim: int, params: IndexParams) -> VectorIndex:
         """Reads an index written by :meth:`save`; the caller checks it belongs to its data."""
-        faiss = _faiss()
+        faiss = faiss_module()
         index = faiss.read_index(str(path))
         if index.d != dim:
             raise ValueError(f"{path}: index of dimension {index.d}, expected {dim}")
