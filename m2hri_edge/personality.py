@@ -252,8 +252,28 @@ def scrub(text: str, max_words: int, *, cut_long: bool = True) -> str:
         if words + n > max_words:
             if not out and cut_long:
                 # one long sentence: keep its first words rather than saying nothing
-                out.append(" ".join(s.split()[:max_words]).rstrip(",;:") + ".")
+                out.append(_first_words(s, max_words))
             break
         out.append(s)
         words += n
     return " ".join(out).strip()
+
+
+# words a cut sentence must not end on ("... the buses and.", "... based on.")
+_DANGLING = frozenset("""a an the and or but nor so yet of to in on at by for with from into onto about as than that
+    which who whom whose this these those my your our their his her its is are was were be been being would could
+    should will can may might must very really more most just also even solely only because while when if
+    although though since unless until whether where not i""".split())
+
+
+def _first_words(sentence: str, max_words: int) -> str:
+    """The first ``max_words`` words of ``sentence`` as a sentence: cut after the last comma, semicolon
+    or colon among them when that keeps at least half of them, and never ending on a word that needs
+    a continuation ("... to be based solely." became "... to be based", then the clause before it)."""
+    words = sentence.split()[:max_words]
+    clause = [i for i, w in enumerate(words[:-1]) if w.endswith((",", ";", ":"))]
+    if clause and clause[-1] + 1 >= max(2, max_words // 2):
+        words = words[: clause[-1] + 1]
+    while len(words) > 1 and words[-1].strip(",;:").lower() in _DANGLING:
+        words.pop()
+    return " ".join(words).rstrip(",;:") + "."

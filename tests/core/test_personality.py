@@ -110,5 +110,17 @@ def test_scrub_says_each_sentence_once():
 
 def test_a_long_sentence_is_cut_only_when_nothing_was_said_before_it():
     long = "We could also consider the frequency of the buses and the time of day they run."
-    assert scrub(long, 10) == "We could also consider the frequency of the buses and."  # alone: better than silence
+    assert scrub(long, 10) == "We could also consider the frequency of the buses."  # alone: better than silence
     assert scrub(long, 10, cut_long=False) == ""  # after a first sentence: dropped, never spoken cut off
+
+
+@pytest.mark.parametrize(("sentence", "cut"), [
+    # seen in the 1.5B study runs: "... based solely." The cut ends at the last clause within the limit
+    ("AI grading can be useful, but it should never be the only basis for a grade or be based solely on it.",
+     "AI grading can be useful."),
+    ("I would stay home and study for the exam because it matters more than one party.",
+     "I would stay home and study for the exam."),
+    ("Honestly that sounds odd to me.", "Honestly that sounds odd to me."),  # within the limit: unchanged
+])
+def test_a_cut_sentence_ends_on_a_clause_or_a_word_that_needs_nothing_after_it(sentence, cut):
+    assert scrub(sentence, 10) == cut
