@@ -532,7 +532,7 @@ class _StreamChecks:
         self.accepted: list[Action] = []
         self.notes: list[str] = []
         self.echoed = False
-        self.unused = ""  # a first speech that used no memory word
+        self.unused = ""  # a first speech that used no memory word, as the model wrote it
         self._motions = 0
         self._words_left = behaviour.max_words
         self._said: list[str] = []
@@ -574,7 +574,7 @@ class _StreamChecks:
             if not text or is_echo(text, self._said):
                 return None
             if self.memory_keys and not self._said and not uses_memory(text, self.memory_keys):
-                self.unused = text
+                self.unused = str(piece.item.get("text", text))  # as written: echoed sentences included
                 if (retry := self._fail("memory", ["memory"])) is not None:
                     return retry
             self._words_left -= len(text.split())

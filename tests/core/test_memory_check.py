@@ -172,3 +172,13 @@ def test_the_reminder_names_facts_and_only_the_reported_words_that_add_to_them(l
         "(Answer Ines with what you remember: Ruth's favourite colour is teal; Ruth's favourite drink is green tea; "
         'Ruth said: "Ruth spends most weekends on knitting."'
         ".)")
+
+
+def test_the_memory_retry_bans_the_whole_unused_speech_with_the_sentences_dropped_as_echoes(library):
+    # seen: "Sure, I can suggest a dinner you might enjoy!" was dropped as a copy of the question, so
+    # only the rest was banned, and the retry opened with the same copy again
+    reply = "Sure, I can suggest a dinner you might enjoy! Let's try something new."
+    chat = PrefillReplayChat([policy(say(reply)), policy(say("Tempura, your favourite!"))])
+    make(chat, library).plan("Nova", NOVA, ask("Can you suggest a dinner I would enjoy?", ("Ines's favourite food is tempura",)),
+                             dispatch=Dispatched())
+    assert chat.calls[1]["avoid"] == [reply]
