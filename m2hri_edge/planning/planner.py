@@ -153,8 +153,7 @@ class Planner:
         words = obs.text or "(silence)"
         if context and context[-1].split(": ", 1)[-1] == words:
             context.pop()
-        gloss = f"\n({user} means {user} by I, me and my, not you.)" \
-            if request.memories and FIRST_PERSON.search(words) else ""
+        gloss = f"\n({g})" if (g := _gloss(request)) else ""
         budget = self.n_ctx - max_tokens - _PROMPT_MARGIN
 
         reminder = self._reminder(name, personality)
@@ -254,7 +253,8 @@ class Planner:
                   "memory": 1}
         keys = self.memory_keys(name, request)
         actions: tuple[Action, ...] | None = None
-        previous = [request.observation.text, self.example(personality).reply, *request.context]
+        # the gloss is an instruction: the 0.5B said it as its answer ("Chloe means Chloe by I, me and my")
+        previous = [request.observation.text, self.example(personality).reply, *request.context, _gloss(request)]
         user = display_name(request.observation.user_id)
         temperature = 0.0  # greedy; a regeneration samples (see PlannerConfig.retry_temperature)
         while True:
@@ -345,7 +345,7 @@ class Planner:
         behaviour, limits, schema, messages = self._prepare(name, personality, request)
         max_tokens, max_chars, max_actions = limits
         example = self.example(personality).reply
-        previous = [request.observation.text, example, *request.context]
+        previous = [request.observation.text, example, *request.context, _gloss(request)]
         user = display_name(request.observation.user_id)
         errors: list[str] = []
         raws: list[str] = []
@@ -444,6 +444,14 @@ _HINTS = {
     "garbled": "letters from other alphabets",
     "echo": "repeating what was just said (answer it instead)",
 }
+
+
+def _gloss(request: PlanRequest) -> str:
+    """With memories recalled, what the user's first-person words refer to ("" without either)."""
+    user = display_name(request.observation.user_id)
+    if request.memories and FIRST_PERSON.search(request.observation.text or ""):
+        return f"{user} means {user} by I, me and my, not you."
+    return ""
 
 
 def _retry(messages: list[Message], reply: str, kind: str, problems: Sequence[str], name: str) -> list[Message]:

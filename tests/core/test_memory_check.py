@@ -182,3 +182,11 @@ def test_the_memory_retry_bans_the_whole_unused_speech_with_the_sentences_droppe
     make(chat, library).plan("Nova", NOVA, ask("Can you suggest a dinner I would enjoy?", ("Ines's favourite food is tempura",)),
                              dispatch=Dispatched())
     assert chat.calls[1]["avoid"] == [reply]
+
+
+def test_the_first_person_gloss_said_as_the_answer_is_an_echo(library):
+    # the 0.5B answered "Do you remember my favourite colour?" with the prompt's gloss
+    chat = PrefillReplayChat([policy(say("Ines means Ines by I, me and my, not you.")),
+                              policy(say("Orange, of course!"))])
+    p = make(chat, library).plan("Nova", NOVA, ask("Do you remember my favourite colour?"), dispatch=Dispatched())
+    assert p.speech == "Orange, of course!" and any("echo" in e for e in p.errors)
