@@ -404,8 +404,10 @@ class Planner:
                     messages = _remind(messages, user, request.stated)
                     if opening and checks.unused:
                         # greedy, the named memories at the prompt's end changed nothing in 2 of the first
-                        # 8 of these retries: the same words again; banned, they cannot come back
+                        # 8 of these retries: the same words again; banned, they cannot come back. The
+                        # ban is enforced greedily, also after a refusal's sampled retry
                         avoid = [*avoid, checks.unused]
+                        temperature = 0.0
                 elif opening and retry[1] == ["echo"]:
                     # shown its own reply cut at the length cap ("... AI may not"), the 1.5B continued
                     # it ("be able to"); the n-gram ban below keeps the copy out without showing it

@@ -190,3 +190,13 @@ def test_the_first_person_gloss_said_as_the_answer_is_an_echo(library):
                               policy(say("Orange, of course!"))])
     p = make(chat, library).plan("Nova", NOVA, ask("Do you remember my favourite colour?"), dispatch=Dispatched())
     assert p.speech == "Orange, of course!" and any("echo" in e for e in p.errors)
+
+
+def test_a_memory_retry_after_a_sampled_refusal_retry_is_greedy(library):
+    # the 0.5B study stopped here: a refusal's retry is sampled, and the memory retry's ban then went
+    # to the backend with temperature 0.7, which llama.cpp's ban refuses
+    chat = PrefillReplayChat([policy(say("I'm sorry, but I can't assist with that.")),
+                              policy(say("Well, what would you like?")), policy(say("Well, ramen, of course!"))])
+    p = make(chat, library).plan("Nova", NOVA, ask(), dispatch=Dispatched())
+    assert p.speech == "Well, ramen, of course!"
+    assert [(c["temperature"], bool(c.get("avoid"))) for c in chat.calls] == [(0.0, False), (0.7, False), (0.0, True)]
