@@ -738,5 +738,8 @@ def memory_words(stated: Sequence[str], words: str, names: Sequence[str] = ()) -
 
 
 def uses_memory(speech: str, keys: frozenset[str]) -> bool:
-    """True when ``speech`` says one of the memory words ``keys`` (stems, as :func:`memory_words`)."""
-    return any(_key(t) in keys for t in tokenize(speech))
+    """True when ``speech`` says one of the memory words ``keys`` (stems, as :func:`memory_words`); a
+    word that begins with a key of five letters or more counts too ("I love biryania!": the 1.5B's
+    misspelt recall was asked again, and the retry asked back)."""
+    long = [k for k in keys if len(k) >= 5]
+    return any((w := _key(t)) in keys or any(w.startswith(k) for k in long) for t in tokenize(speech))

@@ -54,6 +54,8 @@ def test_memory_words_are_what_the_user_did_not_just_say():
     assert uses_memory("How about a hike up the hill?", frozenset({"hik"}))
     assert uses_memory("K-pop, of course!", memory_words(["Chloe's favourite music is k-pop"], "Some music?"))
     assert not uses_memory("What genre do you prefer?", memory_words(["Chloe's favourite music is k-pop"], "music?"))
+    assert uses_memory("I love biryania!", frozenset({"biryani"}))  # the model's misspelling still used it
+    assert not uses_memory("I like teamwork.", frozenset({"tea"}))  # a short key matches whole words only
 
 
 def test_statements_are_the_facts_and_the_users_own_words_never_the_robots():
