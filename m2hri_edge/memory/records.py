@@ -270,34 +270,40 @@ def render_hits(hits: list[MemoryHit], *, max_chars: int = 200) -> str:
         when = hit.provenance.get("created_at")
         stamp = time.strftime("%Y-%m-%d", time.gmtime(float(when))) if when else ""
         tag = "fact" if hit.kind == "semantic" else f"episode {stamp}".strip()
-        if hit.kind == "episodic":
-            # the user's own words in reported form, so the robot never says them as its own
-            quote = _QUOTE.match(text)
-            if quote:
-                who = display_name(quote["who"])
-                said = third_person(quote["said"], who)
-                text = f'{who} said: "{said}"{text[quote.end():]}'
-        elif (user := hit.provenance.get("user_id")) and user != SHARED_SCOPE:
-            text = _THE_USER.sub(display_name(str(user)), text)
-        lines.append(f"- ({tag}) {text}")
+        named = _about_user(hit, text)
+        lines.append(f"- ({tag}) {''.join(named) if named else text}")
     return "\n".join(lines)
 
 
+def _about_user(hit: MemoryHit, text: str) -> tuple[str, str] | None:
+    """``text`` (``hit``'s text, normalized) as a statement naming its user, and what follows it.
+
+    A fact with "the user" replaced by the user's name, and nothing after it; an episode's user's
+    words in reported form, so the robot never says them as its own, then the robots' replies.
+    None when there is no such statement: a fact of the shared scope or without a user, an episode
+    not in the 'X said: "..."' form.
+    """
+    if hit.kind == "episodic":
+        quote = _QUOTE.match(text)
+        if not quote:
+            return None
+        who = display_name(quote["who"])
+        return f'{who} said: "{third_person(quote["said"], who)}"', text[quote.end():]
+    user = hit.provenance.get("user_id")
+    if not user or user == SHARED_SCOPE:
+        return None
+    return _THE_USER.sub(display_name(str(user)), text), ""
+
+
 def user_statements(hits: list[MemoryHit]) -> list[str]:
-    """What the recalled memories say about their user, facts first, each in ranking order: each fact about the user
-    (named, as :func:`render_hits` names them) and the user's own words of each episode in reported
-    form; the robots' replies and the shared scope are left out. The planner's memory check looks for
+    """What the recalled memories say about their user, facts first, each in ranking order: each fact
+    about the user and the user's own words of each episode, named and reported as :func:`render_hits`
+    shows them; the robots' replies and the shared scope are left out. The planner's memory check looks for
     these in a reply to a question about the user, and names them when it asks again.
     """
     out = []
     for hit in sorted(hits, key=lambda h: h.kind != "semantic"):  # facts first, as render_hits
         user = hit.provenance.get("user_id")
-        if not user or user == SHARED_SCOPE:
-            continue
-        text = _WS.sub(" ", hit.text).strip()
-        if hit.kind == "semantic":
-            out.append(_THE_USER.sub(display_name(str(user)), text))
-        elif quote := _QUOTE.match(text):
-            who = display_name(quote["who"])
-            out.append(f'{who} said: "{third_person(quote["said"], who)}"')
+        if user and user != SHARED_SCOPE and (named := _about_user(hit, _WS.sub(" ", hit.text).strip())):
+            out.append(named[0])
     return out
