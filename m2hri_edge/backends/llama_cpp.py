@@ -8,6 +8,7 @@ import logging
 import math
 import re
 import time
+import unicodedata
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -158,8 +159,6 @@ class WordForms:
 
 def _foreign(piece: bytes) -> bool:
     """True for a token that is not Latin-script text: a letter of another script, or undecodable bytes."""
-    import unicodedata
-
     try:
         text = piece.decode("utf-8")
     except UnicodeDecodeError:

@@ -648,7 +648,7 @@ def _drop_echoed_sentences(action: Action, previous: Sequence[str], user: str = 
     # sentence against sentence: a copied question inside a longer line is still a copy
     earlier = [s for line in previous for s in _sentences(line.split(":", 1)[-1])] + list(previous)
     question = {asked.strip(), *_sentences(asked)} if asked and keys else set()
-    besides = [e for e in earlier if e.split(":", 1)[-1].strip() not in question]
+    besides = [e for e in earlier if e.split(":", 1)[-1].strip() not in question] if question else earlier
 
     def copied(sentence: str) -> bool:
         return is_echo(sentence, besides if question and uses_memory(sentence, keys) else earlier)
