@@ -45,8 +45,9 @@ _QUOTE = re.compile(r'^(?P<who>[^"]+?) said: "(?P<said>[^"]*)"')
 _THE_USER = re.compile(r"\b[Tt]he user\b")
 # a question's auxiliary before "I": "do I like" -> "does Ruth like"
 _INVERTED = re.compile(r"\b(do|don't|am|have|haven't|was|did|didn't|can|could|will|would|should)\s+I\b", re.I)
-# "I" then its verb, perhaps after adverbs: "I really love" -> "Ruth really loves"
-_SUBJECT = re.compile(r"\bI((?:\s+(?:really|also|just|always|usually|often|never|mostly|absolutely|honestly|totally|"
+# "I" then its verb, perhaps after adverbs: "I really love" -> "Ruth really loves"; the word "I" only, not
+# the capital that opens "In", "It", "If" or a name put in before it ("Ines" became "Inesnes")
+_SUBJECT = re.compile(r"\bI\b((?:\s+(?:really|also|just|always|usually|often|never|mostly|absolutely|honestly|totally|"
                       r"actually|still|sometimes|rarely|especially|truly|definitely|mainly|generally|normally|even))*)"
                       r"(?:\s+([A-Za-z][A-Za-z']*))?")
 _SAME_FORM = {"can", "could", "will", "would", "shall", "should", "may", "might", "must", "can't", "cannot", "won't",

@@ -370,9 +370,18 @@ def test_recalled_episodes_report_the_users_words_in_the_third_person(mem_cfg: M
     ("Which animals am I afraid of?", "Which animals is Ruth afraid of?"),
     ("I play chess and I go hiking.", "Ruth plays chess and Ruth goes hiking."),
     ("Call me Ruth. I love teal.", "This is Ruth. Ruth loves teal."),  # not "Call Ruth Ruth."
+    ("In my free time I love hiking.", "In Ruth's free time Ruth loves hiking."),  # not "Ruthn Ruth's ..."
+    ("If it rains, I read. It's fun.", "If it rains, Ruth reads. It's fun."),
 ])
 def test_reported_speech_names_the_user_and_agrees_with_the_verb(said: str, reported: str) -> None:
     assert third_person(said, "Ruth") == reported
+
+
+def test_a_name_that_begins_with_i_is_left_whole() -> None:
+    # the name put in for "me" was read again as "I" plus the rest: "for Inesnes this afternoon"
+    assert third_person("Suggest a hobby activity for me this afternoon.", "Ines") == \
+        "Suggest a hobby activity for Ines this afternoon."
+    assert third_person("Is it me? I think so.", "Ivan") == "Is it Ivan? Ivan thinks so."
 
 
 def test_recalled_facts_name_the_user_and_come_before_episodes() -> None:
