@@ -86,5 +86,17 @@ class Agent:
         ``hits`` are the recalled memories ``memories`` was rendered from: what they say about the
         user is what the planner's memory check looks for in the reply.
         """
-        request = PlanRequest(observation, tuple(context), memories, tuple(others), tuple(user_statements(list(hits))))
+        stated = tuple(user_statements(list(hits)))
+        request = PlanRequest(observation, tuple(context), memories, tuple(others), stated,
+                              self._relevance(observation, stated))
         return self.planner.plan(self.name, self.personality, request, review, dispatch)
+
+    def _relevance(self, observation: Observation, stated: Sequence[str]) -> tuple[float, ...]:
+        """How near each statement is to the user's words, measured only when the memory check applies."""
+        if not stated or self.memory is None or not self.planner.checks_memory(observation.text):
+            return ()
+        try:
+            return tuple(self.memory.relevance(observation.text, stated))
+        except Exception as exc:  # as in recall: the check then counts any memory
+            log.error("%s: memory relevance failed: %s", self.name, exc)
+            return ()

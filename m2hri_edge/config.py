@@ -169,6 +169,10 @@ class PlannerConfig:
     # a reply to a question about the user that uses nothing recalled about them is planned once more,
     # with what the memories say named at the end of the prompt (Planner.memory_keys)
     memory_check: bool = True
+    # the reply must use (and the second try names) the statements nearest the question: those within
+    # this cosine margin of the nearest, when that one is at least the floor (else any of them counts)
+    memory_focus_margin: float = field(default=0.05, metadata=bounds(0.0, 2.0))
+    memory_focus_floor: float = field(default=0.15, metadata=bounds(-1.0, 1.0))
 
 
 @dataclass(frozen=True)

@@ -251,6 +251,17 @@ class AgentMemory:
             per_store.append(store.search(qvec, text if mode != "dense" else None, scopes, n))
         return fuse(per_store, k=k, weights=self.weights, mode=mode, now=time.time() if now is None else now)
 
+    def relevance(self, text: str, statements: Sequence[str]) -> list[float]:
+        """The cosine similarity of each of ``statements`` to ``text``, in their order; [] without an
+        embedder. The planner's memory check asks for the memories nearest the question: the 1.5B
+        answered "What could I do this weekend?" with the user's favourite sport to watch."""
+        if self.embedder is None or not statements or not text.strip():
+            return []
+        query = _QUERY_EMBEDDINGS.get(self.embedder, text)
+        vecs = np.asarray(self.embedder.embed(list(statements)), dtype=np.float32)
+        norms = np.linalg.norm(vecs, axis=1) * max(float(np.linalg.norm(query)), 1e-12)
+        return [float(x) for x in (vecs @ query) / np.maximum(norms, 1e-12)]
+
     # ------------------------------------------------------------------------------------ storage
     def remember(self, turn: MemoryTurn) -> None:
         """Queues a finished turn for the controller and returns at once."""
@@ -430,6 +441,9 @@ class NullMemory:
         return []
 
     def search(self, text: str, user_id: str, **_: Any) -> list[MemoryHit]:
+        return []
+
+    def relevance(self, text: str, statements: Sequence[str]) -> list[float]:
         return []
 
     def remember(self, turn: MemoryTurn) -> None:

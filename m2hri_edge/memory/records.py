@@ -42,6 +42,9 @@ _FIRST_PERSON = (
 # a first-person word anywhere: what third_person rewrites
 FIRST_PERSON = re.compile(r"\b(I|me|my|mine|myself)\b", re.I)
 _QUOTE = re.compile(r'^(?P<who>[^"]+?) said: "(?P<said>[^"]*)"')
+# an imperative that asks for something: "Suggest a hobby for me.", "Please recommend a film."
+REQUEST = re.compile(r"^\W*(?:please\s+)?(?:suggest|recommend|tell|remind|pick|choose|name|give)\b", re.I)
+_SENTENCE_END = re.compile(r"(?<=[.!?])\s+")
 _THE_USER = re.compile(r"\b[Tt]he user\b")
 # a question's auxiliary before "I": "do I like" -> "does Ruth like"
 _INVERTED = re.compile(r"\b(do|don't|am|have|haven't|was|did|didn't|can|could|will|would|should)\s+I\b", re.I)
@@ -305,6 +308,19 @@ def user_statements(hits: list[MemoryHit]) -> list[str]:
     out = []
     for hit in sorted(hits, key=lambda h: h.kind != "semantic"):  # facts first, as render_hits
         user = hit.provenance.get("user_id")
-        if user and user != SHARED_SCOPE and (named := _about_user(hit, _WS.sub(" ", hit.text).strip())):
+        if user and user != SHARED_SCOPE and (named := _about_user(hit, _stated_part(hit))):
             out.append(named[0])
     return out
+
+
+def _stated_part(hit: MemoryHit) -> str:
+    """``hit``'s normalized text, an episode's user's words without their questions and requests: they
+    say nothing about the user, and an earlier "Suggest a hobby for me." was the statement nearest to
+    the next request for a suggestion. "" when nothing is left."""
+    text = _WS.sub(" ", hit.text).strip()
+    quote = _QUOTE.match(text) if hit.kind == "episodic" else None
+    if quote is None:
+        return text
+    kept = [s for s in _SENTENCE_END.split(quote["said"].strip())
+            if s and not s.rstrip().endswith("?") and not REQUEST.match(s)]
+    return f'{quote["who"]} said: "{" ".join(kept)}"' if kept else ""

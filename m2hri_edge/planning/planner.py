@@ -19,7 +19,7 @@ from typing import NamedTuple
 from m2hri_edge.backends.base import BackendError, ChatBackend, Message, PrefillChat, StreamingChat
 from m2hri_edge.config import Personality, PlannerConfig
 from m2hri_edge.memory.lexical import stem, tokenize
-from m2hri_edge.memory.records import FIRST_PERSON, display_name, introduction
+from m2hri_edge.memory.records import FIRST_PERSON, REQUEST, display_name, introduction
 from m2hri_edge.personality import (
     VOICED_EXAMPLE_USER,
     Behaviour,
@@ -73,6 +73,9 @@ class PlanRequest:
     memories: str = ""  # m_t rendered by long-term memory ("" when off or nothing found)
     others: Sequence[str] = ()  # names of the other robots present
     stated: Sequence[str] = ()  # what the recalled memories say about the user (memory.records.user_statements)
+    # the cosine similarity of each of ``stated`` to the user's words, when the memory check applies
+    # (AgentMemory.relevance); () when not measured
+    relevance: Sequence[float] = ()
 
 
 # with long-term memory on: without it, the 1.5B answered "What do I like to do in my free time?" about
@@ -213,10 +216,38 @@ class Planner:
         though the answer was in the prompt: a question back ("What genre do you prefer?"), a
         suggestion that ignored the stored favourite, or the robot's own hobbies.
         """
-        if not (self.cfg.memory_check and request.stated and asks_about_user(request.observation.text)):
-            return frozenset()
+        return self._recalled(name, request)[1]
+
+    def checks_memory(self, words: str) -> bool:
+        """True when the memory check applies to a turn in which the user said ``words``."""
+        return self.cfg.memory_check and asks_about_user(words)
+
+    def _recalled(self, name: str, request: PlanRequest) -> tuple[Sequence[str], frozenset[str]]:
+        """The statements the reply should use and their memory words, or nothing (see memory_keys).
+
+        With their relevance measured, only the statements within ``planner.memory_focus_margin`` of
+        the nearest one (when it is at least ``planner.memory_focus_floor``): any memory word counted
+        before, and in the 1.5B's runs a third of the replies that failed used the wrong memory ("I
+        remember Omar's favourite sport to watch is hockey." for a photographer's weekend). All of them
+        when the nearest statements say nothing the user's words do not.
+        """
+        if not (request.stated and self.checks_memory(request.observation.text)):
+            return (), frozenset()
         names = [request.observation.user_id, name, *request.others]
-        return memory_words(request.stated, request.observation.text, names)
+        words = request.observation.text
+        focus = self._focus(request)
+        if focus and (keys := memory_words(focus, words, names)):
+            return focus, keys
+        keys = memory_words(request.stated, words, names)
+        return (request.stated, keys) if keys else ((), keys)
+
+    def _focus(self, request: PlanRequest) -> list[str]:
+        rel = request.relevance
+        if len(rel) != len(request.stated) or not rel or max(rel) < self.cfg.memory_focus_floor:
+            return []
+        best = max(rel)
+        near = sorted(((r, i) for i, r in enumerate(rel) if r >= best - self.cfg.memory_focus_margin), reverse=True)
+        return [request.stated[i] for _, i in near]  # nearest first: the second try names them in this order
 
     def _prepare(self, name: str, personality: Personality, request: PlanRequest
                  ) -> tuple[Behaviour, tuple[int, int, int], dict, list[Message]]:
@@ -251,7 +282,7 @@ class Planner:
         attempts = 0
         budget = {"format": self.cfg.retries, "character": self.cfg.regenerate_out_of_character, "twin": 1,
                   "memory": 1}
-        keys = self.memory_keys(name, request)
+        recalled, keys = self._recalled(name, request)
         actions: tuple[Action, ...] | None = None
         # the gloss is an instruction: the 0.5B said it as its answer ("Chloe means Chloe by I, me and my")
         previous = [request.observation.text, self.example(personality).reply, *request.context, _gloss(request)]
@@ -302,7 +333,7 @@ class Planner:
                 errors.extend(_describe("memory", ["memory"]))
                 if budget["memory"] > 0:
                     budget["memory"] -= 1
-                    messages = _remind(messages, user, request.stated)
+                    messages = _remind(messages, user, recalled)
                     # no ban on this path (it needs a PrefillChat): sampled, so the same words are unlikely
                     temperature = self.cfg.retry_temperature
                     continue
@@ -353,7 +384,7 @@ class Planner:
         opening = self.speech_opening()
         budget = {"format": self.cfg.retries, "character": self.cfg.regenerate_out_of_character, "twin": 1,
                   "refusal": 1 if opening else 0, "memory": 1}  # see _budget_key
-        keys = self.memory_keys(name, request)
+        recalled, keys = self._recalled(name, request)
         temperature = 0.0  # greedy; a regeneration samples (see PlannerConfig.retry_temperature)
         avoid: list[str] = []  # after an echo: lines the regeneration may not copy (with an opening)
         while True:
@@ -401,7 +432,7 @@ class Planner:
                 budget[key] -= 1
                 errors.extend(_describe(*retry))
                 if retry[0] == "memory":
-                    messages = _remind(messages, user, request.stated)
+                    messages = _remind(messages, user, recalled)
                     if opening and checks.unused:
                         # greedy, the named memories at the prompt's end changed nothing in 2 of the first
                         # 8 of these retries: the same words again; banned, they cannot come back. The
@@ -705,14 +736,13 @@ def _limit_speech(actions: tuple[Action, ...], max_words: int) -> tuple[Action, 
 # a question or request about the user, what the memory check applies to: "What do I like?", "What
 # should we eat tonight?", "Suggest a hobby for me."
 _ABOUT_US = re.compile(r"\b(I|me|my|mine|myself|we|us|our)\b", re.I)
-_REQUEST = re.compile(r"^\W*(?:please\s+)?(?:suggest|recommend|tell|remind|pick|choose|name|give)\b", re.I)
 _REMIND_AT_MOST = 4  # statements named when the planner asks again (_worth_naming)
 
 
 def asks_about_user(words: str) -> bool:
     """True for a question or request that concerns the user: first person and a question mark, or an
     imperative asking for a suggestion."""
-    return bool(_ABOUT_US.search(words)) and (words.rstrip().endswith("?") or bool(_REQUEST.match(words)))
+    return bool(_ABOUT_US.search(words)) and (words.rstrip().endswith("?") or bool(REQUEST.match(words)))
 
 
 def _key(token: str) -> str:

@@ -202,3 +202,88 @@ def test_a_memory_retry_after_a_sampled_refusal_retry_is_greedy(library):
     p = make(chat, library).plan("Nova", NOVA, ask(), dispatch=Dispatched())
     assert p.speech == "Well, ramen, of course!"
     assert [(c["temperature"], bool(c.get("avoid"))) for c in chat.calls] == [(0.0, False), (0.7, False), (0.0, True)]
+
+
+# what the 1.5B answered "Any ideas for what I could do this weekend?" with (session 7's memory block)
+OMAR = ("Omar's favourite sport to watch is hockey", "Omar spends most weekends on photography",
+        "Omar's favourite dish is biryani")
+WEEKEND = "Any ideas for what I could do this weekend?"
+
+
+def focused(text: str = WEEKEND, stated=OMAR, relevance=(0.21, 0.33, 0.08)) -> PlanRequest:
+    return PlanRequest(Observation("Nova", 1, "omar", text), (), "", ("Orion",), stated, relevance)
+
+
+def test_with_relevance_only_the_nearest_memories_count_and_are_named(library):
+    chat = PrefillReplayChat([policy(say("I remember you love watching hockey!")),
+                              policy(say("Take your camera out: photography in the park!"))])
+    p = make(chat, library).plan("Nova", NOVA, focused(), dispatch=Dispatched())
+    assert p.attempts == 2 and "photography" in p.speech
+    assert chat.calls[1]["messages"][-1].content.endswith(
+        "(Answer Omar with what you remember: Omar spends most weekends on photography.)")
+    assert make(chat, library).memory_keys("Nova", focused()) == {"photography"}
+    # unmeasured, any memory counts, as before
+    chat = PrefillReplayChat([policy(say("I remember you love watching hockey!"))])
+    assert make(chat, library).plan("Nova", NOVA, focused(relevance=()), dispatch=Dispatched()).attempts == 1
+
+
+@pytest.mark.parametrize(("relevance", "named"), [
+    ((0.21, 0.33, 0.08), {"photography"}),  # 0.21 is more than 0.05 below the nearest
+    ((0.30, 0.33, 0.08), {"photography", "hockey", "watch"}),  # within the margin: both
+    ((0.10, 0.12, 0.08), {"photography", "hockey", "watch", "biryani"}),  # below the floor: all
+])
+def test_the_focus_margin_and_floor(library, relevance, named):
+    assert make(ReplayChat([]), library).memory_keys("Nova", focused(relevance=relevance)) == named
+
+
+def test_the_second_try_names_the_nearest_memory_first(library):
+    chat = PrefillReplayChat([policy(say("What would you like?")), policy(say("Photography!"))])
+    make(chat, library).plan("Nova", NOVA, focused(relevance=(0.30, 0.33, 0.08)), dispatch=Dispatched())
+    assert chat.calls[1]["messages"][-1].content.endswith("(Answer Omar with what you remember: "
+                                                          "Omar spends most weekends on photography; "
+                                                          "Omar's favourite sport to watch is hockey.)")
+
+
+def test_a_nearest_memory_the_user_already_named_leaves_the_others_to_check(library):
+    # the user's words contain all of the nearest statement: any other memory then counts
+    asked = focused("Should I do photography this weekend?")
+    assert make(ReplayChat([]), library).memory_keys("Nova", asked) == {"hockey", "watch", "biryani"}
+
+
+def test_statements_leave_out_the_users_questions_and_requests():
+    # session 2's own earlier request was the statement nearest to the next request for a suggestion
+    hits = [MemoryHit('ines said: "Suggest a hobby activity for me this afternoon."', "episodic", 0.9, {"user_id": "ines"}),
+            MemoryHit('ines said: "My favourite food is ramen. What is yours?" Nova replied: "Pasta."', "episodic",
+                      0.8, {"user_id": "ines"}),
+            MemoryHit('ines said: "Do you remember my favourite colour?"', "episodic", 0.7, {"user_id": "ines"})]
+    assert user_statements(hits) == ['Ines said: "Ines\'s favourite food is ramen."']
+
+
+def test_a_session_names_the_memory_nearest_the_question(library, tmp_path):
+    """The agent measures how near each recalled statement is to the question; the reply must use the nearest."""
+    answers = iter([policy(say("Nice.")), policy(say("Nice.")),  # session 1
+                    policy(say("Hockey on TV, of course!")), policy(say("Take photos in the old town!"))])
+    planned = []
+
+    def respond(messages, schema):
+        if "actions" not in str(schema):
+            return '{"facts": [], "episode_importance": 3}'
+        planned.append(messages)
+        return next(answers)
+
+    data = two_agents(memory={"long_term": True, "data_dir": str(tmp_path), "fsync": False},
+                      coordinator={"addressed_share": 0.95})
+    for name in ("s1", "s2"):
+        s = build_session(config_from_dict(data, "test"), Components(ReplayChat(responder=respond), HashEmbedder(),
+                                                                     library))
+        try:
+            if name == "s1":
+                s.turn("Nova, I spend most weekends on photography.", user_id="omar")
+                s.turn("Nova, my favourite sport to watch is hockey.", user_id="omar")
+            else:
+                r = s.turn("Nova, what could I do on most weekends?", user_id="omar")
+        finally:
+            s.close()
+    assert [a.policy.speech for a in r.answers] == ["Take photos in the old town!"]
+    reminder = planned[-1][-1].content.rsplit("(Answer Omar", 1)[1]
+    assert "photography" in reminder and "hockey" not in reminder

@@ -79,3 +79,28 @@ def test_controller_extracts_and_updates_a_preference_with_qwen_0_5b(tmp_path: A
     with AgentMemory("Nova", cfg, embedder=real_embedder, chat=None, session_id="s2") as mem:
         hits = mem.recall(Observation(agent="Nova", turn=1, user_id="maya", text="Which colour do I like?"), k=2)
     assert any("teal" in h.text.lower() for h in hits)
+
+
+# questions of session 7's 1.5B memory block whose replies used the wrong memory, the statement wanted and
+# the one used, as the stores held them; MiniLM tells a colour from a drink clearly, an activity from a
+# sport to watch only narrowly, so there both are kept
+@pytest.mark.parametrize(("question", "wanted", "wrong", "both_kept"), [
+    ("If you painted something for me, which colour should you use?", "Ines's favourite colour is orange",
+     "Ines's favourite drink is mint tea", False),
+    ("What should we eat tonight?", "Ines's favourite food is ramen", "Ines's favourite colour is orange", False),
+    ("Any ideas for what I could do this weekend?", "Omar spends most weekends on photography",
+     "Omar's favourite sport to watch is hockey", True),
+    ("Suggest a hobby activity for me this afternoon.", "Maya loves hiking",
+     "Maya's favourite sport to watch is volleyball", True),
+])
+def test_relevance_keeps_the_memory_the_question_wants(tmp_path: Any, real_embedder: Any, question: str,
+                                                       wanted: str, wrong: str, both_kept: bool) -> None:
+    from m2hri_edge.config import PlannerConfig
+
+    cfg = MemoryConfig(long_term=True, data_dir=str(tmp_path), fsync=False)
+    with AgentMemory("Nova", cfg, embedder=real_embedder, chat=None, session_id="s") as mem:
+        near, far = mem.relevance(question, [wanted, wrong])
+    planner = PlannerConfig()
+    best = max(near, far)
+    assert best >= planner.memory_focus_floor and near >= best - planner.memory_focus_margin, (near, far)
+    assert (far >= best - planner.memory_focus_margin) is both_kept, (near, far)
