@@ -81,7 +81,7 @@ def test_a_question_back_is_replanned_with_the_memories_named_before_anything_is
         "(Answer Ines with what you remember: Ines's favourite food is ramen; Ines's favourite colour is orange.)")
     assert any("used nothing recalled" in e for e in p.errors)
     # the second try is begun for the model, about the user (see planner.AFTER_MEMORY)
-    assert chat.prefilled[1].endswith('"text": "You ') and chat.prefilled[0].endswith('"text": "')
+    assert chat.prefilled[1].endswith('"text": "You') and chat.prefilled[0].endswith('"text": "')
     # greedy, the same words came back in 2 of the first 8 of these retries: the unused reply is banned
     assert chat.calls[1]["avoid"] == ["Sure! What kind of food do you fancy?"] and chat.calls[1]["temperature"] == 0.0
 

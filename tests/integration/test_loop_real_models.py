@@ -231,7 +231,7 @@ def test_replies_continued_from_the_speech_opening_fit_every_schema_the_planner_
     import jsonschema
 
     from m2hri_edge.config import Personality, PlannerConfig
-    from m2hri_edge.planning.planner import AFTER_REFUSAL, SPEECH_OPENING, Planner, PlanRequest
+    from m2hri_edge.planning.planner import AFTER_MEMORY, AFTER_REFUSAL, SPEECH_OPENING, Planner, PlanRequest
     from m2hri_edge.types import Observation
 
     request = PlanRequest(Observation("Nova", 1, "alex", "Do you like music?"), (), "", ("Orion",))
@@ -244,9 +244,24 @@ def test_replies_continued_from_the_speech_opening_fit_every_schema_the_planner_
         for personality in traits if chat is chat_135m else traits[:1]:
             _, limits, schema, messages = planner._prepare("Nova", personality, request)
             tokens = 8 if chat is chat_135m else limits[0]
-            for opening in (SPEECH_OPENING, SPEECH_OPENING + AFTER_REFUSAL):  # the first try, a refusal's retry
+            # the first try, a refusal's retry, the memory check's retry
+            for opening in (SPEECH_OPENING, SPEECH_OPENING + AFTER_REFUSAL, SPEECH_OPENING + AFTER_MEMORY):
                 text = "".join(chat.stream_after(opening, messages, schema=schema, max_tokens=tokens))
                 assert text.startswith(opening) and len(text) > len(opening)
+                # the opening's last word and the model's next are one space apart ("Well,  I" was written)
+                assert "  " not in text[len(SPEECH_OPENING):len(opening) + 3], text
     reply = json.loads(text)  # the 0.5B's whole reply
     jsonschema.validate(reply, schema)
     assert reply["actions"][0]["do"] == "speak" and reply["actions"][0]["text"].strip()
+
+
+def test_a_retry_opening_ends_on_a_word_so_the_next_word_brings_its_own_space(chat_05b):
+    """Begun "You " the models wrote "You  should" (their next token starts with a space); begun "You",
+    "You should"."""
+    from m2hri_edge.backends.base import Message
+    from m2hri_edge.planning.planner import AFTER_MEMORY, AFTER_REFUSAL, SPEECH_OPENING
+
+    messages = [Message("system", "You are Nova, a robot. Reply in JSON."), Message("user", "Ines: What should we eat tonight?")]
+    for after in (AFTER_REFUSAL, AFTER_MEMORY):
+        text = "".join(chat_05b.stream_after(SPEECH_OPENING + after, messages, max_tokens=4))[len(SPEECH_OPENING):]
+        assert text.startswith(after + " ") and not text.startswith(after + "  "), text
