@@ -60,12 +60,8 @@ SPEECH_OPENING = '{"actions": [{"do": "speak", "text": "'
 # a refused reply is retried from the opening plus a discourse marker: the small coder models refuse
 # with "I'm sorry, but I can't assist with that.", and begun with "Well," they answer instead
 # (no space after it: the model's next word brings its own, as a token that begins with one; given
-# "Well, " the 1.5B wrote "Well,  I" and "You  could", each time)
+# "Well, " the 1.5B wrote "Well,  I")
 AFTER_REFUSAL = "Well,"
-# the memory check's second try opens "You", about the user: of the 9 second tries that still used
-# nothing recalled in the 1.5B's three 20-variation memory runs (sessions 7 and 8), 4 asked back ("What's
-# your favorite dish?") and 2 spoke of the robot's own pastimes ("I like reading books ...")
-AFTER_MEMORY = "You"
 _ACTION_TOKENS = 18  # tokens one compact action object takes, text excluded
 _PROMPT_MARGIN = 24  # chat-template tokens the backend adds around messages
 
@@ -445,8 +441,6 @@ class Planner:
                         # ban is enforced greedily, also after a refusal's sampled retry
                         avoid = [*avoid, checks.unused]
                         temperature = 0.0
-                    if opening:
-                        opening = SPEECH_OPENING + AFTER_MEMORY
                 elif opening and retry[1] == ["echo"]:
                     # shown its own reply cut at the length cap ("... AI may not"), the 1.5B continued
                     # it ("be able to"); the n-gram ban below keeps the copy out without showing it

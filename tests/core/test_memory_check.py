@@ -70,18 +70,16 @@ def test_statements_are_the_facts_and_the_users_own_words_never_the_robots():
 
 def test_a_question_back_is_replanned_with_the_memories_named_before_anything_is_said(library):
     chat = PrefillReplayChat([policy(say("Sure! What kind of food do you fancy?"), WAVE),
-                              policy(say("You love ramen: ramen, of course!"), WAVE)])
+                              policy(say("Ramen, of course: your favourite!"), WAVE)])
     sent = Dispatched()
     p = make(chat, library).plan("Nova", NOVA, ask(), dispatch=sent)
-    assert p.attempts == 2 and p.speech == "You love ramen: ramen, of course!"
+    assert p.attempts == 2 and p.speech == "Ramen, of course: your favourite!"
     assert [a.name for a in sent] == ["speak", "gesture"]  # the question back never went out
     first, second = chat.calls[0]["messages"], chat.calls[1]["messages"]
     assert second[:-1] == first[:-1] and second[-1].content.startswith(first[-1].content)
     assert second[-1].content.endswith(
         "(Answer Ines with what you remember: Ines's favourite food is ramen; Ines's favourite colour is orange.)")
     assert any("used nothing recalled" in e for e in p.errors)
-    # the second try is begun for the model, about the user (see planner.AFTER_MEMORY)
-    assert chat.prefilled[1].endswith('"text": "You') and chat.prefilled[0].endswith('"text": "')
     # greedy, the same words came back in 2 of the first 8 of these retries: the unused reply is banned
     assert chat.calls[1]["avoid"] == ["Sure! What kind of food do you fancy?"] and chat.calls[1]["temperature"] == 0.0
 
@@ -122,10 +120,10 @@ def test_the_check_can_be_switched_off_and_is_tried_once(library):
     p = make(chat, library, memory_check=False).plan("Nova", NOVA, ask(), dispatch=Dispatched())
     assert p.attempts == 1
     # a second reply that still uses nothing is said: a question back is better than silence
-    chat = PrefillReplayChat([reply, policy(say("You tell me: what do you fancy?")), policy(say("never reached"))])
+    chat = PrefillReplayChat([reply, policy(say("Tell me: what do you fancy?")), policy(say("never reached"))])
     sent = Dispatched()
     p = make(chat, library).plan("Nova", NOVA, ask(), dispatch=sent)
-    assert p.attempts == 2 and p.speech == "You tell me: what do you fancy?" and len(sent) == 1
+    assert p.attempts == 2 and p.speech == "Tell me: what do you fancy?" and len(sent) == 1
 
 
 def test_the_whole_policy_path_checks_too(library):
@@ -200,9 +198,9 @@ def test_a_memory_retry_after_a_sampled_refusal_retry_is_greedy(library):
     # the 0.5B study stopped here: a refusal's retry is sampled, and the memory retry's ban then went
     # to the backend with temperature 0.7, which llama.cpp's ban refuses
     chat = PrefillReplayChat([policy(say("I'm sorry, but I can't assist with that.")),
-                              policy(say("Well, what would you like?")), policy(say("You love ramen, of course!"))])
+                              policy(say("Well, what would you like?")), policy(say("Well, ramen, of course!"))])
     p = make(chat, library).plan("Nova", NOVA, ask(), dispatch=Dispatched())
-    assert p.speech == "You love ramen, of course!"
+    assert p.speech == "Well, ramen, of course!"
     assert [(c["temperature"], bool(c.get("avoid"))) for c in chat.calls] == [(0.0, False), (0.7, False), (0.0, True)]
 
 
@@ -218,7 +216,7 @@ def focused(text: str = WEEKEND, stated=OMAR, relevance=(0.21, 0.33, 0.08)) -> P
 
 def test_with_relevance_only_the_nearest_memories_count_and_are_named(library):
     chat = PrefillReplayChat([policy(say("I remember you love watching hockey!")),
-                              policy(say("You could do photography in the park!"))])
+                              policy(say("Take your camera out: photography in the park!"))])
     p = make(chat, library).plan("Nova", NOVA, focused(), dispatch=Dispatched())
     assert p.attempts == 2 and "photography" in p.speech
     assert chat.calls[1]["messages"][-1].content.endswith(

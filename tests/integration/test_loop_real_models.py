@@ -231,7 +231,7 @@ def test_replies_continued_from_the_speech_opening_fit_every_schema_the_planner_
     import jsonschema
 
     from m2hri_edge.config import Personality, PlannerConfig
-    from m2hri_edge.planning.planner import AFTER_MEMORY, AFTER_REFUSAL, SPEECH_OPENING, Planner, PlanRequest
+    from m2hri_edge.planning.planner import AFTER_REFUSAL, SPEECH_OPENING, Planner, PlanRequest
     from m2hri_edge.types import Observation
 
     request = PlanRequest(Observation("Nova", 1, "alex", "Do you like music?"), (), "", ("Orion",))
@@ -244,8 +244,7 @@ def test_replies_continued_from_the_speech_opening_fit_every_schema_the_planner_
         for personality in traits if chat is chat_135m else traits[:1]:
             _, limits, schema, messages = planner._prepare("Nova", personality, request)
             tokens = 8 if chat is chat_135m else limits[0]
-            # the first try, a refusal's retry, the memory check's retry
-            for opening in (SPEECH_OPENING, SPEECH_OPENING + AFTER_REFUSAL, SPEECH_OPENING + AFTER_MEMORY):
+            for opening in (SPEECH_OPENING, SPEECH_OPENING + AFTER_REFUSAL):  # the first try, a refusal's retry
                 text = "".join(chat.stream_after(opening, messages, schema=schema, max_tokens=tokens))
                 assert text.startswith(opening) and len(text) > len(opening)
                 # the opening's last word and the model's next are one space apart ("Well,  I" was written)
@@ -255,13 +254,12 @@ def test_replies_continued_from_the_speech_opening_fit_every_schema_the_planner_
     assert reply["actions"][0]["do"] == "speak" and reply["actions"][0]["text"].strip()
 
 
-def test_a_retry_opening_ends_on_a_word_so_the_next_word_brings_its_own_space(chat_05b):
-    """Begun "You " the models wrote "You  should" (their next token starts with a space); begun "You",
-    "You should"."""
+def test_the_refusal_opening_ends_on_a_word_so_the_next_word_brings_its_own_space(chat_05b):
+    """Begun "Well, " the models wrote "Well,  I" or "Well, iced" (their next token brings or lacks a
+    space of its own); begun "Well,", "Well, I'm"."""
     from m2hri_edge.backends.base import Message
-    from m2hri_edge.planning.planner import AFTER_MEMORY, AFTER_REFUSAL, SPEECH_OPENING
+    from m2hri_edge.planning.planner import AFTER_REFUSAL, SPEECH_OPENING
 
     messages = [Message("system", "You are Nova, a robot. Reply in JSON."), Message("user", "Ines: What should we eat tonight?")]
-    for after in (AFTER_REFUSAL, AFTER_MEMORY):
-        text = "".join(chat_05b.stream_after(SPEECH_OPENING + after, messages, max_tokens=4))[len(SPEECH_OPENING):]
-        assert text.startswith(after + " ") and not text.startswith(after + "  "), text
+    text = "".join(chat_05b.stream_after(SPEECH_OPENING + AFTER_REFUSAL, messages, max_tokens=4))[len(SPEECH_OPENING):]
+    assert text.startswith(AFTER_REFUSAL + " ") and not text.startswith(AFTER_REFUSAL + "  "), text
