@@ -33,6 +33,32 @@ def make(chat, library, **cfg) -> Planner:
     return Planner(chat, library, PlannerConfig(**cfg), n_ctx=2048, max_tokens=200)
 
 
+def two_sessions(library, tmp_path, answers, user, told, asked):
+    """Session 1 hears ``told``; session 2, a new session on the same stores, is asked ``asked``.
+    Returns session 2's turn and every prompt the planner was given."""
+    replies = iter(answers)
+    planned = []
+
+    def respond(messages, schema):
+        if "actions" not in str(schema):  # the memory controller's extraction and verdicts
+            return '{"facts": [], "episode_importance": 3}'
+        planned.append(messages)
+        return next(replies)
+
+    data = two_agents(memory={"long_term": True, "data_dir": str(tmp_path), "fsync": False},
+                      coordinator={"addressed_share": 0.95})
+    result = None
+    for lines in (told, [asked]):
+        s = build_session(config_from_dict(data, "test"), Components(ReplayChat(responder=respond), HashEmbedder(),
+                                                                     library))
+        try:
+            for line in lines:
+                result = s.turn(line, user_id=user)
+        finally:
+            s.close()
+    return result, planned
+
+
 @pytest.mark.parametrize(("words", "about"), [
     ("What should we eat tonight?", True),
     ("Do you remember my favourite colour?", True),
@@ -136,28 +162,10 @@ def test_the_whole_policy_path_checks_too(library):
 
 def test_a_session_checks_against_what_it_recalled(library, tmp_path):
     """Session 1 stores a preference; in session 2 the first reply ignores it and is planned again."""
-    answers = iter([policy(say("Lovely to hear.")),  # session 1
-                    policy(say("Hmm, what are you in the mood for?")), policy(say("Ramen, I'd say!"))])
-    planned = []
-
-    def respond(messages, schema):
-        if "actions" not in str(schema):  # the memory controller's extraction and verdicts
-            return '{"facts": [], "episode_importance": 3}'
-        planned.append(messages)
-        return next(answers)
-
-    data = two_agents(memory={"long_term": True, "data_dir": str(tmp_path), "fsync": False},
-                      coordinator={"addressed_share": 0.95})
-    for name in ("s1", "s2"):
-        s = build_session(config_from_dict(data, "test"), Components(ReplayChat(responder=respond), HashEmbedder(),
-                                                                     library))
-        try:
-            if name == "s1":
-                s.turn("Nova, my favourite food is ramen.", user_id="ines")
-            else:
-                r = s.turn("Nova, what should we eat tonight?", user_id="ines")
-        finally:
-            s.close()
+    answers = [policy(say("Lovely to hear.")),  # session 1
+               policy(say("Hmm, what are you in the mood for?")), policy(say("Ramen, I'd say!"))]
+    r, planned = two_sessions(library, tmp_path, answers, "ines", ["Nova, my favourite food is ramen."],
+                              "Nova, what should we eat tonight?")
     speech = [a.policy.speech for a in r.answers]
     assert speech == ["Ramen, I'd say!"], speech
     assert "(Answer Ines with what you remember: Ines said:" in planned[-1][-1].content
@@ -261,29 +269,11 @@ def test_statements_leave_out_the_users_questions_and_requests():
 
 def test_a_session_names_the_memory_nearest_the_question(library, tmp_path):
     """The agent measures how near each recalled statement is to the question; the reply must use the nearest."""
-    answers = iter([policy(say("Nice.")), policy(say("Nice.")),  # session 1
-                    policy(say("Hockey on TV, of course!")), policy(say("Take photos in the old town!"))])
-    planned = []
-
-    def respond(messages, schema):
-        if "actions" not in str(schema):
-            return '{"facts": [], "episode_importance": 3}'
-        planned.append(messages)
-        return next(answers)
-
-    data = two_agents(memory={"long_term": True, "data_dir": str(tmp_path), "fsync": False},
-                      coordinator={"addressed_share": 0.95})
-    for name in ("s1", "s2"):
-        s = build_session(config_from_dict(data, "test"), Components(ReplayChat(responder=respond), HashEmbedder(),
-                                                                     library))
-        try:
-            if name == "s1":
-                s.turn("Nova, I spend most weekends on photography.", user_id="omar")
-                s.turn("Nova, my favourite sport to watch is hockey.", user_id="omar")
-            else:
-                r = s.turn("Nova, what could I do on most weekends?", user_id="omar")
-        finally:
-            s.close()
+    answers = [policy(say("Nice.")), policy(say("Nice.")),  # session 1
+               policy(say("Hockey on TV, of course!")), policy(say("Take photos in the old town!"))]
+    r, planned = two_sessions(library, tmp_path, answers, "omar",
+                              ["Nova, I spend most weekends on photography.", "Nova, my favourite sport to watch is hockey."],
+                              "Nova, what could I do on most weekends?")
     assert [a.policy.speech for a in r.answers] == ["Take photos in the old town!"]
     reminder = planned[-1][-1].content.rsplit("(Answer Omar", 1)[1]
     assert "photography" in reminder and "hockey" not in reminder
