@@ -26,7 +26,7 @@ import jsonschema
 import numpy as np
 
 from m2hri_edge.backends.base import BackendError, ChatBackend, Message
-from m2hri_edge.memory.records import Kind, MemoryRecord, MemoryTurn, third_person
+from m2hri_edge.memory.records import Kind, MemoryRecord, MemoryTurn, stated_sentences, third_person
 
 log = logging.getLogger(__name__)
 
@@ -154,7 +154,6 @@ FindHash = Callable[[Kind, str, str], str | None]
 
 # importance of the episode of a turn that only asked questions (no model call rates it)
 QUESTION_IMPORTANCE = 0.25
-_SENTENCE = re.compile(r"[^.!?]+[.!?]*")
 _WORD = re.compile(r"[a-z0-9]+(?:'[a-z]+)?")
 # words an extraction adds around what the user said ("The user's favourite ... is", "The user enjoys")
 _FRAME_WORDS = frozenset(
@@ -167,8 +166,8 @@ _FRAME_WORDS = frozenset(
 
 
 def statements(text: str) -> str:
-    """The user's words without their questions: a question asks about facts, it does not state them."""
-    return " ".join(s.strip() for s in _SENTENCE.findall(text) if s.strip() and not s.strip().endswith("?"))
+    """The user's words without their questions (:func:`records.stated_sentences`)."""
+    return " ".join(stated_sentences(text))
 
 
 def _stem(word: str) -> str:

@@ -44,7 +44,7 @@ FIRST_PERSON = re.compile(r"\b(I|me|my|mine|myself)\b", re.I)
 _QUOTE = re.compile(r'^(?P<who>[^"]+?) said: "(?P<said>[^"]*)"')
 # an imperative that asks for something: "Suggest a hobby for me.", "Please recommend a film."
 REQUEST = re.compile(r"^\W*(?:please\s+)?(?:suggest|recommend|tell|remind|pick|choose|name|give)\b", re.I)
-_SENTENCE_END = re.compile(r"(?<=[.!?])\s+")
+_SENTENCE = re.compile(r"[^.!?]+[.!?]*")
 _THE_USER = re.compile(r"\b[Tt]he user\b")
 # a question's auxiliary before "I": "do I like" -> "does Ruth like"
 _INVERTED = re.compile(r"\b(do|don't|am|have|haven't|was|did|didn't|can|could|will|would|should)\s+I\b", re.I)
@@ -321,6 +321,10 @@ def _stated_part(hit: MemoryHit) -> str:
     quote = _QUOTE.match(text) if hit.kind == "episodic" else None
     if quote is None:
         return text
-    kept = [s for s in _SENTENCE_END.split(quote["said"].strip())
-            if s and not s.rstrip().endswith("?") and not REQUEST.match(s)]
+    kept = [s for s in stated_sentences(quote["said"]) if not REQUEST.match(s)]
     return f'{quote["who"]} said: "{" ".join(kept)}"' if kept else ""
+
+
+def stated_sentences(text: str) -> list[str]:
+    """The sentences of ``text`` that are not questions: a question asks about facts, it does not state them."""
+    return [s for raw in _SENTENCE.findall(text) if (s := raw.strip()) and not s.endswith("?")]

@@ -245,9 +245,8 @@ class Planner:
 
     def _focus(self, request: PlanRequest) -> list[str]:
         rel = request.relevance
-        if len(rel) != len(request.stated) or not rel or max(rel) < self.cfg.memory_focus_floor:
+        if not rel or len(rel) != len(request.stated) or (best := max(rel)) < self.cfg.memory_focus_floor:
             return []
-        best = max(rel)
         near = sorted(((r, i) for i, r in enumerate(rel) if r >= best - self.cfg.memory_focus_margin), reverse=True)
         return [request.stated[i] for _, i in near]  # nearest first: the second try names them in this order
 
