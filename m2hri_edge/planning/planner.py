@@ -314,6 +314,7 @@ class Planner:
             parsed = tuple(_drop_echoed_sentences(a, previous, user, request.observation.text, keys)
                            for a in parsed if a is not None)
             parsed = tuple(a for a in parsed if a is not None)
+            parsed = tuple(_respelt(a, request.stated) for a in parsed)
             speech = " ".join(str(a.params["text"]) for a in parsed if a.name == "speak")
             broken = character_violations(speech)
             if not speech and echoed(raws[-1]):
@@ -391,7 +392,7 @@ class Planner:
         while True:
             attempts += 1
             checks = _StreamChecks(self.library, behaviour, max_chars, previous, dispatch, budget, user=user,
-                                   memory_keys=keys)
+                                   memory_keys=keys, stated=request.stated)
             # with the memory check on, the first speech is held until it is whole: it is what gets checked
             parser = PolicyStream(split_speech=not keys, max_chars=max_chars)
             retry: tuple[str, list[str]] | None = None
@@ -562,8 +563,9 @@ class _StreamChecks:
 
     def __init__(self, library: ActionLibrary, behaviour: Behaviour, max_chars: int, previous: Sequence[str],
                  dispatch: Dispatch, budget: dict[str, int], user: str = "",
-                 memory_keys: frozenset[str] = frozenset()) -> None:
+                 memory_keys: frozenset[str] = frozenset(), stated: Sequence[str] = ()) -> None:
         self.library = library
+        self.stated = stated  # the user's recalled statements: how their memory words are spelt
         self.memory_keys = memory_keys  # Planner.memory_keys: the first speech must use one
         self.user = user  # the user's name as the prompt gives it
         self.behaviour = behaviour
@@ -613,6 +615,7 @@ class _StreamChecks:
             # scrub removes the sentences that break character and holds the word budget
             text = scrub(str(kept.params["text"]), self._words_left, cut_long=not self._said) \
                 if self._words_left > 0 else ""
+            text = respell(text, self.stated)
             if not text or is_echo(text, self._said):
                 return None
             if self.memory_keys and not self._said and not uses_memory(text, self.memory_keys):
@@ -766,6 +769,40 @@ def memory_words(stated: Sequence[str], words: str, names: Sequence[str] = ()) -
     own = {_key(t) for t in tokenize(words)} | {_key(t) for n in names for t in tokenize(n)}
     keys = {_key(t) for s in stated for t in tokenize(s)}
     return frozenset(k for k in keys if len(k) >= 3 and k not in own and k not in _HOLDING)
+
+
+# endings that make another English word of a memory word ("painter", "climbs", "greener"): a longer word
+# that ends otherwise is the memory word misspelt ("biryania" for "biryani")
+_WORD_ENDINGS = frozenset("s es 's ed er ers est ing ings ly y ies al ic ish".split())
+_SPOKEN_WORD = re.compile(r"[A-Za-z]+(?:'[a-z]+)?")
+
+
+def respell(speech: str, stated: Sequence[str]) -> str:
+    """``speech`` with memory words it misspelt written as the memories spell them.
+
+    A word of ``speech`` that begins with a word of five letters or more from ``stated`` and adds one
+    or two letters that are no English ending is that word misspelt: the 1.5B recalled Zara's
+    "biryani" as "I love biryania!", which the text-to-speech would say as written.
+    """
+    known = {w.casefold(): w for s in stated for w in _SPOKEN_WORD.findall(s) if len(w) >= 5}
+    if not known:
+        return speech
+
+    def fix(m: re.Match[str]) -> str:
+        word = m.group(0)
+        low = word.casefold()
+        for k, spelt in known.items():
+            if low != k and low.startswith(k) and len(low) - len(k) <= 2 and low[len(k):] not in _WORD_ENDINGS:
+                return spelt[0].upper() + spelt[1:] if word[0].isupper() else spelt
+        return word
+
+    return _SPOKEN_WORD.sub(fix, speech)
+
+
+def _respelt(action: Action, stated: Sequence[str]) -> Action:
+    if action.name != "speak" or not stated:
+        return action
+    return Action("speak", {**action.params, "text": respell(str(action.params["text"]), stated)})
 
 
 def uses_memory(speech: str, keys: frozenset[str]) -> bool:

@@ -7,7 +7,14 @@ import pytest
 from m2hri_edge.backends.fakes import HashEmbedder, PrefillReplayChat, ReplayChat
 from m2hri_edge.config import Personality, PlannerConfig, config_from_dict
 from m2hri_edge.memory.records import MemoryHit, user_statements
-from m2hri_edge.planning.planner import Planner, PlanRequest, asks_about_user, memory_words, uses_memory
+from m2hri_edge.planning.planner import (
+    Planner,
+    PlanRequest,
+    asks_about_user,
+    memory_words,
+    respell,
+    uses_memory,
+)
 from m2hri_edge.session import Components, build_session
 from m2hri_edge.types import Observation
 
@@ -277,3 +284,37 @@ def test_a_session_names_the_memory_nearest_the_question(library, tmp_path):
     assert [a.policy.speech for a in r.answers] == ["Take photos in the old town!"]
     reminder = planned[-1][-1].content.rsplit("(Answer Omar", 1)[1]
     assert "photography" in reminder and "hockey" not in reminder
+
+
+BIRYANI = ("Zara said: \"Nothing beats biryani, honestly my favourite dish.\"",)
+
+
+@pytest.mark.parametrize(("said", "spoken"), [
+    ("I love biryania!", "I love biryani!"),  # the 1.5B's recall, which the study's measure does not count
+    ("Biryania tonight, Zara.", "Biryani tonight, Zara."),
+    ("biryaniq and biryani", "biryani and biryani"),
+    ("Two biryanis, please.", "Two biryanis, please."),  # an English ending: another word, kept
+    ("Biryani's smell is the best.", "Biryani's smell is the best."),
+    ("Biryanipuri is a place.", "Biryanipuri is a place."),  # more than two letters longer: a word of its own
+    ("Nothing beats a honest answer.", "Nothing beats a honest answer."),  # the statement's words only when longer
+])
+def test_a_misspelt_memory_word_is_said_as_the_memory_spells_it(said, spoken):
+    assert respell(said, BIRYANI) == spoken
+
+
+def test_words_that_extend_a_memory_word_with_an_english_ending_are_kept():
+    stated = ("Ines's favourite colour is green", "Ines spends most weekends on painting")
+    assert respell("Greener hills and a painter's eye.", stated) == "Greener hills and a painter's eye."
+    assert respell("Paintingo?", stated) == "Painting?"
+    assert respell("teals", ("Maya's favourite colour is teal",)) == "teals"  # four letters: too short to judge
+
+
+@pytest.mark.parametrize("stream", [True, False])
+def test_both_paths_say_the_memory_word_as_stored_and_count_it_as_used(library, stream):
+    asked = ask("What should we eat tonight?", stated=BIRYANI)
+    chat = (PrefillReplayChat if stream else ReplayChat)([policy(say("I love biryania!")), policy(say("never reached"))])
+    sent = Dispatched()
+    p = make(chat, library, stream=stream).plan("Nova", NOVA, asked, dispatch=sent if stream else None)
+    assert p.speech == "I love biryani!" and p.attempts == 1
+    if stream:
+        assert [a.params["text"] for a in sent] == ["I love biryani!"]
