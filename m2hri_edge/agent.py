@@ -16,7 +16,7 @@ from m2hri_edge.coordination.coordinator import Candidate
 from m2hri_edge.memory.records import MemoryHit, user_statements
 from m2hri_edge.personality import Behaviour, behaviour_of
 from m2hri_edge.planning.actions import ActionLibrary
-from m2hri_edge.planning.planner import Dispatch, Planner, PlanRequest, Review
+from m2hri_edge.planning.planner import Dispatch, Planner, PlanRequest, Review, asks_about_user
 from m2hri_edge.types import Observation, Policy
 
 log = logging.getLogger(__name__)
@@ -65,7 +65,7 @@ class Agent:
         from m2hri_edge.memory import render_hits
 
         try:
-            hits = self.memory.recall(observation)
+            hits = self.memory.recall(observation, about_user=asks_about_user(observation.text))
         except Exception as exc:  # a broken store must not silence the robot
             log.error("%s: memory recall failed: %s", self.name, exc)
             return "", []

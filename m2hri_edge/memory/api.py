@@ -8,6 +8,7 @@ a ``semantic`` and an ``episodic`` store, locked against a second process.
 
 from __future__ import annotations
 
+import dataclasses
 import fcntl
 import logging
 import os
@@ -27,6 +28,7 @@ from m2hri_edge.backends.model_lock import background_priority
 from m2hri_edge.config import MemoryConfig
 from m2hri_edge.memory.controller import MemoryController, WriteOp
 from m2hri_edge.memory.index import IndexParams
+from m2hri_edge.memory.kinds import affinity_of
 from m2hri_edge.memory.persist import JOURNAL_NAME, SNAPSHOT_NAME, MemoryStoreError, stored_model
 from m2hri_edge.memory.records import (
     KINDS,
@@ -35,6 +37,7 @@ from m2hri_edge.memory.records import (
     MemoryHit,
     MemoryRecord,
     MemoryTurn,
+    _stated_part,
     content_hash,
 )
 from m2hri_edge.memory.retrieval import Mode, RankWeights, fuse
@@ -80,7 +83,26 @@ class QueryEmbeddings:
         return vec
 
 
+    def get_many(self, embedder: Embedder, texts: Sequence[str]) -> np.ndarray:
+        """The embeddings of ``texts`` (rows in order), the ones not among the recent computed in one batch."""
+        keys = [(embedder.model_id, int(embedder.dim), t) for t in texts]
+        with self._lock:
+            found = {k: self._vectors[k] for k in keys if k in self._vectors}
+        missing = list(dict.fromkeys(k for k in keys if k not in found))
+        if missing:
+            vecs = np.asarray(embedder.embed([k[2] for k in missing]), dtype=np.float32)
+            with self._lock:
+                for k, v in zip(missing, vecs, strict=True):
+                    v.setflags(write=False)
+                    found[k] = self._vectors[k] = v
+                while len(self._vectors) > self.size:
+                    self._vectors.popitem(last=False)
+        return np.stack([found[k] for k in keys]) if keys else np.zeros((0, int(embedder.dim)), np.float32)
+
+
 _QUERY_EMBEDDINGS = QueryEmbeddings()
+# what recalled memories say about their user, for the kind affinity: the same memories come back turn after turn
+_STATEMENT_EMBEDDINGS = QueryEmbeddings(size=1024)
 
 
 def agent_dir(data_dir: str | Path, agent_name: str) -> Path:
@@ -210,9 +232,20 @@ class AgentMemory:
         """The user scopes a recall for ``user_id`` searches."""
         return [user_id, SHARED_SCOPE] if self.cfg.shared_scope and user_id != SHARED_SCOPE else [user_id]
 
-    def recall(self, observation: Observation, k: int | None = None) -> list[MemoryHit]:
-        """m_t: the top ``k`` memories for this observation, scoped to its user (and the shared scope)."""
-        hits = self.search(observation.text, observation.user_id, k=k)
+    def recall(self, observation: Observation, k: int | None = None, *, about_user: bool = False) -> list[MemoryHit]:
+        """m_t: the top ``k`` memories for this observation, scoped to its user (and the shared scope).
+
+        ``about_user``: the user asks about themselves or for a suggestion ("Any ideas for what I could
+        do this weekend?"). Then three times ``k`` candidates are ranked again with the kind affinity
+        (:mod:`m2hri_edge.memory.kinds`) added, weighted by ``memory.kind_weight``: in the 1.5B's memory
+        runs "In my free time I love chess." ranked tenth for that question, below the user's food, music
+        and colour, and was never recalled.
+        """
+        k = self.cfg.top_k if k is None else int(k)
+        if about_user and self.cfg.kind_weight > 0 and self.embedder is not None:
+            hits = self._by_kind(observation.text, self.search(observation.text, observation.user_id, k=3 * k), k)
+        else:
+            hits = self.search(observation.text, observation.user_id, k=k)
         if hits:
             self._submit(("touch", [(h.kind, h.id) for h in hits], time.time()))
         return hits
@@ -251,16 +284,44 @@ class AgentMemory:
             per_store.append(store.search(qvec, text if mode != "dense" else None, scopes, n))
         return fuse(per_store, k=k, weights=self.weights, mode=mode, now=time.time() if now is None else now)
 
+    def _by_kind(self, text: str, hits: list[MemoryHit], k: int) -> list[MemoryHit]:
+        """The top ``k`` of ``hits`` with ``kind_weight`` x their kind affinity to ``text`` added."""
+        if len(hits) <= 1:
+            return hits[:k]
+        assert self.embedder is not None
+        query = _QUERY_EMBEDDINGS.get(self.embedder, text)
+        # an episode's kind is what its user said (the robots' replies drift to other things); an episode
+        # in which the user only asked says nothing about them and gains nothing
+        said = [_stated_part(h) for h in hits]
+        kept = [i for i, t in enumerate(said) if t]
+        affinity = np.zeros(len(hits), dtype=np.float32)
+        if kept:
+            vecs = _STATEMENT_EMBEDDINGS.get_many(self.embedder, [said[i] for i in kept])
+            affinity[kept] = affinity_of(self.embedder, query, vecs)
+        ranked = []
+        for hit, a in zip(hits, affinity.tolist(), strict=True):
+            score = hit.score + self.cfg.kind_weight * a
+            ranked.append(dataclasses.replace(hit, score=score, provenance={**hit.provenance, "kind_affinity": a}))
+        ranked.sort(key=lambda h: -h.score)
+        return ranked[:k]
+
     def relevance(self, text: str, statements: Sequence[str]) -> list[float]:
-        """The cosine similarity of each of ``statements`` to ``text``, in their order; [] without an
-        embedder. The planner's memory check asks for the memories nearest the question: the 1.5B
-        answered "What could I do this weekend?" with the user's favourite sport to watch."""
+        """How near each of ``statements`` is to ``text``, in their order; [] without an embedder.
+
+        The cosine similarity plus ``memory.kind_weight`` x the kind affinity. The planner's memory
+        check asks for the memories nearest the question: the 1.5B answered "What could I do this
+        weekend?" with the user's favourite sport to watch, and by cosine alone no statement was near
+        that question (0.05 for "In my free time I love surfing.", as for the user's food).
+        """
         if self.embedder is None or not statements or not text.strip():
             return []
         query = _QUERY_EMBEDDINGS.get(self.embedder, text)
         vecs = np.asarray(self.embedder.embed(list(statements)), dtype=np.float32)
         norms = np.linalg.norm(vecs, axis=1) * max(float(np.linalg.norm(query)), 1e-12)
-        return [float(x) for x in (vecs @ query) / np.maximum(norms, 1e-12)]
+        cosine = (vecs @ query) / np.maximum(norms, 1e-12)
+        if self.cfg.kind_weight > 0:
+            cosine = cosine + self.cfg.kind_weight * affinity_of(self.embedder, query, vecs)
+        return [float(x) for x in cosine]
 
     # ------------------------------------------------------------------------------------ storage
     def remember(self, turn: MemoryTurn) -> None:
@@ -437,7 +498,7 @@ class NullMemory:
         self.agent = agent_name
         self.errors: list[str] = []
 
-    def recall(self, observation: Observation, k: int | None = None) -> list[MemoryHit]:
+    def recall(self, observation: Observation, k: int | None = None, *, about_user: bool = False) -> list[MemoryHit]:
         return []
 
     def search(self, text: str, user_id: str, **_: Any) -> list[MemoryHit]:

@@ -314,7 +314,7 @@ class Planner:
             parsed = tuple(_drop_echoed_sentences(a, previous, user, request.observation.text, keys)
                            for a in parsed if a is not None)
             parsed = tuple(a for a in parsed if a is not None)
-            parsed = tuple(_respelt(a, request.stated) for a in parsed)
+            parsed = tuple(_respelt(a, request.stated, keys, request.observation.text) for a in parsed)
             speech = " ".join(str(a.params["text"]) for a in parsed if a.name == "speak")
             broken = character_violations(speech)
             if not speech and echoed(raws[-1]):
@@ -615,7 +615,7 @@ class _StreamChecks:
             # scrub removes the sentences that break character and holds the word budget
             text = scrub(str(kept.params["text"]), self._words_left, cut_long=not self._said) \
                 if self._words_left > 0 else ""
-            text = respell(text, self.stated)
+            text = as_said_to_user(respell(text, self.stated), self.memory_keys, self.previous[0])
             if not text or is_echo(text, self._said):
                 return None
             if self.memory_keys and not self._said and not uses_memory(text, self.memory_keys):
@@ -799,10 +799,46 @@ def respell(speech: str, stated: Sequence[str]) -> str:
     return _SPOKEN_WORD.sub(fix, speech)
 
 
-def _respelt(action: Action, stated: Sequence[str]) -> Action:
+# the user's preference in the robot's mouth: "Yes, I remember my favourite colour is turquoise."
+_MY_PREFERENCE = re.compile(r"\b(my)(?= (?:very )?(?:favourite|favorite|fave|free time|spare time|hobby|hobbies|weekends?)\b)",
+                            re.I)
+_I_PREFER = re.compile(r"\b(I)(?= (?:really |just |absolutely )?(?:like|love|enjoy|adore|prefer)\b)")
+_SHARED = re.compile(r"\b(too|also|as well|either|both)\b", re.I)
+
+
+_ASKS_OWN = re.compile(r"\bI (?:really |most |best )?(?:like|love|enjoy|adore|prefer)\b")
+
+
+def as_said_to_user(speech: str, keys: frozenset[str], asked: str = "") -> str:
+    """``speech`` with a remembered preference of the user told as the user's, not the robot's.
+
+    Asked "Do you remember my favourite colour?", the 1.5B answered "Yes, I remember my favourite
+    colour is turquoise."; asked "Which animals do I love most?", "I love owls most!": the user's
+    words in the first person. In a sentence that says a memory word (``keys``, as
+    :func:`memory_words`), a preference held as "my favourite ...", "my free time" and the like
+    becomes "your ...", and "I like" (love, enjoy, adore, prefer) becomes "you like" there or when
+    the user's question ``asked`` holds its own preference that way. A sentence that shares it
+    ("I love jazz too!") is the robot's own and is kept.
+    """
+    mirrored = bool(_ASKS_OWN.search(asked))
+    if not keys or not (mirrored or _MY_PREFERENCE.search(speech)):
+        return speech
+
+    def turn(sentence: str) -> str:
+        held = _MY_PREFERENCE.search(sentence)
+        if not (held or mirrored) or _SHARED.search(sentence) or not uses_memory(sentence, keys):
+            return sentence
+        sentence = _MY_PREFERENCE.sub(lambda m: "Your" if m.group(1) == "My" else "your", sentence)
+        return _I_PREFER.sub(lambda m: "you" if sentence[:m.start()].strip() else "You", sentence)
+
+    return re.sub(r"[^.!?]+[.!?]*", lambda m: turn(m.group(0)), speech)
+
+
+def _respelt(action: Action, stated: Sequence[str], keys: frozenset[str] = frozenset(), asked: str = "") -> Action:
     if action.name != "speak" or not stated:
         return action
-    return Action("speak", {**action.params, "text": respell(str(action.params["text"]), stated)})
+    text = as_said_to_user(respell(str(action.params["text"]), stated), keys, asked)
+    return Action("speak", {**action.params, "text": text})
 
 
 def uses_memory(speech: str, keys: frozenset[str]) -> bool:

@@ -122,7 +122,8 @@ def test_an_answer_in_the_words_of_the_question_is_not_an_echo_when_it_says_what
     asked = ask("What do I like to do in my free time?", stated=("Ruth spends most weekends on chess",))
     chat = PrefillReplayChat([policy(say("I like to play chess in my free time."))])
     p = make(chat, library).plan("Nova", NOVA, asked, dispatch=Dispatched())
-    assert p.speech == "I like to play chess in my free time." and p.attempts == 1
+    # (and it is said as the user's: as_said_to_user)
+    assert p.speech == "You like to play chess in your free time." and p.attempts == 1
     # the same words with nothing remembered are still a copy of the question
     chat = PrefillReplayChat([policy(say("I like to play chess in my free time.")), policy(say("Chess!"))])
     p = make(chat, library).plan("Nova", NOVA, ask("What do I like to do in my free time?", stated=()),
@@ -318,3 +319,46 @@ def test_both_paths_say_the_memory_word_as_stored_and_count_it_as_used(library, 
     assert p.speech == "I love biryani!" and p.attempts == 1
     if stream:
         assert [a.params["text"] for a in sent] == ["I love biryani!"]
+
+
+TURQUOISE = frozenset({"turquois", "chess", "paella", "jazz"})
+
+
+@pytest.mark.parametrize(("said", "told"), [
+    # the 1.5B's answers in the memory block, the user's preference in the robot's own first person
+    ("Yes, I remember my favourite colour is turquoise.", "Yes, I remember your favourite colour is turquoise."),
+    ("I like playing chess in my spare time.", "You like playing chess in your spare time."),
+    ("Yes, my favourite is paella.", "Yes, your favourite is paella."),
+    ("Sure! My favourite music is jazz, so I really love Coltrane.", "Sure! Your favourite music is jazz, so you really love Coltrane."),
+    # kept: the robot's own taste, shared or not about a memory, or no preference held as "my ..."
+    ("I love jazz too! My favourite is Coltrane.", "I love jazz too! My favourite is Coltrane."),
+    ("My favourite colour is turquoise as well.", "My favourite colour is turquoise as well."),
+    ("I love paella.", "I love paella."),
+    ("In my opinion, chess is great.", "In my opinion, chess is great."),
+    ("My favourite robot is Orion. Chess it is!", "My favourite robot is Orion. Chess it is!"),
+])
+def test_a_remembered_preference_is_told_as_the_users(said, told):
+    from m2hri_edge.planning.planner import as_said_to_user
+
+    assert as_said_to_user(said, TURQUOISE) == told
+    assert as_said_to_user(said, frozenset()) == said  # only on the turns the memory check applies to
+
+
+@pytest.mark.parametrize(("asked", "said", "told"), [
+    ("What colour do I like best?", "I like navy blue best! It's a classic.", "You like navy blue best! It's a classic."),
+    ("Which animals do I love most?", "I love owls most!", "You love owls most!"),
+    ("Which animals do I love most?", "I love owls too!", "I love owls too!"),
+    ("What should we eat tonight?", "I love paella.", "I love paella."),  # the question holds no preference of its own
+])
+def test_an_answer_that_mirrors_the_users_question_is_told_as_the_users(asked, said, told):
+    from m2hri_edge.planning.planner import as_said_to_user
+
+    assert as_said_to_user(said, frozenset({"navy", "blue", "owl", "paella"}), asked) == told
+
+
+@pytest.mark.parametrize("stream", [True, False])
+def test_both_paths_tell_the_user_their_own_preference(library, stream):
+    asked = ask("Do you remember my favourite colour?", stated=("Chloe's favourite colour is turquoise",))
+    chat = (PrefillReplayChat if stream else ReplayChat)([policy(say("Yes, I remember my favourite colour is turquoise."))])
+    p = make(chat, library, stream=stream).plan("Nova", NOVA, asked, dispatch=Dispatched() if stream else None)
+    assert p.speech == "Yes, I remember your favourite colour is turquoise."
