@@ -26,7 +26,7 @@ import jsonschema
 import numpy as np
 
 from m2hri_edge.backends.base import BackendError, ChatBackend, Message
-from m2hri_edge.memory.records import Kind, MemoryRecord, MemoryTurn, stated_sentences, third_person
+from m2hri_edge.memory.records import Kind, MemoryRecord, MemoryTurn, display_name, stated_sentences, third_person
 
 log = logging.getLogger(__name__)
 
@@ -177,20 +177,28 @@ def _stem(word: str) -> str:
     return word[:6]
 
 
-def ungrounded_words(fact: str, source: str) -> list[str]:
-    """The fact's content words that nothing in ``source`` supports (compared by a crude stem)."""
-    said = {_stem(w) for w in _WORD.findall(source.casefold())}
-    return [w for w in _WORD.findall(fact.casefold()) if w not in _FRAME_WORDS and _stem(w) not in said]
+def ungrounded_words(fact: str, source: str, names: Sequence[str] = ()) -> list[str]:
+    """The fact's content words that nothing in ``source`` supports (compared by a crude stem); the
+    user's ``names`` are who the fact is about, never new."""
+    said = {_stem(w) for w in _WORD.findall(" ".join([source, *names]).casefold())}
+    return [w for w in _content(fact, names) if _stem(w) not in said]
 
 
-def grounded(fact: str, source: str) -> bool:
+def _content(fact: str, names: Sequence[str]) -> list[str]:
+    who = {w for n in names for w in _WORD.findall(n.casefold())}
+    return [w for w in _WORD.findall(fact.casefold()) if w not in _FRAME_WORDS and w.removesuffix("'s") not in who]
+
+
+def grounded(fact: str, source: str, names: Sequence[str] = ()) -> bool:
     """True when the fact restates what the user said: at most a third of its content words are new.
 
     Small models fill a slot they were not given ("Do you remember my favourite colour?" came back as
-    "The user's favourite colour is red"); such a fact names a value the user never said.
+    "The user's favourite colour is red"); such a fact names a value the user never said. The user's
+    ``names`` are not content: the 1.5B wrote "Diego loves chess" for Diego's "In my free time I love
+    chess.", and with "diego" counted as a new word (one of two) the fact was dropped.
     """
-    content = [w for w in _WORD.findall(fact.casefold()) if w not in _FRAME_WORDS]
-    return bool(content) and len(ungrounded_words(fact, source)) <= len(content) // 3
+    content = _content(fact, names)
+    return bool(content) and len(ungrounded_words(fact, source, names)) <= len(content) // 3
 
 
 def episode_text(turn: MemoryTurn, *, max_reply_chars: int = 160) -> str:
@@ -282,16 +290,20 @@ class MemoryController:
             return [], 0.5
         facts = []
         seen = set()
+        names = (turn.user_id, display_name(turn.user_id))
         for item in data["facts"]:
             text = third_person(" ".join(str(item["fact"]).split()))
-            if not grounded(text, stated):
+            if not grounded(text, stated, names):
                 log.info("memory controller of %s: dropped a fact the user did not state: %r (new words: %s)",
-                         self.agent, text, ", ".join(ungrounded_words(text, stated)))
+                         self.agent, text, ", ".join(ungrounded_words(text, stated, names)))
                 continue
             if text.casefold() not in seen:  # grounded: never empty
                 seen.add(text.casefold())
                 facts.append((text, (int(item["importance"]) - 1) / 4.0))
-        return facts, (int(data["episode_importance"]) - 1) / 4.0
+        # a turn is at least as memorable as what it taught: the 1.5B copies the example without facts
+        # and rates nearly every turn 1 (importance 0), "In my free time I love chess." included
+        episode = max([(int(data["episode_importance"]) - 1) / 4.0, *(imp for _, imp in facts)])
+        return facts, episode
 
     def decide(self, candidate: str, neighbours: Sequence[tuple[MemoryRecord, float]]) -> tuple[Verdict, str, str]:
         """(verdict, target id or "", reasoning) for a candidate similar to stored memories."""

@@ -3,6 +3,7 @@ forgetting, the without-memory condition, background writes and concurrent reads
 
 from __future__ import annotations
 
+import json
 import dataclasses
 import sys
 import threading
@@ -13,7 +14,7 @@ import numpy as np
 import pytest
 from memory_fakes import scripted_chat
 
-from m2hri_edge.backends.fakes import HashEmbedder
+from m2hri_edge.backends.fakes import HashEmbedder, ReplayChat
 from m2hri_edge.config import MemoryConfig
 from m2hri_edge.memory import (
     AgentMemory,
@@ -393,3 +394,21 @@ def test_recalled_facts_name_the_user_and_come_before_episodes() -> None:
         "- (fact) user-7 has a cat",  # an id that is not a plain name is shown as it is
         '- (episode) Ruth said: "Ruth spends weekends on chess."',
     ]
+
+
+def test_a_fact_that_names_the_user_is_kept_and_makes_its_episode_memorable(mem_cfg: MemoryConfig,
+                                                                            embedder: HashEmbedder) -> None:
+    """The 1.5B wrote "Diego loves chess" for "In my free time I love chess." and rated the turn 1: the fact
+    was dropped as ungrounded ("diego" was a new word) and the episode stored with importance 0."""
+    def by_name(line: str) -> list[tuple[str, int]]:
+        return [("Diego loves chess", 3), ("Diego's brother plays golf", 3)]
+
+    chat = ReplayChat(responder=lambda messages, schema: json.dumps(
+        {"facts": [{"fact": f, "importance": i} for f, i in by_name(messages[-1].content)], "episode_importance": 1}))
+    with AgentMemory("nao_a", mem_cfg, embedder=embedder, chat=chat, session_id="s1") as mem:
+        mem.remember(_turn("diego", "In my free time I love chess."))
+        mem.flush(10)
+        facts = [r.text for r in mem.records("diego") if r.kind == "semantic"]
+        episode = next(r for r in mem.records("diego") if r.kind == "episodic")
+    assert facts == ["Diego loves chess"]  # the brother and the golf are still new words: dropped
+    assert episode.importance == 0.5  # the fact's importance, not the model's 1 for the turn
