@@ -244,11 +244,8 @@ class Planner:
         return (request.stated, keys) if keys else ((), keys)
 
     def _focus(self, request: PlanRequest) -> list[str]:
-        rel = request.relevance
-        if not rel or len(rel) != len(request.stated) or (best := max(rel)) < self.cfg.memory_focus_floor:
-            return []
-        near = sorted(((r, i) for i, r in enumerate(rel) if r >= best - self.cfg.memory_focus_margin), reverse=True)
-        return [request.stated[i] for _, i in near]  # nearest first: the second try names them in this order
+        return memory_focus(request.stated, request.relevance, self.cfg.memory_focus_margin,
+                            self.cfg.memory_focus_floor)
 
     def _prepare(self, name: str, personality: Personality, request: PlanRequest
                  ) -> tuple[Behaviour, tuple[int, int, int], dict, list[Message]]:
@@ -747,6 +744,15 @@ def asks_about_user(words: str) -> bool:
     """True for a question or request that concerns the user: first person and a question mark, or an
     imperative asking for a suggestion."""
     return bool(_ABOUT_US.search(words)) and (words.rstrip().endswith("?") or bool(REQUEST.match(words)))
+
+
+def memory_focus(stated: Sequence[str], relevance: Sequence[float], margin: float, floor: float) -> list[str]:
+    """The statements within ``margin`` of the one nearest the question, nearest first (the order the
+    second try names them in); [] when the nearest is below ``floor`` or the relevance is missing."""
+    if not relevance or len(relevance) != len(stated) or (best := max(relevance)) < floor:
+        return []
+    near = sorted(((r, i) for i, r in enumerate(relevance) if r >= best - margin), reverse=True)
+    return [stated[i] for _, i in near]
 
 
 def _key(token: str) -> str:
