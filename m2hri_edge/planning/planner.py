@@ -849,7 +849,7 @@ def _respelt(action: Action, stated: Sequence[str], keys: frozenset[str] = froze
 
 def uses_memory(speech: str, keys: frozenset[str]) -> bool:
     """True when ``speech`` says one of the memory words ``keys`` (stems, as :func:`memory_words`); a
-    word that begins with a key of five letters or more counts too ("I love biryania!": the 1.5B's
-    misspelt recall was asked again, and the retry asked back)."""
+    word that begins with a key of five letters or more counts too ("painter" for "painting"; a
+    misspelt memory word is respelt before the check, :func:`respell`)."""
     long = [k for k in keys if len(k) >= 5]
     return any((w := _key(t)) in keys or any(w.startswith(k) for k in long) for t in tokenize(speech))
