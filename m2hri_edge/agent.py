@@ -13,7 +13,7 @@ from typing import Any
 
 from m2hri_edge.config import AgentConfig, Personality
 from m2hri_edge.coordination.coordinator import Candidate
-from m2hri_edge.memory.records import MemoryHit, user_statements
+from m2hri_edge.memory.records import MemoryHit, recalled_replies, user_statements
 from m2hri_edge.personality import Behaviour, behaviour_of
 from m2hri_edge.planning.actions import ActionLibrary
 from m2hri_edge.planning.planner import Dispatch, Planner, PlanRequest, Review, asks_about_user
@@ -88,7 +88,7 @@ class Agent:
         """
         stated = tuple(user_statements(list(hits)))
         request = PlanRequest(observation, tuple(context), memories, tuple(others), stated,
-                              self._relevance(observation, stated))
+                              self._relevance(observation, stated), tuple(recalled_replies(list(hits))))
         return self.planner.plan(self.name, self.personality, request, review, dispatch)
 
     def _relevance(self, observation: Observation, stated: Sequence[str]) -> tuple[float, ...]:

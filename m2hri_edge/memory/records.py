@@ -313,6 +313,18 @@ def user_statements(hits: list[MemoryHit]) -> list[str]:
     return out
 
 
+_REPLY = re.compile(r'(?P<who>[^"\s]+) replied: "(?P<said>[^"]*)"')
+
+
+def recalled_replies(hits: list[MemoryHit]) -> list[str]:
+    """What the robots said in the recalled episodes, as "Nova: ..." lines: a robot that says one of
+    them again repeats itself. Asked to use a memory, the 1.5B answered Omar's "Any ideas for what I could
+    do this weekend?" with "That's a great hobby! What's your favorite camera model?", its own reply of
+    session 1, word for word."""
+    return [f"{m['who']}: {m['said'].rstrip('…').strip()}" for h in hits if h.kind == "episodic"
+            for m in _REPLY.finditer(_WS.sub(" ", h.text))]
+
+
 def _stated_part(hit: MemoryHit) -> str:
     """``hit``'s normalized text, an episode's user's words without their questions and requests: they
     say nothing about the user, and an earlier "Suggest a hobby for me." was the statement nearest to

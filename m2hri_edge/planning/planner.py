@@ -78,6 +78,8 @@ class PlanRequest:
     # the cosine similarity of each of ``stated`` to the user's words, when the memory check applies
     # (AgentMemory.relevance); () when not measured
     relevance: Sequence[float] = ()
+    # what the robots said in the recalled episodes (memory.records.recalled_replies): never said again
+    said_before: Sequence[str] = ()
 
 
 # with long-term memory on: without it, the 1.5B answered "What do I like to do in my free time?" about
@@ -283,7 +285,8 @@ class Planner:
         recalled, keys = self._recalled(name, request)
         actions: tuple[Action, ...] | None = None
         # the gloss is an instruction: the 0.5B said it as its answer ("Chloe means Chloe by I, me and my")
-        previous = [request.observation.text, self.example(personality).reply, *request.context, _gloss(request)]
+        previous = [request.observation.text, self.example(personality).reply, *request.context, _gloss(request),
+                    *request.said_before]
         user = display_name(request.observation.user_id)
         temperature = 0.0  # greedy; a regeneration samples (see PlannerConfig.retry_temperature)
         while True:
@@ -375,7 +378,7 @@ class Planner:
         behaviour, limits, schema, messages = self._prepare(name, personality, request)
         max_tokens, max_chars, max_actions = limits
         example = self.example(personality).reply
-        previous = [request.observation.text, example, *request.context, _gloss(request)]
+        previous = [request.observation.text, example, *request.context, _gloss(request), *request.said_before]
         user = display_name(request.observation.user_id)
         errors: list[str] = []
         raws: list[str] = []
@@ -452,7 +455,7 @@ class Planner:
                 if opening and "echo" in retry[1]:
                     # sampled, the 1.5B wrote the copied line again word for word (the other robot's
                     # answer, or the user's statement); greedy with its word runs banned, it cannot
-                    avoid = [request.observation.text, example, *_spoken_lines(request.context)]
+                    avoid = [request.observation.text, example, *_spoken_lines([*request.context, *request.said_before])]
                     temperature = 0.0
                 continue
             if retry is not None:

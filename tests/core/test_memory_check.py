@@ -362,3 +362,24 @@ def test_both_paths_tell_the_user_their_own_preference(library, stream):
     chat = (PrefillReplayChat if stream else ReplayChat)([policy(say("Yes, I remember my favourite colour is turquoise."))])
     p = make(chat, library, stream=stream).plan("Nova", NOVA, asked, dispatch=Dispatched() if stream else None)
     assert p.speech == "Yes, I remember your favourite colour is turquoise."
+
+
+def test_a_reply_the_robot_gave_in_a_recalled_episode_is_not_said_again(library):
+    """Omar's weekend in the 1.5B's session-9 run: the memory retry said the robot's own reply of session 1."""
+    hit = MemoryHit('omar said: "I spend most weekends on photography." Nova replied: "That\'s a great hobby! '
+                    'What\'s your favorite camera model?"', "episodic", 1.0, {"user_id": "omar"})
+    from m2hri_edge.memory.records import recalled_replies
+
+    said_before = tuple(recalled_replies([hit]))
+    assert said_before == ("Nova: That's a great hobby! What's your favorite camera model?",)
+    asked = PlanRequest(Observation("Nova", 1, "omar", "Any ideas for what I could do this weekend?"), (),
+                        "", ("Orion",), ("Omar spends most weekends on photography",), (), said_before)
+    chat = PrefillReplayChat([policy(say("How about a picnic in the park?")),
+                              policy(say("That's a great hobby! What's your favorite camera model?")),
+                              policy(say("Take your camera out: photography at the harbour!"))])
+    sent = Dispatched()
+    p = make(chat, library).plan("Nova", NOVA, asked, dispatch=sent)
+    assert p.speech == "Take your camera out: photography at the harbour!" and p.attempts == 3
+    assert any("echo" in e for e in p.errors)
+    # the regeneration after the copy may not write the old reply's word runs either
+    assert "That's a great hobby! What's your favorite camera model?" in chat.calls[2]["avoid"]
