@@ -241,11 +241,7 @@ class AgentMemory:
         runs "In my free time I love chess." ranked tenth for that question, below the user's food, music
         and colour, and was never recalled.
         """
-        k = self.cfg.top_k if k is None else int(k)
-        if about_user and self.cfg.kind_weight > 0 and self.embedder is not None:
-            hits = self._by_kind(observation.text, self.search(observation.text, observation.user_id, k=3 * k), k)
-        else:
-            hits = self.search(observation.text, observation.user_id, k=k)
+        hits = self.ranked(observation.text, observation.user_id, k=k, about_user=about_user)
         if hits:
             self._submit(("touch", [(h.kind, h.id) for h in hits], time.time()))
         return hits
@@ -283,6 +279,13 @@ class AgentMemory:
             store = self.stores[kind]
             per_store.append(store.search(qvec, text if mode != "dense" else None, scopes, n))
         return fuse(per_store, k=k, weights=self.weights, mode=mode, now=time.time() if now is None else now)
+
+    def ranked(self, text: str, user_id: str, *, k: int | None = None, about_user: bool = False) -> list[MemoryHit]:
+        """What :meth:`recall` returns for ``text``, without marking the memories accessed."""
+        k = self.cfg.top_k if k is None else int(k)
+        if about_user and self.cfg.kind_weight > 0 and self.embedder is not None:
+            return self._by_kind(text, self.search(text, user_id, k=3 * k), k)
+        return self.search(text, user_id, k=k)
 
     def _by_kind(self, text: str, hits: list[MemoryHit], k: int) -> list[MemoryHit]:
         """The top ``k`` of ``hits`` with ``kind_weight`` x their kind affinity to ``text`` added."""

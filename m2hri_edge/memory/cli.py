@@ -34,6 +34,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     search.add_argument("query", help="the query text")
     search.add_argument("-k", type=int, default=None, help="number of hits (default: memory.top_k)")
     search.add_argument("--mode", choices=("hybrid", "dense", "lexical"), default="hybrid")
+    search.add_argument("--as-recall", action="store_true",
+                        help="rank as the agent's recall does: a question about the user is also ranked by the kind "
+                             "of preference it asks for (memory.kind_weight); prints the time taken")
     search.set_defaults(func=_search)
 
     export = sub.add_parser("export", help="write an agent's memories as JSON lines (no vectors)")
@@ -119,10 +122,25 @@ def _show(args: argparse.Namespace) -> int:
 
 def _search(args: argparse.Namespace) -> int:
     with _open(args, embed=args.mode != "lexical") as memory:
-        hits = memory.search(args.query, args.user, k=args.k, mode=args.mode)
+        if args.as_recall:
+            from m2hri_edge.planning.planner import asks_about_user
+
+            if args.mode != "hybrid":
+                raise SystemExit("--as-recall ranks as recall does, with both signals: leave --mode at hybrid")
+            about = asks_about_user(args.query)
+            memory.search(args.query, args.user, k=args.k)  # loads the embedder and embeds the query
+            # the first ranked call embeds the kinds' descriptions and the statements; the second finds them cached
+            for attempt in ("first", "again"):
+                start = time.perf_counter()
+                hits = memory.ranked(args.query, args.user, k=args.k, about_user=about)
+                print(f"recall ({'ranked by kind' if about else 'not about the user'}), {attempt}: "
+                      f"{(time.perf_counter() - start) * 1000:.1f} ms", file=sys.stderr)
+        else:
+            hits = memory.search(args.query, args.user, k=args.k, mode=args.mode)
         for h in hits:
             p = h.provenance
-            print(f"{h.score:6.3f}  {h.kind:<8}  dense#{p['dense_rank']}  bm25#{p['lexical_rank']}  {p['id']}  {h.text}")
+            kind = f"  kind{p['kind_affinity']:+.2f}" if "kind_affinity" in p else ""
+            print(f"{h.score:6.3f}  {h.kind:<8}  dense#{p['dense_rank']}  bm25#{p['lexical_rank']}{kind}  {p['id']}  {h.text}")
         if not hits:
             print(f"no memories of {args.user!r} match", file=sys.stderr)
     return 0

@@ -58,6 +58,22 @@ def test_search_shows_ranked_hits_with_their_ranks(setup: tuple[Path, Path], cap
     assert "teal" in first and "f1" in first and "bm25#1" in first
 
 
+@pytest.mark.parametrize(("query", "ranked_by_kind"), [("What colour do I like?", True), ("Tell Orion a joke.", False)])
+def test_search_as_recall_ranks_a_question_about_the_user_by_kind(setup: tuple[Path, Path], query: str,
+                                                                  ranked_by_kind: bool,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    cfg, _ = setup
+    assert main(["memory", "search", "--config", str(cfg), "--agent", "Nova", "--user", "alice", "--as-recall", query]) == 0
+    captured = capsys.readouterr()
+    assert ("ranked by kind" in captured.err) is ranked_by_kind and captured.err.count(" ms") == 2
+    hits = captured.out.splitlines()
+    assert hits and all(("kind" in line.split("#")[2][:12]) is ranked_by_kind for line in hits), hits
+    assert "cello" not in captured.out
+    with pytest.raises(SystemExit, match="--as-recall"):
+        main(["memory", "search", "--config", str(cfg), "--agent", "Nova", "--user", "alice", "--as-recall",
+              "--mode", "dense", query])
+
+
 def test_export_writes_json_lines(setup: tuple[Path, Path], tmp_path: Path) -> None:
     cfg, _ = setup
     out = tmp_path / "alice.jsonl"
