@@ -13,10 +13,10 @@ from typing import Any
 
 from m2hri_edge.config import AgentConfig, Personality
 from m2hri_edge.coordination.coordinator import Candidate
-from m2hri_edge.memory.records import MemoryHit, recalled_replies, user_statements
+from m2hri_edge.memory.records import MemoryHit, asks_about_user, recalled_replies, user_statements
 from m2hri_edge.personality import Behaviour, behaviour_of
 from m2hri_edge.planning.actions import ActionLibrary
-from m2hri_edge.planning.planner import Dispatch, Planner, PlanRequest, Review, asks_about_user
+from m2hri_edge.planning.planner import Dispatch, Planner, PlanRequest, Review
 from m2hri_edge.types import Observation, Policy
 
 log = logging.getLogger(__name__)

@@ -123,7 +123,7 @@ def _show(args: argparse.Namespace) -> int:
 def _search(args: argparse.Namespace) -> int:
     with _open(args, embed=args.mode != "lexical") as memory:
         if args.as_recall:
-            from m2hri_edge.planning.planner import asks_about_user
+            from m2hri_edge.memory.records import asks_about_user
 
             if args.mode != "hybrid":
                 raise SystemExit("--as-recall ranks as recall does, with both signals: leave --mode at hybrid")

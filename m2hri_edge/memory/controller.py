@@ -26,7 +26,14 @@ import jsonschema
 import numpy as np
 
 from m2hri_edge.backends.base import BackendError, ChatBackend, Message
-from m2hri_edge.memory.records import Kind, MemoryRecord, MemoryTurn, display_name, stated_sentences, third_person
+from m2hri_edge.memory.records import (
+    Kind,
+    MemoryRecord,
+    MemoryTurn,
+    display_name,
+    stated_sentences,
+    third_person,
+)
 
 log = logging.getLogger(__name__)
 

@@ -407,7 +407,7 @@ def scenario_recall(
 
     from m2hri_edge.config import MemoryConfig
     from m2hri_edge.memory.api import open_memory
-    from m2hri_edge.memory.records import MemoryTurn, render_hits
+    from m2hri_edge.memory.records import MemoryTurn, asks_about_user, render_hits
     from m2hri_edge.types import Observation
 
     doc = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
@@ -433,7 +433,7 @@ def scenario_recall(
                     words = (turn.get("checks") or {}).get("recall") or []
                     if words:
                         obs = Observation(agent=agent, turn=ti, user_id=user, text=turn["say"])
-                        hits = memory.recall(obs, k=max(ks))
+                        hits = memory.recall(obs, k=max(ks), about_user=asks_about_user(turn["say"]))
                         for w in words:
                             expected += 1
                             for k in ks:

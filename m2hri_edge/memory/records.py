@@ -44,6 +44,8 @@ FIRST_PERSON = re.compile(r"\b(I|me|my|mine|myself)\b", re.I)
 _QUOTE = re.compile(r'^(?P<who>[^"]+?) said: "(?P<said>[^"]*)"')
 # an imperative that asks for something: "Suggest a hobby for me.", "Please recommend a film."
 REQUEST = re.compile(r"^\W*(?:please\s+)?(?:suggest|recommend|tell|remind|pick|choose|name|give)\b", re.I)
+# a question or request about the user: "What do I like?", "What should we eat tonight?", "Suggest a hobby for me."
+_ABOUT_US = re.compile(r"\b(I|me|my|mine|myself|we|us|our)\b", re.I)
 _SENTENCE = re.compile(r"[^.!?]+[.!?]*")
 _THE_USER = re.compile(r"\b[Tt]he user\b")
 # a question's auxiliary before "I": "do I like" -> "does Ruth like"
@@ -335,6 +337,13 @@ def _stated_part(hit: MemoryHit) -> str:
         return text
     kept = [s for s in stated_sentences(quote["said"]) if not REQUEST.match(s)]
     return f'{quote["who"]} said: "{" ".join(kept)}"' if kept else ""
+
+
+def asks_about_user(words: str) -> bool:
+    """True for a question or request that concerns the user: first person and a question mark, or an
+    imperative asking for a suggestion. Recall ranks such a question by the kind of preference it asks
+    for, and the planner's memory check applies to its answer."""
+    return bool(_ABOUT_US.search(words)) and (words.rstrip().endswith("?") or bool(REQUEST.match(words)))
 
 
 def stated_sentences(text: str) -> list[str]:

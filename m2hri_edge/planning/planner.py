@@ -19,7 +19,7 @@ from typing import NamedTuple
 from m2hri_edge.backends.base import BackendError, ChatBackend, Message, PrefillChat, StreamingChat
 from m2hri_edge.config import Personality, PlannerConfig
 from m2hri_edge.memory.lexical import stem, tokenize
-from m2hri_edge.memory.records import FIRST_PERSON, REQUEST, display_name, introduction
+from m2hri_edge.memory.records import FIRST_PERSON, asks_about_user, display_name, introduction
 from m2hri_edge.personality import (
     VOICED_EXAMPLE_USER,
     Behaviour,
@@ -737,16 +737,7 @@ def _limit_speech(actions: tuple[Action, ...], max_words: int) -> tuple[Action, 
     return tuple(out)
 
 
-# a question or request about the user, what the memory check applies to: "What do I like?", "What
-# should we eat tonight?", "Suggest a hobby for me."
-_ABOUT_US = re.compile(r"\b(I|me|my|mine|myself|we|us|our)\b", re.I)
 _REMIND_AT_MOST = 4  # statements named when the planner asks again (_worth_naming)
-
-
-def asks_about_user(words: str) -> bool:
-    """True for a question or request that concerns the user: first person and a question mark, or an
-    imperative asking for a suggestion."""
-    return bool(_ABOUT_US.search(words)) and (words.rstrip().endswith("?") or bool(REQUEST.match(words)))
 
 
 def memory_focus(stated: Sequence[str], relevance: Sequence[float], margin: float, floor: float) -> list[str]:

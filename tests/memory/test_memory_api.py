@@ -3,8 +3,8 @@ forgetting, the without-memory condition, background writes and concurrent reads
 
 from __future__ import annotations
 
-import json
 import dataclasses
+import json
 import sys
 import threading
 import time
