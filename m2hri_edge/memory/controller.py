@@ -214,7 +214,8 @@ def episode_text(turn: MemoryTurn, *, max_reply_chars: int = 160) -> str:
     for speaker, text in turn.replies:
         text = text.strip()
         if len(text) > max_reply_chars:
-            text = text[: max_reply_chars - 1].rstrip() + "…"
+            # at a word's end: the 1.5B copied a cut reply from a recalled episode, "What do y…" included
+            text = text[: max_reply_chars - 1].rsplit(" ", 1)[0].rstrip() + "…"
         if text:
             parts.append(f'{speaker} replied: "{text}"')
     return " ".join(parts)

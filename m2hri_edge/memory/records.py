@@ -323,7 +323,7 @@ def recalled_replies(hits: list[MemoryHit]) -> list[str]:
     them again repeats itself. Asked to use a memory, the 1.5B answered Omar's "Any ideas for what I could
     do this weekend?" with "That's a great hobby! What's your favorite camera model?", its own reply of
     session 1, word for word."""
-    return [f"{m['who']}: {m['said'].rstrip('…').strip()}" for h in hits if h.kind == "episodic"
+    return [f"{m['who']}: {m['said'].strip()}" for h in hits if h.kind == "episodic"
             for m in _REPLY.finditer(_WS.sub(" ", h.text))]
 
 

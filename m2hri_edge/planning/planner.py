@@ -285,8 +285,7 @@ class Planner:
         recalled, keys = self._recalled(name, request)
         actions: tuple[Action, ...] | None = None
         # the gloss is an instruction: the 0.5B said it as its answer ("Chloe means Chloe by I, me and my")
-        previous = [request.observation.text, self.example(personality).reply, *request.context, _gloss(request),
-                    *request.said_before]
+        previous = [request.observation.text, self.example(personality).reply, *request.context, _gloss(request)]
         user = display_name(request.observation.user_id)
         temperature = 0.0  # greedy; a regeneration samples (see PlannerConfig.retry_temperature)
         while True:
@@ -311,8 +310,8 @@ class Planner:
                 log.warning("%s: no valid policy after %d attempts: %s", name, attempts, problems)
                 return Policy(name, (), attempts, fallback=True, errors=tuple(errors), raw="\n".join(raws))
             parsed = tuple(_without_cut_sentence(a, max_chars) for a in parsed)
-            parsed = tuple(_drop_echoed_sentences(a, previous, user, request.observation.text, keys)
-                           for a in parsed if a is not None)
+            parsed = tuple(_drop_echoed_sentences(a, previous, user, request.observation.text, keys,
+                                                  request.said_before) for a in parsed if a is not None)
             parsed = tuple(a for a in parsed if a is not None)
             parsed = tuple(_respelt(a, request.stated, keys, request.observation.text) for a in parsed)
             speech = " ".join(str(a.params["text"]) for a in parsed if a.name == "speak")
@@ -378,7 +377,7 @@ class Planner:
         behaviour, limits, schema, messages = self._prepare(name, personality, request)
         max_tokens, max_chars, max_actions = limits
         example = self.example(personality).reply
-        previous = [request.observation.text, example, *request.context, _gloss(request), *request.said_before]
+        previous = [request.observation.text, example, *request.context, _gloss(request)]
         user = display_name(request.observation.user_id)
         errors: list[str] = []
         raws: list[str] = []
@@ -392,7 +391,7 @@ class Planner:
         while True:
             attempts += 1
             checks = _StreamChecks(self.library, behaviour, max_chars, previous, dispatch, budget, user=user,
-                                   memory_keys=keys, stated=request.stated)
+                                   memory_keys=keys, stated=request.stated, said_before=request.said_before)
             # with the memory check on, the first speech is held until it is whole: it is what gets checked
             parser = PolicyStream(split_speech=not keys, max_chars=max_chars)
             retry: tuple[str, list[str]] | None = None
@@ -563,8 +562,10 @@ class _StreamChecks:
 
     def __init__(self, library: ActionLibrary, behaviour: Behaviour, max_chars: int, previous: Sequence[str],
                  dispatch: Dispatch, budget: dict[str, int], user: str = "",
-                 memory_keys: frozenset[str] = frozenset(), stated: Sequence[str] = ()) -> None:
+                 memory_keys: frozenset[str] = frozenset(), stated: Sequence[str] = (),
+                 said_before: Sequence[str] = ()) -> None:
         self.library = library
+        self.said_before = said_before  # PlanRequest.said_before
         self.stated = stated  # the user's recalled statements: how their memory words are spelt
         self.memory_keys = memory_keys  # Planner.memory_keys: the first speech must use one
         self.user = user  # the user's name as the prompt gives it
@@ -603,7 +604,7 @@ class _StreamChecks:
                 return None
         elif action.name == "speak":
             kept = _drop_echoed_sentences(action, [*self.previous, *self._said], self.user, self.previous[0],
-                                          self.memory_keys)
+                                          self.memory_keys, self.said_before)
             if kept is None:
                 self.echoed = True
                 # retried at once: left to the end of the reply, a gesture after it was dispatched first
@@ -669,13 +670,16 @@ def claims_name(sentence: str, name: str) -> bool:
 
 
 def _drop_echoed_sentences(action: Action, previous: Sequence[str], user: str = "", asked: str = "",
-                           keys: frozenset[str] = frozenset()) -> Action | None:
+                           keys: frozenset[str] = frozenset(), said_before: Sequence[str] = ()) -> Action | None:
     """The speech without the sentences that copy an earlier line, or that take the user's
     introduction as the robot's own: told "Nova, Orion, I'm Priya.", the 1.5B answered "I'm Priya.".
 
     A sentence that says one of the memory words ``keys`` is not a copy of the user's question
     ``asked``: "I like to play chess in my free time." answers "What do I like to do in my free time?"
-    with what was remembered, though most of its words are the question's.
+    with what was remembered, though most of its words are the question's. Nor is it a copy of what a
+    robot said in a recalled episode (``said_before``): "Hiking sounds like a fun way to relax." said
+    again is the memory used; "What's your favorite camera model?" said again is a robot repeating itself,
+    and so is the last sentence of a recalled reply that was cut short.
     """
     if action.name != "speak":
         return action
@@ -685,8 +689,14 @@ def _drop_echoed_sentences(action: Action, previous: Sequence[str], user: str = 
     question = {asked.strip(), *_sentences(asked)} if asked and keys else set()
     besides = [e for e in earlier if e.split(":", 1)[-1].strip() not in question] if question else earlier
 
+    # labelled, as is_echo reads every line: a sentence's own colon ("the most: the views") is not a label
+    recalled = [f"said: {s}" for line in said_before for s in _sentences(line.split(":", 1)[-1])]
+    cut = [s for s in recalled if s.endswith("…")]  # where the episode's reply was cut: half a sentence
+
     def copied(sentence: str) -> bool:
-        return is_echo(sentence, besides if question and uses_memory(sentence, keys) else earlier)
+        if uses_memory(sentence, keys):
+            return is_echo(sentence, besides if question else earlier) or is_echo(sentence, cut)
+        return is_echo(sentence, earlier) or is_echo(sentence, recalled)
 
     kept = [s for s in sentences if not copied(s) and not claims_name(s, user)]
     if len(kept) == len(sentences):

@@ -383,3 +383,22 @@ def test_a_reply_the_robot_gave_in_a_recalled_episode_is_not_said_again(library)
     assert any("echo" in e for e in p.errors)
     # the regeneration after the copy may not write the old reply's word runs either
     assert "That's a great hobby! What's your favorite camera model?" in chat.calls[2]["avoid"]
+
+
+def test_a_recalled_reply_said_again_is_kept_where_it_uses_the_memory(library):
+    """Chloe's weekend in session 9's second run: the memory retry copied the recalled reply, whose hiking
+    sentence was then dropped as a repetition, and "That's great! What do y…" was said."""
+    from m2hri_edge.memory.controller import episode_text
+    from m2hri_edge.memory.records import MemoryTurn, recalled_replies
+
+    old = ("That's great! Hiking sounds like a fun way to relax and enjoy the outdoors. What do you like about "
+           "hiking the most: the views, the quiet trails, the fresh air or the exercise?")
+    text = episode_text(MemoryTurn("chloe", "s1", 3, "I spend most weekends on hiking.", (("Nova", old),)))
+    assert text.endswith('the quiet trails, the fresh air…"')  # cut at a word's end
+    said_before = tuple(recalled_replies([MemoryHit(text, "episodic", 1.0, {"user_id": "chloe"})]))
+    asked = PlanRequest(Observation("Nova", 1, "chloe", "Any ideas for what I could do this weekend?"), (), "",
+                        ("Orion",), ("Chloe spends most weekends on hiking",), (), said_before)
+    copy = said_before[0].split(": ", 1)[1]
+    chat = PrefillReplayChat([policy(say("Sure, what do you have in mind?")), policy(say(copy))])
+    p = make(chat, library).plan("Nova", NOVA, asked, dispatch=Dispatched())
+    assert p.speech == "That's great! Hiking sounds like a fun way to relax and enjoy the outdoors."
