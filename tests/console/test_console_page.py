@@ -22,8 +22,25 @@ def _by_css(driver, css: str):
     return driver.find_elements(By.CSS_SELECTOR, css)
 
 
-def _click(driver, element_id: str) -> None:
-    _by_css(driver, f"#{element_id}")[0].click()
+def _click(driver, element_id: str, timeout_s: float = 10.0) -> None:
+    """Clicks the element once the page's layout lets it be clicked.
+
+    The page fills rows as its state arrives ("Who answers next" gets a button per robot), which moves
+    what is below; under CI load a click aimed at "Send" once landed on the growing row above it.
+    """
+    from selenium.common.exceptions import ElementClickInterceptedException
+
+    deadline = time.monotonic() + timeout_s
+    while True:
+        element = _by_css(driver, f"#{element_id}")[0]
+        try:
+            driver.execute_script("arguments[0].scrollIntoView({block: 'center'})", element)
+            element.click()
+            return
+        except ElementClickInterceptedException:
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.1)
 
 
 def _type(driver, element_id: str, text: str) -> None:
