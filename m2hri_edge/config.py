@@ -166,6 +166,10 @@ class PlannerConfig:
     # the system prompt's worked example answers in the robot's own voice (personality.voiced_reply)
     # instead of one warm greeting for every robot
     voiced_example: bool = False
+    # persona guidance: each streamed reply is decoded against the same model's reading of it under the
+    # opposite personality's prompt (backends.llama_cpp.Guidance), log p + g x (log p - log q); 0 is off.
+    # It costs a second context on the same weights and a second decode step per token
+    persona_guidance: float = field(default=0.0, metadata=bounds(0.0, 5.0))
     # a reply to a question about the user that uses nothing recalled about them is planned once more,
     # with what the memories say named at the end of the prompt (Planner.memory_keys)
     memory_check: bool = True

@@ -143,6 +143,15 @@ def behaviour_of(p: Personality) -> Behaviour:
     )
 
 
+def opposite(p: Personality) -> Personality:
+    """The mirror personality: every level v becomes 6 - v (neutral traits stay 3).
+
+    >>> opposite(Personality(openness=5, conscientiousness=3, extraversion=2, agreeableness=3, neuroticism=1))
+    Personality(openness=1, conscientiousness=3, extraversion=4, agreeableness=3, neuroticism=5)
+    """
+    return Personality(**{t: 6 - getattr(p, t) for t in TRAITS})
+
+
 def style_rules(p: Personality) -> str:
     """How the robot talks, one rule per trait that is not neutral ("" when all are 3)."""
     return " ".join(_STYLE[t][0 if getattr(p, t) < 3 else 1] for t in TRAITS if getattr(p, t) != 3)

@@ -124,11 +124,16 @@ class PrefillChat(Protocol):
         max_tokens: int = 256,
         temperature: float = 0.0,
         avoid: Sequence[str] = (),
+        contrast: Sequence[Message] = (),
+        guidance: float = 0.0,
     ) -> Iterator[str]:
         """Yields ``prefix``, then the model's continuation of it in pieces.
 
         ``avoid`` (greedy decoding only): texts the continuation must not copy; the llama.cpp
         backend bans every run of three of their tokens while it decodes (``AVOID_NGRAM``).
+        ``contrast`` and ``guidance`` (greedy decoding only): the same conversation under a
+        contrasting prompt, and how strongly to decode away from it (the llama.cpp backend's
+        ``Guidance``; 0 is none).
         """
         ...
 

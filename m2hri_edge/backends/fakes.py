@@ -132,16 +132,19 @@ class PrefillReplayChat(ReplayChat):
         max_tokens: int = 256,
         temperature: float = 0.0,
         avoid: Sequence[str] = (),
+        contrast: Sequence[Message] = (),
+        guidance: float = 0.0,
     ) -> Iterator[str]:
         """The scripted reply, which must begin with ``prefix``, in pieces, the prefix first.
 
-        ``avoid`` is recorded with the call (``calls[-1]["avoid"]``), not enforced.
+        ``avoid``, ``contrast`` and ``guidance`` are recorded with the call (``calls[-1]["avoid"]``,
+        ...), not enforced.
 
         A scripted reply that begins otherwise is an error: a real backend constrained by the same
         prefix could never have written it.
         """
         text = self.chat(messages, schema=schema, max_tokens=max_tokens, temperature=temperature).text
-        self.calls[-1]["avoid"] = list(avoid)
+        self.calls[-1].update(avoid=list(avoid), contrast=list(contrast), guidance=guidance)
         if not text.startswith(prefix):
             raise BackendError(f"scripted reply {text[:60]!r} does not begin with the prefix {prefix!r}")
         self.prefilled.append(prefix)

@@ -9,6 +9,7 @@ import math
 import re
 import time
 import unicodedata
+from collections import OrderedDict
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -51,6 +52,7 @@ def _llama_class() -> Any:
         accept_first: list[int] = []
         checked_greedy = True
         banned: Ngrams = {}  # the next sampler's banned continuations, in word forms (see CheckedGreedy)
+        guide: Guidance | None = None  # the next sampler's contrast (see CheckedGreedy)
         _forms: WordForms | None = None
 
         @property
@@ -61,7 +63,8 @@ def _llama_class() -> Any:
 
         def _init_sampler(self, *args: Any, **kwargs: Any) -> Any:
             banned, self.banned = self.banned, {}
-            if banned or (self.checked_greedy and _plain_greedy(kwargs)):
+            guide, self.guide = self.guide, None
+            if banned or guide is not None or (self.checked_greedy and _plain_greedy(kwargs)):
                 sampler: Any = CheckedGreedy(self._model.vocab, self._n_vocab, kwargs.get("grammar"), banned,
                                              self.word_forms if banned else None)
             else:
@@ -69,6 +72,8 @@ def _llama_class() -> Any:
             pending, self.accept_first = self.accept_first, []
             for token in pending:
                 sampler.accept(token)
+            # after the opening: the guide has read it with its own prompt already
+            sampler.guide = guide
             return sampler
 
     return _Llama
@@ -189,8 +194,14 @@ class CheckedGreedy:
     not to copy a line cannot copy any run of ``n`` of its words' tokens, in any case or spacing,
     whatever the model prefers.
 
+    With ``guide`` (a :class:`Guidance`) the logits are first pushed away from what the same model
+    would write under a contrasting prompt (:func:`guided_logits`), and every accepted token is read
+    by the guide too.
+
     Implements what ``Llama.generate`` uses of a sampler: ``sample(ctx, idx)`` and ``accept(token)``.
     """
+
+    guide: Guidance | None = None
 
     def __init__(self, vocab: Any, n_vocab: int, grammar: Any, banned: Ngrams | None = None,
                  forms: WordForms | None = None) -> None:
@@ -228,6 +239,8 @@ class CheckedGreedy:
 
         pointer = self._lib.llama_get_logits_ith(ctx.ctx, idx)
         logits = np.ctypeslib.as_array(pointer, shape=(self.n_vocab,))
+        if self.guide is not None:
+            logits = self.guide.apply(logits)
         logits = self.without_banned(logits)
         best = int(np.argmax(logits))
         self._one[0].id, self._one[0].logit, self._one[0].p = best, float(logits[best]), 0.0
@@ -264,11 +277,91 @@ class CheckedGreedy:
             self._history.extend(self._forms.of([token]))
         if self._grammar:
             self._lib.llama_sampler_accept(self._grammar, token)
+        if self.guide is not None:
+            self.guide.read(token)
 
     def __del__(self) -> None:
         grammar, self._grammar = getattr(self, "_grammar", None), None
         if grammar:
             self._lib.llama_sampler_free(grammar)
+
+
+def guided_logits(logits: Any, contrast: Any, scale: float, plausible: float = 0.1) -> Any:
+    """Contrastive guidance: log p + scale x (log p - log q), over the plausible tokens only.
+
+    ``logits`` are the model's under its own prompt (p), ``contrast`` the same model's for the same
+    text so far under a contrasting prompt (q). Tokens the prompt makes likelier than the contrast
+    does gain, tokens the contrast prefers lose; with ``scale`` 0, or the same logits twice, the
+    order of the tokens is unchanged. Only tokens with p at least ``plausible`` x the best p may be
+    chosen: a token both prompts find unlikely can have a large ratio and would otherwise win
+    (the plausibility constraint of contrastive decoding, Li et al. 2023).
+    """
+    import numpy as np
+
+    p = np.asarray(logits, dtype=np.float32)
+    q = np.asarray(contrast, dtype=np.float32)
+    log_p = p - np.logaddexp.reduce(p)
+    log_q = q - np.logaddexp.reduce(q)
+    out = log_p + scale * (log_p - log_q)
+    # below every plausible token, in the model's own order: what the grammar allows is still chosen
+    # when it allows no plausible token
+    implausible = log_p < log_p.max() + math.log(plausible)
+    out[implausible] = log_p[implausible] - 1e4
+    return out
+
+
+class Guidance:
+    """A second llama.cpp context that reads the reply under a contrasting prompt.
+
+    The planner's persona guidance (``planner.persona_guidance``) gives each robot's reply, token by
+    token, the same model's logits for the same text under the opposite personality's prompt;
+    :func:`guided_logits` then favours what this robot's character makes likely and the opposite
+    character does not. The context is a plain ``Llama`` on the same model file (llama.cpp maps the
+    weights, so the two share them in memory) with its own KV cache, which keeps the longest common
+    prefix from one reply to the next: one guide per contrasting system prompt.
+    """
+
+    def __init__(self, llm: Any, scale: float, plausible: float = 0.1) -> None:
+        self._llm = llm
+        self.scale = scale
+        self.plausible = plausible
+        self.read_tokens = 0  # tokens read since begin (for tests)
+
+    def begin(self, tokens: Sequence[int], scale: float) -> None:
+        """Evaluates the contrasting prompt (and reply opening), reusing the prefix kept from before."""
+        llm = self._llm
+        kept = 0
+        for a, b in zip(llm.input_ids[: llm.n_tokens].tolist(), tokens):
+            if a != b:
+                break
+            kept += 1
+        kept = min(kept, len(tokens) - 1)  # the last token is evaluated again: its logits are needed
+        llm.n_tokens = kept
+        llm.eval(list(tokens[kept:]))
+        self.scale = scale
+        self.read_tokens = 0
+
+    def apply(self, logits: Any) -> Any:
+        import numpy as np
+
+        pointer = self._llm._ctx.ctx
+        contrast = np.ctypeslib.as_array(self._lib().llama_get_logits_ith(pointer, -1), shape=(len(logits),))
+        return guided_logits(logits, contrast, self.scale, self.plausible)
+
+    def read(self, token: int) -> None:
+        self._llm.eval([token])
+        self.read_tokens += 1
+
+    def close(self) -> None:
+        close = getattr(self._llm, "close", None)
+        if close is not None:
+            close()
+
+    @staticmethod
+    def _lib() -> Any:
+        import llama_cpp
+
+        return llama_cpp
 
 
 def _avoid_forms(texts: Sequence[str]) -> list[str]:
@@ -327,18 +420,13 @@ class LlamaCppChat:
             raise BackendError(f"chat model file not found: {path}")
         self.model_path = path
         self.n_ctx = n_ctx
+        self._context_args = {"n_ctx": n_ctx, "n_threads": n_threads, "n_threads_batch": n_threads,
+                              "n_batch": n_batch, "seed": seed, "logits_all": False, "verbose": False}
+        # contrasting system prompt -> its guide (persona guidance), the most recently used last
+        self._guides: OrderedDict[str, Guidance] = OrderedDict()
         # the planner's calls go before the memory controller's background writes (model_lock.py)
         self._lock = ModelLock()
-        self._llm = Llama(
-            model_path=str(path),
-            n_ctx=n_ctx,
-            n_threads=n_threads,
-            n_threads_batch=n_threads,
-            n_batch=n_batch,
-            seed=seed,
-            logits_all=False,
-            verbose=False,
-        )
+        self._llm = Llama(model_path=str(path), **self._context_args)
         self._llm.checked_greedy = checked_greedy
         if prompt_cache_mb > 0:
             self._llm.set_cache(_compact_state_cache(prompt_cache_mb << 20))
@@ -431,6 +519,8 @@ class LlamaCppChat:
         max_tokens: int = 256,
         temperature: float = 0.0,
         avoid: Sequence[str] = (),
+        contrast: Sequence[Message] = (),
+        guidance: float = 0.0,
     ) -> Iterator[str]:
         """Yields ``prefix``, then the model's continuation of it (see ``PrefillChat``).
 
@@ -442,9 +532,16 @@ class LlamaCppChat:
         ``avoid``: texts the continuation may not copy any run of :data:`AVOID_NGRAM` tokens from
         (greedy decoding only). Each text is tokenized whole and sentence by sentence, so a copy
         that starts mid-line is caught as well as one that starts at a sentence.
+
+        ``contrast`` and ``guidance`` (greedy decoding only): the same conversation under a contrasting
+        system prompt, and how strongly the continuation is pushed away from what the model would
+        write there (:func:`guided_logits`; 0 is no guidance). See :class:`Guidance`.
         """
         if avoid and temperature != 0.0:
             raise ValueError("avoid is enforced by greedy decoding; pass temperature=0.0 with it")
+        guided = bool(contrast) and guidance > 0.0
+        if guided and temperature != 0.0:
+            raise ValueError("guidance is applied to greedy decoding; pass temperature=0.0 with it")
         grammar = schema_grammar(schema) if schema is not None else None
         with self._lock:
             prompt, rendered = self._render(messages)
@@ -456,7 +553,12 @@ class LlamaCppChat:
                     self._llm.banned = banned_ngrams(
                         [forms.of(self._llm.tokenize(t.encode("utf-8"), add_bos=False, special=False))
                          for t in _avoid_forms(avoid)])
-                self._llm.accept_first = list(opening) if grammar is not None or self._llm.banned else []
+                if guided:
+                    guide = self._guide(contrast[0].content if contrast else "")
+                    guide.begin(self._render(contrast)[0] + opening, guidance)
+                    self._llm.guide = guide
+                self._llm.accept_first = (list(opening) if grammar is not None or self._llm.banned or guided
+                                          else [])
                 chunks = self._llm.create_completion(
                     prompt=prompt + opening,
                     grammar=grammar,
@@ -474,6 +576,23 @@ class LlamaCppChat:
             finally:
                 self._llm.accept_first = []
                 self._llm.banned = {}
+                self._llm.guide = None
+
+    # one guide per robot in a two-robot session; a third contrast replaces the least recently used
+    MAX_GUIDES = 2
+
+    def _guide(self, key: str) -> Guidance:
+        """The guide of one contrasting system prompt (a second context on the same model file)."""
+        from llama_cpp import Llama
+
+        guide = self._guides.pop(key, None)
+        if guide is None:
+            if len(self._guides) >= self.MAX_GUIDES:
+                _, old = self._guides.popitem(last=False)
+                old.close()
+            guide = Guidance(Llama(model_path=str(self.model_path), **self._context_args), scale=0.0)
+        self._guides[key] = guide
+        return guide
 
     def warm(self, messages: Sequence[Message]) -> None:
         """Evaluates ``messages`` into the KV-state cache (nothing to do without one).

@@ -25,6 +25,7 @@ from m2hri_edge.personality import (
     Behaviour,
     behaviour_of,
     character_violations,
+    opposite,
     persona_block,
     scrub,
     style_rules,
@@ -205,6 +206,31 @@ class Planner:
         if self.cfg.voiced_example:
             return Example(VOICED_EXAMPLE_USER, "nod", voiced_reply(personality))
         return DEFAULT_EXAMPLE
+
+    def contrast(self, name: str, personality: Personality, messages: Sequence[Message]) -> list[Message]:
+        """``messages`` as the opposite personality's prompt would read: what persona guidance decodes
+        away from (``planner.persona_guidance``); [] for a personality that is neutral on every trait.
+
+        Only the personality's own text differs (its block in the system prompt, the voiced example,
+        the reminder): the same conversation, memories, retries and the same words, so that the two
+        readings of the reply differ by the character alone.
+        """
+        other = opposite(personality)
+        if other == personality:
+            return []
+        swaps = [(persona_block(personality), persona_block(other))]
+        if self.cfg.voiced_example:
+            swaps.append((voiced_reply(personality), voiced_reply(other)))
+        mine, theirs = self._reminder(name, personality), self._reminder(name, other)
+        if mine and theirs:
+            swaps.append((mine[0], theirs[0]))
+        out = []
+        for m in messages:
+            text = m.content
+            for old, new in swaps:
+                text = text.replace(old, new)
+            out.append(Message(m.role, text))
+        return out
 
     def _reminder(self, name: str, personality: Personality) -> list[str]:
         """The style rules once more, first in the turn's message (``planner.persona_reminder``)."""
@@ -397,7 +423,11 @@ class Planner:
             retry: tuple[str, list[str]] | None = None
             if opening:
                 assert isinstance(self.chat, PrefillChat)
-                extra = {"avoid": avoid} if avoid else {}
+                extra: dict[str, object] = {"avoid": avoid} if avoid else {}
+                if self.cfg.persona_guidance > 0 and temperature == 0.0:
+                    contrast = self.contrast(name, personality, messages)
+                    if contrast:
+                        extra.update(contrast=contrast, guidance=self.cfg.persona_guidance)
                 stream = self.chat.stream_after(opening, messages, schema=schema, max_tokens=max_tokens,
                                                 temperature=temperature, **extra)
             else:

@@ -1,0 +1,66 @@
+"""Persona guidance on a real model: the guide context reads exactly the reply, under the grammar."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from m2hri_edge.backends.base import Message
+from m2hri_edge.personality import Personality
+from m2hri_edge.planning.planner import SPEECH_OPENING, Planner, PlanRequest
+from m2hri_edge.types import Observation
+
+BLUNT = Personality(openness=3, conscientiousness=3, extraversion=3, agreeableness=1, neuroticism=3)
+
+
+def _prepared(chat, library, cfg):
+    planner = Planner(chat, library, cfg.planner, n_ctx=2048, max_tokens=160)
+    request = PlanRequest(Observation("Nova", 1, "sam", "I want to start a podcast that ranks bus routes."), ())
+    _, limits, schema, messages = planner._prepare("Nova", BLUNT, request)
+    return planner, limits[0], schema, messages
+
+
+def test_a_contrast_equal_to_the_prompt_changes_nothing(chat_135m, twin_library, ci_config):
+    _, max_tokens, schema, messages = _prepared(chat_135m, twin_library, ci_config)
+    plain = "".join(chat_135m.stream_after(SPEECH_OPENING, messages, schema=schema, max_tokens=max_tokens))
+    same = "".join(chat_135m.stream_after(SPEECH_OPENING, messages, schema=schema, max_tokens=max_tokens,
+                                          contrast=messages, guidance=1.0))
+    assert same == plain
+
+
+def test_the_guide_reads_the_contrast_prompt_and_every_token_of_the_reply(chat_135m, twin_library, ci_config):
+    planner, max_tokens, schema, messages = _prepared(chat_135m, twin_library, ci_config)
+    contrast = planner.contrast("Nova", BLUNT, messages)
+    assert contrast and contrast != messages
+    replies = []
+    for guidance in (0.0, 3.0):
+        replies.append("".join(chat_135m.stream_after(SPEECH_OPENING, messages, schema=schema, max_tokens=max_tokens,
+                                                      contrast=contrast, guidance=guidance)))
+    for reply in replies:
+        try:  # the grammar still holds under guidance: the schema's JSON, or its beginning when cut short
+            assert json.loads(reply)["actions"], reply
+        except json.JSONDecodeError:
+            assert chat_135m.count_tokens(reply[len(SPEECH_OPENING):]) >= max_tokens - 2, reply
+    assert replies[1] != replies[0], "guidance 3 against the warm persona changed no token of the reply"
+    guide = chat_135m._guides[contrast[0].content]
+    llm = guide._llm
+    prompt, _ = chat_135m._render(contrast)
+    opening = chat_135m._llm.tokenize(SPEECH_OPENING.encode(), add_bos=False, special=False)
+    held = llm.input_ids[: llm.n_tokens].tolist()
+    assert held[: len(prompt) + len(opening)] == prompt + opening
+    read = held[len(prompt) + len(opening):]
+    assert len(read) == guide.read_tokens > 0
+    # the very tokens the main context sampled, one by one (the main context has not evaluated its
+    # last sampled token yet)
+    main = chat_135m._llm
+    written = main.input_ids[: main.n_tokens].tolist()
+    own_prompt, _ = chat_135m._render(messages)
+    assert written[len(own_prompt) + len(opening):] == read[: len(written) - len(own_prompt) - len(opening)]
+    assert chat_135m._llm.detokenize(read).decode("utf-8", "replace").startswith(replies[1][len(SPEECH_OPENING):])
+
+
+def test_guidance_needs_greedy_decoding(chat_135m):
+    messages = [Message("user", "Hi")]
+    with pytest.raises(ValueError, match="temperature=0.0"):
+        list(chat_135m.stream_after("Hi", messages, max_tokens=4, temperature=0.7, contrast=messages, guidance=1.0))
