@@ -331,7 +331,7 @@ class Guidance:
         """Evaluates the contrasting prompt (and reply opening), reusing the prefix kept from before."""
         llm = self._llm
         kept = 0
-        for a, b in zip(llm.input_ids[: llm.n_tokens].tolist(), tokens):
+        for a, b in zip(llm.input_ids[: llm.n_tokens].tolist(), tokens, strict=False):
             if a != b:
                 break
             kept += 1
