@@ -37,8 +37,8 @@ from m2hri_edge.memory.records import (
     MemoryHit,
     MemoryRecord,
     MemoryTurn,
-    _stated_part,
     content_hash,
+    stated_part,
 )
 from m2hri_edge.memory.retrieval import Mode, RankWeights, fuse
 from m2hri_edge.memory.store import MemoryStore
@@ -67,37 +67,33 @@ class QueryEmbeddings:
         self._lock = threading.Lock()
 
     def get(self, embedder: Embedder, text: str) -> np.ndarray:
-        """``text``'s embedding, computed only when it is not among the recent ones."""
-        key = (embedder.model_id, int(embedder.dim), text)
-        with self._lock:
-            vec = self._vectors.get(key)
-            if vec is not None:
-                self._vectors.move_to_end(key)
-                return vec
-        vec = np.asarray(embedder.embed([text])[0], dtype=np.float32)
-        vec.setflags(write=False)  # shared between callers
-        with self._lock:
-            self._vectors[key] = vec
-            while len(self._vectors) > self.size:
-                self._vectors.popitem(last=False)
-        return vec
-
+        """``text``'s embedding (read-only, shared), computed only when it is not among the recent ones."""
+        return self._vectors_of(embedder, [text])[0]
 
     def get_many(self, embedder: Embedder, texts: Sequence[str]) -> np.ndarray:
         """The embeddings of ``texts`` (rows in order), the ones not among the recent computed in one batch."""
+        if not texts:
+            return np.zeros((0, int(embedder.dim)), np.float32)
+        return np.stack(self._vectors_of(embedder, texts))
+
+    def _vectors_of(self, embedder: Embedder, texts: Sequence[str]) -> list[np.ndarray]:
         keys = [(embedder.model_id, int(embedder.dim), t) for t in texts]
+        found: dict[tuple[str, int, str], np.ndarray] = {}
         with self._lock:
-            found = {k: self._vectors[k] for k in keys if k in self._vectors}
+            for k in keys:
+                if k in self._vectors:
+                    self._vectors.move_to_end(k)  # recently used: the last to be dropped
+                    found[k] = self._vectors[k]
         missing = list(dict.fromkeys(k for k in keys if k not in found))
         if missing:
             vecs = np.asarray(embedder.embed([k[2] for k in missing]), dtype=np.float32)
             with self._lock:
                 for k, v in zip(missing, vecs, strict=True):
-                    v.setflags(write=False)
+                    v.setflags(write=False)  # shared between callers
                     found[k] = self._vectors[k] = v
                 while len(self._vectors) > self.size:
                     self._vectors.popitem(last=False)
-        return np.stack([found[k] for k in keys]) if keys else np.zeros((0, int(embedder.dim)), np.float32)
+        return [found[k] for k in keys]
 
 
 _QUERY_EMBEDDINGS = QueryEmbeddings()
@@ -295,7 +291,7 @@ class AgentMemory:
         query = _QUERY_EMBEDDINGS.get(self.embedder, text)
         # an episode's kind is what its user said (the robots' replies drift to other things); an episode
         # in which the user only asked says nothing about them and gains nothing
-        said = [_stated_part(h) for h in hits]
+        said = [stated_part(h) for h in hits]
         kept = [i for i, t in enumerate(said) if t]
         affinity = np.zeros(len(hits), dtype=np.float32)
         if kept:
@@ -319,7 +315,8 @@ class AgentMemory:
         if self.embedder is None or not statements or not text.strip():
             return []
         query = _QUERY_EMBEDDINGS.get(self.embedder, text)
-        vecs = np.asarray(self.embedder.embed(list(statements)), dtype=np.float32)
+        # the same recalled statements come back turn after turn, for both agents
+        vecs = _STATEMENT_EMBEDDINGS.get_many(self.embedder, list(statements))
         norms = np.linalg.norm(vecs, axis=1) * max(float(np.linalg.norm(query)), 1e-12)
         cosine = (vecs @ query) / np.maximum(norms, 1e-12)
         if self.cfg.kind_weight > 0:

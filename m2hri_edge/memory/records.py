@@ -310,7 +310,7 @@ def user_statements(hits: list[MemoryHit]) -> list[str]:
     out = []
     for hit in sorted(hits, key=lambda h: h.kind != "semantic"):  # facts first, as render_hits
         user = hit.provenance.get("user_id")
-        if user and user != SHARED_SCOPE and (named := _about_user(hit, _stated_part(hit))):
+        if user and user != SHARED_SCOPE and (named := _about_user(hit, stated_part(hit))):
             out.append(named[0])
     return out
 
@@ -327,7 +327,7 @@ def recalled_replies(hits: list[MemoryHit]) -> list[str]:
             for m in _REPLY.finditer(_WS.sub(" ", h.text))]
 
 
-def _stated_part(hit: MemoryHit) -> str:
+def stated_part(hit: MemoryHit) -> str:
     """``hit``'s normalized text, an episode's user's words without their questions and requests: they
     say nothing about the user, and an earlier "Suggest a hobby for me." was the statement nearest to
     the next request for a suggestion. "" when nothing is left."""

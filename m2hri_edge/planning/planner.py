@@ -646,7 +646,7 @@ class _StreamChecks:
             # scrub removes the sentences that break character and holds the word budget
             text = scrub(str(kept.params["text"]), self._words_left, cut_long=not self._said) \
                 if self._words_left > 0 else ""
-            text = as_said_to_user(respell(text, self.stated), self.memory_keys, self.previous[0])
+            text = repaired(text, self.stated, self.memory_keys, self.previous[0])
             if not text or is_echo(text, self._said):
                 return None
             if self.memory_keys and not self._said and not uses_memory(text, self.memory_keys):
@@ -842,11 +842,12 @@ def respell(speech: str, stated: Sequence[str]) -> str:
 # the user's preference in the robot's mouth: "Yes, I remember my favourite colour is turquoise."
 _MY_PREFERENCE = re.compile(r"\b(my)(?= (?:very )?(?:favourite|favorite|fave|free time|spare time|hobby|hobbies|weekends?)\b)",
                             re.I)
-_I_PREFER = re.compile(r"\b(I)(?= (?:really |just |absolutely )?(?:like|love|enjoy|adore|prefer)\b)")
+_PREFER_VERBS = r"(?:like|love|enjoy|adore|prefer)\b"
+_I_PREFER = re.compile(r"\b(I)(?= (?:really |just |absolutely )?" + _PREFER_VERBS + ")")
 _SHARED = re.compile(r"\b(too|also|as well|either|both)\b", re.I)
 
 
-_ASKS_OWN = re.compile(r"\bI (?:really |most |best )?(?:like|love|enjoy|adore|prefer)\b")
+_ASKS_OWN = re.compile(r"\bI (?:really |most |best )?" + _PREFER_VERBS)
 
 
 def as_said_to_user(speech: str, keys: frozenset[str], asked: str = "") -> str:
@@ -874,11 +875,18 @@ def as_said_to_user(speech: str, keys: frozenset[str], asked: str = "") -> str:
     return re.sub(r"[^.!?]+[.!?]*", lambda m: turn(m.group(0)), speech)
 
 
+def repaired(speech: str, stated: Sequence[str], keys: frozenset[str] = frozenset(), asked: str = "") -> str:
+    """``speech`` with the memory's spelling of its words (:func:`respell`) and the user's remembered
+    preferences told as the user's (:func:`as_said_to_user`); unchanged without ``stated``."""
+    if not stated:
+        return speech
+    return as_said_to_user(respell(speech, stated), keys, asked)
+
+
 def _respelt(action: Action, stated: Sequence[str], keys: frozenset[str] = frozenset(), asked: str = "") -> Action:
     if action.name != "speak" or not stated:
         return action
-    text = as_said_to_user(respell(str(action.params["text"]), stated), keys, asked)
-    return Action("speak", {**action.params, "text": text})
+    return Action("speak", {**action.params, "text": repaired(str(action.params["text"]), stated, keys, asked)})
 
 
 def uses_memory(speech: str, keys: frozenset[str]) -> bool:

@@ -117,3 +117,25 @@ def test_bench_sweeps_hnsw_search_depth_on_one_index() -> None:
     assert "ef_sweep" not in run_bench([300], queries=5, dim=32, index="flat", ef_search=[64])["sizes"][0]
     with pytest.raises(ValueError, match="--ef-search"):
         run_bench([10], ef_search=[0])
+
+
+def test_a_batch_lookup_shares_the_cache_and_keeps_what_it_used() -> None:
+    class Counting(HashEmbedder):
+        calls = 0
+
+        def embed(self, texts: list[str]) -> np.ndarray:  # type: ignore[override]
+            Counting.calls += len(texts)
+            return super().embed(texts)
+
+    cache, embedder = QueryEmbeddings(size=2), Counting(dim=16)
+    one = cache.get(embedder, "I love tea.")
+    rows = cache.get_many(embedder, ["I love tea.", "I love jazz.", "I love tea."])
+    assert Counting.calls == 2, "the cached text is not embedded again, the repeated one only once"
+    np.testing.assert_array_equal(rows[0], one)
+    np.testing.assert_array_equal(rows[0], rows[2])
+    cache.get_many(embedder, ["I love tea."])  # used last: "I love jazz." is now the oldest
+    cache.get(embedder, "I love chess.")
+    before = Counting.calls
+    cache.get(embedder, "I love tea.")
+    assert Counting.calls == before, "an entry a batch lookup used was evicted before an older one"
+    assert cache.get_many(embedder, []).shape == (0, 16)
