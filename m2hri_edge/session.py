@@ -309,6 +309,10 @@ class Session:
             others = [n for n in self.agents if n != agent.name]
             prefix = agent.planner.prompt_prefix(agent.name, agent.personality, self._last_user, lines, others)
             self._warm_pool.submit(self._warm, agent.planner.chat, prefix)
+            contrast = agent.planner.guided_contrast(agent.name, agent.personality, prefix)
+            if contrast and hasattr(agent.planner.chat, "warm_contrast"):
+                # persona guidance reads every reply under this prompt too (planner.persona_guidance)
+                self._warm_pool.submit(self._warm, agent.planner.chat, contrast, "warm_contrast")
 
     def ready(self, timeout: float | None = None) -> bool:
         """Waits until the prompt pre-evaluations queued so far have run; False if ``timeout`` passed first.
@@ -325,12 +329,12 @@ class Session:
             return False
         return True
 
-    def _warm(self, chat: Any, prefix: list[Any]) -> None:
+    def _warm(self, chat: Any, prefix: list[Any], method: str = "warm") -> None:
         if self._in_turn.is_set():
             return
         try:
             with background_priority():
-                chat.warm(prefix)
+                getattr(chat, method)(prefix)
         except Exception as exc:  # an optimization must never break the session
             log.warning("could not pre-evaluate a prompt prefix: %s", exc)
 

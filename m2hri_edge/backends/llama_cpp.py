@@ -578,6 +578,15 @@ class LlamaCppChat:
                 self._llm.banned = {}
                 self._llm.guide = None
 
+    def warm_contrast(self, messages: Sequence[Message]) -> None:
+        """Evaluates how a contrasting prompt begins into its guide (see :class:`Guidance`), so that
+        persona guidance on the next turn only reads what is new (``PrefixCache.warm``'s counterpart)."""
+        if not messages:
+            return
+        with self._lock:
+            guide = self._guide(messages[0].content)
+            guide.begin(self._render(messages)[0], guide.scale)
+
     # one guide per robot in a two-robot session; a third contrast replaces the least recently used
     MAX_GUIDES = 2
 

@@ -232,6 +232,13 @@ class Planner:
             out.append(Message(m.role, text))
         return out
 
+    def guided_contrast(self, name: str, personality: Personality, messages: Sequence[Message]) -> list[Message]:
+        """:meth:`contrast` when persona guidance is on and this backend can continue an opening
+        (the path guidance applies to), else []."""
+        if self.cfg.persona_guidance <= 0 or not self.speech_opening():
+            return []
+        return self.contrast(name, personality, messages)
+
     def _reminder(self, name: str, personality: Personality) -> list[str]:
         """The style rules once more, first in the turn's message (``planner.persona_reminder``)."""
         style = style_rules(personality) if self.cfg.persona_reminder else ""
@@ -424,10 +431,8 @@ class Planner:
             if opening:
                 assert isinstance(self.chat, PrefillChat)
                 extra: dict[str, object] = {"avoid": avoid} if avoid else {}
-                if self.cfg.persona_guidance > 0 and temperature == 0.0:
-                    contrast = self.contrast(name, personality, messages)
-                    if contrast:
-                        extra.update(contrast=contrast, guidance=self.cfg.persona_guidance)
+                if temperature == 0.0 and (contrast := self.guided_contrast(name, personality, messages)):
+                    extra.update(contrast=contrast, guidance=self.cfg.persona_guidance)
                 stream = self.chat.stream_after(opening, messages, schema=schema, max_tokens=max_tokens,
                                                 temperature=temperature, **extra)
             else:

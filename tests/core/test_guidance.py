@@ -106,3 +106,41 @@ def test_guidance_is_a_bounded_config_value():
     assert build_section(PlannerConfig, {"persona_guidance": 1.5}, "planner").persona_guidance == 1.5
     with pytest.raises(ConfigError, match="persona_guidance"):
         build_section(PlannerConfig, {"persona_guidance": -1}, "planner")
+
+
+def test_the_session_pre_evaluates_each_robots_contrast_between_turns(library):
+    import threading
+
+    from m2hri_edge.backends.fakes import HashEmbedder
+    from m2hri_edge.config import config_from_dict
+    from m2hri_edge.session import Components, build_session
+
+    from .conftest import policy, say, two_agents
+
+    class Warming(PrefillReplayChat):
+        def __init__(self, *a, **kw):
+            super().__init__(*a, **kw)
+            self.warmed, self.contrasts = [], []
+            self.lock = threading.Lock()
+
+        def warm(self, messages):
+            with self.lock:
+                self.warmed.append(messages[0].content)
+
+        def warm_contrast(self, messages):
+            with self.lock:
+                self.contrasts.append(messages[0].content)
+
+    for guidance, expected in ((0.0, 0), (1.0, 2)):
+        chat = Warming(default=policy(say("Hello there.")))
+        cfg = config_from_dict(two_agents(planner={"persona_guidance": guidance}), "t")
+        session = build_session(cfg, Components(chat, HashEmbedder(), library))
+        try:
+            assert session.ready(timeout=10)
+            assert len(chat.contrasts) == expected
+            for agent, contrast in zip(cfg.agents, chat.contrasts, strict=False):
+                # each robot's system prompt with the mirror personality's block
+                assert persona_block(opposite(agent.personality)) in contrast
+                assert persona_block(agent.personality) not in contrast
+        finally:
+            session.close()

@@ -64,3 +64,18 @@ def test_guidance_needs_greedy_decoding(chat_135m):
     messages = [Message("user", "Hi")]
     with pytest.raises(ValueError, match="temperature=0.0"):
         list(chat_135m.stream_after("Hi", messages, max_tokens=4, temperature=0.7, contrast=messages, guidance=1.0))
+
+
+def test_a_warmed_contrast_is_kept_for_the_next_reply(chat_135m, twin_library, ci_config):
+    planner, max_tokens, schema, messages = _prepared(chat_135m, twin_library, ci_config)
+    contrast = planner.contrast("Nova", BLUNT, messages)
+    prefix = [contrast[0]]
+    chat_135m.warm_contrast(prefix)
+    guide = chat_135m._guides[contrast[0].content]
+    system, _ = chat_135m._render(prefix)
+    held = guide._llm.input_ids[: guide._llm.n_tokens].tolist()
+    assert held == system
+    # the reply's prompt starts the same way: only what follows the system prompt is evaluated
+    full, _ = chat_135m._render(contrast)
+    common = next(i for i, (a, b) in enumerate(zip(system, full, strict=False)) if a != b)
+    assert common > len(system) * 0.9
