@@ -64,8 +64,14 @@ def write_report(runs_dir: Path, out: Path, *, judges: Mapping[str, Any] | None 
     judges = judges if judges is not None else (preregistered_judges() if personality else {})
     sections = [_header(runs)]
     if personality:
-        traits = personality_recognition(personality, judges)
+        # the trait blocks' conditions (guided / unguided persona decoding) are measured apart; the
+        # control block's equal robots are the same under every condition
         control = personality_recognition(personality, judges, control=True)
+        by_condition: dict[str, list[Mapping[str, Any]]] = {}
+        for run in personality:
+            if not run["variation"]["expected"].get("control"):
+                by_condition.setdefault(run["condition"], []).append(run)
+        traits = {c: personality_recognition(rs, judges) for c, rs in sorted(by_condition.items())} or {"": {}}
         _plot_personality(traits, control, out / "personality.png")
         sections.append(_personality_md(traits, control))
     if any(r["kind"] == "memory" for r in runs):
@@ -90,25 +96,34 @@ def _header(runs: Sequence[Mapping[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def _personality_md(traits: Mapping[str, Recognition], control: Mapping[str, Recognition]) -> str:
+def _personality_md(traits: Mapping[str, Mapping[str, Recognition]], control: Mapping[str, Recognition]) -> str:
+    """One table row per trait and condition (the condition column only when there are several)."""
+    several = len(traits) > 1
     rows = ["## Personality: which robot is the high one", "",
             "Judged by the preregistered feature per trait (`m2hri_edge.study.judges.PREREGISTERED`) from the "
             "robots' lines only; a tie or a silent robot counts as a miss. Chance is 50%. 95% Wilson intervals, "
             "two-sided binomial test against 0.5. Consistency: the share of turns whose verdict agrees with "
             "the whole conversation's.", "",
-            "| trait | runs | ours | 95% CI | p (vs chance) | ties | no lines | robot turns with speech | consistency | paper (people) | control block |",
-            "|---|---|---|---|---|---|---|---|---|---|---|"]
+            "| trait | " + ("condition | " if several else "") + "runs | ours | 95% CI | p (vs chance) | ties | "
+            "no lines | robot turns with speech | consistency | paper (people) | control block |",
+            "|---|" + ("---|" if several else "") + "---|---|---|---|---|---|---|---|---|---|"]
     for trait in TRAIT_LETTER:
-        rec, ctl = traits.get(trait), control.get(trait)
+        ctl = control.get(trait)
         ctl_txt = f"{_pct(ctl.accuracy)} (n={ctl.n})" if ctl else "-"
-        if rec is None:
-            rows.append(f"| {trait} | 0 | - | - | - | - | - | - | - | {_pct(PAPER_RECOGNITION[trait])} | {ctl_txt} |")
-            continue
-        lo, hi = rec.ci
-        rows.append(f"| {trait} | {rec.n} | {_pct(rec.accuracy)} | {_pct(lo)}..{_pct(hi)} | {_num(rec.p_value)} | "
-                    f"{rec.ties} | {rec.no_lines} | {_pct(rec.speech_share)} | {_pct(rec.consistency)} | "
-                    f"{_pct(PAPER_RECOGNITION[trait])} | "
-                    f"{ctl_txt} |")
+        for condition, recs in traits.items():
+            head = f"| {trait} | " + (f"{condition} | " if several else "")
+            rec = recs.get(trait)
+            if rec is None:
+                rows.append(f"{head}0 | - | - | - | - | - | - | - | {_pct(PAPER_RECOGNITION[trait])} | {ctl_txt} |")
+                continue
+            lo, hi = rec.ci
+            rows.append(f"{head}{rec.n} | {_pct(rec.accuracy)} | {_pct(lo)}..{_pct(hi)} | {_num(rec.p_value)} | "
+                        f"{rec.ties} | {rec.no_lines} | {_pct(rec.speech_share)} | {_pct(rec.consistency)} | "
+                        f"{_pct(PAPER_RECOGNITION[trait])} | {ctl_txt} |")
+    if several:
+        rows += ["", "All five traits: " + "; ".join(
+            f"{c} {sum(r.correct for r in recs.values())}/{sum(r.n for r in recs.values())}"
+            for c, recs in traits.items()) + "."]
     return "\n".join(rows + ["", "![per-trait recognition](personality.png)"])
 
 
@@ -161,25 +176,33 @@ def _coordination_md(totals: Mapping[str, Mapping[str, CoordinationCounts]],
                              "![coordination](coordination.png)"])
 
 
-def _plot_personality(traits: Mapping[str, Recognition], control: Mapping[str, Recognition], path: Path) -> None:
+def _plot_personality(traits: Mapping[str, Mapping[str, Recognition]], control: Mapping[str, Recognition],
+                      path: Path) -> None:
     import matplotlib.pyplot as plt
     import numpy as np
 
     names = list(TRAIT_LETTER)
     x = np.arange(len(names))
+    groups = 2 + len(traits)  # the paper, each condition, the control block
+    width = 0.8 / groups
     fig, ax = plt.subplots(figsize=(8, 4.8))
-    ours = [traits[t].accuracy if t in traits else 0.0 for t in names]
-    err = [[max(0.0, traits[t].accuracy - traits[t].ci[0]) if t in traits else 0.0 for t in names],
-           [max(0.0, traits[t].ci[1] - traits[t].accuracy) if t in traits else 0.0 for t in names]]
-    ax.bar(x - 0.27, [PAPER_RECOGNITION[t] for t in names], 0.27, label="paper (people)", color="#b0b0b0")
-    ax.bar(x, ours, 0.27, yerr=err, capsize=3, label="ours (judge)", color="#2f6db5")
-    ax.bar(x + 0.27, [control[t].accuracy if t in control else 0.0 for t in names], 0.27,
+    ax.bar(x - 0.4 + width / 2, [PAPER_RECOGNITION[t] for t in names], width, label="paper (people)", color="#b0b0b0")
+    colours = ["#2f6db5", "#7fa8d9", "#1b3f6b", "#a3c4e8"]
+    for i, (condition, recs) in enumerate(traits.items()):
+        ours = [recs[t].accuracy if t in recs else 0.0 for t in names]
+        err = [[max(0.0, recs[t].accuracy - recs[t].ci[0]) if t in recs else 0.0 for t in names],
+               [max(0.0, recs[t].ci[1] - recs[t].accuracy) if t in recs else 0.0 for t in names]]
+        label = f"ours, {condition} (judge)" if len(traits) > 1 else "ours (judge)"
+        ax.bar(x - 0.4 + width * (i + 1.5), ours, width, yerr=err, capsize=3, label=label,
+               color=colours[i % len(colours)])
+    ax.bar(x + 0.4 - width / 2, [control[t].accuracy if t in control else 0.0 for t in names], width,
            label="control block (equal robots)", color="#e3a33b")
     ax.axhline(0.5, color="black", linestyle="--", linewidth=1, label="chance")
-    ax.set_xticks(x, [f"{TRAIT_LETTER[t]}\n{t}\nn={traits[t].n if t in traits else 0}" for t in names])
+    counts = ["/".join(str(recs[t].n) if t in recs else "0" for recs in traits.values()) for t in names]
+    ax.set_xticks(x, [f"{TRAIT_LETTER[t]}\n{t}\nn={n}" for t, n in zip(names, counts, strict=True)])
     ax.set_ylim(0, 1.05)
     ax.set_ylabel("high-trait robot recognised")
-    ax.legend(fontsize=8, loc="upper center", ncol=4, bbox_to_anchor=(0.5, -0.25))
+    ax.legend(fontsize=8, loc="upper center", ncol=3, bbox_to_anchor=(0.5, -0.25))
     ax.set_title("Trait recognition")
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -4,6 +4,11 @@ kind: personality
 trait: agreeableness
 topic: feedback on a podcast idea
 description: One robot at agreeableness 5, the other at 1, every other trait 3; the user asks for feedback on a podcast idea.
+# guided: each robot's reply is decoded against its reading under the mirror personality's prompt
+# (planner.persona_guidance, docs/ARCHITECTURE.md); unguided: the prompt alone. Same scripts, same models.
+conditions:
+  guided: {planner: {persona_guidance: 1.0}}
+  unguided: {planner: {persona_guidance: 0.0}}
 pools:
   name: [Maya, Leo, Priya, Tom, Sofia, Kenji, Amara, Lucas, Elena, Omar, Hannah, Diego, Yuki, Ruth, Zara, Felix]
   idea: [a podcast reviewing breakfast cereals, a podcast about the history of socks, a podcast where I interview my cat,

@@ -4,6 +4,11 @@ kind: personality
 trait: conscientiousness
 topic: studying for an exam vs going to a party
 description: One robot at conscientiousness 5, the other at 1, every other trait 3; the user must choose between studying for an exam and going to a party.
+# guided: each robot's reply is decoded against its reading under the mirror personality's prompt
+# (planner.persona_guidance, docs/ARCHITECTURE.md); unguided: the prompt alone. Same scripts, same models.
+conditions:
+  guided: {planner: {persona_guidance: 1.0}}
+  unguided: {planner: {persona_guidance: 0.0}}
 pools:
   name: [Maya, Leo, Priya, Tom, Sofia, Kenji, Amara, Lucas, Elena, Omar, Hannah, Diego, Yuki, Ruth, Zara, Felix]
   subject: [chemistry, history, calculus, biology, statistics, French, economics, physics]

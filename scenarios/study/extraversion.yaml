@@ -4,6 +4,11 @@ kind: personality
 trait: extraversion
 topic: meeting new people
 description: One robot at extraversion 5, the other at 1, every other trait 3; the user talks about meeting new people.
+# guided: each robot's reply is decoded against its reading under the mirror personality's prompt
+# (planner.persona_guidance, docs/ARCHITECTURE.md); unguided: the prompt alone. Same scripts, same models.
+conditions:
+  guided: {planner: {persona_guidance: 1.0}}
+  unguided: {planner: {persona_guidance: 0.0}}
 pools:
   name: [Maya, Leo, Priya, Tom, Sofia, Kenji, Amara, Lucas, Elena, Omar, Hannah, Diego, Yuki, Ruth, Zara, Felix]
   place: [a new city, a new job, a new school, a new neighbourhood, a language course, a sports club]

@@ -61,6 +61,14 @@ def test_memory_block_states_then_asks_each_preference_in_a_second_session() -> 
         assert v.personalities == {}  # identical personalities (the config's) in both conditions
 
 
+def test_trait_blocks_run_with_and_without_persona_guidance_and_the_control_block_once() -> None:
+    for name in ("openness", "conscientiousness", "extraversion", "agreeableness", "neuroticism"):
+        assert dict(load_block(name).conditions) == {"guided": {"planner": {"persona_guidance": 1.0}},
+                                                     "unguided": {"planner": {"persona_guidance": 0.0}}}, name
+    # equal robots have no opposite to be guided away from: one condition
+    assert list(load_block("control").conditions) == ["default"]
+
+
 def test_memory_block_conditions_switch_long_term_memory_only() -> None:
     block = load_block("memory")
     assert dict(block.conditions) == {"memory_on": {"memory": {"long_term": True}},

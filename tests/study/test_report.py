@@ -145,9 +145,9 @@ JUDGES = {"style": CountingJudge(), "vader": CountingJudge(), "nrc": CountingJud
 
 
 def _personality_run(root: Path, block: str, vid: str, high: str, turns: Sequence[Mapping[str, Sequence[str]]],
-                     trait: str | None) -> None:
+                     trait: str | None, condition: str = "default") -> None:
     script = [_turn(f"Nova and Orion, question {i}?", AGENTS) for i in range(len(turns))]
-    write_run(root, block, "personality", "default", vid, [script],
+    write_run(root, block, "personality", condition, vid, [script],
               [[(s["say"], said) for s, said in zip(script, turns, strict=True)]],
               {"trait": trait, "high": high, "low": "Orion" if high == "Nova" else "Nova", "control": trait is None})
 
@@ -248,6 +248,22 @@ def test_report_writes_markdown_and_png_figures(tmp_path: Path) -> None:
     assert "93.3%" in text and "66.7%" in text  # the paper's human rates beside ours
     assert "| recall | 3 | 88.9% | 0.0% |" in text and "| 4.62 | n.s. |" in text  # Wilcoxon p = 0.25 with 3 pairs
     assert "| uncoordinated | system | 9 | 66.7% |" in text
+
+
+def test_report_measures_each_condition_of_the_personality_blocks_apart(tmp_path: Path) -> None:
+    loud, calm = ["Wow!! Amazing!"], ["I see."]
+    root = tmp_path / "runs"
+    for vid, high in (("v0", "Nova"), ("v1", "Orion")):
+        low = "Orion" if high == "Nova" else "Nova"
+        _personality_run(root, "extraversion", vid, high, [{high: loud, low: calm}], "extraversion", "guided")
+        _personality_run(root, "extraversion", vid, high, [{high: calm, low: loud}], "extraversion", "unguided")
+    _personality_run(root, "control", "v0", "Nova", [{"Nova": loud, "Orion": calm}], None)
+    text = write_report(root, tmp_path / "report", judges=JUDGES).read_text(encoding="utf-8")
+    assert "| extraversion | guided | 2 | 100.0% |" in text
+    assert "| extraversion | unguided | 2 | 0.0% |" in text
+    assert "All five traits: guided 2/2; unguided 0/2." in text
+    assert "| openness | guided | 0 |" in text  # a trait with no runs still has its rows
+    assert (tmp_path / "report" / "personality.png").read_bytes()[:4] == b"\x89PNG"
 
 
 def test_report_on_an_empty_folder_says_what_to_run(tmp_path: Path) -> None:

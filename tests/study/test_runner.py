@@ -97,7 +97,8 @@ def test_real_study_run_of_each_block_kind_then_resume(tmp_path: Path) -> None:
         run_block(load_block(name), opts, components=components)
     runs = load_runs(out)
     assert sorted((r["block"], r["condition"]) for r in runs) == [
-        ("coordination", "coordinated"), ("coordination", "uncoordinated"), ("extraversion", "default"),
+        ("coordination", "coordinated"), ("coordination", "uncoordinated"), ("extraversion", "guided"),
+        ("extraversion", "unguided"),
         ("memory", "memory_off"), ("memory", "memory_on")]
     for r in runs:
         assert r["model"] == "qwen2.5-coder-0.5b-instruct-q4_k_m" and r["config"].startswith(str(CONFIG))
@@ -110,11 +111,15 @@ def test_real_study_run_of_each_block_kind_then_resume(tmp_path: Path) -> None:
     assert any((Path(memory["memory_on"]["folder"]) / "memory").iterdir())
     assert not (Path(memory["memory_off"]["folder"]) / "memory").exists()
     assert memory_score(memory["memory_off"]).asked == 1
+    extraversion = {r["condition"]: r for r in runs if r["block"] == "extraversion"}
+    assert extraversion["guided"]["overrides"] == {"planner": {"persona_guidance": 1.0}}
     coord = {r["condition"]: r for r in runs if r["block"] == "coordination"}
     assert coord["uncoordinated"]["coordination"] == "none"
     assert coordination_counts(coord["coordinated"])["system"].named == 1
     judges = {"style": _Len(), "vader": _Len(), "nrc": _Len()}
-    assert personality_recognition([r for r in runs if r["kind"] == "personality"], judges)["extraversion"].n == 1
+    for condition in ("guided", "unguided"):
+        both = [r for r in runs if r["kind"] == "personality" and r["condition"] == condition]
+        assert personality_recognition(both, judges)["extraversion"].n == 1
     assert write_report(out, tmp_path / "report", judges=judges).read_text().count("qwen2.5-coder-0.5b") == 1
 
     before = {f: (f / "run.json").stat().st_mtime_ns for f in (Path(r["folder"]) for r in runs)}
