@@ -65,14 +65,18 @@ def test_empty_and_unknown_queries_return_nothing() -> None:
     assert index.search("cats", 5)[1].tolist() == [0]
 
 
+class Counting(HashEmbedder):
+    """Counts the texts it embeds, over all instances (reset by each test)."""
+
+    calls = 0
+
+    def embed(self, texts: list[str]) -> np.ndarray:  # type: ignore[override]
+        Counting.calls += len(texts)
+        return super().embed(texts)
+
+
 def test_query_embeddings_are_computed_once_per_model_and_text() -> None:
-    class Counting(HashEmbedder):
-        calls = 0
-
-        def embed(self, texts: list[str]) -> np.ndarray:  # type: ignore[override]
-            Counting.calls += len(texts)
-            return super().embed(texts)
-
+    Counting.calls = 0
     cache = QueryEmbeddings(size=2)
     small, large = Counting(dim=16), Counting(dim=32)
     a = cache.get(small, "what do I like?")
@@ -120,13 +124,7 @@ def test_bench_sweeps_hnsw_search_depth_on_one_index() -> None:
 
 
 def test_a_batch_lookup_shares_the_cache_and_keeps_what_it_used() -> None:
-    class Counting(HashEmbedder):
-        calls = 0
-
-        def embed(self, texts: list[str]) -> np.ndarray:  # type: ignore[override]
-            Counting.calls += len(texts)
-            return super().embed(texts)
-
+    Counting.calls = 0
     cache, embedder = QueryEmbeddings(size=2), Counting(dim=16)
     one = cache.get(embedder, "I love tea.")
     rows = cache.get_many(embedder, ["I love tea.", "I love jazz.", "I love tea."])
