@@ -704,10 +704,35 @@ def claims_name(sentence: str, name: str) -> bool:
     return bool(name) and introduction(name).search(sentence) is not None
 
 
+# "my <word>" the robot may say after the user did: its own name and favourites are its to tell
+_OWN_ANYWAY = frozenset({"name", "favourite", "favorite", "fave", "own"})
+_MY_WORD = re.compile(r"\bmy\s+([a-z]+)", re.I)
+
+
+def claims_users_own(sentence: str, said: str) -> bool:
+    """True when ``sentence`` tells as the robot's own what the user just said was theirs: told "My dog
+    died yesterday.", the anxious robot answered "Oh no, my dog passed away yesterday." (6 of 390
+    lines in session 10's personality runs, all in the neuroticism block, guided or not).
+
+    >>> claims_users_own("Oh no, my dog passed away.", "My dog died yesterday.")
+    True
+    >>> claims_users_own("My name is Nova.", "Hi, my name is Ruth.")
+    False
+
+    Only the user's statements count: asked "What do I like to do in my free time?", a robot that
+    answers "I like chess in my free time." is answering with the question's words (then told as the
+    user's, :func:`as_said_to_user`), not claiming it.
+    """
+    statements = " ".join(x for x in _sentences(said) if not x.rstrip().endswith("?"))
+    theirs = {w.lower() for w in _MY_WORD.findall(statements)} - _OWN_ANYWAY
+    return bool(theirs) and any(w.lower() in theirs for w in _MY_WORD.findall(sentence))
+
+
 def _drop_echoed_sentences(action: Action, previous: Sequence[str], user: str = "", asked: str = "",
                            keys: frozenset[str] = frozenset(), said_before: Sequence[str] = ()) -> Action | None:
     """The speech without the sentences that copy an earlier line, or that take the user's
-    introduction as the robot's own: told "Nova, Orion, I'm Priya.", the 1.5B answered "I'm Priya.".
+    introduction as the robot's own: told "Nova, Orion, I'm Priya.", the 1.5B answered "I'm Priya.";
+    or what the user said was theirs (:func:`claims_users_own`, against the user's words ``asked``).
 
     A sentence that says one of the memory words ``keys`` is not a copy of the user's question
     ``asked``: "I like to play chess in my free time." answers "What do I like to do in my free time?"
@@ -733,7 +758,7 @@ def _drop_echoed_sentences(action: Action, previous: Sequence[str], user: str = 
             return is_echo(sentence, besides if question else earlier) or is_echo(sentence, cut)
         return is_echo(sentence, earlier) or is_echo(sentence, recalled)
 
-    kept = [s for s in sentences if not copied(s) and not claims_name(s, user)]
+    kept = [s for s in sentences if not copied(s) and not claims_name(s, user) and not claims_users_own(s, asked)]
     if len(kept) == len(sentences):
         return action
     return Action("speak", {"text": " ".join(kept)}) if kept else None

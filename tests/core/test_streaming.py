@@ -532,6 +532,24 @@ def test_only_the_sentence_claiming_the_users_name_is_dropped():
     assert not claims_name("I'm Diego.", "")
 
 
+def test_a_robot_telling_the_users_loss_as_its_own_is_regenerated(library):
+    from m2hri_edge.backends.fakes import PrefillReplayChat
+    from m2hri_edge.planning.planner import claims_users_own
+
+    told = "Hi Nova and Orion, I'm Ruth. My cat died yesterday. I had it for three years."
+    chat = PrefillReplayChat([policy(say("Oh no, my cat passed away yesterday.")),
+                              policy(say("Oh no, I'm so sorry about your cat. My worry is you feel alone."))])
+    req = PlanRequest(Observation("Nova", 1, "ruth", told), (), others=("Orion",))
+    p = make(chat, library).plan("Nova", NOVA, req, dispatch=Recorder(SimpleNamespace(yielded=0)))
+    assert p.speech == "Oh no, I'm so sorry about your cat. My worry is you feel alone."
+    assert p.attempts == 2 and any("echo" in e for e in p.errors)
+    assert claims_users_own("It was my best friend, my cat.", told)
+    # the robot's own name and favourites, and the user's questions, are not the user's story
+    assert not claims_users_own("My name is Nova.", "Hi, my name is Ruth.")
+    assert not claims_users_own("My favourite colour is teal.", "My favourite colour is blue.")
+    assert not claims_users_own("I like chess in my free time.", "What do I like to do in my free time?")
+
+
 def test_a_later_sentence_over_the_word_budget_is_dropped_not_cut(library):
     from m2hri_edge.backends.fakes import PrefillReplayChat
 
