@@ -123,8 +123,9 @@ def banned_ngrams(token_lists: Sequence[Sequence[int]], n: int = AVOID_NGRAM) ->
 
 
 class WordForms:
-    """Each token's word form: tokens whose text differs only in case and surrounding whitespace
-    (" two", "two", "Two") share one, so a ban on a run of forms bans every spelling of it.
+    """Each token's word form: tokens whose text differs only in case, surrounding whitespace and the
+    kind of apostrophe (" two", "two", "Two"; "'t", "’t") share one, so a ban on a run of forms bans
+    every spelling of it.
 
     Banned token by token, the 1.5B got round a copied "two hours per podcast episode" by writing
     "Twohours per podcastepisode": the same words as other tokens. Tokens that print nothing but
@@ -144,7 +145,10 @@ class WordForms:
         for token in range(n_vocab):
             n = llama_cpp.llama_token_to_piece(vocab, token, buffer, len(buffer), 0, False)
             piece = buffer.raw[: max(n, 0)]
-            forms[token] = ids.setdefault(piece.strip().lower(), len(ids))
+            # a typographic apostrophe is the same word: the 1.5B got round a banned "I can't stop
+            # thinking" by writing "I can’t stop thinking"
+            form = piece.strip().lower().replace(b"\xe2\x80\x99", b"'").replace(b"\xe2\x80\x98", b"'")
+            forms[token] = ids.setdefault(form, len(ids))
             foreign[token] = _foreign(piece)
         self.forms = forms
         # tokens with letters of another alphabet, or bytes of a character split over tokens: banned

@@ -175,6 +175,12 @@ def test_a_banned_run_is_banned_in_every_spelling_of_its_words(chat_05b):
 
         assert blocked("Twohours", " per") and blocked(" Two hours", " per") and blocked("two hours", "per")
         assert not blocked("Two days", " per") and not blocked("Twohours", " in")
+        # nor with a typographic apostrophe ("I can’t stop" for a banned "I can't stop")
+        can = banned_ngrams([forms.of(tokens("I can't stop thinking."))])
+        sampler = CheckedGreedy(llm._model.vocab, llm.n_vocab(), None, can, forms)
+        for t in tokens("I can\u2019t"):
+            sampler.accept(t)
+        assert math.isinf(sampler.without_banned([0.0] * llm.n_vocab())[tokens(" stop")[0]])
         # nor can it write around the ban in another alphabet ("human评", "a课堂", "Amара")
         assert blocked("human", "评") and blocked("a", "课堂") and blocked("Am", "ара")
         assert not blocked("a", " caf\u00e9") and not blocked("human", " rating")
