@@ -162,6 +162,49 @@ def personality_recognition(runs: Iterable[Mapping[str, Any]], judges: Mapping[s
     return out
 
 
+@dataclass
+class PairedRecognition:
+    """Two conditions of the trait blocks on the same scripts: per (trait, variation), recognised or not."""
+
+    first: str
+    second: str
+    only_first: int = 0
+    only_second: int = 0
+    both: int = 0
+    neither: int = 0
+
+    @property
+    def pairs(self) -> int:
+        return self.only_first + self.only_second + self.both + self.neither
+
+    @property
+    def p_value(self) -> float:
+        """Exact McNemar test: the discordant pairs against an even split."""
+        discordant = self.only_first + self.only_second
+        return stats.binomial_test(self.only_first, discordant) if discordant else 1.0
+
+
+def paired_recognition(runs: Iterable[Mapping[str, Any]], judges: Mapping[str, TraitJudge], first: str,
+                       second: str) -> PairedRecognition:
+    """Compares conditions ``first`` and ``second`` run by run: the same block and variation under both."""
+    seen: dict[str, dict[tuple[str, str], bool]] = {first: {}, second: {}}
+    for run in runs:
+        exp = run["variation"]["expected"]
+        if exp.get("control") or run["condition"] not in seen:
+            continue
+        trait = exp["trait"]
+        seen[run["condition"]][(trait, Path(run["folder"]).name)] = \
+            personality_recognition([run], judges)[trait].correct == 1
+    out = PairedRecognition(first, second)
+    for key in sorted(set(seen[first]) & set(seen[second])):
+        a, b = seen[first][key], seen[second][key]
+        out.both += a and b
+        out.neither += not (a or b)
+        out.only_first += a and not b
+        out.only_second += b and not a
+    return out
+
+
 def _turn_verdict(turn: TurnRecord, a: str, b: str, letter: str, judges: Mapping[str, TraitJudge]) -> str | None:
     if not turn.lines.get(a) or not turn.lines.get(b):
         return None

@@ -21,6 +21,7 @@ from m2hri_edge.study.measures import (
     Recognition,
     coordination_summary,
     memory_comparison,
+    paired_recognition,
     personality_recognition,
     preregistered_judges,
 )
@@ -74,6 +75,9 @@ def write_report(runs_dir: Path, out: Path, *, judges: Mapping[str, Any] | None 
         traits = {c: personality_recognition(rs, judges) for c, rs in sorted(by_condition.items())} or {"": {}}
         _plot_personality(traits, control, out / "personality.png")
         sections.append(_personality_md(traits, control))
+        if len(by_condition) == 2:
+            first, second = sorted(by_condition)
+            sections.append(_paired_personality_md(paired_recognition(personality, judges, first, second)))
     if any(r["kind"] == "memory" for r in runs):
         scores, paired = memory_comparison(runs)
         _plot_paired(paired, ("with memory", "without memory"), "Memory block (session 2)", out / "memory.png")
@@ -125,6 +129,15 @@ def _personality_md(traits: Mapping[str, Mapping[str, Recognition]], control: Ma
             f"{c} {sum(r.correct for r in recs.values())}/{sum(r.n for r in recs.values())}"
             for c, recs in traits.items()) + "."]
     return "\n".join(rows + ["", "![per-trait recognition](personality.png)"])
+
+
+def _paired_personality_md(paired: Any) -> str:
+    if not paired.pairs:
+        return f"No variation ran under both {paired.first} and {paired.second}: nothing to pair."
+    return (f"Paired by variation (the same script under both conditions, {paired.pairs} pairs): recognised only "
+            f"{paired.first} {paired.only_first}, only {paired.second} {paired.only_second}, both {paired.both}, "
+            f"neither {paired.neither}; exact McNemar p = {_num(paired.p_value)} "
+            f"({significance(paired.p_value)}).")
 
 
 def _paired_rows(paired: Sequence[PairedComparison], labels: tuple[str, str]) -> list[str]:

@@ -262,6 +262,8 @@ def test_report_measures_each_condition_of_the_personality_blocks_apart(tmp_path
     assert "| extraversion | guided | 2 | 100.0% |" in text
     assert "| extraversion | unguided | 2 | 0.0% |" in text
     assert "All five traits: guided 2/2; unguided 0/2." in text
+    # v0 and v1 ran under both: recognised guided only, twice
+    assert "2 pairs): recognised only guided 2, only unguided 0, both 0, neither 0; exact McNemar p = 0.5" in text
     assert "| openness | guided | 0 |" in text  # a trait with no runs still has its rows
     assert (tmp_path / "report" / "personality.png").read_bytes()[:4] == b"\x89PNG"
 
