@@ -308,11 +308,11 @@ class Session:
         for agent in self.agents.values():
             others = [n for n in self.agents if n != agent.name]
             prefix = agent.planner.prompt_prefix(agent.name, agent.personality, self._last_user, lines, others)
-            self._warm_pool.submit(self._warm, agent.planner.chat, prefix)
+            self._warm_pool.submit(self._warm, agent.planner.chat.warm, prefix)
             contrast = agent.planner.guided_contrast(agent.name, agent.personality, prefix)
             if contrast and hasattr(agent.planner.chat, "warm_contrast"):
                 # persona guidance reads every reply under this prompt too (planner.persona_guidance)
-                self._warm_pool.submit(self._warm, agent.planner.chat, contrast, "warm_contrast")
+                self._warm_pool.submit(self._warm, agent.planner.chat.warm_contrast, contrast)
 
     def ready(self, timeout: float | None = None) -> bool:
         """Waits until the prompt pre-evaluations queued so far have run; False if ``timeout`` passed first.
@@ -329,12 +329,12 @@ class Session:
             return False
         return True
 
-    def _warm(self, chat: Any, prefix: list[Any], method: str = "warm") -> None:
+    def _warm(self, warm: Callable[[list[Any]], None], prefix: list[Any]) -> None:
         if self._in_turn.is_set():
             return
         try:
             with background_priority():
-                getattr(chat, method)(prefix)
+                warm(prefix)
         except Exception as exc:  # an optimization must never break the session
             log.warning("could not pre-evaluate a prompt prefix: %s", exc)
 

@@ -322,16 +322,17 @@ class Guidance:
     :func:`guided_logits` then favours what this robot's character makes likely and the opposite
     character does not. The context is a plain ``Llama`` on the same model file (llama.cpp maps the
     weights, so the two share them in memory) with its own KV cache, which keeps the longest common
-    prefix from one reply to the next: one guide per contrasting system prompt.
+    prefix from one reply to the next: one guide per contrasting system prompt. ``scale`` is the
+    guidance of the reply being decoded (set by :meth:`LlamaCppChat.stream_after`).
     """
 
-    def __init__(self, llm: Any, scale: float, plausible: float = 0.1) -> None:
+    def __init__(self, llm: Any, plausible: float = 0.1) -> None:
         self._llm = llm
-        self.scale = scale
+        self.scale = 0.0
         self.plausible = plausible
         self.read_tokens = 0  # tokens read since begin (for tests)
 
-    def begin(self, tokens: Sequence[int], scale: float) -> None:
+    def begin(self, tokens: Sequence[int]) -> None:
         """Evaluates the contrasting prompt (and reply opening), reusing the prefix kept from before."""
         llm = self._llm
         kept = 0
@@ -342,14 +343,14 @@ class Guidance:
         kept = min(kept, len(tokens) - 1)  # the last token is evaluated again: its logits are needed
         llm.n_tokens = kept
         llm.eval(list(tokens[kept:]))
-        self.scale = scale
         self.read_tokens = 0
 
     def apply(self, logits: Any) -> Any:
+        import llama_cpp
         import numpy as np
 
-        pointer = self._llm._ctx.ctx
-        contrast = np.ctypeslib.as_array(self._lib().llama_get_logits_ith(pointer, -1), shape=(len(logits),))
+        pointer = llama_cpp.llama_get_logits_ith(self._llm._ctx.ctx, -1)
+        contrast = np.ctypeslib.as_array(pointer, shape=(len(logits),))
         return guided_logits(logits, contrast, self.scale, self.plausible)
 
     def read(self, token: int) -> None:
@@ -360,12 +361,6 @@ class Guidance:
         close = getattr(self._llm, "close", None)
         if close is not None:
             close()
-
-    @staticmethod
-    def _lib() -> Any:
-        import llama_cpp
-
-        return llama_cpp
 
 
 def _avoid_forms(texts: Sequence[str]) -> list[str]:
@@ -559,7 +554,8 @@ class LlamaCppChat:
                          for t in _avoid_forms(avoid)])
                 if guided:
                     guide = self._guide(contrast[0].content if contrast else "")
-                    guide.begin(self._render(contrast)[0] + opening, guidance)
+                    guide.begin(self._render(contrast)[0] + opening)
+                    guide.scale = guidance
                     self._llm.guide = guide
                 self._llm.accept_first = (list(opening) if grammar is not None or self._llm.banned or guided
                                           else [])
@@ -589,7 +585,7 @@ class LlamaCppChat:
             return
         with self._lock:
             guide = self._guide(messages[0].content)
-            guide.begin(self._render(messages)[0], guide.scale)
+            guide.begin(self._render(messages)[0])
 
     # one guide per robot in a two-robot session; a third contrast replaces the least recently used
     MAX_GUIDES = 2
@@ -603,7 +599,7 @@ class LlamaCppChat:
             if len(self._guides) >= self.MAX_GUIDES:
                 _, old = self._guides.popitem(last=False)
                 old.close()
-            guide = Guidance(Llama(model_path=str(self.model_path), **self._context_args), scale=0.0)
+            guide = Guidance(Llama(model_path=str(self.model_path), **self._context_args))
         self._guides[key] = guide
         return guide
 
