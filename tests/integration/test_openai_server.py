@@ -170,9 +170,14 @@ def test_a_prompt_beyond_the_context_is_a_4xx_error_with_the_servers_reason(chat
 
 def test_a_generation_longer_than_the_timeout_fails_in_time(server):
     slow = OpenAIHTTPChat(server, "smollm2", api_key=KEY, timeout_s=0.2, retries=2)
+    # the schema's grammar holds the reply to at least 1,500 characters, several seconds of tokens:
+    # asked in words only, the model sometimes answered in a dozen tokens, within the 0.2 s
+    long_reply = {"type": "object", "properties": {"text": {"type": "string", "minLength": 1500}},
+                  "required": ["text"]}
     start = time.perf_counter()
     with pytest.raises(BackendError, match="no reply within llm.timeout_s = 0.2 s"):
-        slow.chat([Message("user", "Count from one to five hundred in words.")], max_tokens=600)
+        slow.chat([Message("user", "Count from one to five hundred in words.")], schema=long_reply,
+                  max_tokens=600)
     assert time.perf_counter() - start < 2.0
 
 
