@@ -2,25 +2,19 @@
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-from pathlib import Path
 
 import pytest
 
-from tests.integration.conftest import PLUMBING, _resolve
+from tests.integration.conftest import PLUMBING, _resolve, load_script
 
 FORMATS = ("last", "last2", "maxline", "context")
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "addressee_likelihood.py"
 
 
 @pytest.fixture(scope="module")
 def script():
-    spec = importlib.util.spec_from_file_location("addressee_likelihood", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("addressee_likelihood")
 
 
 @pytest.fixture(scope="module")

@@ -2,22 +2,14 @@
 
 from __future__ import annotations
 
-import importlib.util
-from pathlib import Path
-
 import pytest
 
-from tests.integration.conftest import PLUMBING, _resolve
-
-SCRIPT = Path(__file__).resolve().parents[2] / "scripts" / "bench_two_sequences.py"
+from tests.integration.conftest import PLUMBING, _resolve, load_script
 
 
 @pytest.fixture(scope="module")
 def script():
-    spec = importlib.util.spec_from_file_location("bench_two_sequences", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return load_script("bench_two_sequences")
 
 
 def test_the_three_ways_are_timed(script, capsys):
