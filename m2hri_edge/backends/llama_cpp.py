@@ -66,7 +66,7 @@ def _llama_class() -> Any:
             guide, self.guide = self.guide, None
             if banned or guide is not None or (self.checked_greedy and _plain_greedy(kwargs)):
                 sampler: Any = CheckedGreedy(self._model.vocab, self._n_vocab, kwargs.get("grammar"), banned,
-                                             self.word_forms if banned else None)
+                                             self.word_forms if banned or guide is not None else None)
             else:
                 sampler = super()._init_sampler(*args, **kwargs)
             pending, self.accept_first = self.accept_first, []
@@ -130,6 +130,11 @@ class WordForms:
     Banned token by token, the 1.5B got round a copied "two hours per podcast episode" by writing
     "Twohours per podcastepisode": the same words as other tokens. Tokens that print nothing but
     whitespace (or nothing, as special tokens do) have :data:`BLANK` and are skipped in runs.
+
+    It also knows where words are split: :attr:`joins` (the token's text starts with a letter, digit or
+    apostrophe, so it glues onto a word before it) and :attr:`open_end` (its text ends with one, so
+    the next token may continue the word). A token whose bytes are not whole UTF-8 characters is
+    both: it is inside a character.
     """
 
     BLANK = 0
@@ -142,9 +147,12 @@ class WordForms:
         ids: dict[bytes, int] = {b"": self.BLANK}
         forms = np.empty(n_vocab, np.int32)
         foreign = np.zeros(n_vocab, bool)
+        joins = np.zeros(n_vocab, bool)
+        open_end = np.zeros(n_vocab, bool)
         for token in range(n_vocab):
             n = llama_cpp.llama_token_to_piece(vocab, token, buffer, len(buffer), 0, False)
             piece = buffer.raw[: max(n, 0)]
+            joins[token], open_end[token] = _word_edges(piece)
             # a typographic apostrophe is the same word: the 1.5B got round a banned "I can't stop
             # thinking" by writing "I can’t stop thinking"
             form = piece.strip().lower().replace(b"\xe2\x80\x99", b"'").replace(b"\xe2\x80\x98", b"'")
@@ -154,6 +162,8 @@ class WordForms:
         # tokens with letters of another alphabet, or bytes of a character split over tokens: banned
         # from copying, the 1.5B wrote "human评" and "a课堂" (Qwen's Chinese), or "Amара" (Cyrillic)
         self.foreign = foreign
+        self.joins = joins
+        self.open_end = open_end
         self._order = np.argsort(forms, kind="stable")
         self._starts = np.searchsorted(forms[self._order], np.arange(len(ids) + 1))
 
@@ -164,6 +174,19 @@ class WordForms:
     def tokens(self, form: int) -> Any:
         """Every token id of one form."""
         return self._order[self._starts[form] : self._starts[form + 1]]
+
+
+def _word_edges(piece: bytes) -> tuple[bool, bool]:
+    """Whether a token's text would continue a word before it, and whether a word may go on after it."""
+    try:
+        text = piece.decode("utf-8")
+    except UnicodeDecodeError:
+        return bool(piece), bool(piece)  # part of a character split over tokens
+
+    def wordish(ch: str) -> bool:
+        return ch.isalnum() or ch in "'\u2019"
+
+    return bool(text) and wordish(text[0]), bool(text) and wordish(text[-1])
 
 
 def _foreign(piece: bytes) -> bool:
@@ -200,7 +223,11 @@ class CheckedGreedy:
 
     With ``guide`` (a :class:`Guidance`) the logits are first pushed away from what the same model
     would write under a contrasting prompt (:func:`guided_logits`), and every accepted token is read
-    by the guide too.
+    by the guide too. Guidance chooses words, not spellings: inside a word (the last token left it
+    open and the model's own best token would go on with it) the model's own logits decide. Guided
+    everywhere, the 1.5B wrote "irring", "ironsing" and "taxiderming" for rare words, and "I haven'
+    made a plan", where both prompts agree on the spelling and their small differences picked a
+    wrong piece.
 
     Implements what ``Llama.generate`` uses of a sampler: ``sample(ctx, idx)`` and ``accept(token)``.
     """
@@ -225,6 +252,7 @@ class CheckedGreedy:
         self._forms = forms
         self._key = len(next(iter(self.banned))) if self.banned else 0
         self._history: list[int] = []
+        self._last = -1  # the last token accepted (-1: none yet)
         self.n_vocab = n_vocab
         self._one = (llama_cpp.llama_token_data * 1)()
         self._all = (llama_cpp.llama_token_data * n_vocab)()
@@ -243,7 +271,7 @@ class CheckedGreedy:
 
         pointer = self._lib.llama_get_logits_ith(ctx.ctx, idx)
         logits = np.ctypeslib.as_array(pointer, shape=(self.n_vocab,))
-        if self.guide is not None:
+        if self.guide is not None and not self.inside_word(logits):
             logits = self.guide.apply(logits)
         logits = self.without_banned(logits)
         best = int(np.argmax(logits))
@@ -262,6 +290,15 @@ class CheckedGreedy:
         self.accept(token)
         return token
 
+    def inside_word(self, logits: Any) -> bool:
+        """Whether the last token left a word open and the best of ``logits`` would continue it."""
+        import numpy as np
+
+        if self._forms is None:
+            raise ValueError("guidance keeps to the model's spelling in word forms: pass the vocabulary's WordForms")
+        forms = self._forms
+        return self._last >= 0 and bool(forms.open_end[self._last]) and bool(forms.joins[int(np.argmax(logits))])
+
     def without_banned(self, logits: Any) -> Any:
         """``logits``, or with a ban a copy with -inf for every token that would complete a banned run
         and for every token of another alphabet (:attr:`WordForms.foreign`), the ban's other way out."""
@@ -277,6 +314,7 @@ class CheckedGreedy:
         return logits
 
     def accept(self, token: int) -> None:
+        self._last = token
         if self._key and self._forms is not None:
             self._history.extend(self._forms.of([token]))
         if self._grammar:

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from m2hri_edge.backends.fakes import PrefillReplayChat
-from m2hri_edge.backends.llama_cpp import guided_logits
+from m2hri_edge.backends.llama_cpp import _word_edges, guided_logits
 from m2hri_edge.config import PlannerConfig
 from m2hri_edge.personality import Personality, opposite, persona_block, style_rules
 from m2hri_edge.planning.planner import SPEECH_OPENING, Planner, PlanRequest
@@ -144,3 +144,18 @@ def test_the_session_pre_evaluates_each_robots_contrast_between_turns(library):
                 assert persona_block(agent.personality) not in contrast
         finally:
             session.close()
+
+
+@pytest.mark.parametrize(("piece", "edges"), [
+    (b" ironing", (False, True)),   # starts a word, which may go on
+    (b"oning", (True, True)),       # inside a word
+    (b"'t", (True, True)),          # "haven" + "'t"
+    (b"\xe2\x80\x99s", (True, True)),  # the same with a typographic apostrophe
+    (b",", (False, False)),
+    (b" ", (False, False)),
+    (b"", (False, False)),
+    (b"\xe2\x80", (True, True)),    # two bytes of a three-byte character
+    (b"ing.", (True, False)),
+])
+def test_word_edges_say_where_a_token_joins_and_leaves_a_word(piece, edges):
+    assert _word_edges(piece) == edges

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 
 from m2hri_edge.backends.base import Message
@@ -79,3 +80,37 @@ def test_a_warmed_contrast_is_kept_for_the_next_reply(chat_135m, twin_library, c
     full, _ = chat_135m._render(contrast)
     common = next(i for i, (a, b) in enumerate(zip(system, full, strict=False)) if a != b)
     assert common > len(system) * 0.9
+
+
+def test_inside_a_word_the_model_spells_as_it_would_unguided(chat_135m, twin_library, ci_config, monkeypatch):
+    from m2hri_edge.backends import llama_cpp as backend
+
+    planner, max_tokens, schema, messages = _prepared(chat_135m, twin_library, ci_config)
+    contrast = planner.contrast("Nova", BLUNT, messages)
+    steps = []  # (inside a word, the model's own best token, the guide was asked)
+    inside_word, apply = backend.CheckedGreedy.inside_word, backend.Guidance.apply
+
+    def recorded_inside_word(self, logits):
+        inside = inside_word(self, logits)
+        steps.append([inside, int(np.argmax(logits)), False])
+        return inside
+
+    def recorded_apply(self, logits):
+        steps[-1][2] = True
+        return apply(self, logits)
+
+    monkeypatch.setattr(backend.CheckedGreedy, "inside_word", recorded_inside_word)
+    monkeypatch.setattr(backend.Guidance, "apply", recorded_apply)
+    reply = "".join(chat_135m.stream_after(SPEECH_OPENING, messages, schema=schema, max_tokens=max_tokens,
+                                           contrast=contrast, guidance=3.0))
+    main = chat_135m._llm
+    own_prompt, _ = chat_135m._render(messages)
+    opening = main.tokenize(SPEECH_OPENING.encode(), add_bos=False, special=False)
+    written = main.input_ids[len(own_prompt) + len(opening): main.n_tokens].tolist()
+    assert written and len(steps) >= len(written), reply
+    assert any(inside for inside, _, _ in steps), f"no word of {reply!r} spans two tokens"
+    assert any(asked for _, _, asked in steps), "the guide was never asked"
+    for (inside, best, asked), token in zip(steps, written, strict=False):
+        assert asked != inside
+        if inside:
+            assert token == best, f"a guided token inside a word of {reply!r}"
