@@ -224,7 +224,8 @@ class CheckedGreedy:
     With ``guide`` (a :class:`Guidance`) the logits are first pushed away from what the same model
     would write under a contrasting prompt (:func:`guided_logits`), and every accepted token is read
     by the guide too. Guidance chooses words, not spellings: inside a word (the last token left it
-    open and the model's own best token would go on with it) the model's own logits decide. Guided
+    open and the model's own best token would go on with it) the model's own logits decide, and the
+    ban lets that token through (:meth:`without_banned`). Guided
     everywhere, the 1.5B wrote "irring", "ironsing" and "taxiderming" for rare words, and "I haven'
     made a plan", where both prompts agree on the spelling and their small differences picked a
     wrong piece.
@@ -271,9 +272,11 @@ class CheckedGreedy:
 
         pointer = self._lib.llama_get_logits_ith(ctx.ctx, idx)
         logits = np.ctypeslib.as_array(pointer, shape=(self.n_vocab,))
-        if self.guide is not None and not self.inside_word(logits):
+        inside = (self.guide is not None or bool(self._key)) and self.inside_word(logits)
+        own = int(np.argmax(logits)) if inside else -1
+        if self.guide is not None and not inside:
             logits = self.guide.apply(logits)
-        logits = self.without_banned(logits)
+        logits = self.without_banned(logits, keep=own)
         best = int(np.argmax(logits))
         self._one[0].id, self._one[0].logit, self._one[0].p = best, float(logits[best]), 0.0
         self._filter(self._one, 1)
@@ -299,18 +302,28 @@ class CheckedGreedy:
         forms = self._forms
         return self._last >= 0 and bool(forms.open_end[self._last]) and bool(forms.joins[int(np.argmax(logits))])
 
-    def without_banned(self, logits: Any) -> Any:
+    def without_banned(self, logits: Any, keep: int = -1) -> Any:
         """``logits``, or with a ban a copy with -inf for every token that would complete a banned run
-        and for every token of another alphabet (:attr:`WordForms.foreign`), the ban's other way out."""
+        and for every token of another alphabet (:attr:`WordForms.foreign`), the ban's other way out.
+
+        ``keep``: a token the run ban leaves alone, the model's own best one inside a word (see
+        :meth:`inside_word`). Banned there, the 1.5B misspelt the user's words to get round the ban:
+        "Extreme ironsing" after the user's "extreme ironing", "unique and lifely" after the other
+        robot's "unique and lifelike". The word is finished as the model spells it; the next word of a
+        copied run is still banned.
+        """
         import numpy as np
 
         if not self._key:
             return logits
         assert self._forms is not None
         logits = np.array(logits, dtype=np.float32)
-        logits[self._forms.foreign] = -np.inf
+        kept = float(logits[keep]) if keep >= 0 else 0.0
         for form in self.banned.get(tuple(self._history[-self._key:]), ()):
             logits[self._forms.tokens(form)] = -np.inf
+        if keep >= 0:
+            logits[keep] = kept
+        logits[self._forms.foreign] = -np.inf
         return logits
 
     def accept(self, token: int) -> None:

@@ -188,6 +188,51 @@ def test_a_banned_run_is_banned_in_every_spelling_of_its_words(chat_05b):
         CheckedGreedy(llm._model.vocab, llm.n_vocab(), None, banned)
 
 
+def test_the_ban_lets_the_model_finish_a_word_it_has_begun(chat_05b):
+    """Banned inside words, the 1.5B wrote "Extreme ironsing" after the user's "extreme ironing"."""
+    import math
+
+    import numpy as np
+
+    from m2hri_edge.backends.llama_cpp import CheckedGreedy, banned_ngrams
+
+    llm = chat_05b._llm
+    forms = llm.word_forms
+
+    def tokens(text: str) -> list[int]:
+        return llm.tokenize(text.encode(), add_bos=False, special=False)
+
+    banned = banned_ngrams([forms.of(tokens("I'm taking up extreme ironing. Two hours a day."))])
+    ing, hours, spaced = tokens(" ironing")[-1], tokens("hours")[0], tokens(" hours")[0]
+    with chat_05b._lock:
+        def sampler_after(written: str) -> CheckedGreedy:
+            sampler = CheckedGreedy(llm._model.vocab, llm.n_vocab(), None, banned, forms)
+            for t in tokens(written):
+                sampler.accept(t)
+            return sampler
+
+        def preferring(*best: int) -> np.ndarray:
+            logits = np.zeros(llm.n_vocab(), np.float32)
+            for rank, t in enumerate(best):
+                logits[t] = 10.0 - rank
+            return logits
+
+        sampler = sampler_after("Extreme iron")
+        logits = preferring(ing)
+        assert sampler.inside_word(logits)
+        assert math.isinf(sampler.without_banned(logits)[ing])  # the run itself is banned
+        assert sampler.without_banned(logits, keep=ing)[ing] == 10.0  # but the word may be finished
+        sampler.accept(ing)
+        assert not sampler.inside_word(preferring(tokens(" can")[0]))
+        assert math.isinf(sampler.without_banned(preferring(tokens(".")[0]))[tokens(".")[0]])
+        # the model's own best is a new word: no way round the ban by gluing it on ("Twohours")
+        sampler = sampler_after("Ironing. Two")
+        logits = preferring(spaced, hours)
+        assert not sampler.inside_word(logits)
+        out = sampler.without_banned(logits)
+        assert math.isinf(out[spaced]) and math.isinf(out[hours])
+
+
 def test_avoid_needs_greedy_decoding(chat_135m):
     from m2hri_edge.backends.base import Message
 
