@@ -272,11 +272,11 @@ class CheckedGreedy:
 
         pointer = self._lib.llama_get_logits_ith(ctx.ctx, idx)
         logits = np.ctypeslib.as_array(pointer, shape=(self.n_vocab,))
-        inside = (self.guide is not None or bool(self._key)) and self.inside_word(logits)
-        own = int(np.argmax(logits)) if inside else -1
+        own = int(np.argmax(logits))
+        inside = (self.guide is not None or bool(self._key)) and self.inside_word(own)
         if self.guide is not None and not inside:
             logits = self.guide.apply(logits)
-        logits = self.without_banned(logits, keep=own)
+        logits = self.without_banned(logits, keep=own if inside else -1)
         best = int(np.argmax(logits))
         self._one[0].id, self._one[0].logit, self._one[0].p = best, float(logits[best]), 0.0
         self._filter(self._one, 1)
@@ -293,14 +293,12 @@ class CheckedGreedy:
         self.accept(token)
         return token
 
-    def inside_word(self, logits: Any) -> bool:
-        """Whether the last token left a word open and the best of ``logits`` would continue it."""
-        import numpy as np
-
+    def inside_word(self, token: int) -> bool:
+        """Whether the last token left a word open and ``token`` (the model's own best) would continue it."""
         if self._forms is None:
             raise ValueError("guidance keeps to the model's spelling in word forms: pass the vocabulary's WordForms")
         forms = self._forms
-        return self._last >= 0 and bool(forms.open_end[self._last]) and bool(forms.joins[int(np.argmax(logits))])
+        return self._last >= 0 and bool(forms.open_end[self._last]) and bool(forms.joins[token])
 
     def without_banned(self, logits: Any, keep: int = -1) -> Any:
         """``logits``, or with a ban a copy with -inf for every token that would complete a banned run

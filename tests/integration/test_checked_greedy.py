@@ -219,16 +219,16 @@ def test_the_ban_lets_the_model_finish_a_word_it_has_begun(chat_05b):
 
         sampler = sampler_after("Extreme iron")
         logits = preferring(ing)
-        assert sampler.inside_word(logits)
+        assert sampler.inside_word(ing)
         assert math.isinf(sampler.without_banned(logits)[ing])  # the run itself is banned
         assert sampler.without_banned(logits, keep=ing)[ing] == 10.0  # but the word may be finished
         sampler.accept(ing)
-        assert not sampler.inside_word(preferring(tokens(" can")[0]))
+        assert not sampler.inside_word(tokens(" can")[0])
         assert math.isinf(sampler.without_banned(preferring(tokens(".")[0]))[tokens(".")[0]])
         # the model's own best is a new word: no way round the ban by gluing it on ("Twohours")
         sampler = sampler_after("Ironing. Two")
         logits = preferring(spaced, hours)
-        assert not sampler.inside_word(logits)
+        assert not sampler.inside_word(spaced)
         out = sampler.without_banned(logits)
         assert math.isinf(out[spaced]) and math.isinf(out[hours])
 

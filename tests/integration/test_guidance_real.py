@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 
-import numpy as np
 import pytest
 
 from m2hri_edge.backends.base import Message
@@ -90,9 +89,9 @@ def test_inside_a_word_the_model_spells_as_it_would_unguided(chat_135m, twin_lib
     steps = []  # (inside a word, the model's own best token, the guide was asked)
     inside_word, apply = backend.CheckedGreedy.inside_word, backend.Guidance.apply
 
-    def recorded_inside_word(self, logits):
-        inside = inside_word(self, logits)
-        steps.append([inside, int(np.argmax(logits)), False])
+    def recorded_inside_word(self, token):
+        inside = inside_word(self, token)
+        steps.append([inside, token, False])
         return inside
 
     def recorded_apply(self, logits):
