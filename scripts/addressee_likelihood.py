@@ -35,7 +35,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from m2hri_edge.backends.llama_cpp import eval_after_kept_prefix  # noqa: E402
 from m2hri_edge.coordination.evaluation import Case, fit_conditional_logit, load_cases  # noqa: E402
+from m2hri_edge.coordination.scoring import SimilarityCache  # noqa: E402
 
 FORMATS = ("last", "last2", "maxline", "context")
 
@@ -61,14 +63,7 @@ class ReplyScorer:
         head, tail = self.tokens(prompt), self.tokens(" " + reply)
         if len(head) + len(tail) > llm.n_ctx():
             head = head[-(llm.n_ctx() - len(tail)):]
-        kept = 0
-        for a, b in zip(llm.input_ids[: llm.n_tokens].tolist(), head, strict=False):
-            if a != b:
-                break
-            kept += 1
-        kept = min(kept, len(head) - 1)  # the last prompt token's logits predict the first reply token
-        llm.n_tokens = kept
-        llm.eval(head[kept:] + tail)
+        eval_after_kept_prefix(llm, head, then=tail)  # the prompt's last token's logits predict the reply's first
         rows = np.asarray(llm.scores[len(head) - 1: len(head) + len(tail) - 1], dtype=np.float64)
         top = rows.max(axis=1, keepdims=True)
         log_z = top[:, 0] + np.log(np.exp(rows - top).sum(axis=1))
@@ -90,17 +85,10 @@ def candidate_score(scorer: ReplyScorer, case: Case, candidate: str, fmt: str) -
     raise ValueError(f"unknown format {fmt!r}, should be one of: {', '.join(FORMATS)}")
 
 
-def max_similarity(embedder, case: Case) -> list[float]:
+def max_similarity(similarity: SimilarityCache, case: Case) -> list[float]:
     """Per candidate: the best cosine between the reply and one of their lines (the 74% baseline)."""
-    out = []
-    for candidate in case.agents:
-        said = [text for speaker, text in case.context if speaker == candidate]
-        if not said:
-            out.append(0.0)
-            continue
-        vecs = np.asarray(embedder.embed([case.text, *said]))
-        out.append(float(np.max(vecs[1:] @ vecs[0])))
-    return out
+    return [similarity.max_similarity(case.text, [text for speaker, text in case.context if speaker == candidate])
+            for candidate in case.agents]
 
 
 def auc(diff: np.ndarray, first_is_right: np.ndarray) -> float:
@@ -146,7 +134,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     cases = [c for c in load_cases(args.data, limit=args.limit, tasks=["two_way"]) if len(c.agents) == 2]
     targets = np.array([c.agents.index(c.targets[0]) for c in cases])
     embedder = make_embedder(EmbedConfig(backend=args.embed_backend))
-    sims = np.array([max_similarity(embedder, c) for c in cases])
+    similarity = SimilarityCache(embedder, capacity=4096)  # neighbouring items share most of their context
+    sims = np.array([max_similarity(similarity, c) for c in cases])
     scorer = ReplyScorer(resolve(args.model), n_threads=args.threads)
     first_right = targets == 0
     rows = [("similarity alone", float(np.mean(np.argmax(sims, axis=1) == targets)),

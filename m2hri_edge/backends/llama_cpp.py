@@ -363,6 +363,22 @@ def guided_logits(logits: Any, contrast: Any, scale: float, plausible: float = 0
     return out
 
 
+def eval_after_kept_prefix(llm: Any, tokens: Sequence[int], then: Sequence[int] = ()) -> None:
+    """Evaluates ``tokens`` and then ``then`` in a plain ``Llama``, in one call, keeping the longest
+    prefix of ``tokens`` that it already holds.
+
+    The last of ``tokens`` is always evaluated again, so its logits are fresh afterwards.
+    """
+    kept = 0
+    for a, b in zip(llm.input_ids[: llm.n_tokens].tolist(), tokens, strict=False):
+        if a != b:
+            break
+        kept += 1
+    kept = min(kept, len(tokens) - 1)
+    llm.n_tokens = kept
+    llm.eval([*tokens[kept:], *then])
+
+
 class Guidance:
     """A second llama.cpp context that reads the reply under a contrasting prompt.
 
@@ -383,15 +399,7 @@ class Guidance:
 
     def begin(self, tokens: Sequence[int]) -> None:
         """Evaluates the contrasting prompt (and reply opening), reusing the prefix kept from before."""
-        llm = self._llm
-        kept = 0
-        for a, b in zip(llm.input_ids[: llm.n_tokens].tolist(), tokens, strict=False):
-            if a != b:
-                break
-            kept += 1
-        kept = min(kept, len(tokens) - 1)  # the last token is evaluated again: its logits are needed
-        llm.n_tokens = kept
-        llm.eval(list(tokens[kept:]))
+        eval_after_kept_prefix(self._llm, tokens)
         self.read_tokens = 0
 
     def apply(self, logits: Any) -> Any:
