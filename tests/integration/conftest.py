@@ -6,9 +6,7 @@ installs it; CI's setup installs them all, so there they run.
 
 from __future__ import annotations
 
-import importlib.util
 from pathlib import Path
-from types import ModuleType
 
 import pytest
 
@@ -18,14 +16,6 @@ REPO = Path(__file__).resolve().parents[2]
 CI_CONFIG = REPO / "configs" / "twin-ci.toml"
 PLUMBING = "smollm2-135m-instruct-q4_1"
 BEHAVIOUR = "qwen2.5-coder-0.5b-instruct-q4_k_m"
-
-
-def load_script(name: str) -> ModuleType:
-    """A script of ``scripts/`` imported as a module, to call its functions and ``main`` in tests."""
-    spec = importlib.util.spec_from_file_location(name, REPO / "scripts" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def _resolve(name: str) -> Path:

@@ -7,7 +7,8 @@ import math
 
 import pytest
 
-from tests.integration.conftest import PLUMBING, _resolve, load_script
+from tests.conftest import load_script
+from tests.integration.conftest import PLUMBING, _resolve
 
 FORMATS = ("last", "last2", "maxline", "context")
 

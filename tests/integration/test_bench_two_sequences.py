@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from tests.integration.conftest import PLUMBING, _resolve, load_script
+from tests.conftest import load_script
+from tests.integration.conftest import PLUMBING, _resolve
 
 
 @pytest.fixture(scope="module")
