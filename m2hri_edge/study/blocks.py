@@ -186,8 +186,16 @@ _KINDS = ("personality", "memory", "coordination")
 
 
 def load_block(name: str, directory: Path = BLOCKS_DIR) -> Block:
-    """Reads block ``name`` from ``directory``; an unknown name lists the valid ones."""
-    path = directory / f"{name}.yaml"
+    """Reads block ``name`` from ``directory``, or the block file ``name`` names (a path ending in
+    .yaml or .yml: a block of one's own, or a copy of ours with another condition); an unknown name
+    lists the valid ones."""
+    if name.endswith((".yaml", ".yml")):
+        path = Path(name)
+        if not path.is_file():
+            raise BlockError(f"no block file {path}")
+        name = path.stem
+    else:
+        path = directory / f"{name}.yaml"
     if not path.is_file():
         known = sorted(p.stem for p in directory.glob("*.yaml")) if directory.is_dir() else []
         raise BlockError(f"unknown block {name!r}; valid blocks: {', '.join(known) or '(none in ' + str(directory) + ')'}")

@@ -16,7 +16,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     sub = study.add_subparsers(dest="study_command", metavar="SUBCOMMAND")
 
     run = sub.add_parser("run", help="run a block's variations through the real loop")
-    run.add_argument("--block", required=True, help=f"one of: {', '.join(BLOCK_NAMES)}")
+    run.add_argument("--block", required=True, help=f"one of: {', '.join(BLOCK_NAMES)}; or a block file (.yaml)")
     run.add_argument("--config", type=Path, default=Path("configs/twin-ci.toml"), help="TOML config (default: %(default)s)")
     count = run.add_mutually_exclusive_group()
     count.add_argument("--variations", type=int, default=None, help="how many user-script variations (default 20)")
@@ -39,7 +39,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     report.set_defaults(func=_report)
 
     show = sub.add_parser("show", help="print a block's variations (the user scripts and what is expected)")
-    show.add_argument("--block", required=True, help=f"one of: {', '.join(BLOCK_NAMES)}")
+    show.add_argument("--block", required=True, help=f"one of: {', '.join(BLOCK_NAMES)}; or a block file (.yaml)")
     show.add_argument("--variations", type=int, default=2)
     show.add_argument("--seed", type=int, default=0)
     show.set_defaults(func=_show)

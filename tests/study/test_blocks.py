@@ -9,6 +9,7 @@ import pytest
 from m2hri_edge.config import TRAITS
 from m2hri_edge.study.blocks import (
     BLOCK_NAMES,
+    BLOCKS_DIR,
     PERSONALITY_BLOCKS,
     BlockError,
     load_block,
@@ -113,6 +114,8 @@ def test_study_command_rejects_an_unknown_block(capsys: pytest.CaptureFixture[st
     assert main(["study", "run", "--block", "memroy", "--out", "/nonexistent/never-written"]) == 2
     err = capsys.readouterr().err
     assert "unknown block 'memroy'" in err and "coordination" in err and "memory" in err
+    assert main(["study", "run", "--block", "/nonexistent/mine.yaml", "--out", "/nonexistent/never-written"]) == 2
+    assert "no block file /nonexistent/mine.yaml" in capsys.readouterr().err
 
 
 def test_bad_block_files_name_the_file_and_key(tmp_path: Path) -> None:
@@ -125,6 +128,18 @@ def test_bad_block_files_name_the_file_and_key(tmp_path: Path) -> None:
     (tmp_path / "z.yaml").write_text("name: z\nkind: dance\n")
     with pytest.raises(BlockError, match="kind: 'dance' is not allowed"):
         load_block("z", tmp_path)
+
+
+def test_a_block_file_path_loads_that_file_and_a_missing_one_is_named(tmp_path: Path) -> None:
+    ours = BLOCKS_DIR / "openness.yaml"
+    mine = tmp_path / "openness-g2.yaml"
+    mine.write_text(ours.read_text().replace("  unguided:", "  guided2: {planner: {persona_guidance: 2.0}}\n  unguided:"))
+    block = load_block(str(mine))
+    assert block.path == mine and block.name == "openness"  # the file's own name: run folders stay comparable
+    assert block.conditions["guided2"] == {"planner": {"persona_guidance": 2.0}}
+    assert block.variations(3, seed=1) == load_block("openness").variations(3, seed=1)
+    with pytest.raises(BlockError, match=r"no block file .*nothere\.yaml"):
+        load_block(str(tmp_path / "nothere.yaml"))
 
 
 def test_turn_limit_keeps_only_questions_about_stated_preferences() -> None:
