@@ -233,6 +233,37 @@ def test_the_ban_lets_the_model_finish_a_word_it_has_begun(chat_05b):
         assert math.isinf(out[spaced]) and math.isinf(out[hours])
 
 
+def test_the_ban_reaches_other_ways_to_begin_a_banned_word(chat_05b):
+    """Banned " iron" where the word begins ("! Extreme ironing can" was said), the 1.5B wrote " ir" + "ons" + "ing"."""
+    import math
+
+    from m2hri_edge.backends.llama_cpp import CheckedGreedy, banned_ngrams
+
+    llm = chat_05b._llm
+    forms = llm.word_forms
+
+    def tokens(text: str) -> list[int]:
+        return llm.tokenize(text.encode(), add_bos=False, special=False)
+
+    iron, ir, ironic = tokens(" ironing")[0], tokens(" irons")[0], tokens(" ironic")
+    assert tokens(" ironsing")[0] == ir and len(ironic) == 1  # both are ways round " iron"
+    banned = banned_ngrams([forms.of(tokens("Wow! Extreme ironing can be fun. Then the cat sat."))])
+    with chat_05b._lock:
+        def out_after(written: str) -> list[float]:
+            sampler = CheckedGreedy(llm._model.vocab, llm.n_vocab(), None, banned, forms)
+            for t in tokens(written):
+                sampler.accept(t)
+            return sampler.without_banned([0.0] * llm.n_vocab())
+
+        after = out_after("Oh! Extreme")
+        assert math.isinf(after[iron]) and math.isinf(after[ir]) and math.isinf(after[ironic[0]])
+        assert not math.isinf(after[tokens(" sports")[0]]) and not math.isinf(after[tokens(" i")[0]])
+        # a short banned word keeps its longer words: " the" is banned after ". Then", " they" is not
+        after = out_after("fun. Then")
+        assert math.isinf(after[tokens(" the")[0]]) and not math.isinf(after[tokens(" they")[0]])
+    assert len(forms.dodges(forms.of(tokens(" the"))[0])) == 0
+
+
 def test_avoid_needs_greedy_decoding(chat_135m):
     from m2hri_edge.backends.base import Message
 
