@@ -19,7 +19,7 @@ from m2hri_edge.config import TRAITS, ConfigError, Personality, build_section
 
 # trait -> (low pole, high pole) adjectives; a level's intensity word is added to the first one
 _POLES: dict[str, tuple[str, str]] = {
-    "openness": ("down-to-earth, set in your ways and fond of what you know", "imaginative, curious and open to new ideas"),
+    "openness": ("conventional, practical and fond of the familiar", "imaginative, curious and open to new ideas"),
     "conscientiousness": ("spontaneous, careless about plans and easy-going", "organised, careful and dependable"),
     "extraversion": ("reserved, quiet and reflective", "outgoing, talkative and energetic"),
     "agreeableness": ("blunt, critical and sceptical of others", "warm, kind and cooperative"),
@@ -29,7 +29,7 @@ _POLES: dict[str, tuple[str, str]] = {
 # trait -> (how a low scorer talks, how a high scorer talks): behaviour to show, never to name
 _STYLE: dict[str, tuple[str, str]] = {
     "openness": (
-        "Stick to what you know and what works ('I'd stick with what works'); call odd ideas silly or weird.",
+        "Prefer familiar, traditional, practical options ('I'd stick with what works'); find odd ideas strange.",
         "Suggest unusual, creative ideas and vivid comparisons ('Imagine if ...'); show curiosity.",
     ),
     "conscientiousness": (
@@ -191,7 +191,7 @@ def persona_block(p: Personality) -> str:
 
 _TRAIT_WORDS = sorted(
     {w for pair in _POLES.values() for side in pair for w in re.findall(r"[a-z]+", side) if len(w) > 3}
-    - {"ideas", "others", "plans", "about", "going", "down", "your", "ways", "what", "know", "fond"}
+    - {"ideas", "others", "plans", "about", "familiar", "going"}
 )
 
 _VIOLATIONS: tuple[tuple[str, re.Pattern[str]], ...] = (
