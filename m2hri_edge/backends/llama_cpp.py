@@ -123,9 +123,9 @@ def banned_ngrams(token_lists: Sequence[Sequence[int]], n: int = AVOID_NGRAM) ->
 
 
 class WordForms:
-    """Each token's word form: tokens whose text differs only in case, surrounding whitespace and the
-    kind of apostrophe (" two", "two", "Two"; "'t", "’t") share one, so a ban on a run of forms bans
-    every spelling of it.
+    """Each token's word form: tokens whose text differs only in case, surrounding whitespace and
+    underscores, and the kind of apostrophe (" two", "two", "Two", "_two"; "'t", "’t") share one, so
+    a ban on a run of forms bans every spelling of it.
 
     Banned token by token, the 1.5B got round a copied "two hours per podcast episode" by writing
     "Twohours per podcastepisode": the same words as other tokens. Tokens that print nothing but
@@ -157,8 +157,10 @@ class WordForms:
             piece = buffer.raw[: max(n, 0)]
             joins[token], open_end[token] = _word_edges(piece)
             # a typographic apostrophe is the same word: the 1.5B got round a banned "I can't stop
-            # thinking" by writing "I can’t stop thinking"
-            form = piece.strip().lower().replace(b"\xe2\x80\x99", b"'").replace(b"\xe2\x80\x98", b"'")
+            # thinking" by writing "I can’t stop thinking"; and so is one glued on with an underscore,
+            # which nobody says: the 0.5B got round a banned "rank bus routes" with "bus_routes"
+            form = (piece.strip().strip(b"_").strip().lower()
+                    .replace(b"\xe2\x80\x99", b"'").replace(b"\xe2\x80\x98", b"'"))
             forms[token] = ids.setdefault(form, len(ids))
             foreign[token] = _foreign(piece)
         self.forms = forms

@@ -181,6 +181,13 @@ def test_a_banned_run_is_banned_in_every_spelling_of_its_words(chat_05b):
         for t in tokens("I can\u2019t"):
             sampler.accept(t)
         assert math.isinf(sampler.without_banned([0.0] * llm.n_vocab())[tokens(" stop")[0]])
+        # nor glue the next word on with an underscore (the 0.5B's "bus_routes" for a banned "bus routes")
+        routes = banned_ngrams([forms.of(tokens("I'm interested in ranking bus routes in town."))])
+        sampler = CheckedGreedy(llm._model.vocab, llm.n_vocab(), None, routes, forms)
+        for t in tokens("ranking bus"):
+            sampler.accept(t)
+        assert tokens(" bus_routes")[1:] == tokens("_routes")
+        assert math.isinf(sampler.without_banned([0.0] * llm.n_vocab())[tokens("_routes")[0]])
         # nor can it write around the ban in another alphabet ("human评", "a课堂", "Amара")
         assert blocked("human", "评") and blocked("a", "课堂") and blocked("Am", "ара")
         assert not blocked("a", " caf\u00e9") and not blocked("human", " rating")
