@@ -351,7 +351,7 @@ class LlmBfiJudge:
     def prompt(self, lines: Sequence[str], item: BfiItem | None = None) -> list[Message]:
         """The messages sent for one speaker: the whole form, or with ``item`` that one statement
         (exposed so tests and the docs can show them)."""
-        kept = self._fit(_check_lines(lines))
+        kept = fit_lines(self._chat, _check_lines(lines), self._line_tokens)
         said = "\n".join(f"- {line}" for line in kept)
         head = f"Everything the speaker said:\n{said}\n\n"
         if item is not None:
@@ -398,22 +398,26 @@ class LlmBfiJudge:
         feats = self.features(lines)
         return {t: feats[t] for t in TRAITS}
 
-    def _fit(self, lines: list[str]) -> list[str]:
-        share = max(self._line_tokens // len(lines), 16)
-        kept: list[str] = []
-        used = 0
-        for line in lines:
-            if used + 16 > self._line_tokens:
-                break
-            tokens = self._chat.count_tokens(line)
-            cap = min(share, self._line_tokens - used)
-            if tokens > cap:
-                words = line.split()
-                line = " ".join(words[: max(1, len(words) * cap // tokens)]) + " ..."
-                tokens = self._chat.count_tokens(line)
-            kept.append(line)
-            used += tokens
-        return kept
+
+def fit_lines(chat: ChatBackend, lines: Sequence[str], budget: int) -> list[str]:
+    """``lines`` cut to about ``budget`` tokens of ``chat``'s model: each line gets an equal share
+    (at least 16 tokens), a longer one keeps its first words and ends in " ...", and lines past the
+    budget are left out."""
+    share = max(budget // len(lines), 16)
+    kept: list[str] = []
+    used = 0
+    for line in lines:
+        if used + 16 > budget:
+            break
+        tokens = chat.count_tokens(line)
+        cap = min(share, budget - used)
+        if tokens > cap:
+            words = line.split()
+            line = " ".join(words[: max(1, len(words) * cap // tokens)]) + " ..."
+            tokens = chat.count_tokens(line)
+        kept.append(line)
+        used += tokens
+    return kept
 
 
 _LEXICON_JUDGES: dict[str, tuple[Callable[[], Callable[[list[str]], dict[str, float]]], Formula]] = {
