@@ -149,11 +149,16 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
 
     from m2hri_edge.backends.factory import make_chat_backend
-    from m2hri_edge.config import load_config
+    from m2hri_edge.config import ConfigError, load_config
+    from m2hri_edge.model_manager import ModelError
 
-    cfg = load_config(args.config)
-    llm = dataclasses.replace(cfg.llm, model=args.model) if args.model else cfg.llm
-    chat = make_chat_backend(llm)
+    try:
+        cfg = load_config(args.config)
+        llm = dataclasses.replace(cfg.llm, model=args.model) if args.model else cfg.llm
+        chat = make_chat_backend(llm)
+    except (ConfigError, ModelError, FileNotFoundError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     out: dict[str, object] = {"trait": args.trait, "model": llm.model, "line_tokens": args.line_tokens}
     for name, source in (("dev", args.data), ("runs", args.runs)):
         if source is None:

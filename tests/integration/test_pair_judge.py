@@ -59,6 +59,8 @@ def test_bad_input_is_named(script):
     with pytest.raises(BackendError, match="neither 1 nor 2"):
         script.prefer(ReplayChat(default="yes", logprobs={"yes": 0.0}), OPEN, PLAIN, "O")
     assert script.main(["--trait", "O", "--runs", "/nonexistent/runs"]) == 2
+    assert script.main(["--trait", "O", "--runs", str(REPO), "--config", "/nonexistent/config.toml"]) == 2
+    assert script.main(["--trait", "O", "--runs", str(REPO), "--model", "no-such-model"]) == 2
 
 
 def test_on_a_real_model_both_orders_sum_to_one_and_a_run_folder_is_measured(script, tmp_path):
