@@ -134,12 +134,12 @@ class WordForms:
     It also knows where words are split: :attr:`joins` (the token's text starts with a letter, digit or
     apostrophe, so it glues onto a word before it) and :attr:`open_end` (its text ends with one, so
     the next token may continue the word). A token whose bytes are not whole UTF-8 characters is
-    both: it is inside a character. And :meth:`dodges` gives the other ways to begin a word ("ir" + "ons"
-    or "irons" for "iron"), the way round a ban on a word where it begins.
+    both: it is inside a character. And :meth:`dodges` gives the fragments a word may be begun with
+    ("ir" + "ons" for "iron"), the way round a ban on a word where it begins.
     """
 
     BLANK = 0
-    # shorter forms have no dodges: a ban on "the" would otherwise ban "there", "they" and "them"
+    # a banned word shorter than this has no fragments banned with it, and a fragment is shorter
     MIN_DODGED = 4
 
     def __init__(self, vocab: Any, n_vocab: int) -> None:
@@ -172,7 +172,6 @@ class WordForms:
         self._order = np.argsort(forms, kind="stable")
         self._starts = np.searchsorted(forms[self._order], np.arange(len(ids) + 1))
         self._text = list(ids)  # form -> its text (ids are handed out in insertion order)
-        self._texts = sorted(ids)  # every form's text, in byte order: a prefix's extensions are a range
         self._ids = ids
         self._dodges: dict[int, Any] = {}
 
@@ -185,23 +184,17 @@ class WordForms:
         return self._order[self._starts[form] : self._starts[form + 1]]
 
     def dodges(self, form: int) -> Any:
-        """The tokens that would begin ``form``'s word another way, where a ban forbids it: the forms
-        that begin with its text ("irons", "ironic" for "iron") and its first two or more letters
-        ("ir", "iro"). Only for a form of at least :data:`MIN_DODGED` characters that begins with a
-        letter; none otherwise."""
-        import bisect
-
+        """The tokens that would begin ``form``'s word as a fragment, where a ban forbids it: its first
+        two or three letters ("ir", "iro" for "iron"), for a form of at least :data:`MIN_DODGED`
+        characters that begins with a letter; none otherwise. Longer beginnings are words of their
+        own ("enjoy" of "enjoys") and stay allowed, as do longer words ("ironic")."""
         import numpy as np
 
         if form not in self._dodges:
             text = self._text[form]
             found: list[Any] = []
             if len(text) >= self.MIN_DODGED and text[:1].isalpha():
-                at = bisect.bisect_right(self._texts, text)
-                while at < len(self._texts) and self._texts[at].startswith(text):
-                    found.append(self.tokens(self._ids[self._texts[at]]))
-                    at += 1
-                found.extend(self.tokens(self._ids[text[:n]]) for n in range(2, len(text)) if text[:n] in self._ids)
+                found = [self.tokens(self._ids[text[:n]]) for n in range(2, self.MIN_DODGED) if text[:n] in self._ids]
             self._dodges[form] = np.concatenate(found) if found else np.empty(0, np.int64)
         return self._dodges[form]
 
@@ -340,8 +333,8 @@ class CheckedGreedy:
         robot's "unique and lifelike". The word is finished as the model spells it; the next word of a
         copied run is still banned.
 
-        Where a banned word begins, the other ways to begin it are banned with it (:meth:`WordForms.dodges`):
-        banned " iron" after "! Extreme", the 1.5B wrote " ir" + "ons" + "ing".
+        Where a banned word begins, the fragments it could be begun with are banned with it
+        (:meth:`WordForms.dodges`): banned " iron" after "! Extreme", the 1.5B wrote " ir" + "ons" + "ing".
         """
         import numpy as np
 

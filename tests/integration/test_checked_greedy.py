@@ -240,7 +240,7 @@ def test_the_ban_lets_the_model_finish_a_word_it_has_begun(chat_05b):
         assert math.isinf(out[spaced]) and math.isinf(out[hours])
 
 
-def test_the_ban_reaches_other_ways_to_begin_a_banned_word(chat_05b):
+def test_the_ban_reaches_the_fragments_a_banned_word_could_be_begun_with(chat_05b):
     """Banned " iron" where the word begins ("! Extreme ironing can" was said), the 1.5B wrote " ir" + "ons" + "ing"."""
     import math
 
@@ -252,9 +252,9 @@ def test_the_ban_reaches_other_ways_to_begin_a_banned_word(chat_05b):
     def tokens(text: str) -> list[int]:
         return llm.tokenize(text.encode(), add_bos=False, special=False)
 
-    iron, ir, ironic = tokens(" ironing")[0], tokens(" irons")[0], tokens(" ironic")
-    assert tokens(" ironsing")[0] == ir and len(ironic) == 1  # both are ways round " iron"
-    banned = banned_ngrams([forms.of(tokens("Wow! Extreme ironing can be fun. Then the cat sat."))])
+    iron, ir = tokens(" ironing")[0], tokens(" irons")[0]
+    assert tokens(" ironsing")[0] == ir  # the fragment the misspelling began with
+    banned = banned_ngrams([forms.of(tokens("Wow! Extreme ironing can be fun. I enjoys walks. Then the cat sat."))])
     with chat_05b._lock:
         def out_after(written: str) -> list[float]:
             sampler = CheckedGreedy(llm._model.vocab, llm.n_vocab(), None, banned, forms)
@@ -263,11 +263,15 @@ def test_the_ban_reaches_other_ways_to_begin_a_banned_word(chat_05b):
             return sampler.without_banned([0.0] * llm.n_vocab())
 
         after = out_after("Oh! Extreme")
-        assert math.isinf(after[iron]) and math.isinf(after[ir]) and math.isinf(after[ironic[0]])
-        assert not math.isinf(after[tokens(" sports")[0]]) and not math.isinf(after[tokens(" i")[0]])
-        # a short banned word keeps its longer words: " the" is banned after ". Then", " they" is not
-        after = out_after("fun. Then")
-        assert math.isinf(after[tokens(" the")[0]]) and not math.isinf(after[tokens(" they")[0]])
+        assert math.isinf(after[iron]) and math.isinf(after[ir])
+        # words of their own stay allowed: a longer one, and another beginning
+        for word in (" ironic", " sports", " i"):
+            assert len(tokens(word)) == 1 and not math.isinf(after[tokens(word)[0]]), word
+        after = out_after("fun. I")
+        assert math.isinf(after[tokens(" enjoys")[0]]) and not math.isinf(after[tokens(" enjoy")[0]])
+        # a short banned word has no fragments: " the" is banned after ". Then", " th" is not
+        after = out_after("walks. Then")
+        assert math.isinf(after[tokens(" the")[0]]) and not math.isinf(after[tokens(" th")[0]])
     assert len(forms.dodges(forms.of(tokens(" the"))[0])) == 0
 
 
