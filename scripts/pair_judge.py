@@ -34,6 +34,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from m2hri_edge.backends.base import BackendError, ChatBackend, Message  # noqa: E402
 from m2hri_edge.study.judges import fit_lines  # noqa: E402
+from m2hri_edge.study.measures import TRAIT_LETTER, robot_lines, run_sessions  # noqa: E402
+from m2hri_edge.study.runner import StudyRunError, load_runs  # noqa: E402
 
 # the high pole of each trait, in the BFI-2-XS items' words (reverse-keyed items turned round)
 HIGHER: dict[str, str] = {
@@ -45,8 +47,7 @@ HIGHER: dict[str, str] = {
 }
 _SYSTEM = ("You are a careful personality rater. You read what two speakers said and compare them. "
            "Judge only from how each speaker talks.")
-BLOCK_OF = {"O": "openness", "C": "conscientiousness", "E": "extraversion", "A": "agreeableness",
-            "N": "neuroticism"}
+BLOCK_OF = {letter: block for block, letter in TRAIT_LETTER.items()}
 
 
 def pair_prompt(first: Sequence[str], second: Sequence[str], trait: str) -> list[Message]:
@@ -96,34 +97,32 @@ def dev_pairs(data: Path, trait: str, limit: int | None, seed: int = 0) -> list[
 
 def run_pairs(runs: Path, trait: str, limit: int | None) -> list[tuple[str, list[str], list[str]]]:
     """(label, high robot's lines, low robot's lines) for each finished run of the trait's block."""
-    from m2hri_edge.study.measures import run_sessions
-    from m2hri_edge.study.runner import load_runs
-
     pairs = []
     for run in load_runs(runs, [BLOCK_OF[trait]]):
         a, b = run["agents"]
         high = run["variation"]["expected"]["high"]
         low = b if high == a else a
         turns = run_sessions(run)[0]
-        lines = {x: [line for t in turns for line in t.lines.get(x, ())] for x in (a, b)}
-        if lines[a] and lines[b]:
-            pairs.append((f"{run['condition']}/{Path(run['folder']).name}", lines[high], lines[low]))
+        said_high, said_low = robot_lines(turns, high), robot_lines(turns, low)
+        if said_high and said_low:
+            pairs.append((f"{run['condition']}/{Path(run['folder']).name}", said_high, said_low))
     return pairs[:limit] if limit else pairs
 
 
 def measure(chat: ChatBackend, pairs: Sequence[tuple[str, list[str], list[str]]], trait: str,
             budget: int) -> dict[str, object]:
     """Accuracy (the high one gets p > 0.5; exactly 0.5 counts half), mean p and seconds per pair."""
-    rows, started = [], time.perf_counter()
+    ps, started = [], time.perf_counter()
     for n, (label, high, low) in enumerate(pairs, 1):
-        p = prefer(chat, high, low, trait, budget)
-        rows.append({"pair": label, "p_high": round(p, 4)})
-        print(f"  [{n}/{len(pairs)}] {label}: p(high) = {p:.3f}", file=sys.stderr)
+        ps.append(prefer(chat, high, low, trait, budget))
+        print(f"  [{n}/{len(pairs)}] {label}: p(high) = {ps[-1]:.3f}", file=sys.stderr)
     elapsed = time.perf_counter() - started
-    correct = sum(1.0 if r["p_high"] > 0.5 else 0.5 if r["p_high"] == 0.5 else 0.0 for r in rows)
-    return {"pairs": len(rows), "accuracy": round(correct / len(rows), 3) if rows else None,
-            "mean_p_high": round(sum(r["p_high"] for r in rows) / len(rows), 3) if rows else None,
-            "s_per_pair": round(elapsed / len(rows), 2) if rows else None, "rows": rows}
+    if not ps:
+        return {"pairs": 0, "accuracy": None, "mean_p_high": None, "s_per_pair": None, "rows": []}
+    correct = sum(1.0 if p > 0.5 else 0.5 if p == 0.5 else 0.0 for p in ps)  # scored unrounded
+    return {"pairs": len(ps), "accuracy": round(correct / len(ps), 3), "mean_p_high": round(sum(ps) / len(ps), 3),
+            "s_per_pair": round(elapsed / len(ps), 2),
+            "rows": [{"pair": label, "p_high": round(p, 4)} for (label, _, _), p in zip(pairs, ps, strict=True)]}
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -163,7 +162,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     for name, source in (("dev", args.data), ("runs", args.runs)):
         if source is None:
             continue
-        pairs = dev_pairs(source, args.trait, args.limit) if name == "dev" else run_pairs(source, args.trait, args.limit)
+        try:
+            pairs = (dev_pairs(source, args.trait, args.limit) if name == "dev"
+                     else run_pairs(source, args.trait, args.limit))
+        except (ValueError, StudyRunError) as exc:  # eval/personality's DataError; a bad run record or transcript
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
         if not pairs:
             print(f"error: no {args.trait} pairs under {source}", file=sys.stderr)
             return 2

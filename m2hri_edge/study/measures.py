@@ -72,6 +72,11 @@ def read_transcript(path: Path) -> list[TurnRecord]:
             for t, d in sorted(turns.items())]
 
 
+def robot_lines(turns: Iterable[TurnRecord], agent: str) -> list[str]:
+    """Everything ``agent`` said over ``turns``, in order."""
+    return [line for t in turns for line in t.lines.get(agent, ())]
+
+
 def run_sessions(run: Mapping[str, Any]) -> list[list[TurnRecord]]:
     """Each session of a run as its turns."""
     folder = Path(run["folder"])
@@ -140,8 +145,7 @@ def personality_recognition(runs: Iterable[Mapping[str, Any]], judges: Mapping[s
         a, b = run["agents"]
         truth = "a" if exp["high"] == a else "b"
         turns = run_sessions(run)[0]
-        lines_a = [line for t in turns for line in t.lines.get(a, ())]
-        lines_b = [line for t in turns for line in t.lines.get(b, ())]
+        lines_a, lines_b = robot_lines(turns, a), robot_lines(turns, b)
         for trait in TRAIT_LETTER if control else [exp["trait"]]:
             rec = out.setdefault(trait, Recognition(trait))
             rec.n += 1

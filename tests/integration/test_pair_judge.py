@@ -59,6 +59,7 @@ def test_bad_input_is_named(script):
     with pytest.raises(BackendError, match="neither 1 nor 2"):
         script.prefer(ReplayChat(default="yes", logprobs={"yes": 0.0}), OPEN, PLAIN, "O")
     assert script.main(["--trait", "O", "--runs", "/nonexistent/runs"]) == 2
+    assert script.main(["--trait", "O", "--data", str(REPO / "docs"), "--model", PLUMBING]) == 2  # no eval files
     assert script.main(["--trait", "O", "--runs", str(REPO), "--config", "/nonexistent/config.toml"]) == 2
     assert script.main(["--trait", "O", "--runs", str(REPO), "--model", "no-such-model"]) == 2
 
