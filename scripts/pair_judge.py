@@ -147,6 +147,20 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: --runs {args.runs} is not a folder", file=sys.stderr)
         return 2
 
+    sources: dict[str, list[tuple[str, list[str], list[str]]]] = {}
+    for name, source in (("dev", args.data), ("runs", args.runs)):
+        if source is None:
+            continue
+        try:
+            sources[name] = (dev_pairs(source, args.trait, args.limit) if name == "dev"
+                             else run_pairs(source, args.trait, args.limit))
+        except (ValueError, StudyRunError) as exc:  # eval/personality's DataError; a bad run record or transcript
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        if not sources[name]:
+            print(f"error: no {args.trait} pairs under {source}", file=sys.stderr)
+            return 2
+
     from m2hri_edge.backends.factory import make_chat_backend
     from m2hri_edge.config import ConfigError, load_config
     from m2hri_edge.model_manager import ModelError
@@ -159,19 +173,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     out: dict[str, object] = {"trait": args.trait, "model": llm.model, "line_tokens": args.line_tokens}
-    for name, source in (("dev", args.data), ("runs", args.runs)):
-        if source is None:
-            continue
-        try:
-            pairs = (dev_pairs(source, args.trait, args.limit) if name == "dev"
-                     else run_pairs(source, args.trait, args.limit))
-        except (ValueError, StudyRunError) as exc:  # eval/personality's DataError; a bad run record or transcript
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
-        if not pairs:
-            print(f"error: no {args.trait} pairs under {source}", file=sys.stderr)
-            return 2
-        print(f"{name}: {len(pairs)} pairs from {source}", file=sys.stderr)
+    for name, pairs in sources.items():
+        print(f"{name}: {len(pairs)} pairs", file=sys.stderr)
         figures = measure(chat, pairs, args.trait, args.line_tokens)
         out[name] = figures
         print(f"{name}: accuracy {figures['accuracy']} over {figures['pairs']} pairs, mean p(high) "

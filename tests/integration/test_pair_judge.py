@@ -51,7 +51,7 @@ def test_the_judge_reads_which_speaker_the_model_picks(script):
     assert script.prefer(picks, PLAIN, OPEN, "O") == pytest.approx(0.2)
 
 
-def test_bad_input_is_named(script):
+def test_bad_input_is_named(script, capsys):
     with pytest.raises(ValueError, match="unknown trait 'X'"):
         script.prefer(ReplayChat(default="1", logprobs={"1": 0.0}), OPEN, PLAIN, "X")
     with pytest.raises(ValueError, match="at least one line"):
@@ -59,7 +59,8 @@ def test_bad_input_is_named(script):
     with pytest.raises(BackendError, match="neither 1 nor 2"):
         script.prefer(ReplayChat(default="yes", logprobs={"yes": 0.0}), OPEN, PLAIN, "O")
     assert script.main(["--trait", "O", "--runs", "/nonexistent/runs"]) == 2
-    assert script.main(["--trait", "O", "--data", str(REPO / "docs"), "--model", PLUMBING]) == 2  # no eval files
+    assert script.main(["--trait", "O", "--data", str(REPO / "docs"), "--model", "no-such-model"]) == 2
+    assert "conversations_inquiry.json not found" in capsys.readouterr().err  # the data, before any model
     assert script.main(["--trait", "O", "--runs", str(REPO), "--config", "/nonexistent/config.toml"]) == 2
     assert script.main(["--trait", "O", "--runs", str(REPO), "--model", "no-such-model"]) == 2
 
