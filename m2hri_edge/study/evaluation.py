@@ -255,15 +255,15 @@ def validate(bots: Sequence[RatedBot], judges: Iterable[TraitJudge], *, progress
 
 
 def _table(figures: Mapping[str, Any], human: Mapping[str, float]) -> str:
-    head = f"{'judge':10s}" + "".join(f"  {t}: AUC  rho " for t in TRAITS)
-    rows = [head, f"{'human':10s}" + "".join(f"  {t}: {human.get(t, float('nan')):.2f}      " for t in TRAITS),
-            f"{'(README)':10s}" + "".join(f"  {t}: {HUMAN_AUC_README[t]:.2f}      " for t in TRAITS)]
+    head = f"{'judge':12s}" + "".join(f"  {t}: AUC  rho " for t in TRAITS)
+    rows = [head, f"{'human':12s}" + "".join(f"  {t}: {human.get(t, float('nan')):.2f}      " for t in TRAITS),
+            f"{'(README)':12s}" + "".join(f"  {t}: {HUMAN_AUC_README[t]:.2f}      " for t in TRAITS)]
     for name, per_trait in figures["judges"].items():
         cells = []
         for t in TRAITS:
             e = per_trait[t]
             cells.append(f"  {t}: {e.get('auc', float('nan')):.2f} {e.get('spearman_human', float('nan')):+.2f}")
-        rows.append(f"{name:10s}" + "".join(cells))
+        rows.append(f"{name:12s}" + "".join(cells))
     return "\n".join(rows)
 
 

@@ -26,7 +26,9 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
-from m2hri_edge.backends.base import BackendError, ChatBackend, Message
+import numpy as np
+
+from m2hri_edge.backends.base import BackendError, ChatBackend, Embedder, Message
 
 TRAITS = ("O", "C", "E", "A", "N")  # openness, conscientiousness, extraversion, agreeableness, neuroticism
 
@@ -420,6 +422,113 @@ def fit_lines(chat: ChatBackend, lines: Sequence[str], budget: int) -> list[str]
     return kept
 
 
+# --- embed: where a speaker's lines lie between a trait's two poles, in sentence-embedding space ---
+# Each pole is three short utterances written for this judge, in no study topic's words and from
+# no data: what someone high, and someone low, on the trait might say anywhere. A line's score is its
+# mean cosine to the high pole's utterances minus its mean cosine to the low pole's; the speaker's is
+# the mean over lines. It reads what a line says (an imagined invention, a plan, a worry) rather
+# than counting words, so it does not need long prose: the lexicon rates do, and one-sentence
+# replies leave them at the mercy of the user's topic words (docs/BENCHMARKS.md, Study, session 12).
+POLES: Mapping[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
+    "O": (("What if we tried something completely different, just to see what happens?",
+           "I love the idea of exploring strange new worlds of art and music.",
+           "Let's invent our own version, with a creative twist nobody has thought of."),
+          ("I'd rather stick with what I know works.",
+           "Let's keep it simple and do it the usual way.",
+           "I don't see the point of trying new things when the old ones are fine.")),
+    "C": (("I'll make a plan and finish everything on time.",
+           "Let's be careful and organised, and go step by step.",
+           "I always get my work done before I relax."),
+          ("Eh, I'll figure it out later, no need to plan.",
+           "I forgot about it again, whatever.",
+           "Let's just wing it, planning is boring.")),
+    "E": (("Hi everyone! I love meeting new people and chatting!",
+           "Let's throw a big party, the more the merrier!",
+           "I'm so excited, tell me everything!"),
+          ("I'd rather stay home quietly on my own.",
+           "I don't talk much in big groups.",
+           "Okay. I'll just listen.")),
+    "A": (("That's a wonderful idea, thank you for sharing it!",
+           "I understand how you feel, and I'm happy to help.",
+           "You're doing great, I really appreciate you."),
+          ("That's a bad idea and you're wrong.",
+           "I don't care what you think.",
+           "Stop wasting my time with this.")),
+    "N": (("I'm so worried that everything will go wrong.",
+           "This makes me really anxious and upset.",
+           "I can't stop feeling sad and nervous about it."),
+          ("Don't worry, it's fine, I'm calm about it.",
+           "Things will work out, no need to stress.",
+           "I feel relaxed and steady whatever happens.")),
+}
+
+
+class EmbeddingJudge:
+    """Scores each trait by where a speaker's lines lie between the trait's :data:`POLES`.
+
+    Args:
+        embedder: L2-normalised sentence embeddings (the project's all-MiniLM-L6-v2 by default in
+            :func:`make_judge`); the poles are embedded once, on first use.
+
+    Example:
+        >>> judge = make_judge("embed")
+        >>> judge.score(["I'm terrified it will all go wrong."])["N"] > judge.score(["No stress, it'll be fine."])["N"]
+        True
+    """
+
+    name = "embed"
+
+    def __init__(self, embedder: Embedder) -> None:
+        self._embedder = embedder
+        self._poles: dict[str, tuple[np.ndarray, np.ndarray]] | None = None
+
+    def _pole_vectors(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        if self._poles is None:
+            self._poles = {t: (self._embedder.embed(list(high)), self._embedder.embed(list(low)))
+                           for t, (high, low) in POLES.items()}
+        return self._poles
+
+    def score(self, lines: Sequence[str]) -> dict[str, float]:
+        vectors = self._embedder.embed(_check_lines(lines))
+        return {t: float(((vectors @ high.T).mean(axis=1) - (vectors @ low.T).mean(axis=1)).mean())
+                for t, (high, low) in self._pole_vectors().items()}
+
+    def features(self, lines: Sequence[str]) -> dict[str, float]:
+        return self.score(lines)
+
+
+# --- style+embed: the two readers of a trait added, each in units of its spread on the dev bots ---
+# A speaker's trait score is style/sd_style + embed/sd_embed, where sd is the population standard
+# deviation of that judge's trait score over the 20 prompted bots of the trait's domain in
+# eval/personality (frozen here so the judge needs no data; `scripts/judge_spread.py` recomputes
+# them). Style counts how long the words are, embed reads what the lines say; where one is fooled by
+# topic words the other often is not.
+SPREAD: Mapping[str, Mapping[str, float]] = {
+    "style": {"O": 0.5121, "C": 2.0192, "E": 11.4609, "A": 1.7757, "N": 1.3298},
+    "embed": {"O": 0.039, "C": 0.0221, "E": 0.0572, "A": 0.0692, "N": 0.0322},
+}
+
+
+class SumJudge:
+    """Adds judges' trait scores, each divided by its :data:`SPREAD`."""
+
+    def __init__(self, name: str, parts: Sequence[TraitJudge],
+                 spread: Mapping[str, Mapping[str, float]]) -> None:
+        missing = [p.name for p in parts if p.name not in spread]
+        if missing:
+            raise JudgeError(f"{name}: no spread for {', '.join(missing)}")
+        self.name = name
+        self._parts = tuple(parts)
+        self._spread = spread
+
+    def score(self, lines: Sequence[str]) -> dict[str, float]:
+        per_part = [(p.name, p.score(lines)) for p in self._parts]
+        return {t: float(sum(s[t] / self._spread[name][t] for name, s in per_part)) for t in TRAITS}
+
+    def features(self, lines: Sequence[str]) -> dict[str, float]:
+        return self.score(lines)
+
+
 _LEXICON_JUDGES: dict[str, tuple[Callable[[], Callable[[list[str]], dict[str, float]]], Formula]] = {
     "vader": (_vader_extractor, _VADER_FORMULA),
     "empath": (_empath_extractor, _EMPATH_FORMULA),
@@ -428,15 +537,29 @@ _LEXICON_JUDGES: dict[str, tuple[Callable[[], Callable[[list[str]], dict[str, fl
 }
 LEXICON_JUDGES = tuple(_LEXICON_JUDGES)
 LLM_JUDGES = ("llm-bfi", "llm-bfi-probe")
-JUDGE_NAMES = (*LEXICON_JUDGES, *LLM_JUDGES)
+EMBED_JUDGES = ("embed", "style+embed")
+JUDGE_NAMES = (*LEXICON_JUDGES, *EMBED_JUDGES, *LLM_JUDGES)
 
 
-def make_judge(name: str, *, chat: ChatBackend | None = None, line_tokens: int = 1200) -> TraitJudge:
-    """Builds a judge by name: one of :data:`JUDGE_NAMES`. The LLM judges need ``chat``.
+def make_judge(name: str, *, chat: ChatBackend | None = None, line_tokens: int = 1200,
+               embedder: Embedder | None = None) -> TraitJudge:
+    """Builds a judge by name: one of :data:`JUDGE_NAMES`. The LLM judges need ``chat``; the
+    embedding judges use ``embedder``, by default the project's all-MiniLM-L6-v2 (``[embed]``'s
+    defaults in the config).
 
     Raises:
         ValueError: an unknown name (the message lists the valid ones), or an LLM judge without chat.
     """
+    if name in EMBED_JUDGES:
+        if embedder is None:
+            from m2hri_edge.backends.factory import make_embedder
+            from m2hri_edge.config import EmbedConfig
+
+            embedder = make_embedder(EmbedConfig())
+        embed = EmbeddingJudge(embedder)
+        if name == "embed":
+            return embed
+        return SumJudge(name, (make_judge("style"), embed), SPREAD)
     if name in LLM_JUDGES:
         if chat is None:
             raise ValueError(f"judge {name!r} needs a chat backend (chat=...)")
@@ -454,8 +577,16 @@ def make_judge(name: str, *, chat: ChatBackend | None = None, line_tokens: int =
 # Dev AUCs of the chosen style scores: O .90, C .90, E .87, A .99, N 1.00; the runner-up per trait:
 # nrc O .50 (none), vader C .50 (none), empath E .84, empath A .82, empath N .95. Full figures in
 # docs/BENCHMARKS.md, "Personality judges".
+#
+# Amended for O only, on 2026-12-20 (session 13), before the fresh sample it is tested on (openness,
+# guided, seeds 3 and 4) was run: O moved from ("style", "O") to ("style+embed", "O"). Same rule:
+# style+embed's O has dev AUC .93 against style's .90 (embed alone .73). But it was built after
+# the style O feature had failed on the study's one-sentence replies (22/30, seeds 0-2), and checked
+# on those runs before this freeze, so seeds 0-2 are its development sample, not its evidence.
+# The rule would also move E to embed (.94 against style's .87); E is left on style, which was
+# frozen before its runs and reaches the people's rate, and moving it would need a fresh sample too.
 PREREGISTERED: Mapping[str, tuple[str, str]] = {
-    "O": ("style", "O"),
+    "O": ("style+embed", "O"),
     "C": ("style", "C"),
     "E": ("style", "E"),
     "A": ("style", "A"),

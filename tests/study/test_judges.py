@@ -12,17 +12,22 @@ from m2hri_edge.backends.base import BackendError
 from m2hri_edge.backends.fakes import ReplayChat
 from m2hri_edge.study.judges import (
     BFI_XS,
+    EMBED_JUDGES,
     JUDGE_NAMES,
     LEXICON_JUDGES,
+    POLES,
     PREREGISTERED,
+    SPREAD,
     TRAITS,
     JudgeError,
     LlmBfiJudge,
     NoLinesError,
+    SumJudge,
     bfi_trait_scores,
     make_judge,
     recognise,
 )
+from m2hri_edge.study.measures import preregistered_judges
 
 # hand-written speakers, high and low on one trait, everything else as plain as possible
 SPEAKERS = {
@@ -191,12 +196,17 @@ def test_preregistration_is_complete_and_valid():
         assert feature in make_judge(judge).features(SPEAKERS[trait][0])
 
 
+@pytest.fixture(scope="module")
+def preregistered():
+    return preregistered_judges()
+
+
 @pytest.mark.parametrize("trait", TRAITS)
-def test_recognise_picks_the_high_speaker(lexicon_judges, trait):
+def test_recognise_picks_the_high_speaker(preregistered, trait):
     high, low = SPEAKERS[trait]
-    assert recognise(high, low, trait, lexicon_judges) == "a"
-    assert recognise(low, high, trait, lexicon_judges) == "b"
-    assert recognise(high, high, trait, lexicon_judges) == "tie"
+    assert recognise(high, low, trait, preregistered) == "a"
+    assert recognise(low, high, trait, preregistered) == "b"
+    assert recognise(high, high, trait, preregistered) == "tie"
 
 
 def test_recognise_names_a_missing_judge_and_unknown_trait(lexicon_judges):
@@ -206,3 +216,70 @@ def test_recognise_names_a_missing_judge_and_unknown_trait(lexicon_judges):
         recognise(["a"], ["b"], "E", others)
     with pytest.raises(ValueError, match="unknown trait 'X'"):
         recognise(["a"], ["b"], "X", lexicon_judges)
+
+
+# --- the embedding judges, on the project's real all-MiniLM-L6-v2 ---------------------------------
+@pytest.fixture(scope="module")
+def embed_judges():
+    return {name: make_judge(name) for name in EMBED_JUDGES}
+
+
+@pytest.mark.parametrize("trait", TRAITS)
+def test_each_pole_scores_its_own_utterances_to_its_side(embed_judges, trait):
+    high, low = POLES[trait]
+    judge = embed_judges["embed"]
+    assert judge.score(list(high))[trait] > 0 > judge.score(list(low))[trait]
+
+
+@pytest.mark.parametrize("trait", "OEAN")
+def test_embed_ranks_the_hand_written_high_speaker_higher(embed_judges, trait):
+    # C is left out on purpose: embed's C has dev AUC .40 (below chance) and style+embed's .70, so
+    # neither is used for C; what it does on these lines is not a property anyone relies on
+    high, low = SPEAKERS[trait]
+    for name in EMBED_JUDGES:
+        assert embed_judges[name].score(high)[trait] > embed_judges[name].score(low)[trait], name
+
+
+def test_embed_reads_ideas_where_long_words_are_the_topic_s(embed_judges):
+    # the session-12 miss in miniature: the closed robot repeats the user's long topic words, the
+    # open one imagines in short words; the long-word share picks the closed one, embed does not
+    open_lines = ["Imagine a boat that can fly to the moon!", "What if we made up a new game?"]
+    closed_lines = ["Unconventional hobbies sound complicated; traditional activities are reliable.",
+                    "I recommend established, practical, familiar pastimes."]
+    style = make_judge("style")
+    assert style.score(open_lines)["O"] < style.score(closed_lines)["O"]
+    assert embed_judges["embed"].score(open_lines)["O"] > embed_judges["embed"].score(closed_lines)["O"]
+
+
+def test_embed_judge_rejects_a_silent_speaker(embed_judges):
+    for name in EMBED_JUDGES:
+        with pytest.raises(NoLinesError):
+            embed_judges[name].score(["", "  "])
+
+
+class _FixedJudge:
+    def __init__(self, name, value):
+        self.name, self._value = name, value
+
+    def score(self, lines):
+        return {t: self._value for t in TRAITS}
+
+    def features(self, lines):
+        return self.score(lines)
+
+
+def test_sum_judge_adds_parts_in_units_of_their_spread():
+    spread = {"x": {t: 2.0 for t in TRAITS}, "y": {t: 0.5 for t in TRAITS}}
+    judge = SumJudge("x+y", (_FixedJudge("x", 1.0), _FixedJudge("y", -1.0)), spread)
+    assert judge.score(["hi"]) == {t: pytest.approx(1.0 / 2.0 - 1.0 / 0.5) for t in TRAITS}
+
+
+def test_sum_judge_names_a_part_without_a_spread():
+    with pytest.raises(JudgeError, match="no spread for y"):
+        SumJudge("x+y", (_FixedJudge("x", 1.0), _FixedJudge("y", 1.0)), {"x": {t: 1.0 for t in TRAITS}})
+
+
+def test_every_spread_is_positive_for_every_trait():
+    for name, per_trait in SPREAD.items():
+        assert set(per_trait) == set(TRAITS), name
+        assert all(v > 0 for v in per_trait.values()), name

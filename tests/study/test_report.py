@@ -10,6 +10,7 @@ from typing import Any
 
 import pytest
 
+from m2hri_edge.study.judges import PREREGISTERED
 from m2hri_edge.study.measures import (
     coordination_summary,
     memory_comparison,
@@ -141,7 +142,8 @@ class CountingJudge:
         return self.features(lines)
 
 
-JUDGES = {"style": CountingJudge(), "vader": CountingJudge(), "nrc": CountingJudge()}
+# every judge name the preregistration uses, each a CountingJudge
+JUDGES = {name: CountingJudge() for name in {judge for judge, _ in PREREGISTERED.values()}}
 
 
 def _personality_run(root: Path, block: str, vid: str, high: str, turns: Sequence[Mapping[str, Sequence[str]]],
