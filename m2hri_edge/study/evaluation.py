@@ -24,6 +24,7 @@ from typing import Any
 
 from m2hri_edge.study.judges import (
     BFI_XS,
+    EMBED_JUDGES,
     JUDGE_NAMES,
     LEXICON_JUDGES,
     LLM_JUDGES,
@@ -39,6 +40,8 @@ DOMAINS = {"OPE": "O", "CON": "C", "EXT": "E", "AGR": "A", "NEU": "N"}
 HUMAN_AUC_README = {"A": 0.96, "N": 0.73, "E": 0.63, "O": 0.59, "C": 0.53}
 CONVERSATIONS = "conversations_inquiry.json"
 RATINGS = "human_ratings_inquiry.csv"
+# the judges that need no chat model: what `m2hri eval personality` validates unless told otherwise
+DEFAULT_JUDGES = (*LEXICON_JUDGES, *EMBED_JUDGES)
 # prompt room the llm-bfi judge leaves for instructions, the 15 items and the 15-field answer
 _LLM_OVERHEAD_TOKENS = 700
 
@@ -271,9 +274,10 @@ def register_eval(eval_subparsers: argparse._SubParsersAction) -> None:  # type:
     """Adds ``m2hri eval personality`` to the ``eval`` command group."""
     p = eval_subparsers.add_parser("personality", help="validate the trait judges against prompted levels and human BFI-XS")
     p.add_argument("--data", required=True, type=Path, help="the eval/personality folder")
-    p.add_argument("--config", default="configs/twin-ci.toml", help="config naming the chat model (LLM judges)")
-    p.add_argument("--judges", default=",".join(LEXICON_JUDGES),
-                   help=f"comma-separated judges, of: {', '.join(JUDGE_NAMES)} (default: the lexicon judges)")
+    p.add_argument("--config", default="configs/twin-ci.toml", help="config naming the chat model (LLM judges) and the embedder (embedding judges)")
+    p.add_argument("--judges", default=",".join(DEFAULT_JUDGES),
+                   help=f"comma-separated judges, of: {', '.join(JUDGE_NAMES)} "
+                        "(default: those needing no chat model, the lexicon and embedding judges)")
     p.add_argument("--limit", type=int, default=None, help="first N bots, cycling through domain/level (quick run)")
     p.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
     p.add_argument("--cache", type=Path, default=None,
@@ -298,17 +302,25 @@ def _main(args: argparse.Namespace) -> int:
     except DataError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    chat = None
+    chat = embedder = None
     line_tokens = 1200
-    if any(n in LLM_JUDGES for n in names):
-        from m2hri_edge.backends.factory import make_chat_backend
-        from m2hri_edge.config import load_config
+    if any(n in LLM_JUDGES or n in EMBED_JUDGES for n in names):
+        from m2hri_edge.backends.factory import make_chat_backend, make_embedder
+        from m2hri_edge.config import ConfigError, load_config
 
-        cfg = load_config(args.config)
-        chat = make_chat_backend(cfg.llm)
-        line_tokens = max(64, cfg.llm.n_ctx - _LLM_OVERHEAD_TOKENS)
+        try:
+            cfg = load_config(args.config)
+        except (ConfigError, FileNotFoundError) as exc:
+            print(f"error: --config {args.config}: {exc}", file=sys.stderr)
+            return 2
+        if any(n in LLM_JUDGES for n in names):
+            chat = make_chat_backend(cfg.llm)
+            line_tokens = max(64, cfg.llm.n_ctx - _LLM_OVERHEAD_TOKENS)
+        if any(n in EMBED_JUDGES for n in names):
+            # another embedder is another judge: SPREAD was measured with all-MiniLM-L6-v2
+            embedder = make_embedder(cfg.embed)
     print(f"judging {len(bots)} bots from {args.data} with {', '.join(names)}", file=sys.stderr)
-    judges = [make_judge(n, chat=chat, line_tokens=line_tokens) for n in names]
+    judges = [make_judge(n, chat=chat, line_tokens=line_tokens, embedder=embedder) for n in names]
     figures = validate(bots, judges, progress=not args.quiet, cache=FeatureCache(args.cache))
     figures["human_auc"] = {t: round(v, 3) for t, v in human.items()}
     figures["human_auc_readme"] = HUMAN_AUC_README

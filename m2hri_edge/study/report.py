@@ -12,6 +12,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from m2hri_edge.study.judges import PREREGISTERED
 from m2hri_edge.study.measures import (
     BASELINES,
     PAPER_RECOGNITION,
@@ -107,7 +108,8 @@ def _personality_md(traits: Mapping[str, Mapping[str, Recognition]], control: Ma
             "Judged by the preregistered feature per trait (`m2hri_edge.study.judges.PREREGISTERED`) from the "
             "robots' lines only; a tie or a silent robot counts as a miss. Chance is 50%. 95% Wilson intervals, "
             "two-sided binomial test against 0.5. Consistency: the share of turns whose verdict agrees with "
-            "the whole conversation's.", "",
+            "the whole conversation's. Judges: "
+            + ", ".join(f"{letter} `{judge}`" for letter, (judge, _) in PREREGISTERED.items()) + ".", "",
             "| trait | " + ("condition | " if several else "") + "runs | ours | 95% CI | p (vs chance) | ties | "
             "no lines | robot turns with speech | consistency | paper (people) | control block |",
             "|---|" + ("---|" if several else "") + "---|---|---|---|---|---|---|---|---|---|"]

@@ -8,8 +8,8 @@ from pathlib import Path
 import pytest
 
 from m2hri_edge.cli import main
-from m2hri_edge.study.evaluation import HUMAN_AUC_README, load_human_ratings, load_rated_bots
-from m2hri_edge.study.judges import LEXICON_JUDGES, TRAITS
+from m2hri_edge.study.evaluation import DEFAULT_JUDGES, HUMAN_AUC_README, load_human_ratings, load_rated_bots
+from m2hri_edge.study.judges import PREREGISTERED, TRAITS, make_judge
 
 DATA = Path(__file__).resolve().parents[2].parent / "shared" / "eval" / "personality"
 needs_data = pytest.mark.skipif(not (DATA / "conversations_inquiry.json").is_file(),
@@ -42,8 +42,8 @@ def test_eval_command_on_a_slice(tmp_path, capsys):
     assert main(argv) == 0
     figures = json.loads(out.read_text())
     assert figures["bots"] == 10
-    assert set(figures["judges"]) == set(LEXICON_JUDGES)
-    for name in LEXICON_JUDGES:
+    assert set(figures["judges"]) == set(DEFAULT_JUDGES)
+    for name in DEFAULT_JUDGES:
         for trait in TRAITS:
             entry = figures["judges"][name][trait]
             assert (entry["n_high"], entry["n_low"], entry["n_rated"]) == (1, 1, 10)
@@ -51,13 +51,29 @@ def test_eval_command_on_a_slice(tmp_path, capsys):
         assert len(figures["scores"][name]) == 10
     assert set(figures["suggested_preregistration"]) == set(TRAITS)
     assert "human" in capsys.readouterr().out
-    assert len(cache.read_text().splitlines()) == 10 * len(LEXICON_JUDGES)
+    assert len(cache.read_text().splitlines()) == 10 * len(DEFAULT_JUDGES)
 
     # a second run reuses every cached bot and gives the same figures
     assert main(argv) == 0
     again = json.loads(out.read_text())
     assert all(t["bots_judged"] == 0 for t in again["timing"].values())
     assert again["judges"] == figures["judges"]
+
+
+@needs_data
+def test_preregistered_openness_reader_reproduces_its_dev_auc():
+    # the figure O's amended preregistration rests on (judges.PREREGISTERED's comment): style+embed
+    # .93 against style .90 on the 20 prompted-openness bots
+    from m2hri_edge.study.stats import auc
+
+    bots = [bot for bot in load_rated_bots(DATA) if bot.trait == "O"]
+    judge_name, feature = PREREGISTERED["O"]
+    found = {}
+    for name in (judge_name, "style"):
+        judge = make_judge(name)
+        scores = {lv: [judge.features(b.lines)[feature] for b in bots if b.level == lv] for lv in ("high", "low")}
+        found[name] = auc(scores["high"], scores["low"])
+    assert found == {judge_name: pytest.approx(0.93, abs=0.005), "style": pytest.approx(0.90, abs=0.005)}
 
 
 @needs_data

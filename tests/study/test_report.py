@@ -248,6 +248,7 @@ def test_report_writes_markdown_and_png_figures(tmp_path: Path) -> None:
         assert f"({png})" in text
     assert "`test-model` from `configs/twin-ci.toml`" in text
     assert "93.3%" in text and "66.7%" in text  # the paper's human rates beside ours
+    assert f"O `{PREREGISTERED['O'][0]}`" in text and f"C `{PREREGISTERED['C'][0]}`" in text  # which judge read each trait
     assert "| recall | 3 | 88.9% | 0.0% |" in text and "| 4.62 | n.s. |" in text  # Wilcoxon p = 0.25 with 3 pairs
     assert "| uncoordinated | system | 9 | 66.7% |" in text
 
