@@ -36,6 +36,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     report = sub.add_parser("report", help="measure the finished runs; write Markdown and PNG figures")
     report.add_argument("--runs", type=Path, default=Path("runs/study"), help="(default: %(default)s)")
     report.add_argument("--out", type=Path, default=Path("report"), help="(default: %(default)s)")
+    report.add_argument("--judge", action="append", default=None, metavar="TRAIT=JUDGE",
+                        help="read a trait (O, C, E, A, N) with another judge's trait score instead of its "
+                             "preregistered feature, e.g. O=style; repeatable. The report marks it")
     report.set_defaults(func=_report)
 
     show = sub.add_parser("show", help="print a block's variations (the user scripts and what is expected)")
@@ -76,8 +79,15 @@ def _report(args: argparse.Namespace) -> int:
     from m2hri_edge.study.report import write_report
     from m2hri_edge.study.runner import StudyRunError
 
+    judge_of = {}
+    for item in args.judge or ():
+        letter, sep, name = item.partition("=")
+        if not sep or not letter.strip() or not name.strip():
+            print(f"error: --judge {item!r}: should be TRAIT=JUDGE, e.g. O=style", file=sys.stderr)
+            return 2
+        judge_of[letter.strip().upper()] = name.strip()
     try:
-        path = write_report(args.runs, args.out)
+        path = write_report(args.runs, args.out, judge_of=judge_of)
     except (FileNotFoundError, StudyRunError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

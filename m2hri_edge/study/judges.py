@@ -1,13 +1,16 @@
 """Judges that score a speaker's Big Five traits from its lines alone, never from its configuration.
 
 The study asks "which robot is the extraverted one?" without people, so every judge here reads only
-what a robot said. Two kinds:
+what a robot said. Three kinds:
 
 * lexicon judges (``vader``, ``empath``, ``nrc``, ``style``): word-category rates from lexicons that
   ship inside their PyPI wheels (no corpus download, no network), mapped onto traits by the
   psychology in each formula's comment. Fast and deterministic.
 * ``llm-bfi``: the local chat model answers the 15 BFI-2-XS items about the speaker with a
   JSON-schema-constrained reply; a trait is the mean of its three items, reverse-keyed ones flipped.
+* embedding judges (``embed``, ``style+embed``): where the lines lie between two poles of each trait
+  in the sentence-embedding space of the project's all-MiniLM-L6-v2, alone or added to ``style``.
+  They read what a line says rather than how long its words are.
 
 Every judge also exposes its raw ``features`` so that :data:`PREREGISTERED` can name exactly one
 feature per trait, chosen on the dev data before the study runs (see ``docs/BENCHMARKS.md``,
@@ -595,19 +598,22 @@ PREREGISTERED: Mapping[str, tuple[str, str]] = {
 
 
 def recognise(
-    lines_a: Sequence[str], lines_b: Sequence[str], trait: str, judges: Mapping[str, TraitJudge]
+    lines_a: Sequence[str], lines_b: Sequence[str], trait: str, judges: Mapping[str, TraitJudge],
+    features: Mapping[str, tuple[str, str]] = PREREGISTERED,
 ) -> str:
-    """Which speaker is higher on ``trait`` by its preregistered feature: "a", "b" or "tie".
+    """Which speaker is higher on ``trait`` by its feature in ``features`` (the preregistered one
+    unless told otherwise): "a", "b" or "tie".
 
     Raises:
-        ValueError: an unknown trait, or ``judges`` lacks the preregistered judge.
+        ValueError: an unknown trait, or ``judges`` lacks the feature's judge.
         NoLinesError: either speaker has no lines.
     """
-    if trait not in PREREGISTERED:
+    if trait not in features:
         raise ValueError(f"unknown trait {trait!r}, should be one of: {', '.join(TRAITS)}")
-    judge_name, feature = PREREGISTERED[trait]
+    judge_name, feature = features[trait]
     if judge_name not in judges:
-        raise ValueError(f"recognising {trait} needs judge {judge_name!r} (PREREGISTERED); "
+        raise ValueError(f"recognising {trait} needs judge {judge_name!r} "
+                         f"({'PREREGISTERED' if features is PREREGISTERED else 'the features asked for'}); "
                          f"got judges: {', '.join(judges) or 'none'}")
     judge = judges[judge_name]
     a, b = judge.features(lines_a)[feature], judge.features(lines_b)[feature]

@@ -125,14 +125,17 @@ class Recognition:
         return sum(self.turn_agreement) / len(self.turn_agreement) if self.turn_agreement else float("nan")
 
 
-def preregistered_judges(chat: Any = None) -> dict[str, TraitJudge]:
-    """The judges the preregistered features need, each built once."""
-    return {name: make_judge(name, chat=chat) for name in {j for j, _ in PREREGISTERED.values()}}
+def preregistered_judges(chat: Any = None,
+                         features: Mapping[str, tuple[str, str]] = PREREGISTERED) -> dict[str, TraitJudge]:
+    """The judges the preregistered features (or ``features``) need, each built once."""
+    return {name: make_judge(name, chat=chat) for name in {j for j, _ in features.values()}}
 
 
 def personality_recognition(runs: Iterable[Mapping[str, Any]], judges: Mapping[str, TraitJudge],
-                            *, control: bool = False) -> dict[str, Recognition]:
-    """Per trait: how often the preregistered feature picks the configured-high robot.
+                            *, control: bool = False,
+                            features: Mapping[str, tuple[str, str]] = PREREGISTERED) -> dict[str, Recognition]:
+    """Per trait: how often the preregistered feature (or the one in ``features``) picks the
+    configured-high robot.
 
     A tie or a robot without any line counts as a miss (it is not a recognition). For the control block
     (``control=True``) every trait is judged against the nominal label, which should give about 50%.
@@ -153,13 +156,13 @@ def personality_recognition(runs: Iterable[Mapping[str, Any]], judges: Mapping[s
             rec.speaking_turns += sum(bool(t.lines.get(a)) + bool(t.lines.get(b)) for t in turns)
             letter = TRAIT_LETTER[trait]
             try:
-                verdict = recognise(lines_a, lines_b, letter, judges)
+                verdict = recognise(lines_a, lines_b, letter, judges, features)
             except NoLinesError:
                 rec.no_lines += 1
                 continue
             rec.ties += verdict == "tie"
             rec.correct += verdict == truth
-            per_turn = [_turn_verdict(t, a, b, letter, judges) for t in turns]
+            per_turn = [_turn_verdict(t, a, b, letter, judges, features) for t in turns]
             per_turn = [v for v in per_turn if v is not None]
             if per_turn:
                 rec.turn_agreement.append(sum(v == verdict for v in per_turn) / len(per_turn))
@@ -189,7 +192,7 @@ class PairedRecognition:
 
 
 def paired_recognition(runs: Iterable[Mapping[str, Any]], judges: Mapping[str, TraitJudge], first: str,
-                       second: str) -> PairedRecognition:
+                       second: str, features: Mapping[str, tuple[str, str]] = PREREGISTERED) -> PairedRecognition:
     """Compares conditions ``first`` and ``second`` run by run: the same block and variation under both."""
     seen: dict[str, dict[tuple[str, str], bool]] = {first: {}, second: {}}
     for run in runs:
@@ -198,7 +201,7 @@ def paired_recognition(runs: Iterable[Mapping[str, Any]], judges: Mapping[str, T
             continue
         trait = exp["trait"]
         seen[run["condition"]][(trait, Path(run["folder"]).name)] = \
-            personality_recognition([run], judges)[trait].correct == 1
+            personality_recognition([run], judges, features=features)[trait].correct == 1
     out = PairedRecognition(first, second)
     for key in sorted(set(seen[first]) & set(seen[second])):
         a, b = seen[first][key], seen[second][key]
@@ -209,11 +212,12 @@ def paired_recognition(runs: Iterable[Mapping[str, Any]], judges: Mapping[str, T
     return out
 
 
-def _turn_verdict(turn: TurnRecord, a: str, b: str, letter: str, judges: Mapping[str, TraitJudge]) -> str | None:
+def _turn_verdict(turn: TurnRecord, a: str, b: str, letter: str, judges: Mapping[str, TraitJudge],
+                  features: Mapping[str, tuple[str, str]]) -> str | None:
     if not turn.lines.get(a) or not turn.lines.get(b):
         return None
     try:
-        return recognise(list(turn.lines[a]), list(turn.lines[b]), letter, judges)
+        return recognise(list(turn.lines[a]), list(turn.lines[b]), letter, judges, features)
     except NoLinesError:
         return None
 

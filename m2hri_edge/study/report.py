@@ -12,7 +12,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from m2hri_edge.study.judges import PREREGISTERED
+from m2hri_edge.study.judges import JUDGE_NAMES, LLM_JUDGES, PREREGISTERED
 from m2hri_edge.study.measures import (
     BASELINES,
     PAPER_RECOGNITION,
@@ -53,8 +53,21 @@ def _num(x: float) -> str:
     return "-" if not x == x else ("inf" if math.isinf(x) else f"{x:.3g}")
 
 
-def write_report(runs_dir: Path, out: Path, *, judges: Mapping[str, Any] | None = None) -> Path:
-    """Measures every finished run under ``runs_dir`` and writes ``out/report.md`` with its figures."""
+def write_report(runs_dir: Path, out: Path, *, judges: Mapping[str, Any] | None = None,
+                 judge_of: Mapping[str, str] | None = None) -> Path:
+    """Measures every finished run under ``runs_dir`` and writes ``out/report.md`` with its figures.
+
+    ``judge_of`` reads a trait (a letter) with another judge's own trait score instead of its
+    preregistered feature (``{"O": "style"}``); the report says which traits it moved.
+    """
+    features = dict(PREREGISTERED)
+    for letter, name in (judge_of or {}).items():
+        if letter not in PREREGISTERED:
+            raise ValueError(f"judge for unknown trait {letter!r}, should be one of: {', '.join(PREREGISTERED)}")
+        if name not in JUDGE_NAMES or name in LLM_JUDGES:
+            raise ValueError(f"judge {name!r} for {letter}: should be one of "
+                             f"{', '.join(n for n in JUDGE_NAMES if n not in LLM_JUDGES)} (the report runs no chat model)")
+        features[letter] = (name, letter)
     import matplotlib
 
     matplotlib.use("Agg")  # files only; no display on a CI machine
@@ -63,22 +76,23 @@ def write_report(runs_dir: Path, out: Path, *, judges: Mapping[str, Any] | None 
         raise FileNotFoundError(f"{runs_dir}: no finished study runs (run `m2hri study run --block ...` first)")
     out.mkdir(parents=True, exist_ok=True)
     personality = [r for r in runs if r["kind"] == "personality"]
-    judges = judges if judges is not None else (preregistered_judges() if personality else {})
+    judges = judges if judges is not None else (preregistered_judges(features=features) if personality else {})
     sections = [_header(runs)]
     if personality:
         # the trait blocks' conditions (guided / unguided persona decoding) are measured apart; the
         # control block's equal robots are the same under every condition
-        control = personality_recognition(personality, judges, control=True)
+        control = personality_recognition(personality, judges, control=True, features=features)
         by_condition: dict[str, list[Mapping[str, Any]]] = {}
         for run in personality:
             if not run["variation"]["expected"].get("control"):
                 by_condition.setdefault(run["condition"], []).append(run)
-        traits = {c: personality_recognition(rs, judges) for c, rs in sorted(by_condition.items())} or {"": {}}
+        traits = ({c: personality_recognition(rs, judges, features=features) for c, rs in sorted(by_condition.items())}
+                  or {"": {}})
         _plot_personality(traits, control, out / "personality.png")
-        sections.append(_personality_md(traits, control))
+        sections.append(_personality_md(traits, control, features))
         if len(by_condition) == 2:
             first, second = sorted(by_condition)
-            sections.append(_paired_personality_md(paired_recognition(personality, judges, first, second)))
+            sections.append(_paired_personality_md(paired_recognition(personality, judges, first, second, features)))
     if any(r["kind"] == "memory" for r in runs):
         scores, paired = memory_comparison(runs)
         _plot_paired(paired, ("with memory", "without memory"), "Memory block (session 2)", out / "memory.png")
@@ -101,15 +115,18 @@ def _header(runs: Sequence[Mapping[str, Any]]) -> str:
     return "\n".join(lines)
 
 
-def _personality_md(traits: Mapping[str, Mapping[str, Recognition]], control: Mapping[str, Recognition]) -> str:
+def _personality_md(traits: Mapping[str, Mapping[str, Recognition]], control: Mapping[str, Recognition],
+                    features: Mapping[str, tuple[str, str]]) -> str:
     """One table row per trait and condition (the condition column only when there are several)."""
     several = len(traits) > 1
+    judged = ", ".join(f"{letter} `{judge}`" if (judge, f) == PREREGISTERED[letter]
+                       else f"{letter} `{judge}` (not the preregistered `{PREREGISTERED[letter][0]}`)"
+                       for letter, (judge, f) in features.items())
     rows = ["## Personality: which robot is the high one", "",
             "Judged by the preregistered feature per trait (`m2hri_edge.study.judges.PREREGISTERED`) from the "
             "robots' lines only; a tie or a silent robot counts as a miss. Chance is 50%. 95% Wilson intervals, "
             "two-sided binomial test against 0.5. Consistency: the share of turns whose verdict agrees with "
-            "the whole conversation's. Judges: "
-            + ", ".join(f"{letter} `{judge}`" for letter, (judge, _) in PREREGISTERED.items()) + ".", "",
+            f"the whole conversation's. Judges: {judged}.", "",
             "| trait | " + ("condition | " if several else "") + "runs | ours | 95% CI | p (vs chance) | ties | "
             "no lines | robot turns with speech | consistency | paper (people) | control block |",
             "|---|" + ("---|" if several else "") + "---|---|---|---|---|---|---|---|---|---|"]

@@ -288,3 +288,37 @@ def test_report_command_writes_the_report(tmp_path: Path, capsys: pytest.Capture
     assert (tmp_path / "rep" / "report.md").is_file() and "wrote" in capsys.readouterr().out
     assert main(["study", "report", "--runs", str(tmp_path / "none"), "--out", str(tmp_path / "rep2")]) == 2
     assert "no finished study runs" in capsys.readouterr().err
+
+
+# the open robot imagines in short words, the closed one uses longer ones: style's long-word share
+# picks the closed robot, the preregistered style+embed the open one
+_IMAGINES = ["Imagine a boat that can fly to the moon!", "What if we made up a new game with music?"]
+_DECLINES = ["I think people should stick to normal hobbies, because they're familiar.", "I'd rather keep things simple."]
+
+
+def test_report_reads_a_trait_with_another_judge_when_asked(tmp_path: Path) -> None:
+    root = tmp_path / "runs"
+    _personality_run(root, "openness", "v0", "Nova", [{"Nova": _IMAGINES, "Orion": _DECLINES}], "openness")
+    preregistered = write_report(root, tmp_path / "pre").read_text(encoding="utf-8")
+    by_style = write_report(root, tmp_path / "style", judge_of={"O": "style"}).read_text(encoding="utf-8")
+    assert "| openness | 1 | 100.0% |" in preregistered and "| openness | 1 | 0.0% |" in by_style
+    assert "O `style+embed`, C `style`" in preregistered
+    assert "O `style` (not the preregistered `style+embed`), C `style`" in by_style
+
+
+def test_report_names_a_bad_judge_request(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from m2hri_edge.cli import main
+
+    root = tmp_path / "runs"
+    _personality_run(root, "openness", "v0", "Nova", [{"Nova": _IMAGINES, "Orion": _DECLINES}], "openness")
+    with pytest.raises(ValueError, match="unknown trait 'X'"):
+        write_report(root, tmp_path / "r", judge_of={"X": "style"})
+    with pytest.raises(ValueError, match="judge 'llm-bfi' for O: .*the report runs no chat model"):
+        write_report(root, tmp_path / "r", judge_of={"O": "llm-bfi"})
+    argv = ["study", "report", "--runs", str(root), "--out", str(tmp_path / "r")]
+    assert main([*argv, "--judge", "O"]) == 2
+    assert "should be TRAIT=JUDGE" in capsys.readouterr().err
+    assert main([*argv, "--judge", "O=liwc"]) == 2
+    assert "judge 'liwc' for O" in capsys.readouterr().err
+    assert main([*argv, "--judge", "o=style"]) == 0  # a lower-case letter is the trait
+    assert "(not the preregistered" in (tmp_path / "r" / "report.md").read_text(encoding="utf-8")
