@@ -7,6 +7,7 @@ with vs without the coordinator, marked with the significance both paired tests 
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -90,8 +91,8 @@ def write_report(runs_dir: Path, out: Path, *, judges: Mapping[str, Any] | None 
                   or {"": {}})
         _plot_personality(traits, control, out / "personality.png")
         sections.append(_personality_md(traits, control, features))
-        if len(by_condition) == 2:
-            first, second = sorted(by_condition)
+        # every two conditions, paired on the scripts both ran (with three: guided, guided2, unguided)
+        for first, second in itertools.combinations(sorted(by_condition), 2):
             sections.append(_paired_personality_md(paired_recognition(personality, judges, first, second, features)))
     if any(r["kind"] == "memory" for r in runs):
         scores, paired = memory_comparison(runs)

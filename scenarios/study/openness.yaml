@@ -7,9 +7,13 @@ topic: unconventional hobbies
 description: One robot at openness 5, the other at 1, every other trait 3; the user talks about unusual hobbies.
 # guided: each robot's reply is decoded against its reading under the mirror personality's prompt
 # (planner.persona_guidance, docs/ARCHITECTURE.md); unguided: the prompt alone. Same scripts, same models.
+# guided2: twice the guide. Openness is the one trait whose voices stay close at 1.0 (16/20 on a fresh
+# sample against the people's 93.3%; 20/20 at 2.0 on the same scripts): docs/BENCHMARKS.md, Study,
+# session 13. The other blocks keep 1.0, where they already reach the people's rates.
 conditions:
   guided: {planner: {persona_guidance: 1.0}}
   unguided: {planner: {persona_guidance: 0.0}}
+  guided2: {planner: {persona_guidance: 2.0}}
 pools:
   name: [Maya, Leo, Priya, Tom, Sofia, Kenji, Amara, Lucas, Elena, Omar, Hannah, Diego, Yuki, Ruth, Zara, Felix]
   hobby: [beekeeping, competitive yo-yo, ice sculpting, underwater basket weaving, taxidermy, lock picking,

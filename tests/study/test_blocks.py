@@ -63,9 +63,11 @@ def test_memory_block_states_then_asks_each_preference_in_a_second_session() -> 
 
 
 def test_trait_blocks_run_with_and_without_persona_guidance_and_the_control_block_once() -> None:
-    for name in ("openness", "conscientiousness", "extraversion", "agreeableness", "neuroticism"):
-        assert dict(load_block(name).conditions) == {"guided": {"planner": {"persona_guidance": 1.0}},
-                                                     "unguided": {"planner": {"persona_guidance": 0.0}}}, name
+    both = {"guided": {"planner": {"persona_guidance": 1.0}}, "unguided": {"planner": {"persona_guidance": 0.0}}}
+    for name in ("conscientiousness", "extraversion", "agreeableness", "neuroticism"):
+        assert dict(load_block(name).conditions) == both, name
+    # openness also runs at twice the guide, where its voices part (docs/BENCHMARKS.md, session 13)
+    assert dict(load_block("openness").conditions) == {**both, "guided2": {"planner": {"persona_guidance": 2.0}}}
     # equal robots have no opposite to be guided away from: one condition
     assert list(load_block("control").conditions) == ["default"]
 
@@ -132,11 +134,11 @@ def test_bad_block_files_name_the_file_and_key(tmp_path: Path) -> None:
 
 def test_a_block_file_path_loads_that_file_and_a_missing_one_is_named(tmp_path: Path) -> None:
     ours = BLOCKS_DIR / "openness.yaml"
-    mine = tmp_path / "openness-g2.yaml"
-    mine.write_text(ours.read_text().replace("  unguided:", "  guided2: {planner: {persona_guidance: 2.0}}\n  unguided:"))
+    mine = tmp_path / "openness-g3.yaml"
+    mine.write_text(ours.read_text().replace("  unguided:", "  guided3: {planner: {persona_guidance: 3.0}}\n  unguided:"))
     block = load_block(str(mine))
     assert block.path == mine and block.name == "openness"  # the file's own name: run folders stay comparable
-    assert block.conditions["guided2"] == {"planner": {"persona_guidance": 2.0}}
+    assert block.conditions["guided3"] == {"planner": {"persona_guidance": 3.0}}
     assert block.variations(3, seed=1) == load_block("openness").variations(3, seed=1)
     with pytest.raises(BlockError, match=r"no block file .*nothere\.yaml"):
         load_block(str(tmp_path / "nothere.yaml"))

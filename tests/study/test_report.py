@@ -271,6 +271,20 @@ def test_report_measures_each_condition_of_the_personality_blocks_apart(tmp_path
     assert (tmp_path / "report" / "personality.png").read_bytes()[:4] == b"\x89PNG"
 
 
+def test_report_pairs_every_two_of_three_conditions(tmp_path: Path) -> None:
+    loud, calm = ["Wow!! Amazing!"], ["I see."]
+    root = tmp_path / "runs"
+    for vid, high in (("v0", "Nova"), ("v1", "Orion")):
+        low = "Orion" if high == "Nova" else "Nova"
+        for condition, said in (("guided", (loud, calm)), ("guided2", (loud, calm)), ("unguided", (calm, loud))):
+            _personality_run(root, "extraversion", vid, high, [{high: said[0], low: said[1]}], "extraversion",
+                             condition)
+    text = write_report(root, tmp_path / "report", judges=JUDGES).read_text(encoding="utf-8")
+    assert "recognised only guided 0, only guided2 0, both 2, neither 0; exact McNemar p = 1" in text
+    assert "recognised only guided 2, only unguided 0, both 0" in text
+    assert "recognised only guided2 2, only unguided 0, both 0" in text
+
+
 def test_report_on_an_empty_folder_says_what_to_run(tmp_path: Path) -> None:
     with pytest.raises(FileNotFoundError, match="no finished study runs"):
         write_report(tmp_path, tmp_path / "out")
