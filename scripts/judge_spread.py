@@ -19,9 +19,9 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from m2hri_edge.study.evaluation import DataError, RatedBot, load_rated_bots  # noqa: E402
-from m2hri_edge.study.judges import TRAITS, TraitJudge, make_judge  # noqa: E402
+from m2hri_edge.study.judges import SPREAD, TRAITS, TraitJudge, make_judge  # noqa: E402
 
-PARTS = ("style", "embed")
+PARTS = tuple(SPREAD)  # the judges style+embed adds
 
 
 def spread(bots: Sequence[RatedBot], judge: TraitJudge) -> dict[str, float]:

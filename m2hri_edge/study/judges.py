@@ -473,6 +473,11 @@ class EmbeddingJudge:
         embedder: L2-normalised sentence embeddings (the project's all-MiniLM-L6-v2 by default in
             :func:`make_judge`); the poles are embedded once, on first use.
 
+    Each distinct line is embedded once and its per-trait score kept: a report reads the same line for
+    the whole conversation, for its turn's verdict, for every pairing of conditions and, in the control
+    block, for all five traits. A line is embedded on its own, never in a padded batch, so its score
+    does not depend on which other lines came first.
+
     Example:
         >>> judge = make_judge("embed")
         >>> judge.score(["I'm terrified it will all go wrong."])["N"] > judge.score(["No stress, it'll be fine."])["N"]
@@ -484,6 +489,7 @@ class EmbeddingJudge:
     def __init__(self, embedder: Embedder) -> None:
         self._embedder = embedder
         self._poles: dict[str, tuple[np.ndarray, np.ndarray]] | None = None
+        self._line_scores: dict[str, dict[str, float]] = {}
 
     def _pole_vectors(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
         if self._poles is None:
@@ -491,10 +497,16 @@ class EmbeddingJudge:
                            for t, (high, low) in POLES.items()}
         return self._poles
 
+    def _line_score(self, line: str) -> dict[str, float]:
+        if line not in self._line_scores:
+            vector = self._embedder.embed([line])[0]
+            self._line_scores[line] = {t: float((high @ vector).mean() - (low @ vector).mean())
+                                       for t, (high, low) in self._pole_vectors().items()}
+        return self._line_scores[line]
+
     def score(self, lines: Sequence[str]) -> dict[str, float]:
-        vectors = self._embedder.embed(_check_lines(lines))
-        return {t: float(((vectors @ high.T).mean(axis=1) - (vectors @ low.T).mean(axis=1)).mean())
-                for t, (high, low) in self._pole_vectors().items()}
+        per_line = [self._line_score(line) for line in _check_lines(lines)]
+        return {t: sum(s[t] for s in per_line) / len(per_line) for t in POLES}
 
     def features(self, lines: Sequence[str]) -> dict[str, float]:
         return self.score(lines)
