@@ -625,7 +625,7 @@ def recognise(
     judge_name, feature = features[trait]
     if judge_name not in judges:
         raise ValueError(f"recognising {trait} needs judge {judge_name!r} "
-                         f"({'PREREGISTERED' if features is PREREGISTERED else 'the features asked for'}); "
+                         f"({'PREREGISTERED' if features == PREREGISTERED else 'the features asked for'}); "
                          f"got judges: {', '.join(judges) or 'none'}")
     judge = judges[judge_name]
     a, b = judge.features(lines_a)[feature], judge.features(lines_b)[feature]

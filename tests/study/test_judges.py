@@ -216,6 +216,11 @@ def test_recognise_names_a_missing_judge_and_unknown_trait(lexicon_judges):
         recognise(["a"], ["b"], "E", others)
     with pytest.raises(ValueError, match="unknown trait 'X'"):
         recognise(["a"], ["b"], "X", lexicon_judges)
+    # a copy of the preregistration is still the preregistration; a moved trait is not
+    with pytest.raises(ValueError, match=r"\(PREREGISTERED\)"):
+        recognise(["a"], ["b"], "E", others, dict(PREREGISTERED))
+    with pytest.raises(ValueError, match="needs judge 'nrc' \\(the features asked for\\)"):
+        recognise(["a"], ["b"], "E", {}, {**PREREGISTERED, "E": ("nrc", "E")})
 
 
 # --- the embedding judges, on the project's real all-MiniLM-L6-v2 ---------------------------------
