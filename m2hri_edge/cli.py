@@ -12,9 +12,12 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from m2hri_edge.cpu_features import CpuMismatchError
+
 # module -> provides register(subparsers); each handler returns a process exit code
 _STAGE_COMMANDS = (
     "m2hri_edge.model_manager",  # models list | install | verify
+    "m2hri_edge.cpu_features",  # doctor
     "m2hri_edge.session_cli",  # run, replay
     "m2hri_edge.eval_cli",  # eval coordination | memory
     "m2hri_edge.bench",  # bench loop
@@ -55,6 +58,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
+    except CpuMismatchError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130

@@ -207,6 +207,9 @@ def decode_speed(
     The prompt is evaluated first (prompt processing is compute-bound and not what the roofline
     bounds); then each generated token is fed back alone, as generation does, greedy.
     """
+    from m2hri_edge.cpu_features import ensure_build_fits
+
+    ensure_build_fits()
     from llama_cpp import Llama
 
     llm = Llama(

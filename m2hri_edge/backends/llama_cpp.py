@@ -46,6 +46,9 @@ def _llama_class() -> Any:
     opening, or the grammar would demand it again. ``generate`` builds a fresh sampler per call,
     right before sampling, so the tokens are accepted there.
     """
+    from m2hri_edge.cpu_features import ensure_build_fits
+
+    ensure_build_fits()  # a build for another CPU would die with SIGILL on the first load
     from llama_cpp import Llama
 
     class _Llama(Llama):  # type: ignore[misc]
@@ -618,13 +621,17 @@ class LlamaCppChat:
 
         ``contrast`` and ``guidance`` (greedy decoding only): the same conversation under a contrasting
         system prompt, and how strongly the continuation is pushed away from what the model would
-        write there (:func:`guided_logits`; 0 is no guidance). See :class:`Guidance`.
+        write there (:func:`guided_logits`; 0 is no guidance). See :class:`Guidance`. A contrast equal
+        to ``messages`` is no guidance either: the reply is the unguided one, on every build.
         """
         if avoid and temperature != 0.0:
             raise ValueError("avoid is enforced by greedy decoding; pass temperature=0.0 with it")
         guided = bool(contrast) and guidance > 0.0
         if guided and temperature != 0.0:
             raise ValueError("guidance is applied to greedy decoding; pass temperature=0.0 with it")
+        # a contrast equal to the prompt is no guidance; computed, it would only add the rounding
+        # differences of two contexts, which flip near-ties on some instruction sets (AVX2)
+        guided = guided and list(contrast) != list(messages)
         grammar = schema_grammar(schema) if schema is not None else None
         with self._lock:
             prompt, rendered = self._render(messages)

@@ -24,9 +24,52 @@ def _prepared(chat, library, cfg):
 def test_a_contrast_equal_to_the_prompt_changes_nothing(chat_135m, twin_library, ci_config):
     _, max_tokens, schema, messages = _prepared(chat_135m, twin_library, ci_config)
     plain = "".join(chat_135m.stream_after(SPEECH_OPENING, messages, schema=schema, max_tokens=max_tokens))
+    guides = dict(chat_135m._guides)
     same = "".join(chat_135m.stream_after(SPEECH_OPENING, messages, schema=schema, max_tokens=max_tokens,
-                                          contrast=messages, guidance=1.0))
+                                          contrast=list(messages), guidance=1.0))
     assert same == plain
+    assert chat_135m._guides == guides  # no guide was read: equal prompts are no contrast, by construction
+
+
+# how far two llama.cpp contexts may disagree on the same tokens evaluated in other batch shapes
+# (log-probabilities); bit-identical on the AVX-512 build here, not on AVX2 kernels
+CONTEXT_TOLERANCE = 0.05
+
+
+def _log_softmax(logits):
+    import numpy as np
+
+    x = np.asarray(logits, dtype=np.float64)
+    return x - np.logaddexp.reduce(x)
+
+
+def test_the_guide_sees_the_prompt_as_the_model_does_within_the_stated_tolerance(chat_135m, twin_library,
+                                                                                  ci_config):
+    import llama_cpp
+    import numpy as np
+
+    from m2hri_edge.backends.llama_cpp import Guidance, eval_after_kept_prefix, guided_logits
+
+    _, _, _, messages = _prepared(chat_135m, twin_library, ci_config)
+    tokens = chat_135m._render(messages)[0] + chat_135m._llm.tokenize(SPEECH_OPENING.encode(), add_bos=False)
+    main = llama_cpp.Llama(model_path=str(chat_135m.model_path), **chat_135m._context_args)
+    guide = Guidance(llama_cpp.Llama(model_path=str(chat_135m.model_path), **chat_135m._context_args))
+    try:
+        eval_after_kept_prefix(main, tokens)  # whole, in n_batch chunks
+        guide.begin(tokens[: len(tokens) // 3])  # in other pieces, as a guide kept from an earlier turn is
+        guide.begin(tokens)
+        n = main.n_vocab()
+        p = np.ctypeslib.as_array(llama_cpp.llama_get_logits_ith(main._ctx.ctx, -1), shape=(n,)).copy()
+        q = np.ctypeslib.as_array(llama_cpp.llama_get_logits_ith(guide._llm._ctx.ctx, -1), shape=(n,)).copy()
+        gap = float(np.max(np.abs(_log_softmax(p) - _log_softmax(q))[_log_softmax(p) > -20]))
+        assert gap < CONTEXT_TOLERANCE
+        # guidance against an equal prompt can only reorder tokens closer than twice the gap
+        top2 = np.sort(_log_softmax(p))[-2:]
+        if top2[1] - top2[0] > 2 * gap:
+            assert int(np.argmax(guided_logits(p, q, 1.0))) == int(np.argmax(p))
+    finally:
+        guide.close()
+        main.close()
 
 
 def test_the_guide_reads_the_contrast_prompt_and_every_token_of_the_reply(chat_135m, twin_library, ci_config):
