@@ -3,24 +3,23 @@
 A keys folder holds, for each named party, ``NAME.key`` (the public key, shareable) and
 ``NAME.key_secret`` (the secret key, mode 0600), in pyzmq's certificate format so
 ``zmq.auth.load_certificate`` reads them. nao_client accepts only the controllers whose public keys
-lie in its allow-list folder (``authorized/``). Loading refuses a secret key that group or others
-can read, a missing key, and an empty allow-list (which would accept any client).
+lie in its allow-list folder (``authorized/``). Loading refuses a missing key, an empty allow-list
+(which would accept any client), and any key file or folder that someone other than the current
+user (or root) owns or could change, or a secret others could read (:mod:`m2hri_edge.bridge.trust`).
 """
 
 from __future__ import annotations
 
 import os
 import re
-import stat
 from dataclasses import dataclass
 from pathlib import Path
 
+from m2hri_edge.bridge import trust
+from m2hri_edge.bridge.trust import KeyFileError
+
 APPROVAL_KEY_FILE = "approval.key"
 _NAME_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
-
-
-class KeyFileError(RuntimeError):
-    """A key file is missing, unsafe or malformed; the message says which file and what to do."""
 
 
 @dataclass(frozen=True)
@@ -57,6 +56,12 @@ def _cert_text(public: bytes, secret: bytes | None) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _make_folder(folder: Path, mode: int = 0o700) -> None:
+    if not folder.exists():
+        folder.mkdir(parents=True)
+        os.chmod(folder, mode)  # explicit: a umask of 002 would leave it group-writable, which is refused
+
+
 def _write_private(path: Path, text: str) -> None:
     # created 0600 from the start: a chmod after writing would leave a window where others can read
     fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
@@ -75,7 +80,7 @@ def generate(keys_dir: str | Path, name: str, *, force: bool = False) -> tuple[P
 
     _check_name(name)
     folder = Path(keys_dir)
-    folder.mkdir(parents=True, exist_ok=True)
+    _make_folder(folder)
     pub, sec = public_path(folder, name), secret_path(folder, name)
     if not force and (pub.exists() or sec.exists()):
         raise KeyFileError(f"{sec} already exists; pass --force to replace the key pair {name!r}")
@@ -95,9 +100,7 @@ def authorize(public_key_file: str | Path, allow_dir: str | Path, *, name: str |
     label = name or src.name.removesuffix(".key")
     _check_name(label)
     folder = Path(allow_dir)
-    if not folder.exists():
-        folder.mkdir(parents=True)
-        os.chmod(folder, 0o755)  # explicit: a umask of 002 would leave it group-writable, which is refused
+    _make_folder(folder, 0o755)
     dst = folder / f"{label}.key"
     dst.write_text(_cert_text(public, None), encoding="ascii")
     os.chmod(dst, 0o644)
@@ -125,19 +128,14 @@ def _parse(path: Path) -> dict[str, bytes]:
 
 
 def check_private(path: str | Path) -> None:
-    """Raises :class:`KeyFileError` unless ``path`` exists and only its owner can read it."""
+    """Raises :class:`KeyFileError` unless only the current user (or root) controls ``path`` and its folder.
+
+    The secret must be a regular file the current user or root owns, with no group or other
+    permission bits; its folder must not be someone else's or writable by group or others.
+    """
     p = Path(path)
-    try:
-        st = p.stat()
-    except FileNotFoundError:
-        raise KeyFileError(f"secret key {p} is missing; create it with `m2hri keys generate`") from None
-    if not stat.S_ISREG(st.st_mode):
-        raise KeyFileError(f"secret key {p} is not a regular file")
-    if st.st_mode & (stat.S_IRWXG | stat.S_IRWXO):
-        raise KeyFileError(
-            f"secret key {p} is readable by group or others (mode {stat.S_IMODE(st.st_mode):04o}); "
-            f"refusing to start. Run `chmod 600 {p}` (and consider the key leaked if others could read it)"
-        )
+    trust.check_folder(p.parent)
+    trust.check_secret(p)
 
 
 def load_pair(keys_dir: str | Path, name: str) -> KeyPair:
@@ -156,22 +154,30 @@ def load_public(path: str | Path) -> bytes:
     return _parse(Path(path))["public-key"]
 
 
-def load_allow_list(allow_dir: str | Path) -> set[bytes]:
-    """All public keys in the allow-list folder; refuses a missing or empty folder."""
+def load_pinned_public(path: str | Path) -> bytes:
+    """The server key a controller pins, after checking that nobody else could have swapped it."""
+    p = Path(path)
+    trust.check_folder(p.parent)
+    trust.check_trusted(p, "pinned nao_client key", "pose as nao_client to this controller")
+    return load_public(p)
+
+
+def load_allow_list(allow_dir: str | Path, keys_dir: str | Path | None = None) -> set[bytes]:
+    """All public keys in the allow-list folder; refuses a missing, empty or unsafe one.
+
+    Whoever can write the folder, a file in it, or a folder above it inside ``keys_dir`` can let
+    a controller in: all of them must be the current user's (or root's) alone.
+    """
     folder = Path(allow_dir)
+    trust.check_folders(keys_dir if keys_dir is not None else folder, folder, "allow-list folder")
     if not folder.is_dir():
         raise KeyFileError(
             f"allow-list folder {folder} is missing; authorize a controller with `m2hri keys authorize`"
         )
-    # whoever can write here can let a controller in: the folder and its files must be the owner's alone
-    for item in (folder, *sorted(folder.glob("*.key"))):
-        mode = stat.S_IMODE(item.stat().st_mode)
-        if mode & (stat.S_IWGRP | stat.S_IWOTH):
-            raise KeyFileError(
-                f"{item} is writable by group or others (mode {mode:04o}); anyone could authorize a "
-                f"controller. Run `chmod go-w {item}`"
-            )
-    keys = {load_public(p) for p in sorted(folder.glob("*.key"))}
+    files = sorted(folder.glob("*.key"))
+    for item in files:
+        trust.check_trusted(item, "allow-list key", "authorize a controller")
+    keys = {load_public(p) for p in files}
     if not keys:
         raise KeyFileError(
             f"allow-list folder {folder} holds no *.key files; nao_client will not accept any client "
@@ -190,7 +196,7 @@ def approval_key_path(keys_dir: str | Path) -> Path:
 def write_approval_key(keys_dir: str | Path, *, force: bool = False) -> Path:
     """Writes a new random 32-byte approval key (hex, mode 0600); returns its path."""
     path = approval_key_path(keys_dir)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    _make_folder(path.parent)
     if path.exists():
         if not force:
             raise KeyFileError(f"{path} already exists; pass --force to replace it")
@@ -203,7 +209,7 @@ def load_approval_key(keys_dir: str | Path) -> bytes:
     """The approval key in ``keys_dir``, after checking that only its owner can read it.
 
     Raises:
-        KeyFileError: missing, readable by group/others, not hex, or shorter than 16 bytes.
+        KeyFileError: missing, unsafe (see :func:`check_private`), not hex, or shorter than 16 bytes.
     """
     path = approval_key_path(keys_dir)
     check_private(path)

@@ -90,7 +90,7 @@ def secure_server(ctx: Any, socket: Any, settings: KeySettings, endpoint: str) -
         return None
     try:
         pair = keys.load_pair(settings.keys_dir, settings.server_key)
-        allowed = keys.load_allow_list(settings.allow_path)
+        allowed = keys.load_allow_list(settings.allow_path, settings.keys_dir)
     except keys.KeyFileError as exc:
         raise SecurityError(f"nao_client refuses to start: {exc}") from None
     from zmq.auth.thread import ThreadAuthenticator
@@ -113,7 +113,7 @@ def secure_client(socket: Any, settings: KeySettings, endpoint: str) -> None:
         return
     try:
         pair = keys.load_pair(settings.keys_dir, settings.client_key)
-        server_public = keys.load_public(keys.public_path(settings.keys_dir, settings.server_key))
+        server_public = keys.load_pinned_public(keys.public_path(settings.keys_dir, settings.server_key))
     except keys.KeyFileError as exc:
         raise SecurityError(f"the bridge client refuses to start: {exc}") from None
     socket.curve_secretkey = pair.secret
