@@ -5,17 +5,20 @@ robot and the action's hash and expires. nao_client checks that approval on arri
 before running each action, runs the twin's pure validator itself against its own model of the
 robot (a validation-only :class:`twin.world.World` built from the same config), and advances that
 model after the action ran. So neither a forged command nor a controller whose twin is out of date
-makes a robot do something the twin would refuse now.
+makes a robot do something the twin would refuse now. Each approval runs once, across restarts too
+(:mod:`nao_client.used_approvals`).
 """
 
 from __future__ import annotations
 
 import threading
 import time
-from collections import OrderedDict
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
+
+from nao_client.used_approvals import UsedApprovals
 
 
 class GuardError(RuntimeError):
@@ -38,26 +41,48 @@ class Guard:
         approval_key: the HMAC key the controller's twin signs with.
         world: a validation-only twin World holding the served robots.
         clock: wall-clock time source (tests pass a fake).
+        used: the approvals already executed (default: in memory only, for tests).
     """
 
     def __init__(
-        self, approval_key: bytes, world: Any, clock: Callable[[], float] = time.time, max_used: int = 65536
+        self,
+        approval_key: bytes,
+        world: Any,
+        clock: Callable[[], float] = time.time,
+        max_used: int = 65536,
+        used: UsedApprovals | None = None,
     ) -> None:
         self._key = approval_key
         self._world = world
         self._clock = clock
         self._lock = threading.Lock()
         self._pending: dict[str, Any] = {}
-        # approval id -> its expiry: an approval covers one execution, not every command that carries it
-        self._used: OrderedDict[str, float] = OrderedDict()
-        self._max_used = max_used
+        # an approval covers one execution, not every command that carries it
+        self._used = used if used is not None else UsedApprovals(None, clock, max_used)
 
     @classmethod
     def from_config(cls, cfg: Any, robots: Sequence[str], approval_key: bytes) -> Guard:
-        """A guard whose model is the twin World the controller's gate builds from the same config."""
+        """A guard whose model is the twin World the controller's gate builds from the same config.
+
+        Used approvals are kept in ``bridge.state_dir`` beside the command journal.
+
+        Raises:
+            GuardError: the state folder cannot be written.
+        """
         from m2hri_edge.execution.twin import world_from_config
 
-        return cls(approval_key, world_from_config(cfg))
+        state = Path(cfg.bridge.state_dir)
+        try:
+            used = UsedApprovals(state / f"approvals-{'-'.join(sorted(robots))}.log")
+        except OSError as exc:
+            raise GuardError(
+                f"bridge.state_dir {str(state)!r}: cannot write the record of used approvals: {exc}"
+            ) from None
+        try:
+            return cls(approval_key, world_from_config(cfg), used=used)
+        except BaseException:
+            used.close()
+            raise
 
     def check_approval(
         self, robot_id: str, action: Mapping[str, Any], approval: Mapping[str, Any] | None
@@ -71,26 +96,15 @@ class Guard:
             verify(dict(approval), robot_id, dict(action), key=self._key, now=self._clock())
         except ApprovalError as exc:
             return Refusal("approval_invalid", f"twin approval refused ({exc.reason}): {exc}", (exc.reason,))
-        with self._lock:
-            if approval["id"] in self._used:
-                return Refusal(
-                    "approval_invalid",
-                    "twin approval refused (reused): it was already used once",
-                    ("reused",),
-                )
+        if approval["mac"] in self._used:
+            return Refusal(
+                "approval_invalid", "twin approval refused (reused): it was already used once", ("reused",)
+            )
         return None
 
     def consume(self, approval: Mapping[str, Any]) -> bool:
-        """Marks a verified approval used; False when it already was (a replay)."""
-        now = self._clock()
-        with self._lock:
-            while self._used and (next(iter(self._used.values())) < now or len(self._used) >= self._max_used):
-                self._used.popitem(last=False)  # expired approvals fail verify() anyway
-            key = str(approval["id"])
-            if key in self._used:
-                return False
-            self._used[key] = float(approval["expires_at"])
-            return True
+        """Marks a verified approval used (on disk before it returns); False when it already was."""
+        return self._used.consume(str(approval["mac"]), float(approval["expires_at"]))
 
     def validate(self, robot_id: str, action: Mapping[str, Any]) -> Refusal | None:
         """None when the twin's validator accepts ``action`` from the robot's current modelled state."""
@@ -118,4 +132,5 @@ class Guard:
             return dict(self._world.state(robot_id).joints)
 
     def close(self) -> None:
+        self._used.close()
         self._world.close()

@@ -3,16 +3,17 @@
 Each line is ``start ID`` or ``end ID ok|fail``. A command that was started but has no ``end`` line
 when nao_client comes back was interrupted mid-way: a retry of it is answered "interrupted" and not
 run again (a robot saying a sentence twice, or walking twice as far, is worse than not finishing).
-The file is appended with a flush per line (it survives the process being killed) and rewritten,
-via a temporary file and rename, when it grows past twice its capacity.
+The file (:class:`nao_client.applog.AppendLog`) is appended with a flush per line, so it survives
+the process being killed, and is rewritten when it grows past twice its capacity.
 """
 
 from __future__ import annotations
 
-import os
 import threading
 from collections import OrderedDict
 from pathlib import Path
+
+from nao_client.applog import AppendLog
 
 
 class Journal:
@@ -28,18 +29,12 @@ class Journal:
         self.capacity = capacity
         self._lock = threading.Lock()
         self._ids: OrderedDict[str, str] = OrderedDict()  # id -> "started" | "ok" | "fail"
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._log = AppendLog(self.path)
         self._load()
-        self._lines = len(self._ids)
         self._rewrite()
-        self._file = self.path.open("a", encoding="ascii")
 
     def _load(self) -> None:
-        try:
-            text = self.path.read_text(encoding="ascii", errors="replace")
-        except FileNotFoundError:
-            return
-        for line in text.splitlines():
+        for line in self._log.read():
             parts = line.split()
             if len(parts) == 2 and parts[0] == "start":
                 self._remember(parts[1], "started")
@@ -54,14 +49,10 @@ class Journal:
             self._ids.popitem(last=False)
 
     def _rewrite(self) -> None:
-        tmp = self.path.with_suffix(f".{os.getpid()}.tmp")  # never another process's half-written file
-        with tmp.open("w", encoding="ascii") as f:
-            for cmd_id, status in self._ids.items():
-                f.write(f"start {cmd_id}\n" if status == "started" else f"end {cmd_id} {status}\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, self.path)
-        self._lines = len(self._ids)
+        self._log.rewrite(
+            f"start {cmd_id}" if status == "started" else f"end {cmd_id} {status}"
+            for cmd_id, status in self._ids.items()
+        )
 
     def status(self, cmd_id: str) -> str | None:
         """ "started" (interrupted if not running now), "ok", "fail", or None if never seen."""
@@ -69,25 +60,21 @@ class Journal:
             return self._ids.get(cmd_id)
 
     def _append(self, line: str) -> None:
-        self._file.write(line)
-        self._file.flush()
-        self._lines += 1
-        if self._lines > 2 * self.capacity:
-            self._file.close()
+        self._log.append(line)
+        if self._log.lines > 2 * self.capacity:
             self._rewrite()
-            self._file = self.path.open("a", encoding="ascii")
 
     def started(self, cmd_id: str) -> None:
         with self._lock:
             self._remember(cmd_id, "started")
-            self._append(f"start {cmd_id}\n")
+            self._append(f"start {cmd_id}")
 
     def ended(self, cmd_id: str, ok: bool) -> None:
         with self._lock:
             status = "ok" if ok else "fail"
             self._remember(cmd_id, status)
-            self._append(f"end {cmd_id} {status}\n")
+            self._append(f"end {cmd_id} {status}")
 
     def close(self) -> None:
         with self._lock:
-            self._file.close()
+            self._log.close()

@@ -47,7 +47,9 @@ def spawn(monkeypatch):
 
 def test_restart_mid_command_never_runs_it_twice(tmp_path, spawn, make_client):
     port = free_port()
-    cfg = lab_config(tmp_path, endpoint=f"tcp://127.0.0.1:{port}", timeout_ms=200, retries=15)
+    cfg = lab_config(
+        tmp_path, endpoint=f"tcp://127.0.0.1:{port}", timeout_ms=200, retries=15, command_ttl_ms=10_000
+    )
     log = tmp_path / "calls.jsonl"
     first = spawn(cfg, "--record", str(log), "--duration", "walk_to=5")
     client = make_client(cfg, first.endpoint)
@@ -156,3 +158,23 @@ def test_sigstopped_controller_makes_the_watchdog_halt_motion_within_its_bound(t
         proc.kill()
         proc.wait(5)
         proc.stderr.close()
+
+
+def test_an_approval_used_before_a_sigkill_is_refused_by_the_restarted_nao_client(
+    tmp_path, spawn, make_client
+):
+    port = free_port()
+    cfg = lab_config(tmp_path, endpoint=f"tcp://127.0.0.1:{port}")
+    log = tmp_path / "calls.jsonl"
+    speak = {"name": "speak", "params": {"text": "only once"}}
+    approval = approve(cfg, "nao_a", speak, ttl_s=60.0)
+    first = spawn(cfg, "--record", str(log))
+    client = make_client(cfg, first.endpoint)
+    assert client.command("nao_a", [(speak, approval)], ttl_s=5.0).type == "done"
+    first.process.kill()  # no clean shutdown: only what was flushed survives
+    first.process.wait(5)
+    spawn(cfg, "--record", str(log))
+    replay = client.command("nao_a", [(speak, approval)], ttl_s=5.0)  # a new command id, the same approval
+    assert replay.type == "rejected" and replay.body["reason"] == "approval_invalid", replay.body
+    assert "reused" in replay.body["detail"]
+    assert [r["kind"] for r in records(log)].count("start") == 1

@@ -61,8 +61,9 @@ def test_journal_survives_a_restart_and_stays_bounded(tmp_path):
         j.started(f"x{i}")
         j.ended(f"x{i}", False)
     j.started("running")
-    j._file.write("start torn")  # a write cut off by a kill
     j.close()
+    with path.open("a") as f:
+        f.write("end runn")  # a write cut off by a kill
     again = Journal(path, capacity=10)
     assert again.status("running") == "started"
     assert again.status("x49") == "fail"
