@@ -256,19 +256,22 @@ class BridgeConfig:
     timeout_ms: int = field(default=2000, metadata=bounds(10, 600_000))
     retries: int = field(default=3, metadata=bounds(0, 20))
     heartbeat_ms: int = field(default=500, metadata=bounds(10, 60_000))
-    # nao_client stops all motion when no controller message arrived for this long
+    # nao_client stops a robot when the controller whose command moves it sent nothing for this long
     watchdog_ms: int = field(default=1500, metadata=bounds(50, 600_000))
     # twin-only mode: `m2hri run` starts nao_client (twin adapter) on loopback itself
     spawn_client: bool = True
     # robot_id -> endpoint, for one nao_client per robot; robots not listed use ``endpoint``
-    endpoints: dict[str, str] = field(default_factory=dict, hash=False)  # hash=False keeps the config hashable
+    endpoints: dict[str, str] = field(
+        default_factory=dict, hash=False
+    )  # hash=False keeps the config hashable
     bind: str = ""
     # key pair names in keys_dir: the controller's, and nao_client's (whose public key the controller pins)
     client_key: str = field(default="controller", metadata=bounds(min_len=1))
     server_key: str = field(default="nao_client", metadata=bounds(min_len=1))
     # nao_client's allow-list of controller public keys; "" means <keys_dir>/authorized
     allow_dir: str = ""
-    # a command not started within this time after it was issued never runs
+    # a command not started within this time after it was issued never runs; nao_client enforces its own
+    # value (a deadline later than issued_at + this is refused), so set the same on both ends
     command_ttl_ms: int = field(default=5000, metadata=bounds(10, 600_000))
     # the longest one action may take (a long sentence, a walk) before the controller gives up
     max_action_s: float = field(default=60.0, metadata=bounds(0.1, 3600))
@@ -281,7 +284,8 @@ class BridgeConfig:
     adapter: Literal["qi", "twin", "recording"] = "twin"
     # robot ids this nao_client serves; empty means every agent in the config
     robots: tuple[str, ...] = ()
-    # nao_client's journal of started command ids (so a restart never runs a command twice)
+    # nao_client's journal of started command ids and its record of used approvals (so a restart never
+    # runs a command twice, nor makes a used approval good again)
     state_dir: str = "data/nao_client"
     # qi adapter: use ALAnimatedSpeech (speech with body language) instead of ALTextToSpeech
     animated_speech: bool = False
@@ -386,7 +390,9 @@ def _convert(tp: Any, value: Any, where: str, meta: dict[str, Any]) -> Any:
     if origin is Literal:
         choices = typing.get_args(tp)
         if value not in choices:
-            raise ConfigError(f"{where}: {value!r} is not allowed; use one of {', '.join(map(repr, choices))}")
+            raise ConfigError(
+                f"{where}: {value!r} is not allowed; use one of {', '.join(map(repr, choices))}"
+            )
         return value
     if dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
@@ -401,7 +407,9 @@ def _convert(tp: Any, value: Any, where: str, meta: dict[str, Any]) -> Any:
         else:
             if len(value) != len(args):
                 raise ConfigError(f"{where}: expected an array of {len(args)} values, got {len(value)}")
-            items = tuple(_convert(a, v, f"{where}[{i}]", {}) for i, (a, v) in enumerate(zip(args, value, strict=True)))
+            items = tuple(
+                _convert(a, v, f"{where}[{i}]", {}) for i, (a, v) in enumerate(zip(args, value, strict=True))
+            )
         if meta.get("min_len") is not None and len(items) < meta["min_len"]:
             raise ConfigError(f"{where}: needs at least {meta['min_len']} entries")
         return items

@@ -4,15 +4,17 @@ One loop thread owns the ROUTER socket (ZMQ sockets are not thread-safe); each r
 thread with a bounded queue that runs its commands in order, so two robots act at the same time
 while one robot never runs two commands at once. Workers hand replies back to the loop over an
 inproc PUSH/PULL pair. The loop also answers heartbeats and sends its own to the controllers it
-hears from, runs the watchdog (stops all motion when no controller message arrived for
-``watchdog_ms``) and forwards robot events to the controllers.
+hears from, runs the watchdog (:mod:`nao_client.watchdog`: a robot stops when the controller
+whose command moves it has been silent for ``watchdog_ms``, whatever other controllers send) and
+forwards robot events to the controllers.
 
 What happens to a command, in order:
 
 1. decode (size, JSON, schema, version) -- anything invalid is answered "error" or dropped;
 2. a known id gets its cached reply again (a retry or duplicate never runs twice); an id that the
    journal shows was started before a restart gets "interrupted";
-3. deadline, clock skew, robot, and the twin's approval of every step are checked -> "rejected";
+3. deadline, clock skew, the command's age against nao_client's own ``command_ttl_ms``
+   (:mod:`nao_client.deadlines`), robot, and the twin's approval of every step are checked -> "rejected";
 4. "ack", then the robot's worker re-checks the deadline and, per step, the approval (it may
    have expired in the queue) and the twin's validator against its own model of the robot,
    executes the step, sends "progress" per step and "done" (or "rejected"/"error") at the end.
@@ -36,8 +38,10 @@ from m2hri_edge.bridge import protocol
 from m2hri_edge.bridge.protocol import Message, ProtocolError, ReplyCache
 from m2hri_edge.bridge.security import KeySettings, secure_server
 from nao_client.adapters.base import AdapterError, RobotAdapter
+from nao_client.deadlines import refuse_late
 from nao_client.guard import Guard, Refusal
 from nao_client.journal import Journal
+from nao_client.watchdog import Watchdog
 
 log = logging.getLogger(__name__)
 _WAKE_ENDPOINTS = itertools.count()
@@ -55,6 +59,7 @@ class ServerSettings:
     reply_cache: int = 4096
     queue_depth: int = 32
     max_clock_skew_ms: int = 2000
+    command_ttl_ms: int = 5000
     state_dir: str = "data/nao_client"
 
     @classmethod
@@ -68,6 +73,7 @@ class ServerSettings:
             reply_cache=bridge.reply_cache,
             queue_depth=bridge.queue_depth,
             max_clock_skew_ms=bridge.max_clock_skew_ms,
+            command_ttl_ms=bridge.command_ttl_ms,
             state_dir=bridge.state_dir,
         )
         values.update(overrides)
@@ -247,6 +253,7 @@ class NaoClientServer:
         self.workers = {rid: _RobotWorker(self, a) for rid, a in self.adapters.items()}
         self.peers: dict[bytes, float] = {}
         self.last_controller = 0.0  # monotonic time of the last controller message; 0 = none yet
+        self.watchdog = Watchdog(settings.watchdog_ms / 1000)
         self.watchdog_trips = 0
         self.dropped = 0
         self._shutdown = threading.Event()
@@ -367,10 +374,9 @@ class NaoClientServer:
             log.exception("stop failed on %s", worker.robot_id)
 
     def _watchdog(self, now: float) -> None:
-        if self.last_controller and now - self.last_controller > self.settings.watchdog_ms / 1000:
+        for trip in self.watchdog.expired(now):
             self.watchdog_trips += 1
-            self.last_controller = 0.0  # trip once per silence; the next message re-arms it
-            self.stop_all(f"watchdog: controller silent for more than {self.settings.watchdog_ms} ms")
+            self.stop_all(trip.why, list(trip.robots) if trip.robots is not None else None)
 
     # -- replies from workers --------------------------------------------------------------
 
@@ -381,7 +387,9 @@ class NaoClientServer:
             except zmq.Again:
                 return
             if flag == b"F":
-                self.cache.put(_reply_id(frames), frames, finished=True)
+                cmd_id = _reply_id(frames)
+                self.cache.put(cmd_id, frames, finished=True)
+                self.watchdog.motion_ended(cmd_id)
             self._send(ident, frames)
 
     def _send(self, ident: bytes, frames: list[bytes]) -> None:
@@ -417,6 +425,7 @@ class NaoClientServer:
                     self._reply(ident, "error", exc.msg_id, reason=exc.reason, detail=exc.detail[:300])
                 continue
             self.last_controller = time.monotonic()
+            self.watchdog.heard(ident, self.last_controller)
             # most recently heard last; a reconnecting DEALER gets a new identity, so keep this bounded
             self.peers.pop(ident, None)
             self.peers[ident] = self.last_controller
@@ -534,6 +543,7 @@ class NaoClientServer:
                 detail=f"{body['robot']} already has {self.settings.queue_depth} commands queued",
             )
             return
+        self.watchdog.motion_started(ident, msg.id, body["robot"])
         frames = self._reply(ident, "ack", msg.id, robot=body["robot"], queued=worker.jobs.qsize())
         self.cache.put(msg.id, frames, finished=False)
 
@@ -542,14 +552,15 @@ class NaoClientServer:
         robot = body["robot"]
         if robot not in self.workers:
             return "unknown_robot", self._unknown(robot)
-        if now > body["deadline"]:
-            return "expired", f"deadline passed {now - body['deadline']:.3f} s ago"
-        skew = body["issued_at"] - now
-        if skew > self.settings.max_clock_skew_ms / 1000:
-            return "clock_skew", (
-                f"issued {skew:.3f} s in nao_client's future (allowed {self.settings.max_clock_skew_ms} ms); "
-                "synchronize the clocks (NTP)"
-            )
+        late = refuse_late(
+            issued_at=body["issued_at"],
+            deadline=body["deadline"],
+            now=now,
+            ttl_ms=self.settings.command_ttl_ms,
+            skew_ms=self.settings.max_clock_skew_ms,
+        )
+        if late is not None:
+            return late
         for index, step in enumerate(body["steps"]):
             refusal = self.guard.check_approval(robot, step["action"], step.get("approval"))
             if refusal is not None:

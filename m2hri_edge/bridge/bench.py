@@ -26,7 +26,10 @@ def _one_mode(root: str, insecure: bool, n: int, throughput_n: int) -> dict[str,
     from m2hri_edge.bridge.security import KeySettings
     from nao_client.testing import approve, lab_config
 
-    cfg = lab_config(root, insecure=insecure, robots=("nao_a",), timeout_ms=2000, heartbeat_ms=500)
+    # nao_client refuses a deadline beyond its command_ttl_ms: 30 s covers a queue full of throughput callers
+    cfg = lab_config(
+        root, insecure=insecure, robots=("nao_a",), timeout_ms=2000, heartbeat_ms=500, command_ttl_ms=30_000
+    )
     # nao_client in its own process, as on the lab machine: the two ends do not share one GIL
     handle = spawn_local_client(cfg, adapter="recording")
     client = BridgeClient(

@@ -44,6 +44,7 @@ EVENT_KINDS = ("fall", "battery", "touch", "emergency_stop")
 REASONS = (
     "expired",  # the command's deadline passed before it could start
     "clock_skew",  # issued_at lies too far in the future for the server's clock
+    "ttl_exceeded",  # the deadline lies further after issued_at than nao_client's command_ttl_ms
     "approval_missing",
     "approval_invalid",  # bad MAC, for another robot, action changed, or approval expired
     "validation_failed",  # nao_client's own run of the twin validator refused the action

@@ -383,7 +383,7 @@ def test_camera_frame_travels_back_as_rgb_bytes(cfg, make_server, make_client):
 def test_flood_of_ten_thousand_commands_keeps_memory_bounded(cfg, make_server):
     import resource
 
-    server = make_server(cfg, reply_cache=256, queue_depth=8)
+    server = make_server(cfg, reply_cache=256, queue_depth=8, command_ttl_ms=60_000)
     ctx = zmq.Context()
     sock = raw_dealer(cfg, server.endpoint, ctx)
     n = 10_000
