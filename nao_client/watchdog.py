@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from collections import OrderedDict
 from dataclasses import dataclass
+from itertools import islice
 
 
 @dataclass(frozen=True)
@@ -49,9 +50,11 @@ class Watchdog:
         self._seen.pop(controller, None)
         self._seen[controller] = now
         self._any = now
-        if len(self._seen) > self._max_idle:
+        excess = len(self._seen) - self._max_idle
+        if excess > 0:
             busy = {c for c, _ in self._motion.values()}
-            for old in [c for c in self._seen if c not in busy][: len(self._seen) - self._max_idle]:
+            # the oldest idle ones go; a controller with motion in flight is never forgotten
+            for old in list(islice((c for c in self._seen if c not in busy), excess)):
                 del self._seen[old]
 
     def motion_started(self, controller: bytes, cmd_id: str, robot: str) -> None:
