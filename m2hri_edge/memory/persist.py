@@ -9,7 +9,9 @@ Every operation carries a sequence number; the snapshot records the last one it 
 between writing a snapshot and truncating the journal replays nothing twice. A snapshot is written to a
 temporary name, fsynced and renamed, so a reader sees the old or the new one, never half of either. A
 vector travels in the same journal frame (or the same snapshot) as its record, so a crash can never pair a
-vector with another record's metadata. A frame torn at the end of the journal (the write in flight when the
+vector with another record's metadata. An UPDATE (the new record and its predecessor marked superseded)
+is one frame too, so a crash keeps exactly one of the two recalled; a store left half-updated by the
+former two-frame format is repaired when it is opened. A frame torn at the end of the journal (the write in flight when the
 process died) is dropped; damage anywhere else is an error naming the file.
 
 This module needs only numpy: it is what the crash test's writer process imports.
@@ -19,6 +21,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 import struct
 import threading
@@ -31,6 +34,8 @@ from typing import Any
 import numpy as np
 
 from m2hri_edge.memory.records import MemoryRecord
+
+log = logging.getLogger(__name__)
 
 MAGIC = b"M2HRIMEM\x01\n"
 FORMAT_VERSION = 1
@@ -205,6 +210,22 @@ class Table:
         if replay.header is not None:
             self._journal_fd = os.open(self.journal_path, os.O_WRONLY | os.O_APPEND)
         # else the journal is created by the first write, so merely opening an empty store leaves no file
+        self._repair_supersessions()
+
+    def _repair_supersessions(self) -> None:
+        """Retires a fact still active although its replacement is stored.
+
+        Older versions wrote an UPDATE as two frames; a crash between them left both recalled.
+        """
+        changes: dict[str, dict[str, Any]] = {}
+        for rec in self.records[: self.count]:
+            old = self.get(rec.supersedes) if rec is not None and rec.supersedes else None
+            if rec is not None and old is not None and old.status == "active" and old.id not in changes:
+                changes[old.id] = {"status": "superseded", "superseded_by": rec.id}
+        if changes:
+            log.warning("%s: %d memories were still active after their replacement was stored (an UPDATE "
+                        "interrupted by a crash); marked superseded", self.directory, len(changes))
+            self.update(changes)
 
     def _read_snapshot(self) -> None:
         path = self.snapshot_path
@@ -335,13 +356,10 @@ class Table:
                 self.records.append(rec)
                 self.row_of[rec.id] = self.count
                 self.count += 1
+            # an UPDATE's new record and its predecessor's change share this frame: both or neither
+            self._apply_changes(op.get("changes") or {})
         elif kind == "update":
-            for rid, changes in op["changes"].items():
-                row = self.row_of.get(rid)
-                if row is not None:
-                    rec = self.records[row]
-                    assert rec is not None
-                    self.records[row] = rec.evolve(**{k: v for k, v in changes.items() if k in MUTABLE_FIELDS})
+            self._apply_changes(op["changes"])
         elif kind == "delete":
             for rid in op["ids"]:
                 row = self.row_of.pop(rid, None)
@@ -351,6 +369,14 @@ class Table:
         else:
             raise CorruptStoreError(f"{self.journal_path}: unknown operation {kind!r} at seq {op.get('seq')}")
         self.seq = max(self.seq, int(op["seq"]))
+
+    def _apply_changes(self, changes: dict[str, dict[str, Any]]) -> None:
+        for rid, change in changes.items():
+            row = self.row_of.get(rid)
+            if row is not None:
+                rec = self.records[row]
+                assert rec is not None
+                self.records[row] = rec.evolve(**{k: v for k, v in change.items() if k in MUTABLE_FIELDS})
 
     def _write(self, op: dict[str, Any], vecs: np.ndarray | None) -> None:
         if self._closed:
@@ -367,10 +393,20 @@ class Table:
         self._apply(op, vecs)
         self.journal_ops += 1
 
-    def add(self, records: Sequence[MemoryRecord], vectors: np.ndarray) -> list[int]:
-        """Appends records with their vectors (one journal frame); returns their rows."""
+    def add(
+        self,
+        records: Sequence[MemoryRecord],
+        vectors: np.ndarray,
+        changes: dict[str, dict[str, Any]] | None = None,
+    ) -> list[int]:
+        """Appends records with their vectors (one journal frame); returns their rows.
+
+        ``changes`` (as for :meth:`update`) are applied to existing records in the same frame, so an
+        UPDATE (new record + old one superseded) survives a crash whole or not at all.
+        """
         if not records:
             return []
+        self._check_changes(changes or {})
         vectors = np.asarray(vectors, dtype=np.float32)
         if vectors.ndim == 1 and len(records) == 1:
             vectors = vectors[None]
@@ -383,15 +419,23 @@ class Table:
             if dup:
                 raise ValueError(f"memory id {dup[0]!r} already exists")
             start = self.count
-            self._write({"op": "add", "records": [r.to_dict() for r in records]}, vectors)
+            op: dict[str, Any] = {"op": "add", "records": [r.to_dict() for r in records]}
+            live = {rid: ch for rid, ch in (changes or {}).items() if rid in self.row_of}
+            if live:
+                op["changes"] = live
+            self._write(op, vectors)
             return list(range(start, start + len(records)))
 
-    def update(self, changes: dict[str, dict[str, Any]]) -> None:
-        """Changes mutable fields (``last_accessed``, ``status``, ``superseded_by``, ``importance``)."""
+    @staticmethod
+    def _check_changes(changes: dict[str, dict[str, Any]]) -> None:
         for rid, ch in changes.items():
             bad = set(ch) - MUTABLE_FIELDS
             if bad:
                 raise ValueError(f"cannot change {sorted(bad)} of memory {rid!r}; mutable: {sorted(MUTABLE_FIELDS)}")
+
+    def update(self, changes: dict[str, dict[str, Any]]) -> None:
+        """Changes mutable fields (``last_accessed``, ``status``, ``superseded_by``, ``importance``)."""
+        self._check_changes(changes)
         with self.lock:
             live = {rid: ch for rid, ch in changes.items() if rid in self.row_of}
             if live:

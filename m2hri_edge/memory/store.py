@@ -160,10 +160,18 @@ class MemoryStore:
             old = self.table.get(old_id)
             if old is None:
                 raise KeyError(f"no memory {old_id!r} in the {self.kind} store")
-            self.add([new.evolve(supersedes=old_id)], vector.reshape(1, -1))
-            self.table.update({old_id: {"status": "superseded", "superseded_by": new.id}})
+            rec = new.evolve(supersedes=old_id)
+            if rec.kind != self.kind:
+                raise ValueError(f"a {rec.kind} memory cannot go into the {self.kind} store")
+            # one journal frame: a crash keeps the old fact or its replacement recalled, never both
+            rows = self.table.add(
+                [rec], vector.reshape(1, -1), changes={old_id: {"status": "superseded", "superseded_by": new.id}}
+            )
+            if rec.status == "active":
+                self._index_rows(rec.user_id, rows)
             self._deactivate(old)
             self._maybe_rebuild_scope(old.user_id)
+            self._maybe_snapshot()
 
     def delete(self, ids: Iterable[str]) -> int:
         """DELETE: removes memories (dropped from disk at the next snapshot)."""
