@@ -35,6 +35,9 @@ from m2hri_edge.memory.retrieval import MODES
 CATEGORIES = {1: "multi_hop", 2: "temporal", 3: "open_domain", 4: "single_hop", 5: "adversarial"}
 _EVIDENCE = re.compile(r"D\d+:\d+")
 _NO_ANSWER = "not mentioned"
+_AUDIT_ID = re.compile(r"locomo_(\d+)_qa(\d+)")
+# sample ids of the full LoCoMo (locomo10.json) in its order: the audit's locomo_<n> is the n-th of these
+LOCOMO10 = ("conv-26", "conv-30", "conv-41", "conv-42", "conv-43", "conv-44", "conv-47", "conv-48", "conv-49", "conv-50")
 
 
 @dataclass(frozen=True)
@@ -69,6 +72,67 @@ def _session_time(text: str) -> float:
     raise ValueError(f"unrecognized LoCoMo session time {text!r}")
 
 
+def question_id(sample_id: str, qi: int) -> str:
+    """The id LoCoMo's audit uses: ``locomo_<conversation in the full LoCoMo>_qa<question>``, whatever the split."""
+    if sample_id in LOCOMO10:
+        return f"locomo_{LOCOMO10.index(sample_id)}_qa{qi}"
+    return f"{sample_id}_qa{qi}"
+
+
+def _same_question(a: str, b: str) -> bool:
+    return " ".join(a.split()).casefold() == " ".join(b.split()).casefold()
+
+
+def _audit_target(item: Any, where: str, data: list[dict[str, Any]], path: Path) -> tuple[int, int]:
+    """(conversation, question) positions in ``data`` of one audit entry; ValueError when it matches nothing."""
+    if not isinstance(item, dict) or not isinstance(item.get("question"), str):
+        raise ValueError(f"{where}: expected an object with a question_id and a question")
+    m = _AUDIT_ID.fullmatch(str(item.get("question_id", "")))
+    if m is None:
+        raise ValueError(f"{where}: question_id {item.get('question_id')!r} is not locomo_<conversation>_qa<n>")
+    conv_n, hint = int(m.group(1)), int(m.group(2))
+    if conv_n >= len(LOCOMO10):
+        raise ValueError(f"{where}: LoCoMo has {len(LOCOMO10)} conversations, there is no locomo_{conv_n}")
+    sample = LOCOMO10[conv_n]
+    positions = [ci for ci, conv in enumerate(data) if conv.get("sample_id") == sample]
+    if not positions:
+        raise ValueError(f"{where}: it corrects conversation {sample}, which is not in {path}; "
+                         f"use the audit file that goes with this data")
+    ci = positions[0]
+    matches = [qi for qi, q in enumerate(data[ci]["qa"]) if _same_question(str(q.get("question", "")), item["question"])]
+    if not matches:
+        raise ValueError(f"{where}: no question of {sample} in {path} reads {item['question'][:80]!r}")
+    if hint in matches:
+        return ci, hint
+    if len(matches) > 1:
+        raise ValueError(f"{where}: {sample} asks {item['question'][:80]!r} at questions {matches}, none at {hint}")
+    return ci, matches[0]
+
+
+def audit_fixes(audited: Path, data: list[dict[str, Any]], path: Path) -> dict[tuple[int, int], list[str]]:
+    """Corrected evidence by (conversation, question) position in ``data``.
+
+    The audit numbers questions by their position in the full ten-conversation LoCoMo, so each entry is
+    matched by its conversation's sample id and its question's text; an entry that matches nothing in
+    ``data`` is an error, never a silent miss or a correction applied to another question.
+    """
+    try:
+        items = json.loads(audited.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{audited}: cannot read the LoCoMo audit: {exc}") from None
+    if not isinstance(items, list):
+        raise ValueError(f"{audited}: expected a JSON list of audit entries")
+    fixes: dict[tuple[int, int], list[str]] = {}
+    for n, item in enumerate(items):
+        where = f"{audited}: entry {n}"
+        target = _audit_target(item, where, data, path)
+        evidence = item.get("correct_evidence") or []
+        if not isinstance(evidence, list) or not all(isinstance(e, str) and _EVIDENCE.fullmatch(e) for e in evidence):
+            raise ValueError(f"{where}: correct_evidence must be a list of dialogue ids like 'D1:3'")
+        fixes[target] = list(evidence)
+    return fixes
+
+
 def load_locomo(path: str | Path, *, audited: Path | None = None, context: bool = True) -> list[Conversation]:
     """Reads ``locomo_dev.json``; with ``audited`` uses the corrected evidence of the audit file.
 
@@ -79,10 +143,7 @@ def load_locomo(path: str | Path, *, audited: Path | None = None, context: bool 
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, json.JSONDecodeError) as exc:
         raise ValueError(f"{path}: cannot read LoCoMo data: {exc}") from None
-    fixes: dict[str, list[str]] = {}
-    if audited is not None:
-        for item in json.loads(Path(audited).read_text(encoding="utf-8")):
-            fixes[item["question_id"]] = list(item.get("correct_evidence") or [])
+    fixes = audit_fixes(Path(audited), data, path) if audited is not None else {}
     out = []
     for ci, conv in enumerate(data):
         c = conv["conversation"]
@@ -116,8 +177,8 @@ def load_locomo(path: str | Path, *, audited: Path | None = None, context: bool 
                 previous = text
         questions = []
         for qi, q in enumerate(conv["qa"]):
-            qid = f"locomo_{ci}_qa{qi}"
-            evidence = fixes.get(qid) or [e for item in q.get("evidence", []) for e in _EVIDENCE.findall(item)]
+            qid = question_id(conv["sample_id"], qi)
+            evidence = fixes.get((ci, qi)) or [e for item in q.get("evidence", []) for e in _EVIDENCE.findall(item)]
             answer = q.get("answer", q.get("adversarial_answer", ""))
             questions.append(Question(qid, user, q["question"], str(answer), tuple(evidence), int(q["category"])))
         out.append(Conversation(conv["sample_id"], user, tuple(records), tuple(questions)))
@@ -513,7 +574,11 @@ def _main(args: argparse.Namespace) -> int:
     if bad or not answer_modes:
         print(f"error: --answer-modes {args.answer_modes!r}: use modes from {', '.join(MODES)}", file=sys.stderr)
         return 2
-    conversations = load_locomo(data, audited=audit, context=not args.no_context)
+    try:
+        conversations = load_locomo(data, audited=audit, context=not args.no_context)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     embedder = make_embedder(embed_cfg)
     chat = make_chat_backend(llm_cfg) if args.answers else None
     modes = MODES if args.mode == "all" else (args.mode,)
