@@ -13,6 +13,7 @@ from typing import TYPE_CHECKING, Any
 
 _EXPORTS = {
     "AgentMemory": "api",
+    "ForgetReport": "api",
     "MemoryLockedError": "api",
     "NullMemory": "api",
     "forget_user": "api",
@@ -33,6 +34,7 @@ __all__ = [
     "AgentMemory",
     "CorruptStoreError",
     "EmbeddingMismatchError",
+    "ForgetReport",
     "MemoryHit",
     "MemoryLockedError",
     "MemoryRecord",
@@ -49,6 +51,7 @@ __all__ = [
 if TYPE_CHECKING:
     from m2hri_edge.memory.api import (
         AgentMemory,
+        ForgetReport,
         MemoryLockedError,
         NullMemory,
         forget_user,

@@ -10,10 +10,12 @@ from __future__ import annotations
 
 import dataclasses
 import fcntl
+import json
 import logging
 import os
 import queue
 import re
+import sys
 import threading
 import time
 from collections import OrderedDict
@@ -123,7 +125,45 @@ def list_agents(data_dir: str | Path) -> list[str]:
 
 
 class MemoryLockedError(MemoryStoreError):
-    """Another process has this agent's memory open."""
+    """Another process has this agent's memory open.
+
+    Attributes:
+        holder: who holds the lock as recorded in its lock file ({"pid", "argv"}), or {} when unknown.
+    """
+
+    def __init__(self, message: str, holder: dict[str, Any] | None = None) -> None:
+        super().__init__(message)
+        self.holder = holder or {}
+
+
+def _write_holder(fd: int) -> None:
+    # who holds the lock, so a refused `memory forget` can name the session to go through; the command
+    # words only, never its options (`memory forget --user alice` must not leave alice's id behind)
+    words = [os.path.basename(sys.argv[0]) if sys.argv else "python"]
+    for arg in sys.argv[1:4]:
+        if arg.startswith("-"):
+            break
+        words.append(arg)
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, json.dumps({"pid": os.getpid(), "argv": words}).encode(), 0)
+
+
+def lock_holder(directory: Path) -> dict[str, Any]:
+    """The live process recorded in an agent folder's lock file, or {} (none recorded, or it is gone)."""
+    try:
+        info = json.loads((directory / ".lock").read_text(encoding="utf-8") or "{}")
+        pid = int(info["pid"])
+        os.kill(pid, 0)
+    except (OSError, ValueError, KeyError, TypeError):
+        return {}
+    return {"pid": pid, "argv": [str(a) for a in info.get("argv", [])]}
+
+
+def describe_holder(holder: dict[str, Any]) -> str:
+    """' by pid N (m2hri console ...)' for a message, or '' when unknown."""
+    if not holder:
+        return ""
+    return f" by pid {holder['pid']} ({' '.join(holder['argv'])})" if holder.get("argv") else f" by pid {holder['pid']}"
 
 
 class AgentMemory:
@@ -158,9 +198,13 @@ class AgentMemory:
             fcntl.flock(self._lock_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             os.close(self._lock_fd)
+            holder = lock_holder(self.directory)
             raise MemoryLockedError(
-                f"{self.directory}: this agent's memory is open in another process; close it first"
+                f"{self.directory}: this agent's memory is open in another process{describe_holder(holder)}; "
+                f"close it first",
+                holder,
             ) from None
+        _write_holder(self._lock_fd)
         try:
             self.stores = self._open_stores()
         except BaseException:
@@ -482,6 +526,7 @@ class AgentMemory:
                 store.close()
         with _OPEN_LOCK:
             _OPEN.pop(self.directory.resolve(), None)
+        os.ftruncate(self._lock_fd, 0)
         os.close(self._lock_fd)
 
     def __enter__(self) -> AgentMemory:
@@ -546,21 +591,47 @@ def open_memory(
     return AgentMemory(agent_name, cfg, embedder=embedder, chat=chat, session_id=session_id)
 
 
-def forget_user(data_dir: str | Path, user_id: str) -> dict[str, int]:
+@dataclasses.dataclass
+class ForgetReport:
+    """What :func:`forget_user` did.
+
+    Attributes:
+        removed: agent -> memories removed.
+        locked: agent -> why its memory could not be opened (another process holds it).
+        holders: agent -> the lock holder recorded in its folder ({"pid", "argv"}), when known.
+    """
+
+    removed: dict[str, int] = dataclasses.field(default_factory=dict)
+    locked: dict[str, str] = dataclasses.field(default_factory=dict)
+    holders: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+
+    @property
+    def complete(self) -> bool:
+        return not self.locked
+
+
+def forget_user(data_dir: str | Path, user_id: str) -> ForgetReport:
     """Removes everything about ``user_id`` from every agent's stores under ``data_dir``.
 
     Memories open in this process are forgotten through their open object; the others are opened
-    (without an embedder) just for this. Returns agent -> memories removed.
+    (without an embedder) just for this. An agent whose memory another process holds is skipped and
+    named in the report; every other agent is forgotten all the same.
     """
-    removed: dict[str, int] = {}
+    report = ForgetReport()
     for agent in list_agents(data_dir):
         path = agent_dir(data_dir, agent).resolve()
         with _OPEN_LOCK:
             mem = _OPEN.get(path)
         if mem is not None:
-            removed[agent] = mem.forget(user_id)
+            report.removed[agent] = mem.forget(user_id)
             continue
         cfg = MemoryConfig(long_term=True, data_dir=str(data_dir))
-        with AgentMemory(agent, cfg, embedder=None, chat=None, session_id="forget") as mem:
-            removed[agent] = mem.forget(user_id)
-    return removed
+        try:
+            opened = AgentMemory(agent, cfg, embedder=None, chat=None, session_id="forget")
+        except MemoryLockedError as exc:
+            report.locked[agent] = str(exc)
+            report.holders[agent] = exc.holder
+            continue
+        with opened:
+            report.removed[agent] = opened.forget(user_id)
+    return report

@@ -45,9 +45,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     export.add_argument("--out", type=Path, default=None, help="output file (default: stdout)")
     export.set_defaults(func=_export)
 
-    forget = sub.add_parser("forget", help="remove everything about a user from every agent's memory")
+    forget = sub.add_parser(
+        "forget",
+        help="remove everything about a user: every agent's memory and their turns in transcripts",
+        description="Forgets a user in every agent's memory and redacts their turns from every transcript and "
+                    "study run under the runs folders. Exit 0: done everywhere; 3: forgotten where possible, "
+                    "the places left are named (a store another process holds open); 2: bad input.",
+    )
     common(forget, agent=False)
     forget.add_argument("--user", required=True, help="the user to forget")
+    forget.add_argument("--runs-dir", type=Path, action="append", default=None,
+                        help="folder of run transcripts and study runs to redact (repeatable; default: the "
+                             "config's session.runs_dir)")
+    forget.add_argument("--keep-transcripts", action="store_true",
+                        help="only the memory stores: leave transcripts and study runs as they are")
     forget.set_defaults(func=_forget)
 
     reembed = sub.add_parser("reembed", help="rebuild an agent's stores with the configured embedding model")
@@ -159,16 +170,64 @@ def _export(args: argparse.Namespace) -> int:
     return 0
 
 
-def _forget(args: argparse.Namespace) -> int:
-    from m2hri_edge.memory.api import forget_user
+PARTIAL_EXIT = 3  # forgotten where possible; what was left is named on stderr
 
+
+def _forget(args: argparse.Namespace) -> int:
+    from m2hri_edge.config import SessionConfig, load_config
+    from m2hri_edge.memory.api import forget_user
+    from m2hri_edge.memory.privacy import memory_dirs_under, redact_transcripts
+
+    if not args.user.strip():
+        print("error: --user: name the user to forget", file=sys.stderr)
+        return 2
     mem, _ = _settings(args)
-    removed = forget_user(mem.data_dir, args.user)
-    for agent, n in removed.items():
+    runs = args.runs_dir or [Path((load_config(args.config).session if args.config else SessionConfig()).runs_dir)]
+    report = forget_user(mem.data_dir, args.user)
+    for agent, n in report.removed.items():
         print(f"{agent}: removed {n} memories about {args.user!r}")
-    if not removed:
+    if not report.removed and not report.locked:
         print(f"no agent memories under {mem.data_dir}")
+    left = [_locked_line(agent, why, report.holders.get(agent, {})) for agent, why in report.locked.items()]
+    if not args.keep_transcripts:
+        main_dir = Path(mem.data_dir).resolve()
+        for data_dir in memory_dirs_under(runs):
+            if data_dir.resolve() == main_dir:
+                continue
+            inner = forget_user(data_dir, args.user)
+            removed = sum(inner.removed.values())
+            if removed:
+                print(f"{data_dir}: removed {removed} memories about {args.user!r}")
+            left += [_locked_line(a, why, inner.holders.get(a, {})) for a, why in inner.locked.items()]
+        # a session holding a store open may still be appending to its transcript: leave that one for later
+        redacted = redact_transcripts(runs, args.user, skip_unfinished=bool(left))
+        for path, n in redacted.rewritten.items():
+            print(f"{path}: redacted {n} lines of {args.user!r}'s turns")
+        for video in redacted.videos_deleted:
+            print(f"{video}: deleted (a video of {args.user!r}'s session)")
+        left += [f"{path}: not redacted: {why}" for path, why in redacted.skipped.items()]
+        if not redacted.rewritten:
+            print(f"no transcript under {', '.join(map(str, runs))} mentions {args.user!r}")
+    for line in left:
+        print(f"error: {line}", file=sys.stderr)
+    if left:
+        print(f"error: {args.user!r} is not forgotten everywhere (see above); run this command again once the "
+              f"sessions named have ended", file=sys.stderr)
+        return PARTIAL_EXIT
     return 0
+
+
+def _locked_line(agent: str, why: str, holder: dict[str, Any]) -> str:
+    """What could not be forgotten in ``agent``'s memory, and how to forget it anyway."""
+    argv = holder.get("argv") or []
+    if argv[1:2] == ["console"]:
+        how = ("that session runs the operator console: use its Memory view, Forget this participant "
+               "(POST /api/memory/forget), or end it and run this command again")
+    elif argv[1:2] == ["run"]:
+        how = "that is a running `m2hri run` session: end it (Ctrl-C) and run this command again"
+    else:
+        how = "close that process and run this command again"
+    return f"{agent}: not forgotten: {why.removesuffix('; close it first')}; {how}"
 
 
 def _reembed(args: argparse.Namespace) -> int:

@@ -181,8 +181,8 @@ def test_forget_user_removes_everything_from_every_agent(mem_cfg: MemoryConfig, 
             mem.flush(10)
     # one agent is open in this process (a running session), the other is not
     live = AgentMemory("nao_a", mem_cfg, embedder=embedder, chat=None, session_id="s2")
-    removed = forget_user(mem_cfg.data_dir, "alice")
-    assert removed == {"nao_a": 2, "nao_b": 2}
+    report = forget_user(mem_cfg.data_dir, "alice")
+    assert report.removed == {"nao_a": 2, "nao_b": 2} and report.complete
     assert live.search("vermilion colour favourite", "alice") == []
     assert live.search("vermilion", "alice", mode="lexical") == []
     assert any("teal" in h.text for h in live.search("favourite colour", "bob"))

@@ -84,7 +84,8 @@ def test_export_writes_json_lines(setup: tuple[Path, Path], tmp_path: Path) -> N
 
 def test_forget_removes_the_user(setup: tuple[Path, Path], capsys: pytest.CaptureFixture[str]) -> None:
     cfg, data = setup
-    assert main(["memory", "forget", "--config", str(cfg), "--user", "alice"]) == 0
+    runs = data.parent / "runs"  # never the checkout's own runs/
+    assert main(["memory", "forget", "--config", str(cfg), "--user", "alice", "--runs-dir", str(runs)]) == 0
     assert "Nova: removed 2 memories" in capsys.readouterr().out
     main(["memory", "show", "--config", str(cfg), "--agent", "Nova"])
     out = capsys.readouterr().out
