@@ -86,16 +86,20 @@ class Gesture:
 
 @dataclass(frozen=True)
 class Posture:
-    """A named whole-body joint set, and what the robot stands or sits on there."""
+    """A named whole-body joint set, and what the robot stands or sits on there.
+
+    Attributes:
+        support: what carries the weight ("feet": both soles flat; balance is checked over them).
+        standing: upright on extended legs, so the robot may walk, turn and make standing gestures. A
+            squat also rests on flat feet but is not standing: NAOqi's moveTo would first stand the robot
+            up, a whole-body move the twin would not have checked, so the planner must ask for it.
+    """
 
     name: str
     joints: Mapping[str, float]
     support: Support = "feet"
     description: str = ""
-
-    @property
-    def standing(self) -> bool:
-        return self.support == "feet"
+    standing: bool = False
 
 
 @dataclass(frozen=True)
@@ -226,7 +230,7 @@ def _parse_postures(data: dict[str, Any], where: str) -> tuple[dict[str, Posture
         at = f"{where}: postures.{name}"
         if not isinstance(table, dict):
             raise _err(at, "expected a table")
-        _check_keys(table, {"joints", "support", "description"}, at)
+        _check_keys(table, {"joints", "support", "standing", "description"}, at)
         joints = _joint_table(table.get("joints"), f"{at}.joints")
         missing = [j for j in NAO_JOINTS if j not in joints]
         if missing:
@@ -234,7 +238,14 @@ def _parse_postures(data: dict[str, Any], where: str) -> tuple[dict[str, Posture
         support = table.get("support", "feet")
         if support not in ("feet", "seated"):
             raise _err(f"{at}.support", f"{support!r} is not allowed; use 'feet' or 'seated'")
-        postures[name] = Posture(name, MappingProxyType(joints), support, str(table.get("description", "")))
+        standing = table.get("standing", False)
+        if not isinstance(standing, bool):
+            raise _err(f"{at}.standing", f"expected true or false, got {standing!r}")
+        if standing and support != "feet":
+            raise _err(f"{at}.standing", f"a {support} posture cannot be standing; standing needs support 'feet'")
+        postures[name] = Posture(
+            name, MappingProxyType(joints), support, str(table.get("description", "")), standing
+        )
     transitions: list[Transition] = []
     for i, raw in enumerate(data.get("transitions", [])):
         at = f"{where}: transitions[{i}]"

@@ -53,6 +53,12 @@ if TYPE_CHECKING:
     from twin.world import World
 
 ACTIONS = ("speak", "gesture", "posture", "head", "walk_to", "turn")
+# every reason code a verdict can carry (the table above)
+REASONS = frozenset({
+    "bad_params", "bad_type", "not_finite", "bad_value", "bad_text", "unknown_action", "unknown_gesture",
+    "unknown_posture", "wrong_posture", "joint_limit", "head_coupling", "velocity_limit", "self_collision",
+    "balance", "walk_limit", "out_of_room", "collision_robot", "collision_user",
+})
 # parameter name -> (kind, required, default)
 _PARAMS: dict[str, dict[str, tuple[str, bool, Any]]] = {
     "speak": {"text": ("str", True, None)},
@@ -121,14 +127,43 @@ def _reject(reason: str, detail: str) -> Verdict:
     return Verdict(False, (reason,), detail)
 
 
+def _show(value: Any, limit: int = 40) -> str:
+    """A short repr that cannot fail: huge integers are not turned into digits (int -> str is limited)."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 64:
+        return f"an integer of {value.bit_length()} bits"
+    try:
+        text = repr(value)
+    except Exception:  # noqa: BLE001 - a hostile __repr__ must not crash the safety check
+        text = f"<{type(value).__name__}>"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _check_number(name: str, key: str, value: Any) -> tuple[float, Verdict | None]:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return 0.0, _reject("bad_type", f"{name}.{key} must be a number, got {type(value).__name__} {_show(value)}")
+    bounds = ACTION_BOUNDS.get(name, {}).get(key)
+    reason = _RANGE_REASON.get(name, {}).get(key, "walk_limit" if bounds else "bad_value")
+    allowed = f"; allowed {bounds[0]:g}..{bounds[1]:g}" if bounds else ""
+    try:
+        number = float(value)
+    except OverflowError:
+        # an int beyond float range is finite but no parameter can be that large
+        return 0.0, _reject(reason, f"{name}.{key} is {_show(value)}, too large for any parameter{allowed}")
+    if not math.isfinite(number):
+        return 0.0, _reject("not_finite", f"{name}.{key} must be finite, got {_show(value)}")
+    if bounds is not None and not (bounds[0] - _TOL <= number <= bounds[1] + _TOL):
+        return 0.0, _reject(reason, f"{name}.{key}={number:g} is outside {bounds[0]:g}..{bounds[1]:g}")
+    return number, None
+
+
 def _check_params(name: str, params: Any) -> tuple[dict[str, Any], Verdict | None]:
     spec = _PARAMS[name]
     if not isinstance(params, Mapping):
         return {}, _reject("bad_params", f"{name}: params must be a mapping, got {type(params).__name__}")
-    unknown = sorted(str(k) for k in params if k not in spec)
+    unknown = sorted(_show(k) for k in params if k not in spec)
     if unknown:
         return {}, _reject(
-            "bad_params", f"{name}: unknown parameter {unknown[0]!r}; {name} takes {', '.join(spec)}"
+            "bad_params", f"{name}: unknown parameter {unknown[0]}; {name} takes {', '.join(spec)}"
         )
     out: dict[str, Any] = {}
     for key, (kind, required, default) in spec.items():
@@ -144,17 +179,10 @@ def _check_params(name: str, params: Any) -> tuple[dict[str, Any], Verdict | Non
             if not isinstance(value, str):
                 return {}, _reject("bad_type", f"{name}.{key} must be a string, got {type(value).__name__}")
         else:
-            if isinstance(value, bool) or not isinstance(value, (int, float)):
-                return {}, _reject(
-                    "bad_type", f"{name}.{key} must be a number, got {type(value).__name__} {value!r}"
-                )
-            if not math.isfinite(value):
-                return {}, _reject("not_finite", f"{name}.{key} must be finite, got {value!r}")
-            value = float(value)
-            bounds = ACTION_BOUNDS.get(name, {}).get(key)
-            if bounds is not None and not (bounds[0] - _TOL <= value <= bounds[1] + _TOL):
-                reason = _RANGE_REASON.get(name, {}).get(key, "walk_limit")
-                return {}, _reject(reason, f"{name}.{key}={value:g} is outside {bounds[0]:g}..{bounds[1]:g}")
+            number, problem = _check_number(name, key, value)
+            if problem is not None:
+                return {}, problem
+            value = number
         out[key] = value
     return out, None
 
@@ -179,7 +207,7 @@ def validate(action: Mapping[str, Any], state: RobotState, limits: Limits, world
     if not isinstance(name, str):
         return _reject("bad_type", f"action name must be a string, got {type(name).__name__}")
     if name not in ACTIONS:
-        return _reject("unknown_action", f"unknown action {name!r}; actions are {', '.join(ACTIONS)}")
+        return _reject("unknown_action", f"unknown action {_show(name)}; actions are {', '.join(ACTIONS)}")
     params, problem = _check_params(name, action.get("params", {}))
     if problem is not None:
         return problem
@@ -195,7 +223,7 @@ def validate(action: Mapping[str, Any], state: RobotState, limits: Limits, world
         if gesture is None:
             return _reject(
                 "unknown_gesture",
-                f"unknown gesture {params['name']!r}; gestures are {', '.join(sorted(behaviours.gestures))}",
+                f"unknown gesture {_show(params['name'])}; gestures are {', '.join(sorted(behaviours.gestures))}",
             )
         return validate_gesture(gesture, state, limits, world)
     if name == "posture":
@@ -203,7 +231,7 @@ def validate(action: Mapping[str, Any], state: RobotState, limits: Limits, world
         if goal not in behaviours.postures:
             return _reject(
                 "unknown_posture",
-                f"unknown posture {goal!r}; postures are {', '.join(sorted(behaviours.postures))}",
+                f"unknown posture {_show(goal)}; postures are {', '.join(sorted(behaviours.postures))}",
             )
         try:
             traj = posture_trajectory(behaviours, start, state.posture, goal, max_speed)
@@ -225,9 +253,7 @@ def validate(action: Mapping[str, Any], state: RobotState, limits: Limits, world
 def validate_gesture(gesture: Gesture, state: RobotState, limits: Limits, world: World) -> Verdict:
     """Checks a gesture object (from the library or built by hand) from ``state``."""
     if gesture.requires == "standing" and not _standing(state, world):
-        return _reject(
-            "wrong_posture", f"gesture {gesture.name} needs a standing robot; it is in {state.posture}"
-        )
+        return _reject("wrong_posture", f"gesture {gesture.name} {_needs_standing(state, world)}")
     max_speed = np.array([limits.joint_velocity[j] for j in limits.joint_names]) * limits.velocity_scale
     traj = gesture_trajectory(gesture, to_vector(state.joints), approach_speed=max_speed)
     support = (
@@ -242,6 +268,16 @@ def validate_gesture(gesture: Gesture, state: RobotState, limits: Limits, world:
 def _standing(state: RobotState, world: World) -> bool:
     posture = world.behaviours.postures.get(state.posture or "")
     return posture is not None and posture.standing
+
+
+def _needs_standing(state: RobotState, world: World) -> str:
+    """Why a standing-only action is refused, and which posture action comes first."""
+    postures = world.behaviours.postures
+    upright = [n for n, p in postures.items() if p.standing]
+    first = "StandInit" if "StandInit" in upright else (upright[0] if upright else None)
+    hint = f"; send posture {first} first" if first else "; the library has no standing posture"
+    where = state.posture if state.posture is not None else "no known posture"
+    return f"needs a standing robot; it is in {where}{hint}"
 
 
 def check_trajectory(
@@ -292,17 +328,10 @@ def check_trajectory(
             f"{what}: {names[j]} would move at {speed[s, j]:.2f} rad/s between t={traj.times[s]:.2f} and "
             f"{traj.times[s + 1]:.2f} s (limit {max_speed[j]:.2f}); slow the move down",
         )
+    breach = head_coupling_breach(traj, limits, names)
+    if breach:
+        problems.add("head_coupling", f"{what}: {breach}")
     times, qs, supports = traj.samples(limits.sample_dt_s)
-    yaw_i, pitch_i = names.index("HeadYaw"), names.index("HeadPitch")
-    for t, q in zip(times, qs, strict=True):
-        lo, hi = limits.head_pitch_range(float(q[yaw_i]))
-        if not lo - _TOL <= q[pitch_i] <= hi + _TOL:
-            problems.add(
-                "head_coupling",
-                f"{what}: HeadPitch {q[pitch_i]:.3f} rad at HeadYaw {q[yaw_i]:.3f} rad (t={t:.2f} s) is outside "
-                f"{lo:.3f}..{hi:.3f}",
-            )
-            break
     probe = world.probe(qs)
     hit = np.flatnonzero(probe.min_distance < limits.self_collision_margin_m)
     if hit.size:
@@ -325,6 +354,41 @@ def check_trajectory(
         return problems.verdict()
     end = state.with_joints(to_mapping(traj.final), posture=posture)
     return Verdict(True, (), f"{what}: ok", end, traj.duration_s, traj)
+
+
+def head_coupling_breach(traj: Trajectory, limits: Limits, names: tuple[str, ...] | None = None) -> str:
+    """Where the head leaves NAOqi's coupled range along ``traj``, exactly; "" when it never does.
+
+    Every segment moves all joints along one straight line in joint space (one shared ease-in/out), and
+    the coupled limits are piecewise linear in HeadYaw, so the margin along a segment is piecewise linear
+    too: its minimum lies at an end or where the yaw crosses a table row. Checking those points misses
+    nothing, however fast the move (sampling by time cut through the table's corners between samples).
+    """
+    names = names or limits.joint_names
+    yaw_i, pitch_i = names.index("HeadYaw"), names.index("HeadPitch")
+    rows = [row[0] for row in limits.head_coupling]
+    for i in range(len(traj.times) - 1):
+        (y0, p0), (y1, p1) = traj.q[i, [yaw_i, pitch_i]], traj.q[i + 1, [yaw_i, pitch_i]]
+        lo_y, hi_y = min(y0, y1), max(y0, y1)
+        fractions = [0.0, 1.0] + [(r - y0) / (y1 - y0) for r in rows if lo_y < r < hi_y]
+        worst: tuple[float, float, float, float] | None = None
+        for f in fractions:
+            yaw, pitch = y0 + f * (y1 - y0), p0 + f * (p1 - p0)
+            lo, hi = limits.head_pitch_range(yaw)
+            over = max(lo - pitch, pitch - hi)
+            if over > _TOL and (worst is None or over > worst[0]):
+                worst = (over, f, yaw, pitch)
+        if worst is not None:
+            over, f, yaw, pitch = worst
+            # invert the ease-in/out 3u^2 - 2u^3 = f to report the time
+            u = 0.5 - math.sin(math.asin(1.0 - 2.0 * f) / 3.0)
+            t = float(traj.times[i] + u * (traj.times[i + 1] - traj.times[i]))
+            lo, hi = limits.head_pitch_range(yaw)
+            return (
+                f"HeadPitch {pitch:.3f} rad at HeadYaw {yaw:.3f} rad (t={t:.2f} s) is outside {lo:.3f}..{hi:.3f} "
+                f"by {over:.3f} rad"
+            )
+    return ""
 
 
 def convex_hull(points: np.ndarray) -> np.ndarray:
@@ -446,7 +510,8 @@ def _check_locomotion(
     name: str, params: dict[str, Any], state: RobotState, limits: Limits, world: World
 ) -> Verdict:
     if not _standing(state, world):
-        return _reject("wrong_posture", f"{name}: the robot must stand to walk; it is in {state.posture}")
+        # moveTo from a squat or a seat would first stand the robot up, a move this check never saw
+        return _reject("wrong_posture", f"{name} {_needs_standing(state, world)}")
     x, y, th = state.pose
     if name == "turn":
         dx = dy = 0.0
