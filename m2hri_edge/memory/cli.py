@@ -181,6 +181,10 @@ def _forget(args: argparse.Namespace) -> int:
     if not args.user.strip():
         print("error: --user: name the user to forget", file=sys.stderr)
         return 2
+    not_dirs = [d for d in args.runs_dir or [] if d.exists() and not d.is_dir()]
+    if not_dirs:
+        print(f"error: --runs-dir {not_dirs[0]} is not a folder", file=sys.stderr)
+        return 2
     mem, _ = _settings(args)
     runs = args.runs_dir or [Path((load_config(args.config).session if args.config else SessionConfig()).runs_dir)]
     report = forget_user(mem.data_dir, args.user)

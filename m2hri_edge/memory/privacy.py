@@ -158,16 +158,45 @@ def _is_finished(lines: list[str]) -> bool:
     return True
 
 
+def files_open_elsewhere() -> dict[Path, int]:
+    """Files other processes of this user hold open (Linux ``/proc``), with one holder's pid each."""
+    found: dict[Path, int] = {}
+    proc = Path("/proc")
+    if not proc.is_dir():
+        return found
+    for entry in proc.iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            fds = list((entry / "fd").iterdir())
+        except OSError:
+            continue  # another user's process, or it just ended
+        for fd in fds:
+            try:
+                found.setdefault(Path(os.readlink(fd)), int(entry.name))
+            except OSError:
+                continue
+    return found
+
+
 def redact_transcripts(roots: Iterable[Path], user_id: str, *, skip_unfinished: bool = False) -> TranscriptReport:
     """Redacts ``user_id``'s turns from every transcript under ``roots``.
 
     Args:
         roots: folders searched recursively for ``*.jsonl`` transcripts (e.g. ``runs/``).
-        skip_unfinished: leave transcripts without a ``session_end`` record (a session that may still
-            be appending to it: a rename would hide its later lines from it); they are named in the report.
+        skip_unfinished: also leave transcripts without a ``session_end`` record (a session that may
+            still be appending to it, where ``/proc`` cannot tell); they are named in the report.
+
+    A transcript another process holds open is always left and named.
     """
     report = TranscriptReport()
+    busy = files_open_elsewhere()
     for path in _walk_files([Path(r) for r in roots], "*.jsonl"):
+        holder = busy.get(path.resolve())
+        if holder is not None:
+            # renaming a file a session still appends to would send its later lines nowhere
+            report.skipped[path] = f"open in pid {holder}: its session is still writing it"
+            continue
         try:
             lines = path.read_text(encoding="utf-8").splitlines(keepends=False)
         except (OSError, UnicodeDecodeError) as exc:

@@ -204,3 +204,36 @@ def test_keep_transcripts_leaves_them_and_a_held_sessions_transcript_is_left_and
     err = capsys.readouterr().err
     assert f"{running}: not redacted" in err and "may still be running" in err
     assert SECRET.encode() not in done.read_bytes() and running.read_bytes() == snapshot[running]
+
+
+def test_a_transcript_another_process_still_appends_to_is_left_and_named(
+    lab: tuple[Path, Path, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    cfg, _, runs = lab
+    live = runs / "live" / "transcript.jsonl"
+    _real_transcript(live, [("alice", f"My favourite colour is {SECRET}")])
+    before = live.read_bytes()
+    writer = subprocess.Popen([sys.executable, "-c", "import sys; f = open(sys.argv[1], 'a'); print('ready', "
+                               "flush=True); sys.stdin.readline()", str(live)],
+                              stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert writer.stdout and writer.stdout.readline().strip() == "ready"
+        assert main(["memory", "forget", "--config", str(cfg), "--user", "alice"]) == PARTIAL_EXIT
+        err = capsys.readouterr().err
+        assert f"{live}: not redacted: open in pid {writer.pid}" in err
+        assert live.read_bytes() == before
+    finally:
+        writer.communicate("done\n", timeout=30)
+    assert main(["memory", "forget", "--config", str(cfg), "--user", "alice"]) == 0
+    assert SECRET.encode() not in live.read_bytes()
+
+
+def test_a_runs_dir_that_is_a_file_is_bad_input(
+    lab: tuple[Path, Path, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    cfg, data, _ = lab
+    bad = data.parent / "notes.txt"
+    bad.write_text("x", encoding="utf-8")
+    assert main(["memory", "forget", "--config", str(cfg), "--user", "alice", "--runs-dir", str(bad)]) == 2
+    assert f"--runs-dir {bad} is not a folder" in capsys.readouterr().err
+    assert SECRET.encode() in _bytes_under(data), "bad input forgets nothing"
