@@ -599,15 +599,17 @@ class ForgetReport:
         removed: agent -> memories removed.
         locked: agent -> why its memory could not be opened (another process holds it).
         holders: agent -> the lock holder recorded in its folder ({"pid", "argv"}), when known.
+        failed: agent -> why its stores could not be opened otherwise (damaged, another embedding model).
     """
 
     removed: dict[str, int] = dataclasses.field(default_factory=dict)
     locked: dict[str, str] = dataclasses.field(default_factory=dict)
     holders: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
+    failed: dict[str, str] = dataclasses.field(default_factory=dict)
 
     @property
     def complete(self) -> bool:
-        return not self.locked
+        return not self.locked and not self.failed
 
 
 def forget_user(data_dir: str | Path, user_id: str) -> ForgetReport:
@@ -631,6 +633,9 @@ def forget_user(data_dir: str | Path, user_id: str) -> ForgetReport:
         except MemoryLockedError as exc:
             report.locked[agent] = str(exc)
             report.holders[agent] = exc.holder
+            continue
+        except MemoryStoreError as exc:
+            report.failed[agent] = str(exc)
             continue
         with opened:
             report.removed[agent] = opened.forget(user_id)

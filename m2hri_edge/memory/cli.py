@@ -193,6 +193,7 @@ def _forget(args: argparse.Namespace) -> int:
     if not report.removed and not report.locked:
         print(f"no agent memories under {mem.data_dir}")
     left = [_locked_line(agent, why, report.holders.get(agent, {})) for agent, why in report.locked.items()]
+    left += [f"{agent}: not forgotten: {why}" for agent, why in report.failed.items()]
     if not args.keep_transcripts:
         main_dir = Path(mem.data_dir).resolve()
         for data_dir in memory_dirs_under(runs):
@@ -203,6 +204,7 @@ def _forget(args: argparse.Namespace) -> int:
             if removed:
                 print(f"{data_dir}: removed {removed} memories about {args.user!r}")
             left += [_locked_line(a, why, inner.holders.get(a, {})) for a, why in inner.locked.items()]
+            left += [f"{data_dir}: {a}: not forgotten: {why}" for a, why in inner.failed.items()]
         # a session holding a store open may still be appending to its transcript: leave that one for later
         redacted = redact_transcripts(runs, args.user, skip_unfinished=bool(left))
         for path, n in redacted.rewritten.items():

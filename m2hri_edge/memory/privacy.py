@@ -87,9 +87,8 @@ def _scrub(value: Any, user_id: str, *, whole: bool, key: str = "") -> Any:
         return {k: _scrub(v, user_id, whole=whole, key=str(k)) for k, v in value.items()}
     if isinstance(value, list):
         return [_scrub(v, user_id, whole=whole, key=key) for v in value]
-    if isinstance(value, str):
-        if value == user_id or (whole and key not in _KEEP_KEYS and value):
-            return REDACTED
+    if isinstance(value, str) and value and key not in _KEEP_KEYS and (whole or value == user_id):
+        return REDACTED  # a kept key is structure (a record type may read "user" like a user's id)
     return value
 
 

@@ -237,3 +237,26 @@ def test_a_runs_dir_that_is_a_file_is_bad_input(
     assert main(["memory", "forget", "--config", str(cfg), "--user", "alice", "--runs-dir", str(bad)]) == 2
     assert f"--runs-dir {bad} is not a folder" in capsys.readouterr().err
     assert SECRET.encode() in _bytes_under(data), "bad input forgets nothing"
+
+
+def test_a_damaged_store_is_named_and_the_others_are_forgotten(
+    lab: tuple[Path, Path, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    cfg, data, _ = lab
+    snapshot = next((data / "Nova").rglob("snapshot.m2m"))
+    snapshot.write_bytes(snapshot.read_bytes()[:-5] + b"XXXXX")
+    assert main(["memory", "forget", "--config", str(cfg), "--user", "alice"]) == PARTIAL_EXIT
+    out, err = capsys.readouterr()
+    assert "Orion: removed 1 memories" in out and "Nova: not forgotten" in err and "checksum" in err
+    assert "Traceback" not in err and SECRET.encode() not in _bytes_under(data / "Orion")
+
+
+def test_forgetting_a_user_whose_id_is_also_a_record_type_keeps_the_records_readable() -> None:
+    from m2hri_edge.memory.privacy import redact_lines
+
+    lines = [json.dumps({"type": "user", "turn": 1, "text": "hi, I am the user", "user_id": "someone"}),
+             json.dumps({"type": "operator", "turn": 1, "control": "forget_participant", "user": "user"})]
+    out, changed = redact_lines(lines, "user")
+    assert changed == 1 and json.loads(out[0]) == json.loads(lines[0])
+    assert json.loads(out[1]) == {"type": "operator", "turn": 1, "control": "forget_participant",
+                                  "user": "[forgotten]"}
