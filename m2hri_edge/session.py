@@ -119,6 +119,27 @@ class Transcript:
             self._fh.write(line + "\n")
             self._fh.flush()
 
+    def redact(self, user_id: str) -> int:
+        """Rewrites this transcript with ``user_id``'s turns redacted and appends to the new file after.
+
+        Returns the lines changed. A forget request made while the session runs uses this: renaming the
+        file under an open handle would send every later line to the old, unredacted file.
+        """
+        if self.path is None or not self.path.exists():
+            return 0
+        from m2hri_edge.memory.privacy import redact_file
+
+        with self._lock:
+            was_open = self._fh is not None
+            if self._fh is not None:
+                self._fh.close()
+                self._fh = None
+            try:
+                return redact_file(self.path, user_id)
+            finally:
+                if was_open:
+                    self._fh = self.path.open("a", encoding="utf-8")
+
     def close(self) -> None:
         if self._fh is not None:
             self._fh.close()

@@ -61,11 +61,12 @@ def open_console(
     study_config: Path | None = None,
     study_out: Path | None = None,
     components: Any = None,
+    runs_dir: Path | None = None,
 ) -> tuple[Any, Any]:
     """Wraps a built session with the operator controls and serves them. Returns (server, operator).
 
     With ``study_config`` the page can also start study blocks (run with that config and ``components``,
-    under ``study_out``).
+    under ``study_out``). ``runs_dir``: where Forget this participant also redacts other transcripts.
     """
     from m2hri_edge.console.hub import EventHub
     from m2hri_edge.console.operator import Operator
@@ -80,7 +81,7 @@ def open_console(
         study = StudyControl(
             study_config, study_out or Path("runs/study"), hub.publish, components=components
         )
-    operator = Operator(session, hub)
+    operator = Operator(session, hub, runs_dir=runs_dir)
     try:
         server = ConsoleServer(operator, hub, host=host, port=port, token=token, study=study).start()
     except Exception:
@@ -125,6 +126,7 @@ def _console(args: argparse.Namespace) -> int:
                 study_config=Path(args.config),
                 study_out=run_dir / "study",
                 components=components,
+                runs_dir=run_dir.parent,
             )
         except OSError as exc:
             print(f"error: cannot serve on {args.host}:{args.port}: {exc.strerror}", file=sys.stderr)

@@ -22,9 +22,11 @@ import threading
 import time
 from collections import deque
 from collections.abc import Callable, Mapping, Sequence
+from pathlib import Path
 from typing import Any
 
 from m2hri_edge.console.hub import EventHub
+from m2hri_edge.memory.privacy import REDACTED
 from m2hri_edge.types import Action, Decision, ExecutionResult, Utterance
 
 log = logging.getLogger(__name__)
@@ -197,9 +199,12 @@ class Operator:
         queue_size: how many jobs may wait before new ones are refused.
     """
 
-    def __init__(self, session: Any, hub: EventHub, *, queue_size: int = 256) -> None:
+    def __init__(
+        self, session: Any, hub: EventHub, *, queue_size: int = 256, runs_dir: Path | None = None
+    ) -> None:
         self.session = session
         self.hub = hub
+        self.runs_dir = runs_dir  # where Forget also redacts other transcripts and study runs
         self.override = OperatorOverride(session.coordinator)
         session.coordinator = self.override
         self.raw_executor = session.executor
@@ -533,12 +538,33 @@ class Operator:
         if not memories:
             raise OperatorError("no agent has long-term memory in this session")
 
-        def forget() -> dict[str, int]:
-            return {n: int(m.forget(user)) for n, m in memories.items()}
+        def forget() -> tuple[dict[str, int], dict[str, Any]]:
+            removed = {n: int(m.forget(user)) for n, m in memories.items()}
+            return removed, self._forget_in_runs(user)
 
-        removed = self.submit("control", f"forget {user}", forget).wait(120.0)
-        self._log("operator", control="forget_participant", user=user, removed=removed)
+        removed, transcripts = self.submit("control", f"forget {user}", forget).wait(120.0)
+        # the record of the forget must not name who was forgotten
+        self._log("operator", control="forget_participant", user=REDACTED, removed=removed, **transcripts)
         return removed
+
+    def _forget_in_runs(self, user: str) -> dict[str, Any]:
+        """The user's turns out of this session's transcript and, under ``runs_dir``, every other one."""
+        from m2hri_edge.memory.api import forget_user
+        from m2hri_edge.memory.privacy import memory_dirs_under, redact_transcripts
+
+        own = self.session.transcript.redact(user)
+        left: list[str] = []
+        if self.runs_dir is not None:
+            for data_dir in memory_dirs_under([self.runs_dir]):
+                report = forget_user(data_dir, user)
+                left += [f"{data_dir}/{a}" for a in (*report.locked, *report.failed)]
+            own_path = [self.session.transcript.path] if self.session.transcript.path else []
+            others = redact_transcripts([self.runs_dir], user, exclude=own_path)
+            left += [str(p) for p in others.skipped]
+            rewritten = len(others.rewritten)
+        else:
+            rewritten = 0
+        return {"transcript_lines": own, "transcripts_redacted": rewritten, "left": left}
 
     # -- transcript ----------------------------------------------------------------------------
 

@@ -178,7 +178,18 @@ def files_open_elsewhere() -> dict[Path, int]:
     return found
 
 
-def redact_transcripts(roots: Iterable[Path], user_id: str, *, skip_unfinished: bool = False) -> TranscriptReport:
+def redact_file(path: Path, user_id: str) -> int:
+    """Rewrites one transcript (atomically) with ``user_id``'s turns redacted; returns the lines changed."""
+    lines = path.read_text(encoding="utf-8").splitlines()
+    new, changed = redact_lines(lines, user_id)
+    if changed:
+        _write_atomic(path, "\n".join(new) + "\n")
+    return changed
+
+
+def redact_transcripts(
+    roots: Iterable[Path], user_id: str, *, skip_unfinished: bool = False, exclude: Iterable[Path] = ()
+) -> TranscriptReport:
     """Redacts ``user_id``'s turns from every transcript under ``roots``.
 
     Args:
@@ -186,11 +197,15 @@ def redact_transcripts(roots: Iterable[Path], user_id: str, *, skip_unfinished: 
         skip_unfinished: also leave transcripts without a ``session_end`` record (a session that may
             still be appending to it, where ``/proc`` cannot tell); they are named in the report.
 
-    A transcript another process holds open is always left and named.
+    A transcript another process holds open is always left and named; ``exclude`` is left silently (the
+    caller's own transcript, which it redacts itself).
     """
     report = TranscriptReport()
     busy = files_open_elsewhere()
+    excluded = {Path(p).resolve() for p in exclude}
     for path in _walk_files([Path(r) for r in roots], "*.jsonl"):
+        if path.resolve() in excluded:
+            continue
         holder = busy.get(path.resolve())
         if holder is not None:
             # renaming a file a session still appends to would send its later lines nowhere

@@ -127,3 +127,32 @@ def test_nobody_answers_when_the_operator_says_so(make_runtime):
     request(rt, "POST", "/api/turn", body={"text": "Nova, now you."}, headers=good)
     wait_until(lambda: len(rt.records("timing")) == 3, what="the third turn")
     assert rt.records("decision")[2]["decision"]["selected"] == ["Nova"]
+
+
+def test_forget_through_the_console_redacts_its_own_live_transcript_and_the_finished_ones(make_runtime, tmp_path):
+    import json as _json
+
+    rt = make_runtime()
+    rt.operator.runs_dir = tmp_path
+    earlier = tmp_path / "20260101-000000" / "transcript.jsonl"
+    earlier.parent.mkdir()
+    earlier.write_text("".join(_json.dumps(r) + "\n" for r in [
+        {"type": "session_start", "turn": 0},
+        {"type": "user", "turn": 1, "text": "My dog is called Biscuit", "user_id": "alex"},
+        {"type": "user", "turn": 2, "text": "I like trains", "user_id": "sam"},
+        {"type": "session_end", "turn": 2},
+    ]), encoding="utf-8")
+    rt.operator.user_turn("Nova, my dog is called Biscuit.", user_id="alex").wait(60.0)
+    rt.operator.user_turn("Orion, I like trains.", user_id="sam").wait(60.0)
+    assert b"Biscuit" in rt.transcript.read_bytes()
+    removed = rt.operator.forget_participant("alex", "alex")
+    assert set(removed) == {"Nova", "Orion"}
+    for path in (rt.transcript, earlier):
+        assert b"Biscuit" not in path.read_bytes() and b"alex" not in path.read_bytes(), path
+        assert b"trains" in path.read_bytes()
+    # the session goes on writing to the redacted file
+    rt.operator.user_turn("Nova, what a day.", user_id="sam").wait(60.0)
+    assert any(r.get("text") == "Nova, what a day." for r in rt.records("user"))
+    record = rt.records("operator")[-1]
+    assert record["control"] == "forget_participant" and record["user"] == "[forgotten]"
+    assert record["transcripts_redacted"] == 1 and record["transcript_lines"] > 0 and record["left"] == []
