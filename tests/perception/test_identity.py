@@ -61,3 +61,51 @@ def test_tracker_keeps_the_speaker_until_someone_else_introduces_themselves():
 def test_slugs():
     assert user_slug("Jean Luc") == "jean-luc"
     assert user_slug("  ") == "participant"
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "It's Monday today",
+        "I'm Italian",
+        "Call me later",
+        "It's Orion's turn",
+        "Nova, this is Alice on the photo.",
+        "I'm here with my son Leo.",
+        "Don't call me Shirley.",
+        "I'm Alice's mother.",
+    ],
+)
+def test_look_alikes_never_switch_the_user(text):
+    """Issue 25, D10: ordinary sentences made users called monday, italian, later and orion-s."""
+    tracker = IdentityTracker("bob", enrolled=("Alice",), exclude=("Nova", "Orion"))
+    assert tracker.update(text)[0] == "bob"
+    assert tracker.user_id == "bob" and tracker.name is None
+
+
+def test_a_weak_introduction_waits_for_confirmation():
+    tracker = IdentityTracker("bob", enrolled=("Alice",), exclude=("Nova", "Orion"))
+    user, note = tracker.update("Nova, this is Alice on the photo.")
+    assert user == "bob" and tracker.pending is not None and tracker.pending.name == "Alice"
+    assert note is not None and "not clear" in note
+    assert tracker.update("Yes.")[0] == "bob"  # a bare yes does not say whose name it was
+    user, note = tracker.update("Yes, Alice.")
+    assert user == "alice" and "introduced themselves as Alice" in (note or "")
+    assert tracker.pending is None
+
+
+def test_a_pending_name_expires_unconfirmed():
+    tracker = IdentityTracker("bob", exclude=("Nova",))
+    tracker.update("Orion, this is Kim in the video.")
+    assert tracker.pending is not None
+    tracker.update("She is my cousin.")
+    tracker.update("We went hiking.")
+    assert tracker.pending is None
+    assert tracker.update("Yes, Kim.")[0] == "bob"
+
+
+def test_a_clear_introduction_still_switches_at_once():
+    tracker = IdentityTracker("bob", exclude=("Nova",))
+    assert tracker.update("Hello, the name's Bond.")[0] == "bond"
+    assert tracker.update("Good afternoon. My name is Professor Okafor.")[0] == "okafor"
+    assert tracker.update("My name is Mary Ann.")[0] == "mary-ann"
