@@ -27,14 +27,18 @@ _STAGE_COMMANDS = (
 )
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The full argument parser with every stage's subcommands."""
+# commands whose module is known without importing every stage: a run's bad config is reported at once
+_COMMAND_MODULE = {"run": "m2hri_edge.session_cli", "replay": "m2hri_edge.session_cli"}
+
+
+def build_parser(modules: Sequence[str] = _STAGE_COMMANDS) -> argparse.ArgumentParser:
+    """The argument parser with the subcommands of ``modules`` (default: every stage's)."""
     parser = argparse.ArgumentParser(
         prog="m2hri",
         description="Offline two-robot conversations with personality, memory and coordination.",
     )
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for module_name in _STAGE_COMMANDS:
+    for module_name in modules:
         try:
             module = importlib.import_module(module_name)
         except ModuleNotFoundError as exc:
@@ -48,7 +52,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``m2hri`` command."""
-    parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
+    known = _COMMAND_MODULE.get(argv[0]) if argv else None
+    parser = build_parser((known,) if known else _STAGE_COMMANDS)
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help()

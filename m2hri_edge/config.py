@@ -479,7 +479,65 @@ def config_from_dict(data: dict[str, Any], source: str = "<memory>") -> AppConfi
     robots = [a.robot_id for a in cfg.agents]
     if len(set(robots)) != len(robots):
         raise ConfigError(f"{source}: agents: robot_id values must be unique, got {robots}")
+    for check in (_check_room, _check_twin, _check_bridge):
+        problem = check(cfg)
+        if problem:
+            raise ConfigError(f"{source}: {problem}")
     return dataclasses.replace(cfg, source=source)
+
+
+def _check_room(cfg: AppConfig) -> str | None:
+    """Every pose inside the room (centred on 0, 0), so the twin never starts with a robot in a wall."""
+    w, d = cfg.twin.room_m
+    if w <= 0 or d <= 0:
+        return f"twin.room_m: {[w, d]} must be two sizes above 0 (width, depth in metres)"
+    poses = [(f"agents[{i}].pose", a.pose) for i, a in enumerate(cfg.agents)] + [("twin.user_pose", cfg.twin.user_pose)]
+    for key, (x, y, _) in poses:
+        if abs(x) > w / 2 or abs(y) > d / 2:
+            return f"{key}: ({x:g}, {y:g}) is outside the {w:g} x {d:g} m room (twin.room_m, centred on 0, 0)"
+    return None
+
+
+def _check_twin(cfg: AppConfig) -> str | None:
+    from twin.library import load_behaviours
+
+    postures = load_behaviours().postures
+    if cfg.twin.initial_posture not in postures:
+        return f"twin.initial_posture: {cfg.twin.initial_posture!r} is not a posture; use one of {', '.join(sorted(postures))}"
+    if cfg.perception.camera == "twin" and not cfg.twin.enabled:
+        return 'perception.camera: "twin" needs twin.enabled = true (the twin renders the head cameras)'
+    return None
+
+
+def _check_bridge(cfg: AppConfig) -> str | None:
+    """Endpoints well formed; loopback where nao_client is started here or the link is plain ZMQ."""
+    from m2hri_edge.bridge.local import check_local_endpoint
+    from m2hri_edge.bridge.security import SecurityError, check_endpoint, is_loopback
+
+    b = cfg.bridge
+    named = [("bridge.endpoint", b.endpoint)] + ([("bridge.bind", b.bind)] if b.bind else [])
+    named += [(f"bridge.endpoints.{robot}", e) for robot, e in b.endpoints.items()]
+    try:
+        for key, endpoint in named:
+            check_endpoint(endpoint, key)
+        if cfg.execution.executor == "bridge" and b.spawn_client:
+            check_local_endpoint(*((b.bind, "bridge.bind") if b.bind else (b.endpoint, "bridge.endpoint")))
+    except SecurityError as exc:
+        return str(exc)
+    for key, endpoint in named:
+        if b.insecure and not is_loopback(endpoint):
+            return f"{key}: bridge.insecure = true is only allowed on loopback, not on {endpoint!r}"
+    return None
+
+
+def resolve_path(cfg: AppConfig, value: str) -> Path:
+    """A path from config: absolute, relative to the working directory, or to the repository."""
+    p = Path(value)
+    if p.is_absolute() or p.exists():
+        return p
+    repo = Path(__file__).resolve().parents[1]
+    return repo / p
+
 
 
 def load_config(path: str | Path, overrides: dict[str, dict[str, Any]] | None = None) -> AppConfig:

@@ -23,7 +23,7 @@ from typing import Any, Protocol
 from m2hri_edge.agent import Agent
 from m2hri_edge.backends.base import ChatBackend, Embedder, PrefixCache, StreamingChat
 from m2hri_edge.backends.model_lock import background_priority
-from m2hri_edge.config import AppConfig
+from m2hri_edge.config import AppConfig, resolve_path
 from m2hri_edge.coordination.coordinator import Coordinator, LocalDecider
 from m2hri_edge.coordination.scoring import ScoreModel, SimilarityCache
 from m2hri_edge.execution.base import Executor, RecordingExecutor
@@ -621,29 +621,26 @@ def build_session(
                       max_tokens=cfg.llm.max_tokens, remembers=cfg.memory.long_term)
     memories: dict[str, Any] = {}
     session_id = new_id()
-    if cfg.memory.long_term:
-        from m2hri_edge.memory import open_memory
+    try:
+        if cfg.memory.long_term:
+            from m2hri_edge.memory import open_memory
 
-        for a in cfg.agents:
-            memories[a.name] = open_memory(a.name, cfg.memory, embedder=components.embedder, chat=components.chat,
-                                           session_id=session_id)
+            for a in cfg.agents:
+                memories[a.name] = open_memory(a.name, cfg.memory, embedder=components.embedder,
+                                               chat=components.chat, session_id=session_id)
+        coordinator = _coordinator(cfg, components)
+    except BaseException:
+        for memory in memories.values():  # their locks would keep the next run out
+            memory.close()
+        raise
     agents = [Agent(a, components.library, planner, memories.get(a.name)) for a in cfg.agents]
-    coordinator: Coordinator | LocalDecider
-    if cfg.session.coordination == "none":
-        coordinator = LocalDecider(components.chat, cfg.coordinator)
-    else:
-        model = ScoreModel.load(resolve_path(cfg, cfg.coordinator.weights_file))
-        coordinator = Coordinator(cfg.coordinator, model, SimilarityCache(components.embedder), components.chat,
-                                  max_robot_turns=cfg.session.max_consecutive_robot_turns,
-                                  llm_timeout_s=cfg.llm.timeout_s)
     return Session(cfg, agents, coordinator, executor or RecordingExecutor(echo), gate=gate, perception=perception,
                    transcript=Transcript(transcript_path), session_id=session_id, camera=camera)
 
 
-def resolve_path(cfg: AppConfig, value: str) -> Path:
-    """A path from config: absolute, relative to the working directory, or to the repository."""
-    p = Path(value)
-    if p.is_absolute() or p.exists():
-        return p
-    repo = Path(__file__).resolve().parents[1]
-    return repo / p
+def _coordinator(cfg: AppConfig, components: Components) -> Coordinator | LocalDecider:
+    if cfg.session.coordination == "none":
+        return LocalDecider(components.chat, cfg.coordinator)
+    model = ScoreModel.load(resolve_path(cfg, cfg.coordinator.weights_file))
+    return Coordinator(cfg.coordinator, model, SimilarityCache(components.embedder), components.chat,
+                       max_robot_turns=cfg.session.max_consecutive_robot_turns, llm_timeout_s=cfg.llm.timeout_s)

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import logging
+import signal
 import sys
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -53,12 +56,39 @@ def _overrides(args: argparse.Namespace, extra: dict[str, dict[str, Any]] | None
 
 
 def open_runtime(cfg: AppConfig, transcript: Path | None, echo: Callable[[str], None] | None, components: Any = None):
-    """Builds a session with the gate and executor the config asks for. Returns (session, cleanup)."""
+    """Builds a session with the gate and executor the config asks for. Returns (session, cleanup).
+
+    Whatever was opened before a failure (the twin, a spawned nao_client) is closed again before the
+    error propagates, so a failed start never leaves a child process behind.
+    """
     from m2hri_edge.session import build_session, load_components
 
     components = components or load_components(cfg)
+    with contextlib.ExitStack() as stack:
+        gate, executor = _open_execution(cfg, echo, stack)
+        from m2hri_edge.perception import Perception
+
+        camera = None
+        if cfg.perception.camera == "twin":
+            if gate is None:
+                raise ConfigError(f"{cfg.source}: perception.camera = \"twin\" needs twin.enabled = true")
+            camera = gate.head_camera
+        session = build_session(cfg, components, executor=executor, gate=gate, perception=Perception(cfg),
+                                transcript_path=transcript, echo=echo, camera=camera)
+        closers = stack.pop_all()
+
+    def cleanup() -> None:
+        try:
+            session.close()
+        finally:
+            closers.close()
+
+    return session, cleanup
+
+
+def _open_execution(cfg: AppConfig, echo: Callable[[str], None] | None, stack: contextlib.ExitStack):
+    """The twin gate (or None) and the executor; each one opened is registered on ``stack`` to close."""
     gate = executor = None
-    closers: list[Callable[[], None]] = []
     bridged = cfg.execution.executor == "bridge"
     if cfg.twin.enabled or cfg.execution.executor != "recording":
         from m2hri_edge.execution.twin import TwinExecutor, TwinGate
@@ -70,73 +100,111 @@ def open_runtime(cfg: AppConfig, transcript: Path | None, echo: Callable[[str], 
 
             key = bridge_approval_key(cfg)
         gate = TwinGate(cfg, approval_key=key)
-        closers.append(gate.close)
+        stack.callback(gate.close)
         if cfg.execution.executor == "twin":
             executor = TwinExecutor(gate)
     if bridged:
         from m2hri_edge.bridge.executor import open_bridge_executor
 
+        # the bridge closes before the gate (its mirror writes into the gate's world)
         executor, close_bridge = open_bridge_executor(cfg, echo=echo, gate=gate)
-        closers.insert(0, close_bridge)
+        stack.callback(close_bridge)
     if executor is None:
         from m2hri_edge.execution.base import RecordingExecutor
 
         executor = RecordingExecutor(echo)
-    from m2hri_edge.perception import Perception
+    return gate, executor
 
-    camera = None
-    if cfg.perception.camera == "twin":
-        if gate is None:
-            raise ConfigError(f"{cfg.source}: perception.camera = \"twin\" needs twin.enabled = true")
-        camera = gate.head_camera
-    session = build_session(cfg, components, executor=executor, gate=gate, perception=Perception(cfg),
-                            transcript_path=transcript, echo=echo, camera=camera)
 
-    def cleanup() -> None:
-        session.close()
-        for close in closers:
-            close()
+def _start_errors() -> tuple[type[BaseException], ...]:
+    """What a start can fail with because of the config or the machine, reported without a traceback."""
+    from m2hri_edge.backends.base import BackendError
+    from m2hri_edge.bridge.keys import KeyFileError
+    from m2hri_edge.bridge.security import SecurityError
+    from m2hri_edge.memory.persist import MemoryStoreError
+    from m2hri_edge.model_manager import ModelError
 
-    return session, cleanup
+    return ConfigError, ModelError, SecurityError, KeyFileError, MemoryStoreError, BackendError, OSError
+
+
+def _prepare(args: argparse.Namespace) -> tuple[AppConfig, Any]:
+    """The config and scenario of a run, checked before anything loads; raises ConfigError/ScenarioError."""
+    from m2hri_edge.preflight import check_runtime
+    from m2hri_edge.scenario import load_scenario
+
+    scenario = load_scenario(args.script) if args.script else None
+    try:
+        cfg = load_config(args.config, _overrides(args, scenario.config_overrides if scenario else None))
+    except ConfigError as exc:
+        if scenario and scenario.config_overrides:
+            raise ConfigError(f"{exc} (the overrides are {args.script}: config_overrides)") from None
+        raise
+    if scenario:
+        scenario = load_scenario(args.script, {a.name for a in cfg.agents})
+    audio = bool(args.audio or args.audio_file or (scenario and any(t.audio for s in scenario.sessions
+                                                                    for t in s.turns)))
+    check_runtime(cfg, runs_dir=args.runs_dir, audio=audio)
+    for wav in args.audio_file or ():
+        if not wav.is_file():
+            raise ConfigError(f"--audio-file: no such file {str(wav)!r}")
+    return cfg, scenario
 
 
 def _run(args: argparse.Namespace) -> int:
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    scenario = None
     try:
-        if args.script:
-            from m2hri_edge.scenario import ScenarioError, load_scenario
-
-            try:
-                scenario = load_scenario(args.script)
-            except ScenarioError as exc:
-                print(f"error: {exc}", file=sys.stderr)
-                return 2
-        cfg = load_config(args.config, _overrides(args, scenario.config_overrides if scenario else None))
-        if scenario:
-            load_scenario(args.script, {a.name for a in cfg.agents})
-    except (ConfigError, ValueError) as exc:
+        cfg, scenario = _prepare(args)
+    except (ConfigError, ValueError) as exc:  # ScenarioError is a ValueError
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    run_dir = make_run_dir(args.runs_dir or Path(cfg.session.runs_dir))
-    transcript = run_dir / "transcript.jsonl"
-    print(f"loading models for {', '.join(a.name for a in cfg.agents)} ...", file=sys.stderr)
-    session, cleanup = open_runtime(cfg, transcript, echo=print)
-    try:
-        # the robots take the floor once their system prompts are evaluated, not on the user's first turn
-        session.ready()
-        if args.audio_file:
-            code = _audio_files(session, args.audio_file)
-        elif args.audio:
-            code = _microphone(session, cfg)
-        elif scenario is None:
-            code = _interactive(session)
-        else:
-            code = _scripted(session, scenario, quiet=args.quiet)
-    finally:
-        cleanup()
+    with _terminate_on_sigterm():
+        try:
+            run_dir = make_run_dir(args.runs_dir or Path(cfg.session.runs_dir))
+            transcript = run_dir / "transcript.jsonl"
+            print(f"loading models for {', '.join(a.name for a in cfg.agents)} ...", file=sys.stderr)
+            session, cleanup = open_runtime(cfg, transcript, echo=print)
+        except _start_errors() as exc:
+            print(f"error: {cfg.source}: could not start: {exc}", file=sys.stderr)
+            return 2
+        except RuntimeError as exc:  # nao_client did not start or answer: its own log is quoted
+            print(f"error: could not start: {exc}", file=sys.stderr)
+            return 1
+        try:
+            code = _converse(session, scenario, cfg, args)
+        finally:
+            cleanup()
     print(f"transcript: {transcript}", file=sys.stderr)
     return code
+
+
+def _converse(session: Any, scenario: Any, cfg: AppConfig, args: argparse.Namespace) -> int:
+    # the robots take the floor once their system prompts are evaluated, not on the user's first turn
+    session.ready()
+    if args.audio_file:
+        return _audio_files(session, args.audio_file)
+    if args.audio:
+        return _microphone(session, cfg)
+    if scenario is None:
+        return _interactive(session)
+    return _scripted(session, scenario, quiet=args.quiet)
+
+
+@contextlib.contextmanager
+def _terminate_on_sigterm():
+    """SIGTERM unwinds like Ctrl-C, so every ``finally`` runs and nao_client is stopped with the run."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def terminate(signum: int, frame: Any) -> None:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)  # the cleanup itself must not be cut short
+        raise SystemExit(128 + signum)
+
+    previous = signal.signal(signal.SIGTERM, terminate)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _interactive(session: Any) -> int:

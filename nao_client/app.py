@@ -130,6 +130,8 @@ def run(args: argparse.Namespace) -> int:
         format="%(asctime)s nao_client %(levelname)s %(message)s",
         stream=sys.stderr,
     )
+    if args.parent_pid and not follows_parent(args.parent_pid, args.parent_death_signal):
+        return 1
     try:
         cfg = _load(args)
         bridge_changes: dict[str, Any] = {}
@@ -161,6 +163,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"{READY_PREFIX}{server.endpoint} robots={','.join(sorted(server.adapters))}", flush=True)
     serve = threading.Thread(target=server.serve, name="nao-client-loop", daemon=True)
     serve.start()
+    if args.parent_pid:
+        threading.Thread(target=_watch_parent, args=(args.parent_pid, server, serve), name="nao-client-parent",
+                         daemon=True).start()
     while serve.is_alive():
         serve.join(0.1)  # the main thread must stay free to run the signal handler
     # closing a NAOqi session can hang on a dead link: give it half a second, motion is already stopped
@@ -171,6 +176,30 @@ def run(args: argparse.Namespace) -> int:
     sys.stderr.flush()
     # native threads (libqi, PyBullet) may keep the interpreter from exiting; motion is stopped, so leave now
     os._exit(0)
+
+
+def follows_parent(parent_pid: int, death_signal: bool) -> bool:
+    """Asks Linux for SIGTERM when the parent dies; False when it is already gone."""
+    if death_signal and sys.platform.startswith("linux"):
+        import ctypes
+
+        pr_set_pdeathsig = 1
+        try:
+            ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, signal.SIGTERM, 0, 0, 0)
+        except (OSError, AttributeError):
+            pass  # the watcher thread still notices the parent's end
+    return os.getppid() == parent_pid
+
+
+def _watch_parent(parent_pid: int, server: NaoClientServer, serving: threading.Thread,
+                  period_s: float = 0.2) -> None:
+    """A nao_client started by a run must not outlive it, even when the run was SIGKILLed."""
+    while serving.is_alive():
+        serving.join(period_s)
+        if os.getppid() != parent_pid:
+            log.warning("the process that started nao_client (pid %d) is gone; stopping", parent_pid)
+            server.request_shutdown()
+            return
 
 
 def _close_all(server: NaoClientServer) -> None:

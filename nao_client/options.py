@@ -30,4 +30,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="recording adapter: simulated duration of an action",
     )
     parser.add_argument("--state-dir", help="overrides bridge.state_dir (the command journal)")
+    # set by `m2hri run` for the nao_client it starts: stop when that process is gone
+    parser.add_argument("--parent-pid", type=int, default=0, help=argparse.SUPPRESS)
+    parser.add_argument("--parent-death-signal", action="store_true", help=argparse.SUPPRESS)
     parser.add_argument("-v", "--verbose", action="store_true")

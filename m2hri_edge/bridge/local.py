@@ -16,12 +16,13 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 from typing import Any
 
 from m2hri_edge.bridge import keys
-from m2hri_edge.bridge.security import KeySettings, SecurityError, check_insecure_endpoint
+from m2hri_edge.bridge.security import KeySettings, SecurityError, check_endpoint, is_loopback
 
 READY_PREFIX = "NAO_CLIENT_READY "
 
@@ -40,6 +41,16 @@ def ensure_local_keys(cfg: Any) -> None:
         keys.authorize(keys.public_path(s.keys_dir, s.client_key), s.allow_path)
     if not keys.approval_key_path(s.keys_dir).exists():
         keys.write_approval_key(s.keys_dir)
+
+
+def check_local_endpoint(endpoint: str, key: str = "bridge.endpoint") -> None:
+    """A nao_client started here must listen on loopback, secure or not (raises :class:`SecurityError`)."""
+    check_endpoint(endpoint, key)
+    if not is_loopback(endpoint):
+        raise SecurityError(
+            f"{key}: {endpoint!r} is not a loopback address; bridge.spawn_client = true starts nao_client on "
+            "this machine, so use tcp://127.0.0.1:PORT (or set bridge.spawn_client = false to reach a lab nao_client)"
+        )
 
 
 def _plain_config(cfg: Any) -> dict[str, Any]:
@@ -102,13 +113,17 @@ def spawn_local_client(
         RuntimeError: nao_client exited or did not become ready in time (its stderr is quoted).
     """
     endpoint = cfg.bridge.bind or cfg.bridge.endpoint
-    check_insecure_endpoint(endpoint)  # a spawned nao_client is always local, secure or not
+    check_local_endpoint(endpoint, "bridge.bind" if cfg.bridge.bind else "bridge.endpoint")
     if not cfg.bridge.insecure:
         ensure_local_keys(cfg)
     fd, name = tempfile.mkstemp(prefix="m2hri_nao_client_", suffix=".json")
     with os.fdopen(fd, "w", encoding="utf-8") as f:
         json.dump(_plain_config(cfg.with_overrides(bridge={"bind": endpoint})), f)
-    cmd = [sys.executable, "-m", "nao_client", "--config-json", name, "--adapter", adapter, *extra_args]
+    cmd = [sys.executable, "-m", "nao_client", "--config-json", name, "--adapter", adapter,
+           "--parent-pid", str(os.getpid()), *extra_args]
+    if threading.current_thread() is threading.main_thread():
+        # Linux sends the death signal when the *thread* that started the child ends, so only from main
+        cmd.append("--parent-death-signal")
     log_path = Path(name).with_suffix(".log")
     # stderr to a file: a pipe nobody reads would fill up and block nao_client
     env = dict(os.environ)
@@ -119,7 +134,14 @@ def spawn_local_client(
         process = subprocess.Popen(
             cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=log_file, text=True, env=env
         )
-    bound = _wait_ready(process, ready_timeout_s)
+    try:
+        bound = _wait_ready(process, ready_timeout_s)
+    except BaseException:  # Ctrl-C or SIGTERM while nao_client starts
+        bound = None
+        process.kill()
+        process.wait(5)
+        Path(name).unlink(missing_ok=True)
+        raise
     if bound is None:
         process.kill()
         process.wait(5)
@@ -150,4 +172,4 @@ def _wait_ready(process: subprocess.Popen[str], timeout_s: float) -> str | None:
     return None
 
 
-__all__ = ["LocalClient", "SecurityError", "ensure_local_keys", "spawn_local_client"]
+__all__ = ["LocalClient", "SecurityError", "check_local_endpoint", "ensure_local_keys", "spawn_local_client"]

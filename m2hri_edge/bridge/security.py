@@ -48,11 +48,18 @@ def check_endpoint(endpoint: str, what: str = "bridge.endpoint") -> None:
         raise SecurityError(
             f"{what}: {endpoint!r} is not a ZMQ endpoint; use tcp://HOST:PORT, e.g. tcp://192.168.1.20:5757"
         )
+    if endpoint.startswith("tcp://") and int(endpoint.rsplit(":", 1)[1]) > 65535:
+        raise SecurityError(f"{what}: {endpoint!r} has no valid port; ports are 0..65535 (0 picks a free one)")
+
+
+def is_loopback(endpoint: str) -> bool:
+    """Whether ``endpoint`` stays on this machine (127.0.0.1, localhost, ::1, ipc, inproc)."""
+    return isinstance(endpoint, str) and endpoint.startswith(_LOOPBACK_PREFIXES)
 
 
 def check_insecure_endpoint(endpoint: str) -> None:
     """Plain ZMQ is allowed on loopback only: anything else raises :class:`SecurityError`."""
-    if not endpoint.startswith(_LOOPBACK_PREFIXES):
+    if not is_loopback(endpoint):
         raise SecurityError(
             f"bridge.insecure = true is only allowed on loopback, not on {endpoint!r}; "
             "use CURVE keys (m2hri keys generate) for a network address"
