@@ -105,6 +105,9 @@ def _console(args: argparse.Namespace) -> int:
         cfg = load_config(args.config, scenario.config_overrides if scenario else None)
         if scenario:
             scenario = load_scenario(args.script, {a.name for a in cfg.agents})
+        from m2hri_edge.preflight import check_runtime
+
+        check_runtime(cfg, runs_dir=args.runs_dir)  # before any model loads
     except (ConfigError, ConsoleError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

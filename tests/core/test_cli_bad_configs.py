@@ -131,3 +131,17 @@ def test_repo_presets_still_load():
     for preset in sorted((REPO / "configs").glob("*.toml")):
         if preset.name != "coordinator_weights.toml":
             load_config(preset)
+
+
+def test_a_non_loopback_endpoint_for_a_spawned_nao_client_blames_the_endpoint(tmp_path, corpus):
+    """The error used to say ``bridge.insecure = true is only allowed on loopback`` with insecure false."""
+    from m2hri_edge.bridge.local import spawn_local_client
+    from m2hri_edge.bridge.security import SecurityError
+    from m2hri_edge.config import config_from_dict
+
+    assert "insecure" not in corpus["endpoint-remote"][1].stderr
+    cfg = config_from_dict(mutated(base_config(tmp_path), {"bridge.endpoint": "tcp://10.1.2.3:5757"}), "t")
+    with pytest.raises(SecurityError) as caught:
+        spawn_local_client(cfg)
+    assert "bridge.endpoint" in str(caught.value) and "spawn_client" in str(caught.value)
+    assert "insecure" not in str(caught.value)
