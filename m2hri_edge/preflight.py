@@ -30,7 +30,7 @@ def _problems(cfg: AppConfig, runs_dir: str | Path | None, audio: bool) -> Itera
     if cfg.llm.backend == "replay" and cfg.llm.replay_file:
         yield from _file("llm.replay_file", Path(cfg.llm.replay_file))
     if cfg.session.coordination == "calibrated":
-        yield from _file("coordinator.weights_file", resolve_path(cfg, cfg.coordinator.weights_file))
+        yield from _weights(resolve_path(cfg, cfg.coordinator.weights_file))
     folders = [("session.runs_dir" if runs_dir is None else "--runs-dir", runs_dir or cfg.session.runs_dir)]
     if cfg.memory.long_term:
         folders.append(("memory.data_dir", cfg.memory.data_dir))
@@ -56,6 +56,18 @@ def _model(key: str, value: str) -> Iterator[str]:
                    f"({', '.join(manager.manifest.names)}) nor an existing file or folder")
     elif not manager.path_of(value).exists():
         yield f"{key}: model {value!r} is not installed; run: {install_command(value)}"
+
+
+def _weights(path: Path) -> Iterator[str]:
+    problems = list(_file("coordinator.weights_file", path))
+    if not problems:
+        from m2hri_edge.coordination.scoring import ScoreModel
+
+        try:
+            ScoreModel.load(path)
+        except ValueError as exc:
+            problems.append(f"coordinator.weights_file: {exc}")
+    yield from problems
 
 
 def _file(key: str, path: Path) -> Iterator[str]:

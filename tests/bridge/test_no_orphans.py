@@ -46,7 +46,7 @@ def _tagged_clients(tag: str) -> list[int]:
             cmd = (proc / "cmdline").read_bytes()
         except OSError:
             continue
-        if f"M2HRI_TEST_TAG={tag}".encode() in env.split(b"\0") and b"nao_client" in cmd and _alive(int(proc.name)):
+        if f"M2HRI_TEST_TAG={tag}".encode() in env.split(b"\0") and b"\0-m\0nao_client\0" in cmd and _alive(int(proc.name)):
             found.append(int(proc.name))
     return found
 
@@ -98,7 +98,7 @@ def test_a_start_that_fails_after_the_bridge_opened_leaves_no_nao_client(tmp_pat
     data = mutated(base_config(tmp_path), {**BRIDGE, "coordinator.weights_file": str(tmp_path / "none.toml")})
     cfg = config_from_dict(data, "test")
     components = Components(ReplayChat(default='{"actions": []}'), HashEmbedder(), ActionLibrary.from_twin(240))
-    with pytest.raises(OSError):
+    with pytest.raises(ValueError, match="none.toml"):
         open_runtime(cfg, tmp_path / "t.jsonl", echo=None, components=components)
     assert len(spawned) == 1
     assert spawned[0].process.poll() is not None, "nao_client outlived the failed start"

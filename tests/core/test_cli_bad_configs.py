@@ -20,6 +20,8 @@ def _cases(tmp: Path) -> list[tuple[str, dict | str | bytes, str]]:
     """(id, dotted changes or the file's whole text, what the message must name)."""
     a_file = tmp / "a-file"
     a_file.write_text("not a folder")
+    garbage = tmp / "garbage.toml"
+    garbage.write_text("[model]\ntau = 3\n")
     return [
         ("llm-model", {"llm.backend": "llama_cpp", "llm.model": "no-such-model"}, "llm.model"),
         ("llm-model-path", {"llm.backend": "llama_cpp", "llm.model": str(tmp / "none.gguf")}, "llm.model"),
@@ -40,6 +42,7 @@ def _cases(tmp: Path) -> list[tuple[str, dict | str | bytes, str]]:
         ("data-dir-under-file", {"memory.long_term": True, "memory.data_dir": str(a_file / "m")}, "memory.data_dir"),
         ("camera-twin", {"perception.camera": "twin"}, "perception.camera"),
         ("weights-missing", {"coordinator.weights_file": str(tmp / "none.toml")}, "coordinator.weights_file"),
+        ("weights-garbage", {"coordinator.weights_file": str(garbage)}, "coordinator.weights_file"),
         ("replay-missing", {"llm.replay_file": str(tmp / "none.jsonl")}, "llm.replay_file"),
         ("keys-dir-file", {**BRIDGE, "bridge.keys_dir": str(a_file)}, "bridge.keys_dir"),
         ("state-dir-file", {**BRIDGE, "bridge.state_dir": str(a_file)}, "bridge.state_dir"),
