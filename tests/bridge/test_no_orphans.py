@@ -98,10 +98,16 @@ def test_a_start_that_fails_after_the_bridge_opened_leaves_no_nao_client(tmp_pat
     data = mutated(base_config(tmp_path), {**BRIDGE, "coordinator.weights_file": str(tmp_path / "none.toml")})
     cfg = config_from_dict(data, "test")
     components = Components(ReplayChat(default='{"actions": []}'), HashEmbedder(), ActionLibrary.from_twin(240))
-    with pytest.raises(ValueError, match="none.toml"):
-        open_runtime(cfg, tmp_path / "t.jsonl", echo=None, components=components)
-    assert len(spawned) == 1
-    assert spawned[0].process.poll() is not None, "nao_client outlived the failed start"
+    try:
+        with pytest.raises(ValueError, match="none.toml"):
+            open_runtime(cfg, tmp_path / "t.jsonl", echo=None, components=components)
+        assert len(spawned) == 1
+        assert spawned[0].process.poll() is not None, "nao_client outlived the failed start"
+    finally:
+        for handle in spawned:
+            if handle.process.poll() is None:
+                handle.process.kill()
+                handle.process.wait(5)
 
 
 def test_a_run_that_cannot_open_memory_exits_2_and_stops_its_nao_client(tmp_path, tag):
