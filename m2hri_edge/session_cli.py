@@ -164,7 +164,8 @@ def _run(args: argparse.Namespace) -> int:
             print(f"loading models for {', '.join(a.name for a in cfg.agents)} ...", file=sys.stderr)
             session, cleanup = open_runtime(cfg, transcript, echo=print)
         except _start_errors() as exc:
-            print(f"error: {cfg.source}: could not start: {exc}", file=sys.stderr)
+            message = str(exc) if cfg.source in str(exc) else f"{cfg.source}: could not start: {exc}"
+            print(f"error: {message}", file=sys.stderr)
             return 2
         except RuntimeError as exc:  # nao_client did not start or answer: its own log is quoted
             print(f"error: could not start: {exc}", file=sys.stderr)

@@ -256,14 +256,19 @@ def open_bridge_executor(
         run_cfg = handle.cfg
     try:
         executor = BridgeExecutor(run_cfg, mirror=getattr(gate, "mirror", None), echo=echo)
-    except Exception:
+    except BaseException:  # Ctrl-C and SIGTERM too: the child must not outlive this
         if handle is not None:
             handle.stop()
         raise
-    if not executor.wait_connected(connect_timeout_s):
-        executor.close()
-        if handle is not None:
-            handle.stop()
+    connected = False
+    try:
+        connected = executor.wait_connected(connect_timeout_s)
+    finally:  # also on Ctrl-C and SIGTERM
+        if not connected:
+            executor.close()
+            if handle is not None:
+                handle.stop()
+    if not connected:
         raise BridgeError(
             f"nao_client at {run_cfg.bridge.endpoint} did not answer within {connect_timeout_s:.0f} s; "
             "check `m2hri bridge status`, its keys (m2hri keys authorize) and that it runs"

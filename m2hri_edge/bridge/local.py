@@ -137,7 +137,6 @@ def spawn_local_client(
     try:
         bound = _wait_ready(process, ready_timeout_s)
     except BaseException:  # Ctrl-C or SIGTERM while nao_client starts
-        bound = None
         process.kill()
         process.wait(5)
         Path(name).unlink(missing_ok=True)

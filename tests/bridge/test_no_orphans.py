@@ -130,17 +130,22 @@ def test_a_run_that_cannot_open_memory_exits_2_and_stops_its_nao_client(tmp_path
     assert _wait(lambda: not _tagged_clients(tag), 5), "nao_client survived the failed start"
 
 
-@pytest.mark.parametrize("sig, code", [(signal.SIGTERM, 128 + signal.SIGTERM), (signal.SIGKILL, -signal.SIGKILL)])
-def test_nao_client_ends_with_the_run(tmp_path, tag, sig, code):
+@pytest.mark.parametrize("sig, code, when", [
+    (signal.SIGTERM, 128 + signal.SIGTERM, "talking"),
+    (signal.SIGTERM, 128 + signal.SIGTERM, "starting"),
+    (signal.SIGKILL, -signal.SIGKILL, "talking"),
+])
+def test_nao_client_ends_with_the_run(tmp_path, tag, sig, code, when):
     process = _start(tmp_path, tag)
     lines = _read_stderr(process)
     try:
-        assert _wait(lambda: any("Talking with" in line for line in lines), 60), lines
-        children = _tagged_clients(tag)
-        assert len(children) == 1
+        if when == "talking":
+            assert _wait(lambda: any("Talking with" in line for line in lines), 60), lines
+        assert _wait(lambda: len(_tagged_clients(tag)) == 1, 60), lines
+        child = _tagged_clients(tag)[0]
         process.send_signal(sig)
         assert process.wait(15) == code, lines
-        assert _wait(lambda: not _alive(children[0]), 5), f"nao_client {children[0]} outlived the run ({sig!r})"
+        assert _wait(lambda: not _alive(child), 5), f"nao_client {child} outlived the run ({sig!r}, {when})"
     finally:
         if process.poll() is None:
             process.kill()
