@@ -26,7 +26,8 @@ from dataclasses import dataclass
 
 from m2hri_edge.perception.not_names import is_common_word
 
-_NAME_RE = r"[A-Za-z](?:[A-Za-z\-]|'(?![sS]\b)[A-Za-z])+"
+# letters of any script ("José", "Łukasz"), inner hyphens and apostrophes, but not a possessive 's
+_NAME_RE = r"[^\W\d_](?:[^\W\d_]|-|'(?![sS]\b)[^\W\d_])+"
 _TITLE = r"(?:(?:professor|prof|doctor|dr|mr|mrs|ms|miss|mx|sir|madam)\.?\s+)?"
 _EXPLICIT = re.compile(
     r"(?:\b(?:my (?:first |full |real )?name(?: is|'s)|the name's)|(?:^|[.!?,]\s*)name's"
@@ -46,7 +47,7 @@ _NEGATED = re.compile(r"\b(?:don't|do not|never|not|didn't|did not|doesn't|won't
 _OPENERS = frozenset(
     """hi hello hey hiya howdy greetings good morning afternoon evening day there yes yeah yep ok okay oh well
     so and sorry um uh er hm hmm right robots robot everyone everybody both of you all guys folks again
-    dear let me introduce myself allow first nice to meet you pleased""".split()
+    dear let me introduce myself allow first nice to meet you pleased thanks thank alright cool great""".split()
 )
 _GREETINGS = frozenset("hi hello hey hiya howdy greetings morning afternoon evening".split())
 # words that may follow a name without making it part of a longer phrase ("I'm Alice's mother")
@@ -63,8 +64,8 @@ _WORD = re.compile(r"[a-z][a-z'\-]*")
 
 
 def user_slug(name: str) -> str:
-    """The user id for a name: lower case, spaces and punctuation as ``-``."""
-    slug = re.sub(r"[^a-z0-9]+", "-", name.strip().casefold()).strip("-")
+    """The user id for a name: lower case, spaces and punctuation as ``-``, letters of any script kept."""
+    slug = re.sub(r"[\W_]+", "-", name.strip().casefold()).strip("-")
     return slug or "participant"
 
 
@@ -114,7 +115,7 @@ def _after(text: str, end: int) -> tuple[str, bool]:
         return "'s", False  # a possessive: "It's Orion's turn"
     if not rest.strip() or re.match(r"\s*[,.!?;:)\-]", rest):
         return "", True
-    m = re.match(r"\s+([A-Za-z][A-Za-z'\-]*)", rest)
+    m = re.match(r"\s+([^\W\d_][\w'\-]*)", rest)
     word = m.group(1) if m else ""
     return word, word.casefold() in _FOLLOWERS
 

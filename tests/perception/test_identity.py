@@ -61,6 +61,13 @@ def test_tracker_keeps_the_speaker_until_someone_else_introduces_themselves():
 def test_slugs():
     assert user_slug("Jean Luc") == "jean-luc"
     assert user_slug("  ") == "participant"
+    assert user_slug("Maria-José") == "maria-josé"
+
+
+@pytest.mark.parametrize("text, user", [("Hi, I'm Zoë.", "zoë"), ("My name is Łukasz.", "łukasz"),
+                                        ("Hi, I'm Søren, nice to meet you", "søren")])
+def test_names_in_any_script(text, user):
+    assert IdentityTracker("bob").update(text)[0] == user
 
 
 @pytest.mark.parametrize(
