@@ -143,10 +143,10 @@ def _prepare(args: argparse.Namespace) -> tuple[AppConfig, Any]:
         scenario = load_scenario(args.script, {a.name for a in cfg.agents})
     audio = bool(args.audio or args.audio_file or (scenario and any(t.audio for s in scenario.sessions
                                                                     for t in s.turns)))
-    check_runtime(cfg, runs_dir=args.runs_dir, audio=audio)
     for wav in args.audio_file or ():
         if not wav.is_file():
             raise ConfigError(f"--audio-file: no such file {str(wav)!r}")
+    check_runtime(cfg, runs_dir=args.runs_dir, audio=audio)
     return cfg, scenario
 
 

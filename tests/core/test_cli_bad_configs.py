@@ -148,3 +148,14 @@ def test_a_non_loopback_endpoint_for_a_spawned_nao_client_blames_the_endpoint(tm
         spawn_local_client(cfg)
     assert "bridge.endpoint" in str(caught.value) and "spawn_client" in str(caught.value)
     assert "insecure" not in str(caught.value)
+
+
+def test_a_missing_audio_file_and_an_uninstalled_recognizer(tmp_path):
+    config = tmp_path / "c.toml"
+    config.write_text(to_toml(mutated(base_config(tmp_path), {"perception.asr_model": "no-such-asr"})))
+    done = run_cli("--config", str(config), "--audio-file", str(tmp_path / "none.wav"))
+    assert done.returncode == 2 and "--audio-file" in done.stderr and "none.wav" in done.stderr, done.stderr
+    wav = tmp_path / "a.wav"
+    wav.write_bytes(b"RIFF")
+    done = run_cli("--config", str(config), "--audio-file", str(wav))
+    assert done.returncode == 2 and "perception.asr_model" in done.stderr and "Traceback" not in done.stderr
