@@ -206,8 +206,15 @@ def _loop(args: argparse.Namespace) -> int:
         overrides["llm"]["model"] = args.model
     if args.prompt_cache_mb is not None:
         overrides["llm"]["prompt_cache_mb"] = args.prompt_cache_mb
-    cfg = load_config(args.config, overrides)
-    scenario = load_scenario(args.script, {a.name for a in cfg.agents})
+    try:
+        from m2hri_edge.preflight import check_runtime
+
+        cfg = load_config(args.config, overrides)
+        scenario = load_scenario(args.script, {a.name for a in cfg.agents})
+        check_runtime(cfg)  # before any model loads
+    except ValueError as exc:  # ConfigError and ScenarioError
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     t0 = time.perf_counter()
     chat = metered(make_chat_backend(cfg.llm))
     embedder = make_embedder(cfg.embed)

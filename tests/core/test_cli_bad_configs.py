@@ -159,3 +159,16 @@ def test_a_missing_audio_file_and_an_uninstalled_recognizer(tmp_path):
     wav.write_bytes(b"RIFF")
     done = run_cli("--config", str(config), "--audio-file", str(wav))
     assert done.returncode == 2 and "perception.asr_model" in done.stderr and "Traceback" not in done.stderr
+
+
+def test_bench_loop_reports_a_bad_config_without_a_traceback(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    config = tmp_path / "c.toml"
+    config.write_text(to_toml(mutated(base_config(tmp_path), {"twin.room_m": [0.0, 1.0]})))
+    done = subprocess.run([sys.executable, "-m", "m2hri_edge.cli", "bench", "loop", "--config", str(config)],
+                          capture_output=True, text=True, timeout=60, cwd=REPO,
+                          env={**os.environ, "PYTHONPATH": str(REPO)})
+    assert done.returncode == 2 and "twin.room_m" in done.stderr and "Traceback" not in done.stderr, done.stderr
