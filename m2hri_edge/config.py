@@ -539,7 +539,6 @@ def resolve_path(cfg: AppConfig, value: str) -> Path:
     return repo / p
 
 
-
 def load_config(path: str | Path, overrides: dict[str, dict[str, Any]] | None = None) -> AppConfig:
     """Reads and validates a TOML config file; ``overrides`` (section -> {key: value}) are merged first."""
     path = Path(path)
