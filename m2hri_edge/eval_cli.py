@@ -28,7 +28,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     coord.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
     coord.set_defaults(func=_coordination)
     for module_name, fn in (("m2hri_edge.memory.evaluation", "register_eval"),
-                            ("m2hri_edge.study.evaluation", "register_eval")):
+                            ("m2hri_edge.study.evaluation", "register_eval"),
+                            ("m2hri_edge.study.replies", "register_eval")):
         try:
             module = importlib.import_module(module_name)
         except ModuleNotFoundError as exc:
