@@ -128,3 +128,7 @@ def _print_text(figures: dict[str, Any], show: int) -> None:
         for line in fig["lines"][:max(show, 0)]:
             print(f"    {line['file']} turn {line['turn']} {line['agent']}: {line['speech']!r} -- {line['reason']}",
                   file=out)
+
+
+def _pct(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.0%}"
