@@ -16,7 +16,9 @@ from pathlib import Path
 from typing import Any
 
 from m2hri_edge.study import stats
+from m2hri_edge.study.dialogue import RobotLine
 from m2hri_edge.study.judges import PREREGISTERED, NoLinesError, TraitJudge, make_judge, recognise
+from m2hri_edge.study.reply_checks import facts_in, names_in, said_to_user
 
 TRAIT_LETTER = {"openness": "O", "conscientiousness": "C", "extraversion": "E", "agreeableness": "A",
                 "neuroticism": "N"}
@@ -260,22 +262,40 @@ class MemoryScore:
     recalled: int
     asked: int
     spoken: int  # questions that got any spoken answer (recall cannot exceed spoken / asked)
+    strict_recalled: int = 0  # ... by one robot line that also says it to the user, as the user's (the checker's)
+
+    @property
+    def strict_recall(self) -> float:
+        return self.strict_recalled / self.asked if self.asked else float("nan")
 
 
 def memory_score(run: Mapping[str, Any]) -> MemoryScore:
-    """Scores the second session: each question's answer should mention the preference it asks about."""
+    """Scores the second session: each question's answer should mention the preference it asks about.
+
+    Strict recall also wants one robot's line to say it to the user and as the user's, not as the robot's own
+    ("Yes, my pet is called Mochi") nor of the user in the third person ("Marta thinks ...").
+    """
     script = _script(run, 1)
-    turns = run_sessions(run)[1]
+    sessions = run_sessions(run)
+    turns = sessions[1]
     if len(turns) != len(script):
         raise ValueError(f"{run['folder']}: session 2 has {len(turns)} turns, the script {len(script)}")
     every = [form for p in run["variation"]["expected"]["preferences"] for form in p["forms"]]
-    recalled = aware = spoken = 0
+    user_id = str(run["variation"].get("user_id") or "")
+    stated = [(t.turn, t.text) for t in sessions[0]]
+    names = names_in((text for _, text in stated), user_id)
+    facts = facts_in(stated, user_id, names | set(run.get("agents") or ()))
+    recalled = aware = spoken = strict = 0
     for scripted, turn in zip(script, turns, strict=True):
         recalled += mentions(turn.answer, scripted["recall"])
         aware += mentions(turn.answer, every)
         spoken += bool(turn.answer)
+        strict += any(mentions(line, scripted["recall"])
+                      and not said_to_user(RobotLine("", 1, turn.turn, agent, line), names, facts)
+                      for agent, lines in turn.lines.items() for line in [" ".join(lines)])
     n = len(script)
-    return MemoryScore(run["variation"]["id"], run["condition"], recalled / n, aware / n, recalled, n, spoken)
+    return MemoryScore(run["variation"]["id"], run["condition"], recalled / n, aware / n, recalled, n, spoken,
+                       strict)
 
 
 @dataclass(frozen=True)
@@ -313,11 +333,12 @@ def pair(scores: Mapping[str, Mapping[str, float]], with_: str, without: str, me
 def memory_comparison(runs: Iterable[Mapping[str, Any]]) -> tuple[list[MemoryScore], list[PairedComparison]]:
     """Memory-block scores per run, and recall and awareness paired memory_on vs memory_off."""
     scores = [memory_score(r) for r in runs if r["kind"] == "memory"]
-    by: dict[str, dict[str, dict[str, float]]] = {"recall": defaultdict(dict), "awareness": defaultdict(dict)}
+    measures = ("recall", "strict_recall", "awareness")
+    by: dict[str, dict[str, dict[str, float]]] = {m: defaultdict(dict) for m in measures}
     for s in scores:
-        by["recall"][s.condition][s.variation] = s.recall
-        by["awareness"][s.condition][s.variation] = s.awareness
-    return scores, [pair(by[m], "memory_on", "memory_off", m) for m in ("recall", "awareness")]
+        for m in measures:
+            by[m][s.condition][s.variation] = getattr(s, m)
+    return scores, [pair(by[m], "memory_on", "memory_off", m) for m in measures]
 
 
 # -- coordination -------------------------------------------------------------------------------------------

@@ -224,27 +224,34 @@ def _content(text: str, drop: Iterable[str] = ()) -> frozenset[str]:
 
 def user_names(dialogue: Dialogue, user_id: str) -> set[str]:
     """The user's id and the names they gave ("I'm Marta", "my name is Marta"), capitalised."""
+    return names_in((t.text for t in dialogue.turns if t.user_id == user_id), user_id)
+
+
+def names_in(texts: Iterable[str], user_id: str = "") -> set[str]:
+    """``user_id`` capitalised and the names given in ``texts`` ("I'm Marta", "my name is Marta")."""
     names = {user_id.capitalize()} if user_id else set()
-    for turn in dialogue.turns:
-        if turn.user_id == user_id:
-            for m in re.finditer(r"\b(?:I'm|I am|my name is|call me)\s+([A-Z][a-z]+)", turn.text):
-                names.add(m.group(1))
+    for text in texts:
+        for m in re.finditer(r"\b(?:I'm|I am|my name is|call me)\s+([A-Z][a-z]+)", text):
+            names.add(m.group(1))
     return names
 
 
 def stated_facts(dialogue: Dialogue, user_id: str, before_turn: int) -> list[Fact]:
     """First-person statements (not questions, not bare introductions) the user made before ``before_turn``."""
-    facts = []
-    names = user_names(dialogue, user_id)
-    for turn in dialogue.turns:
-        if turn.user_id != user_id or turn.turn >= before_turn:
-            continue
-        for sentence in _sentences(turn.text):
+    said = [(t.turn, t.text) for t in dialogue.turns if t.user_id == user_id and t.turn < before_turn]
+    return facts_in(said, user_id, user_names(dialogue, user_id) | set(dialogue.agents))
+
+
+def facts_in(said: Iterable[tuple[int, str]], user_id: str, names: Iterable[str]) -> list[Fact]:
+    """The first-person statements among the user's (turn, text) lines; ``names`` are not fact words."""
+    facts, names = [], set(names)
+    for turn, text in said:
+        for sentence in _sentences(text):
             if _is_question(sentence) or not _FIRST_PERSON_USER.search(sentence.lower()):
                 continue
-            words = _content(sentence, drop=names | set(dialogue.agents))
+            words = _content(sentence, drop=names)
             if words:
-                facts.append(Fact(user_id, turn.turn, sentence, words))
+                facts.append(Fact(user_id, turn, sentence, words))
     return facts
 
 
@@ -337,9 +344,14 @@ def check_answers(dialogue: Dialogue) -> CheckResult:
 
 
 def _answer_problem(line: RobotLine, answer: frozenset[str], names: set[str], facts: list[Fact]) -> str:
-    said = _content(line.speech)
-    if not said & answer:
+    if not _content(line.speech) & answer:
         return f"does not name {', '.join(sorted(answer))}"
+    return said_to_user(line, names, facts)
+
+
+def said_to_user(line: RobotLine, names: set[str], facts: list[Fact]) -> str:
+    """Why ``line`` is not said to the user from the right perspective ("" when it is): it must address the
+    user (you / your / the user's name) and tell none of the user's facts as the robot's own."""
     addressed = _SECOND.search(line.speech.lower()) or any(re.search(rf"\b{n}\b", line.speech) for n in names)
     if not addressed:
         return "names the fact but not as the user's"

@@ -177,10 +177,13 @@ def _memory_md(scores: Sequence[Any], paired: Sequence[PairedComparison]) -> str
         by_cond.setdefault(s.condition, []).append(s)
     rows = ["## Memory: preferences recalled in a fresh session", "",
             "Recall: the share of questions whose answer names the preference asked about (synonym and "
-            "plural tolerant). Awareness: the share of answers that use any of the user's stated preferences.", ""]
+            "plural tolerant). Strict recall: one robot's line names it, says it to the user and as the user's "
+            "(not \"my pet is called Mochi\", not \"Marta thinks ...\"; the reply checker's perspective and "
+            "answer checks). Awareness: the share of answers that use any of the user's stated preferences.", ""]
     for cond, items in sorted(by_cond.items()):
         asked = sum(s.asked for s in items)
-        rows.append(f"- {cond}: {sum(s.recalled for s in items)}/{asked} preferences recalled over {len(items)} "
+        rows.append(f"- {cond}: {sum(s.recalled for s in items)}/{asked} preferences recalled "
+                    f"(strict: {sum(s.strict_recalled for s in items)}/{asked}) over {len(items)} "
                     f"variations; {sum(s.spoken for s in items)}/{asked} questions got a spoken answer at all")
     return "\n".join(rows + ["", *_paired_rows(paired, ("memory on", "memory off")), "", "![memory](memory.png)"])
 

@@ -53,7 +53,8 @@ def write_run(root: Path, block: str, kind: str, condition: str, vid: str, scrip
     for n, turns in enumerate(sessions, 1):
         write_session(folder / f"session-{n}.jsonl", turns)
     record = {"status": "done", "block": block, "kind": kind, "condition": condition, "agents": AGENTS,
-              "variation": {"id": vid, "sessions": [list(s) for s in scripts], "expected": dict(expected)},
+              "variation": {"id": vid, "user_id": "alex", "sessions": [list(s) for s in scripts],
+                            "expected": dict(expected)},
               "sessions": [{"transcript": f"session-{n}.jsonl", "video": None} for n in range(1, len(sessions) + 1)],
               "config": "configs/twin-ci.toml", "model": "test-model", "executor": "recording", "seconds": seconds}
     (folder / "run.json").write_text(json.dumps(record), encoding="utf-8")
@@ -105,6 +106,14 @@ def test_awareness_counts_any_preference_recall_only_the_asked_one(tmp_path: Pat
     assert score.spoken == 2  # nobody answered the second question
 
 
+def test_strict_recall_wants_the_preference_said_to_the_user_as_the_users(tmp_path: Path) -> None:
+    _memory_run(tmp_path, "memory_on", "v0", ["Yes, my favourite colour is teal.", "You love dumplings, so dumplings!",
+                                              "Alex thinks you would enjoy climbing."])
+    score = memory_score(load_runs(tmp_path)[0])
+    assert score.recalled == 3  # the lenient figure: each names its preference
+    assert score.strict_recalled == 1 and score.strict_recall == pytest.approx(1 / 3)
+
+
 def test_memory_comparison_pairs_variations_and_tests_the_difference(tmp_path: Path) -> None:
     on = [["teal", "dumplings", "climbing"], ["teal", "dumplings", "no idea"], ["teal", "sorry", "climbing"],
           ["teal", "dumplings", "climbing"]]
@@ -113,7 +122,7 @@ def test_memory_comparison_pairs_variations_and_tests_the_difference(tmp_path: P
         _memory_run(tmp_path, "memory_off", f"v{i}", ["I don't know.", "Pizza?", "Chess?"] if i != 1 else
                     ["I don't know.", "Dumplings?", "Chess?"])
     _memory_run(tmp_path, "memory_on", "v9", ["teal", "", ""])  # unpaired: no memory_off run
-    scores, (recall, awareness) = memory_comparison(load_runs(tmp_path))
+    scores, (recall, _, awareness) = memory_comparison(load_runs(tmp_path))
     assert len(scores) == 9 and recall.n == 4
     assert recall.with_ == pytest.approx([1, 2 / 3, 2 / 3, 1]) and recall.without == pytest.approx([0, 1 / 3, 0, 0])
     tests = recall.tests
