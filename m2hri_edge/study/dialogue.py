@@ -77,6 +77,7 @@ def load_dialogue(path: str | Path) -> Dialogue:
     agents: list[str] = []
     turns: list[UserTurn] = []
     failed: set[tuple[int, str, str]] = set()
+    executed: dict[int, list[dict[str, Any]]] = {}  # turn -> what ran, for transcripts without policy records
     session = -1
     for rec in records:
         kind = rec.get("type")
@@ -95,8 +96,11 @@ def load_dialogue(path: str | Path) -> Dialogue:
             result = rec.get("result") or {}
             if result.get("ok") is False:
                 failed.add((int(rec.get("turn", 0)), str(result.get("agent")), json.dumps(result.get("action"))))
+            elif turns and rec.get("turn") == turns[-1].turn:
+                executed.setdefault(turns[-1].turn, []).append(result)
     if session < 0:
         raise TranscriptError(f"{path}: not a session transcript (no session_start record)")
+    _from_executions(turns, executed)
     _drop_failed(turns, failed)
     _mark_ends(turns)
     return Dialogue(path, tuple(agents), tuple(turns))
@@ -130,6 +134,18 @@ def _robot_line(file: str, turn: UserTurn, rec: dict[str, Any]) -> RobotLine:
     motions = tuple(a for a in actions if a.get("name") in _MOTIONS)
     return RobotLine(file, turn.session, turn.turn, str(rec.get("agent") or policy.get("agent") or ""),
                      speech.strip(), motions)
+
+
+def _from_executions(turns: list[UserTurn], executed: dict[int, list[dict[str, Any]]]) -> None:
+    """A turn with no policy record (a trimmed transcript) is read from the actions that ran."""
+    for turn in turns:
+        if turn.lines or turn.turn not in executed:
+            continue
+        by_agent: dict[str, list[dict[str, Any]]] = {}
+        for result in executed[turn.turn]:
+            by_agent.setdefault(str(result.get("agent") or ""), []).append(result.get("action") or {})
+        for agent, actions in by_agent.items():
+            turn.lines.append(_robot_line(turn.file, turn, {"agent": agent, "policy": {"actions": actions}}))
 
 
 def _drop_failed(turns: list[UserTurn], failed: set[tuple[int, str, str]]) -> None:

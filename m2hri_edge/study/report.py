@@ -13,6 +13,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
+from m2hri_edge.study.dialogue import load_dialogue
 from m2hri_edge.study.judges import JUDGE_NAMES, LLM_JUDGES, PREREGISTERED
 from m2hri_edge.study.measures import (
     BASELINES,
@@ -27,6 +28,7 @@ from m2hri_edge.study.measures import (
     personality_recognition,
     preregistered_judges,
 )
+from m2hri_edge.study.replies import check_dialogues
 from m2hri_edge.study.runner import load_runs
 
 
@@ -94,6 +96,7 @@ def write_report(runs_dir: Path, out: Path, *, judges: Mapping[str, Any] | None 
         # every two conditions, paired on the scripts both ran (with three: guided, guided2, unguided)
         for first, second in itertools.combinations(sorted(by_condition), 2):
             sections.append(_paired_personality_md(paired_recognition(personality, judges, first, second, features)))
+        sections.append(_reply_checks_md(personality, "Personality blocks"))
     if any(r["kind"] == "memory" for r in runs):
         scores, paired = memory_comparison(runs)
         _plot_paired(paired, ("with memory", "without memory"), "Memory block (session 2)", out / "memory.png")
@@ -102,6 +105,7 @@ def write_report(runs_dir: Path, out: Path, *, judges: Mapping[str, Any] | None 
         totals, paired = coordination_summary(runs)
         _plot_paired(paired, ("with coordinator", "without"), "Coordination block", out / "coordination.png")
         sections.append(_coordination_md(totals, paired))
+        sections.append(_reply_checks_md([r for r in runs if r["kind"] == "coordination"], "Coordination block"))
     path = out / "report.md"
     path.write_text("\n\n".join(sections) + "\n", encoding="utf-8")
     return path
@@ -210,6 +214,30 @@ def _coordination_md(totals: Mapping[str, Mapping[str, CoordinationCounts]],
     return "\n".join(rows + ["", "Per variation, paired:", "",
                              *_paired_rows(paired, ("with coordinator", "without")), "",
                              "![coordination](coordination.png)"])
+
+
+_SHOWN_CHECKS = ("non_sequitur", "persona_leak", "repetition", "perspective", "request_compliance", "answers")
+
+
+def _reply_checks_md(runs: Sequence[Mapping[str, Any]], title: str) -> str:
+    """The reply checker's rates per condition over every session transcript of ``runs``."""
+    by_condition: dict[str, list[Any]] = {}
+    for run in runs:
+        folder = Path(run["folder"])
+        by_condition.setdefault(run["condition"], []).extend(
+            load_dialogue(folder / s["transcript"]) for s in run["sessions"])
+    rows = [f"### {title}: what a listener hears (`m2hri eval replies`)", "",
+            "Flagged / checked robot lines per check (request compliance: requests to a named robot not "
+            "performed; answers: questions about a stated fact not answered to the user).", "",
+            "| condition | robot lines | " + " | ".join(c.replace("_", " ") for c in _SHOWN_CHECKS) + " |",
+            "|---|---|" + "---|" * len(_SHOWN_CHECKS)]
+    for cond, dialogues in sorted(by_condition.items()):
+        results = check_dialogues(dialogues)
+        cells = [f"{len(results[c].findings)}/{results[c].checked}" +
+                 (f" ({_pct(len(results[c].findings) / results[c].checked)})" if results[c].checked else "")
+                 for c in _SHOWN_CHECKS]
+        rows.append(f"| {cond} | {sum(len(d.lines) for d in dialogues)} | " + " | ".join(cells) + " |")
+    return "\n".join(rows)
 
 
 def _plot_personality(traits: Mapping[str, Mapping[str, Recognition]], control: Mapping[str, Recognition],

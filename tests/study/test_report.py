@@ -260,6 +260,22 @@ def test_report_writes_markdown_and_png_figures(tmp_path: Path) -> None:
     assert f"O `{PREREGISTERED['O'][0]}`" in text and f"C `{PREREGISTERED['C'][0]}`" in text  # which judge read each trait
     assert "| recall | 3 | 88.9% | 0.0% |" in text and "| 4.62 | n.s. |" in text  # Wilcoxon p = 0.25 with 3 pairs
     assert "| uncoordinated | system | 9 | 66.7% |" in text
+    # the reply checker's rates per condition, under the personality and the coordination sections
+    assert "### Personality blocks: what a listener hears" in text and "### Coordination block: what a" in text
+    assert text.count("| robot lines | non sequitur | persona leak |") == 2
+
+
+def test_report_shows_the_reply_checkers_rates_per_condition(tmp_path: Path) -> None:
+    root = tmp_path / "runs"
+    _coordination_run(root, "coordinated", "v0", [{"Nova": ["Hi, Alex!"]}, {"Orion": ["I read books."]},
+                                                   {"Nova": ["Nothing much."]}, {"Nova": ["Yes, quite sure."]}])
+    _coordination_run(root, "uncoordinated", "v0", [{"Nova": ["Hi, Alex!"]}, {"Orion": ["Good evening, Nova!"]},
+                                                     {"Nova": ["I'm here to assist you with any questions."]},
+                                                     {"Nova": ["Yes, quite sure."]}])
+    text = write_report(root, tmp_path / "report", judges={}).read_text(encoding="utf-8")
+    assert "| coordinated | 4 | 0/4 (0.0%) | 0/4 (0.0%) |" in text
+    # Orion greeting Nova mid-conversation; Nova's assistant voice
+    assert "| uncoordinated | 4 | 1/4 (25.0%) | 1/4 (25.0%) |" in text
 
 
 def test_report_measures_each_condition_of_the_personality_blocks_apart(tmp_path: Path) -> None:
