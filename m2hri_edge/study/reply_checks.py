@@ -18,7 +18,7 @@ Every check flags a failure and says why; ``checked`` counts what it looked at, 
 - ``persona_leak``: the robot recites its personality descriptors (two of them in a self-description, an
   intensity word with one, a trait's name), its instructions or example, or speaks as an assistant
   ("I'm here to assist you with any questions").
-- ``repetition``: a line of at least four words that is a near-copy (word similarity >= 0.8) of an earlier
+- ``repetition``: a line of at least three words that is a near-copy (word similarity >= 0.8) of an earlier
   line of the same session, its own or the other robot's.
 """
 
@@ -91,6 +91,7 @@ def _sounds_like(token: str, name: str) -> bool:
     return SequenceMatcher(None, token, name).ratio() >= 0.66
 
 
+_MENTIONED = re.compile(r"\b(?:to|at|with|about|for|from|than|like|as|of|and|or)\s+$", re.IGNORECASE)
 _NOT_NAMES = frozenset({"novel", "november", "now", "nose", "none", "note", "notice", "over", "order", "orange",
                         "origin", "original", "ornament"})
 
@@ -100,7 +101,8 @@ def named_robots(text: str, agents: Iterable[str]) -> list[str]:
     found = []
     tokens = list(re.finditer(r"[A-Za-z]+", text))
     for agent in agents:
-        if _name_pattern(agent).search(text):
+        # "wave goodbye to Orion" speaks of Orion; it does not ask Orion
+        if any(not _MENTIONED.search(text[:m.start()]) for m in _name_pattern(agent).finditer(text)):
             found.append(agent)
             continue
         for i, tok in enumerate(tokens):
@@ -292,7 +294,7 @@ def perspective_errors(line: RobotLine, facts: list[Fact], names: set[str]) -> l
 def check_perspective(dialogue: Dialogue) -> CheckResult:
     findings, checked = [], 0
     for turn in dialogue.turns:
-        facts = stated_facts(dialogue, turn.user_id, turn.turn)
+        facts = stated_facts(dialogue, turn.user_id, turn.turn + 1)  # what the user just said counts too
         names = user_names(dialogue, turn.user_id)
         for line in turn.lines:
             if not line.speech:
@@ -364,7 +366,8 @@ def said_to_user(line: RobotLine, names: set[str], facts: list[Fact]) -> str:
 _GREETING = re.compile(r"^\W*(?:oh,? |well,? )?(?:hello|hi|hey|hiya|greetings|good (?:morning|afternoon|evening|day))\b"
                        r"|\b(?:nice|pleased|glad|lovely) to (?:meet|see) you\b", re.IGNORECASE)
 _USER_GREETS = re.compile(r"\b(?:hello|hi|hey|hiya|morning|evening|afternoon|i'm \w+|my name is|meet)\b", re.I)
-_FAREWELL = re.compile(r"\b(?:good ?bye|bye|see you|farewell|take care|good ?night|until next time|"
+_FAREWELL = re.compile(r"\b(?:good ?bye|bye|see you(?=\s*[.!,]|\s*$|\s+(?:soon|later|tomorrow|next|again|around|then|all)\b)|"
+                       r"farewell|take care|good ?night|until next time|"
                        r"have a (?:great|nice|good|lovely|wonderful) (?:day|evening|night|week|weekend))\b", re.I)
 _USER_CLOSES = re.compile(r"\b(?:bye|goodbye|see you|good ?night|thanks|thank you|later|that's all)\b", re.I)
 _NO_MEMORY = re.compile(
@@ -381,17 +384,29 @@ def non_sequiturs(line: RobotLine, turn: UserTurn, others: list[str], first_line
         reasons.append("greets after the opening")
     if _FAREWELL.search(text) and not (turn.last_in_session or _USER_CLOSES.search(turn.text)):
         reasons.append("says goodbye before the end")
-    me = re.escape(line.agent)
-    if re.search(rf"^\W*{me}\s*[,:!]|(?:hello|hi|hey|thanks|thank you|bye|morning|evening|well|oh|yes|no),?\s+{me}\b|"
-                 rf",\s*{me}\s*[.!?]", text, re.IGNORECASE):
+    if _calls_itself(line):
         reasons.append("calls itself by name")
     for other in others:
-        if re.search(rf"\b(?:hello|hi|hey|good (?:morning|afternoon|evening|night|day)|goodbye|bye|welcome|"
+        asked = _name_pattern(other).search(turn.text) and (_GREETING.search(turn.text) or _FAREWELL.search(turn.text))
+        if not asked and re.search(rf"\b(?:hello|hi|hey|good (?:morning|afternoon|evening|night|day)|goodbye|bye|welcome|"
                      rf"nice to meet you),?\s+{re.escape(other)}\b", text, re.IGNORECASE):
             reasons.append(f"greets {other} as if {other} were the user")
     if _NO_MEMORY.search(text) and not _USER_ASKS_PAST.search(turn.text):
         reasons.append("apologises for not remembering when nothing was asked")
     return reasons
+
+
+_SELF_VERBS = r"(?:can|can't|cannot|is|isn't|will|won't|would|does|doesn't|thinks|likes|loves|has|says|wants|agrees)"
+
+
+def _calls_itself(line: RobotLine) -> bool:
+    """Its own name as a vocative ("Hello, Orion!", "Noval! Look around!") or for itself ("Orion can't crouch")."""
+    me = re.escape(line.agent)
+    if re.search(rf"^\W*{me}\s*[,:!]|\b(?:hello|hi|hey|thanks|thank you|bye|morning|evening|well|oh|yes|no),?\s+{me}\b|"
+                 rf",\s*{me}\s*[.!?]|^\W*{me}\s+{_SELF_VERBS}\b", line.speech, re.IGNORECASE):
+        return True
+    first = re.match(r"\W*([A-Z][a-z]+)\s*[!,:]", line.speech)
+    return bool(first and _sounds_like(first.group(1), line.agent))
 
 
 def check_non_sequiturs(dialogue: Dialogue) -> CheckResult:
@@ -460,7 +475,7 @@ def check_repetition(dialogue: Dialogue, threshold: float = 0.8) -> CheckResult:
     earlier: list[tuple[int, RobotLine, list[str]]] = []
     for line in dialogue.lines:
         words = _words(line.speech)
-        if len(words) < 4:
+        if len(words) < 3:
             continue
         checked += 1
         for session, prev, prev_words in earlier:
