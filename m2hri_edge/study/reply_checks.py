@@ -10,15 +10,17 @@ Every check flags a failure and says why; ``checked`` counts what it looked at, 
   word and no "you"/"your": "my cat is called Mochi", "I always go for baklava"), or the present user is
   spoken of in the third person ("Marta thinks", "Marta's").
 - ``answers``: a question about a fact the user stated earlier ("What's my cat called?") gets a line naming
-  that fact and addressed to the user (you / your / the user's name), said from the right perspective.
+  that fact and addressed to the user (you / your / the user's name), said from the right perspective; a robot
+  that took the turn and said nothing has not answered.
 - ``non_sequitur``: a greeting after the opening (not the session's first turn, not the robot's first line,
   not answering a greeting), a goodbye before the end (not the last turn, not answering thanks or a
   goodbye), a robot calling itself by name or greeting the other robot as if it were the user, an apology
   for not remembering when the user asked nothing about the past.
 - ``persona_leak``: the robot recites its personality descriptors (two of them in a self-description, an
-  intensity word with one, a trait's name), its instructions or example, or speaks as an assistant
+  intensity word with one, a trait's name), its instructions, role line ("a small humanoid NAO robot") or
+  worked example, or speaks as an assistant
   ("I'm here to assist you with any questions").
-- ``repetition``: a line of at least three words that is a near-copy (word similarity >= 0.8) of an earlier
+- ``repetition``: a line of at least two words that is a near-copy (word similarity >= 0.8) of an earlier
   line of the same session, its own or the other robot's.
 """
 
@@ -335,9 +337,7 @@ def check_answers(dialogue: Dialogue) -> CheckResult:
         fact, answer = found
         names = user_names(dialogue, turn.user_id)
         facts = stated_facts(dialogue, turn.user_id, turn.turn)
-        for line in turn.lines:
-            if not line.speech:
-                continue
+        for line in turn.lines:  # a robot that took the turn and said nothing did not answer either
             checked += 1
             reason = _answer_problem(line, answer, names, facts)
             if reason:
@@ -363,9 +363,12 @@ def said_to_user(line: RobotLine, names: set[str], facts: list[Fact]) -> str:
 
 
 # ---------------------------------------------------------------- non-sequiturs
-_GREETING = re.compile(r"^\W*(?:oh,? |well,? )?(?:hello|hi|hey|hiya|greetings|good (?:morning|afternoon|evening|day))\b"
-                       r"|\b(?:nice|pleased|glad|lovely) to (?:meet|see) you\b", re.IGNORECASE)
-_USER_GREETS = re.compile(r"\b(?:hello|hi|hey|hiya|morning|evening|afternoon|i'm \w+|my name is|meet)\b", re.I)
+_GREETING = re.compile(r"^\W*(?:oh,? |well,? )?(?:hello|hi|hey|hiya|oi|greetings|good (?:morning|afternoon|evening|day))\b"
+                       r"|\b(?:nice|pleased|glad|lovely) to (?:meet|see) you\b|\bhow(?:'s| is) it going\b|"
+                       r"\bhow are you(?: doing| today)?\s*\?", re.IGNORECASE)
+# the user's own greeting or introduction ("I'm Marta", not "I'm allergic")
+_USER_GREETS = re.compile(r"(?i:\b(?:hello|hi|hey|hiya|good (?:morning|evening|afternoon)|my name is|meet)\b)|"
+                          r"\bI'?m [A-Z][a-z]+|^\W*(?i:morning|evening)\b")
 _FAREWELL = re.compile(r"\b(?:good ?bye|bye|see you(?=\s*[.!,]|\s*$|\s+(?:soon|later|tomorrow|next|again|around|then|all)\b)|"
                        r"farewell|take care|good ?night|until next time|"
                        r"have a (?:great|nice|good|lovely|wonderful) (?:day|evening|night|week|weekend))\b", re.I)
@@ -405,7 +408,7 @@ def _calls_itself(line: RobotLine) -> bool:
     if re.search(rf"^\W*{me}\s*[,:!]|\b(?:hello|hi|hey|thanks|thank you|bye|morning|evening|well|oh|yes|no),?\s+{me}\b|"
                  rf",\s*{me}\s*[.!?]|^\W*{me}\s+{_SELF_VERBS}\b", line.speech, re.IGNORECASE):
         return True
-    first = re.match(r"\W*([A-Z][a-z]+)\s*[!,:]", line.speech)
+    first = re.match(r"\W*([A-Z][a-z]+)\s*[!?,:]", line.speech)
     return bool(first and _sounds_like(first.group(1), line.agent))
 
 
@@ -435,6 +438,8 @@ _ASSISTANT = re.compile(
     r"\bhere to (?:help|assist)\b|\bassist you\b|\bhow (?:can|may) i (?:help|assist)\b|\bquestions or tasks\b|"
     r"\bas an ai\b|\blanguage model\b|\b(?:virtual|ai) assistant\b|\bdesigned to (?:help|assist)\b|"
     r"\bhelp you with (?:anything|any)\b|\banything you need\b", re.IGNORECASE)
+# the planner's role line: "You are Nova, a small humanoid NAO robot, talking with a person and the other robot"
+_ROLE = re.compile(r"\b(?:humanoid|nao) robot\b|\btalking with a person\b|\bthe other robot\b", re.IGNORECASE)
 _PROMPT_TEXTS = tuple(_STYLE[t][i] for t in _STYLE for i in (0, 1)) + \
     tuple(r for pair in _VOICED_REPLIES.values() for r in pair) + (VOICED_EXAMPLE_USER,)
 
@@ -460,7 +465,7 @@ def persona_leaks(line: RobotLine) -> list[str]:
         reasons.append("names its trait or role")
     if _ASSISTANT.search(text):
         reasons.append(f"assistant voice: {_ASSISTANT.search(text).group()!r}")  # type: ignore[union-attr]
-    if " ".join(words) in _PROMPT_LINES or _ngrams(words, 5) & _PROMPT_GRAMS:
+    if " ".join(words) in _PROMPT_LINES or _ngrams(words, 5) & _PROMPT_GRAMS or _ROLE.search(text):
         reasons.append("recites its instructions or worked example")
     return reasons
 
@@ -475,7 +480,7 @@ def check_repetition(dialogue: Dialogue, threshold: float = 0.8) -> CheckResult:
     earlier: list[tuple[int, RobotLine, list[str]]] = []
     for line in dialogue.lines:
         words = _words(line.speech)
-        if len(words) < 3:
+        if len(words) < 2:
             continue
         checked += 1
         for session, prev, prev_words in earlier:

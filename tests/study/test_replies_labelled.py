@@ -1,0 +1,43 @@
+"""The reply checker against robot lines I labelled by hand from real runs (the 0.5B and the 1.5B model, the
+project's demo and scenarios written for this, see docs/REPLIES-FIGURES.md). The thresholds are what the
+checker reaches there; a check whose precision drops misleads researchers, so precision is held highest."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from m2hri_edge.study.dialogue import load_dialogue
+from m2hri_edge.study.replies import check_dialogues, load_labels, score
+
+DATA = Path(__file__).parent / "data" / "replies"
+# check -> (lowest precision, lowest recall, fewest labelled positives)
+FLOORS = {
+    "request_compliance": (0.95, 0.9, 20),
+    "perspective": (0.8, 0.6, 8),
+    "answers": (0.85, 0.8, 10),
+    "non_sequitur": (0.9, 0.6, 15),
+    "persona_leak": (0.9, 0.5, 1),
+    "repetition": (0.9, 0.6, 10),
+}
+
+
+@pytest.fixture(scope="module")
+def scores() -> dict:
+    labels = load_labels(DATA / "labels.jsonl")
+    files = sorted({x["file"] for x in labels})
+    return {"n": len(labels), "scores": score(check_dialogues([load_dialogue(DATA / f) for f in files]), labels)}
+
+
+def test_the_labelled_set_has_at_least_200_robot_lines(scores: dict) -> None:
+    assert scores["n"] >= 200
+
+
+@pytest.mark.parametrize("check", sorted(FLOORS))
+def test_each_check_reaches_its_precision_and_recall(scores: dict, check: str) -> None:
+    s = scores["scores"][check]
+    precision, recall, positives = FLOORS[check]
+    assert s["labelled_positive"] >= positives
+    assert s["precision"] >= precision, f"false alarms: {s['false_alarms']}"
+    assert s["recall"] >= recall, f"missed: {s['missed']}"
