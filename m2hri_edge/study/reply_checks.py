@@ -93,7 +93,7 @@ def _sounds_like(token: str, name: str) -> bool:
     return SequenceMatcher(None, token, name).ratio() >= 0.66
 
 
-_MENTIONED = re.compile(r"\b(?:to|at|with|about|for|from|than|like|as|of|and|or)\s+$", re.IGNORECASE)
+_MENTIONED = re.compile(r"\b(?:to|at|with|about|for|from|than|like|as|of)\s+$", re.IGNORECASE)
 _NOT_NAMES = frozenset({"novel", "november", "now", "nose", "none", "note", "notice", "over", "order", "orange",
                         "origin", "original", "ornament"})
 
@@ -108,7 +108,8 @@ def named_robots(text: str, agents: Iterable[str]) -> list[str]:
             found.append(agent)
             continue
         for i, tok in enumerate(tokens):
-            vocative = i == 0 or text[tok.end():tok.end() + 1] == ","
+            after, before = text[tok.end():tok.end() + 1], text[:tok.start()].rstrip()
+            vocative = i == 0 or after == "," or (before.endswith(",") and after in {"?", "!", ".", ""})
             if vocative and tok.group()[0].isupper() and _sounds_like(tok.group(), agent):
                 found.append(agent)
                 break
@@ -435,7 +436,8 @@ _DESCRIPTORS = frozenset(w for pair in _POLES.values() for pole in pair for w in
 _TRAIT_NAMES = re.compile(r"\b(?:openness|conscientiousness|extraversion|extroversion|agreeableness|neuroticism|"
                           r"big five|personality traits?|my personality)\b", re.IGNORECASE)
 _ASSISTANT = re.compile(
-    r"\bhere to (?:help|assist)\b|\bassist you\b|\bhow (?:can|may) i (?:help|assist)\b|\bquestions or tasks\b|"
+    r"\bhere to (?:\w+ and )?(?:help|assist)\b|\bif you need anything\b|\bassist you\b|"
+    r"\bhow (?:can|may) i (?:help|assist)\b|\bquestions or tasks\b|"
     r"\bas an ai\b|\blanguage model\b|\b(?:virtual|ai) assistant\b|\bdesigned to (?:help|assist)\b|"
     r"\bhelp you with (?:anything|any)\b|\banything you need\b", re.IGNORECASE)
 # the planner's role line: "You are Nova, a small humanoid NAO robot, talking with a person and the other robot"

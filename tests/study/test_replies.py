@@ -56,11 +56,13 @@ def test_a_request_to_a_misspelt_robot_is_checked_against_what_that_robot_did(tm
         ("alex", "I saw a man wave at a bus.", [("Nova", "Funny!", [])]),
         ("alex", "Nova, nod if you agree.", [("Nova", "I agree.", [])]),
         ("alex", "Nova, don't wave at me.", [("Nova", "Fine.", [])]),
+        ("alex", "Can you nod, Orien?", [("Orion", "Sure.", [])]),
+        ("alex", "Nova, wave goodbye to Orion.", [("Nova", "Bye, Orion!", ["wave"])]),
     ])
-    # turn 2: no wave; turn 5: Nova, who was asked, said nothing; the rest were done or were no request
-    assert flagged(path, "request_compliance") == [(2, "Nova"), (5, "Nova")]
+    # turn 2: no wave; turn 5: Nova, who was asked, said nothing; turn 9: no nod; the rest were done or no request
+    assert flagged(path, "request_compliance") == [(2, "Nova"), (5, "Nova"), (9, "Orion")]
     result = check_dialogues([load_dialogue(path)], checks=("request_compliance",))["request_compliance"]
-    assert result.checked == 4
+    assert result.checked == 6  # Orion, only spoken of in turn 10, was asked nothing
 
 
 def test_a_gesture_the_twin_refused_is_not_counted_as_performed(tmp_path: Path) -> None:
