@@ -291,7 +291,8 @@ def memory_score(run: Mapping[str, Any]) -> MemoryScore:
         aware += mentions(turn.answer, every)
         spoken += bool(turn.answer)
         strict += any(mentions(line, scripted["recall"])
-                      and not said_to_user(RobotLine("", 1, turn.turn, agent, line), names, facts)
+                      and not said_to_user(RobotLine("", 1, turn.turn, agent, line), names, facts,
+                                           [a for a in run.get("agents") or () if a != agent])
                       for agent, lines in turn.lines.items() for line in [" ".join(lines)])
     n = len(script)
     return MemoryScore(run["variation"]["id"], run["condition"], recalled / n, aware / n, recalled, n, spoken,

@@ -10,8 +10,8 @@ Every check flags a failure and says why; ``checked`` counts what it looked at, 
   word and no "you"/"your": "my cat is called Mochi", "I always go for baklava"), or the present user is
   spoken of in the third person ("Marta thinks", "Marta's").
 - ``answers``: a question about a fact the user stated earlier ("What's my cat called?") gets a line naming
-  that fact and addressed to the user (you / your / the user's name), said from the right perspective; a robot
-  that took the turn and said nothing has not answered.
+  that fact, said to the user (not to the other robot) and from the right perspective (see ``perspective``);
+  a robot that took the turn and said nothing has not answered.
 - ``non_sequitur``: a greeting after the opening (not the session's first turn, not the robot's first line,
   not answering a greeting), a goodbye before the end (not the last turn, not answering thanks or a
   goodbye), a robot calling itself by name or greeting the other robot as if it were the user, an apology
@@ -340,26 +340,27 @@ def check_answers(dialogue: Dialogue) -> CheckResult:
         facts = stated_facts(dialogue, turn.user_id, turn.turn)
         for line in turn.lines:  # a robot that took the turn and said nothing did not answer either
             checked += 1
-            reason = _answer_problem(line, answer, names, facts)
+            reason = _answer_problem(line, answer, names, facts, [a for a in dialogue.agents if a != line.agent])
             if reason:
                 findings.append(Finding("answers", line, f"{reason} (asked about: {fact.sentence!r})"))
     return CheckResult("answers", checked, tuple(findings))
 
 
-def _answer_problem(line: RobotLine, answer: frozenset[str], names: set[str], facts: list[Fact]) -> str:
+def _answer_problem(line: RobotLine, answer: frozenset[str], names: set[str], facts: list[Fact],
+                    others: Iterable[str]) -> str:
     if not _content(line.speech) & answer:
         return f"does not name {', '.join(sorted(answer))}"
-    return said_to_user(line, names, facts)
+    return said_to_user(line, names, facts, others)
 
 
-def said_to_user(line: RobotLine, names: set[str], facts: list[Fact]) -> str:
-    """Why ``line`` is not said to the user from the right perspective ("" when it is): it must address the
-    user (you / your / the user's name) and tell none of the user's facts as the robot's own."""
-    addressed = _SECOND.search(line.speech.lower()) or any(re.search(rf"\b{n}\b", line.speech) for n in names)
-    if not addressed:
-        return "names the fact but not as the user's"
+def said_to_user(line: RobotLine, names: set[str], facts: list[Fact], others: Iterable[str] = ()) -> str:
+    """Why ``line`` does not give the user's fact back to the user ("" when it does): it must not tell the
+    user's facts as the robot's own, speak of the user in the third person, or be said to another robot."""
     if perspective_errors(line, facts, names):
         return "names the fact from the wrong perspective"
+    for other in others:
+        if re.search(rf"^\W*{re.escape(other)}\s*,|,\s*{re.escape(other)}\s*[.!?]", line.speech):
+            return f"says it to {other}, not to the user"
     return ""
 
 

@@ -181,7 +181,7 @@ def _memory_md(scores: Sequence[Any], paired: Sequence[PairedComparison]) -> str
         by_cond.setdefault(s.condition, []).append(s)
     rows = ["## Memory: preferences recalled in a fresh session", "",
             "Recall: the share of questions whose answer names the preference asked about (synonym and "
-            "plural tolerant). Strict recall: one robot's line names it, says it to the user and as the user's "
+            "plural tolerant). Strict recall: one robot's line names it and says it to the user as the user's "
             "(not \"my pet is called Mochi\", not \"Marta thinks ...\"; the reply checker's perspective and "
             "answer checks). Awareness: the share of answers that use any of the user's stated preferences.", ""]
     for cond, items in sorted(by_cond.items()):

@@ -87,19 +87,21 @@ def test_the_users_facts_told_as_the_robots_own_or_the_user_in_the_third_person(
     assert flagged(path, "perspective") == [(3, "Nova"), (4, "Nova"), (5, "Nova")]
 
 
-def test_a_question_about_a_stated_fact_needs_the_fact_said_to_the_user(tmp_path: Path) -> None:
+def test_a_question_about_a_stated_fact_needs_the_fact_said_to_the_user_as_theirs(tmp_path: Path) -> None:
     path = write_transcript(tmp_path / "t.jsonl", [
         ("tomas", "I'm Tomas. I grew up in Lisbon.", [("Nova", "How lovely!", [])]),
     ], [
         ("tomas", "Where did I grow up?", [("Nova", "Wow, I've never been to Porto before.", []),
                                            ("Orion", "You grew up in Lisbon.", [])]),
-        ("tomas", "Do you remember where I grew up?", [("Nova", "Lisbon is a lovely city.", []),
+        ("tomas", "Do you remember where I grew up?", [("Nova", "I love Lisbon, it is a lovely city.", []),
                                                        ("Orion", "In Lisbon, Tomas.", [])]),
+        ("tomas", "Where did I grow up, again?", [("Nova", "Lisbon!", []), ("Orion", "He grew up in Lisbon, Nova.", [])]),
         ("tomas", "What do you like to do?", [("Nova", "I like painting.", [])]),
     ])
-    assert flagged(path, "answers") == [(2, "Nova"), (3, "Nova")]
+    # turn 3: Lisbon as the robot's own love; turn 4: told to Orion
+    assert flagged(path, "answers") == [(2, "Nova"), (3, "Nova"), (4, "Orion")]
     result = check_dialogues([load_dialogue(path)], checks=("answers",))["answers"]
-    assert result.checked == 4  # the last question is about no stated fact
+    assert result.checked == 6  # the last question is about no stated fact
 
 
 def test_non_sequiturs_greetings_goodbyes_self_naming_and_needless_apologies(tmp_path: Path) -> None:
