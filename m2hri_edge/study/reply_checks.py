@@ -252,7 +252,9 @@ def facts_in(said: Iterable[tuple[int, str]], user_id: str, names: Iterable[str]
     facts, names = [], set(names)
     for turn, text in said:
         for sentence in _sentences(text):
-            if _is_question(sentence) or not _FIRST_PERSON_USER.search(sentence.lower()):
+            # a request ("I'd love to see you wave") states nothing about the user
+            if _is_question(sentence) or not _FIRST_PERSON_USER.search(sentence.lower()) or \
+                    requested_actions(sentence):
                 continue
             words = _content(sentence, drop=names)
             if words:
@@ -278,8 +280,8 @@ def perspective_errors(line: RobotLine, facts: list[Fact], names: set[str]) -> l
     """Why ``line`` tells the user's facts as its own or speaks of the user in the third person (empty: fine)."""
     reasons = []
     for name in names:
-        m = re.search(rf"\b{re.escape(name)}(?:'s|\u2019s|\s+(?:{_THIRD_VERBS})\b)|\babout {re.escape(name)}\b",
-                      line.speech)
+        m = re.search(rf"\b{re.escape(name)}(?:'s|\u2019s|\s+(?:{_THIRD_VERBS})\b)|"
+                      rf"\b(?:about|see|watch|hear|help) {re.escape(name)}\b", line.speech)
         if m:
             reasons.append(f"speaks of the user in the third person: {m.group()!r}")
     fact_words = set().union(*(f.words for f in facts)) if facts else set()
@@ -377,7 +379,7 @@ _FAREWELL = re.compile(r"\b(?:good ?bye|bye|see you(?=\s*[.!,]|\s*$|\s+(?:soon|l
 _USER_CLOSES = re.compile(r"\b(?:bye|goodbye|see you|good ?night|thanks|thank you|later|that's all)\b", re.I)
 _NO_MEMORY = re.compile(
     r"\b(?:sorry|apologi[sz]e|unfortunately|afraid)\b.{0,60}\b(?:don'?t|do not|can'?t|cannot|couldn'?t)\s+"
-    r"(?:really\s+)?(?:remember|recall|have (?:any )?(?:specific )?(?:information|memor\w*|record\w*|details|"
+    r"(?:really\s+)?(?:remember|recall|have (?:any )?(?:\w+ ){0,3}?(?:information|memor\w*|record\w*|details|"
     r"knowledge|plans|data))|\bdon'?t (?:remember|recall) anything\b", re.IGNORECASE)
 _USER_ASKS_PAST = re.compile(r"\b(?:remember|recall|forg[eo]t|told you|did i|do i|my|i said|last time)\b", re.I)
 
@@ -440,7 +442,8 @@ _ASSISTANT = re.compile(
     r"\bhere to (?:\w+ and )?(?:help|assist)\b|\bif you need anything\b|\bassist you\b|"
     r"\bhow (?:can|may) i (?:help|assist)\b|\bquestions or tasks\b|"
     r"\bas an ai\b|\blanguage model\b|\b(?:virtual|ai) assistant\b|\bdesigned to (?:help|assist)\b|"
-    r"\bhelp you with (?:anything|any)\b|\banything you need\b", re.IGNORECASE)
+    r"\bhelp you with (?:anything|any)\b|\banything you need\b|"
+    r"\bdon'?t have (?:any )?(?:personal )?(?:preferences|opinions|feelings|experiences)\b", re.IGNORECASE)
 # the planner's role line: "You are Nova, a small humanoid NAO robot, talking with a person and the other robot"
 _ROLE = re.compile(r"\b(?:humanoid|nao) robot\b|\btalking with a person\b|\bthe other robot\b", re.IGNORECASE)
 _PROMPT_TEXTS = tuple(_STYLE[t][i] for t in _STYLE for i in (0, 1)) + \
