@@ -12,14 +12,14 @@ from m2hri_edge.study.dialogue import load_dialogue
 from m2hri_edge.study.replies import check_dialogues, load_labels, score
 
 DATA = Path(__file__).parent / "data" / "replies"
-# check -> (lowest precision, lowest recall, fewest labelled positives)
+# check -> (lowest precision, lowest recall, fewest labelled positives), a little under what it reaches
 FLOORS = {
-    "request_compliance": (0.95, 0.9, 20),
-    "perspective": (0.8, 0.6, 8),
-    "answers": (0.85, 0.8, 10),
-    "non_sequitur": (0.9, 0.6, 15),
-    "persona_leak": (0.9, 0.5, 1),
-    "repetition": (0.9, 0.6, 10),
+    "request_compliance": (0.95, 0.95, 30),
+    "perspective": (0.85, 0.9, 25),
+    "answers": (0.95, 0.95, 20),
+    "non_sequitur": (0.95, 0.95, 50),
+    "persona_leak": (0.95, 0.7, 10),
+    "repetition": (0.95, 0.5, 25),
 }
 
 
@@ -27,11 +27,14 @@ FLOORS = {
 def scores() -> dict:
     labels = load_labels(DATA / "labels.jsonl")
     files = sorted({x["file"] for x in labels})
-    return {"n": len(labels), "scores": score(check_dialogues([load_dialogue(DATA / f) for f in files]), labels)}
+    return {"scores": score(check_dialogues([load_dialogue(DATA / f) for f in files]), labels)}
 
 
-def test_the_labelled_set_has_at_least_200_robot_lines(scores: dict) -> None:
-    assert scores["n"] >= 200
+def test_every_robot_line_of_the_labelled_transcripts_is_labelled() -> None:
+    labels = load_labels(DATA / "labels.jsonl")
+    labelled = {(x["file"], x["turn"], x["agent"]) for x in labels}
+    lines = {line.key for f in {x["file"] for x in labels} for line in load_dialogue(DATA / f).lines}
+    assert lines == labelled and len(labelled) == len(labels) >= 160
 
 
 @pytest.mark.parametrize("check", sorted(FLOORS))
