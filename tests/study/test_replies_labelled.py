@@ -1,5 +1,5 @@
 """The reply checker against robot lines I labelled by hand from real runs (the 0.5B and the 1.5B model, the
-project's demo and scenarios written for this, see docs/REPLIES-FIGURES.md). The thresholds are what the
+project's demo and scenarios written for this, see docs/BENCHMARKS.md, Replies). The thresholds are what the
 checker reaches there; a check whose precision drops misleads researchers, so precision is held highest."""
 
 from __future__ import annotations
