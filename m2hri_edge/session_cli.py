@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from m2hri_edge.config import AppConfig, ConfigError, load_config
+from m2hri_edge.cpu_features import CpuMismatchError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -163,6 +164,9 @@ def _run(args: argparse.Namespace) -> int:
             transcript = run_dir / "transcript.jsonl"
             print(f"loading models for {', '.join(a.name for a in cfg.agents)} ...", file=sys.stderr)
             session, cleanup = open_runtime(cfg, transcript, echo=print)
+        except CpuMismatchError as exc:  # this machine's llama.cpp build, not the config
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
         except _start_errors() as exc:
             message = str(exc) if cfg.source in str(exc) else f"{cfg.source}: could not start: {exc}"
             print(f"error: {message}", file=sys.stderr)
