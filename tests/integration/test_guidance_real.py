@@ -23,6 +23,9 @@ def _prepared(chat, library, cfg):
 
 def test_a_contrast_equal_to_the_prompt_changes_nothing(chat_135m, twin_library, ci_config):
     _, max_tokens, schema, messages = _prepared(chat_135m, twin_library, ci_config)
+    # a cold and a warm prompt can decode differently on AVX2 kernels (other batch shapes), so the
+    # plain and the guided reply are both decoded from the same kept prompt
+    "".join(chat_135m.stream_after(SPEECH_OPENING, messages, schema=schema, max_tokens=max_tokens))
     plain = "".join(chat_135m.stream_after(SPEECH_OPENING, messages, schema=schema, max_tokens=max_tokens))
     guides = dict(chat_135m._guides)
     same = "".join(chat_135m.stream_after(SPEECH_OPENING, messages, schema=schema, max_tokens=max_tokens,
