@@ -17,6 +17,7 @@ _STAGE_COMMANDS = (
     "m2hri_edge.model_manager",  # models list | install | verify
     "m2hri_edge.session_cli",  # run, replay
     "m2hri_edge.eval_cli",  # eval coordination | memory
+    "m2hri_edge.train_cli",  # train addressee
     "m2hri_edge.bench",  # bench loop
     "m2hri_edge.memory.cli",  # memory show | search | export | forget
     "m2hri_edge.perception.cli",  # transcribe

@@ -140,6 +140,14 @@ class CoordinatorConfig:
     # share of the user's turns meant for the robots in this setting (0: as in the fitting data, the
     # hospital dialogues, where two people also talk to each other); shifts the respond prior
     addressed_share: float = field(default=0.0, metadata=bounds(0.0, 0.999))
+    # the trained addressee model (a manifest name or a path to its file; "" = none): the weights file's
+    # "addressee" features read it
+    addressee_model: str = "addressee-minilm"
+    # outcomes beyond answer / silent: "wait" when the runner-up's score is at least wait_ratio of the best
+    # one's, "unclear" when the best score is within unclear_margin below tau, "to_group" for several robots
+    outcomes: bool = False
+    wait_ratio: float = field(default=0.6, metadata=bounds(0.0, 1.0))
+    unclear_margin: float = field(default=0.1, metadata=bounds(0.0, 1.0))
 
 
 @dataclass(frozen=True)

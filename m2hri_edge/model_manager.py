@@ -896,6 +896,8 @@ def models_for_config(config_path: str | Path, manifest: Manifest) -> list[str]:
         wanted.append(("llm.model", cfg.llm.model))
     if cfg.embed.backend in ("sentence_transformers", "numpy"):
         wanted.append(("embed.model", cfg.embed.model))
+    if cfg.coordinator.addressee_model and cfg.session.coordination != "none":
+        wanted.append(("coordinator.addressee_model", cfg.coordinator.addressee_model))
     if cfg.perception.asr_model:
         wanted.append(("perception.asr_model", cfg.perception.asr_model))
     if cfg.perception.vision == "vlm" and cfg.perception.vlm_model:

@@ -23,7 +23,7 @@ from typing import Any, Protocol
 from m2hri_edge.agent import Agent
 from m2hri_edge.backends.base import ChatBackend, Embedder, PrefixCache, StreamingChat
 from m2hri_edge.backends.model_lock import background_priority
-from m2hri_edge.config import AppConfig
+from m2hri_edge.config import AppConfig, ConfigError
 from m2hri_edge.coordination.coordinator import Coordinator, LocalDecider
 from m2hri_edge.coordination.scoring import ScoreModel, SimilarityCache
 from m2hri_edge.execution.base import Executor, RecordingExecutor
@@ -593,6 +593,19 @@ class Components:
     library: ActionLibrary
 
 
+def _addressee_model(cfg: AppConfig, model: ScoreModel) -> Any:
+    """The trained addressee model when the weights file weighs its features (loaded on first use)."""
+    if not model.uses_addressee:
+        return None
+    from m2hri_edge.coordination.addressee_model import load_addressee_model
+
+    if not cfg.coordinator.addressee_model:
+        raise ConfigError(f"{cfg.source}: coordinator.addressee_model is empty but {cfg.coordinator.weights_file} "
+                          f"weighs the addressee model's features; name the model or refit the weights without it")
+    return load_addressee_model(str(resolve_path(cfg, cfg.coordinator.addressee_model))
+                                if Path(cfg.coordinator.addressee_model).suffix else cfg.coordinator.addressee_model)
+
+
 def load_components(cfg: AppConfig, *, chat: ChatBackend | None = None, embedder: Embedder | None = None,
                     library: ActionLibrary | None = None) -> Components:
     """Creates the chat model, the embedder and the action library named in ``cfg``."""
@@ -635,7 +648,7 @@ def build_session(
         model = ScoreModel.load(resolve_path(cfg, cfg.coordinator.weights_file))
         coordinator = Coordinator(cfg.coordinator, model, SimilarityCache(components.embedder), components.chat,
                                   max_robot_turns=cfg.session.max_consecutive_robot_turns,
-                                  llm_timeout_s=cfg.llm.timeout_s)
+                                  llm_timeout_s=cfg.llm.timeout_s, addressee=_addressee_model(cfg, model))
     return Session(cfg, agents, coordinator, executor or RecordingExecutor(echo), gate=gate, perception=perception,
                    transcript=Transcript(transcript_path), session_id=session_id, camera=camera)
 

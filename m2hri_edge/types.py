@@ -164,6 +164,11 @@ class Decision(Record):
     ``rule`` names the layer that decided: "name" (addressed by name), "all" (everyone addressed),
     "model" (calibrated score against tau), "fail_closed" (the model failed), "robot_turn_limit",
     "local" (coordination = "none": each agent decided alone), "empty" (nothing to answer).
+
+    ``outcome`` says what the people should see: "answer" (one robot), "silent", and with
+    ``coordinator.outcomes`` on also "wait" (``standby`` answers only if the selected robot does not),
+    "unclear" (nobody is sure to be meant: ``standby`` asks briefly or looks at the user) and
+    "to_group" (several may answer, in order). ``outcome_reason`` is the score comparison behind it.
     """
 
     turn: int
@@ -173,6 +178,9 @@ class Decision(Record):
     tau: float
     latency_s: float = 0.0
     error: str = ""
+    outcome: str = ""
+    standby: tuple[str, ...] = ()
+    outcome_reason: str = ""
 
 
 @dataclass(frozen=True)

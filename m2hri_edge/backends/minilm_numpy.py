@@ -19,7 +19,7 @@ import contextlib
 import json
 import math
 import threading
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -97,7 +97,11 @@ class NumpyMiniLMEmbedder:
         (1, 384)
     """
 
-    def __init__(self, model_path: str | Path, *, max_batch_tokens: int = 2048) -> None:
+    def __init__(self, model_path: str | Path, *, max_batch_tokens: int = 2048,
+                 overrides: Mapping[str, np.ndarray] | None = None, max_tokens: int | None = None,
+                 model_id: str | None = None) -> None:
+        """``overrides`` replaces tensors of the folder's model by name (a fine-tuned overlay such as the
+        addressee model's top layers); ``max_tokens`` truncates texts shorter than the folder's limit."""
         path = Path(model_path)
         if not path.is_dir():
             raise BackendError(f"embedding model folder not found: {path}")
@@ -113,13 +117,15 @@ class NumpyMiniLMEmbedder:
         _check_pooling(path / pooling_dir / "config.json", int(config["hidden_size"]))
         _check_architecture(path / "config.json", config)
 
-        self._bert = _load_bert(path / "model.safetensors", config)
+        self._bert = _load_bert(path / "model.safetensors", config, overrides or {})
         self.max_seq_length = min(int(st_config["max_seq_length"]), int(config["max_position_embeddings"]))
+        if max_tokens is not None:
+            self.max_seq_length = min(self.max_seq_length, int(max_tokens))
         self._lower = bool(st_config.get("do_lower_case", False))
         self._tokenizer = _load_tokenizer(path / "tokenizer.json", self.max_seq_length)
         self.dim = int(config["hidden_size"])
         # the folder's name, as SentenceTransformerEmbedder reports it: memory stores check it on open
-        self.model_id = path.name
+        self.model_id = model_id or path.name
         self.max_batch_tokens = max(int(max_batch_tokens), self.max_seq_length)
         # the forward pass is thread-safe, but concurrent calls would each hold a chunk's activations and
         # compete for the same BLAS threads; one at a time keeps peak memory at one chunk
@@ -209,7 +215,7 @@ def _check_architecture(file: Path, config: dict[str, Any]) -> None:
             )
 
 
-def _load_bert(file: Path, config: dict[str, Any]) -> _Bert:
+def _load_bert(file: Path, config: dict[str, Any], overrides: Mapping[str, np.ndarray]) -> _Bert:
     try:
         from safetensors.numpy import load_file
     except ImportError as exc:  # pragma: no cover - depends on the environment
@@ -220,6 +226,11 @@ def _load_bert(file: Path, config: dict[str, Any]) -> _Bert:
         tensors = load_file(str(file))
     except Exception as exc:  # noqa: BLE001 - safetensors raises its own error types for bad files
         raise BackendError(f"{file}: not a readable safetensors file ({exc})") from exc
+    for name, value in overrides.items():
+        key = name if name in tensors else f"bert.{name}"
+        if key not in tensors or tensors[key].shape != value.shape:
+            raise BackendError(f"override {name!r} {value.shape} matches no tensor of {file}")
+        tensors[key] = value
 
     def get(name: str) -> np.ndarray:
         # some exports prefix every name with the architecture ("bert.embeddings...")

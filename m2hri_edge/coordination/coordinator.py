@@ -19,10 +19,11 @@ import logging
 import math
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from m2hri_edge.backends.base import BackendError, ChatBackend, ChatResult, Message
 from m2hri_edge.config import CoordinatorConfig
+from m2hri_edge.coordination.addressee_model import AddresseeModel
 from m2hri_edge.coordination.addressing import Addressing, find_addressing
 from m2hri_edge.coordination.scoring import (
     ScoreModel,
@@ -161,8 +162,10 @@ class Coordinator:
         *,
         max_robot_turns: int = 3,
         llm_timeout_s: float = 20.0,
+        addressee: AddresseeModel | None = None,
     ) -> None:
         self.cfg = cfg
+        self.addressee = addressee
         self.model = model.with_addressed_share(cfg.addressed_share) if cfg.addressed_share else model
         self.similarity = similarity
         self.chat = chat
@@ -212,6 +215,8 @@ class Coordinator:
             "robot_mentioned": float(any(n not in addressing.vocative for n in addressing.named)),
             "human_sim_margin": human_sim - robot_sim if human_last and robot_last else 0.0,
         }
+        trained = self.addressee.scores(text, {c.name: memory.said_by(c.name) for c in candidates}) if (
+            self.addressee is not None) else {}
         own = [u.text for u in lines if u.speaker == speaker][-4:]
         since_user = _lines_since(lines, {speaker})
         words = content_words(text)
@@ -239,11 +244,46 @@ class Coordinator:
                 "mentions_user": float(bool(user_id) and any(mentions(t, user_id) for t in theirs)),
                 "user_mentioned": float(any(mentions(t, a) for t in own for a in aliases)),
                 "overlap": len(words & heard) / len(words) if words else 0.0,
+                "addressee": trained.get(c.name, 0.0),
+                "addressee_margin": trained.get(c.name, 0.0) - max(
+                    (v for n, v in trained.items() if n != c.name), default=0.0),
             }
         return turn, per_agent
 
     def decide(self, turn: int, text: str, candidates: Sequence[Candidate], memory: WorkingMemory) -> Decision:
-        """Selects the agents that answer ``text``, in order, with scores and reasons."""
+        """Selects the agents that answer ``text``, in order, with scores, reasons and the outcome."""
+        decision = self._with_outcome(self._decide(turn, text, candidates, memory))
+        log.info("turn %d: %s %s (%s)", turn, decision.outcome, ", ".join(decision.selected) or "-",
+                 decision.outcome_reason)
+        return decision
+
+    def _with_outcome(self, d: Decision) -> Decision:
+        """answer / silent, and with cfg.outcomes wait / unclear / to_group, from the scores against tau."""
+        ranked = sorted(d.scores, key=lambda s: -s.score)
+        on = self.cfg.outcomes
+        standby: tuple[str, ...] = ()
+        if d.selected and on and (d.rule == "all" or len(d.selected) > 1):
+            outcome = "to_group"
+            why = "everyone addressed" if d.rule == "all" else f"{len(d.selected)} robots reach tau={d.tau:.2f}"
+        elif d.selected:
+            outcome, why = "answer", f"rule {d.rule}"
+            top = next((s.score for s in ranked if s.agent == d.selected[0]), 0.0)
+            runner = next((s for s in ranked if s.agent not in d.selected), None)
+            if d.rule == "model":
+                why = f"{d.selected[0]} r={top:.2f} >= tau={d.tau:.2f}"
+                if on and runner is not None and runner.score >= self.cfg.wait_ratio * top:
+                    outcome, standby = "wait", (runner.agent,)
+                    why += f"; {runner.agent} r={runner.score:.2f} >= {self.cfg.wait_ratio:.2f} x {top:.2f}: it waits"
+        else:
+            outcome, why = "silent", f"rule {d.rule}"
+            if d.rule == "model" and ranked:
+                why = f"best r={ranked[0].score:.2f} < tau={d.tau:.2f}"
+                if on and ranked[0].score >= d.tau - self.cfg.unclear_margin:
+                    outcome, standby = "unclear", (ranked[0].agent,)
+                    why += f" by less than {self.cfg.unclear_margin:.2f}: {ranked[0].agent} checks"
+        return replace(d, outcome=outcome, standby=standby, outcome_reason=why)
+
+    def _decide(self, turn: int, text: str, candidates: Sequence[Candidate], memory: WorkingMemory) -> Decision:
         start = time.perf_counter()
         if not text.strip():
             return Decision(turn, (), (), "empty", self.tau, time.perf_counter() - start)

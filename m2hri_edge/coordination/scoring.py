@@ -60,6 +60,8 @@ ADDRESS_FEATURES = (
     "mentions_user",  # this agent's recent lines name the speaker
     "user_mentioned",  # the speaker's recent lines named this agent
     "overlap",  # share of the utterance's content words found in this agent's recent lines
+    "addressee",  # the trained addressee model's cosine of the utterance to this agent's last lines
+    "addressee_margin",  # addressee minus the best other agent's
 )
 FEATURES = RESPOND_FEATURES + ADDRESS_FEATURES
 
@@ -212,6 +214,11 @@ class ScoreModel:
         shares = self.shares(per_agent)
         best = max(shares.values(), default=1.0) or 1.0
         return {a: p * s / best for a, s in shares.items()}
+
+    @property
+    def uses_addressee(self) -> bool:
+        """Whether the trained addressee model's features carry weight (the coordinator must load it)."""
+        return any(abs(self.address.get(k, 0.0)) > 1e-9 for k in ("addressee", "addressee_margin"))
 
     @property
     def uses_llm(self) -> bool:
