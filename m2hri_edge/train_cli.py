@@ -26,12 +26,16 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     addr.add_argument("--layers", type=int, default=3, help="top encoder layers fine-tuned and shipped")
     addr.add_argument("--val-limit", type=int, default=2000, help="validation examples scored")
     addr.add_argument("--base", type=Path, default=None, help="base model folder (default: the installed all-minilm-l6-v2)")
+    addr.add_argument("--steps", type=int, default=None,
+                      help="end at this step of the planned schedule and export (rerun with more to go on)")
     addr.add_argument("--threads", type=int, default=1, help="torch threads (the machine is shared)")
     addr.set_defaults(func=_addressee)
     parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
 
 
 def _check(args: argparse.Namespace) -> str | None:
+    if args.steps is not None and args.steps < 1:
+        return f"--steps must be at least 1, got {args.steps}"
     for name in ("epochs", "batch", "block", "layers", "threads", "val_limit"):
         if getattr(args, name) < 1:
             return f"--{name.replace('_', '-')} must be at least 1, got {getattr(args, name)}"
@@ -85,7 +89,7 @@ def _addressee(args: argparse.Namespace) -> int:
           file=sys.stderr)
     start = time.perf_counter()
     try:
-        report = train(train_set, val_set, base, args.out, cfg)
+        report = train(train_set, val_set, base, args.out, cfg, end_at=args.steps)
     except ValueError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -236,11 +236,13 @@ def _progress(done: int, total: int, loss: float, started: float, first: int) ->
 
 
 def train(train_set: Sequence[Example], val_set: Sequence[Example], base: Path, out: Path, cfg: TrainConfig,
-          *, log_every: int = 10, stop_after: int | None = None) -> dict:
+          *, log_every: int = 10, stop_after: int | None = None, end_at: int | None = None) -> dict:
     """Fine-tunes, checkpointing to ``out/checkpoint.pt`` (a rerun with the same arguments resumes), and
     writes the shipped layers to ``out/ADAPTER_FILE`` and the figures to ``out/training.json``.
 
     ``stop_after`` ends the run after that many steps with a checkpoint, as an interruption would.
+    ``end_at`` ends training at that step of the planned schedule and exports (a shorter run whose
+    weights are the same as the full run's at that step; a rerun with a larger ``end_at`` resumes).
     """
     torch.manual_seed(cfg.seed)
     out.mkdir(parents=True, exist_ok=True)
@@ -249,7 +251,7 @@ def train(train_set: Sequence[Example], val_set: Sequence[Example], base: Path, 
     ckpt = out / "checkpoint.pt"
     plan = [batches(train_set, cfg, e) for e in range(cfg.epochs)]
     total = sum(len(p) for p in plan)
-    state: dict = {"step": 0, "config": asdict(cfg), "validation": [], "seconds": 0.0, "losses": []}
+    state: dict = {"step": 0, "config": asdict(cfg), "validation": [], "seconds": 0.0, "losses": [], "planned": total}
     if ckpt.is_file():
         saved = torch.load(ckpt, weights_only=False)
         if saved["state"]["config"] != asdict(cfg):
@@ -270,6 +272,8 @@ def train(train_set: Sequence[Example], val_set: Sequence[Example], base: Path, 
             step += 1
             if step <= state["step"]:
                 continue
+            if end_at is not None and step > end_at:
+                break
             batch = [train_set[i] for i in idx]
             texts = _texts(batch)
             vec = dict(zip(texts, encoder.embed(texts), strict=True))
@@ -293,13 +297,19 @@ def train(train_set: Sequence[Example], val_set: Sequence[Example], base: Path, 
                 state["seconds"] += time.perf_counter() - last_save
                 last_save = time.perf_counter()
                 _save_checkpoint(ckpt, encoder, opt, state)
+        if end_at is not None and step > end_at:
+            break
         if step > first and not any(v.get("epoch") == epoch + 1 for v in state["validation"]):
             state["validation"].append({"step": step, "epoch": epoch + 1, **evaluate(encoder, val_set)})
             print(f"validation after epoch {epoch + 1}: {state['validation'][-1]}", file=sys.stderr)
             state["seconds"] += time.perf_counter() - last_save
             last_save = time.perf_counter()
             _save_checkpoint(ckpt, encoder, opt, state)
+    if state["validation"][-1]["step"] != state["step"]:
+        state["validation"].append({"step": state["step"], **evaluate(encoder, val_set)})
+        print(f"validation at step {state['step']}: {state['validation'][-1]}", file=sys.stderr)
     state["seconds"] += time.perf_counter() - last_save
+    _save_checkpoint(ckpt, encoder, opt, state)
     return _export(encoder, out, cfg, state, base)
 
 
@@ -311,7 +321,8 @@ def _export(encoder: Encoder, out: Path, cfg: TrainConfig, state: dict, base: Pa
             "validation": json.dumps(state["validation"][-1] if state["validation"] else {})}
     tensors = {k: v.to(torch.float16).contiguous() for k, v in encoder.exported().items()}
     save_file(tensors, str(out / ADAPTER_FILE), metadata=meta)
-    report = {"config": asdict(cfg), "steps": state["step"], "train_seconds": round(state["seconds"], 1),
+    report = {"config": asdict(cfg), "steps": state["step"], "planned_steps": state.get("planned", state["step"]),
+              "train_seconds": round(state["seconds"], 1),
               "validation": state["validation"], "adapter": str(out / ADAPTER_FILE)}
     (out / "training.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
     return report

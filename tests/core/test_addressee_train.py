@@ -120,6 +120,9 @@ def test_an_interrupted_run_resumes_to_the_same_weights(toy: tuple[Path, Path], 
     _run(toy, tmp_path / "whole")
     assert _run(toy, tmp_path / "cut", stop_after=7) == {"stopped_at": 7}
     assert (tmp_path / "cut" / "checkpoint.pt").is_file() and not (tmp_path / "cut" / T.ADAPTER_FILE).exists()
+    # a run ended early (--steps) exports at that step, and a rerun without it goes on from there
+    assert _run(toy, tmp_path / "cut", end_at=12)["steps"] == 12
+    assert (tmp_path / "cut" / T.ADAPTER_FILE).is_file()
     report = _run(toy, tmp_path / "cut")
     assert report["steps"] == sum(len(T.batches(split(load_training_examples(toy[1]), 0.25)[0], CFG, e))
                                   for e in range(CFG.epochs))
