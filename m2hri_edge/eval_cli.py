@@ -26,6 +26,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     coord.add_argument("--out", default="configs/coordinator_weights.toml", help="weights file to write with --fit")
     coord.add_argument("--llm", action="store_true", help="also compute the chat model's probability feature (slow)")
     coord.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
+    coord.add_argument("--addressee-model", default=None,
+                       help="trained addressee model (manifest name or file; default: the config's; '' = none)")
+    coord.add_argument("--latency-turns", type=int, default=200, help="two-way turns timed through decide()")
     coord.set_defaults(func=_coordination)
     for module_name, fn in (("m2hri_edge.memory.evaluation", "register_eval"),
                             ("m2hri_edge.study.evaluation", "register_eval")):
@@ -40,8 +43,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _coordination(args: argparse.Namespace) -> int:
+    from m2hri_edge.backends.base import BackendError
     from m2hri_edge.backends.factory import make_chat_backend, make_embedder
     from m2hri_edge.config import load_config
+    from m2hri_edge.coordination.addressee_model import load_addressee_model
     from m2hri_edge.coordination.evaluation import (
         cross_validate,
         featurize_all,
@@ -66,13 +71,21 @@ def _coordination(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     chat = make_chat_backend(cfg.llm) if args.llm else None
-    coordinator = make_coordinator(make_embedder(cfg.embed), chat=chat)
+    setting = cfg.coordinator.addressee_model if args.addressee_model is None else args.addressee_model
+    try:
+        addressee = load_addressee_model(setting)
+    except BackendError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    embedder = make_embedder(cfg.embed)
+    coordinator = make_coordinator(embedder, chat=chat, addressee=addressee)
     print(f"{len(cases)} turns from {args.data} (limit {args.limit or 'none'}"
-          f"{', with the chat model' if chat else ''})", file=sys.stderr)
+          f"{', with the chat model' if chat else ''}; addressee model {setting or 'none'})", file=sys.stderr)
     items = featurize_all(coordinator, cases, chat=chat, progress=stderr_progress)
     pred = cross_validate(items, coordinator, priors=_PRIORS, progress=stderr_progress)
-    figures = {"turns": len(items), "embedder": cfg.embed.model, "limit": args.limit,
+    figures = {"turns": len(items), "embedder": cfg.embed.model, "addressee_model": setting, "limit": args.limit,
                "folds": "5, by dialogue / conversation (two-way: contiguous blocks)", **report(items, pred)}
+    figures["issue28"] = _side_by_side(args, cfg, items, coordinator, pred, embedder, addressee, cases)
     if args.fit:
         model = fit(items, priors=_PRIORS)
         hospital = figures.get("hospital", {}).get("coordinator", {})
@@ -103,3 +116,63 @@ def _coordination(args: argparse.Namespace) -> int:
     if args.json:
         args.json.write_text(text + "\n", encoding="utf-8")
     return 0
+
+
+_DROP = ("addressee", "addressee_margin")
+
+
+def _headline(rep: dict) -> dict[str, float]:
+    """The issue's three targets and the hospital figures, from one report()."""
+    out = {}
+    if "two_way" in rep:
+        out["two_way_right_only"] = round(rep["two_way"]["coordinator"]["right_only"], 4)
+    if "irc" in rep:
+        out["irc_implicit_right_only"] = round(rep["irc"]["implicit"]["right_only"], 4)
+        out["irc_named_right_only"] = round(rep["irc"]["explicit"]["right_only"], 4)
+    if "hospital" in rep:
+        h = rep["hospital"]["coordinator"]
+        out |= {k: round(h[k], 4) for k in ("answer_recall", "silence_precision", "silence_f1")}
+    overlap = [rep[t]["coordinator"]["overlap"] for t in ("two_way", "irc") if t in rep]
+    out["overlap_max"] = round(max(overlap, default=0.0), 4)
+    return out
+
+
+def _side_by_side(args, cfg, items, coordinator, pred, embedder, addressee, cases) -> dict:
+    """The trained model alone, the coordinator with it and without it (both refitted out of fold), and
+    the shipped weights file as it is; the single-feature check; outcome counts; decide() latency."""
+    from m2hri_edge.coordination.addressee_eval import (
+        decide_latency,
+        model_alone,
+        outcome_counts,
+        single_feature_check,
+    )
+    from m2hri_edge.coordination.evaluation import cross_validate, make_coordinator, report
+    from m2hri_edge.coordination.scoring import ScoreModel
+    from m2hri_edge.session import resolve_path
+
+    out: dict = {"with_model_out_of_fold": _headline(report(items, pred))}
+    old = cross_validate(items, coordinator, priors=_PRIORS, drop=_DROP)
+    out["old_coordinator_out_of_fold"] = _headline(report(items, old))
+    weights = resolve_path(cfg, cfg.coordinator.weights_file)
+    shipped = ScoreModel.load(weights)
+    out["shipped_weights"] = {"file": str(cfg.coordinator.weights_file), "uses_addressee_model": shipped.uses_addressee,
+                              **_headline(report(items, cross_validate(items, coordinator, fixed=shipped)))}
+    if addressee is not None:
+        out["model_alone"] = model_alone(items)
+    out["single_feature_check"] = single_feature_check(items, pred)
+    out["outcomes"] = outcome_counts(items, pred)
+    two_way = [c for c in cases if c.task == "two_way"]
+    if two_way and args.latency_turns > 0:
+        from m2hri_edge.coordination.addressee_model import AddresseeModel
+        from m2hri_edge.coordination.scoring import SimilarityCache
+
+        def fresh():
+            model = AddresseeModel(addressee.base, addressee.adapter) if addressee is not None else None
+            if model is not None:
+                model.scores("warm up", {"a": ["load the encoder"]})
+            return make_coordinator(SimilarityCache(embedder), model=shipped, addressee=model)
+
+        out["decide_latency_two_robots"] = decide_latency(fresh, two_way, args.latency_turns)
+    for name, section in out.items():
+        print(f"  {name}: {section}", file=sys.stderr)
+    return out

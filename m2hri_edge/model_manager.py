@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path, PurePosixPath
 from typing import Any, BinaryIO, Literal
 
-ROLES = ("chat", "embed", "asr", "vision")
+ROLES = ("chat", "embed", "asr", "vision", "addressee")
 KINDS = ("file", "folder")
 MODELS_DIR_ENV = "M2HRI_MODELS_DIR"
 MANIFEST_ENV = "M2HRI_MANIFEST"

@@ -419,6 +419,15 @@ REAL = mm.load_manifest()
 @pytest.mark.parametrize("entry", REAL.entries, ids=REAL.names)
 def test_every_manifest_entry(entry: mm.ModelEntry) -> None:
     assert entry.role in mm.ROLES and entry.licence and entry.upstream
+    if entry.role == "addressee":
+        # trained here: the file is committed under models/ and installed from there, checksum checked
+        [source] = entry.sources
+        [rel] = source.paths
+        committed = Path(mm.__file__).resolve().parents[1] / "models" / rel
+        assert source.type == "local" and committed.is_file()
+        assert committed.stat().st_size == entry.size <= 25_000_000
+        assert hashlib.sha256(committed.read_bytes()).hexdigest() == entry.sha256
+        return
     assert [s.type for s in entry.sources] == ["local", "packages"]
     parts = entry.sources[1].parts
     for p in parts:

@@ -29,6 +29,8 @@ import numpy as np
 
 from m2hri_edge.backends.base import ChatBackend, Embedder
 from m2hri_edge.config import CoordinatorConfig
+from m2hri_edge.coordination.addressee_data import strip_names
+from m2hri_edge.coordination.addressee_model import AddresseeModel
 from m2hri_edge.coordination.addressing import find_addressing
 from m2hri_edge.coordination.coordinator import _ANYONE, Candidate, Coordinator, LLMProbeError, llm_probe
 from m2hri_edge.coordination.scoring import (
@@ -170,10 +172,12 @@ def featurize(coordinator: Coordinator, case: Case, chat: ChatBackend | None = N
 
 
 def make_coordinator(embedder: Embedder | SimilarityCache, model: ScoreModel | None = None,
-                     chat: ChatBackend | None = None) -> Coordinator:
-    """A coordinator with the default config whose embeddings are cached across calls."""
+                     chat: ChatBackend | None = None, addressee: AddresseeModel | None = None,
+                     cfg: CoordinatorConfig | None = None) -> Coordinator:
+    """A coordinator (default config, outcomes on) whose embeddings are cached across calls."""
     cache = embedder if isinstance(embedder, SimilarityCache) else SimilarityCache(embedder, capacity=200_000)
-    return Coordinator(CoordinatorConfig(), model or ScoreModel({}, 0.0, {}, 0.5), cache, chat)
+    return Coordinator(cfg or CoordinatorConfig(outcomes=True), model or ScoreModel({}, 0.0, {}, 0.5), cache, chat,
+                       addressee=addressee)
 
 
 def featurize_all(coordinator: Coordinator, cases: Sequence[Case], *, chat: ChatBackend | None = None,
@@ -184,6 +188,13 @@ def featurize_all(coordinator: Coordinator, cases: Sequence[Case], *, chat: Chat
         coordinator.similarity.vectors(texts[start:start + batch])
         if progress:
             progress("embedding", min(start + batch, len(texts)), len(texts))
+    if coordinator.addressee is not None:
+        lines = list(dict.fromkeys(x for c in cases for _, x in c.context))
+        replies = [strip_names(c.text, c.agents) or c.text for c in cases]
+        for start in range(0, len(lines) + len(replies), batch):
+            coordinator.addressee.warm((lines + replies)[start:start + batch], batch=batch)
+            if progress:
+                progress("addressee model", min(start + batch, len(lines) + len(replies)), len(lines) + len(replies))
     items = []
     for n, case in enumerate(cases, start=1):
         items.append(featurize(coordinator, case, chat))
@@ -218,7 +229,8 @@ def fit_conditional_logit(groups: Sequence[np.ndarray], targets: Sequence[int], 
     return w
 
 
-def fit(items: Sequence[Item], *, l2: float = 1.0, priors: dict[str, float] | None = None) -> ScoreModel:
+def fit(items: Sequence[Item], *, l2: float = 1.0, priors: dict[str, float] | None = None,
+        drop: Sequence[str] = ()) -> ScoreModel:
     """Respond part and tau on the hospital turns, address part on the addressee items.
 
     The name columns are blanked before fitting (NOT_FITTED): on the IRC set the weights would mostly
@@ -235,14 +247,14 @@ def fit(items: Sequence[Item], *, l2: float = 1.0, priors: dict[str, float] | No
     if addr:
         masked = [it.x.copy() for it in addr]
         for x in masked:
-            for name in NOT_FITTED:
+            for name in (*NOT_FITTED, *drop):
                 x[:, ADDRESS_FEATURES.index(name)] = 0.0
         # the two-way set is balanced against recency, the IRC one is not: each set counts equally
         per_task = {t: sum(it.case.task == t for it in addr) for t in {it.case.task for it in addr}}
         weights = [len(addr) / (len(per_task) * per_task[it.case.task]) for it in addr]
         w = fit_conditional_logit(masked, [it.target for it in addr], l2=l2, weights=weights)
         address = dict(zip(ADDRESS_FEATURES, map(float, w), strict=True))
-    address.update(priors or {})
+    address.update({k: v for k, v in (priors or {}).items() if k not in drop})
     share = float(np.mean([it.target >= 0 for it in resp])) if resp else 0.0
     model = ScoreModel(respond, bias, address, 0.5, addressed_share=share)
     return replace(model, tau=choose_tau(resp, model))
@@ -319,22 +331,29 @@ class Predictions:
 
     outcomes: list[str]  # per case, at the tau fitted on the other folds
     picks: list[int]  # per case, the agent with the highest score (-1 when there are none)
+    labels: list[str]  # per case, Decision.outcome (answer / silent / wait / unclear / to_group)
     answered_at: dict[float, list[bool]]  # hospital: tau -> answered, per hospital case in order
     taus: list[float]  # the tau of each fold
 
 
 def cross_validate(items: Sequence[Item], coordinator: Coordinator, *, l2: float = 1.0,
-                   priors: dict[str, float] | None = None, progress: Progress | None = None) -> Predictions:
-    """Each case is decided by a coordinator whose model and tau were fitted without its fold."""
+                   priors: dict[str, float] | None = None, progress: Progress | None = None,
+                   drop: Sequence[str] = (), fixed: ScoreModel | None = None) -> Predictions:
+    """Each case is decided by a coordinator whose model and tau were fitted without its fold.
+
+    ``drop`` leaves address features out of the fit (the coordinator without the trained model);
+    ``fixed`` decides every fold with that model instead (the shipped weights, nothing fitted)."""
     folds = fold_of([it.case for it in items])
     outcomes = [""] * len(items)
+    labels = [""] * len(items)
     picks = [-1] * len(items)
     hospital = [i for i, it in enumerate(items) if it.case.task == "hospital"]
     answered_at = {tau: [False] * len(hospital) for tau in TAU_GRID}
     taus = []
     done = 0
     for k in range(FOLDS):
-        model = fit([it for it, f in zip(items, folds, strict=True) if f != k], l2=l2, priors=priors)
+        model = fixed or fit([it for it, f in zip(items, folds, strict=True) if f != k], l2=l2, priors=priors,
+                             drop=drop)
         taus.append(model.tau)
         coordinator.model = model
         for i, (it, f) in enumerate(zip(items, folds, strict=True)):
@@ -343,6 +362,7 @@ def cross_validate(items: Sequence[Item], coordinator: Coordinator, *, l2: float
             cands, wm = _inputs(it.case)
             decision = coordinator.decide(len(it.case.context), it.case.text, cands, wm)
             outcomes[i] = _outcome(decision, it.case)
+            labels[i] = decision.outcome
             picks[i] = it.case.agents.index(max(decision.scores, key=lambda s: s.score).agent) if decision.scores else -1
             done += 1
             if progress and done % 200 == 0:
@@ -355,7 +375,7 @@ def cross_validate(items: Sequence[Item], coordinator: Coordinator, *, l2: float
                     answered_at[tau][j] = bool(coordinator.decide(0, items[i].case.text, cands, wm).selected)
     if progress:
         progress("deciding", len(items), len(items))
-    return Predictions(outcomes, picks, answered_at, taus)
+    return Predictions(outcomes, picks, labels, answered_at, taus)
 
 
 def _shares(outcomes: Sequence[str]) -> dict[str, float]:
