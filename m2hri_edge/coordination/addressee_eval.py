@@ -79,8 +79,8 @@ def _single_respond(items: Sequence[Item], folds: list[int], col: int) -> dict[s
 
 
 def single_feature_check(items: Sequence[Item], pred: Predictions) -> dict:
-    """The fitted combination against its best single feature on each set: right robot only (address
-    sets) and silence F1 (hospital), every figure out of fold."""
+    """The fitted combination against its best single feature on each set: which robot is ranked first
+    (address sets; ties among a single feature's values split) and silence F1 (hospital), out of fold."""
     folds = fold_of([it.case for it in items])
     out: dict = {}
     varied = [j for j, f in enumerate(ADDRESS_FEATURES)
@@ -93,9 +93,13 @@ def single_feature_check(items: Sequence[Item], pred: Predictions) -> dict:
         singles = {f: float(np.mean([c[i] for i in idx])) for f, c in credits.items()}
         best = max(singles, key=singles.get) if singles else ""
         combo = float(np.mean([pred.outcomes[i] == "right_only" for i in idx]))
-        out[name] = {"combination_right_only": round(combo, 4), "best_single_feature": best,
-                     "best_single": round(singles.get(best, 0.0), 4),
-                     "ok": combo >= singles.get(best, 0.0) - 1e-9}
+        ranked = float(np.mean([pred.picks[i] == items[i].target for i in idx]))
+        top = singles.get(best, 0.0)
+        # ok: the combination's ranking (its top-scored robot) is at least the best single feature's;
+        # right_only also pays for turns the respond part leaves unanswered
+        out[name] = {"combination_top_score": round(ranked, 4), "combination_right_only": round(combo, 4),
+                     "best_single_feature": best, "best_single": round(top, 4), "ok": ranked >= top - 1e-9,
+                     "right_only_ok": combo >= top - 1e-9}
     hospital = [i for i, it in enumerate(items) if it.case.task == "hospital"]
     if hospital:
         truth = np.array([items[i].target >= 0 for i in hospital])

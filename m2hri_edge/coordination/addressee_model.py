@@ -106,10 +106,17 @@ def load_addressee_model(setting: str) -> AddresseeModel | None:
     """
     if not setting:
         return None
-    from m2hri_edge.model_manager import resolve
+    from m2hri_edge.model_manager import ModelNotInstalledError, default_store, resolve
 
     try:
-        adapter = Path(setting) if Path(setting).is_file() else resolve(setting)
+        if Path(setting).is_file():
+            adapter = Path(setting)
+        else:
+            try:
+                adapter = resolve(setting)
+            except ModelNotInstalledError:
+                # the shipped model is committed in the repository: installing it is a verified local copy
+                [adapter] = default_store().install([setting], progress=False)
         base = resolve(BASE_NAME)
     except Exception as exc:  # noqa: BLE001 - the model manager's errors say which model and how to install it
         raise BackendError(f"coordinator.addressee_model = {setting!r}: {exc}") from exc

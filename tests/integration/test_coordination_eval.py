@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from m2hri_edge.cli import main
+from m2hri_edge.coordination.addressee_model import load_addressee_model
 from m2hri_edge.coordination.scoring import ScoreModel
 
 from .conftest import CI_CONFIG, _resolve
@@ -23,10 +24,11 @@ def slice_run(tmp_path_factory):
     if not DATA.is_dir():
         pytest.skip(f"{DATA} is absent: the coordination dev data is not part of the repository")
     _resolve("all-minilm-l6-v2")
+    load_addressee_model("addressee-minilm")  # committed: installs from the repository when it is not yet
     out = tmp_path_factory.mktemp("coord")
     figures, weights = out / "figures.json", out / "w.toml"
     rc = main(["eval", "coordination", "--data", str(DATA), "--config", str(CI_CONFIG), "--limit", "40",
-               "--fit", "--out", str(weights), "--json", str(figures)])
+               "--fit", "--out", str(weights), "--json", str(figures), "--latency-turns", "20"])
     assert rc == 0
     return json.loads(figures.read_text()), weights
 
@@ -51,6 +53,23 @@ def test_eval_reports_every_measure_beside_the_baselines(slice_run):
     assert recalls == sorted(recalls, reverse=True)  # a higher tau never answers more turns
     assert hospital["baselines"]["always_answer"]["answer_recall"] == 1.0
     assert hospital["baselines"]["always_answer"]["interruption_rate"] == 1.0
+
+
+@pytest.mark.model
+def test_the_trained_model_is_reported_beside_the_old_coordinator(slice_run):
+    figures, _ = slice_run
+    side = figures["issue28"]
+    assert set(side) >= {"with_model_out_of_fold", "old_coordinator_out_of_fold", "shipped_weights", "model_alone",
+                         "single_feature_check", "outcomes", "decide_latency_two_robots"}
+    for section in ("with_model_out_of_fold", "old_coordinator_out_of_fold", "shipped_weights"):
+        assert set(side[section]) >= {"two_way_right_only", "irc_implicit_right_only", "irc_named_right_only"}
+    check = side["single_feature_check"]
+    assert set(check) == {"two_way", "irc", "irc_implicit", "hospital", "all_ok"}
+    assert check["all_ok"] == all(v["ok"] for k, v in check.items() if k != "all_ok")
+    for task, shares in side["outcomes"].items():
+        assert shares["n"] == 40 and sum(v for k, v in shares.items() if k != "n") == pytest.approx(1.0), task
+        assert set(shares) - {"n"} <= {"answer", "silent", "wait", "unclear", "to_group"}
+    assert side["decide_latency_two_robots"]["turns"] == 20
 
 
 @pytest.mark.model
