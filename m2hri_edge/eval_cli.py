@@ -91,7 +91,7 @@ def _coordination(args: argparse.Namespace) -> int:
         hospital = figures.get("hospital", {}).get("coordinator", {})
         two_way = figures.get("two_way", {}).get("coordinator", {})
         implicit = figures.get("irc", {}).get("implicit", {})
-        model = replace(model, provenance={
+        model = replace(model, provenance={**model.provenance,
             "fitted_by": "m2hri eval coordination --fit" + (" --llm" if args.llm else "") +
                          (f" --limit {args.limit}" if args.limit else ""),
             "data": "eval/coordination: addressee_2way_dev.jsonl + addressee_irc_dev.jsonl + hri_hospital_dev",

@@ -249,15 +249,64 @@ def fit(items: Sequence[Item], *, l2: float = 1.0, priors: dict[str, float] | No
         for x in masked:
             for name in (*NOT_FITTED, *drop):
                 x[:, ADDRESS_FEATURES.index(name)] = 0.0
-        # the two-way set is balanced against recency, the IRC one is not: each set counts equally
-        per_task = {t: sum(it.case.task == t for it in addr) for t in {it.case.task for it in addr}}
-        weights = [len(addr) / (len(per_task) * per_task[it.case.task]) for it in addr]
-        w = fit_conditional_logit(masked, [it.target for it in addr], l2=l2, weights=weights)
+        w, two_way_share = _balanced_address_fit(addr, masked, l2)
         address = dict(zip(ADDRESS_FEATURES, map(float, w), strict=True))
     address.update({k: v for k, v in (priors or {}).items() if k not in drop})
     share = float(np.mean([it.target >= 0 for it in resp])) if resp else 0.0
-    model = ScoreModel(respond, bias, address, 0.5, addressed_share=share)
+    model = ScoreModel(respond, bias, address, 0.5, addressed_share=share,
+                       provenance={"two_way_share": two_way_share} if addr else {})
     return replace(model, tau=choose_tau(resp, model))
+
+
+# share of the address part's loss given to the two-way set, tried by _balanced_address_fit
+BALANCE_GRID = (0.5, 0.65, 0.8, 0.9, 0.97)
+
+
+def _ranking_credit(xs: Sequence[np.ndarray], targets: Sequence[int], w: np.ndarray) -> float:
+    """Mean credit of the top score x . w (1/k when the target is among k tied at the top)."""
+    credit = 0.0
+    for x, t in zip(xs, targets, strict=True):
+        z = x @ w
+        top = np.flatnonzero(np.isclose(z, z.max()))
+        credit += 1.0 / len(top) if t in top else 0.0
+    return credit / max(1, len(xs))
+
+
+def _best_single(xs: Sequence[np.ndarray], targets: Sequence[int]) -> float:
+    """The best credit any one feature column reaches alone, in either direction."""
+    best = 0.0
+    for j in range(xs[0].shape[1]):
+        if any(np.ptp(x[:, j]) > 0 for x in xs):
+            unit = np.eye(xs[0].shape[1])[j]
+            best = max(best, _ranking_credit(xs, targets, unit), _ranking_credit(xs, targets, -unit))
+    return best
+
+
+def _balanced_address_fit(addr: Sequence[Item], masked: Sequence[np.ndarray], l2: float) -> tuple[np.ndarray, float]:
+    """The address weights whose ranking beats the best single feature by the widest margin on its
+    weakest set (two-way, IRC implicit), over a grid of how much the two-way set counts.
+
+    The two-way set is built so that recency is worthless; in natural IRC it is informative. Weighted
+    equally, the fit kept a recency weight that made it worse than similarity alone on two-way.
+    """
+    targets = [it.target for it in addr]
+    sets = {"two_way": [i for i, it in enumerate(addr) if it.case.task == "two_way"],
+            "irc_implicit": [i for i, it in enumerate(addr) if it.case.task == "irc" and not it.case.explicit]}
+    sets = {k: v for k, v in sets.items() if v}
+    n_two = sum(it.case.task == "two_way" for it in addr)
+    grid = BALANCE_GRID if 0 < n_two < len(addr) else (n_two / max(1, len(addr)),)
+    singles = {k: _best_single([masked[i] for i in v], [targets[i] for i in v]) for k, v in sets.items()}
+    best: tuple[float, np.ndarray, float] | None = None
+    for share in grid:
+        weights = [len(addr) * (share / n_two if it.case.task == "two_way" else (1 - share) / (len(addr) - n_two))
+                   for it in addr] if len(grid) > 1 else None
+        w = fit_conditional_logit(masked, targets, l2=l2, weights=weights)
+        margin = min((_ranking_credit([masked[i] for i in v], [targets[i] for i in v], w) - singles[k]
+                      for k, v in sets.items()), default=0.0)
+        if best is None or margin > best[0] + 1e-9:
+            best = (margin, w, share)
+    assert best is not None
+    return best[1], best[2]
 
 
 def _p_respond(it: Item, model: ScoreModel) -> float:

@@ -17,6 +17,7 @@ from m2hri_edge.coordination.addressing import find_addressing
 from m2hri_edge.coordination.coordinator import Candidate, Coordinator
 from m2hri_edge.coordination.evaluation import (
     Case,
+    Item,
     fit_conditional_logit,
     fold_of,
     load_cases,
@@ -195,3 +196,38 @@ def test_bad_dev_data_names_the_file_and_line(tmp_path):
         load_cases(tmp_path, tasks=("two_way",))
     with pytest.raises(FileNotFoundError, match="hri_hospital_dev: no dialogue"):
         load_cases(tmp_path, tasks=("hospital",))
+
+
+def _address_item(task: str, explicit: bool, x: np.ndarray, target: int) -> Item:
+    case = Case(task, "g", "u", "t", ("A", "B"), (), (("A", "B")[target],), explicit)
+    return Item(case, np.zeros(len(RESPOND_FEATURES)), x, target)
+
+
+def test_the_address_fit_is_not_worse_than_its_best_single_feature_on_either_set():
+    """Recency is informative in natural IRC and worthless (by construction) on the two-way set; an equal
+    weighting keeps a recency weight that puts two-way below the addressee model alone."""
+    from m2hri_edge.coordination.evaluation import _best_single, _ranking_credit, fit
+
+    rng = np.random.default_rng(0)
+    col = {f: ADDRESS_FEATURES.index(f) for f in ("addressee", "recency")}
+    items = []
+    for task, n, recency_right in (("two_way", 400, 0.5), ("irc", 400, 0.8)):
+        for _ in range(n):
+            x = np.zeros((2, len(ADDRESS_FEATURES)))
+            target = int(rng.integers(2))
+            x[target, col["addressee"]] = rng.normal(0.3, 0.3)
+            x[1 - target, col["addressee"]] = rng.normal(0.0, 0.3)
+            recent = target if rng.random() < recency_right else 1 - target
+            x[recent, col["recency"]] = 1.0
+            items.append(_address_item(task, False, x, target))
+    model = fit(items)
+    w = np.array([model.address.get(f, 0.0) for f in ADDRESS_FEATURES])
+    equal = fit_conditional_logit([it.x for it in items], [it.target for it in items])
+    two_way = [it for it in items if it.case.task == "two_way"]
+    xs, ts = [it.x for it in two_way], [it.target for it in two_way]
+    assert _ranking_credit(xs, ts, equal) < _best_single(xs, ts)  # the failure the balanced fit avoids
+    for task in ("two_way", "irc"):
+        chosen = [it for it in items if it.case.task == task]
+        xs, ts = [it.x for it in chosen], [it.target for it in chosen]
+        assert _ranking_credit(xs, ts, w) >= _best_single(xs, ts) - 1e-9, task
+    assert model.provenance["two_way_share"] > 0.5
