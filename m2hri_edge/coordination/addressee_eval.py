@@ -118,13 +118,20 @@ def single_feature_check(items: Sequence[Item], pred: Predictions) -> dict:
 
 
 def outcome_counts(items: Sequence[Item], pred: Predictions) -> dict[str, dict[str, float]]:
-    """Share of each Decision.outcome per task (and, for wait, how often the standby robot was the one meant)."""
+    """Share of each Decision.outcome per task, and how often a wait / unclear was warranted: the waiting
+    robot was the one meant (the selected one was wrong), or the unclear turn was meant for the robots."""
     out = {}
     for task in ("two_way", "irc", "hospital"):
         idx = [i for i, it in enumerate(items) if it.case.task == task]
-        if idx:
-            counts = Counter(pred.labels[i] for i in idx)
-            out[task] = {k: round(v / len(idx), 4) for k, v in sorted(counts.items())} | {"n": len(idx)}
+        if not idx:
+            continue
+        counts = Counter(pred.labels[i] for i in idx)
+        out[task] = {k: round(v / len(idx), 4) for k, v in sorted(counts.items())} | {"n": len(idx)}
+        for label, right in (("wait", lambda i: pred.standby[i] in items[i].case.targets),
+                             ("unclear", lambda i: bool(items[i].case.targets))):
+            chosen = [i for i in idx if pred.labels[i] == label]
+            if chosen:
+                out[task][f"{label}_warranted"] = round(float(np.mean([right(i) for i in chosen])), 4)
     return out
 
 

@@ -381,6 +381,7 @@ class Predictions:
     outcomes: list[str]  # per case, at the tau fitted on the other folds
     picks: list[int]  # per case, the agent with the highest score (-1 when there are none)
     labels: list[str]  # per case, Decision.outcome (answer / silent / wait / unclear / to_group)
+    standby: list[str]  # per case, the robot that waits or checks ("" when none)
     answered_at: dict[float, list[bool]]  # hospital: tau -> answered, per hospital case in order
     taus: list[float]  # the tau of each fold
 
@@ -395,6 +396,7 @@ def cross_validate(items: Sequence[Item], coordinator: Coordinator, *, l2: float
     folds = fold_of([it.case for it in items])
     outcomes = [""] * len(items)
     labels = [""] * len(items)
+    standby = [""] * len(items)
     picks = [-1] * len(items)
     hospital = [i for i, it in enumerate(items) if it.case.task == "hospital"]
     answered_at = {tau: [False] * len(hospital) for tau in TAU_GRID}
@@ -412,6 +414,7 @@ def cross_validate(items: Sequence[Item], coordinator: Coordinator, *, l2: float
             decision = coordinator.decide(len(it.case.context), it.case.text, cands, wm)
             outcomes[i] = _outcome(decision, it.case)
             labels[i] = decision.outcome
+            standby[i] = decision.standby[0] if decision.standby else ""
             picks[i] = it.case.agents.index(max(decision.scores, key=lambda s: s.score).agent) if decision.scores else -1
             done += 1
             if progress and done % 200 == 0:
@@ -424,7 +427,7 @@ def cross_validate(items: Sequence[Item], coordinator: Coordinator, *, l2: float
                     answered_at[tau][j] = bool(coordinator.decide(0, items[i].case.text, cands, wm).selected)
     if progress:
         progress("deciding", len(items), len(items))
-    return Predictions(outcomes, picks, labels, answered_at, taus)
+    return Predictions(outcomes, picks, labels, standby, answered_at, taus)
 
 
 def _shares(outcomes: Sequence[str]) -> dict[str, float]:

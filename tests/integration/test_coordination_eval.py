@@ -67,8 +67,9 @@ def test_the_trained_model_is_reported_beside_the_old_coordinator(slice_run):
     assert set(check) == {"two_way", "irc", "irc_implicit", "hospital", "all_ok"}
     assert check["all_ok"] == all(v["ok"] for k, v in check.items() if k != "all_ok")
     for task, shares in side["outcomes"].items():
-        assert shares["n"] == 40 and sum(v for k, v in shares.items() if k != "n") == pytest.approx(1.0), task
-        assert set(shares) - {"n"} <= {"answer", "silent", "wait", "unclear", "to_group"}
+        kinds = {k: v for k, v in shares.items() if k != "n" and not k.endswith("_warranted")}
+        assert shares["n"] == 40 and sum(kinds.values()) == pytest.approx(1.0), task
+        assert set(kinds) <= {"answer", "silent", "wait", "unclear", "to_group"}
     assert side["decide_latency_two_robots"]["turns"] == 20
 
 
