@@ -452,12 +452,13 @@ def test_every_manifest_entry(entry: mm.ModelEntry) -> None:
 def test_manifest_lists_the_offline_stack() -> None:
     assert set(REAL.names) == {
         "smollm2-135m-instruct-q4_1", "qwen2.5-coder-0.5b-instruct-q4_k_m", "qwen2.5-coder-1.5b-instruct-q4_k_m",
-        "all-minilm-l6-v2", "whisper-tiny-en", "whisper-base",
+        "all-minilm-l6-v2", "whisper-tiny-en", "whisper-base", "addressee-minilm",
     }
     # the configs' defaults name models that exist in the manifest
-    from m2hri_edge.config import EmbedConfig, LLMConfig, PerceptionConfig
+    from m2hri_edge.config import CoordinatorConfig, EmbedConfig, LLMConfig, PerceptionConfig
 
-    for default in (LLMConfig().model, EmbedConfig().model, PerceptionConfig().asr_model):
+    for default in (LLMConfig().model, EmbedConfig().model, PerceptionConfig().asr_model,
+                    CoordinatorConfig().addressee_model):
         assert REAL.get(default) is not None
 
 
@@ -504,6 +505,7 @@ def test_cli_install_for_config(env: dict[str, Path], tmp_path: Path, capsys: py
     config = tmp_path / "x.toml"
     config.write_text(
         '[llm]\nmodel = "tiny-chat"\n[embed]\nbackend = "hash"\n[perception]\nasr_model = "tiny-asr"\n'
+        '[coordinator]\naddressee_model = ""\n'
         f'[[agents]]\nname = "Nao"\nrobot_id = "r1"\npersonality = {personality}\n',
         encoding="utf-8",
     )
