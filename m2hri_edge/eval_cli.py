@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import hashlib
 import importlib
 import json
 import sys
@@ -85,7 +86,6 @@ def _coordination(args: argparse.Namespace) -> int:
     pred = cross_validate(items, coordinator, priors=_PRIORS, progress=stderr_progress)
     figures = {"turns": len(items), "embedder": cfg.embed.model, "addressee_model": setting, "limit": args.limit,
                "folds": "5, by dialogue / conversation (two-way: contiguous blocks)", **report(items, pred)}
-    figures["issue28"] = _side_by_side(args, cfg, items, coordinator, pred, embedder, addressee, cases)
     if args.fit:
         model = fit(items, priors=_PRIORS)
         hospital = figures.get("hospital", {}).get("coordinator", {})
@@ -97,6 +97,8 @@ def _coordination(args: argparse.Namespace) -> int:
             "data": "eval/coordination: addressee_2way_dev.jsonl + addressee_irc_dev.jsonl + hri_hospital_dev",
             "turns": len(items),
             "embedder": cfg.embed.model,
+            "addressee_model": setting or "none",
+            "addressee_model_sha256": hashlib.sha256(addressee.adapter.read_bytes()).hexdigest() if addressee else "",
             "tau_rule": "best silence F1 on the hospital turns among the taus answering >= 90% of those addressed",
             "cv_two_way_right_only": round(two_way.get("right_only", 0.0), 4),
             "cv_irc_implicit_right_only": round(implicit.get("right_only", 0.0), 4),
@@ -110,6 +112,7 @@ def _coordination(args: argparse.Namespace) -> int:
                              "respond_weights": {k: round(v, 3) for k, v in model.respond.items()},
                              "address_weights": {k: round(v, 3) for k, v in model.address.items()}}
         print(f"wrote {args.out}", file=sys.stderr)
+    figures["issue28"] = _side_by_side(args, cfg, items, coordinator, pred, embedder, addressee, cases)
     figures["seconds"] = round(time.perf_counter() - start, 1)
     text = json.dumps(figures, indent=2)
     print(text)
@@ -153,9 +156,11 @@ def _side_by_side(args, cfg, items, coordinator, pred, embedder, addressee, case
     out: dict = {"with_model_out_of_fold": _headline(report(items, pred))}
     old = cross_validate(items, coordinator, priors=_PRIORS, drop=_DROP)
     out["old_coordinator_out_of_fold"] = _headline(report(items, old))
-    weights = resolve_path(cfg, cfg.coordinator.weights_file)
-    shipped = ScoreModel.load(weights)
-    out["shipped_weights"] = {"file": str(cfg.coordinator.weights_file), "uses_addressee_model": shipped.uses_addressee,
+    # with --fit, the file just written (fitted on all of these turns: in sample)
+    weights = args.out if args.fit else str(cfg.coordinator.weights_file)
+    shipped = ScoreModel.load(args.out if args.fit else resolve_path(cfg, weights))
+    out["shipped_weights"] = {"file": str(weights), "in_sample": bool(args.fit),
+                              "uses_addressee_model": shipped.uses_addressee,
                               **_headline(report(items, cross_validate(items, coordinator, fixed=shipped)))}
     if addressee is not None:
         out["model_alone"] = model_alone(items)
