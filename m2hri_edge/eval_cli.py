@@ -75,6 +75,8 @@ def _coordination(args: argparse.Namespace) -> int:
     setting = cfg.coordinator.addressee_model if args.addressee_model is None else args.addressee_model
     try:
         addressee = load_addressee_model(setting)
+        if addressee is not None:
+            addressee.capacity = 200_000  # every line of the dev sets stays cached
     except BackendError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
