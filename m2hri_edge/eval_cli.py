@@ -29,6 +29,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     coord.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
     coord.add_argument("--addressee-model", default=None,
                        help="trained addressee model (manifest name or file; default: the config's; '' = none)")
+    coord.add_argument("--balance", choices=("equal", "minimax"), default="equal",
+                       help="address fit: each set weighs the same (equal), or the weighting whose weaker set "
+                            "beats its best single feature by most (minimax)")
     coord.add_argument("--latency-turns", type=int, default=200, help="two-way turns timed through decide()")
     coord.set_defaults(func=_coordination)
     for module_name, fn in (("m2hri_edge.memory.evaluation", "register_eval"),
@@ -85,11 +88,12 @@ def _coordination(args: argparse.Namespace) -> int:
     print(f"{len(cases)} turns from {args.data} (limit {args.limit or 'none'}"
           f"{', with the chat model' if chat else ''}; addressee model {setting or 'none'})", file=sys.stderr)
     items = featurize_all(coordinator, cases, chat=chat, progress=stderr_progress)
-    pred = cross_validate(items, coordinator, priors=_PRIORS, progress=stderr_progress)
+    grid = (0.5,) if args.balance == "equal" else None
+    pred = cross_validate(items, coordinator, priors=_PRIORS, progress=stderr_progress, grid=grid)
     figures = {"turns": len(items), "embedder": cfg.embed.model, "addressee_model": setting, "limit": args.limit,
                "folds": "5, by dialogue / conversation (two-way: contiguous blocks)", **report(items, pred)}
     if args.fit:
-        model = fit(items, priors=_PRIORS)
+        model = fit(items, priors=_PRIORS, grid=grid)
         hospital = figures.get("hospital", {}).get("coordinator", {})
         two_way = figures.get("two_way", {}).get("coordinator", {})
         implicit = figures.get("irc", {}).get("implicit", {})
@@ -114,7 +118,7 @@ def _coordination(args: argparse.Namespace) -> int:
                              "respond_weights": {k: round(v, 3) for k, v in model.respond.items()},
                              "address_weights": {k: round(v, 3) for k, v in model.address.items()}}
         print(f"wrote {args.out}", file=sys.stderr)
-    figures["issue28"] = _side_by_side(args, cfg, items, coordinator, pred, embedder, addressee, cases)
+    figures["issue28"] = _side_by_side(args, cfg, items, coordinator, pred, embedder, addressee, cases, grid)
     figures["seconds"] = round(time.perf_counter() - start, 1)
     text = json.dumps(figures, indent=2)
     print(text)
@@ -142,7 +146,7 @@ def _headline(rep: dict) -> dict[str, float]:
     return out
 
 
-def _side_by_side(args, cfg, items, coordinator, pred, embedder, addressee, cases) -> dict:
+def _side_by_side(args, cfg, items, coordinator, pred, embedder, addressee, cases, grid) -> dict:
     """The trained model alone, the coordinator with it and without it (both refitted out of fold), and
     the shipped weights file as it is; the single-feature check; outcome counts; decide() latency."""
     from m2hri_edge.coordination.addressee_eval import (
@@ -156,7 +160,7 @@ def _side_by_side(args, cfg, items, coordinator, pred, embedder, addressee, case
     from m2hri_edge.session import resolve_path
 
     out: dict = {"with_model_out_of_fold": _headline(report(items, pred))}
-    old = cross_validate(items, coordinator, priors=_PRIORS, drop=_DROP)
+    old = cross_validate(items, coordinator, priors=_PRIORS, drop=_DROP, grid=grid)
     out["old_coordinator_out_of_fold"] = _headline(report(items, old))
     # with --fit, the file just written (fitted on all of these turns: in sample)
     weights = args.out if args.fit else str(cfg.coordinator.weights_file)

@@ -230,7 +230,7 @@ def fit_conditional_logit(groups: Sequence[np.ndarray], targets: Sequence[int], 
 
 
 def fit(items: Sequence[Item], *, l2: float = 1.0, priors: dict[str, float] | None = None,
-        drop: Sequence[str] = ()) -> ScoreModel:
+        drop: Sequence[str] = (), grid: Sequence[float] | None = None) -> ScoreModel:
     """Respond part and tau on the hospital turns, address part on the addressee items.
 
     The name columns are blanked before fitting (NOT_FITTED): on the IRC set the weights would mostly
@@ -249,7 +249,7 @@ def fit(items: Sequence[Item], *, l2: float = 1.0, priors: dict[str, float] | No
         for x in masked:
             for name in (*NOT_FITTED, *drop):
                 x[:, ADDRESS_FEATURES.index(name)] = 0.0
-        w, two_way_share = _balanced_address_fit(addr, masked, l2)
+        w, two_way_share = _balanced_address_fit(addr, masked, l2, BALANCE_GRID if grid is None else grid)
         address = dict(zip(ADDRESS_FEATURES, map(float, w), strict=True))
     address.update({k: v for k, v in (priors or {}).items() if k not in drop})
     share = float(np.mean([it.target >= 0 for it in resp])) if resp else 0.0
@@ -282,7 +282,8 @@ def _best_single(xs: Sequence[np.ndarray], targets: Sequence[int]) -> float:
     return best
 
 
-def _balanced_address_fit(addr: Sequence[Item], masked: Sequence[np.ndarray], l2: float) -> tuple[np.ndarray, float]:
+def _balanced_address_fit(addr: Sequence[Item], masked: Sequence[np.ndarray], l2: float,
+                          grid: Sequence[float]) -> tuple[np.ndarray, float]:
     """The address weights whose ranking beats the best single feature by the widest margin on its
     weakest set (two-way, IRC implicit), over a grid of how much the two-way set counts.
 
@@ -294,12 +295,12 @@ def _balanced_address_fit(addr: Sequence[Item], masked: Sequence[np.ndarray], l2
             "irc_implicit": [i for i, it in enumerate(addr) if it.case.task == "irc" and not it.case.explicit]}
     sets = {k: v for k, v in sets.items() if v}
     n_two = sum(it.case.task == "two_way" for it in addr)
-    grid = BALANCE_GRID if 0 < n_two < len(addr) else (n_two / max(1, len(addr)),)
+    grid = tuple(grid) if 0 < n_two < len(addr) else (n_two / max(1, len(addr)),)
     singles = {k: _best_single([masked[i] for i in v], [targets[i] for i in v]) for k, v in sets.items()}
     best: tuple[float, np.ndarray, float] | None = None
     for share in grid:
         weights = [len(addr) * (share / n_two if it.case.task == "two_way" else (1 - share) / (len(addr) - n_two))
-                   for it in addr] if len(grid) > 1 else None
+                   for it in addr] if 0 < n_two < len(addr) else None
         w = fit_conditional_logit(masked, targets, l2=l2, weights=weights)
         margin = min((_ranking_credit([masked[i] for i in v], [targets[i] for i in v], w) - singles[k]
                       for k, v in sets.items()), default=0.0)
@@ -388,7 +389,8 @@ class Predictions:
 
 def cross_validate(items: Sequence[Item], coordinator: Coordinator, *, l2: float = 1.0,
                    priors: dict[str, float] | None = None, progress: Progress | None = None,
-                   drop: Sequence[str] = (), fixed: ScoreModel | None = None) -> Predictions:
+                   drop: Sequence[str] = (), fixed: ScoreModel | None = None,
+                   grid: Sequence[float] | None = None) -> Predictions:
     """Each case is decided by a coordinator whose model and tau were fitted without its fold.
 
     ``drop`` leaves address features out of the fit (the coordinator without the trained model);
@@ -404,7 +406,7 @@ def cross_validate(items: Sequence[Item], coordinator: Coordinator, *, l2: float
     done = 0
     for k in range(FOLDS):
         model = fixed or fit([it for it, f in zip(items, folds, strict=True) if f != k], l2=l2, priors=priors,
-                             drop=drop)
+                             drop=drop, grid=grid)
         taus.append(model.tau)
         coordinator.model = model
         for i, (it, f) in enumerate(zip(items, folds, strict=True)):
