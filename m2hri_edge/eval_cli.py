@@ -88,7 +88,9 @@ def _coordination(args: argparse.Namespace) -> int:
     print(f"{len(cases)} turns from {args.data} (limit {args.limit or 'none'}"
           f"{', with the chat model' if chat else ''}; addressee model {setting or 'none'})", file=sys.stderr)
     items = featurize_all(coordinator, cases, chat=chat, progress=stderr_progress)
-    grid = (0.5,) if args.balance == "equal" else None
+    from m2hri_edge.coordination.evaluation import BALANCE_GRID
+
+    grid = (0.5,) if args.balance == "equal" else BALANCE_GRID
     pred = cross_validate(items, coordinator, priors=_PRIORS, progress=stderr_progress, grid=grid)
     figures = {"turns": len(items), "embedder": cfg.embed.model, "addressee_model": setting, "limit": args.limit,
                "folds": "5, by dialogue / conversation (two-way: contiguous blocks)", **report(items, pred)}

@@ -249,7 +249,7 @@ def fit(items: Sequence[Item], *, l2: float = 1.0, priors: dict[str, float] | No
         for x in masked:
             for name in (*NOT_FITTED, *drop):
                 x[:, ADDRESS_FEATURES.index(name)] = 0.0
-        w, two_way_share = _balanced_address_fit(addr, masked, l2, BALANCE_GRID if grid is None else grid)
+        w, two_way_share = _balanced_address_fit(addr, masked, l2, (0.5,) if grid is None else grid)
         address = dict(zip(ADDRESS_FEATURES, map(float, w), strict=True))
     address.update({k: v for k, v in (priors or {}).items() if k not in drop})
     share = float(np.mean([it.target >= 0 for it in resp])) if resp else 0.0
@@ -258,7 +258,8 @@ def fit(items: Sequence[Item], *, l2: float = 1.0, priors: dict[str, float] | No
     return replace(model, tau=choose_tau(resp, model))
 
 
-# share of the address part's loss given to the two-way set, tried by _balanced_address_fit
+# shares of the address part's loss given to the two-way set that `--balance minimax` tries (the default,
+# grid None, is 0.5: each set weighs the same)
 BALANCE_GRID = (0.5, 0.65, 0.8, 0.9, 0.97)
 
 

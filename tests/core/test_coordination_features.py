@@ -206,7 +206,7 @@ def _address_item(task: str, explicit: bool, x: np.ndarray, target: int) -> Item
 def test_the_address_fit_is_not_worse_than_its_best_single_feature_on_either_set():
     """Recency is informative in natural IRC and worthless (by construction) on the two-way set; an equal
     weighting keeps a recency weight that puts two-way below the addressee model alone."""
-    from m2hri_edge.coordination.evaluation import _best_single, _ranking_credit, fit
+    from m2hri_edge.coordination.evaluation import BALANCE_GRID, _best_single, _ranking_credit, fit
 
     rng = np.random.default_rng(0)
     col = {f: ADDRESS_FEATURES.index(f) for f in ("addressee", "recency")}
@@ -220,7 +220,8 @@ def test_the_address_fit_is_not_worse_than_its_best_single_feature_on_either_set
             recent = target if rng.random() < recency_right else 1 - target
             x[recent, col["recency"]] = 1.0
             items.append(_address_item(task, False, x, target))
-    model = fit(items)
+    model = fit(items, grid=BALANCE_GRID)
+    assert fit(items).provenance["two_way_share"] == 0.5  # the default weighs each set the same
     w = np.array([model.address.get(f, 0.0) for f in ADDRESS_FEATURES])
     equal = fit_conditional_logit([it.x for it in items], [it.target for it in items])
     two_way = [it for it in items if it.case.task == "two_way"]
