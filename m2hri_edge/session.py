@@ -23,7 +23,7 @@ from typing import Any, Protocol
 from m2hri_edge.agent import Agent
 from m2hri_edge.backends.base import ChatBackend, Embedder, PrefixCache, StreamingChat
 from m2hri_edge.backends.model_lock import background_priority
-from m2hri_edge.config import AppConfig, resolve_path
+from m2hri_edge.config import AppConfig, ConfigError, resolve_path
 from m2hri_edge.coordination.coordinator import Coordinator, LocalDecider
 from m2hri_edge.coordination.scoring import ScoreModel, SimilarityCache
 from m2hri_edge.execution.base import Executor, RecordingExecutor
@@ -614,6 +614,19 @@ class Components:
     library: ActionLibrary
 
 
+def _addressee_model(cfg: AppConfig, model: ScoreModel) -> Any:
+    """The trained addressee model when the weights file weighs its features (loaded on first use)."""
+    if not model.uses_addressee:
+        return None
+    from m2hri_edge.coordination.addressee_model import load_addressee_model
+
+    if not cfg.coordinator.addressee_model:
+        raise ConfigError(f"{cfg.source}: coordinator.addressee_model is empty but {cfg.coordinator.weights_file} "
+                          f"weighs the addressee model's features; name the model or refit the weights without it")
+    return load_addressee_model(str(resolve_path(cfg, cfg.coordinator.addressee_model))
+                                if Path(cfg.coordinator.addressee_model).suffix else cfg.coordinator.addressee_model)
+
+
 def load_components(cfg: AppConfig, *, chat: ChatBackend | None = None, embedder: Embedder | None = None,
                     library: ActionLibrary | None = None) -> Components:
     """Creates the chat model, the embedder and the action library named in ``cfg``."""
@@ -664,4 +677,5 @@ def _coordinator(cfg: AppConfig, components: Components) -> Coordinator | LocalD
         return LocalDecider(components.chat, cfg.coordinator)
     model = ScoreModel.load(resolve_path(cfg, cfg.coordinator.weights_file))
     return Coordinator(cfg.coordinator, model, SimilarityCache(components.embedder), components.chat,
-                       max_robot_turns=cfg.session.max_consecutive_robot_turns, llm_timeout_s=cfg.llm.timeout_s)
+                       max_robot_turns=cfg.session.max_consecutive_robot_turns, llm_timeout_s=cfg.llm.timeout_s,
+                       addressee=_addressee_model(cfg, model))

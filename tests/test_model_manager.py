@@ -419,6 +419,15 @@ REAL = mm.load_manifest()
 @pytest.mark.parametrize("entry", REAL.entries, ids=REAL.names)
 def test_every_manifest_entry(entry: mm.ModelEntry) -> None:
     assert entry.role in mm.ROLES and entry.licence and entry.upstream
+    if entry.role == "addressee":
+        # trained here: the file is committed under models/ and installed from there, checksum checked
+        [source] = entry.sources
+        [rel] = source.paths
+        committed = Path(mm.__file__).resolve().parents[1] / "models" / rel
+        assert source.type == "local" and committed.is_file()
+        assert committed.stat().st_size == entry.size <= 25_000_000
+        assert hashlib.sha256(committed.read_bytes()).hexdigest() == entry.sha256
+        return
     assert [s.type for s in entry.sources] == ["local", "packages"]
     parts = entry.sources[1].parts
     for p in parts:
@@ -443,12 +452,13 @@ def test_every_manifest_entry(entry: mm.ModelEntry) -> None:
 def test_manifest_lists_the_offline_stack() -> None:
     assert set(REAL.names) == {
         "smollm2-135m-instruct-q4_1", "qwen2.5-coder-0.5b-instruct-q4_k_m", "qwen2.5-coder-1.5b-instruct-q4_k_m",
-        "all-minilm-l6-v2", "whisper-tiny-en", "whisper-base",
+        "all-minilm-l6-v2", "whisper-tiny-en", "whisper-base", "addressee-minilm",
     }
     # the configs' defaults name models that exist in the manifest
-    from m2hri_edge.config import EmbedConfig, LLMConfig, PerceptionConfig
+    from m2hri_edge.config import CoordinatorConfig, EmbedConfig, LLMConfig, PerceptionConfig
 
-    for default in (LLMConfig().model, EmbedConfig().model, PerceptionConfig().asr_model):
+    for default in (LLMConfig().model, EmbedConfig().model, PerceptionConfig().asr_model,
+                    CoordinatorConfig().addressee_model):
         assert REAL.get(default) is not None
 
 
@@ -495,6 +505,7 @@ def test_cli_install_for_config(env: dict[str, Path], tmp_path: Path, capsys: py
     config = tmp_path / "x.toml"
     config.write_text(
         '[llm]\nmodel = "tiny-chat"\n[embed]\nbackend = "hash"\n[perception]\nasr_model = "tiny-asr"\n'
+        '[coordinator]\naddressee_model = ""\n'
         f'[[agents]]\nname = "Nao"\nrobot_id = "r1"\npersonality = {personality}\n',
         encoding="utf-8",
     )

@@ -29,6 +29,8 @@ import numpy as np
 
 from m2hri_edge.backends.base import ChatBackend, Embedder
 from m2hri_edge.config import CoordinatorConfig
+from m2hri_edge.coordination.addressee_data import strip_names
+from m2hri_edge.coordination.addressee_model import AddresseeModel
 from m2hri_edge.coordination.addressing import find_addressing
 from m2hri_edge.coordination.coordinator import _ANYONE, Candidate, Coordinator, LLMProbeError, llm_probe
 from m2hri_edge.coordination.scoring import (
@@ -170,10 +172,12 @@ def featurize(coordinator: Coordinator, case: Case, chat: ChatBackend | None = N
 
 
 def make_coordinator(embedder: Embedder | SimilarityCache, model: ScoreModel | None = None,
-                     chat: ChatBackend | None = None) -> Coordinator:
-    """A coordinator with the default config whose embeddings are cached across calls."""
+                     chat: ChatBackend | None = None, addressee: AddresseeModel | None = None,
+                     cfg: CoordinatorConfig | None = None) -> Coordinator:
+    """A coordinator (default config, outcomes on) whose embeddings are cached across calls."""
     cache = embedder if isinstance(embedder, SimilarityCache) else SimilarityCache(embedder, capacity=200_000)
-    return Coordinator(CoordinatorConfig(), model or ScoreModel({}, 0.0, {}, 0.5), cache, chat)
+    return Coordinator(cfg or CoordinatorConfig(outcomes=True), model or ScoreModel({}, 0.0, {}, 0.5), cache, chat,
+                       addressee=addressee)
 
 
 def featurize_all(coordinator: Coordinator, cases: Sequence[Case], *, chat: ChatBackend | None = None,
@@ -184,6 +188,13 @@ def featurize_all(coordinator: Coordinator, cases: Sequence[Case], *, chat: Chat
         coordinator.similarity.vectors(texts[start:start + batch])
         if progress:
             progress("embedding", min(start + batch, len(texts)), len(texts))
+    if coordinator.addressee is not None:
+        lines = list(dict.fromkeys(x for c in cases for _, x in c.context))
+        replies = [strip_names(c.text, c.agents) or c.text for c in cases]
+        for start in range(0, len(lines) + len(replies), batch):
+            coordinator.addressee.warm((lines + replies)[start:start + batch], batch=batch)
+            if progress:
+                progress("addressee model", min(start + batch, len(lines) + len(replies)), len(lines) + len(replies))
     items = []
     for n, case in enumerate(cases, start=1):
         items.append(featurize(coordinator, case, chat))
@@ -218,7 +229,8 @@ def fit_conditional_logit(groups: Sequence[np.ndarray], targets: Sequence[int], 
     return w
 
 
-def fit(items: Sequence[Item], *, l2: float = 1.0, priors: dict[str, float] | None = None) -> ScoreModel:
+def fit(items: Sequence[Item], *, l2: float = 1.0, priors: dict[str, float] | None = None,
+        drop: Sequence[str] = (), grid: Sequence[float] | None = None) -> ScoreModel:
     """Respond part and tau on the hospital turns, address part on the addressee items.
 
     The name columns are blanked before fitting (NOT_FITTED): on the IRC set the weights would mostly
@@ -235,17 +247,68 @@ def fit(items: Sequence[Item], *, l2: float = 1.0, priors: dict[str, float] | No
     if addr:
         masked = [it.x.copy() for it in addr]
         for x in masked:
-            for name in NOT_FITTED:
+            for name in (*NOT_FITTED, *drop):
                 x[:, ADDRESS_FEATURES.index(name)] = 0.0
-        # the two-way set is balanced against recency, the IRC one is not: each set counts equally
-        per_task = {t: sum(it.case.task == t for it in addr) for t in {it.case.task for it in addr}}
-        weights = [len(addr) / (len(per_task) * per_task[it.case.task]) for it in addr]
-        w = fit_conditional_logit(masked, [it.target for it in addr], l2=l2, weights=weights)
+        w, two_way_share = _balanced_address_fit(addr, masked, l2, (0.5,) if grid is None else grid)
         address = dict(zip(ADDRESS_FEATURES, map(float, w), strict=True))
-    address.update(priors or {})
+    address.update({k: v for k, v in (priors or {}).items() if k not in drop})
     share = float(np.mean([it.target >= 0 for it in resp])) if resp else 0.0
-    model = ScoreModel(respond, bias, address, 0.5, addressed_share=share)
+    model = ScoreModel(respond, bias, address, 0.5, addressed_share=share,
+                       provenance={"two_way_share": two_way_share} if addr else {})
     return replace(model, tau=choose_tau(resp, model))
+
+
+# shares of the address part's loss given to the two-way set that `--balance minimax` tries (the default,
+# grid None, is 0.5: each set weighs the same)
+BALANCE_GRID = (0.5, 0.65, 0.8, 0.9, 0.97)
+
+
+def _ranking_credit(xs: Sequence[np.ndarray], targets: Sequence[int], w: np.ndarray) -> float:
+    """Mean credit of the top score x . w (1/k when the target is among k tied at the top)."""
+    credit = 0.0
+    for x, t in zip(xs, targets, strict=True):
+        z = x @ w
+        top = np.flatnonzero(np.isclose(z, z.max()))
+        credit += 1.0 / len(top) if t in top else 0.0
+    return credit / max(1, len(xs))
+
+
+def _best_single(xs: Sequence[np.ndarray], targets: Sequence[int]) -> float:
+    """The best credit any one feature column reaches alone, in either direction."""
+    best = 0.0
+    for j in range(xs[0].shape[1]):
+        if any(np.ptp(x[:, j]) > 0 for x in xs):
+            unit = np.eye(xs[0].shape[1])[j]
+            best = max(best, _ranking_credit(xs, targets, unit), _ranking_credit(xs, targets, -unit))
+    return best
+
+
+def _balanced_address_fit(addr: Sequence[Item], masked: Sequence[np.ndarray], l2: float,
+                          grid: Sequence[float]) -> tuple[np.ndarray, float]:
+    """The address weights whose ranking beats the best single feature by the widest margin on its
+    weakest set (two-way, IRC implicit), over a grid of how much the two-way set counts.
+
+    The two-way set is built so that recency is worthless; in natural IRC it is informative. Weighted
+    equally, the fit kept a recency weight that made it worse than similarity alone on two-way.
+    """
+    targets = [it.target for it in addr]
+    sets = {"two_way": [i for i, it in enumerate(addr) if it.case.task == "two_way"],
+            "irc_implicit": [i for i, it in enumerate(addr) if it.case.task == "irc" and not it.case.explicit]}
+    sets = {k: v for k, v in sets.items() if v}
+    n_two = sum(it.case.task == "two_way" for it in addr)
+    grid = tuple(grid) if 0 < n_two < len(addr) else (n_two / max(1, len(addr)),)
+    singles = {k: _best_single([masked[i] for i in v], [targets[i] for i in v]) for k, v in sets.items()}
+    best: tuple[float, np.ndarray, float] | None = None
+    for share in grid:
+        weights = [len(addr) * (share / n_two if it.case.task == "two_way" else (1 - share) / (len(addr) - n_two))
+                   for it in addr] if 0 < n_two < len(addr) else None
+        w = fit_conditional_logit(masked, targets, l2=l2, weights=weights)
+        margin = min((_ranking_credit([masked[i] for i in v], [targets[i] for i in v], w) - singles[k]
+                      for k, v in sets.items()), default=0.0)
+        if best is None or margin > best[0] + 1e-9:
+            best = (margin, w, share)
+    assert best is not None
+    return best[1], best[2]
 
 
 def _p_respond(it: Item, model: ScoreModel) -> float:
@@ -319,22 +382,32 @@ class Predictions:
 
     outcomes: list[str]  # per case, at the tau fitted on the other folds
     picks: list[int]  # per case, the agent with the highest score (-1 when there are none)
+    labels: list[str]  # per case, Decision.outcome (answer / silent / wait / unclear / to_group)
+    standby: list[str]  # per case, the robot that waits or checks ("" when none)
     answered_at: dict[float, list[bool]]  # hospital: tau -> answered, per hospital case in order
     taus: list[float]  # the tau of each fold
 
 
 def cross_validate(items: Sequence[Item], coordinator: Coordinator, *, l2: float = 1.0,
-                   priors: dict[str, float] | None = None, progress: Progress | None = None) -> Predictions:
-    """Each case is decided by a coordinator whose model and tau were fitted without its fold."""
+                   priors: dict[str, float] | None = None, progress: Progress | None = None,
+                   drop: Sequence[str] = (), fixed: ScoreModel | None = None,
+                   grid: Sequence[float] | None = None) -> Predictions:
+    """Each case is decided by a coordinator whose model and tau were fitted without its fold.
+
+    ``drop`` leaves address features out of the fit (the coordinator without the trained model);
+    ``fixed`` decides every fold with that model instead (the shipped weights, nothing fitted)."""
     folds = fold_of([it.case for it in items])
     outcomes = [""] * len(items)
+    labels = [""] * len(items)
+    standby = [""] * len(items)
     picks = [-1] * len(items)
     hospital = [i for i, it in enumerate(items) if it.case.task == "hospital"]
     answered_at = {tau: [False] * len(hospital) for tau in TAU_GRID}
     taus = []
     done = 0
     for k in range(FOLDS):
-        model = fit([it for it, f in zip(items, folds, strict=True) if f != k], l2=l2, priors=priors)
+        model = fixed or fit([it for it, f in zip(items, folds, strict=True) if f != k], l2=l2, priors=priors,
+                             drop=drop, grid=grid)
         taus.append(model.tau)
         coordinator.model = model
         for i, (it, f) in enumerate(zip(items, folds, strict=True)):
@@ -343,6 +416,8 @@ def cross_validate(items: Sequence[Item], coordinator: Coordinator, *, l2: float
             cands, wm = _inputs(it.case)
             decision = coordinator.decide(len(it.case.context), it.case.text, cands, wm)
             outcomes[i] = _outcome(decision, it.case)
+            labels[i] = decision.outcome
+            standby[i] = decision.standby[0] if decision.standby else ""
             picks[i] = it.case.agents.index(max(decision.scores, key=lambda s: s.score).agent) if decision.scores else -1
             done += 1
             if progress and done % 200 == 0:
@@ -355,7 +430,7 @@ def cross_validate(items: Sequence[Item], coordinator: Coordinator, *, l2: float
                     answered_at[tau][j] = bool(coordinator.decide(0, items[i].case.text, cands, wm).selected)
     if progress:
         progress("deciding", len(items), len(items))
-    return Predictions(outcomes, picks, answered_at, taus)
+    return Predictions(outcomes, picks, labels, standby, answered_at, taus)
 
 
 def _shares(outcomes: Sequence[str]) -> dict[str, float]:
