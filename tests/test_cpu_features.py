@@ -165,3 +165,18 @@ def test_setup_keeps_each_sets_wheel_apart(tmp_path):
     assert avx2 != avx512
     assert avx2.startswith(str(tmp_path / "wheels" / f"llama-cpp-python-{cf.LLAMA_VERSION}"))
     assert avx2.endswith(cf.key(cf.select(cf.forced_flags("avx2"))))
+
+
+def test_setup_check_keeps_a_fitting_build_and_asks_to_replace_one_for_another_set():
+    probe = cf.probe_build()
+    if probe is None:
+        pytest.skip("llama-cpp-python is not installed")
+    check = [sys.executable, "-m", "m2hri_edge.cpu_features", "check"]
+    same = subprocess.run(check, capture_output=True, text=True, timeout=120)
+    assert same.returncode == 0 and "fits" in same.stdout, same.stdout + same.stderr
+    built = frozenset().union(*cf.parse_system_info(probe.system_info).values())
+    other = "x86-64" if "GGML_AVX2" in built else "avx2"  # a set the installed build was not made for
+    forced = subprocess.run(check, capture_output=True, text=True, timeout=120,
+                            env=dict(os.environ, M2HRI_CPU_FEATURES=other))
+    assert forced.returncode == 2, forced.stdout + forced.stderr
+    assert "lacks" in forced.stdout or "another set" in forced.stdout
