@@ -5,8 +5,10 @@
 #   docker build -t m2hri-edge .
 #   docker run --rm -it m2hri-edge m2hri run --config configs/workstation.toml
 #   docker run --rm m2hri-edge m2hri doctor        # which variant this host got
-# The all-variants build compiles llama.cpp's CPU backend 12 times: about 25 minutes on 2 cores
-# (scripts/llama_build.sh; docs/BENCHMARKS.md, Portability). For a faster build that runs only on CPUs
+# The all-variants build compiles llama.cpp's CPU backend 14 times, several times longer than the
+# single-CPU build (6-8 minutes on 2 idle cores); the image itself has not been built on the project's
+# machines, which have no Docker daemon (scripts/llama_build.sh; docs/BENCHMARKS.md, Portability).
+# For a faster build that runs only on CPUs
 # like the build host, pass --build-arg LLAMA_BUILD=native and tag it by the host's instruction sets
 # (`python3 -m m2hri_edge.cpu_features key`), e.g. m2hri-edge:x86_64-...-avx512.
 FROM python:3.11-slim-bookworm
