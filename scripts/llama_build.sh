@@ -20,7 +20,14 @@ llama_key() {
     _llama_py -m m2hri_edge.cpu_features key; fi
 }
 
-llama_wheelhouse() { echo "$M2HRI_CACHE/wheels/llama-cpp-python-$LLAMA_VERSION/$(llama_key)"; }
+llama_wheelhouse() {
+  if [ "${M2HRI_LLAMA_BUILD:-}" = portable ]; then
+    # the variants install into GGML_BACKEND_DIR, beside the venv, not into the wheel: never kept
+    echo "${TMPDIR:-/tmp}/m2hri-llama-portable.$$"
+  else
+    echo "$M2HRI_CACHE/wheels/llama-cpp-python-$LLAMA_VERSION/$(llama_key)"
+  fi
+}
 
 _llama_cmake_args() {
   if [ "${M2HRI_LLAMA_BUILD:-}" = portable ]; then
@@ -77,7 +84,7 @@ install_llama() {
   wheel=$(llama_wheel)
   _llama_py -m pip uninstall -q -y llama-cpp-python >/dev/null 2>&1 || true
   _llama_py -m pip install -q --no-cache-dir "$wheel"
-  if [ "${M2HRI_LLAMA_BUILD:-}" = portable ]; then _llama_drop_amx; fi
+  if [ "${M2HRI_LLAMA_BUILD:-}" = portable ]; then _llama_drop_amx; rm -rf "$(llama_wheelhouse)"; fi
   _llama_py -m m2hri_edge.cpu_features check >&2 || [ "${M2HRI_LLAMA_BUILD:-}" = portable ]
 }
 
