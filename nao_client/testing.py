@@ -10,9 +10,12 @@ robot. Motions take ``motion_s`` seconds and stop early on stopMove/killAll, as 
 from __future__ import annotations
 
 import socket
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 
@@ -248,3 +251,16 @@ def approve(cfg: Any, robot_id: str, action: dict[str, Any], ttl_s: float = 10.0
     from twin.approval import approve as twin_approve
 
     return twin_approve(robot_id, action, key=load_approval_key(cfg.bridge.keys_dir), ttl_s=ttl_s)
+
+
+def run_nao_client(keys_dir: str | Path, work: Path, timeout_s: float = 60) -> subprocess.CompletedProcess[str]:
+    """Runs ``python -m nao_client`` for one robot on the recording adapter with ``keys_dir``; returns when it exits."""
+    config = work / "lab.toml"
+    config.write_text(
+        "[[agents]]\nname = 'A'\nrobot_id = 'nao_a'\n"
+        "personality = {openness = 3, conscientiousness = 3, extraversion = 3, agreeableness = 3, neuroticism = 3}\n"
+        f"[bridge]\nendpoint = 'tcp://127.0.0.1:0'\nkeys_dir = '{keys_dir}'\n"
+        f"state_dir = '{work / 'state'}'\nadapter = 'recording'\n"
+    )
+    return subprocess.run([sys.executable, "-m", "nao_client", "--config", str(config)], capture_output=True,
+                          text=True, timeout=timeout_s, env=child_env())

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import os
 import shutil
-import subprocess
-import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -20,7 +18,7 @@ import zmq
 
 from m2hri_edge.bridge import keys
 from m2hri_edge.bridge.security import KeySettings, SecurityError, secure_client, secure_server
-from nao_client.testing import child_env, lab_config
+from nao_client.testing import lab_config, run_nao_client
 
 OTHER_UID = 65534  # "nobody"
 IS_ROOT = hasattr(os, "geteuid") and os.geteuid() == 0
@@ -223,20 +221,7 @@ def test_unsafe_layout_is_refused_naming_the_file_and_the_problem(keys_dir, star
 def test_nao_client_with_a_foreign_allow_list_key_exits_2_without_a_traceback(tmp_path):
     cfg = lab_config(tmp_path)
     culprit, _ = _extra_foreign_allow_key(Path(cfg.bridge.keys_dir))
-    config = tmp_path / "lab.toml"
-    config.write_text(
-        "[[agents]]\nname = 'A'\nrobot_id = 'nao_a'\n"
-        "personality = {openness = 3, conscientiousness = 3, extraversion = 3, agreeableness = 3, neuroticism = 3}\n"
-        f"[bridge]\nendpoint = 'tcp://127.0.0.1:0'\nkeys_dir = '{cfg.bridge.keys_dir}'\n"
-        f"state_dir = '{tmp_path / 'state'}'\nadapter = 'recording'\n"
-    )
-    run = subprocess.run(
-        [sys.executable, "-m", "nao_client", "--config", str(config)],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        env=child_env(),
-    )
+    run = run_nao_client(cfg.bridge.keys_dir, tmp_path)
     assert run.returncode == 2, run.stderr
     assert str(culprit) in run.stderr and f"owned by uid {OTHER_UID}" in run.stderr
     assert "Traceback" not in run.stderr and "NAO_CLIENT_READY" not in run.stdout

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import os
 import stat
-import subprocess
-import sys
 
 import pytest
 import zmq.auth
@@ -127,25 +125,12 @@ def test_cli_generate_and_authorize(tmp_path, capsys):
 
 
 def test_nao_client_with_a_0644_secret_fails_at_start_up_with_a_clear_message(tmp_path):
-    from nao_client.testing import child_env, lab_config
+    from nao_client.testing import lab_config, run_nao_client
 
     cfg = lab_config(tmp_path)
     sec = keys.secret_path(cfg.bridge.keys_dir, "nao_client")
     os.chmod(sec, 0o644)
-    config = tmp_path / "lab.toml"
-    config.write_text(
-        "[[agents]]\nname = 'A'\nrobot_id = 'nao_a'\n"
-        "personality = {openness = 3, conscientiousness = 3, extraversion = 3, agreeableness = 3, neuroticism = 3}\n"
-        f"[bridge]\nendpoint = 'tcp://127.0.0.1:0'\nkeys_dir = '{cfg.bridge.keys_dir}'\n"
-        f"state_dir = '{tmp_path / 'state'}'\nadapter = 'recording'\n"
-    )
-    run = subprocess.run(
-        [sys.executable, "-m", "nao_client", "--config", str(config)],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        env=child_env(),
-    )
+    run = run_nao_client(cfg.bridge.keys_dir, tmp_path)
     assert run.returncode == 2
     assert "refuses to start" in run.stderr and "mode 0644" in run.stderr and "chmod 600" in run.stderr
     assert "NAO_CLIENT_READY" not in run.stdout
