@@ -440,7 +440,8 @@ def test_cli_status_and_emergency_stop(cfg, make_server, tmp_path, capsys):
     out = capsys.readouterr().out
     assert "nao_client answers" in out and "ms from ours" in out
     assert m2hri(["bridge", "stop", "--config", str(config)]) == 0
-    assert server.adapters["nao_a"].stops and server.adapters["nao_b"].stops
+    # each robot's worker applies the stop; on an oversubscribed machine the second one can lag the reply
+    assert wait_for(lambda: bool(server.adapters["nao_a"].stops and server.adapters["nao_b"].stops), 5.0)
     server.close()
     assert m2hri(["bridge", "status", "--config", str(config), "--timeout-s", "1"]) == 1
     assert "NOT reachable" in capsys.readouterr().out
