@@ -17,7 +17,7 @@ from m2hri_edge.memory.records import MemoryHit, asks_about_user, recalled_repli
 from m2hri_edge.personality import Behaviour, behaviour_of
 from m2hri_edge.planning.actions import ActionLibrary
 from m2hri_edge.planning.planner import Dispatch, Planner, PlanRequest, Review
-from m2hri_edge.types import Observation, Policy
+from m2hri_edge.types import Action, Observation, Policy
 
 log = logging.getLogger(__name__)
 
@@ -80,15 +80,18 @@ class Agent:
         review: Review | None = None,
         dispatch: Dispatch | None = None,
         hits: Sequence[MemoryHit] = (),
+        requested: Sequence[Action] = (),
     ) -> Policy:
         """pi_t = Planner(o_t, c_t, m_t, B_i, Gamma_i); with ``dispatch``, actions run as they are planned.
 
         ``hits`` are the recalled memories ``memories`` was rendered from: what they say about the
-        user is what the planner's memory check looks for in the reply.
+        user is what the planner's memory check looks for in the reply. ``requested`` are the library
+        actions the user asked this robot for (planning.requests): they are placed before the model's words.
         """
         stated = tuple(user_statements(list(hits)))
         request = PlanRequest(observation, tuple(context), memories, tuple(others), stated,
-                              self._relevance(observation, stated), tuple(recalled_replies(list(hits))))
+                              self._relevance(observation, stated), tuple(recalled_replies(list(hits))),
+                              tuple(requested))
         return self.planner.plan(self.name, self.personality, request, review, dispatch)
 
     def _relevance(self, observation: Observation, stated: Sequence[str]) -> tuple[float, ...]:

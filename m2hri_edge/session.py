@@ -30,6 +30,7 @@ from m2hri_edge.execution.base import Executor, RecordingExecutor
 from m2hri_edge.execution.queue import ActionQueue
 from m2hri_edge.planning.actions import ActionLibrary
 from m2hri_edge.planning.planner import Planner
+from m2hri_edge.planning.requests import ActionRequest, find_requests, requests_for
 from m2hri_edge.types import (
     Action,
     Decision,
@@ -281,9 +282,13 @@ class Session:
         if text:
             self.working_memory.add(Utterance(USER, text, t))
 
+        requests = self._requests(text)
         answers: list[AgentTurn] = []
         for name in decision.selected:
-            answers.append(self._answer(self.agents[name], observations[name], recalled[name], t, start))
+            asked = requests_for(name, requests, decision.selected)
+            if asked:
+                self._log("request", t, agent=name, actions=[a.to_dict() for a in asked])
+            answers.append(self._answer(self.agents[name], observations[name], recalled[name], t, start, asked))
         if answers and cue:
             answers[0].cue = cue
         self.actions.join()
@@ -404,18 +409,26 @@ class Session:
         self._log("cue", t, agent=agent.name, action=cue.to_dict(), at_s=round(timings["cue"], 4))
         return (cue,)
 
+    def _requests(self, text: str) -> list[ActionRequest]:
+        """The library actions the user's words ask of the robots (planning.requests)."""
+        if not text or not self.agents:
+            return []
+        library = next(iter(self.agents.values())).capabilities
+        names = {a.name: (a.name, *a.profile.aliases) for a in self.agents.values()}
+        return find_requests(text, library, names, self.cfg.coordinator.name_match_threshold)
+
     def _answer(self, agent: Agent, observation: Observation, recalled: tuple[str, Any], t: int,
-                turn_start: float) -> AgentTurn:
+                turn_start: float, requested: tuple[Action, ...] = ()) -> AgentTurn:
         others = [n for n in self.agents if n != agent.name]
         memories, hits = recalled
         dispatcher = self._dispatcher(agent, t, turn_start)
         mark = time.perf_counter()
         if self._streaming:
             policy = agent.plan(observation, self.working_memory.lines(), others, memories,
-                                dispatch=dispatcher.offer, hits=hits)
+                                dispatch=dispatcher.offer, hits=hits, requested=requested)
         else:
             policy = agent.plan(observation, self.working_memory.lines(), others, memories, self._review_fn(agent),
-                                hits=hits)
+                                hits=hits, requested=requested)
         plan_s = time.perf_counter() - mark
         self._log("policy", t, agent=agent.name, policy=policy.to_dict(), plan_s=round(plan_s, 4))
         if not self._streaming:

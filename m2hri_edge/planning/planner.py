@@ -13,7 +13,7 @@ import json
 import logging
 import re
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 from m2hri_edge.backends.base import BackendError, ChatBackend, Message, PrefillChat, StreamingChat
@@ -32,6 +32,7 @@ from m2hri_edge.personality import (
     voiced_reply,
 )
 from m2hri_edge.planning.actions import MOTION_ACTIONS, ActionLibrary
+from m2hri_edge.planning.requests import describe, place
 from m2hri_edge.planning.stream import Piece, PolicyStream, without_cut_sentence
 from m2hri_edge.types import Action, Observation, Policy
 
@@ -81,6 +82,10 @@ class PlanRequest:
     relevance: Sequence[float] = ()
     # what the robots said in the recalled episodes (memory.records.recalled_replies): never said again
     said_before: Sequence[str] = ()
+    # library actions the user asked this robot for (planning.requests): placed first, the model adds words
+    requested: tuple[Action, ...] = ()
+    # requested actions the twin refused: the model is told it cannot do them now
+    refused: tuple[Action, ...] = ()
 
 
 # with long-term memory on: without it, the 1.5B answered "What do I like to do in my free time?" about
@@ -156,6 +161,7 @@ class Planner:
             situation.append(f"You see: {seen}.")
         situation.extend(obs.notes)
         user = display_name(obs.user_id)
+        situation.extend(_doing(request, user))
         head = [f"What you remember about {user}:\n{request.memories}"] if request.memories else []
         context = list(request.context)
         words = obs.text or "(silence)"
@@ -308,9 +314,11 @@ class Planner:
         """
         if dispatch is not None and isinstance(self.chat, StreamingChat):
             return self._plan_streaming(name, personality, request, dispatch)
+        request, notes = _placed(request, lambda done, a: _first_rejection(review, (*done, a)))
+        placed = request.requested
         behaviour, limits, schema, messages = self._prepare(name, personality, request)
         max_tokens, max_chars, max_actions = limits
-        errors: list[str] = []
+        errors: list[str] = list(notes)
         raws: list[str] = []
         attempts = 0
         budget = {"format": self.cfg.retries, "character": self.cfg.regenerate_out_of_character, "twin": 1,
@@ -328,10 +336,11 @@ class Planner:
             except BackendError as exc:
                 errors.append(f"backend: {exc}")
                 log.warning("%s: planner backend failed: %s", name, exc)
-                return Policy(name, (), attempts, fallback=True, errors=tuple(errors), raw="\n".join(raws))
+                return Policy(name, placed, attempts, fallback=True, errors=tuple(errors), raw="\n".join(raws))
             raws.append(result.text)
             parsed, problems = self._decode(result.text, max_actions, max_chars)
-            parsed, dropped = _cap_motions(parsed, behaviour.max_motions)
+            parsed = tuple(a for a in parsed if a not in placed)
+            parsed, dropped = _cap_motions(parsed, max(0, behaviour.max_motions - len(placed)))
             if dropped:
                 errors.append(f"{dropped} motion(s) beyond this personality's limit of {behaviour.max_motions} dropped")
             if problems:
@@ -341,7 +350,7 @@ class Planner:
                     messages = _retry(messages, result.text, "format", problems, name)
                     continue
                 log.warning("%s: no valid policy after %d attempts: %s", name, attempts, problems)
-                return Policy(name, (), attempts, fallback=True, errors=tuple(errors), raw="\n".join(raws))
+                return Policy(name, placed, attempts, fallback=True, errors=tuple(errors), raw="\n".join(raws))
             parsed = tuple(_without_cut_sentence(a, max_chars) for a in parsed)
             parsed = tuple(_drop_echoed_sentences(a, previous, user, request.observation.text, keys,
                                                   request.said_before) for a in parsed if a is not None)
@@ -357,7 +366,7 @@ class Planner:
                 messages = _retry(messages, result.text, "character", broken, name)
                 temperature = self.cfg.retry_temperature
                 continue
-            actions = _limit_speech(parsed, behaviour.max_words)
+            actions = (*placed, *_limit_speech(parsed, behaviour.max_words))
             if broken:
                 errors.append("out of character after regeneration, sentences removed: " + ", ".join(broken))
             if "echo" in broken:
@@ -379,7 +388,7 @@ class Planner:
                 continue
             if rejected:
                 errors.extend(f"twin: {r}" for r in rejected)
-                speech_only = tuple(a for a in actions if a.name not in MOTION_ACTIONS)
+                speech_only = (*placed, *(a for a in actions[len(placed):] if a.name not in MOTION_ACTIONS))
                 log.warning("%s: twin rejected the replanned policy; keeping only speech", name)
                 return Policy(name, speech_only, attempts, fallback=True, errors=tuple(errors), raw="\n".join(raws))
             return Policy(name, actions, attempts, fallback=False, errors=tuple(errors), raw="\n".join(raws))
@@ -407,12 +416,13 @@ class Planner:
         action. Nothing that failed a check is ever dispatched.
         """
         assert isinstance(self.chat, StreamingChat)
+        request, notes = _placed(request, lambda done, a: dispatch(a))
         behaviour, limits, schema, messages = self._prepare(name, personality, request)
         max_tokens, max_chars, max_actions = limits
         example = self.example(personality).reply
         previous = [request.observation.text, example, *request.context, _gloss(request)]
         user = display_name(request.observation.user_id)
-        errors: list[str] = []
+        errors: list[str] = list(notes)
         raws: list[str] = []
         attempts = 0
         opening = self.speech_opening()
@@ -424,7 +434,8 @@ class Planner:
         while True:
             attempts += 1
             checks = _StreamChecks(self.library, behaviour, max_chars, previous, dispatch, budget, user=user,
-                                   memory_keys=keys, stated=request.stated, said_before=request.said_before)
+                                   memory_keys=keys, stated=request.stated, said_before=request.said_before,
+                                   placed=request.requested)
             # with the memory check on, the first speech is held until it is whole: it is what gets checked
             parser = PolicyStream(split_speech=not keys, max_chars=max_chars)
             retry: tuple[str, list[str]] | None = None
@@ -515,6 +526,34 @@ _HINTS = {
 }
 
 
+def _placed(request: PlanRequest, try_add: Callable[[Sequence[Action], Action], str | None]
+            ) -> tuple[PlanRequest, list[str]]:
+    """``request`` with its requested actions placed (or refused by the twin), and notes on the refused."""
+    if not request.requested:
+        return request, []
+    placed, refused, notes = place(request.requested, try_add)
+    return replace(request, requested=placed, refused=refused), notes
+
+
+def _first_rejection(review: Review | None, actions: tuple[Action, ...]) -> str | None:
+    """Why the twin refuses ``actions`` (None when it accepts them, or when there is no twin)."""
+    if review is None:
+        return None
+    return "; ".join(review(actions)) or None
+
+
+def _doing(request: PlanRequest, user: str) -> list[str]:
+    """Tells the model what it is doing at the user's request, and what it cannot do now."""
+    lines = []
+    if request.requested:
+        doing = ", then ".join(describe(a) for a in request.requested)
+        lines.append(f"You are doing what {user} asked: {doing}. Say a short line that goes with it.")
+    if request.refused:
+        lines.append(f"You cannot do this right now: {', '.join(describe(a) for a in request.refused)}. "
+                     "Say so briefly.")
+    return lines
+
+
 def _gloss(request: PlanRequest) -> str:
     """With memories recalled, what the user's first-person words refer to ("" without either)."""
     user = display_name(request.observation.user_id)
@@ -598,8 +637,9 @@ class _StreamChecks:
     def __init__(self, library: ActionLibrary, behaviour: Behaviour, max_chars: int, previous: Sequence[str],
                  dispatch: Dispatch, budget: dict[str, int], user: str = "",
                  memory_keys: frozenset[str] = frozenset(), stated: Sequence[str] = (),
-                 said_before: Sequence[str] = ()) -> None:
+                 said_before: Sequence[str] = (), placed: tuple[Action, ...] = ()) -> None:
         self.library = library
+        self.placed = placed  # the requested actions, dispatched before the model wrote anything
         self.said_before = said_before  # PlanRequest.said_before
         self.stated = stated  # the user's recalled statements: how their memory words are spelt
         self.memory_keys = memory_keys  # Planner.memory_keys: the first speech must use one
@@ -613,7 +653,7 @@ class _StreamChecks:
         self.notes: list[str] = []
         self.echoed = False
         self.unused = ""  # a first speech that used no memory word, as the model wrote it
-        self._motions = 0
+        self._motions = len(placed)
         self._words_left = behaviour.max_words
         self._said: list[str] = []
         self._items = 0
@@ -631,6 +671,8 @@ class _StreamChecks:
         action, err = self.library.parse_one(piece.item, max_chars=self.max_chars)
         if action is None:
             return self._fail("format", [f"action {self._items}: {err}"])
+        if action.name in MOTION_ACTIONS and action in self.placed:
+            return None  # the model wrote the requested action as well: it is already done
         if action.name in MOTION_ACTIONS:
             self._motions += 1
             if self._motions > self.behaviour.max_motions:
@@ -671,7 +713,7 @@ class _StreamChecks:
     def policy(self, name: str, attempts: int, errors: list[str], raws: list[str], text: str, *,
                failed: bool) -> Policy:
         raw = "\n".join(raws if raws and raws[-1] == text else [*raws, text])
-        return Policy(name, tuple(self.accepted), attempts, fallback=failed, errors=tuple(errors), raw=raw)
+        return Policy(name, (*self.placed, *self.accepted), attempts, fallback=failed, errors=tuple(errors), raw=raw)
 
 
 def _cap_motions(actions: tuple[Action, ...], limit: int) -> tuple[tuple[Action, ...], int]:
