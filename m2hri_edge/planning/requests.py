@@ -108,7 +108,7 @@ def _point(m: re.Match[str]) -> Action:
 _SIDE = r"(?:to (?:the |your )?|towards? (?:the |your )?|the |your )?"
 # (pattern, builder): the pattern is the action phrase itself, matched in lower case
 PHRASES: tuple[tuple[str, _Build], ...] = (
-    (r"\bshak(?:e|ing) (?:your |the |ur )?head\b|\bhead ?shake\b|\bshake of (?:the|your) head\b", _gesture("shake_head")),
+    (r"\bshak(?:e|ing) (?:your |the |ur |her |his |its )?head\b|\bhead ?shake\b|\bshake of (?:the|your) head\b", _gesture("shake_head")),
     (r"\b(?:wave|call|bring) (?:me|us) over\b|\bbeckon(?:ing)?\b", _gesture("beckon")),
     (r"\bwav(?:e|ing)\b", _gesture("wave")),
     (r"\bbow(?:ing)?\b(?! tie)", _gesture("bow")),
@@ -139,7 +139,7 @@ PHRASES: tuple[tuple[str, _Build], ...] = (
 # what asks: right before the action phrase, with at most a few fillers between
 _FRAME = re.compile(
     r"(?:\b(?:can|could|would|will) (?:you|ya|u)(?: please)?(?: mind)?|\bplease|\b(?:show|give) (?:me|us)(?: how you)?"
-    r"|\blet'?s (?:see|have)(?: you)?|\blet me see(?: you)?|\bcan (?:i|we) see(?: you)?"
+    r"|\blet'?s(?: (?:see|have))?(?: you)?|\blet me see(?: you)?|\bcan (?:i|we) see(?: you)?"
     r"|\b(?:i'?d|i would|we'?d) (?:like|love) (?:(?:for )?you to(?: see(?: you)?)?|to see(?: you)?)"
     r"|\b(?:would|do) you (?:like|want) to|\b(?:i|we) (?:want|need) you to|\bgo ahead and|\btime (?:to|for)"
     r"|\bhow about|\bwhy don'?t you|\btry to|\bdo (?:a|an|your|the|us a|me a)|\bmind|\bcan you do)$"

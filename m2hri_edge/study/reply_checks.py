@@ -127,7 +127,7 @@ _ACTION_PHRASES: tuple[tuple[str, str, tuple[str, ...]], ...] = (
     (r"\bpoint\w* (?:to |at |towards? )?(?:your |the |ur )?right\b", "gesture", ("point_right",)),
     (r"\bpoint\w* (?:straight |right )?(?:ahead|forward|at me|to me|at us)\b", "gesture", ("point_forward",)),
     (r"\bshrug", "gesture", ("shrug",)),
-    (r"\bopen (?:up )?(?:your |both )?arms\b|\barms (?:wide )?open\b", "gesture", ("open_arms",)),
+    (r"\bopen (?:up )?(?:your |both )?arms\b|\barms (?:wide )?open\b|\bhug\b", "gesture", ("open_arms",)),
     (r"\bthink(?:ing)? (?:hard|pose|face)\b|\bhow you think\b|\blook thoughtful\b", "gesture", ("think",)),
     (r"\bcelebrat(?:e|ing|ion)\b", "gesture", ("celebrate", "cheer")),
     (r"\bbeckon|\b(?:wave|call) me over\b", "gesture", ("beckon",)),
@@ -140,16 +140,16 @@ _ACTION_PHRASES: tuple[tuple[str, str, tuple[str, ...]], ...] = (
     (r"\bstand(?:ing)? up\b|\bstand\b(?! for)|\bget up\b", "posture", ("Stand", "StandInit", "StandZero")),
     (r"\bcrouch|\bsquat", "posture", ("Crouch",)),
     (r"\bturn (?:a)?round\b|\bturn (?:to )?(?:your |the )?(?:left|right)\b|\bspin\b", "turn", ()),
-    (r"\bwalk\b|\bstep (?:forward|back|closer|aside)\b|\bcome (?:closer|here|over)\b|\bmove (?:forward|closer|back)\b",
+    (r"\bwalk\b|\bsteps? (?:forward|back|closer|aside)\b|\bcome (?:closer|here|over)\b|\bmove (?:forward|closer|back)\b",
      "walk_to", ()),
 )
 _CUE = re.compile(r"\b(?:can|could|would|will) you\b|\bplease\b|\b(?:show|give) (?:me|us)\b|\blet'?s see\b|"
-                  r"\bi'?d (?:like|love) (?:you|to see)\b|\bwant you to\b|\bdo a\b|\bgo ahead\b|\bfor me\b")
+                  r"\bi'?d (?:like|love) (?:you|to see)\b|\blet me see\b|\bwhy don'?t you\b|\bwant you to\b|\bdo a\b|\bgo ahead\b|\bfor me\b")
 _IMPERATIVE = re.compile(r"^(?:please |now |ok |okay |and )*(?:wave|bow|nod|shake|point|shrug|open|celebrate|beckon|"
                          r"put|cheer|look|sit|stand|get|crouch|squat|turn|spin|walk|step|come|move|show|give|do|"
                          r"raise|take)\b")
 _CONDITIONAL = re.compile(r"\bif you\b|\bwhen you\b")
-_NEGATED = re.compile(r"\b(?:don'?t|do not|never|stop|no need to)\b")
+_NEGATED = re.compile(r"(?<!why )\b(?:don'?t|do not|never|stop|no need to)\b")
 
 
 def requested_actions(text: str) -> list[tuple[str, tuple[str, ...], str]]:
