@@ -515,8 +515,8 @@ class EmbeddingJudge:
 # --- style+embed: the two readers of a trait added, each in units of its spread on the dev bots ---
 # A speaker's trait score is style/sd_style + embed/sd_embed, where sd is the population standard
 # deviation of that judge's trait score over the 20 prompted bots of the trait's domain in
-# eval/personality (frozen here so the judge needs no data; `scripts/judge_spread.py` recomputes
-# them). Style counts how long the words are, embed reads what the lines say; where one is fooled by
+# eval/personality (frozen here so the judge needs no data; docs/history/BENCHMARKS-journal.md says
+# how they were computed). Style counts how long the words are, embed reads what the lines say; where one is fooled by
 # topic words the other often is not.
 SPREAD: Mapping[str, Mapping[str, float]] = {
     "style": {"O": 0.5121, "C": 2.0192, "E": 11.4609, "A": 1.7757, "N": 1.3298},

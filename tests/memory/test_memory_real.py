@@ -170,16 +170,3 @@ def test_a_question_about_the_user_ranks_the_memory_of_its_kind_first(tmp_path: 
         assert max(chess, food) < 0.15  # by cosine alone neither reaches the focus floor: any memory counts
     assert plain.index("e3") == 4  # only a question about the user is ranked by kind
 
-
-def test_the_focus_script_measures_a_slice(real_embedder: Any) -> None:
-    import subprocess
-    import sys
-    from pathlib import Path
-
-    root = Path(__file__).resolve().parents[2]
-    out = subprocess.run([sys.executable, str(root / "scripts" / "memory_focus.py"), "--seeds", "1", "--variations", "2",
-                          "--kind-weights", "0", "0.3"], cwd=root, capture_output=True, text=True, timeout=300)
-    assert out.returncode == 0, out.stderr[-2000:]
-    rows = [line for line in out.stdout.splitlines() if line.startswith("| 0")]
-    assert [r.split(" | ")[0] for r in rows] == ["| 0", "| 0.3"]
-    assert all(r.split(" | ")[1].endswith("/8") for r in rows), rows  # 2 users x 4 questions
