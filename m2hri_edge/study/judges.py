@@ -431,7 +431,7 @@ def fit_lines(chat: ChatBackend, lines: Sequence[str], budget: int) -> list[str]
 # mean cosine to the high pole's utterances minus its mean cosine to the low pole's; the speaker's is
 # the mean over lines. It reads what a line says (an imagined invention, a plan, a worry) rather
 # than counting words, so it does not need long prose: the lexicon rates do, and one-sentence
-# replies leave them at the mercy of the user's topic words (docs/BENCHMARKS.md, Study, session 12).
+# replies leave them at the mercy of the user's topic words (docs/history/BENCHMARKS-journal.md, Study).
 POLES: Mapping[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "O": (("What if we tried something completely different, just to see what happens?",
            "I love the idea of exploring strange new worlds of art and music.",

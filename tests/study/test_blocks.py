@@ -66,7 +66,7 @@ def test_trait_blocks_run_with_and_without_persona_guidance_and_the_control_bloc
     both = {"guided": {"planner": {"persona_guidance": 1.0}}, "unguided": {"planner": {"persona_guidance": 0.0}}}
     for name in ("conscientiousness", "extraversion", "agreeableness", "neuroticism"):
         assert dict(load_block(name).conditions) == both, name
-    # openness also runs at twice the guide, where its voices part (docs/BENCHMARKS.md, session 13)
+    # openness also runs at twice the guide, where its voices part (docs/BENCHMARKS.md, Study)
     assert dict(load_block("openness").conditions) == {**both, "guided2": {"planner": {"persona_guidance": 2.0}}}
     # equal robots have no opposite to be guided away from: one condition
     assert list(load_block("control").conditions) == ["default"]
