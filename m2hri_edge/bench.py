@@ -176,7 +176,7 @@ def generation_speed(chat: Any, *, prompt_tokens: int = 400, gen_tokens: int = 1
             "gen_tokens": full.completion_tokens, "gen_tok_s": full.completion_tokens / max(full.latency_s, 1e-6)}
 
 
-# each variant switches off one latency measure of issue 8, so its effect on the p50 shows alone
+# each variant switches off one latency measure, so its effect on the p50 shows alone
 ABLATIONS: tuple[tuple[str, dict[str, dict[str, Any]]], ...] = (
     ("no streaming (whole policy, then execute)", {"planner": {"stream": False}}),
     ("no speech-first opening in the prompt", {"planner": {"speech_first": False}}),
@@ -283,7 +283,7 @@ def _run_rounds(cfg: Any, components: Any, scenario: Any, args: argparse.Namespa
                         time.sleep(args.pause_s)  # the robot still talking, then the user's next line
                     result = session.turn(turn.say, user_id=scripted.user_id)
                     turns += 1
-                    # issue 8 sets targets apart for turns where a robot was named
+                    # the latency targets differ for turns where a robot was named
                     kind = "named" if result.decision.rule == "name" else "other"
                     for k, v in result.timings.items():
                         stages.setdefault(k, []).append(v)

@@ -97,7 +97,7 @@ class LLMConfig:
     kv_state_dir: str = ""
     # llama_cpp only: greedy replies under the schema ask the grammar about the best token first and
     # filter the whole vocabulary only when it is rejected (backends/llama_cpp.py, CheckedGreedy);
-    # the same tokens as llama.cpp's own sampler, about a quarter faster on the 1.5B here
+    # the same tokens as llama.cpp's own sampler, without filtering the whole vocabulary at every step
     checked_greedy: bool = True
     # openai_http only: base URL of an OpenAI-compatible server (docs/SHARED-SERVER.md)
     url: str = ""
@@ -159,7 +159,7 @@ class PlannerConfig:
     max_speech_chars: int = field(default=240, metadata=bounds(16, 2000))
     regenerate_out_of_character: int = field(default=1, metadata=bounds(0, 5))
     # a reply regenerated because it echoed or broke character is sampled at this temperature: greedy
-    # decoding of nearly the same prompt writes nearly the same reply again (the 1.5B repeated its echo)
+    # decoding of nearly the same prompt writes nearly the same reply again
     retry_temperature: float = field(default=0.7, metadata=bounds(0.0, 2.0))
     # hand each action to the twin and the robot as soon as the model has written it
     stream: bool = True
@@ -169,7 +169,7 @@ class PlannerConfig:
     # evaluates '{"actions": [{"do": "speak", "text": "' with the prompt instead of generating it
     speech_first: bool = True
     # the personality's style rules again at the start of each turn's message (before the conversation,
-    # so it is pre-evaluated with it): from the system prompt alone the 1.5B drifted to its assistant voice
+    # so it is pre-evaluated with it): from the system prompt alone a small model drifts to its assistant voice
     persona_reminder: bool = True
     # the system prompt's worked example answers in the robot's own voice (personality.voiced_reply)
     # instead of one warm greeting for every robot

@@ -203,7 +203,7 @@ _VIOLATIONS: tuple[tuple[str, re.Pattern[str]], ...] = (
     ("names_trait", re.compile(r"\b(as|being) an? (\w+[ ,]+){0,3}(robot|person|ai)\b", re.I)),
     ("names_trait", re.compile(r"\bi('m| am) (an? )?(extremely|somewhat|very)\s+(" + "|".join(_TRAIT_WORDS) + r")\b", re.I)),
     ("refusal", re.compile(r"\b(i('m| am) sorry,? but i (can(no|')t|am unable)|i can(no|')t (help|assist) with)\b", re.I)),
-    # the assistant's way of declining, which the 1.5B then copied into its next answers
+    # the assistant's way of declining: once said, the model copies it into its next answers
     ("refusal", re.compile(r"\bi('m| am) sorry,? but i (don't|do not) have (any )?(specific )?"
                            r"(information|recommendations|preferences|details)\b", re.I)),
     ("list", re.compile(r"(^|\n|\s)(\d+[.)]|[-*\u2022])\s+\w")),
@@ -226,8 +226,7 @@ def character_violations(text: str) -> list[str]:
     for code, pattern in _VIOLATIONS:
         if pattern.search(text) and code not in found:
             found.append(code)
-    # banned from copying "I'm Amara.", the 1.5B wrote "I'm Amара." with two Cyrillic letters: no
-    # speech engine says that as English, and no English word mixes scripts
+    # look-alike letters are a way round the copy ban ("Amара"); no English word mixes scripts
     if any(_mixed_script(w) for w in re.findall(r"\w+", text)):
         found.append("garbled")
     return found

@@ -1,7 +1,7 @@
 """Evaluated system prompts kept on disk, so a new process starts with its robots' prompts warm.
 
-Each agent's system prompt (about 600 tokens) is the same from one run to the next; evaluating it
-takes 7 s per robot with the 1.5B model on 2 cores. :class:`StateFiles` stores the KV state llama.cpp
+Each agent's system prompt (about 600 tokens) is the same from one run to the next, and evaluating it
+takes seconds per robot on a small CPU. :class:`StateFiles` stores the KV state llama.cpp
 holds after evaluating it, one file per prompt, and hands it back to a later process.
 
 A state only fits the exact model file, context size, batch size and llama.cpp build that made it,

@@ -89,8 +89,7 @@ AVOID_NGRAM = 3
 
 
 # llama-cpp-python's JSON-schema converter lets a JSON string hold raw control characters (its issue
-# #1259; llama.cpp fixed its own converter in PR #5888): the 1.5B wrote a newline into a reply's text,
-# which is not JSON, and its greedy retry wrote the same newline again
+# #1259), so a model could write a newline into a reply's text, which is not JSON
 _LOOSE_CHAR = r'char ::= [^"\\] |'
 _STRICT_CHAR = r'char ::= [^"\\\x7F\x00-\x1F] |'
 
@@ -130,8 +129,8 @@ class WordForms:
     underscores, and the kind of apostrophe (" two", "two", "Two", "_two"; "'t", "’t") share one, so
     a ban on a run of forms bans every spelling of it.
 
-    Banned token by token, the 1.5B got round a copied "two hours per podcast episode" by writing
-    "Twohours per podcastepisode": the same words as other tokens. Tokens that print nothing but
+    Banned token by token, a copied run comes back as the same words in other tokens ("Twohours per
+    podcastepisode"). Tokens that print nothing but
     whitespace (or nothing, as special tokens do) have :data:`BLANK` and are skipped in runs.
 
     It also knows where words are split: :attr:`joins` (the token's text starts with a letter, digit or
@@ -159,16 +158,13 @@ class WordForms:
             n = llama_cpp.llama_token_to_piece(vocab, token, buffer, len(buffer), 0, False)
             piece = buffer.raw[: max(n, 0)]
             joins[token], open_end[token] = _word_edges(piece)
-            # a typographic apostrophe is the same word: the 1.5B got round a banned "I can't stop
-            # thinking" by writing "I can’t stop thinking"; and so is one glued on with an underscore,
-            # which nobody says: the 0.5B got round a banned "rank bus routes" with "bus_routes"
+            # a typographic apostrophe, or an underscore that glues words ("bus_routes"), leaves the word the same
             form = (piece.strip().strip(b"_").strip().lower()
                     .replace(b"\xe2\x80\x99", b"'").replace(b"\xe2\x80\x98", b"'"))
             forms[token] = ids.setdefault(form, len(ids))
             foreign[token] = _foreign(piece)
         self.forms = forms
-        # tokens with letters of another alphabet, or bytes of a character split over tokens: banned
-        # from copying, the 1.5B wrote "human评" and "a课堂" (Qwen's Chinese), or "Amара" (Cyrillic)
+        # tokens with letters of another alphabet, or bytes of a split character: a banned copy's other way out
         self.foreign = foreign
         self.joins = joins
         self.open_end = open_end
@@ -236,8 +232,7 @@ class CheckedGreedy:
     """Greedy sampling under a grammar that asks the grammar about the best token first.
 
     llama.cpp's grammar sampler tests every token of the vocabulary against the grammar before the
-    greedy pick: 151k tokens for Qwen, which cost the 1.5B about a quarter of its generation speed
-    here. The best unconstrained token is usually allowed (the model follows the schema on its own
+    greedy pick (151k tokens for Qwen), a large share of each step's time. The best unconstrained token is usually allowed (the model follows the schema on its own
     most of the time), and when it is, it is also the best allowed token, so it is tested alone.
     Only when the grammar rejects it is the whole vocabulary filtered, as llama.cpp does. The tokens
     chosen are the same as the stock sampler's; only the work differs.
@@ -251,10 +246,8 @@ class CheckedGreedy:
     would write under a contrasting prompt (:func:`guided_logits`), and every accepted token is read
     by the guide too. Guidance chooses words, not spellings: inside a word (the last token left it
     open and the model's own best token would go on with it) the model's own logits decide, and the
-    ban lets that token through (:meth:`without_banned`). Guided
-    everywhere, the 1.5B wrote "irring", "ironsing" and "taxiderming" for rare words, and "I haven'
-    made a plan", where both prompts agree on the spelling and their small differences picked a
-    wrong piece.
+    ban lets that token through (:meth:`without_banned`): where both prompts agree on the spelling,
+    their small differences would only pick a wrong piece.
 
     Implements what ``Llama.generate`` uses of a sampler: ``sample(ctx, idx)`` and ``accept(token)``.
     """
@@ -331,13 +324,11 @@ class CheckedGreedy:
         and for every token of another alphabet (:attr:`WordForms.foreign`), the ban's other way out.
 
         ``keep``: a token the run ban leaves alone, the model's own best one inside a word (see
-        :meth:`inside_word`). Banned there, the 1.5B misspelt the user's words to get round the ban:
-        "Extreme ironsing" after the user's "extreme ironing", "unique and lifely" after the other
-        robot's "unique and lifelike". The word is finished as the model spells it; the next word of a
-        copied run is still banned.
+        :meth:`inside_word`): banned there, the model misspells the word to get round the ban, so the
+        word is finished as the model spells it; the next word of a copied run is still banned.
 
         Where a banned word begins, the fragments it could be begun with are banned with it
-        (:meth:`WordForms.dodges`): banned " iron" after "! Extreme", the 1.5B wrote " ir" + "ons" + "ing".
+        (:meth:`WordForms.dodges`), so " iron" banned cannot come back as " ir" + "ons".
         """
         import numpy as np
 
@@ -703,7 +694,7 @@ class LlamaCppChat:
         by the next process instead of being evaluated again.
         """
         with self._lock:
-            # the avoid ban's token forms (about 0.6 s for Qwen's 151k tokens here): built in the
+            # the avoid ban's token forms (a fraction of a second for Qwen's 151k tokens): built in the
             # session's background warm-up, not on the first echo's regeneration nor for every backend
             _ = self._llm.word_forms
         if self._llm.cache is None:

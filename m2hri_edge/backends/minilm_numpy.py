@@ -1,8 +1,7 @@
 """Sentence-transformers BERT embeddings (all-MiniLM-L6-v2) computed in numpy, without torch.
 
-Through torch and sentence-transformers, a process that only embeds peaks at 0.55 GB of resident memory
-(0.93 GB once it has embedded long texts); with this module it peaks at 0.21 GB (issue #8: the session's
-peak RSS). The model is a 22M-parameter encoder whose forward pass is a handful of matrix products. This
+Through torch and sentence-transformers, a process that only embeds holds several times the resident
+memory this module needs (docs/BENCHMARKS.md, Embeddings), and it counts toward the session's peak RSS. The model is a 22M-parameter encoder whose forward pass is a handful of matrix products. This
 backend reads the same model folder (``model.safetensors``, ``tokenizer.json`` and the sentence-transformers
 configs) and runs the same pipeline: BERT encoder, mean over the real tokens, L2 normalization. Its vectors equal
 :class:`~m2hri_edge.backends.embeddings.SentenceTransformerEmbedder`'s to float32 rounding, and it reports

@@ -15,7 +15,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-# the addressee's last lines that the model reads (the probe used six)
+# the addressee's last lines that the model reads
 LINES_PER_CANDIDATE = 6
 TRAIN_FILES = ("addressee_irc_train.jsonl.gz", "addressee_2way_train.jsonl.gz")
 

@@ -1,6 +1,6 @@
 """Trains the addressee model: all-MiniLM-L6-v2 fine-tuned to match a reply with its addressee's lines.
 
-Design (issue 28): a bi-encoder, each line embedded on its own, so at run time every line is embedded once
+Design: a bi-encoder, each line embedded on its own, so at run time every line is embedded once
 and cached and a turn costs one short forward pass (the reply). A candidate is the mean of its last lines'
 embeddings; the score is the cosine of the reply to it. Loss: cross-entropy over the item's candidates (the
 other speakers of the window are the hard negatives). The embeddings and the lower layers stay frozen, so

@@ -375,9 +375,8 @@ class LocalDecider:
 
     An agent sees only its own observation and the shared conversation: it answers when it is
     named, and otherwise asks the chat model "should you answer?" about itself, with the user's
-    words and the recent lines (so a turn that names another robot is for the model to notice; the
-    1.5B said yes to every such turn of the coordination block). Nothing arbitrates between agents,
-    so both may talk.
+    words and the recent lines (so a turn that names another robot is for the model to notice).
+    Nothing arbitrates between agents, so both may talk.
     """
 
     def __init__(self, chat: ChatBackend | None, cfg: CoordinatorConfig) -> None:

@@ -277,9 +277,8 @@ class AgentMemory:
 
         ``about_user``: the user asks about themselves or for a suggestion ("Any ideas for what I could
         do this weekend?"). Then three times ``k`` candidates are ranked again with the kind affinity
-        (:mod:`m2hri_edge.memory.kinds`) added, weighted by ``memory.kind_weight``: in the 1.5B's memory
-        runs "In my free time I love chess." ranked tenth for that question, below the user's food, music
-        and colour, and was never recalled.
+        (:mod:`m2hri_edge.memory.kinds`) added, weighted by ``memory.kind_weight``: by meaning alone a
+        hobby is no nearer to a weekend than the user's food is.
         """
         hits = self.ranked(observation.text, observation.user_id, k=k, about_user=about_user)
         if hits:
@@ -352,9 +351,8 @@ class AgentMemory:
         """How near each of ``statements`` is to ``text``, in their order; [] without an embedder.
 
         The cosine similarity plus ``memory.kind_weight`` x the kind affinity. The planner's memory
-        check asks for the memories nearest the question: the 1.5B answered "What could I do this
-        weekend?" with the user's favourite sport to watch, and by cosine alone no statement was near
-        that question (0.05 for "In my free time I love surfing.", as for the user's food).
+        check asks for the memories nearest the question, and by cosine alone a hobby is no nearer to
+        "What could I do this weekend?" than the user's food.
         """
         if self.embedder is None or not statements or not text.strip():
             return []

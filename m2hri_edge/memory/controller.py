@@ -201,8 +201,7 @@ def grounded(fact: str, source: str, names: Sequence[str] = ()) -> bool:
 
     Small models fill a slot they were not given ("Do you remember my favourite colour?" came back as
     "The user's favourite colour is red"); such a fact names a value the user never said. The user's
-    ``names`` are not content: the 1.5B wrote "Diego loves chess" for Diego's "In my free time I love
-    chess.", and with "diego" counted as a new word (one of two) the fact was dropped.
+    ``names`` are not content: "Diego loves chess" restates Diego's "In my free time I love chess.".
     """
     content = _content(fact, names)
     return bool(content) and len(ungrounded_words(fact, source, names)) <= len(content) // 3
@@ -214,7 +213,7 @@ def episode_text(turn: MemoryTurn, *, max_reply_chars: int = 160) -> str:
     for speaker, text in turn.replies:
         text = text.strip()
         if len(text) > max_reply_chars:
-            # at a word's end: the 1.5B copied a cut reply from a recalled episode, "What do y…" included
+            # at a word's end: a model may copy a recalled reply, cut words included
             text = text[: max_reply_chars - 1].rsplit(" ", 1)[0].rstrip() + "…"
         if text:
             parts.append(f'{speaker} replied: "{text}"')
@@ -308,8 +307,7 @@ class MemoryController:
             if text.casefold() not in seen:  # grounded: never empty
                 seen.add(text.casefold())
                 facts.append((text, (int(item["importance"]) - 1) / 4.0))
-        # a turn is at least as memorable as what it taught: the 1.5B copies the example without facts
-        # and rates nearly every turn 1 (importance 0), "In my free time I love chess." included
+        # a turn is at least as memorable as what it taught: small models rate nearly every turn 1
         episode = max([(int(data["episode_importance"]) - 1) / 4.0, *(imp for _, imp in facts)])
         return facts, episode
 

@@ -12,10 +12,9 @@ Speed on short commands: faster-whisper pads every input to Whisper's 30 s windo
 costs as much to encode as 30 s of audio. CTranslate2's encoder also accepts shorter inputs, so after
 the VAD a short utterance is encoded in a window of ``speech + window_margin_s`` (at least
 ``window_min_s``) and decoded greedily in one pass. Tighter windows than that make Whisper miss the end
-of the text and repeat itself (measured: a window of speech + 1 s looped on 3 of 11 sentences), so the
-short decode is kept only when it ended on its own, is not repetitive and is confident (mean token
-log-probability at least ``window_logprob_min``: tiny.en, in a short window, loses a leading "Nova"
-with a confidence of -0.70 where the 30 s window hears it); otherwise the same audio goes through
+of the text and repeat itself, so the short decode is kept only when it ended on its own, is not
+repetitive and is confident (mean token log-probability at least ``window_logprob_min``: a short window
+can lose a leading word that the 30 s window hears); otherwise the same audio goes through
 faster-whisper's ordinary 30 s path (``TranscriptInfo.window_s`` says which was used).
 
 Example::

@@ -585,21 +585,9 @@ def make_judge(name: str, *, chat: ChatBackend | None = None, line_tokens: int =
     return _FormulaJudge(name, extractor(), formula)
 
 
-# trait -> (judge, feature): the one feature per trait that recognition uses, frozen before any
-# study block ran. Rule: among the judges measured on all 100 dev bots of eval/personality, the
-# trait score with the highest AUC for prompted high vs low (`m2hri eval personality --data
-# ../shared/eval/personality`; the trait formulas were written before that run and not tuned on it).
-# Dev AUCs of the chosen style scores: O .90, C .90, E .87, A .99, N 1.00; the runner-up per trait:
-# nrc O .50 (none), vader C .50 (none), empath E .84, empath A .82, empath N .95. Full figures in
-# docs/BENCHMARKS.md, "Personality judges".
-#
-# Amended for O only, on 2026-12-20 (session 13), before the fresh sample it is tested on (openness,
-# guided, seeds 3 and 4) was run: O moved from ("style", "O") to ("style+embed", "O"). Same rule:
-# style+embed's O has dev AUC .93 against style's .90 (embed alone .73). But it was built after
-# the style O feature had failed on the study's one-sentence replies (22/30, seeds 0-2), and checked
-# on those runs before this freeze, so seeds 0-2 are its development sample, not its evidence.
-# The rule would also move E to embed (.94 against style's .87); E is left on style, which was
-# frozen before its runs and reaches the people's rate, and moving it would need a fresh sample too.
+# trait -> (judge, feature) that recognition uses, frozen before the study blocks it is tested on: per
+# trait the judge with the highest dev AUC on eval/personality (docs/BENCHMARKS.md, "Personality judges");
+# O's amendment and why E stays on style: docs/history/BENCHMARKS-journal.md, "The embedding judges".
 PREREGISTERED: Mapping[str, tuple[str, str]] = {
     "O": ("style+embed", "O"),
     "C": ("style", "C"),
