@@ -97,7 +97,7 @@ class LLMConfig:
     kv_state_dir: str = ""
     # llama_cpp only: greedy replies under the schema ask the grammar about the best token first and
     # filter the whole vocabulary only when it is rejected (backends/llama_cpp.py, CheckedGreedy);
-    # the same tokens as llama.cpp's own sampler, about a quarter faster on the 1.5B here
+    # the same tokens as llama.cpp's own sampler, without filtering the whole vocabulary at every step
     checked_greedy: bool = True
     # openai_http only: base URL of an OpenAI-compatible server (docs/SHARED-SERVER.md)
     url: str = ""
@@ -159,7 +159,7 @@ class PlannerConfig:
     max_speech_chars: int = field(default=240, metadata=bounds(16, 2000))
     regenerate_out_of_character: int = field(default=1, metadata=bounds(0, 5))
     # a reply regenerated because it echoed or broke character is sampled at this temperature: greedy
-    # decoding of nearly the same prompt writes nearly the same reply again (the 1.5B repeated its echo)
+    # decoding of nearly the same prompt writes nearly the same reply again
     retry_temperature: float = field(default=0.7, metadata=bounds(0.0, 2.0))
     # hand each action to the twin and the robot as soon as the model has written it
     stream: bool = True
@@ -169,7 +169,7 @@ class PlannerConfig:
     # evaluates '{"actions": [{"do": "speak", "text": "' with the prompt instead of generating it
     speech_first: bool = True
     # the personality's style rules again at the start of each turn's message (before the conversation,
-    # so it is pre-evaluated with it): from the system prompt alone the 1.5B drifted to its assistant voice
+    # so it is pre-evaluated with it): from the system prompt alone a small model drifts to its assistant voice
     persona_reminder: bool = True
     # the system prompt's worked example answers in the robot's own voice (personality.voiced_reply)
     # instead of one warm greeting for every robot
@@ -214,8 +214,8 @@ class MemoryConfig:
     candidates: int = field(default=50, metadata=bounds(1, 10_000))
     # weight of the kind affinity (memory.kinds) when the user asks about themselves: recall ranks
     # 3 x top_k candidates again with it, and the planner's memory check measures relevance with it;
-    # 0 turns both off. 0.3 kept the wanted statement for 240/240 questions of seeds 1-3 (cosine alone
-    # 237/240), 1.08 statements of 5 on average (docs/BENCHMARKS.md, Study, session 9)
+    # 0 turns both off; 0.3 keeps the wanted statement while the focus keeps about one (docs/BENCHMARKS.md,
+    # Removed experiments)
     kind_weight: float = field(default=0.3, metadata=bounds(0.0, 10.0))
     # controller: below this similarity a candidate fact is added without asking the model
     related_similarity: float = field(default=0.6, metadata=bounds(0.0, 1.0))

@@ -431,7 +431,7 @@ def fit_lines(chat: ChatBackend, lines: Sequence[str], budget: int) -> list[str]
 # mean cosine to the high pole's utterances minus its mean cosine to the low pole's; the speaker's is
 # the mean over lines. It reads what a line says (an imagined invention, a plan, a worry) rather
 # than counting words, so it does not need long prose: the lexicon rates do, and one-sentence
-# replies leave them at the mercy of the user's topic words (docs/BENCHMARKS.md, Study, session 12).
+# replies leave them at the mercy of the user's topic words (docs/history/BENCHMARKS-journal.md, Study).
 POLES: Mapping[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "O": (("What if we tried something completely different, just to see what happens?",
            "I love the idea of exploring strange new worlds of art and music.",
@@ -515,8 +515,8 @@ class EmbeddingJudge:
 # --- style+embed: the two readers of a trait added, each in units of its spread on the dev bots ---
 # A speaker's trait score is style/sd_style + embed/sd_embed, where sd is the population standard
 # deviation of that judge's trait score over the 20 prompted bots of the trait's domain in
-# eval/personality (frozen here so the judge needs no data; `scripts/judge_spread.py` recomputes
-# them). Style counts how long the words are, embed reads what the lines say; where one is fooled by
+# eval/personality (frozen here so the judge needs no data; docs/history/BENCHMARKS-journal.md says
+# how they were computed). Style counts how long the words are, embed reads what the lines say; where one is fooled by
 # topic words the other often is not.
 SPREAD: Mapping[str, Mapping[str, float]] = {
     "style": {"O": 0.5121, "C": 2.0192, "E": 11.4609, "A": 1.7757, "N": 1.3298},
@@ -585,21 +585,9 @@ def make_judge(name: str, *, chat: ChatBackend | None = None, line_tokens: int =
     return _FormulaJudge(name, extractor(), formula)
 
 
-# trait -> (judge, feature): the one feature per trait that recognition uses, frozen before any
-# study block ran. Rule: among the judges measured on all 100 dev bots of eval/personality, the
-# trait score with the highest AUC for prompted high vs low (`m2hri eval personality --data
-# ../shared/eval/personality`; the trait formulas were written before that run and not tuned on it).
-# Dev AUCs of the chosen style scores: O .90, C .90, E .87, A .99, N 1.00; the runner-up per trait:
-# nrc O .50 (none), vader C .50 (none), empath E .84, empath A .82, empath N .95. Full figures in
-# docs/BENCHMARKS.md, "Personality judges".
-#
-# Amended for O only, on 2026-12-20 (session 13), before the fresh sample it is tested on (openness,
-# guided, seeds 3 and 4) was run: O moved from ("style", "O") to ("style+embed", "O"). Same rule:
-# style+embed's O has dev AUC .93 against style's .90 (embed alone .73). But it was built after
-# the style O feature had failed on the study's one-sentence replies (22/30, seeds 0-2), and checked
-# on those runs before this freeze, so seeds 0-2 are its development sample, not its evidence.
-# The rule would also move E to embed (.94 against style's .87); E is left on style, which was
-# frozen before its runs and reaches the people's rate, and moving it would need a fresh sample too.
+# trait -> (judge, feature) that recognition uses, frozen before the study blocks it is tested on: per
+# trait the judge with the highest dev AUC on eval/personality (docs/BENCHMARKS.md, "Personality judges");
+# O's amendment and why E stays on style: docs/history/BENCHMARKS-journal.md, "The embedding judges".
 PREREGISTERED: Mapping[str, tuple[str, str]] = {
     "O": ("style+embed", "O"),
     "C": ("style", "C"),
