@@ -69,7 +69,7 @@ class Agent:
         except Exception as exc:  # a broken store must not silence the robot
             log.error("%s: memory recall failed: %s", self.name, exc)
             return "", []
-        return render_hits(hits), hits
+        return render_hits(hits, person=self.planner.cfg.memory_person), hits
 
     def plan(
         self,

@@ -185,6 +185,9 @@ class PlannerConfig:
     # this cosine margin of the nearest, when that one is at least the floor (else any of them counts)
     memory_focus_margin: float = field(default=0.05, metadata=bounds(0.0, 2.0))
     memory_focus_floor: float = field(default=0.15, metadata=bounds(-1.0, 1.0))
+    # how recalled memories about the present user read in the prompt: "second", as the robot would say
+    # them to the user ("Your dog is called Pepper."), or "third", naming the user ("Ruth's dog ...")
+    memory_person: Literal["second", "third"] = "second"
 
 
 @dataclass(frozen=True)

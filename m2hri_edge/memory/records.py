@@ -261,12 +261,14 @@ class MemoryTurn:
         return "\n".join(lines)
 
 
-def render_hits(hits: list[MemoryHit], *, max_chars: int = 200) -> str:
+def render_hits(hits: list[MemoryHit], *, max_chars: int = 200, person: str = "third") -> str:
     """The recalled memories for the planner prompt: one short line per hit, empty when none.
 
     Facts come first (what is known about the user), then episodes (what happened), each in ranking
-    order. The user is named everywhere ("Ruth's favourite colour is teal", 'Ruth said: "What does
-    Ruth like?"'), never "the user" in one line and an id in the next.
+    order. With ``person="third"`` the user is named everywhere ("Ruth's favourite colour is teal",
+    'Ruth said: "What does Ruth like?"'); with "second", what concerns the user reads as the robot
+    would say it to them ('"Your favourite colour is teal."', "You told me: your dog is called Pepper."),
+    so that a model copying it speaks to the user, never about them or as them.
     """
     lines = []
     for hit in sorted(hits, key=lambda h: h.kind != "semantic"):  # stable: ranking order within a kind
@@ -276,9 +278,93 @@ def render_hits(hits: list[MemoryHit], *, max_chars: int = 200) -> str:
         when = hit.provenance.get("created_at")
         stamp = time.strftime("%Y-%m-%d", time.gmtime(float(when))) if when else ""
         tag = "fact" if hit.kind == "semantic" else f"episode {stamp}".strip()
-        named = _about_user(hit, text)
+        said = _to_user(hit, text) if person == "second" else None
+        named = said or _about_user(hit, text)
         lines.append(f"- ({tag}) {''.join(named) if named else text}")
     return "\n".join(lines)
+
+
+def _to_user(hit: MemoryHit, text: str) -> tuple[str, str] | None:
+    """``text`` as the robot would say it to the hit's user, and what follows it; None when it is not
+    about the user (shared scope, no user, or an episode of someone else's words)."""
+    user = hit.provenance.get("user_id")
+    if not user or user == SHARED_SCOPE:
+        return None
+    if hit.kind == "episodic":
+        quote = _QUOTE.match(text)
+        if not quote or quote["who"].casefold() not in {str(user).casefold(), display_name(str(user)).casefold()}:
+            return None
+        return f"You told me: {second_person(_without_vocative(quote['said']))}", text[quote.end():]
+    return f'"{_capital(fact_to_user(text))}"', ""
+
+
+_YOU_FORMS = (
+    (re.compile(r"\bI'm\b|\bI am\b", re.I), "you're"),
+    (re.compile(r"\bwas I\b", re.I), "were you"),
+    (re.compile(r"\bam I\b", re.I), "are you"),
+    (re.compile(r"\bI was\b", re.I), "you were"),
+    (re.compile(r"\bI've\b", re.I), "you've"),
+    (re.compile(r"\bI'd\b", re.I), "you'd"),
+    (re.compile(r"\bI'll\b", re.I), "you'll"),
+    (re.compile(r"\bmyself\b", re.I), "yourself"),
+    (re.compile(r"\bmine\b", re.I), "yours"),
+    (re.compile(r"\bmy\b", re.I), "your"),
+    (re.compile(r"\bme\b", re.I), "you"),
+    (re.compile(r"\bI\b"), "you"),
+)
+_BE_TO_YOU = {"is": "are", "was": "were", "has": "have", "does": "do"}
+_ADVERBS = (r"(?:\s+(?:really|also|just|always|usually|often|never|mostly|absolutely|honestly|totally|still|now|"
+            r"sometimes|especially))*")
+
+
+# a capitalized word and a comma that open the user's words are the robot addressed ("Nova, my dog ..."),
+# unless it is one of these openers
+_VOCATIVE = re.compile(r"^\s*(?:(?:hi|hey|hello|ok|okay|and|so),?\s+)?([A-Z][a-z]+),\s*")
+_OPENERS = frozenset("well yes no oh so okay ok hi hey hello sorry thanks right now look honestly actually also "
+                     "and but anyway please wow".split())
+
+
+def _without_vocative(said: str) -> str:
+    m = _VOCATIVE.match(said)
+    return said[m.end():] if m and m[1].lower() not in _OPENERS else said
+
+
+def second_person(text: str) -> str:
+    """The user's own first-person words as said back to them: "My dog is Pepper" -> "your dog is Pepper"."""
+    for pattern, repl in _YOU_FORMS:
+        text = pattern.sub(repl, text)
+    return text
+
+
+def fact_to_user(fact: str, who: str = "the user") -> str:
+    """A fact about ``who`` as said to them: "The user's sister lives in Lyon" -> "your sister lives in Lyon".
+
+    ``who`` is "the user" for a stored fact, or the user's name for a statement that names them
+    ('Ruth said: "Ruth really loves teal"' -> "you told me you really love teal").
+    """
+    name = rf"\b{re.escape(who)}" if who != "the user" else r"\b[Tt]he user"
+    fact = re.sub(name + r' said: "([^"]*)"', lambda m: f"you told me: {_without_vocative(m[1])}", fact, flags=re.I)
+    fact = re.sub(name + r"'s\b", "your", fact, flags=re.I)
+    fact = re.sub(name + r" (is|was|has|does)\b", lambda m: f"you {_BE_TO_YOU[m[1].lower()]}", fact, flags=re.I)
+    fact = re.sub(name + rf"({_ADVERBS})\s+([a-z]+s)\b", lambda m: f"you{m[1]} {_base_form(m[2])}", fact,
+                  flags=re.I)
+    fact = re.sub(name + r"\b", "you", fact, flags=re.I)
+    return fact.rstrip(".") + "."
+
+
+def _base_form(verb: str) -> str:
+    """The form after "you" of a third-person verb: likes -> like, studies -> study, watches -> watch."""
+    if verb.endswith("ies") and len(verb) > 4:
+        return verb[:-3] + "y"
+    if verb.endswith(("ches", "shes", "sses", "xes", "zzes", "oes")):
+        return verb[:-2]
+    if verb.endswith("s") and not verb.endswith("ss"):
+        return verb[:-1]
+    return verb
+
+
+def _capital(text: str) -> str:
+    return text[:1].upper() + text[1:]
 
 
 def _about_user(hit: MemoryHit, text: str) -> tuple[str, str] | None:

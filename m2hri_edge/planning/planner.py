@@ -19,7 +19,7 @@ from typing import NamedTuple
 from m2hri_edge.backends.base import BackendError, ChatBackend, Message, PrefillChat, StreamingChat
 from m2hri_edge.config import Personality, PlannerConfig
 from m2hri_edge.memory.lexical import stem, tokenize
-from m2hri_edge.memory.records import FIRST_PERSON, asks_about_user, display_name, introduction
+from m2hri_edge.memory.records import FIRST_PERSON, asks_about_user, display_name, fact_to_user, introduction
 from m2hri_edge.personality import (
     VOICED_EXAMPLE_USER,
     Behaviour,
@@ -162,7 +162,8 @@ class Planner:
         situation.extend(obs.notes)
         user = display_name(obs.user_id)
         situation.extend(_doing(request, user))
-        head = [f"What you remember about {user}:\n{request.memories}"] if request.memories else []
+        said = f", as you would say it to {user}" if self.cfg.memory_person == "second" else ""
+        head = [f"What you remember about {user}{said}:\n{request.memories}"] if request.memories else []
         context = list(request.context)
         words = obs.text or "(silence)"
         if context and context[-1].split(": ", 1)[-1] == words:
@@ -376,7 +377,7 @@ class Planner:
                 errors.extend(_describe("memory", ["memory"]))
                 if budget["memory"] > 0:
                     budget["memory"] -= 1
-                    messages = _remind(messages, user, recalled)
+                    messages = _remind(messages, user, recalled, self.cfg.memory_person)
                     # no ban on this path (it needs a PrefillChat): sampled, so the same words are unlikely
                     temperature = self.cfg.retry_temperature
                     continue
@@ -479,7 +480,7 @@ class Planner:
                 budget[key] -= 1
                 errors.extend(_describe(*retry))
                 if retry[0] == "memory":
-                    messages = _remind(messages, user, recalled)
+                    messages = _remind(messages, user, recalled, self.cfg.memory_person)
                     if opening and checks.unused:
                         # greedy, the named memories at the prompt's end changed nothing in 2 of the first
                         # 8 of these retries: the same words again; banned, they cannot come back. The
@@ -580,12 +581,17 @@ def _ask_again(messages: list[Message], name: str) -> list[Message]:
     return [*messages[:-1], Message(last.role, last.content + ask)]
 
 
-def _remind(messages: list[Message], user: str, stated: Sequence[str]) -> list[Message]:
+def _remind(messages: list[Message], user: str, stated: Sequence[str], person: str = "third") -> list[Message]:
     """The prompt again, its last message closed by what the memories say about the user.
 
     Not shown its reply: what is asked is a different answer, not a correction of the first one.
+    In the second person the memories are quoted as the robot would say them to the user.
     """
     last = messages[-1]
+    if person == "second":
+        known = " ".join(fact_to_user(s, user)[:1].upper() + fact_to_user(s, user)[1:] for s in _worth_naming(stated))
+        ask = f'\n\n(Answer {user} with what you remember, for example: "{known}")'
+        return [*messages[:-1], Message(last.role, last.content + ask)]
     known = "; ".join(s.rstrip(".") for s in _worth_naming(stated))
     ask = f"\n\n(Answer {user} with what you remember: {known}.)"
     return [*messages[:-1], Message(last.role, last.content + ask)]

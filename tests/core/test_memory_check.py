@@ -37,6 +37,7 @@ class Dispatched(list):
 
 
 def make(chat, library, **cfg) -> Planner:
+    cfg.setdefault("memory_person", "third")  # the checks' logic; the second person has its own tests
     return Planner(chat, library, PlannerConfig(**cfg), n_ctx=2048, max_tokens=200)
 
 
@@ -105,16 +106,26 @@ def test_a_question_back_is_replanned_with_the_memories_named_before_anything_is
     chat = PrefillReplayChat([policy(say("Sure! What kind of food do you fancy?"), WAVE),
                               policy(say("Ramen, of course: your favourite!"), WAVE)])
     sent = Dispatched()
-    p = make(chat, library).plan("Nova", NOVA, ask(), dispatch=sent)
+    p = make(chat, library, memory_person="second").plan("Nova", NOVA, ask(), dispatch=sent)
     assert p.attempts == 2 and p.speech == "Ramen, of course: your favourite!"
     assert [a.name for a in sent] == ["speak", "gesture"]  # the question back never went out
     first, second = chat.calls[0]["messages"], chat.calls[1]["messages"]
     assert second[:-1] == first[:-1] and second[-1].content.startswith(first[-1].content)
+    # quoted as said to the user: "your" inside the quote is the user's, not the robot's
     assert second[-1].content.endswith(
-        "(Answer Ines with what you remember: Ines's favourite food is ramen; Ines's favourite colour is orange.)")
+        '(Answer Ines with what you remember, for example: "Your favourite food is ramen. '
+        'Your favourite colour is orange.")')
     assert any("used nothing recalled" in e for e in p.errors)
     # greedy, the same words came back in 2 of the first 8 of these retries: the unused reply is banned
     assert chat.calls[1]["avoid"] == ["Sure! What kind of food do you fancy?"] and chat.calls[1]["temperature"] == 0.0
+
+
+def test_in_the_third_person_the_reminder_names_the_user(library):
+    chat = PrefillReplayChat([policy(say("Sure! What kind of food do you fancy?"), WAVE),
+                              policy(say("Ramen, of course: your favourite!"), WAVE)])
+    make(chat, library, memory_person="third").plan("Nova", NOVA, ask(), dispatch=Dispatched())
+    assert chat.calls[1]["messages"][-1].content.endswith(
+        "(Answer Ines with what you remember: Ines's favourite food is ramen; Ines's favourite colour is orange.)")
 
 
 def test_an_answer_in_the_words_of_the_question_is_not_an_echo_when_it_says_what_was_remembered(library):
@@ -176,8 +187,11 @@ def test_a_session_checks_against_what_it_recalled(library, tmp_path):
                               "Nova, what should we eat tonight?")
     speech = [a.policy.speech for a in r.answers]
     assert speech == ["Ramen, I'd say!"], speech
-    assert "(Answer Ines with what you remember: Ines said:" in planned[-1][-1].content
-    assert "ramen" in planned[-1][-1].content.rsplit("(Answer Ines", 1)[1]
+    # the session's default: memories quoted as the robot would say them to Ines
+    assert '(Answer Ines with what you remember, for example: "You told me: your favourite food is ramen.' \
+        in planned[-1][-1].content
+    assert "- (episode" in planned[-1][-1].content and "You told me: your favourite food is ramen" in \
+        planned[-1][-1].content.split("(Answer Ines")[0]
 
 
 def test_the_reminder_names_facts_and_only_the_reported_words_that_add_to_them(library):
