@@ -7,20 +7,20 @@ scorer and the evaluation use these readers too.
 
 from __future__ import annotations
 
-import gzip
-import json
 import re
 import zlib
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from m2hri_edge.datafiles import DataFileError, numbered_jsonl
+
 # the addressee's last lines that the model reads (the issue's probe used six)
 LINES_PER_CANDIDATE = 6
 TRAIN_FILES = ("addressee_irc_train.jsonl.gz", "addressee_2way_train.jsonl.gz")
 
 
-class DataError(ValueError):
+class DataError(DataFileError):
     """The training data is missing or not in the expected format."""
 
 
@@ -75,33 +75,6 @@ def example_from_row(row: dict, kind: str, *, strip: bool = True) -> Example | N
     return Example(reply, lines, target, kind, group, explicit)
 
 
-def read_rows(path: Path) -> list[dict]:
-    """JSON objects, one a line, from a plain or gzip-compressed file.
-
-    Raises:
-        DataError: the file is missing, unreadable or a line is not a JSON object.
-    """
-    if not path.is_file():
-        raise DataError(f"{path} not found")
-    opener = gzip.open if path.suffix == ".gz" else open
-    rows = []
-    try:
-        with opener(path, "rt", encoding="utf-8") as fh:
-            for n, line in enumerate(fh, start=1):
-                if not line.strip():
-                    continue
-                try:
-                    row = json.loads(line)
-                except json.JSONDecodeError as exc:
-                    raise DataError(f"{path}:{n}: not JSON ({exc.msg})") from None
-                if not isinstance(row, dict):
-                    raise DataError(f"{path}:{n}: expected a JSON object, got {type(row).__name__}")
-                rows.append(row)
-    except (OSError, EOFError, UnicodeDecodeError) as exc:
-        raise DataError(f"{path}: unreadable ({exc})") from None
-    return rows
-
-
 def load_training_examples(folder: Path) -> list[Example]:
     """Every usable example of the training folder (both files), in file order.
 
@@ -113,11 +86,11 @@ def load_training_examples(folder: Path) -> list[Example]:
     examples: list[Example] = []
     for name, kind in zip(TRAIN_FILES, ("irc", "two_way"), strict=True):
         path = folder / name
-        for n, row in enumerate(read_rows(path), start=1):
+        for n, row in numbered_jsonl(path, "addressee item", error=DataError):
             try:
                 ex = example_from_row(row, kind)
             except DataError as exc:
-                raise DataError(f"{path}: row {n}: {exc}") from None
+                raise DataError(f"{path}: line {n}: {exc}") from None
             if ex is not None:
                 examples.append(ex)
     if not examples:

@@ -11,8 +11,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from m2hri_edge.datafiles import DataFileError, read_jsonl
 
-class TranscriptError(ValueError):
+
+class TranscriptError(DataFileError):
     """A file is missing or is not a session transcript; the message names the file and what was wrong."""
 
 
@@ -107,24 +109,7 @@ def load_dialogue(path: str | Path) -> Dialogue:
 
 
 def _read_records(path: Path) -> list[dict[str, Any]]:
-    if not path.is_file():
-        raise TranscriptError(f"{path}: no such transcript file")
-    try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
-        raise TranscriptError(f"{path}: cannot be read as UTF-8 text ({exc})") from None
-    records = []
-    for number, raw in enumerate(text.splitlines(), 1):
-        if not raw.strip():
-            continue
-        try:
-            rec = json.loads(raw)
-        except json.JSONDecodeError as exc:
-            raise TranscriptError(f"{path}: line {number} is not JSON ({exc.msg})") from None
-        if not isinstance(rec, dict) or "type" not in rec:
-            raise TranscriptError(f"{path}: line {number} is not a transcript record (no 'type')")
-        records.append(rec)
-    return records
+    return read_jsonl(path, "transcript record", required=("type",), error=TranscriptError)
 
 
 def _robot_line(file: str, turn: UserTurn, rec: dict[str, Any]) -> RobotLine:

@@ -14,6 +14,7 @@ from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
+from m2hri_edge.datafiles import numbered_jsonl
 from m2hri_edge.study.dialogue import Dialogue, TranscriptError, load_dialogue
 from m2hri_edge.study.reply_checks import CHECKS, RUNNERS, CheckResult, Finding
 
@@ -47,19 +48,11 @@ def load_labels(path: Path) -> list[dict[str, Any]]:
     Raises:
         TranscriptError: missing file, a line that is not JSON, or an unknown check name.
     """
-    if not path.is_file():
-        raise TranscriptError(f"{path}: no such labels file")
     labels = []
-    for number, raw in enumerate(path.read_text(encoding="utf-8").splitlines(), 1):
-        if not raw.strip():
-            continue
-        try:
-            item = json.loads(raw)
-        except json.JSONDecodeError as exc:
-            raise TranscriptError(f"{path}: line {number} is not JSON ({exc.msg})") from None
+    for number, item in numbered_jsonl(path, "labelled line", error=TranscriptError):
         unknown = set(item.get("fire", [])) - set(CHECKS)
         if not {"file", "turn", "agent"} <= set(item) or unknown:
-            raise TranscriptError(f"{path}: line {number} needs file, turn, agent and fire of {', '.join(CHECKS)}"
+            raise TranscriptError(f"{path}: line {number}: needs file, turn, agent and fire of {', '.join(CHECKS)}"
                                   + (f"; unknown {', '.join(sorted(unknown))}" if unknown else ""))
         labels.append(item)
     return labels

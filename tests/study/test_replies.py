@@ -159,9 +159,9 @@ def test_precision_and_recall_against_labels(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("content, why", [
-    (None, "no such transcript file"),
-    ("not json at all\n", "line 1 is not JSON"),
-    ('{"a": 1}\n', "line 1 is not a transcript record"),
+    (None, "bad.jsonl: no such file"),
+    ("not json at all\n", "bad.jsonl: line 1: not JSON"),
+    ('{"a": 1}\n', "line 1: the transcript record lacks 'type'"),
     ('{"type": "user", "turn": 1, "text": "hi"}\n', "not a session transcript"),
 ])
 def test_bad_input_is_an_error_naming_the_file(tmp_path: Path, content: str | None, why: str,
