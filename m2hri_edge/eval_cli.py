@@ -10,17 +10,50 @@ import sys
 import time
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+from m2hri_edge.datafiles import DataFileError, add_file_options, choose_inputs
+
+if TYPE_CHECKING:
+    from m2hri_edge.config import AppConfig
+    from m2hri_edge.coordination.coordinator import Coordinator
+    from m2hri_edge.coordination.evaluation import Item
+    from m2hri_edge.coordination.scoring import ScoreModel
 
 # priors for cues the dev data does not contain (nobody in it faces a robot or has a personality),
 # and for names, whose dev-data signal is an artefact (see coordination.evaluation.NOT_FITTED)
 _PRIORS = {"facing": 1.0, "volunteer": 0.5, "named": 2.0, "other_named": -2.0}
 
 
+_COORDINATION_FILES = (
+    ("--two-way", "two_way", "two-way addressee items, JSONL with context, speaker, text, candidates (two), addressee"),
+    ("--irc", "irc", "IRC reply-link addressee items, JSONL in the same format (2 or more candidates, explicit)"),
+    ("--hospital", "hospital", "hospital dialogues: a folder of .txt files or one, lines 'NN Speaker->Addressee: "
+                               "text @annotation$'"),
+)
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
+    from m2hri_edge.coordination.evaluation import STANDARD_FILES
+
     parser = subparsers.add_parser("eval", help="measure a stage on external evaluation data")
     sub = parser.add_subparsers(dest="eval_command", metavar="WHAT")
-    coord = sub.add_parser("coordination", help="fit and measure the coordinator on the addressee / hospital dev data")
-    coord.add_argument("--data", required=True, type=Path, help="the eval/coordination folder")
+    coord = sub.add_parser(
+        "coordination", help="fit and measure the coordinator on addressee / hospital data",
+        description="Scores the coordinator on up to three sets: two-way addressee items, IRC reply links and "
+                    "hospital dialogues. Give the folder with the standard names (--data), files of any name "
+                    "(--two-way, --irc, --hospital; each overrides --data's), or both; a set not given is "
+                    "skipped. By default the weights are refitted out of fold (5 folds by dialogue); --weights "
+                    "FILE also scores that weights file as it is, and --no-refit scores only the weights "
+                    "(--weights, else the config's weights_file), fitting nothing.")
+    coord.add_argument("--data", type=Path, default=None, help="a folder holding " +
+                       ", ".join(STANDARD_FILES.values()) + " (the eval/coordination layout)")
+    add_file_options(coord, _COORDINATION_FILES)
+    coord.add_argument("--weights", type=Path, default=None, metavar="FILE",
+                       help="a coordinator weights TOML (like configs/coordinator_weights.toml) scored as it is, "
+                            "no refit, beside the out-of-fold figures")
+    coord.add_argument("--no-refit", action="store_true",
+                       help="fit nothing: score only the weights (--weights, else the config's weights_file)")
     coord.add_argument("--config", default="configs/twin-ci.toml", help="config naming the embedder and chat model")
     coord.add_argument("--limit", type=int, default=None, help="turns per task, from the start of each file (quick run)")
     coord.add_argument("--fit", action="store_true", help="write fitted weights and tau")
@@ -50,31 +83,31 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def _coordination(args: argparse.Namespace) -> int:
     from m2hri_edge.backends.base import BackendError
     from m2hri_edge.backends.factory import make_chat_backend, make_embedder
-    from m2hri_edge.config import load_config
+    from m2hri_edge.config import ConfigError, load_config
     from m2hri_edge.coordination.addressee_model import load_addressee_model
     from m2hri_edge.coordination.evaluation import (
-        cross_validate,
+        STANDARD_FILES,
         featurize_all,
-        fit,
-        load_cases,
+        load_sets,
         make_coordinator,
-        report,
         stderr_progress,
     )
 
-    if not args.data.is_dir():
-        print(f"error: --data {args.data} is not a folder", file=sys.stderr)
-        return 2
     if args.limit is not None and args.limit < 1:
-        print(f"error: --limit must be at least 1, got {args.limit}", file=sys.stderr)
-        return 2
-    cfg = load_config(args.config)
-    start = time.perf_counter()
+        return _fail(f"--limit must be at least 1, got {args.limit}")
+    if args.no_refit and args.fit:
+        return _fail("--fit refits the weights; --no-refit fits nothing: give one of them")
     try:
-        cases = load_cases(args.data, limit=args.limit)
-    except (FileNotFoundError, ValueError) as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        cfg = load_config(args.config)
+        paths, skipped = choose_inputs(args.data, {k: getattr(args, k) for k in STANDARD_FILES}, STANDARD_FILES,
+                                       {dest: option for option, dest, _ in _COORDINATION_FILES})
+        cases = load_sets(paths, limit=args.limit)
+        weights = _weights_to_score(args, cfg)
+    except (ConfigError, DataFileError) as exc:
+        return _fail(str(exc))
+    for note in skipped:
+        print(f"skipped {note}", file=sys.stderr)
+    start = time.perf_counter()
     chat = make_chat_backend(cfg.llm) if args.llm else None
     setting = cfg.coordinator.addressee_model if args.addressee_model is None else args.addressee_model
     try:
@@ -82,52 +115,101 @@ def _coordination(args: argparse.Namespace) -> int:
         if addressee is not None:
             addressee.capacity = 200_000  # every line of the dev sets stays cached
     except BackendError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
+        return _fail(str(exc))
     embedder = make_embedder(cfg.embed)
     coordinator = make_coordinator(embedder, chat=chat, addressee=addressee)
-    print(f"{len(cases)} turns from {args.data} (limit {args.limit or 'none'}"
+    print(f"{len(cases)} turns from {', '.join(map(str, paths.values()))} (limit {args.limit or 'none'}"
           f"{', with the chat model' if chat else ''}; addressee model {setting or 'none'})", file=sys.stderr)
     items = featurize_all(coordinator, cases, chat=chat, progress=stderr_progress)
-    from m2hri_edge.coordination.evaluation import BALANCE_GRID
-
-    grid = (0.5,) if args.balance == "equal" else BALANCE_GRID
-    pred = cross_validate(items, coordinator, priors=_PRIORS, progress=stderr_progress, grid=grid)
     figures = {"turns": len(items), "embedder": cfg.embed.model, "addressee_model": setting, "limit": args.limit,
-               "folds": "5, by dialogue / conversation (two-way: contiguous blocks)", **report(items, pred)}
-    if args.fit:
-        model = fit(items, priors=_PRIORS, grid=grid)
-        hospital = figures.get("hospital", {}).get("coordinator", {})
-        two_way = figures.get("two_way", {}).get("coordinator", {})
-        implicit = figures.get("irc", {}).get("implicit", {})
-        model = replace(model, provenance={**model.provenance,
-            "fitted_by": "m2hri eval coordination --fit" + (" --llm" if args.llm else "") +
-                         (f" --limit {args.limit}" if args.limit else ""),
-            "data": "eval/coordination: addressee_2way_dev.jsonl + addressee_irc_dev.jsonl + hri_hospital_dev",
-            "turns": len(items),
-            "embedder": cfg.embed.model,
-            "addressee_model": setting or "none",
-            "addressee_model_sha256": hashlib.sha256(addressee.adapter.read_bytes()).hexdigest() if addressee else "",
-            "tau_rule": "best silence F1 on the hospital turns among the taus answering >= 90% of those addressed",
-            "cv_two_way_right_only": round(two_way.get("right_only", 0.0), 4),
-            "cv_irc_implicit_right_only": round(implicit.get("right_only", 0.0), 4),
-            "cv_hospital_answer_recall": round(hospital.get("answer_recall", 0.0), 4),
-            "cv_hospital_silence_precision": round(hospital.get("silence_precision", 0.0), 4),
-            "priors": ", ".join(f"{k}={v}" for k, v in _PRIORS.items()) + " (not in the dev data; set by hand)",
-        })
-        model.save(args.out, header="Coordinator calibration. Regenerate with the command in [provenance].fitted_by\n"
-                                    "and --data pointing at eval/coordination.")
-        figures["fitted"] = {"tau": model.tau, "respond_bias": round(model.respond_bias, 3),
-                             "respond_weights": {k: round(v, 3) for k, v in model.respond.items()},
-                             "address_weights": {k: round(v, 3) for k, v in model.address.items()}}
-        print(f"wrote {args.out}", file=sys.stderr)
-    figures["issue28"] = _side_by_side(args, cfg, items, coordinator, pred, embedder, addressee, cases, grid)
+               "inputs": {k: str(v) for k, v in paths.items()}, "skipped": skipped}
+    if not args.no_refit:
+        figures |= _refit(args, cfg, items, coordinator, embedder, addressee, cases, paths)
+    if weights is not None:
+        figures["given_weights"] = _score_weights(items, coordinator, *weights)
     figures["seconds"] = round(time.perf_counter() - start, 1)
     text = json.dumps(figures, indent=2)
     print(text)
     if args.json:
         args.json.write_text(text + "\n", encoding="utf-8")
     return 0
+
+
+def _fail(message: str) -> int:
+    print(f"error: {message}", file=sys.stderr)
+    return 2
+
+
+def _weights_to_score(args: argparse.Namespace, cfg: AppConfig) -> tuple[str, ScoreModel] | None:
+    """(file, ScoreModel) to score as it is: --weights, or with --no-refit alone the config's weights_file."""
+    from m2hri_edge.config import resolve_path
+    from m2hri_edge.coordination.scoring import ScoreModel
+
+    if args.weights is None and not args.no_refit:
+        return None
+    path = args.weights if args.weights is not None else resolve_path(cfg, str(cfg.coordinator.weights_file))
+    try:
+        return str(path), ScoreModel.load(path)
+    except ValueError as exc:
+        raise DataFileError(f"--weights: {exc}" if args.weights is not None else f"weights_file: {exc}") from None
+
+
+def _score_weights(items: list[Item], coordinator: Coordinator, file: str, model: ScoreModel) -> dict:
+    """The weights decide every turn as they are (nothing fitted): the full report and its headline."""
+    from m2hri_edge.coordination.evaluation import cross_validate, report
+
+    figures = report(items, cross_validate(items, coordinator, fixed=model))
+    section = {"file": file, "refit": False, "tau": model.tau, "uses_addressee_model": model.uses_addressee,
+               "headline": _headline(figures), **figures}
+    if model.uses_addressee and coordinator.addressee is None:
+        print(f"warning: {file} weighs the addressee model's features, but none is loaded "
+              "(--addressee-model ''): they read 0", file=sys.stderr)
+    print(f"  given weights {file} (as they are, no refit): {section['headline']}", file=sys.stderr)
+    return section
+
+
+def _refit(args, cfg, items, coordinator, embedder, addressee, cases, paths) -> dict:
+    """The out-of-fold figures (refitted per fold), the --fit weights file, and the side-by-side sections."""
+    from m2hri_edge.coordination.evaluation import BALANCE_GRID, cross_validate, report, stderr_progress
+
+    grid = (0.5,) if args.balance == "equal" else BALANCE_GRID
+    pred = cross_validate(items, coordinator, priors=_PRIORS, progress=stderr_progress, grid=grid)
+    figures = {"folds": "5, by dialogue / conversation (two-way: contiguous blocks)", **report(items, pred)}
+    if args.fit:
+        figures["fitted"] = _fit_and_save(args, cfg, items, figures, grid, addressee, paths)
+    figures["issue28"] = _side_by_side(args, cfg, items, coordinator, pred, embedder, addressee, cases, grid)
+    return figures
+
+
+def _fit_and_save(args, cfg, items, figures, grid, addressee, paths) -> dict:
+    from m2hri_edge.coordination.evaluation import fit
+
+    model = fit(items, priors=_PRIORS, grid=grid)
+    hospital = figures.get("hospital", {}).get("coordinator", {})
+    two_way = figures.get("two_way", {}).get("coordinator", {})
+    implicit = figures.get("irc", {}).get("implicit", {})
+    model = replace(model, provenance={**model.provenance,
+        "fitted_by": "m2hri eval coordination --fit" + (" --llm" if args.llm else "") +
+                     (f" --limit {args.limit}" if args.limit else ""),
+        "data": " + ".join(f"{task}: {Path(path).name}" for task, path in paths.items()),
+        "turns": len(items),
+        "embedder": cfg.embed.model,
+        "addressee_model": (cfg.coordinator.addressee_model if args.addressee_model is None
+                            else args.addressee_model) or "none",
+        "addressee_model_sha256": hashlib.sha256(addressee.adapter.read_bytes()).hexdigest() if addressee else "",
+        "tau_rule": "best silence F1 on the hospital turns among the taus answering >= 90% of those addressed",
+        "cv_two_way_right_only": round(two_way.get("right_only", 0.0), 4),
+        "cv_irc_implicit_right_only": round(implicit.get("right_only", 0.0), 4),
+        "cv_hospital_answer_recall": round(hospital.get("answer_recall", 0.0), 4),
+        "cv_hospital_silence_precision": round(hospital.get("silence_precision", 0.0), 4),
+        "priors": ", ".join(f"{k}={v}" for k, v in _PRIORS.items()) + " (not in the dev data; set by hand)",
+    })
+    model.save(args.out, header="Coordinator calibration. Regenerate with the command in [provenance].fitted_by\n"
+                                "and --data pointing at eval/coordination.")
+    print(f"wrote {args.out}", file=sys.stderr)
+    return {"tau": model.tau, "respond_bias": round(model.respond_bias, 3),
+            "respond_weights": {k: round(v, 3) for k, v in model.respond.items()},
+            "address_weights": {k: round(v, 3) for k, v in model.address.items()}}
 
 
 _DROP = ("addressee", "addressee_margin")

@@ -18,10 +18,9 @@ and each fold is judged by a model and a tau fitted on the other folds only.
 
 from __future__ import annotations
 
-import json
 import re
 import sys
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -40,6 +39,7 @@ from m2hri_edge.coordination.scoring import (
     SimilarityCache,
     fit_logistic,
 )
+from m2hri_edge.datafiles import DataFileError, numbered_jsonl
 from m2hri_edge.types import Decision, Observation, Utterance
 from m2hri_edge.working_memory import WorkingMemory
 
@@ -81,57 +81,90 @@ class Item:
     target: int  # index into case.agents, -1 for nobody
 
 
-def _read_jsonl(path: Path) -> list[dict]:
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} not found; pass --data pointing at the eval/coordination folder")
-    rows = []
-    for n, line in enumerate(path.read_text(encoding="utf-8").splitlines(), start=1):
-        if line.strip():
-            try:
-                rows.append(json.loads(line))
-            except json.JSONDecodeError as exc:
-                raise ValueError(f"{path}:{n}: not JSON ({exc.msg})") from None
-    return rows
+# the file of each task inside an eval/coordination folder
+STANDARD_FILES = {"two_way": "addressee_2way_dev.jsonl", "irc": "addressee_irc_dev.jsonl",
+                  "hospital": "hri_hospital_dev"}
+_ITEM_KEYS = ("context", "speaker", "text", "candidates", "addressee")
 
 
-def _addressee_case(task: str, row: dict, group: str, path: Path) -> Case:
+def _addressee_case(task: str, row: dict, where: str) -> Case:
     try:
-        return Case(task, group, str(row["speaker"]), str(row["text"]), tuple(map(str, row["candidates"])),
-                    tuple((str(c["speaker"]), str(c["text"])) for c in row["context"]), (str(row["addressee"]),),
+        candidates = tuple(map(str, row["candidates"]))
+        context = tuple((str(c["speaker"]), str(c["text"])) for c in row["context"])
+        case = Case(task, "", str(row["speaker"]), str(row["text"]), candidates, context, (str(row["addressee"]),),
                     bool(row.get("explicit", False)))
     except (KeyError, TypeError) as exc:
-        raise ValueError(f"{path}: item {row.get('id', '?')!r} lacks {exc}") from None
+        raise DataFileError(f"{where}: item {row.get('id', '?')!r}: context turns need speaker and text "
+                            f"({type(exc).__name__} {exc})") from None
+    if case.targets[0] not in candidates:
+        raise DataFileError(f"{where}: addressee {case.targets[0]!r} is not among the candidates {list(candidates)}")
+    if task == "two_way" and len(candidates) != 2:
+        raise DataFileError(f"{where}: a two-way item has two candidates, this one {len(candidates)} "
+                            "(an IRC reply-link file? give it with --irc)")
+    return case
 
 
-def load_cases(data: Path, *, limit: int | None = None, tasks: Iterable[str] = TASKS) -> list[Case]:
-    """Reads the dev sets (``limit`` caps each task, taken from the start of each file)."""
-    tasks = set(tasks)
-    cases: list[Case] = []
-    if "two_way" in tasks:
-        path = data / "addressee_2way_dev.jsonl"
-        rows = _read_jsonl(path)[:limit]
+def _addressee_cases(task: str, path: Path, limit: int | None) -> list[Case]:
+    rows = numbered_jsonl(path, "addressee item", required=_ITEM_KEYS)[:limit]
+    if not rows:
+        raise DataFileError(f"{path}: no addressee items")
+    cases = [_addressee_case(task, row, f"{path}: line {n}") for n, row in rows]
+    if task == "two_way":
         # one long conversation: contiguous blocks keep neighbouring items (shared context) together
-        cases += [_addressee_case("two_way", r, f"block{i * FOLDS // max(1, len(rows))}", path)
-                  for i, r in enumerate(rows)]
-    if "irc" in tasks:
-        path = data / "addressee_irc_dev.jsonl"
-        cases += [_addressee_case("irc", r, str(r.get("id", "")).split(":")[0], path) for r in _read_jsonl(path)[:limit]]
-    if "hospital" in tasks:
-        cases += _hospital_cases(data / "hri_hospital_dev", limit)
+        return [replace(c, group=f"block{i * FOLDS // len(cases)}") for i, c in enumerate(cases)]
+    return [replace(c, group=str(row.get("id", "")).split(":")[0]) for c, (_, row) in zip(cases, rows, strict=True)]
+
+
+def load_sets(paths: Mapping[str, Path], *, limit: int | None = None) -> list[Case]:
+    """Reads the given sets: ``paths`` maps a task of TASKS to its file (hospital: a folder or one dialogue).
+
+    ``limit`` caps each task, taken from the start of each file.
+
+    Raises:
+        DataFileError: a file is missing or not in its task's format (named with its line).
+    """
+    cases: list[Case] = []
+    for task in TASKS:
+        if task in paths:
+            path = Path(paths[task])
+            cases += _hospital_cases(path, limit) if task == "hospital" else _addressee_cases(task, path, limit)
     return cases
 
 
-def _hospital_cases(folder: Path, limit: int | None) -> list[Case]:
-    files = sorted(folder.glob("*.txt"))
-    if not files:
-        raise FileNotFoundError(f"{folder}: no dialogue_*.txt files")
+def load_cases(data: Path, *, limit: int | None = None, tasks: Iterable[str] = TASKS) -> list[Case]:
+    """Reads the dev sets of an eval/coordination folder under their standard names (STANDARD_FILES)."""
+    return load_sets({t: Path(data) / STANDARD_FILES[t] for t in tasks}, limit=limit)
+
+
+def _hospital_lines(dialogue: Path) -> list[tuple[str, list[str], str]]:
+    """(speaker, addressees, text) of each line of one dialogue file."""
+    try:
+        raw_lines = dialogue.read_text(encoding="utf-8").splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DataFileError(f"{dialogue}: unreadable as UTF-8 text ({exc})") from None
+    lines = []
+    for raw in raw_lines:
+        m = _HOSPITAL_LINE.match(raw.strip())
+        if m:
+            lines.append((m.group(2), m.group(3).split("+"), m.group(4)))
+    if not lines:
+        raise DataFileError(f"{dialogue}: no line reads 'NN Speaker->Addressee: text @annotation$' "
+                            "(not a hospital dialogue)")
+    return lines
+
+
+def _hospital_cases(path: Path, limit: int | None) -> list[Case]:
+    if path.is_dir():
+        files = sorted(path.glob("*.txt"))
+        if not files:
+            raise DataFileError(f"{path}: no dialogue .txt files in this folder")
+    elif path.is_file():
+        files = [path]
+    else:
+        raise DataFileError(f"{path}: no such hospital dialogue file or folder")
     cases: list[Case] = []
     for dialogue in files:
-        lines = []
-        for raw in dialogue.read_text(encoding="utf-8").splitlines():
-            m = _HOSPITAL_LINE.match(raw.strip())
-            if m:
-                lines.append((m.group(2), m.group(3).split("+"), m.group(4)))
+        lines = _hospital_lines(dialogue)
         for i, (speaker, addressees, text) in enumerate(lines):
             if speaker == _ROBOT:
                 continue

@@ -248,7 +248,14 @@ class ScoreModel:
                 raise ValueError(f"addressed_share must be in 0..1, got {share}")
             return cls(respond, float(model["respond_bias"]), address, tau, dict(data.get("provenance", {})),
                        pair_ratio, share)
-        except (OSError, KeyError, TypeError, ValueError, tomllib.TOMLDecodeError) as exc:
+        except FileNotFoundError:
+            raise ValueError(f"{path}: no such coordinator weights file") from None
+        except KeyError as exc:
+            raise ValueError(f"{path}: not a coordinator weights file: no key {exc} (needs [model] with tau, "
+                             "respond_bias, [model.respond] and [model.address])") from None
+        except tomllib.TOMLDecodeError as exc:
+            raise ValueError(f"{path}: not a coordinator weights file: not TOML ({exc})") from None
+        except (OSError, TypeError, ValueError, AttributeError) as exc:
             raise ValueError(f"{path}: not a coordinator weights file: {exc}") from None
 
     def save(self, path: str | Path, header: str = "") -> None:

@@ -188,13 +188,14 @@ def test_folds_keep_a_dialogue_together():
 
 
 def test_bad_dev_data_names_the_file_and_line(tmp_path):
-    (tmp_path / "addressee_2way_dev.jsonl").write_text(json.dumps({"speaker": "a"}) + "\n{oops\n")
-    with pytest.raises(ValueError, match=r"addressee_2way_dev.jsonl:2: not JSON"):
+    item = {"context": [], "speaker": "u", "text": "hi", "candidates": ["a", "b"], "addressee": "a"}
+    (tmp_path / "addressee_2way_dev.jsonl").write_text(json.dumps(item) + "\n{oops\n")
+    with pytest.raises(ValueError, match=r"addressee_2way_dev.jsonl: line 2: not JSON"):
         load_cases(tmp_path, tasks=("two_way",))
     (tmp_path / "addressee_2way_dev.jsonl").write_text(json.dumps({"id": "x1", "speaker": "a"}) + "\n")
-    with pytest.raises(ValueError, match=r"item 'x1' lacks 'text'"):
+    with pytest.raises(ValueError, match=r"line 1: the addressee item lacks 'context', 'text'"):
         load_cases(tmp_path, tasks=("two_way",))
-    with pytest.raises(FileNotFoundError, match="hri_hospital_dev: no dialogue"):
+    with pytest.raises(ValueError, match="hri_hospital_dev: no such hospital dialogue file or folder"):
         load_cases(tmp_path, tasks=("hospital",))
 
 

@@ -84,6 +84,6 @@ def test_fit_writes_weights_the_coordinator_loads(slice_run):
 
 def test_missing_data_folder_is_a_clear_error(tmp_path, capsys):
     assert main(["eval", "coordination", "--data", str(tmp_path / "nowhere")]) == 2
-    assert "is not a folder" in capsys.readouterr().err
+    assert "not a folder" in capsys.readouterr().err
     assert main(["eval", "coordination", "--data", str(tmp_path)]) == 2
-    assert "addressee_2way_dev.jsonl not found" in capsys.readouterr().err
+    assert "holds none of addressee_2way_dev.jsonl" in capsys.readouterr().err
