@@ -29,12 +29,14 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from m2hri_edge.datafiles import DataFileError, add_file_options, choose_inputs, read_json
 from m2hri_edge.memory.records import MemoryRecord
 from m2hri_edge.memory.retrieval import MODES
 
 CATEGORIES = {1: "multi_hop", 2: "temporal", 3: "open_domain", 4: "single_hop", 5: "adversarial"}
 _EVIDENCE = re.compile(r"D\d+:\d+")
 _NO_ANSWER = "not mentioned"
+LOCOMO_FILE, AUDIT_FILE = "locomo_dev.json", "locomo_audit_dev.json"
 _AUDIT_ID = re.compile(r"locomo_(\d+)_qa(\d+)")
 # sample ids of the full LoCoMo (locomo10.json) in its order: the audit's locomo_<n> is the n-th of these
 LOCOMO10 = ("conv-26", "conv-30", "conv-41", "conv-42", "conv-43", "conv-44", "conv-47", "conv-48", "conv-49", "conv-50")
@@ -116,12 +118,7 @@ def audit_fixes(audited: Path, data: list[dict[str, Any]], path: Path) -> dict[t
     matched by its conversation's sample id and its question's text; an entry that matches nothing in
     ``data`` is an error, never a silent miss or a correction applied to another question.
     """
-    try:
-        items = json.loads(audited.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{audited}: cannot read the LoCoMo audit: {exc}") from None
-    if not isinstance(items, list):
-        raise ValueError(f"{audited}: expected a JSON list of audit entries")
+    items = read_json(audited, "LoCoMo audit", expect=list)
     fixes: dict[tuple[int, int], list[str]] = {}
     for n, item in enumerate(items):
         where = f"{audited}: entry {n}"
@@ -139,50 +136,74 @@ def load_locomo(path: str | Path, *, audited: Path | None = None, context: bool 
     ``context=False`` indexes each turn alone (the ablation of the previous-turn context).
     """
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, json.JSONDecodeError) as exc:
-        raise ValueError(f"{path}: cannot read LoCoMo data: {exc}") from None
+    data = read_json(path, "LoCoMo", expect=list)
+    for ci, conv in enumerate(data):
+        _check_conversation(conv, f"{path}: conversation {ci}")
     fixes = audit_fixes(Path(audited), data, path) if audited is not None else {}
     out = []
     for ci, conv in enumerate(data):
-        c = conv["conversation"]
-        user = f"{conv['sample_id']}:{c['speaker_a']}"
-        records: list[MemoryRecord] = []
-        n_sessions = max(int(m.group(1)) for k in c if (m := re.fullmatch(r"session_(\d+)", k)))
-        for s in range(1, n_sessions + 1):
-            turns = c.get(f"session_{s}") or []
-            when = _session_time(c[f"session_{s}_date_time"])
-            previous = ""
-            for ti, turn in enumerate(turns):
-                text = f"{turn['speaker']}: {turn['text']}"
-                if turn.get("blip_caption"):
-                    text += f" [shares a photo of {turn['blip_caption']}]"
-                records.append(
-                    MemoryRecord(
-                        id=f"{conv['sample_id']}-{turn['dia_id']}",
-                        kind="episodic",
-                        user_id=user,
-                        text=text,
-                        source_text=turn["text"],
-                        session_id=f"{conv['sample_id']}/session_{s}",
-                        turn=ti,
-                        # turns of a session are a few seconds apart; keeps their order in time
-                        created_at=when + ti,
-                        importance=0.5,
-                        evidence=(turn["dia_id"],),
-                        context=previous if context else "",
-                    )
-                )
-                previous = text
-        questions = []
-        for qi, q in enumerate(conv["qa"]):
-            qid = question_id(conv["sample_id"], qi)
-            evidence = fixes.get((ci, qi)) or [e for item in q.get("evidence", []) for e in _EVIDENCE.findall(item)]
-            answer = q.get("answer", q.get("adversarial_answer", ""))
-            questions.append(Question(qid, user, q["question"], str(answer), tuple(evidence), int(q["category"])))
-        out.append(Conversation(conv["sample_id"], user, tuple(records), tuple(questions)))
+        try:
+            out.append(_conversation(conv, ci, fixes, context))
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            what = f"lacks {exc}" if isinstance(exc, KeyError) else str(exc)
+            raise DataFileError(f"{path}: conversation {ci} ({conv['sample_id']}): {what}; "
+                                "expected LoCoMo's layout (turns with speaker, dia_id, text)") from None
     return out
+
+
+def _check_conversation(conv: Any, where: str) -> None:
+    """The top of one LoCoMo conversation: sample_id, conversation with speaker_a and session_N, qa."""
+    if not isinstance(conv, dict):
+        raise DataFileError(f"{where}: expected an object with sample_id, conversation and qa")
+    missing = [k for k in ("sample_id", "conversation", "qa") if k not in conv]
+    if missing:
+        raise DataFileError(f"{where}: lacks {', '.join(map(repr, missing))}; expected a LoCoMo file")
+    c = conv["conversation"]
+    if not isinstance(c, dict) or "speaker_a" not in c or not any(re.fullmatch(r"session_\d+", k) for k in c):
+        raise DataFileError(f"{where}: its conversation needs speaker_a and session_1, session_2, ...")
+    if not isinstance(conv["qa"], list):
+        raise DataFileError(f"{where}: qa must be a list of questions")
+
+
+def _conversation(conv: dict[str, Any], ci: int, fixes: dict[tuple[int, int], list[str]],
+                  context: bool) -> Conversation:
+    """One checked LoCoMo conversation as memory records and questions."""
+    c = conv["conversation"]
+    user = f"{conv['sample_id']}:{c['speaker_a']}"
+    records: list[MemoryRecord] = []
+    n_sessions = max(int(m.group(1)) for k in c if (m := re.fullmatch(r"session_(\d+)", k)))
+    for s in range(1, n_sessions + 1):
+        turns = c.get(f"session_{s}") or []
+        when = _session_time(c[f"session_{s}_date_time"])
+        previous = ""
+        for ti, turn in enumerate(turns):
+            text = f"{turn['speaker']}: {turn['text']}"
+            if turn.get("blip_caption"):
+                text += f" [shares a photo of {turn['blip_caption']}]"
+            records.append(
+                MemoryRecord(
+                    id=f"{conv['sample_id']}-{turn['dia_id']}",
+                    kind="episodic",
+                    user_id=user,
+                    text=text,
+                    source_text=turn["text"],
+                    session_id=f"{conv['sample_id']}/session_{s}",
+                    turn=ti,
+                    # turns of a session are a few seconds apart; keeps their order in time
+                    created_at=when + ti,
+                    importance=0.5,
+                    evidence=(turn["dia_id"],),
+                    context=previous if context else "",
+                )
+            )
+            previous = text
+    questions = []
+    for qi, q in enumerate(conv["qa"]):
+        qid = question_id(conv["sample_id"], qi)
+        evidence = fixes.get((ci, qi)) or [e for item in q.get("evidence", []) for e in _EVIDENCE.findall(item)]
+        answer = q.get("answer", q.get("adversarial_answer", ""))
+        questions.append(Question(qid, user, q["question"], str(answer), tuple(evidence), int(q["category"])))
+    return Conversation(conv["sample_id"], user, tuple(records), tuple(questions))
 
 
 def first_sessions(conv: Conversation, n: int) -> Conversation:
@@ -525,7 +546,9 @@ def scenario_recall(
 def register_eval(eval_subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Adds ``m2hri eval memory`` to the ``eval`` command group."""
     p = eval_subparsers.add_parser("memory", help="LoCoMo evidence recall@k (dense, lexical, hybrid) and answer F1")
-    p.add_argument("--data", required=True, type=Path, help="the eval/memory folder (holds locomo_dev.json)")
+    p.add_argument("--data", type=Path, default=None, help=f"a folder holding {LOCOMO_FILE} (the eval/memory layout)")
+    add_file_options(p, (("--locomo", "locomo", "LoCoMo conversations and questions, JSON"),
+                         ("--audit", "audit", f"a LoCoMo audit, JSON; implies --audited ({AUDIT_FILE} in --data)")))
     p.add_argument("--config", default=None, help="config naming the embedder, chat model and memory weights")
     p.add_argument("--limit", type=int, default=None, help="questions per conversation (quick run)")
     p.add_argument("--mode", choices=(*MODES, "all"), default="all", help="retrieval mode(s) to measure")
@@ -552,17 +575,26 @@ def register_eval(eval_subparsers: argparse._SubParsersAction) -> None:  # type:
     sc.set_defaults(func=_scenario_main)
 
 
+def _locomo_inputs(args: argparse.Namespace) -> tuple[Path, Path | None]:
+    """The LoCoMo file (--locomo, else --data's) and the audit file (--audit, else --data's with --audited)."""
+    wanted = {"locomo": LOCOMO_FILE, **({"audit": AUDIT_FILE} if args.audited or args.audit else {})}
+    found, _ = choose_inputs(args.data, {"locomo": args.locomo, "audit": args.audit}, wanted,
+                             {"locomo": "--locomo", "audit": "--audit"})
+    for key in wanted:
+        if key not in found:
+            raise DataFileError(f"{'--audited needs' if key == 'audit' else 'needs'} {wanted[key]} in --data, "
+                                f"or --{key} FILE" + (f" ({args.data} lacks it)" if args.data else ""))
+    return found["locomo"], found.get("audit")
+
+
 def _main(args: argparse.Namespace) -> int:
     from m2hri_edge.backends.factory import make_chat_backend, make_embedder
     from m2hri_edge.config import EmbedConfig, LLMConfig, MemoryConfig, load_config
 
-    data = args.data / "locomo_dev.json"
-    if not data.is_file():
-        print(f"error: {data} not found; --data must be the eval/memory folder", file=sys.stderr)
-        return 2
-    audit = args.data / "locomo_audit_dev.json" if args.audited else None
-    if audit is not None and not audit.is_file():
-        print(f"error: --audited needs {audit}", file=sys.stderr)
+    try:
+        data, audit = _locomo_inputs(args)
+    except DataFileError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
     if args.config:
         app = load_config(args.config)
@@ -589,6 +621,7 @@ def _main(args: argparse.Namespace) -> int:
         answer_budget_s=args.answer_budget_s,
     )
     result["seconds"] = round(time.perf_counter() - start, 1)
+    result["inputs"] = {"locomo": str(data), "audit": str(audit) if audit else None}
     result["embedder"] = embedder.model_id
     if chat is not None:
         result["chat_model"] = llm_cfg.model
