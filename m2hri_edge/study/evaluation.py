@@ -17,11 +17,12 @@ import json
 import sys
 import time
 from collections import defaultdict
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from m2hri_edge.datafiles import DataFileError, add_file_options, choose_inputs, read_json
 from m2hri_edge.study.judges import (
     BFI_XS,
     EMBED_JUDGES,
@@ -46,8 +47,8 @@ DEFAULT_JUDGES = (*LEXICON_JUDGES, *EMBED_JUDGES)
 _LLM_OVERHEAD_TOKENS = 700
 
 
-class DataError(ValueError):
-    """The eval/personality folder is missing a file or holds something unexpected."""
+class DataError(DataFileError):
+    """A personality data file is missing or holds something unexpected."""
 
 
 @dataclass(frozen=True)
@@ -71,51 +72,71 @@ def _parse_tag(tag: object, where: str) -> tuple[str, str]:
 
 def load_human_ratings(path: Path) -> dict[str, dict[str, float]]:
     """Tag -> the rater's BFI-XS domain scores, keyed as in :data:`BFI_XS` (checked by item text)."""
-    with path.open(encoding="utf-8", newline="") as f:
-        reader = csv.reader(f)
-        header = next(reader, None)
-        if header is None or "Tag" not in header or "Level" not in header:
-            raise DataError(f"{path}: expected a header with Tag and Level columns")
-        first = header.index("Level") + 1
-        items = header[first:first + len(BFI_XS)]
-        for column, item in zip(items, BFI_XS, strict=False):
-            if column.strip().rstrip(".").lower() != item.text.rstrip(".").lower():
-                raise DataError(f"{path}: column {column!r} should be the BFI-XS item {item.text!r}")
-        if len(items) != len(BFI_XS):
-            raise DataError(f"{path}: expected {len(BFI_XS)} BFI-XS columns after Level, found {len(items)}")
-        tag_at = header.index("Tag")
-        ratings: dict[str, dict[str, float]] = {}
-        for n, row in enumerate(reader, 2):
-            try:
-                answers = [int(v) for v in row[first:first + len(BFI_XS)]]
-            except ValueError as exc:
-                raise DataError(f"{path}:{n}: a BFI-XS answer is not an integer ({exc})") from None
-            ratings[row[tag_at]] = bfi_trait_scores(answers)
+    if not path.is_file():
+        raise DataError(f"{path}: no such file")
+    try:
+        with path.open(encoding="utf-8", newline="") as f:
+            return _read_ratings(csv.reader(f), path)
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise DataError(f"{path}: not a UTF-8 CSV file of ratings ({exc})") from None
+
+
+def _read_ratings(reader: Iterator[list[str]], path: Path) -> dict[str, dict[str, float]]:
+    header = next(reader, None)
+    if header is None or "Tag" not in header or "Level" not in header:
+        raise DataError(f"{path}: expected a header with Tag and Level columns")
+    first = header.index("Level") + 1
+    items = header[first:first + len(BFI_XS)]
+    for column, item in zip(items, BFI_XS, strict=False):
+        if column.strip().rstrip(".").lower() != item.text.rstrip(".").lower():
+            raise DataError(f"{path}: column {column!r} should be the BFI-XS item {item.text!r}")
+    if len(items) != len(BFI_XS):
+        raise DataError(f"{path}: expected {len(BFI_XS)} BFI-XS columns after Level, found {len(items)}")
+    tag_at = header.index("Tag")
+    ratings: dict[str, dict[str, float]] = {}
+    for n, row in enumerate(reader, 2):
+        if len(row) < max(tag_at + 1, first + len(BFI_XS)):
+            raise DataError(f"{path}: line {n}: {len(row)} columns, the header has {len(header)}")
+        try:
+            answers = [int(v) for v in row[first:first + len(BFI_XS)]]
+        except ValueError as exc:
+            raise DataError(f"{path}: line {n}: a BFI-XS answer is not an integer ({exc})") from None
+        ratings[row[tag_at]] = bfi_trait_scores(answers)
     return ratings
 
 
 def load_rated_bots(data: Path, limit: int | None = None) -> list[RatedBot]:
-    """Reads the conversations and ratings; with ``limit``, the first N of an order that cycles
-    through the ten domain/level groups, so a small slice still has high and low bots of each trait."""
+    """The bots of an eval/personality folder, under its standard file names (see :func:`read_rated_bots`)."""
     conv_path, ratings_path = data / CONVERSATIONS, data / RATINGS
     for path in (conv_path, ratings_path):
         if not path.is_file():
             raise DataError(f"{path} not found; --data must be the eval/personality folder")
-    ratings = load_human_ratings(ratings_path)
-    try:
-        conversations = json.loads(conv_path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as exc:
-        raise DataError(f"{conv_path}: not JSON ({exc})") from None
+    return read_rated_bots(conv_path, ratings_path, limit)
+
+
+def read_rated_bots(conversations: Path, ratings: Path | None, limit: int | None = None) -> list[RatedBot]:
+    """Reads the conversations and (when given) the ratings; with ``limit``, the first N of an order that
+    cycles through the ten domain/level groups, so a small slice still has high and low bots of each trait.
+
+    Raises:
+        DataError: a file is missing or not in its format (named, with the conversation or line).
+    """
+    by_tag = load_human_ratings(ratings) if ratings is not None else {}
+    data = read_json(conversations, "conversations (an object of id -> turns)", expect=dict, error=DataError)
     bots: list[RatedBot] = []
-    for conv_id, turns in conversations.items():
+    for conv_id, turns in data.items():
+        where = f"{conversations}: conversation {conv_id}"
+        if not isinstance(turns, list) or not all(isinstance(t, dict) for t in turns):
+            raise DataError(f"{where}: expected a list of turns with role and text")
         system = [t for t in turns if t.get("role") == "system"]
         if not system or "purposeId" not in system[0]:
-            raise DataError(f"{conv_path}: conversation {conv_id} has no system turn with a purposeId")
+            raise DataError(f"{where}: has no system turn with a purposeId")
         tag = system[0]["purposeId"]
-        trait, level = _parse_tag(tag, f"{conv_path}: conversation {conv_id}")
-        lines = tuple(t["text"] for t in turns if t.get("role") == "assistant" and str(t.get("text", "")).strip())
+        trait, level = _parse_tag(tag, where)
+        lines = tuple(str(t["text"]) for t in turns
+                      if t.get("role") == "assistant" and str(t.get("text", "")).strip())
         if lines:
-            bots.append(RatedBot(conv_id, tag, trait, level, lines, ratings.get(tag)))
+            bots.append(RatedBot(conv_id, tag, trait, level, lines, by_tag.get(tag)))
     return _stratified(bots)[:limit] if limit else _stratified(bots)
 
 
@@ -273,7 +294,12 @@ def _table(figures: Mapping[str, Any], human: Mapping[str, float]) -> str:
 def register_eval(eval_subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
     """Adds ``m2hri eval personality`` to the ``eval`` command group."""
     p = eval_subparsers.add_parser("personality", help="validate the trait judges against prompted levels and human BFI-XS")
-    p.add_argument("--data", required=True, type=Path, help="the eval/personality folder")
+    p.add_argument("--data", type=Path, default=None, help=f"a folder holding {CONVERSATIONS} and {RATINGS} "
+                                                              "(the eval/personality layout)")
+    add_file_options(p, (("--conversations", "conversations", "conversations, JSON: id -> turns with role and text, "
+                                                              "the system turn's purposeId DOMAIN_high|low_N"),
+                         ("--ratings", "ratings", "human BFI-XS ratings, CSV with Tag, Level and the 15 items "
+                                                  "(optional: without them no human figures)")))
     p.add_argument("--config", default="configs/twin-ci.toml", help="config naming the chat model (LLM judges) and the embedder (embedding judges)")
     p.add_argument("--judges", default=",".join(DEFAULT_JUDGES),
                    help=f"comma-separated judges, of: {', '.join(JUDGE_NAMES)} "
@@ -297,11 +323,18 @@ def _main(args: argparse.Namespace) -> int:
         print(f"error: --limit must be at least 1, got {args.limit}", file=sys.stderr)
         return 2
     try:
-        bots = load_rated_bots(args.data, args.limit)
-        human = human_auc(load_human_ratings(args.data / RATINGS))
-    except DataError as exc:
+        paths, skipped = choose_inputs(args.data, {"conversations": args.conversations, "ratings": args.ratings},
+                                       {"conversations": CONVERSATIONS, "ratings": RATINGS},
+                                       {"conversations": "--conversations", "ratings": "--ratings"})
+        if "conversations" not in paths:
+            raise DataError(f"needs the conversations: {CONVERSATIONS} in --data, or --conversations FILE")
+        bots = read_rated_bots(paths["conversations"], paths.get("ratings"), args.limit)
+        human = human_auc(load_human_ratings(paths["ratings"])) if "ratings" in paths else {}
+    except DataFileError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    for note in skipped:
+        print(f"skipped {note}", file=sys.stderr)
     chat = embedder = None
     line_tokens = 1200
     if any(n in LLM_JUDGES or n in EMBED_JUDGES for n in names):
@@ -319,9 +352,10 @@ def _main(args: argparse.Namespace) -> int:
         if any(n in EMBED_JUDGES for n in names):
             # another embedder is another judge: SPREAD was measured with all-MiniLM-L6-v2
             embedder = make_embedder(cfg.embed)
-    print(f"judging {len(bots)} bots from {args.data} with {', '.join(names)}", file=sys.stderr)
+    print(f"judging {len(bots)} bots from {paths['conversations']} with {', '.join(names)}", file=sys.stderr)
     judges = [make_judge(n, chat=chat, line_tokens=line_tokens, embedder=embedder) for n in names]
     figures = validate(bots, judges, progress=not args.quiet, cache=FeatureCache(args.cache))
+    figures["inputs"] = {k: str(v) for k, v in paths.items()}
     figures["human_auc"] = {t: round(v, 3) for t, v in human.items()}
     figures["human_auc_readme"] = HUMAN_AUC_README
     if chat is not None:

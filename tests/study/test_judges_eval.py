@@ -85,7 +85,7 @@ def test_eval_command_names_bad_judges(capsys):
 
 def test_eval_command_names_a_missing_data_file(tmp_path, capsys):
     assert main(["eval", "personality", "--data", str(tmp_path)]) == 2
-    assert "conversations_inquiry.json not found" in capsys.readouterr().err
+    assert "holds none of conversations_inquiry.json" in capsys.readouterr().err
 
 
 def test_bad_ratings_header_is_named(tmp_path):
