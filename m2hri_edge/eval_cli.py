@@ -45,7 +45,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                     "(--two-way, --irc, --hospital; each overrides --data's), or both; a set not given is "
                     "skipped. By default the weights are refitted out of fold (5 folds by dialogue); --weights "
                     "FILE also scores that weights file as it is, and --no-refit scores only the weights "
-                    "(--weights, else the config's weights_file), fitting nothing.")
+                    "(--weights, else the config's weights_file), fitting nothing; their figures are under "
+                    "given_weights in the JSON.")
     coord.add_argument("--data", type=Path, default=None, help="a folder holding " +
                        ", ".join(STANDARD_FILES.values()) + " (the eval/coordination layout)")
     add_file_options(coord, _COORDINATION_FILES)
