@@ -23,21 +23,21 @@ def test_jsonl_rows_keep_their_line_numbers_across_blank_lines(tmp_path: Path) -
 
 @pytest.mark.parametrize("content, message", [
     (None, "items.jsonl: no such file"),
-    ('{"a": 1}\n{oops\n', "items.jsonl: line 2: not JSON"),
-    ('{"a": 1}\n[1, 2]\n', r"items.jsonl: line 2: expected a JSON object \(one item a line\), got a JSON list"),
-    ('{"a": 1, "b": 2}\n{"a": 1}\n', "items.jsonl: line 2: the item lacks 'b'"),
+    ('{"a": 1, "b": 2}\n{oops\n', "items.jsonl: line 2: not JSON"),
+    ('{"a": 1, "b": 2}\n[1, 2]\n', r"items.jsonl: line 2: expected a JSON object \(one item a line\), got a JSON list"),
+    ('{"a": 1, "b": 2}\n\n{"a": 1}\n', "items.jsonl: line 3: the item lacks 'b'"),
     # a JSON document (a LoCoMo file, say) where JSON Lines belong
-    ('[{"qa": []},\n {"qa": []}]\n', "one JSON document, not JSON Lines"),
-    (b"\xff\xfe\x00", "unreadable as UTF-8"),
+    ('[{"qa": []},\n {"qa": []}]\n', "items.jsonl: line 1: not JSON .*one JSON document, not JSON Lines"),
+    (b"\xff\xfe\x00", "items.jsonl: unreadable as UTF-8"),
 ])
-def test_bad_jsonl_names_file_line_and_problem(tmp_path: Path, content, message: str) -> None:
+def test_bad_jsonl_names_file_line_and_problem(tmp_path: Path, content: str | bytes | None, message: str) -> None:
     path = tmp_path / "items.jsonl"
     if isinstance(content, bytes):
         path.write_bytes(content)
     elif content is not None:
         path.write_text(content, encoding="utf-8")
     with pytest.raises(DataFileError, match=message):
-        read_jsonl(path, "item", required=("a", "b") if content and "b" in str(content) else ("a",))
+        read_jsonl(path, "item", required=("a", "b"))
 
 
 def test_a_json_document_of_the_wrong_shape_is_named(tmp_path: Path) -> None:

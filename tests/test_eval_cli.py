@@ -65,6 +65,11 @@ def files(tmp_path: Path) -> dict[str, Path]:
             "hospital": folder}
 
 
+def _write(path: Path, text: str) -> Path:
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
 def _run(config: Path, tmp_path: Path, *args: str) -> tuple[int, dict | None]:
     out = tmp_path / "figures.json"
     out.unlink(missing_ok=True)
@@ -169,7 +174,7 @@ def test_no_refit_scores_only_the_weights(config, files, tmp_path, capsys) -> No
 
 @pytest.mark.parametrize("make, message", [
     (lambda d: d / "none.toml", "no such coordinator weights file"),
-    (lambda d: (d / "w.toml").write_text("[model\ntau = 1") and d / "w.toml", "not TOML"),
+    (lambda d: _write(d / "w.toml", "[model\ntau = 1"), "not TOML"),
     (lambda d: _weights(d, "respond_bias = 0.260469\n", ""), "no key 'respond_bias'"),
     (lambda d: _weights(d, "\nsim_margin =", "\nsim_marginal ="), "unknown feature 'sim_marginal'"),
 ])

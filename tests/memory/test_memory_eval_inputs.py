@@ -30,6 +30,11 @@ def config(tmp_path_factory) -> Path:
     return path
 
 
+def _write(path: Path, text: str) -> Path:
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
 def _run(config: Path, tmp_path: Path, *args: str) -> tuple[int, dict | None]:
     out = tmp_path / "figures.json"
     out.unlink(missing_ok=True)
@@ -64,16 +69,16 @@ def _jsonl(path: Path) -> Path:
     (lambda d: ["--locomo", str(d / "none.json")], "--locomo {d}/none.json: no such file"),
     # an addressee JSONL file where LoCoMo belongs
     (lambda d: ["--locomo", str(_jsonl(d / "x.jsonl"))], "{d}/x.jsonl: line 2: JSON Lines, one object a line"),
-    (lambda d: ["--locomo", str((d / "x.json").write_text("{}") and d / "x.json")],
+    (lambda d: ["--locomo", str(_write(d / "x.json", "{}"))],
      "{d}/x.json: expected a LoCoMo file (a JSON list at the top), got a JSON object"),
-    (lambda d: ["--locomo", str((d / "x.json").write_text(json.dumps([{"qa": []}])) and d / "x.json")],
+    (lambda d: ["--locomo", str(_write(d / "x.json", json.dumps([{"qa": []}])))],
      "{d}/x.json: conversation 0: lacks 'sample_id', 'conversation'"),
-    (lambda d: ["--locomo", str((d / "x.json").write_text(json.dumps(
+    (lambda d: ["--locomo", str(_write(d / "x.json", json.dumps(
         [{**_conversation("c"), "conversation": {"speaker_a": "A", "session_1": [{"text": "hi"}],
-                                                 "session_1_date_time": "1:56 pm on 8 May, 2023"}}])) and d / "x.json")],
+                                                 "session_1_date_time": "1:56 pm on 8 May, 2023"}}])))],
      "{d}/x.json: conversation 0 (c): lacks 'speaker'"),
     (lambda d: ["--data", str(d), "--audited"], "{d} holds none of locomo_dev.json, locomo_audit_dev.json"),
-    (lambda d: ["--locomo", str((d / "x.json").write_text(json.dumps([_conversation("c")])) and d / "x.json"),
+    (lambda d: ["--locomo", str(_write(d / "x.json", json.dumps([_conversation("c")]))),
                 "--data", str(d), "--audited"], "--audited needs locomo_audit_dev.json in --data, or --audit FILE"),
 ])
 def test_a_wrong_file_is_one_clear_line_and_exit_2(config: Path, tmp_path: Path, capsys, args, message) -> None:

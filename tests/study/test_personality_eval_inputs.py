@@ -33,6 +33,11 @@ def _ratings(path: Path, n: int = 4) -> Path:
     return path
 
 
+def _write(path: Path, text: str) -> Path:
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
 def _run(tmp_path: Path, *args: str) -> tuple[int, dict | None]:
     out = tmp_path / "figures.json"
     out.unlink(missing_ok=True)
@@ -64,9 +69,9 @@ def test_an_explicit_file_overrides_the_folders(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("make, message", [
     (lambda d: ["--conversations", str(d / "none.json")], "--conversations {d}/none.json: no such file"),
-    (lambda d: ["--conversations", str((d / "x.json").write_text("[1]") and d / "x.json")],
+    (lambda d: ["--conversations", str(_write(d / "x.json", "[1]"))],
      "{d}/x.json: expected a conversations (an object of id -> turns) file (a JSON object at the top), got a JSON list"),
-    (lambda d: ["--conversations", str((d / "x.json").write_text('{"c1": "hi"}') and d / "x.json")],
+    (lambda d: ["--conversations", str(_write(d / "x.json", '{"c1": "hi"}'))],
      "{d}/x.json: conversation c1: expected a list of turns with role and text"),
     (lambda d: ["--conversations", str(_conversations(d / "c.json")), "--ratings", str(_conversations(d / "r.json"))],
      "{d}/r.json: expected a header with Tag and Level columns"),
