@@ -129,7 +129,7 @@ def _show(args: argparse.Namespace) -> int:
 
 
 def _render(args: argparse.Namespace) -> int:
-    from twin.render import render_transcript
+    from twin.replay import render_transcript
 
     w, h = _size(args.size)
     try:

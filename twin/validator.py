@@ -36,6 +36,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from twin.contacts import ground_frame, rigid_inverse, seated_contacts
 from twin.library import Gesture
 from twin.limits import ACTION_BOUNDS, Limits
 from twin.model import sole_corners
@@ -429,13 +430,6 @@ def polygon_margin(point: np.ndarray, hull: np.ndarray | Edges) -> float:
     return float(np.min(((point[0] - a[:, 0]) * normal[:, 0]) + ((point[1] - a[:, 1]) * normal[:, 1])))
 
 
-def _rigid_inverse(t: np.ndarray) -> np.ndarray:
-    inv = np.eye(4)
-    inv[:3, :3] = t[:3, :3].T
-    inv[:3, 3] = -t[:3, :3].T @ t[:3, 3]
-    return inv
-
-
 def support_margin(
     com: np.ndarray, soles: np.ndarray, support: str, hulls: dict[bytes, Edges] | None = None
 ) -> tuple[float, str]:
@@ -448,10 +442,8 @@ def support_margin(
         hulls: a cache of support polygons by foot placement; while the legs hold still (an arm gesture)
             every sample has the same polygon.
     """
-    from twin.world import ground_frame
-
     if support == "feet":
-        g_inv = _rigid_inverse(ground_frame(soles))
+        g_inv = rigid_inverse(ground_frame(soles))
         rel = g_inv @ soles[1]
         tilt = math.acos(max(-1.0, min(1.0, rel[2, 2])))
         if tilt > _FLAT_TILT_RAD or abs(rel[2, 3]) > _FLAT_HEIGHT_M:
@@ -470,8 +462,6 @@ def support_margin(
             if hulls is not None:
                 hulls[key] = hull
         return polygon_margin(com_xy, hull), ""
-    from twin.world import seated_contacts
-
     # sitting or sitting down: the seat and the feet share the weight. The footprint of both, seen along
     # the torso's vertical axis, is the support polygon: an approximation that holds while the torso stays
     # near upright, which every seated posture and transition in the library keeps

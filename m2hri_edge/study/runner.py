@@ -166,7 +166,7 @@ def _render(transcript: Path) -> str | None:
     import logging
 
     try:
-        from twin.render import render_transcript
+        from twin.replay import render_transcript
 
         out = transcript.with_suffix(".mp4")
         render_transcript(str(transcript), str(out))

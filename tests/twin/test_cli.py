@@ -117,7 +117,7 @@ def test_render_of_a_non_transcript_fails_cleanly(tmp_path: Path, capsys: pytest
 
 
 def test_render_reads_the_room_from_the_config_file_a_transcript_names(tmp_path: Path) -> None:
-    from twin.render import _twin_section, transcript_frames
+    from twin.replay import _twin_section, transcript_frames
 
     cfg = tmp_path / "lab.toml"
     cfg.write_text("[twin]\nroom_m = [3.0, 2.0]\nuser_pose = [1.0, 0.0, 3.14159]\n", encoding="utf-8")
