@@ -62,14 +62,14 @@ class Guard:
 
     @classmethod
     def from_config(cls, cfg: Any, robots: Sequence[str], approval_key: bytes) -> Guard:
-        """A guard whose model is the twin World the controller's gate builds from the same config.
+        """A guard whose model is the twin World built from the same config as the controller's gate.
 
         Used approvals are kept in ``bridge.state_dir`` beside the command journal.
 
         Raises:
             GuardError: the state folder cannot be written.
         """
-        from m2hri_edge.execution.twin import world_from_config
+        from twin.world import world_from_settings
 
         state = Path(cfg.bridge.state_dir)
         try:
@@ -79,7 +79,7 @@ class Guard:
                 f"bridge.state_dir {str(state)!r}: cannot write the record of used approvals: {exc}"
             ) from None
         try:
-            return cls(approval_key, world_from_config(cfg), used=used)
+            return cls(approval_key, world_from_settings(cfg.twin, {a.robot_id: a.pose for a in cfg.agents}), used=used)
         except BaseException:
             used.close()
             raise

@@ -59,21 +59,13 @@ _DEFAULT_ROBOTS = {"nao-a": (0.0, 0.4, 0.0), "nao-b": (0.0, -0.4, 0.0)}
 
 def _world(config: str | None, **kwargs: Any) -> tuple[Any, dict[str, str]]:
     """A World from a config file (agent name -> robot id map too), or the built-in two-robot layout."""
-    from twin.world import UserSpec, World
+    from twin.world import UserSpec, World, world_from_settings
 
     if config:
         from m2hri_edge.config import load_config
 
         cfg = load_config(config)
-        t = cfg.twin
-        options: dict[str, Any] = {"initial_posture": t.initial_posture, "gaze_at_user": t.gaze_at_user}
-        options.update(kwargs)
-        world = World(
-            room_m=t.room_m,
-            robots={a.robot_id: a.pose for a in cfg.agents},
-            user=UserSpec(t.user_pose, t.user_face_height_m),
-            **options,
-        )
+        world = world_from_settings(cfg.twin, {a.robot_id: a.pose for a in cfg.agents}, **kwargs)
         return world, {a.name: a.robot_id for a in cfg.agents}
     return World(robots=_DEFAULT_ROBOTS, user=UserSpec((1.2, 0.0, math.pi), 1.2), **kwargs), {}
 

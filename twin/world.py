@@ -17,6 +17,7 @@ import threading
 from collections.abc import Mapping
 from dataclasses import dataclass
 from types import MappingProxyType
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -564,4 +565,32 @@ def _pose_matrix(xyz: tuple[float, float, float], rpy: tuple[float, float, float
     return t
 
 
-__all__ = ["World", "UserSpec", "ProbeResult"]
+class TwinSettings(Protocol):
+    """The twin's plain settings (the ``[twin]`` section of a config has them)."""
+
+    room_m: tuple[float, float]
+    user_pose: tuple[float, float, float]
+    user_face_height_m: float
+    initial_posture: str
+    gaze_at_user: bool
+
+
+def world_from_settings(
+    settings: TwinSettings, robots: Mapping[str, tuple[float, float, float]], **options: Any
+) -> World:
+    """The World for ``settings`` with each robot at its (x_m, y_m, theta_rad) pose; ``options`` override.
+
+    Example:
+        >>> world = world_from_settings(cfg.twin, {a.robot_id: a.pose for a in cfg.agents})  # doctest: +SKIP
+    """
+    kwargs: dict[str, Any] = {"initial_posture": settings.initial_posture, "gaze_at_user": settings.gaze_at_user}
+    kwargs.update(options)
+    return World(
+        room_m=tuple(settings.room_m),  # type: ignore[arg-type]
+        robots={rid: tuple(pose) for rid, pose in robots.items()},  # type: ignore[misc]
+        user=UserSpec(tuple(settings.user_pose), settings.user_face_height_m),  # type: ignore[arg-type]
+        **kwargs,
+    )
+
+
+__all__ = ["World", "UserSpec", "ProbeResult", "TwinSettings", "world_from_settings"]

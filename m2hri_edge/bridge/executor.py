@@ -17,7 +17,7 @@ from typing import Any
 from m2hri_edge.bridge.client import BridgeClient, BridgeError, BridgeTimeout
 from m2hri_edge.bridge.protocol import Message
 from m2hri_edge.bridge.security import KeySettings
-from m2hri_edge.perception.activity import SpeechActivity, speaking
+from m2hri_edge.execution.activity import SpeechActivity, speaking
 from m2hri_edge.types import Action, ExecutionResult
 
 log = logging.getLogger(__name__)

@@ -18,13 +18,13 @@ from typing import Any
 import numpy as np
 
 from m2hri_edge.config import AppConfig
-from m2hri_edge.perception.activity import SpeechActivity, speaking
+from m2hri_edge.execution.activity import SpeechActivity, speaking
 from m2hri_edge.types import Action, ExecutionResult
 from twin.approval import approve
 from twin.mirror import Mirror
 from twin.state import RobotState
 from twin.validator import Verdict, validate
-from twin.world import UserSpec, World
+from twin.world import World, world_from_settings
 
 ActionLike = Action | Mapping[str, Any]
 
@@ -39,16 +39,7 @@ def _as_dict(action: ActionLike) -> dict[str, Any]:
 
 def world_from_config(cfg: AppConfig) -> World:
     """The twin's World for ``cfg``: its room, its user, every agent's robot at its pose."""
-    t = cfg.twin
-    user = UserSpec(tuple(t.user_pose), t.user_face_height_m)  # type: ignore[arg-type]
-    robots = {a.robot_id: tuple(a.pose) for a in cfg.agents}
-    return World(
-        room_m=tuple(t.room_m),  # type: ignore[arg-type]
-        robots=robots,  # type: ignore[arg-type]
-        user=user,
-        initial_posture=t.initial_posture,
-        gaze_at_user=t.gaze_at_user,
-    )
+    return world_from_settings(cfg.twin, {a.robot_id: a.pose for a in cfg.agents})
 
 
 class TwinGate:

@@ -23,10 +23,10 @@ class TwinRoom:
     _shared_lock: ClassVar[threading.Lock] = threading.Lock()
 
     def __init__(self, cfg: Any) -> None:
-        from m2hri_edge.execution.twin import world_from_config
+        from twin.world import world_from_settings
         from twin.mirror import Mirror
 
-        self.world = world_from_config(cfg)
+        self.world = world_from_settings(cfg.twin, {a.robot_id: a.pose for a in cfg.agents})
         self.mirror = Mirror(self.world)
         self.time_scale = float(cfg.bridge.twin_time_scale)
         self.users = 0

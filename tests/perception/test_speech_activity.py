@@ -17,7 +17,7 @@ import pytest
 
 from m2hri_edge.config import config_from_dict
 from m2hri_edge.execution.twin import TwinExecutor, TwinGate
-from m2hri_edge.perception.activity import speaking
+from m2hri_edge.execution.activity import speaking
 from m2hri_edge.perception.audio import SAMPLE_RATE, read_wav
 from m2hri_edge.perception.microphone import SpeechInput
 from m2hri_edge.perception.segmenter import BargeInDetector, UtteranceSegmenter

@@ -3,8 +3,8 @@
 While a robot speaks, :class:`~m2hri_edge.perception.microphone.SpeechInput` sends microphone audio to
 the barge-in detector instead of the utterance segmenter; it has to be told when speech starts and ends.
 The executors (twin and bridge) do that through :func:`speaking`, around the time a ``speak`` action
-runs on the robot. This module has no dependencies so that executors can import it without pulling in
-the audio stack.
+runs on the robot. It lives with the executors, which call it; the microphone only matches the
+:class:`SpeechActivity` protocol, so neither stage imports the other.
 """
 
 from __future__ import annotations
