@@ -21,6 +21,7 @@ RUN apt-get update \
 WORKDIR /opt/m2hri-edge
 COPY pyproject.toml README.md ./
 COPY m2hri_edge ./m2hri_edge
+COPY m2hri_wire ./m2hri_wire
 COPY twin ./twin
 COPY nao_client ./nao_client
 COPY configs ./configs

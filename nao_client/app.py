@@ -2,7 +2,7 @@
 
 ``python -m nao_client --config configs/nao-lab.toml`` serves every robot of the config (or the
 ids given by ``bridge.robots`` / ``--robots``) with the adapter named in ``bridge.adapter``.
-Start-up refuses unsafe settings (see :mod:`m2hri_edge.bridge.security`) with exit status 2.
+Start-up refuses unsafe settings (see :mod:`m2hri_wire.security`) with exit status 2.
 """
 
 from __future__ import annotations
@@ -18,19 +18,20 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from m2hri_edge.bridge.keys import KeyFileError, load_approval_key
-from m2hri_edge.bridge.local import READY_PREFIX
-from m2hri_edge.bridge.security import SecurityError
-from m2hri_edge.config import AppConfig, ConfigError, config_from_dict, load_config
+from m2hri_wire.keys import KeyFileError, load_approval_key
+from m2hri_wire.protocol import READY_PREFIX
+from m2hri_wire.security import SecurityError
+from m2hri_wire.settings import ConfigError, RobotSideConfig, load_robot_side, robot_side_from_dict
 from nao_client.adapters.base import AdapterError, RobotAdapter
 from nao_client.guard import Guard, GuardError
 from nao_client.options import add_arguments
 from nao_client.server import NaoClientServer, ServerSettings
+from twin.library import check_posture
 
 log = logging.getLogger("nao_client")
 
 
-def served_robots(cfg: AppConfig, only: Sequence[str] = ()) -> list[str]:
+def served_robots(cfg: RobotSideConfig, only: Sequence[str] = ()) -> list[str]:
     """The robot ids this process serves; unknown ids are a config error."""
     known = [a.robot_id for a in cfg.agents]
     chosen = list(only or cfg.bridge.robots or known)
@@ -43,7 +44,7 @@ def served_robots(cfg: AppConfig, only: Sequence[str] = ()) -> list[str]:
 
 
 def build_adapters(
-    cfg: AppConfig,
+    cfg: RobotSideConfig,
     robots: Sequence[str],
     kind: str,
     guard: Guard,
@@ -88,7 +89,7 @@ def build_adapters(
 
 
 def build_server(
-    cfg: AppConfig,
+    cfg: RobotSideConfig,
     *,
     robots: Sequence[str] = (),
     adapter: str | None = None,
@@ -109,11 +110,16 @@ def build_server(
         raise
 
 
-def _load(args: argparse.Namespace) -> AppConfig:
+def _load(args: argparse.Namespace) -> RobotSideConfig:
     if args.config_json:
         data = json.loads(Path(args.config_json).read_text(encoding="utf-8"))
-        return config_from_dict(data, args.config_json)
-    return load_config(args.config)
+        cfg = robot_side_from_dict(data, args.config_json)
+    else:
+        cfg = load_robot_side(args.config)
+    problem = check_posture(cfg.twin.initial_posture)
+    if problem:
+        raise ConfigError(f"{cfg.source}: {problem}")
+    return cfg
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -79,7 +79,8 @@ class Guard:
                 f"bridge.state_dir {str(state)!r}: cannot write the record of used approvals: {exc}"
             ) from None
         try:
-            return cls(approval_key, world_from_settings(cfg.twin, {a.robot_id: a.pose for a in cfg.agents}), used=used)
+            world = world_from_settings(cfg.twin, {a.robot_id: a.pose for a in cfg.agents})
+            return cls(approval_key, world, used=used)
         except BaseException:
             used.close()
             raise

@@ -1,7 +1,4 @@
-"""nao_client's command-line options, shared by ``python -m nao_client`` and ``m2hri bridge serve``.
-
-Only argparse here, so ``m2hri --help`` does not import zmq or the twin.
-"""
+"""nao_client's command-line options (``m2hri bridge serve`` hands its arguments to ``python -m nao_client``)."""
 
 from __future__ import annotations
 
@@ -9,7 +6,7 @@ import argparse
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """nao_client's options (shared by ``python -m nao_client`` and ``m2hri bridge serve``)."""
+    """nao_client's options (``python -m nao_client``; ``m2hri bridge serve`` passes them through)."""
     src = parser.add_mutually_exclusive_group(required=True)
     src.add_argument("--config", help="the app config TOML (agents + [bridge])")
     src.add_argument("--config-json", help=argparse.SUPPRESS)  # how `m2hri run` hands over its config

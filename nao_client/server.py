@@ -34,9 +34,9 @@ from typing import Any
 
 import zmq
 
-from m2hri_edge.bridge import protocol
-from m2hri_edge.bridge.protocol import Message, ProtocolError, ReplyCache
-from m2hri_edge.bridge.security import KeySettings, secure_server
+from m2hri_wire import protocol
+from m2hri_wire.protocol import Message, ProtocolError, ReplyCache
+from m2hri_wire.security import KeySettings, secure_server
 from nao_client.adapters.base import AdapterError, RobotAdapter
 from nao_client.deadlines import refuse_late
 from nao_client.guard import Guard, Refusal
@@ -49,7 +49,7 @@ _WAKE_ENDPOINTS = itertools.count()
 
 @dataclass(frozen=True)
 class ServerSettings:
-    """The server's bounds; built from :class:`m2hri_edge.config.BridgeConfig` by :meth:`from_config`."""
+    """The server's bounds; built from :class:`m2hri_wire.settings.BridgeConfig` by :meth:`from_config`."""
 
     bind: str
     keys: KeySettings

@@ -62,9 +62,13 @@ def _world(config: str | None, **kwargs: Any) -> tuple[Any, dict[str, str]]:
     from twin.world import UserSpec, World, world_from_settings
 
     if config:
-        from m2hri_edge.config import load_config
+        from m2hri_wire.settings import ConfigError, load_robot_side
+        from twin.library import check_posture
 
-        cfg = load_config(config)
+        cfg = load_robot_side(config)
+        problem = check_posture(cfg.twin.initial_posture)
+        if problem:
+            raise ConfigError(f"{cfg.source}: {problem}")
         world = world_from_settings(cfg.twin, {a.robot_id: a.pose for a in cfg.agents}, **kwargs)
         return world, {a.name: a.robot_id for a in cfg.agents}
     return World(robots=_DEFAULT_ROBOTS, user=UserSpec((1.2, 0.0, math.pi), 1.2), **kwargs), {}

@@ -296,3 +296,11 @@ def load_behaviours_from(gestures_path: Path, postures_path: Path) -> Behaviours
 def load_behaviours() -> Behaviours:
     """The library shipped in ``twin/data`` (cached; the result is immutable)."""
     return load_behaviours_from(DATA_DIR / "gestures.toml", DATA_DIR / "postures.toml")
+
+
+def check_posture(name: str, key: str = "twin.initial_posture") -> str | None:
+    """None when ``name`` is a posture of the shipped library, else what is wrong (naming ``key``)."""
+    postures = load_behaviours().postures
+    if name not in postures:
+        return f"{key}: {name!r} is not a posture; use one of {', '.join(sorted(postures))}"
+    return None

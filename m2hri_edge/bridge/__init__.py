@@ -1,8 +1,7 @@
-"""The authenticated ZMQ bridge between the controller and nao_client.
+"""The controller's end of the authenticated ZMQ bridge to nao_client.
 
-``protocol`` (the envelope, its schema and limits), ``keys`` and ``security`` (CurveZMQ key files,
-the allow-list, the twin's approval key), ``client`` (the DEALER end), ``executor`` (BridgeExecutor,
-the Executor for real robots), ``local`` (twin-only mode: nao_client as a local subprocess), ``cli``.
-Everything here needs only pyzmq, jsonschema and the standard library, so nao_client shares it
-without the LLM stack; nothing is imported by this ``__init__``.
+``client`` (the DEALER end), ``executor`` (BridgeExecutor, the Executor for real robots), ``local``
+(twin-only mode: nao_client as a local subprocess), ``testing`` (loopback lab configs for tests and
+the benchmark), ``bench``, ``cli``. The wire contract it shares with nao_client (protocol, keys,
+security, settings) is the top-level :mod:`m2hri_wire`; nothing here imports nao_client.
 """

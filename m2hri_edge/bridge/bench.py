@@ -23,8 +23,8 @@ def _percentile(values: list[float], q: float) -> float:
 def _one_mode(root: str, insecure: bool, n: int, throughput_n: int) -> dict[str, Any]:
     from m2hri_edge.bridge.client import BridgeClient
     from m2hri_edge.bridge.local import spawn_local_client
-    from m2hri_edge.bridge.security import KeySettings
-    from nao_client.testing import approve, lab_config
+    from m2hri_edge.bridge.testing import approve, lab_config
+    from m2hri_wire.security import KeySettings
 
     # nao_client refuses a deadline beyond its command_ttl_ms: 30 s covers a queue full of throughput callers
     cfg = lab_config(

@@ -35,10 +35,11 @@ def register(subparsers: Any) -> None:
 
     bridge = subparsers.add_parser("bridge", help="nao_client server, link status, emergency stop, benchmark")
     bsub = bridge.add_subparsers(dest="bridge_command", metavar="ACTION")
-    serve = bsub.add_parser("serve", help="run nao_client (same as python -m nao_client)")
-    from nao_client.options import add_arguments
-
-    add_arguments(serve)
+    # every argument goes to nao_client unparsed (its --help too): the controller never imports nao_client
+    serve = bsub.add_parser(
+        "serve", help="run nao_client (same as python -m nao_client)", add_help=False, prefix_chars="\0"
+    )
+    serve.add_argument("nao_client_args", nargs=argparse.REMAINDER)
     serve.set_defaults(func=_serve)
     status = bsub.add_parser("status", help="check that nao_client answers, and the clock offset")
     status.add_argument("--config", required=True)
@@ -64,8 +65,8 @@ def _config(path: str | None) -> Any:
 
 
 def _generate(args: argparse.Namespace) -> int:
-    from m2hri_edge.bridge import keys
-    from m2hri_edge.bridge.security import KeySettings
+    from m2hri_wire import keys
+    from m2hri_wire.security import KeySettings
 
     cfg = _config(args.config)
     settings = KeySettings.from_config(cfg.bridge)
@@ -96,8 +97,8 @@ def _generate(args: argparse.Namespace) -> int:
 
 
 def _authorize(args: argparse.Namespace) -> int:
-    from m2hri_edge.bridge import keys
-    from m2hri_edge.bridge.security import KeySettings
+    from m2hri_wire import keys
+    from m2hri_wire.security import KeySettings
 
     cfg = _config(args.config)
     allow = args.allow_dir or KeySettings.from_config(cfg.bridge).allow_path
@@ -111,17 +112,24 @@ def _authorize(args: argparse.Namespace) -> int:
 
 
 def _serve(args: argparse.Namespace) -> int:
-    from nao_client.app import run
+    """Becomes ``python -m nao_client ARGS`` (same process, so signals and the exit status are nao_client's)."""
+    import os
 
-    return run(args)
+    from m2hri_edge.bridge.local import nao_client_command, nao_client_env
+
+    cmd = nao_client_command(*args.nao_client_args)
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os.execve(cmd[0], cmd, nao_client_env())
+    return 1  # not reached: execve replaces this process or raises OSError
 
 
 def _status(args: argparse.Namespace) -> int:
     import time
 
     from m2hri_edge.bridge.client import BridgeClient, BridgeError
-    from m2hri_edge.bridge.protocol import message
-    from m2hri_edge.bridge.security import KeySettings, SecurityError
+    from m2hri_wire.protocol import message
+    from m2hri_wire.security import KeySettings, SecurityError
 
     cfg = _config(args.config)
     b = cfg.bridge

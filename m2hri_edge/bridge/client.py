@@ -23,9 +23,9 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from m2hri_edge.bridge import protocol
-from m2hri_edge.bridge.protocol import Message, ProtocolError
-from m2hri_edge.bridge.security import KeySettings, secure_client
+from m2hri_wire import protocol
+from m2hri_wire.protocol import Message, ProtocolError
+from m2hri_wire.security import KeySettings, secure_client
 
 log = logging.getLogger(__name__)
 

@@ -15,10 +15,10 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 from m2hri_edge.bridge.client import BridgeClient, BridgeError, BridgeTimeout
-from m2hri_edge.bridge.protocol import Message
-from m2hri_edge.bridge.security import KeySettings
 from m2hri_edge.execution.activity import SpeechActivity, speaking
 from m2hri_edge.types import Action, ExecutionResult
+from m2hri_wire.protocol import Message
+from m2hri_wire.security import KeySettings
 
 log = logging.getLogger(__name__)
 
@@ -219,7 +219,7 @@ def bridge_approval_key(cfg: Any) -> bytes:
 
     In twin-only mode (``bridge.spawn_client``) the local keys are created first when missing.
     """
-    from m2hri_edge.bridge import keys
+    from m2hri_wire import keys
 
     if cfg.bridge.spawn_client:
         from m2hri_edge.bridge.local import ensure_local_keys

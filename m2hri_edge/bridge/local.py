@@ -21,10 +21,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from m2hri_edge.bridge import keys
-from m2hri_edge.bridge.security import KeySettings, SecurityError, check_endpoint, is_loopback
-
-READY_PREFIX = "NAO_CLIENT_READY "
+from m2hri_wire import keys
+from m2hri_wire.protocol import READY_PREFIX
+from m2hri_wire.security import KeySettings, SecurityError, check_local_endpoint
 
 
 def ensure_local_keys(cfg: Any) -> None:
@@ -43,14 +42,18 @@ def ensure_local_keys(cfg: Any) -> None:
         keys.write_approval_key(s.keys_dir)
 
 
-def check_local_endpoint(endpoint: str, key: str = "bridge.endpoint") -> None:
-    """A nao_client started here must listen on loopback, secure or not (raises :class:`SecurityError`)."""
-    check_endpoint(endpoint, key)
-    if not is_loopback(endpoint):
-        raise SecurityError(
-            f"{key}: {endpoint!r} is not a loopback address; bridge.spawn_client = true starts nao_client on "
-            "this machine, so use tcp://127.0.0.1:PORT (or set bridge.spawn_client = false to reach a lab nao_client)"
-        )
+def nao_client_command(*args: str) -> list[str]:
+    """The command line that runs nao_client (``python -m nao_client ARGS``) with this interpreter."""
+    return [sys.executable, "-m", "nao_client", *args]
+
+
+def nao_client_env() -> dict[str, str]:
+    """This environment, with the packages this process runs from importable by a nao_client child."""
+    env = dict(os.environ)
+    # installed or run from a checkout, the child imports the same nao_client, m2hri_wire and twin
+    root = str(Path(__file__).resolve().parents[2])
+    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH", "")) if p)
+    return env
 
 
 def _plain_config(cfg: Any) -> dict[str, Any]:
@@ -119,17 +122,14 @@ def spawn_local_client(
     fd, name = tempfile.mkstemp(prefix="m2hri_nao_client_", suffix=".json")
     with os.fdopen(fd, "w", encoding="utf-8") as f:
         json.dump(_plain_config(cfg.with_overrides(bridge={"bind": endpoint})), f)
-    cmd = [sys.executable, "-m", "nao_client", "--config-json", name, "--adapter", adapter,
-           "--parent-pid", str(os.getpid()), *extra_args]
+    cmd = nao_client_command("--config-json", name, "--adapter", adapter, "--parent-pid", str(os.getpid()),
+                             *extra_args)
     if threading.current_thread() is threading.main_thread():
         # Linux sends the death signal when the *thread* that started the child ends, so only from main
         cmd.append("--parent-death-signal")
     log_path = Path(name).with_suffix(".log")
     # stderr to a file: a pipe nobody reads would fill up and block nao_client
-    env = dict(os.environ)
-    # the child imports the same packages as this process, installed or run from a checkout
-    root = str(Path(__file__).resolve().parents[2])
-    env["PYTHONPATH"] = os.pathsep.join(p for p in (root, env.get("PYTHONPATH", "")) if p)
+    env = nao_client_env()
     with log_path.open("w", encoding="utf-8") as log_file:
         process = subprocess.Popen(
             cmd, stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=log_file, text=True, env=env
@@ -171,4 +171,4 @@ def _wait_ready(process: subprocess.Popen[str], timeout_s: float) -> str | None:
     return None
 
 
-__all__ = ["LocalClient", "SecurityError", "check_local_endpoint", "ensure_local_keys", "spawn_local_client"]
+__all__ = ["LocalClient", "SecurityError", "ensure_local_keys", "spawn_local_client"]

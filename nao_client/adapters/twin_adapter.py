@@ -23,8 +23,8 @@ class TwinRoom:
     _shared_lock: ClassVar[threading.Lock] = threading.Lock()
 
     def __init__(self, cfg: Any) -> None:
-        from twin.world import world_from_settings
         from twin.mirror import Mirror
+        from twin.world import world_from_settings
 
         self.world = world_from_settings(cfg.twin, {a.robot_id: a.pose for a in cfg.agents})
         self.mirror = Mirror(self.world)

@@ -13,11 +13,11 @@ if str(REPO) not in sys.path:
     sys.path.insert(0, str(REPO))
 
 from m2hri_edge.bridge.client import BridgeClient  # noqa: E402
-from m2hri_edge.bridge.security import KeySettings  # noqa: E402
+from m2hri_edge.bridge.testing import lab_config  # noqa: E402
+from m2hri_wire.security import KeySettings  # noqa: E402
 from nao_client.adapters.recording import RecordingAdapter  # noqa: E402
 from nao_client.guard import Guard  # noqa: E402
 from nao_client.server import NaoClientServer, ServerSettings  # noqa: E402
-from nao_client.testing import lab_config  # noqa: E402
 
 
 @pytest.fixture
@@ -63,6 +63,6 @@ def make_client() -> Iterator[Callable[..., BridgeClient]]:
 
 
 def load_key(cfg) -> bytes:
-    from m2hri_edge.bridge.keys import load_approval_key
+    from m2hri_wire.keys import load_approval_key
 
     return load_approval_key(cfg.bridge.keys_dir)

@@ -10,9 +10,9 @@ import zmq
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from m2hri_edge.bridge import protocol
+from m2hri_edge.bridge.testing import approve
+from m2hri_wire import protocol
 from nao_client.deadlines import refuse_late
-from nao_client.testing import approve
 from tests.bridge.test_link import raw_dealer
 
 SPEAK = {"name": "speak", "params": {"text": "hello"}}

@@ -8,12 +8,12 @@ import numpy as np
 import pytest
 
 from m2hri_edge.bridge.executor import BridgeExecutor
-from m2hri_edge.bridge.keys import load_approval_key
 from m2hri_edge.bridge.local import spawn_local_client
+from m2hri_edge.bridge.testing import lab_config
 from m2hri_edge.execution.base import Executor
 from m2hri_edge.execution.twin import TwinGate
 from m2hri_edge.types import Action
-from nao_client.testing import lab_config
+from m2hri_wire.keys import load_approval_key
 
 SPEAK = {"name": "speak", "params": {"text": "hello"}}
 

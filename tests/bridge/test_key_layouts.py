@@ -16,9 +16,10 @@ from pathlib import Path
 import pytest
 import zmq
 
-from m2hri_edge.bridge import keys
-from m2hri_edge.bridge.security import KeySettings, SecurityError, secure_client, secure_server
-from nao_client.testing import lab_config, run_nao_client
+from m2hri_edge.bridge.testing import lab_config
+from m2hri_wire import keys
+from m2hri_wire.security import KeySettings, SecurityError, secure_client, secure_server
+from nao_client.testing import run_nao_client
 
 OTHER_UID = 65534  # "nobody"
 IS_ROOT = hasattr(os, "geteuid") and os.geteuid() == 0

@@ -8,9 +8,9 @@ import stat
 import pytest
 import zmq.auth
 
-from m2hri_edge.bridge import keys
-from m2hri_edge.bridge.security import KeySettings, SecurityError, check_insecure_endpoint, secure_server
 from m2hri_edge.cli import main as m2hri
+from m2hri_wire import keys
+from m2hri_wire.security import KeySettings, SecurityError, check_insecure_endpoint, secure_server
 
 
 def mode(path) -> int:
@@ -125,7 +125,8 @@ def test_cli_generate_and_authorize(tmp_path, capsys):
 
 
 def test_nao_client_with_a_0644_secret_fails_at_start_up_with_a_clear_message(tmp_path):
-    from nao_client.testing import lab_config, run_nao_client
+    from m2hri_edge.bridge.testing import lab_config
+    from nao_client.testing import run_nao_client
 
     cfg = lab_config(tmp_path)
     sec = keys.secret_path(cfg.bridge.keys_dir, "nao_client")

@@ -10,12 +10,13 @@ import time
 import pytest
 import zmq
 
-from m2hri_edge.bridge import keys, protocol
 from m2hri_edge.bridge.client import BridgeTimeout
-from m2hri_edge.bridge.security import KeySettings
+from m2hri_edge.bridge.testing import approve
+from m2hri_wire import keys, protocol
+from m2hri_wire.security import KeySettings
 from nao_client.adapters.base import RobotEvent
 from nao_client.adapters.recording import RecordingAdapter
-from nao_client.testing import approve, wait_for
+from nao_client.testing import wait_for
 
 HEAD = {"name": "head", "params": {"yaw_rad": 0.3, "pitch_rad": 0.0, "duration_s": 1.0}}
 
@@ -175,7 +176,7 @@ class DroppingProxy:
 
 
 def test_dropped_replies_are_retried_and_the_action_still_runs_once(tmp_path, make_server, make_client):
-    from nao_client.testing import lab_config
+    from m2hri_edge.bridge.testing import lab_config
 
     cfg = lab_config(tmp_path, insecure=True)
     server = make_server(cfg)
@@ -451,7 +452,7 @@ def test_controller_refuses_to_start_with_a_readable_secret(cfg, make_client):
     import os
 
     from m2hri_edge.bridge.client import BridgeClient
-    from m2hri_edge.bridge.security import SecurityError
+    from m2hri_wire.security import SecurityError
 
     os.chmod(keys.secret_path(cfg.bridge.keys_dir, "controller"), 0o640)
     with pytest.raises(SecurityError, match="bridge client refuses to start: .*mode 0640"):
@@ -462,8 +463,8 @@ def test_controller_refuses_to_start_with_a_readable_secret(cfg, make_client):
 
 def test_one_nao_client_per_robot_routes_each_agent_to_its_own(cfg, make_server):
     from m2hri_edge.bridge.executor import BridgeExecutor
-    from m2hri_edge.bridge.keys import load_approval_key
     from m2hri_edge.types import Action
+    from m2hri_wire.keys import load_approval_key
     from nao_client.guard import Guard
 
     servers = {}

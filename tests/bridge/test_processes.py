@@ -15,8 +15,9 @@ from pathlib import Path
 import pytest
 
 from m2hri_edge.bridge.local import spawn_local_client
+from m2hri_edge.bridge.testing import approve, lab_config
 from nao_client.adapters.recording import RecordingAdapter
-from nao_client.testing import approve, child_env, free_port, lab_config, wait_for
+from nao_client.testing import child_env, free_port, wait_for
 
 WALK = {"name": "walk_to", "params": {"x_m": -0.2, "y_m": 0.0, "theta_rad": 0.0}}
 
@@ -107,8 +108,8 @@ CONTROLLER = textwrap.dedent(
     """
     import sys
     from m2hri_edge.bridge.client import BridgeClient
-    from m2hri_edge.bridge.security import KeySettings
-    from nao_client.testing import approve
+    from m2hri_wire.security import KeySettings
+    from m2hri_edge.bridge.testing import approve
     from m2hri_edge.config import config_from_dict
     import json
     cfg = config_from_dict(json.loads(open(sys.argv[1]).read()))

@@ -9,8 +9,8 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from m2hri_edge.bridge import protocol
-from m2hri_edge.bridge.protocol import ProtocolError, ReplyCache, decode, encode
+from m2hri_wire import protocol
+from m2hri_wire.protocol import ProtocolError, ReplyCache, decode, encode
 
 ACTION = {"name": "head", "params": {"yaw_rad": 0.3, "pitch_rad": 0.0, "duration_s": 1.0}}
 APPROVAL = {"id": "a1", "robot": "nao_a", "action_sha256": "0" * 64, "expires_at": 1e12, "mac": "f" * 64}

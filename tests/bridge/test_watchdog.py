@@ -8,9 +8,10 @@ import time
 
 import zmq
 
-from m2hri_edge.bridge import protocol
+from m2hri_edge.bridge.testing import approve
+from m2hri_wire import protocol
 from nao_client.adapters.recording import RecordingAdapter
-from nao_client.testing import approve, wait_for
+from nao_client.testing import wait_for
 from nao_client.watchdog import Watchdog
 from tests.bridge.test_link import raw_dealer
 

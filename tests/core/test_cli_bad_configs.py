@@ -139,8 +139,8 @@ def test_repo_presets_still_load():
 def test_a_non_loopback_endpoint_for_a_spawned_nao_client_blames_the_endpoint(tmp_path, corpus):
     """The error used to say ``bridge.insecure = true is only allowed on loopback`` with insecure false."""
     from m2hri_edge.bridge.local import spawn_local_client
-    from m2hri_edge.bridge.security import SecurityError
     from m2hri_edge.config import config_from_dict
+    from m2hri_wire.security import SecurityError
 
     assert "insecure" not in corpus["endpoint-remote"][1].stderr
     cfg = config_from_dict(mutated(base_config(tmp_path), {"bridge.endpoint": "tcp://10.1.2.3:5757"}), "t")

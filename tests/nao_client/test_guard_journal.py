@@ -6,12 +6,13 @@ import threading
 
 import pytest
 
-from m2hri_edge.bridge.keys import load_approval_key
+from m2hri_edge.bridge.testing import approve, lab_config
+from m2hri_wire.keys import load_approval_key
 from nao_client.adapters.base import AdapterError
 from nao_client.adapters.twin_adapter import TwinAdapter, TwinRoom
 from nao_client.guard import Guard
 from nao_client.journal import Journal
-from nao_client.testing import approve, lab_config, wait_for
+from nao_client.testing import wait_for
 
 SIT = {"name": "posture", "params": {"name": "Sit"}}
 WAVE = {"name": "gesture", "params": {"name": "wave"}}

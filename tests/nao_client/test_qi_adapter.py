@@ -10,13 +10,14 @@ import pytest
 pytest.importorskip("qi", reason="the qi adapter needs `pip install qi==3.1.5` (the nao extra)")
 
 from m2hri_edge.bridge.client import BridgeClient  # noqa: E402
-from m2hri_edge.bridge.keys import load_approval_key  # noqa: E402
-from m2hri_edge.bridge.security import KeySettings  # noqa: E402
+from m2hri_edge.bridge.testing import approve, lab_config  # noqa: E402
+from m2hri_wire.keys import load_approval_key  # noqa: E402
+from m2hri_wire.security import KeySettings  # noqa: E402
 from nao_client.adapters.base import AdapterError  # noqa: E402
 from nao_client.adapters.qi_adapter import QiAdapter  # noqa: E402
 from nao_client.guard import Guard  # noqa: E402
 from nao_client.server import NaoClientServer, ServerSettings  # noqa: E402
-from nao_client.testing import FakeNaoqi, approve, lab_config, wait_for  # noqa: E402
+from nao_client.testing import FakeNaoqi, wait_for  # noqa: E402
 from twin.library import load_behaviours  # noqa: E402
 
 

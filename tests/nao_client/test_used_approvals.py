@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import hashlib
 
-from m2hri_edge.bridge.keys import load_approval_key
+from m2hri_edge.bridge.testing import approve, lab_config
+from m2hri_wire.keys import load_approval_key
 from nao_client.adapters.recording import RecordingAdapter
 from nao_client.guard import Guard
 from nao_client.server import NaoClientServer, ServerSettings
-from nao_client.testing import approve, lab_config
 from nao_client.used_approvals import UsedApprovals
 
 SPEAK = {"name": "speak", "params": {"text": "once only"}}
@@ -64,7 +64,7 @@ def _server(cfg):
 
 def test_an_approval_used_before_a_restart_is_refused_after_it(tmp_path):
     from m2hri_edge.bridge.client import BridgeClient
-    from m2hri_edge.bridge.security import KeySettings
+    from m2hri_wire.security import KeySettings
 
     cfg = lab_config(tmp_path)
     approval = approve(cfg, "nao_a", SPEAK, ttl_s=60.0)

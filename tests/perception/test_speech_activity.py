@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from m2hri_edge.config import config_from_dict
-from m2hri_edge.execution.twin import TwinExecutor, TwinGate
 from m2hri_edge.execution.activity import speaking
+from m2hri_edge.execution.twin import TwinExecutor, TwinGate
 from m2hri_edge.perception.audio import SAMPLE_RATE, read_wav
 from m2hri_edge.perception.microphone import SpeechInput
 from m2hri_edge.perception.segmenter import BargeInDetector, UtteranceSegmenter
@@ -147,9 +147,9 @@ def test_twin_executor_speech_goes_to_barge_in_and_the_user_stops_it():
 @pytest.mark.slow
 def test_bridge_executor_speech_goes_to_barge_in_and_the_user_stops_it(tmp_path):
     from m2hri_edge.bridge.executor import BridgeExecutor
-    from m2hri_edge.bridge.keys import load_approval_key
     from m2hri_edge.bridge.local import spawn_local_client
-    from nao_client.testing import lab_config
+    from m2hri_edge.bridge.testing import lab_config
+    from m2hri_wire.keys import load_approval_key
 
     cfg = lab_config(tmp_path, adapter="twin", twin_time_scale=1.0)
     handle = spawn_local_client(cfg, adapter="twin", ready_timeout_s=60)

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from m2hri_edge.bridge import keys
+from m2hri_wire import keys
 
 log = logging.getLogger(__name__)
 
@@ -21,7 +21,7 @@ class SecurityError(RuntimeError):
 
 @dataclass(frozen=True)
 class KeySettings:
-    """Where each end finds its keys (see :mod:`m2hri_edge.bridge.keys` for the folder layout)."""
+    """Where each end finds its keys (see :mod:`m2hri_wire.keys` for the folder layout)."""
 
     keys_dir: str
     client_key: str = "controller"
@@ -55,6 +55,16 @@ def check_endpoint(endpoint: str, what: str = "bridge.endpoint") -> None:
 def is_loopback(endpoint: str) -> bool:
     """Whether ``endpoint`` stays on this machine (127.0.0.1, localhost, ::1, ipc, inproc)."""
     return isinstance(endpoint, str) and endpoint.startswith(_LOOPBACK_PREFIXES)
+
+
+def check_local_endpoint(endpoint: str, key: str = "bridge.endpoint") -> None:
+    """A nao_client started here must listen on loopback, secure or not (raises :class:`SecurityError`)."""
+    check_endpoint(endpoint, key)
+    if not is_loopback(endpoint):
+        raise SecurityError(
+            f"{key}: {endpoint!r} is not a loopback address; bridge.spawn_client = true starts nao_client on "
+            "this machine, so use tcp://127.0.0.1:PORT (or set bridge.spawn_client = false to reach a lab nao_client)"
+        )
 
 
 def check_insecure_endpoint(endpoint: str) -> None:

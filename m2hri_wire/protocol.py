@@ -13,7 +13,7 @@ nao_client -> controller: ``ack``, ``progress``, ``done``, ``rejected`` (with a 
 emergency stop).
 
 This module imports only the standard library and jsonschema, so nao_client can use it without
-the controller's model stack.
+the controller's package.
 """
 
 from __future__ import annotations
@@ -34,6 +34,8 @@ PROTOCOL_VERSION = 1
 MAX_MESSAGE_BYTES = 64 * 1024
 MAX_FRAME_BYTES = 4 * 1024 * 1024
 MAX_STEPS = 16
+# nao_client prints this line (then its bound endpoint) on stdout once it serves; a parent waits for it
+READY_PREFIX = "NAO_CLIENT_READY "
 
 REQUEST_TYPES = ("command", "stop", "heartbeat", "frame_request")
 REPLY_TYPES = ("ack", "progress", "done", "rejected", "error", "heartbeat", "stopped", "frame", "event")

@@ -5,7 +5,7 @@ A keys folder holds, for each named party, ``NAME.key`` (the public key, shareab
 ``zmq.auth.load_certificate`` reads them. nao_client accepts only the controllers whose public keys
 lie in its allow-list folder (``authorized/``). Loading refuses a missing key, an empty allow-list
 (which would accept any client), and any key file or folder that someone other than the current
-user (or root) owns or could change, or a secret others could read (:mod:`m2hri_edge.bridge.trust`).
+user (or root) owns or could change, or a secret others could read (:mod:`m2hri_wire.trust`).
 """
 
 from __future__ import annotations
@@ -15,8 +15,8 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from m2hri_edge.bridge import trust
-from m2hri_edge.bridge.trust import KeyFileError
+from m2hri_wire import trust
+from m2hri_wire.trust import KeyFileError
 
 APPROVAL_KEY_FILE = "approval.key"
 _NAME_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
