@@ -35,7 +35,7 @@ class KeySettings:
 
     @classmethod
     def from_config(cls, bridge: Any) -> KeySettings:
-        """From a :class:`m2hri_edge.config.BridgeConfig`."""
+        """From a :class:`m2hri_wire.settings.BridgeConfig` (the ``[bridge]`` section)."""
         return cls(bridge.keys_dir, bridge.client_key, bridge.server_key, bridge.allow_dir, bridge.insecure)
 
 
@@ -112,7 +112,7 @@ def secure_server(ctx: Any, socket: Any, settings: KeySettings, endpoint: str) -
         raise SecurityError(f"nao_client refuses to start: {exc}") from None
     from zmq.auth.thread import ThreadAuthenticator
 
-    auth = ThreadAuthenticator(ctx, log=logging.getLogger("m2hri_edge.bridge.zap"))
+    auth = ThreadAuthenticator(ctx, log=logging.getLogger("m2hri_wire.zap"))
     auth.start()
     # never configure_curve(domain="*", location=zmq.auth.CURVE_ALLOW_ANY): only listed keys pass
     auth.configure_curve_callback(domain="*", credentials_provider=_AllowList(allowed))
