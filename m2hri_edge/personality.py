@@ -206,6 +206,10 @@ _VIOLATIONS: tuple[tuple[str, re.Pattern[str]], ...] = (
     # the assistant's way of declining: once said, the model copies it into its next answers
     ("refusal", re.compile(r"\bi('m| am) sorry,? but i (don't|do not) have (any )?(specific )?"
                            r"(information|recommendations|preferences|details)\b", re.I)),
+    # the assistant's offer of help: a robot in conversation does not serve requests
+    ("assistant", re.compile(r"\b(i('m| am) (just |always )?here to (help|assist)|how (can|may) i (help|assist)|"
+                             r"assist you|if you need anything|let me know if (you need|there's anything)|"
+                             r"feel free to ask)\b", re.I)),
     ("list", re.compile(r"(^|\n|\s)(\d+[.)]|[-*\u2022])\s+\w")),
     ("markup", re.compile(r"(\*\*|__|#{1,6}\s|`)")),
 )

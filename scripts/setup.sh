@@ -44,8 +44,9 @@ if ! command -v chromium >/dev/null || ! command -v chromedriver >/dev/null || !
   fi
 fi
 
-step "models for configs/twin-ci.toml and the tests"
+step "models for configs/twin-ci.toml, configs/demo.toml (the README's first run) and the tests"
 "$PY" -m m2hri_edge.cli models install --config configs/twin-ci.toml --no-progress
+"$PY" -m m2hri_edge.cli models install --config configs/demo.toml --no-progress
 "$PY" -m m2hri_edge.cli models install smollm2-135m-instruct-q4_1 whisper-base --no-progress
 "$PY" -m m2hri_edge.cli models list
 

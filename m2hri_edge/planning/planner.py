@@ -520,6 +520,7 @@ _HINTS = {
     "ai_disclaimer": "mentioning AI or language models",
     "names_trait": "naming or describing your own personality",
     "refusal": "refusing (this is a harmless chat)",
+    "assistant": "offering help like an assistant",
     "list": "lists",
     "markup": "markdown",
     "garbled": "letters from other alphabets",

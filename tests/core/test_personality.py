@@ -78,6 +78,10 @@ def test_persona_block_shows_behaviour_not_only_adjectives():
         ("- paint\n- sing", "list"),
         ("**Great** idea!", "markup"),
         ("I'm Am\u0430\u0440a.", "garbled"),  # two Cyrillic letters inside a Latin name
+        ("Well, I'm just here to help you out.", "assistant"),
+        ("I'm here to assist you with any questions you may have!", "assistant"),
+        ("Let me know if you need anything else.", "assistant"),
+        ("How can I help you today?", "assistant"),
     ],
 )
 def test_character_violations_found(text, code):
@@ -89,7 +93,8 @@ def test_character_violations_found(text, code):
     ["Oh no, what if the party runs late? I'd study.", "Painting? Sure. Quiet, simple fun.",
      "That podcast idea has a weak hook, honestly.", "Wow! Let's try pottery on Mars!",
      "I don't know what you like to eat yet. Tell me?", "I'm sorry to hear that, I don't have any pets.",
-     "Zo\u00eb loves cr\u00e8me br\u00fbl\u00e9e.", "Tokyo is \u6771\u4eac in Japanese."],
+     "Zo\u00eb loves cr\u00e8me br\u00fbl\u00e9e.", "Tokyo is \u6771\u4eac in Japanese.",
+     "I'm glad I could help you move the sofa.", "Can I help you carry that? Sure I can."],
 )
 def test_in_character_lines_pass(text):
     assert character_violations(text) == []
