@@ -6,15 +6,9 @@ import pytest
 
 from m2hri_edge.backends.fakes import HashEmbedder, PrefillReplayChat, ReplayChat
 from m2hri_edge.config import Personality, PlannerConfig, config_from_dict
-from m2hri_edge.memory.records import MemoryHit, user_statements
-from m2hri_edge.planning.planner import (
-    Planner,
-    PlanRequest,
-    asks_about_user,
-    memory_words,
-    respell,
-    uses_memory,
-)
+from m2hri_edge.memory.records import MemoryHit, asks_about_user, user_statements
+from m2hri_edge.planning.planner import Planner, PlanRequest
+from m2hri_edge.planning.speech import memory_words, respell, uses_memory
 from m2hri_edge.session import Components, build_session
 from m2hri_edge.types import Observation
 
@@ -352,7 +346,7 @@ TURQUOISE = frozenset({"turquois", "chess", "paella", "jazz"})
     ("My favourite robot is Orion. Chess it is!", "My favourite robot is Orion. Chess it is!"),
 ])
 def test_a_remembered_preference_is_told_as_the_users(said, told):
-    from m2hri_edge.planning.planner import as_said_to_user
+    from m2hri_edge.planning.speech import as_said_to_user
 
     assert as_said_to_user(said, TURQUOISE) == told
     assert as_said_to_user(said, frozenset()) == said  # only on the turns the memory check applies to
@@ -365,7 +359,7 @@ def test_a_remembered_preference_is_told_as_the_users(said, told):
     ("What should we eat tonight?", "I love paella.", "I love paella."),  # the question holds no preference of its own
 ])
 def test_an_answer_that_mirrors_the_users_question_is_told_as_the_users(asked, said, told):
-    from m2hri_edge.planning.planner import as_said_to_user
+    from m2hri_edge.planning.speech import as_said_to_user
 
     assert as_said_to_user(said, frozenset({"navy", "blue", "owl", "paella"}), asked) == told
 

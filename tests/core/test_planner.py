@@ -4,7 +4,8 @@ from __future__ import annotations
 
 from m2hri_edge.backends.fakes import ReplayChat
 from m2hri_edge.config import Personality, PlannerConfig
-from m2hri_edge.planning.planner import MEMORY_RULE, Planner, PlanRequest, is_echo, system_prompt
+from m2hri_edge.planning.planner import MEMORY_RULE, Planner, PlanRequest, system_prompt
+from m2hri_edge.planning.speech import is_echo
 from m2hri_edge.types import Observation
 
 from .conftest import policy, say

@@ -522,10 +522,10 @@ def test_a_robot_taking_the_users_introduction_as_its_own_is_regenerated(library
 
 
 def test_only_the_sentence_claiming_the_users_name_is_dropped():
-    from m2hri_edge.planning.planner import _drop_echoed_sentences, claims_name
+    from m2hri_edge.planning.speech import claims_name, drop_echoed_sentences
     from m2hri_edge.types import Action
 
-    kept = _drop_echoed_sentences(Action("speak", {"text": "I'm Diego. Study tonight, party on Friday."}), [], "Diego")
+    kept = drop_echoed_sentences(Action("speak", {"text": "I'm Diego. Study tonight, party on Friday."}), [], "Diego")
     assert kept.params["text"] == "Study tonight, party on Friday."
     assert claims_name("Hi, I am Diego!", "Diego") and claims_name("my name is diego", "Diego")
     assert not claims_name("I'm glad, Diego.", "Diego") and not claims_name("I'm Nova.", "Diego")
@@ -534,7 +534,7 @@ def test_only_the_sentence_claiming_the_users_name_is_dropped():
 
 def test_a_robot_telling_the_users_loss_as_its_own_is_regenerated(library):
     from m2hri_edge.backends.fakes import PrefillReplayChat
-    from m2hri_edge.planning.planner import claims_users_own
+    from m2hri_edge.planning.speech import claims_users_own
 
     told = "Hi Nova and Orion, I'm Ruth. My cat died yesterday. I had it for three years."
     chat = PrefillReplayChat([policy(say("Oh no, my cat passed away yesterday.")),
