@@ -31,6 +31,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from difflib import SequenceMatcher
 
+from m2hri_edge.coordination.addressing import name_similarity
 from m2hri_edge.personality import _POLES, _STYLE, _VOICED_REPLIES, VOICED_EXAMPLE_USER
 from m2hri_edge.study.dialogue import Dialogue, RobotLine, UserTurn
 
@@ -369,7 +370,8 @@ def said_to_user(line: RobotLine, names: set[str], facts: list[Fact], others: It
 # ---------------------------------------------------------------- non-sequiturs
 _GREETING = re.compile(r"^\W*(?:oh,? |well,? )?(?:hello|hi|hey|hiya|oi|greetings|good (?:morning|afternoon|evening|day))\b"
                        r"|\b(?:nice|pleased|glad|lovely) to (?:meet|see) you\b|\bhow(?:'s| is) it going\b|"
-                       r"\bhow are you(?: doing| today)?\s*\?", re.IGNORECASE)
+                       r"\bhow are you(?: doing| today)?\s*\?|\bit'?s been (?:a while|ages|so long|a long time) since\b|"
+                       r"\blong time no see\b|\bwelcome back\b", re.IGNORECASE)
 # the user's own greeting or introduction ("I'm Marta", not "I'm allergic")
 _USER_GREETS = re.compile(r"(?i:\b(?:hello|hi|hey|hiya|good (?:morning|evening|afternoon)|my name is|meet)\b)|"
                           r"\bI'?m [A-Z][a-z]+|^\W*(?i:morning|evening)\b")
@@ -393,6 +395,8 @@ def non_sequiturs(line: RobotLine, turn: UserTurn, others: list[str], first_line
         reasons.append("says goodbye before the end")
     if _calls_itself(line):
         reasons.append("calls itself by name")
+    if heard := _own_name_as_heard(line, turn):
+        reasons.append(f"calls the user {heard!r}, its own name as the user's words spelt it")
     for other in others:
         asked = _name_pattern(other).search(turn.text) and (_GREETING.search(turn.text) or _FAREWELL.search(turn.text))
         if not asked and re.search(rf"\b(?:hello|hi|hey|good (?:morning|afternoon|evening|night|day)|goodbye|bye|welcome|"
@@ -414,6 +418,15 @@ def _calls_itself(line: RobotLine) -> bool:
         return True
     first = re.match(r"\W*([A-Z][a-z]+)\s*[!?,:]", line.speech)
     return bool(first and _sounds_like(first.group(1), line.agent))
+
+
+def _own_name_as_heard(line: RobotLine, turn: UserTurn) -> str:
+    """A misspelling of the robot's name from the user's words ("Noah, please nod") said back as a name."""
+    for token in set(re.findall(r"\b[A-Z][a-z]+\b", turn.text)):
+        if token != line.agent and name_similarity(token.lower(), line.agent.lower()) >= 0.78 and \
+                re.search(rf"\b{token}\b", line.speech):
+            return token
+    return ""
 
 
 def check_non_sequiturs(dialogue: Dialogue) -> CheckResult:

@@ -34,7 +34,7 @@ def test_every_robot_line_of_the_labelled_transcripts_is_labelled() -> None:
     labels = load_labels(DATA / "labels.jsonl")
     labelled = {(x["file"], x["turn"], x["agent"]) for x in labels}
     lines = {line.key for f in {x["file"] for x in labels} for line in load_dialogue(DATA / f).lines}
-    assert lines == labelled and len(labelled) == len(labels) >= 160
+    assert lines == labelled and len(labelled) == len(labels) >= 200
 
 
 @pytest.mark.parametrize("check", sorted(FLOORS))
