@@ -1,4 +1,4 @@
-"""Figures of issue 28 beside the coordination report: the trained model alone, each single feature,
+"""The addressee model beside the coordination report: the trained model alone, each single feature,
 the outcome counts and decide()'s latency. All out of fold where anything is fitted (see evaluation.py).
 """
 

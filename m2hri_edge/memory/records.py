@@ -83,9 +83,8 @@ def third_person(text: str, who: str = "the user") -> str:
     """``text`` said by a user, with its first-person words turned into ``who`` and verbs to agree.
 
     A small model copies what it is shown: shown "My favourite colour is teal", a robot says it as
-    its own favourite; shown "the user's favourite colour is teal", it tells the user. Shown
-    "ruth spend most weekends", the 1.5B read broken reports; "Ruth spends most weekends" reads as
-    one person telling about another.
+    its own favourite; shown "the user's favourite colour is teal", it tells the user. Verbs agree
+    with ``who``, so that the report reads as one person telling about another.
 
     Example:
         >>> third_person("Hi, I'm Ruth. I really love teal. What do I like?", "Ruth")
@@ -406,9 +405,7 @@ _REPLY = re.compile(r'(?P<who>[^"\s]+) replied: "(?P<said>[^"]*)"')
 
 def recalled_replies(hits: list[MemoryHit]) -> list[str]:
     """What the robots said in the recalled episodes, as "Nova: ..." lines: a robot that says one of
-    them again repeats itself. Asked to use a memory, the 1.5B answered Omar's "Any ideas for what I could
-    do this weekend?" with "That's a great hobby! What's your favorite camera model?", its own reply of
-    session 1, word for word."""
+    them again repeats itself (a model shown its earlier reply tends to say it word for word)."""
     return [f"{m['who']}: {m['said'].strip()}" for h in hits if h.kind == "episodic"
             for m in _REPLY.finditer(_WS.sub(" ", h.text))]
 

@@ -69,10 +69,8 @@ DEFAULT_EXAMPLE = Example("Hello!", "wave", EXAMPLE_REPLY)
 # a speech-first policy's fixed opening: with a PrefillChat backend it is evaluated with the prompt
 # (one batch) instead of generated, and the model starts on the first word of its answer
 SPEECH_OPENING = '{"actions": [{"do": "speak", "text": "'
-# a refused reply is retried from the opening plus a discourse marker: the small coder models refuse
-# with "I'm sorry, but I can't assist with that.", and begun with "Well," they answer instead
-# (no space after it: the model's next word brings its own, as a token that begins with one; given
-# "Well, " the 1.5B wrote "Well,  I")
+# a refused reply is retried from the opening plus a discourse marker, after which small models answer;
+# no space after it: the model's next token brings its own
 AFTER_REFUSAL = "Well,"
 _ACTION_TOKENS = 18  # tokens one compact action object takes, text excluded
 _PROMPT_MARGIN = 24  # chat-template tokens the backend adds around messages
@@ -98,8 +96,7 @@ class PlanRequest:
     refused: tuple[Action, ...] = ()
 
 
-# with long-term memory on: without it, the 1.5B answered "What do I like to do in my free time?" about
-# itself and met a request for a suggestion with a question, though the answer was in its memories
+# with long-term memory on: without it, questions about the user were answered about the robot
 MEMORY_RULE = ("When the user asks what they like, or for a suggestion, answer from what you remember about "
                "them.")
 
@@ -157,8 +154,7 @@ class Planner:
         the small models copied the line into their answer. When the conversation's last line is
         those same words (the session adds the user's line before the robots answer), it is left
         out: said twice, it only costs prompt evaluation on the response path. With memories recalled,
-        words in the first person get a gloss after them: asked "What do I like to do in my free time?"
-        with the answer in its memories, the 1.5B answered about itself. The personality's style
+        words in the first person get a gloss after them, so that "I" is read as the user. The personality's style
         rules open the message (``planner.persona_reminder``), where they are part of the prefix
         evaluated between turns.
         """
@@ -265,10 +261,9 @@ class Planner:
         """What shows a reply used the memories, when the memory check applies to this turn, else nothing.
 
         It applies (``planner.memory_check``) when the user asks about themselves or for a suggestion
-        and the memories recalled say something about the user that the user's line does not. In the
-        1.5B memory-block runs, a third of such questions got a reply that used nothing recalled,
-        though the answer was in the prompt: a question back ("What genre do you prefer?"), a
-        suggestion that ignored the stored favourite, or the robot's own hobbies.
+        and the memories recalled say something about the user that the user's line does not: small
+        models answer such questions with a question back or their own hobbies though the answer is in
+        the prompt.
         """
         return self._recalled(name, request)[1]
 
@@ -280,10 +275,9 @@ class Planner:
         """The statements the reply should use and their memory words, or nothing (see memory_keys).
 
         With their relevance measured, only the statements within ``planner.memory_focus_margin`` of
-        the nearest one (when it is at least ``planner.memory_focus_floor``): any memory word counted
-        before, and in the 1.5B's runs a third of the replies that failed used the wrong memory ("I
-        remember Omar's favourite sport to watch is hockey." for a photographer's weekend). All of them
-        when the nearest statements say nothing the user's words do not.
+        the nearest one (when it is at least ``planner.memory_focus_floor``), so that a reply using the
+        wrong memory does not pass. All of them when the nearest statements say nothing the user's
+        words do not.
         """
         if not (request.stated and self.checks_memory(request.observation.text)):
             return (), frozenset()
@@ -336,7 +330,7 @@ class Planner:
                   "memory": 1}
         recalled, keys = self._recalled(name, request)
         actions: tuple[Action, ...] | None = None
-        # the gloss is an instruction: the 0.5B said it as its answer ("Chloe means Chloe by I, me and my")
+        # the gloss is an instruction: saying it back is an echo
         previous = [request.observation.text, self.example(personality).reply, *request.context, _gloss(request)]
         user = display_name(request.observation.user_id)
         temperature = 0.0  # greedy; a regeneration samples (see PlannerConfig.retry_temperature)
@@ -492,14 +486,12 @@ class Planner:
                 if retry[0] == "memory":
                     messages = _remind(messages, user, recalled, self.cfg.memory_person)
                     if opening and checks.unused:
-                        # greedy, the named memories at the prompt's end changed nothing in 2 of the first
-                        # 8 of these retries: the same words again; banned, they cannot come back. The
-                        # ban is enforced greedily, also after a refusal's sampled retry
+                        # the unused reply is banned so that the same words cannot come back; the ban is
+                        # enforced greedily, also after a refusal's sampled retry
                         avoid = [*avoid, checks.unused]
                         temperature = 0.0
                 elif opening and retry[1] == ["echo"]:
-                    # shown its own reply cut at the length cap ("... AI may not"), the 1.5B continued
-                    # it ("be able to"); the n-gram ban below keeps the copy out without showing it
+                    # shown its own cut reply, a model continues it; the n-gram ban keeps the copy out unseen
                     messages = _ask_again(messages, name)
                 else:
                     messages = _retry(messages, parser.text, retry[0], retry[1], name)
@@ -509,8 +501,8 @@ class Planner:
                 if opening and "refusal" in retry[1]:
                     opening = SPEECH_OPENING + AFTER_REFUSAL
                 if opening and "echo" in retry[1]:
-                    # sampled, the 1.5B wrote the copied line again word for word (the other robot's
-                    # answer, or the user's statement); greedy with its word runs banned, it cannot
+                    # sampling can write the copied line again word for word; greedy with its word runs
+                    # banned, it cannot
                     avoid = [request.observation.text, example, *spoken_lines([*request.context, *request.said_before])]
                     temperature = 0.0
                 continue
@@ -626,8 +618,8 @@ def _worth_naming(stated: Sequence[str]) -> list[str]:
 
 def _budget_key(retry: tuple[str, list[str]], budget: dict[str, int]) -> str:
     """Which retry budget a failed streamed reply draws on: its kind's, except that a refusal after the
-    character budget is spent gets one more try from the opening and "Well, " (the echo's regeneration
-    refused in 6 of the 14 silent turns of the 1.5B study runs of sessions 5 and 6)."""
+    character budget is spent gets one more try from the opening and "Well, " (a regenerated echo is
+    often a refusal, which would leave the robot silent)."""
     kind, details = retry
     if kind == "character" and not budget["character"] and "refusal" in details:
         return "refusal"
@@ -701,8 +693,7 @@ class _StreamChecks:
                                           self.memory_keys, self.said_before)
             if kept is None:
                 self.echoed = True
-                # retried at once: left to the end of the reply, a gesture after it was dispatched first
-                # and the robot only gestured (7 turns of sessions 5 and 6, with no error noted)
+                # retried at once: left to the end of the reply, a later gesture would go out alone
                 return self._fail("character", ["echo"]) if not self._said else None
             broken = character_violations(str(kept.params["text"]))
             if broken and (retry := self._fail("character", broken)) is not None:

@@ -42,8 +42,7 @@ _MY_WORD = re.compile(r"\bmy\s+([a-z]+)", re.I)
 
 def claims_users_own(sentence: str, said: str) -> bool:
     """True when ``sentence`` tells as the robot's own what the user just said was theirs: told "My dog
-    died yesterday.", the anxious robot answered "Oh no, my dog passed away yesterday." (6 of 390
-    lines in session 10's personality runs, all in the neuroticism block, guided or not).
+    died yesterday.", a robot may answer "Oh no, my dog passed away yesterday."
 
     >>> claims_users_own("Oh no, my dog passed away.", "My dog died yesterday.")
     True
@@ -62,8 +61,7 @@ def claims_users_own(sentence: str, said: str) -> bool:
 def drop_echoed_sentences(action: Action, previous: Sequence[str], user: str = "", asked: str = "",
                            keys: frozenset[str] = frozenset(), said_before: Sequence[str] = ()) -> Action | None:
     """The speech without the sentences that copy an earlier line, or that take the user's
-    introduction as the robot's own: told "Nova, Orion, I'm Priya.", the 1.5B answered "I'm Priya.";
-    or what the user said was theirs (:func:`claims_users_own`, against the user's words ``asked``).
+    introduction as the robot's own ("I'm Priya." in reply to "Nova, Orion, I'm Priya."), or what the user said was theirs (:func:`claims_users_own`, against the user's words ``asked``).
 
     A sentence that says one of the memory words ``keys`` is not a copy of the user's question
     ``asked``: "I like to play chess in my free time." answers "What do I like to do in my free time?"
@@ -159,8 +157,8 @@ def respell(speech: str, stated: Sequence[str]) -> str:
     """``speech`` with memory words it misspelt written as the memories spell them.
 
     A word of ``speech`` that begins with a word of five letters or more from ``stated`` and adds one
-    or two letters that are no English ending is that word misspelt: the 1.5B recalled Zara's
-    "biryani" as "I love biryania!", which the text-to-speech would say as written.
+    or two letters that are no English ending is that word misspelt ("biryania" for "biryani"), which
+    the text-to-speech would say as written.
     """
     known = {w.casefold(): w for s in stated for w in _SPOKEN_WORD.findall(s) if len(w) >= 5}
     if not known:
@@ -197,9 +195,8 @@ _ASKS_OWN = re.compile(r"\bI (?:really |most |best )?" + _PREFER_VERBS)
 def as_said_to_user(speech: str, keys: frozenset[str], asked: str = "") -> str:
     """``speech`` with a remembered preference of the user told as the user's, not the robot's.
 
-    Asked "Do you remember my favourite colour?", the 1.5B answered "Yes, I remember my favourite
-    colour is turquoise."; asked "Which animals do I love most?", "I love owls most!": the user's
-    words in the first person. In a sentence that says a memory word (``keys``, as
+    Small models answer "Do you remember my favourite colour?" with "Yes, I remember my favourite
+    colour is turquoise.": the user's words in the first person. In a sentence that says a memory word (``keys``, as
     :func:`memory_words`), a preference held as "my favourite ...", "my free time" and the like
     becomes "your ...", and "I like" (love, enjoy, adore, prefer) becomes "you like" there or when
     the user's question ``asked`` holds its own preference that way. A sentence that shares it
