@@ -12,7 +12,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from m2hri_edge.config import AgentConfig, Personality
-from m2hri_edge.coordination.coordinator import Candidate
+from m2hri_edge.coordination.base import Candidate
 from m2hri_edge.memory.records import MemoryHit, asks_about_user, recalled_replies, user_statements
 from m2hri_edge.personality import Behaviour, behaviour_of
 from m2hri_edge.planning.actions import ActionLibrary

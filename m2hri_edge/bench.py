@@ -16,17 +16,18 @@ import platform
 import resource
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from m2hri_edge import roofline
-from m2hri_edge.backends.base import PrefillChat, PrefixCache
+from m2hri_edge.backends.base import ChatResult, Message, PrefillChat, PrefixCache
+from m2hri_edge.cli import help_handler
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     parser = subparsers.add_parser("bench", help="benchmarks (writes JSON; prints a Markdown table)")
     sub = parser.add_subparsers(dest="bench_command", metavar="WHAT")
     loop = sub.add_parser("loop", help="per-turn latency by stage over a scripted conversation")
@@ -34,14 +35,23 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     loop.add_argument("--model", default=None, help="override llm.model (a manifest name or a GGUF path)")
     loop.add_argument("--threads", type=int, default=2)
     loop.add_argument("--script", type=Path, default=Path("scenarios/demo.yaml"))
-    loop.add_argument("--rounds", type=int, default=2, help="times the scenario is repeated (one session each)")
+    loop.add_argument(
+        "--rounds", type=int, default=2, help="times the scenario is repeated (one session each)"
+    )
     loop.add_argument("--limit", type=int, default=None, help="stop after this many turns in all")
     loop.add_argument("--prompt-cache-mb", type=int, default=None, help="override llm.prompt_cache_mb")
-    loop.add_argument("--pause-s", type=float, default=0.0,
-                      help="idle seconds before each turn: the robot's speech and the user's next utterance, which "
-                           "take time with real robots and people (0: turns back to back)")
-    loop.add_argument("--ablate", action="store_true",
-                      help="also run with each latency measure switched off in turn (same process, same model)")
+    loop.add_argument(
+        "--pause-s",
+        type=float,
+        default=0.0,
+        help="idle seconds before each turn: the robot's speech and the user's next utterance, which "
+        "take time with real robots and people (0: turns back to back)",
+    )
+    loop.add_argument(
+        "--ablate",
+        action="store_true",
+        help="also run with each latency measure switched off in turn (same process, same model)",
+    )
     loop.add_argument("--only", action="append", default=None, metavar="WORDS",
                       help="with --ablate: only the variants whose label contains WORDS (repeatable); "
                            "the order check always runs")
@@ -54,7 +64,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     cache.add_argument("--turns", type=int, default=4)
     cache.set_defaults(func=_cache)
     roofline.register(sub)
-    parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
+    parser.set_defaults(func=help_handler(parser))
 
 
 def _cache(args: argparse.Namespace) -> int:
@@ -96,13 +106,13 @@ class MeteredChat:
     def count_tokens(self, text: str) -> int:
         return self.inner.count_tokens(text)
 
-    def chat(self, messages, **kwargs):  # type: ignore[no-untyped-def]
+    def chat(self, messages: Sequence[Message], **kwargs: Any) -> ChatResult:
         result = self.inner.chat(messages, **kwargs)
         self.calls.append({"prompt": result.prompt_tokens, "completion": result.completion_tokens,
                            "s": result.latency_s, "probe": float(bool(kwargs.get("top_logprobs")))})
         return result
 
-    def stream(self, messages, **kwargs):  # type: ignore[no-untyped-def]
+    def stream(self, messages: Sequence[Message], **kwargs: Any) -> Iterator[str]:
         """Passes the inner stream through, counting its pieces (one per token for llama.cpp)."""
         if not hasattr(self.inner, "stream"):  # a backend that cannot stream hands out its whole reply
             kwargs.pop("top_logprobs", None)
@@ -110,8 +120,9 @@ class MeteredChat:
             return
         yield from self._metered(self.inner.stream(messages, **kwargs))
 
-    def _metered(self, pieces: Any, *, given: int = 0) -> Any:
-        """Passes a stream's pieces through and records the call; its first ``given`` pieces were not generated."""
+    def _metered(self, pieces: Iterable[str], *, given: int = 0) -> Iterator[str]:
+        """Passes a stream's pieces through and records the
+        call; its first ``given`` pieces were not generated."""
         start = time.perf_counter()
         n = 0
         try:
@@ -119,8 +130,14 @@ class MeteredChat:
                 n += 1
                 yield piece
         finally:
-            self.calls.append({"prompt": 0.0, "completion": max(n - given, 0), "s": time.perf_counter() - start,
-                               "probe": 0.0})
+            self.calls.append(
+                {
+                    "prompt": 0.0,
+                    "completion": max(n - given, 0),
+                    "s": time.perf_counter() - start,
+                    "probe": 0.0,
+                }
+            )
 
 
 class _MeteredPrefill:
@@ -129,8 +146,9 @@ class _MeteredPrefill:
     inner: Any
     _metered: Any
 
-    def stream_after(self, prefix, messages, **kwargs):  # type: ignore[no-untyped-def]
-        """Passes the continuation through, counting its generated pieces (the prefix, yielded first, is not)."""
+    def stream_after(self, prefix: str, messages: Sequence[Message], **kwargs: Any) -> Iterator[str]:
+        """Passes the continuation through, counting its
+        generated pieces (the prefix, yielded first, is not)."""
         yield from self._metered(self.inner.stream_after(prefix, messages, **kwargs), given=1)
 
 
@@ -139,7 +157,7 @@ class _MeteredWarm:
 
     inner: Any
 
-    def warm(self, messages):  # type: ignore[no-untyped-def]
+    def warm(self, messages: Sequence[Message]) -> None:
         self.inner.warm(messages)
 
 
@@ -172,8 +190,12 @@ def generation_speed(chat: Any, *, prompt_tokens: int = 400, gen_tokens: int = 1
     # generation alone
     first = chat.chat(msgs, max_tokens=1)
     full = chat.chat(msgs, max_tokens=gen_tokens)
-    return {"prompt_tokens": first.prompt_tokens, "prompt_tok_s": first.prompt_tokens / max(first.latency_s, 1e-6),
-            "gen_tokens": full.completion_tokens, "gen_tok_s": full.completion_tokens / max(full.latency_s, 1e-6)}
+    return {
+        "prompt_tokens": first.prompt_tokens,
+        "prompt_tok_s": first.prompt_tokens / max(first.latency_s, 1e-6),
+        "gen_tokens": full.completion_tokens,
+        "gen_tok_s": full.completion_tokens / max(full.latency_s, 1e-6),
+    }
 
 
 # each variant switches off one latency measure, so its effect on the p50 shows alone
@@ -236,12 +258,16 @@ def _loop(args: argparse.Namespace) -> int:
     if args.ablate:
         report["ablations"] = {}
         for label, change in chosen:
-            variant = load_config(args.config, {k: {**overrides.get(k, {}), **v} for k, v in {**overrides, **change}.items()})
+            variant = load_config(
+                args.config, {k: {**overrides.get(k, {}), **v} for k, v in {**overrides, **change}.items()}
+            )
             # a fresh model instance per variant: KV states cached by an earlier variant's identical
             # prompts would otherwise make every later variant look warm
             vchat = metered(make_chat_backend(variant.llm))
             print(f"ablation: {label}", file=sys.stderr)
-            report["ablations"][label] = _run_rounds(variant, Components(vchat, embedder, library), scenario, args)
+            report["ablations"][label] = _run_rounds(
+                variant, Components(vchat, embedder, library), scenario, args
+            )
             del vchat
         # measured again last, the baseline shows how much of a difference is only the order
         print("ablation: everything on, again", file=sys.stderr)
@@ -300,7 +326,9 @@ def _run_rounds(cfg: Any, components: Any, scenario: Any, args: argparse.Namespa
         "turns": turns,
         "stream": cfg.planner.stream,
         # the opening is in the prompt only with a backend that can continue one (llama.cpp)
-        "speech_first": bool(cfg.planner.stream and cfg.planner.speech_first and isinstance(chat, PrefillChat)),
+        "speech_first": bool(
+            cfg.planner.stream and cfg.planner.speech_first and isinstance(chat, PrefillChat)
+        ),
         "turn_cue": cfg.session.turn_cue,
         "concurrent_recall": cfg.session.concurrent_recall,
         "prewarm": cfg.planner.prewarm,
@@ -329,12 +357,18 @@ def ablation_table(r: dict[str, Any]) -> str:
         v = run["stages_s"].get(stage)
         return f"{v['p50']:.2f}" if v else "-"
 
-    rows = ["| variant | ready | cue | first action named / other | first speech named / other | total | calls per plan |",
-            "|---|---|---|---|---|---|---|"]
+    rows = [
+        "| variant | ready | cue | first action named / other "
+        "| first speech named / other | total | calls per plan |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for label, run in [("everything on", r), *r.get("ablations", {}).items()]:
-        rows.append(f"| {label} | {run.get('ready_s', float('nan')):.1f} | {p50(run, 'cue')} | {p50(run, 'first_action_named')} / {p50(run, 'first_action_other')} "
-                    f"| {p50(run, 'first_speech_named')} / {p50(run, 'first_speech_other')} | {p50(run, 'total')} "
-                    f"| {run['planner_calls_per_plan']:.2f} |")
+        rows.append(
+            f"| {label} | {run.get('ready_s', float('nan')):.1f} | {p50(run, 'cue')} "
+            f"| {p50(run, 'first_action_named')} / {p50(run, 'first_action_other')} "
+            f"| {p50(run, 'first_speech_named')} / {p50(run, 'first_speech_other')} | {p50(run, 'total')} "
+            f"| {run['planner_calls_per_plan']:.2f} |"
+        )
     return "\n".join(rows)
 
 
@@ -345,5 +379,9 @@ def markdown_row(r: dict[str, Any]) -> str:
         v = s.get(name)
         return f"{v['p50']:.2f} / {v['p95']:.2f}" if v else "-"
 
-    return (f"| {r['model']} | {r['turns']} | {cell('coordinator')} | {cell('planner')} | {cell('first_action')} | "
-            f"{cell('execution')} | {cell('total')} | {r['prompt_tok_s']:.0f} | {r['gen_tok_s']:.1f} | {r['peak_rss_mb']:.0f} |")
+    return (
+        f"| {r['model']} | {r['turns']} | {cell('coordinator')} "
+        f"| {cell('planner')} | {cell('first_action')} | "
+        f"{cell('execution')} | {cell('total')} | {r['prompt_tok_s']:.0f} "
+        f"| {r['gen_tok_s']:.1f} | {r['peak_rss_mb']:.0f} |"
+    )

@@ -17,16 +17,16 @@ from typing import Any, Literal
 
 from m2hri_wire.settings import (
     BridgeConfig,
-    ConfigError,
     TwinConfig,
     bounds,
-    build_section,
     check_bridge,
     check_robot_ids,
     check_room,
     read_toml,
     replace_sections,
 )
+from m2hri_wire.settings import ConfigError as ConfigError  # importers name it here
+from m2hri_wire.settings import build_section as build_section
 
 TRAITS = ("openness", "conscientiousness", "extraversion", "agreeableness", "neuroticism")
 
@@ -299,7 +299,7 @@ class AppConfig:
 
     def with_overrides(self, **sections: Any) -> AppConfig:
         """A copy with whole sections or fields replaced, e.g. ``with_overrides(memory={"long_term": True})``."""
-        return replace_sections(self, **sections)  # type: ignore[no-any-return]
+        return replace_sections(self, **sections)
 
 
 def config_from_dict(data: dict[str, Any], source: str = "<memory>") -> AppConfig:

@@ -94,10 +94,11 @@ def parse_cpuinfo(text: str) -> frozenset[str] | None:
 
 def _numpy_cpu_table() -> Mapping[str, bool] | None:
     try:
-        from numpy._core import _multiarray_umath as umath  # numpy >= 2
+        # numpy >= 2; the module is private, so absent from numpy's stubs
+        from numpy._core import _multiarray_umath as umath  # type: ignore[attr-defined]
     except ImportError:
         try:
-            from numpy.core import _multiarray_umath as umath  # type: ignore[no-redef]
+            from numpy.core import _multiarray_umath as umath
         except ImportError:
             return None
     table = getattr(umath, "__cpu_features__", None)
@@ -105,7 +106,8 @@ def _numpy_cpu_table() -> Mapping[str, bool] | None:
 
 
 def cpu_flags(cpuinfo: str | None = None, cpuid: Mapping[str, bool] | None = None) -> frozenset[str] | None:
-    """The instruction sets this CPU offers, as cpuinfo flag names; None where they cannot be read (not x86 Linux).
+    """The instruction sets this CPU offers, as cpuinfo flag names; None where they cannot be read
+    (not x86 Linux).
 
     /proc/cpuinfo lists what the host CPU has; under an emulator (qemu-user) or a VM that hides features
     it can list more than the process may use, so what CPUID (through numpy's table) says is absent wins.
@@ -121,7 +123,9 @@ def cpu_flags(cpuinfo: str | None = None, cpuid: Mapping[str, bool] | None = Non
     table = _numpy_cpu_table() if cpuid is None else cpuid
     if not table:
         return flags
-    absent = {flag for name, names in _NUMPY_NAMES.items() if name in table and not table[name] for flag in names}
+    absent = {
+        flag for name, names in _NUMPY_NAMES.items() if name in table and not table[name] for flag in names
+    }
     return frozenset(flags - absent)
 
 
@@ -133,8 +137,10 @@ def forced_flags(value: str) -> frozenset[str]:
     flags = frozenset(f.strip() for f in value.replace(" ", ",").split(",") if f.strip())
     unknown = flags - {f for names in GGML_OPTIONS.values() for f in names}
     if not flags or unknown:
-        raise ValueError(f"{FORCE_ENV}={value!r}: not a profile ({', '.join(PROFILES)}) or a list of known flags"
-                         + (f"; unknown: {', '.join(sorted(unknown))}" if unknown else ""))
+        raise ValueError(
+            f"{FORCE_ENV}={value!r}: not a profile ({', '.join(PROFILES)}) or a list of known flags"
+            + (f"; unknown: {', '.join(sorted(unknown))}" if unknown else "")
+        )
     return flags
 
 
@@ -160,7 +166,8 @@ def key(chosen: Mapping[str, bool]) -> str:
 
 
 def chosen_options(env: Mapping[str, str] | None = None) -> dict[str, bool] | None:
-    """The set setup.sh builds: forced by M2HRI_CPU_FEATURES, else this CPU's; None: the default build (not x86)."""
+    """The set setup.sh builds: forced by M2HRI_CPU_FEATURES,
+    else this CPU's; None: the default build (not x86)."""
     env = os.environ if env is None else env
     if env.get(FORCE_ENV):
         return select(forced_flags(env[FORCE_ENV]))
@@ -224,7 +231,10 @@ def _cache_file(stamp: str) -> Path:
     return root / "m2hri-edge" / f"llama-build-{stamp}.json"
 
 
-_PROBE = "import sys, llama_cpp; llama_cpp.llama_backend_init(); sys.stdout.write(llama_cpp.llama_print_system_info().decode())"
+_PROBE = (
+    "import sys, llama_cpp; llama_cpp.llama_backend_init(); "
+    "sys.stdout.write(llama_cpp.llama_print_system_info().decode())"
+)
 
 
 def probe_build(python: str | None = None, use_cache: bool = True) -> BuildProbe | None:
@@ -273,7 +283,10 @@ def fit_report(probe: BuildProbe, flags: frozenset[str] | None) -> tuple[bool, s
     build = frozenset().union(*backends.values()) if backends else frozenset()
     shown = ", ".join(o.removeprefix("GGML_") for o in sorted(build)) or "none beyond the baseline"
     if flags is None:
-        return True, f"llama.cpp build: {shown}; this CPU's instruction sets cannot be read here (not x86 Linux)"
+        return (
+            True,
+            f"llama.cpp build: {shown}; this CPU's instruction sets cannot be read here (not x86 Linux)",
+        )
     lacking = missing(build, flags)
     cpu = ", ".join(o.removeprefix("GGML_") for o, on in select(flags).items() if on) or "baseline"
     if lacking:
@@ -301,7 +314,7 @@ def ensure_build_fits() -> None:
     _checked = report
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Adds ``m2hri doctor``."""
     p = subparsers.add_parser("doctor", help="does the installed llama.cpp fit this CPU (instruction sets)")
     p.set_defaults(func=_cmd_doctor)
@@ -322,7 +335,9 @@ def _cmd_doctor(args: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m m2hri_edge.cpu_features", description=__doc__.split("\n")[0])
+    parser = argparse.ArgumentParser(
+        prog="python -m m2hri_edge.cpu_features", description=__doc__.split("\n")[0]
+    )
     parser.add_argument("action", choices=("select", "cmake-args", "key", "check"))
     args = parser.parse_args(argv)
     try:
@@ -348,7 +363,11 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     if args.action == "select":
         on = [o.removeprefix("GGML_") for o, v in chosen.items() if v]
-        print(" ".join(on) + (" (forced by " + FORCE_ENV + ")" if os.environ.get(FORCE_ENV) else "") + "; AMX off")
+        print(
+            " ".join(on)
+            + (" (forced by " + FORCE_ENV + ")" if os.environ.get(FORCE_ENV) else "")
+            + "; AMX off"
+        )
     else:
         print(cmake_args(chosen) if args.action == "cmake-args" else key(chosen))
     return 0

@@ -20,6 +20,8 @@ if TYPE_CHECKING:
     from m2hri_edge.coordination.evaluation import Item
     from m2hri_edge.coordination.scoring import ScoreModel
 
+from m2hri_edge.cli import help_handler
+
 # priors for cues the dev data does not contain (nobody in it faces a robot or has a personality),
 # and for names, whose dev-data signal is an artefact (see coordination.evaluation.NOT_FITTED)
 _PRIORS = {"facing": 1.0, "volunteer": 0.5, "named": 2.0, "other_named": -2.0}
@@ -33,7 +35,7 @@ _COORDINATION_FILES = (
 )
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     from m2hri_edge.coordination.evaluation import STANDARD_FILES
 
     parser = subparsers.add_parser("eval", help="measure a stage on external evaluation data")
@@ -78,7 +80,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                 raise
             continue
         getattr(module, fn)(sub)
-    parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
+    parser.set_defaults(func=help_handler(parser))
 
 
 def _coordination(args: argparse.Namespace) -> int:

@@ -19,17 +19,27 @@ from m2hri_edge.config import TRAITS, ConfigError, Personality, build_section
 
 # trait -> (low pole, high pole) adjectives; a level's intensity word is added to the first one
 _POLES: dict[str, tuple[str, str]] = {
-    "openness": ("conventional, practical and fond of the familiar", "imaginative, curious and open to new ideas"),
-    "conscientiousness": ("spontaneous, careless about plans and easy-going", "organised, careful and dependable"),
+    "openness": (
+        "conventional, practical and fond of the familiar",
+        "imaginative, curious and open to new ideas",
+    ),
+    "conscientiousness": (
+        "spontaneous, careless about plans and easy-going",
+        "organised, careful and dependable",
+    ),
     "extraversion": ("reserved, quiet and reflective", "outgoing, talkative and energetic"),
     "agreeableness": ("blunt, critical and sceptical of others", "warm, kind and cooperative"),
-    "neuroticism": ("calm, relaxed and emotionally stable", "anxious, easily worried and emotionally sensitive"),
+    "neuroticism": (
+        "calm, relaxed and emotionally stable",
+        "anxious, easily worried and emotionally sensitive",
+    ),
 }
 
 # trait -> (how a low scorer talks, how a high scorer talks): behaviour to show, never to name
 _STYLE: dict[str, tuple[str, str]] = {
     "openness": (
-        "Prefer familiar, traditional, practical options ('I'd stick with what works'); find odd ideas strange.",
+        "Prefer familiar, traditional, practical options "
+        "('I'd stick with what works'); find odd ideas strange.",
         "Suggest unusual, creative ideas and vivid comparisons ('Imagine if ...'); show curiosity.",
     ),
     "conscientiousness": (
@@ -47,7 +57,8 @@ _STYLE: dict[str, tuple[str, str]] = {
     ),
     "neuroticism": (
         "Stay calm and unbothered; reassure ('It'll be fine'); nothing worries you.",
-        "Voice your own worries and doubts ('Oh no, I worry that ...', 'What if ...'); sound a little nervous.",
+        "Voice your own worries and doubts ('Oh no, I worry "
+        "that ...', 'What if ...'); sound a little nervous.",
     ),
 }
 
@@ -59,12 +70,23 @@ _INTENSITY = {1: "extremely", 2: "somewhat", 4: "somewhat", 5: "extremely"}
 # showed the blunt and the reserved robot a warm, chatty voice. The topic is none of the study's.
 VOICED_EXAMPLE_USER = "I'm going to paint my room bright yellow."
 _VOICED_REPLIES: dict[str, tuple[str, str]] = {  # one sentence each, so that a copy is caught as one echo
-    "openness": ("Yellow? I'd stick with plain white, it always works.",
-                 "Ooh, imagine a giant sunflower across one wall!"),
-    "conscientiousness": ("Sure, just grab a brush and wing it.", "First tape the edges, then do two thin coats."),
+    "openness": (
+        "Yellow? I'd stick with plain white, it always works.",
+        "Ooh, imagine a giant sunflower across one wall!",
+    ),
+    "conscientiousness": (
+        "Sure, just grab a brush and wing it.",
+        "First tape the edges, then do two thin coats.",
+    ),
     "extraversion": ("Yellow, that's nice.", "Yellow, how cheerful, which room is it?"),
-    "agreeableness": ("Honestly, bright yellow sounds like a mistake.", "What a lovely idea, it will look so cheerful!"),
-    "neuroticism": ("Sounds fine, paint can always be changed.", "Oh no, what if it looks awful once it dries?"),
+    "agreeableness": (
+        "Honestly, bright yellow sounds like a mistake.",
+        "What a lovely idea, it will look so cheerful!",
+    ),
+    "neuroticism": (
+        "Sounds fine, paint can always be changed.",
+        "Oh no, what if it looks awful once it dries?",
+    ),
 }
 NEUTRAL_REPLY = "Yellow sounds nice for a room."
 
@@ -161,7 +183,8 @@ def voiced_reply(p: Personality) -> str:
     """The example answer to :data:`VOICED_EXAMPLE_USER`, in the voice of the most pronounced trait
     (the first in TRAITS order on a tie); :data:`NEUTRAL_REPLY` when every trait is 3.
 
-    >>> voiced_reply(Personality(openness=3, conscientiousness=3, extraversion=3, agreeableness=1, neuroticism=3))
+    >>> voiced_reply(Personality(openness=3, conscientiousness=3, extraversion=3, agreeableness=1,
+    ...                          neuroticism=3))
     'Honestly, bright yellow sounds like a mistake.'
     """
     distance, trait = max(((abs(getattr(p, t) - 3), t) for t in TRAITS), key=lambda pair: pair[0])
@@ -195,11 +218,23 @@ _TRAIT_WORDS = sorted(
 )
 
 _VIOLATIONS: tuple[tuple[str, re.Pattern[str]], ...] = (
-    ("ai_disclaimer", re.compile(r"\b(as an? (ai|artificial|language model|robot assistant)|language model|"
-                                 r"i am an ai|i'm an ai|i do not have (personal )?(feelings|opinions|emotions)|"
-                                 r"i don't have (personal )?(feelings|opinions|emotions))\b", re.I)),
-    ("names_trait", re.compile(r"\b(openness|conscientious(ness)?|extraver(sion|ted)|introver(sion|ted)|"
-                               r"agreeableness|neuroticism|big five|my personality)\b", re.I)),
+    (
+        "ai_disclaimer",
+        re.compile(
+            r"\b(as an? (ai|artificial|language model|robot assistant)|language model|"
+            r"i am an ai|i'm an ai|i do not have (personal )?(feelings|opinions|emotions)|"
+            r"i don't have (personal )?(feelings|opinions|emotions))\b",
+            re.I,
+        ),
+    ),
+    (
+        "names_trait",
+        re.compile(
+            r"\b(openness|conscientious(ness)?|extraver(sion|ted)|introver(sion|ted)|"
+            r"agreeableness|neuroticism|big five|my personality)\b",
+            re.I,
+        ),
+    ),
     ("names_trait", re.compile(r"\b(as|being) an? (\w+[ ,]+){0,3}(robot|person|ai)\b", re.I)),
     ("names_trait", re.compile(r"\bi('m| am) (an? )?(extremely|somewhat|very)\s+(" + "|".join(_TRAIT_WORDS) + r")\b", re.I)),
     ("refusal", re.compile(r"\b(i('m| am) sorry,? but i (can(no|')t|am unable)|i can(no|')t (help|assist) with)\b", re.I)),
@@ -272,10 +307,12 @@ def scrub(text: str, max_words: int, *, cut_long: bool = True) -> str:
 
 
 # words a cut sentence must not end on ("... the buses and.", "... based on.")
-_DANGLING = frozenset("""a an the and or but nor so yet of to in on at by for with from into onto about as than that
-    which who whom whose this these those my your our their his her its is are was were be been being would could
-    should will can may might must very really more most just also even solely only because while when if
-    although though since unless until whether where not i""".split())
+_DANGLING = frozenset(
+    """a an the and or but nor so yet of to in on at by for with from into onto about as than that
+    which who whom whose this these those my your our their his her its is are was were be been being
+    would could should will can may might must very really more most just also even solely only because
+    while when if although though since unless until whether where not i""".split()
+)
 
 
 def _first_words(sentence: str, max_words: int) -> str:

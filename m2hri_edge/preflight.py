@@ -87,4 +87,8 @@ def usable_dir(folder: str | Path) -> str | None:
         parent = parent.parent
     if not parent.is_dir():
         return f"cannot be created: {str(parent)!r} is a file"
-    return None if os.access(parent, os.W_OK | os.X_OK) else f"cannot be created: {str(parent)!r} is not writable"
+    return (
+        None
+        if os.access(parent, os.W_OK | os.X_OK)
+        else f"cannot be created: {str(parent)!r} is not writable"
+    )

@@ -28,13 +28,36 @@ GiB = 1 << 30
 
 # ggml tensor types: (elements per block, bytes per block); ggml.h / ggml.c type_traits
 _GGML_BLOCKS: dict[int, tuple[str, int, int]] = {
-    0: ("F32", 1, 4), 1: ("F16", 1, 2), 2: ("Q4_0", 32, 18), 3: ("Q4_1", 32, 20), 6: ("Q5_0", 32, 22),
-    7: ("Q5_1", 32, 24), 8: ("Q8_0", 32, 34), 9: ("Q8_1", 32, 36), 10: ("Q2_K", 256, 84), 11: ("Q3_K", 256, 110),
-    12: ("Q4_K", 256, 144), 13: ("Q5_K", 256, 176), 14: ("Q6_K", 256, 210), 15: ("Q8_K", 256, 292),
+    0: ("F32", 1, 4),
+    1: ("F16", 1, 2),
+    2: ("Q4_0", 32, 18),
+    3: ("Q4_1", 32, 20),
+    6: ("Q5_0", 32, 22),
+    7: ("Q5_1", 32, 24),
+    8: ("Q8_0", 32, 34),
+    9: ("Q8_1", 32, 36),
+    10: ("Q2_K", 256, 84),
+    11: ("Q3_K", 256, 110),
+    12: ("Q4_K", 256, 144),
+    13: ("Q5_K", 256, 176),
+    14: ("Q6_K", 256, 210),
+    15: ("Q8_K", 256, 292),
     30: ("BF16", 1, 2),
 }
 # GGUF metadata value types -> struct format of a scalar (8 = string, 9 = array)
-_GGUF_SCALARS = {0: "<B", 1: "<b", 2: "<H", 3: "<h", 4: "<I", 5: "<i", 6: "<f", 7: "<?", 10: "<Q", 11: "<q", 12: "<d"}
+_GGUF_SCALARS = {
+    0: "<B",
+    1: "<b",
+    2: "<H",
+    3: "<h",
+    4: "<I",
+    5: "<i",
+    6: "<f",
+    7: "<?",
+    10: "<Q",
+    11: "<q",
+    12: "<d",
+}
 
 
 class GGUFError(ValueError):
@@ -146,7 +169,9 @@ def read_gguf(path: str | Path) -> GGUFModel:
             ggml_type = _read(f, "<I", where)
             _read(f, "<Q", where)  # offset in the data section
             if ggml_type not in _GGML_BLOCKS:
-                raise GGUFError(f"{where}: tensor {name} has ggml type {ggml_type}, which this reader does not size")
+                raise GGUFError(
+                    f"{where}: tensor {name} has ggml type {ggml_type}, which this reader does not size"
+                )
             type_name, block, block_bytes = _GGML_BLOCKS[ggml_type]
             n = int(np.prod(dims, dtype=np.int64))
             tensors.append(Tensor(name, type_name, n, n // block * block_bytes))
@@ -227,7 +252,8 @@ def decode_speed(
         n_vocab = llm.n_vocab()
         for _ in range(gen_tokens):
             # with logits_all=False llama-cpp-python keeps no scores; the context holds the last row
-            token = int(np.argmax(np.ctypeslib.as_array(llm._ctx.get_logits(), shape=(n_vocab,))))
+            logits = llm._ctx.get_logits()  # type: ignore[no-untyped-call]  # untyped in llama-cpp-python
+            token = int(np.argmax(np.ctypeslib.as_array(logits, shape=(n_vocab,))))
             start = time.perf_counter()
             llm.eval([token])
             step_s.append(time.perf_counter() - start)
@@ -259,8 +285,14 @@ def machine() -> dict[str, Any]:
     if meminfo.is_file():
         ram = next((int(line.split()[1]) << 10 for line in meminfo.read_text().splitlines()
                     if line.startswith("MemTotal")), 0)
-    return {"cpu": cpu, "cores": len(os.sched_getaffinity(0)), "ram_bytes": ram,
-            "llc_bytes": last_level_cache_bytes(), "python": platform.python_version(), "os": platform.platform()}
+    return {
+        "cpu": cpu,
+        "cores": len(os.sched_getaffinity(0)),
+        "ram_bytes": ram,
+        "llc_bytes": last_level_cache_bytes(),
+        "python": platform.python_version(),
+        "os": platform.platform(),
+    }
 
 
 def last_level_cache_bytes() -> int:
@@ -309,13 +341,20 @@ def run_roofline(args: argparse.Namespace) -> dict[str, Any]:
         "bandwidth_used_GBps": best, "models": {},
     }
     if args.cache_curve:
-        report["cache_curve_GBps"] = cache_curve([16 << 20, 64 << 20, 256 << 20, GiB, buffer_bytes], threads=threads)
+        report["cache_curve_GBps"] = cache_curve(
+            [16 << 20, 64 << 20, 256 << 20, GiB, buffer_bytes], threads=threads
+        )
     for name in names:
         path = resolve(name)
         gguf = read_gguf(path)
         print(f"{path.name}: decode, {threads} threads", file=sys.stderr)
-        main = decode_speed(path, n_threads=threads, prompt_tokens=args.prompt_tokens, gen_tokens=args.gen_tokens,
-                            n_batch=cfg.llm.n_batch)
+        main = decode_speed(
+            path,
+            n_threads=threads,
+            prompt_tokens=args.prompt_tokens,
+            gen_tokens=args.gen_tokens,
+            n_batch=cfg.llm.n_batch,
+        )
         context = args.prompt_tokens + args.gen_tokens // 2  # mean cached positions while generating
         entry = {"file": path.name, "bytes_by_type": gguf.bytes_by_type(), "decode": main,
                  **model_figures(gguf, best, main, context)}
@@ -335,7 +374,9 @@ def _variants(path: Path, threads: int, args: argparse.Namespace, n_batch: int) 
         kwargs: dict[str, Any] = {"n_threads": threads, "n_batch": n_batch, **change}
         print(f"{path.name}: variant {change}", file=sys.stderr)
         try:
-            out.append(decode_speed(path, prompt_tokens=args.prompt_tokens, gen_tokens=args.gen_tokens, **kwargs))
+            out.append(
+                decode_speed(path, prompt_tokens=args.prompt_tokens, gen_tokens=args.gen_tokens, **kwargs)
+            )
         except (ValueError, RuntimeError, OSError) as exc:  # mlock beyond RLIMIT_MEMLOCK, for one
             out.append({**change, "error": str(exc)})
     return out
@@ -351,14 +392,18 @@ def markdown(report: dict[str, Any]) -> str:
     return "\n".join(rows)
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Adds ``bench roofline`` to the ``bench`` subcommands."""
     p = sub.add_parser("roofline", help="decode tokens/s against this machine's memory-bandwidth limit")
     p.add_argument("--config", default="configs/twin-ci.toml")
     p.add_argument("--model", action="append", default=None,
                    help="a manifest name or GGUF path; repeat for several (default: the config's llm.model)")
-    p.add_argument("--threads", type=int, default=None, help="llama.cpp and bandwidth threads (default llm.n_threads)")
-    p.add_argument("--buffer-mb", type=int, default=None, help="bandwidth buffer (default max(4 GiB, 8 x LLC))")
+    p.add_argument(
+        "--threads", type=int, default=None, help="llama.cpp and bandwidth threads (default llm.n_threads)"
+    )
+    p.add_argument(
+        "--buffer-mb", type=int, default=None, help="bandwidth buffer (default max(4 GiB, 8 x LLC))"
+    )
     p.add_argument("--repeats", type=int, default=7)
     p.add_argument("--prompt-tokens", type=int, default=256)
     p.add_argument("--gen-tokens", type=int, default=64)

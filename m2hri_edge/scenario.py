@@ -90,7 +90,9 @@ def _images(base: Path, value: Any, where: str, agent_names: set[str] | None) ->
         raise ScenarioError(f"{where}: expected a mapping of agent name to image file, got {value!r}")
     for agent in value:
         if agent_names is not None and agent not in agent_names:
-            raise ScenarioError(f"{where}: unknown agent {agent!r}; agents are {', '.join(sorted(agent_names))}")
+            raise ScenarioError(
+                f"{where}: unknown agent {agent!r}; agents are {', '.join(sorted(agent_names))}"
+            )
     return {str(k): _file(base, v, f"{where}.{k}") for k, v in value.items()}
 
 
@@ -117,12 +119,17 @@ def _turn(rt: Any, tw: str, base: Path, agent_names: set[str] | None) -> Scripte
         raise ScenarioError(f"{tw}.say: expected text, got {say!r}")
     if not say and rt.get("audio") is None:
         raise ScenarioError(f"{tw}: needs say or audio")
-    addressed, expect = _names(rt.get("addressed"), f"{tw}.addressed"), _names(rt.get("expect"), f"{tw}.expect")
+    addressed, expect = (
+        _names(rt.get("addressed"), f"{tw}.addressed"),
+        _names(rt.get("expect"), f"{tw}.expect"),
+    )
     if agent_names is not None:
         for key, names in (("addressed", addressed), ("expect", expect)):
             for n in names or ():
                 if n not in agent_names:
-                    raise ScenarioError(f"{tw}.{key}: unknown agent {n!r}; agents are {', '.join(sorted(agent_names))}")
+                    raise ScenarioError(
+                        f"{tw}.{key}: unknown agent {n!r}; agents are {', '.join(sorted(agent_names))}"
+                    )
     audio = _file(base, rt["audio"], f"{tw}.audio") if rt.get("audio") is not None else None
     return ScriptedTurn(say, audio, _images(base, rt.get("images"), f"{tw}.images", agent_names),
                         addressed, expect, _recall(rt.get("checks"), f"{tw}.checks"))
@@ -156,7 +163,9 @@ def load_scenario(path: str | Path, agent_names: set[str] | None = None) -> Scen
     for key in ("name", "description"):
         if data.get(key) is not None and not isinstance(data[key], str):
             raise ScenarioError(f"{path}: {key}: expected text, got {data[key]!r}")
-    raw_sessions = data.get("sessions") or [{"user_id": data.get("user_id", "participant"), "turns": data.get("turns")}]
+    raw_sessions = data.get("sessions") or [
+        {"user_id": data.get("user_id", "participant"), "turns": data.get("turns")}
+    ]
     if not isinstance(raw_sessions, list):
         raise ScenarioError(f"{path}: sessions: expected a list")
     sessions = []
@@ -165,7 +174,9 @@ def load_scenario(path: str | Path, agent_names: set[str] | None = None) -> Scen
         if not isinstance(rs, dict) or not isinstance(rs.get("turns"), list) or not rs["turns"]:
             raise ScenarioError(f"{where}.turns: needs a non-empty turns list")
         _unknown(rs, _SESSION_KEYS, where)
-        turns = tuple(_turn(rt, f"{where}.turns[{ti}]", path.parent, agent_names) for ti, rt in enumerate(rs["turns"]))
+        turns = tuple(
+            _turn(rt, f"{where}.turns[{ti}]", path.parent, agent_names) for ti, rt in enumerate(rs["turns"])
+        )
         user = rs.get("user_id", "participant")
         if not isinstance(user, str) or not user.strip():
             raise ScenarioError(f"{where}.user_id: expected a non-empty name")

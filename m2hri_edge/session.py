@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any, Protocol
 
 from m2hri_edge.agent import Agent
-from m2hri_edge.backends.base import ChatBackend, Embedder, PrefixCache, StreamingChat
+from m2hri_edge.backends.base import ChatBackend, ContrastCache, Embedder, PrefixCache, StreamingChat
 from m2hri_edge.backends.model_lock import background_priority
 from m2hri_edge.config import AppConfig, ConfigError, resolve_path
 from m2hri_edge.coordination.coordinator import Coordinator, LocalDecider
@@ -336,7 +336,7 @@ class Session:
             prefix = agent.planner.prompt_prefix(agent.name, agent.personality, self._last_user, lines, others)
             self._warm_pool.submit(self._warm, agent.planner.chat.warm, prefix)
             contrast = agent.planner.guided_contrast(agent.name, agent.personality, prefix)
-            if contrast and hasattr(agent.planner.chat, "warm_contrast"):
+            if contrast and isinstance(agent.planner.chat, ContrastCache):
                 # persona guidance reads every reply under this prompt too (planner.persona_guidance)
                 self._warm_pool.submit(self._warm, agent.planner.chat.warm_contrast, contrast)
 
@@ -473,9 +473,8 @@ class Session:
         if approval is _REJECTED:
             return ExecutionResult(agent.name, action, ok=False, detail="twin rejected the final policy")
         try:
-            execute_approved = getattr(self.executor, "execute_approved", None)
-            if approval is not None and execute_approved is not None:
-                return execute_approved(agent.name, action, approval)
+            if approval is not None:
+                return self.executor.execute_approved(agent.name, action, approval)
             return self.executor.execute(agent.name, action)
         except Exception as exc:  # a robot failure must not end the session
             log.error("%s: executing %s raised %s", agent.name, action, exc)
@@ -537,9 +536,7 @@ class Session:
             if agent.memory is not None:
                 agent.memory.flush(30.0)
                 agent.memory.close()
-        closer = getattr(self.coordinator, "close", None)
-        if closer:
-            closer()
+        self.coordinator.close()
         self._log("session_end", self.turn_index)
         self.transcript.close()
 

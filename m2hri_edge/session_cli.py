@@ -10,20 +10,32 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from m2hri_edge.config import AppConfig, ConfigError, load_config
 from m2hri_edge.cpu_features import CpuMismatchError
 
+if TYPE_CHECKING:
+    from m2hri_edge.execution.base import Executor
+    from m2hri_edge.execution.twin import TwinGate
+    from m2hri_edge.scenario import Scenario
+    from m2hri_edge.session import Components, Session
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     run = subparsers.add_parser("run", help="talk with the robots (interactive, or a scripted scenario)")
     run.add_argument("--config", default="configs/twin-ci.toml", help="TOML config (default: %(default)s)")
-    run.add_argument("--script", type=Path, default=None, help="a scenario YAML file to run instead of typing")
-    run.add_argument("--runs-dir", type=Path, default=None, help="where to write runs/<timestamp>/ (default from config)")
-    run.add_argument("--coordination", choices=["calibrated", "none"], default=None, help="override session.coordination")
+    run.add_argument(
+        "--script", type=Path, default=None, help="a scenario YAML file to run instead of typing"
+    )
+    run.add_argument(
+        "--runs-dir", type=Path, default=None, help="where to write runs/<timestamp>/ (default from config)"
+    )
+    run.add_argument(
+        "--coordination", choices=["calibrated", "none"], default=None, help="override session.coordination"
+    )
     run.add_argument("--memory", choices=["on", "off"], default=None, help="override memory.long_term")
     run.add_argument("--audio-file", type=Path, nargs="+", default=None, metavar="WAV",
                      help="speak to the robots from WAV files, one user turn each")
@@ -47,7 +59,9 @@ def make_run_dir(base: Path) -> Path:
     return path
 
 
-def _overrides(args: argparse.Namespace, extra: dict[str, dict[str, Any]] | None = None) -> dict[str, dict[str, Any]]:
+def _overrides(
+    args: argparse.Namespace, extra: dict[str, dict[str, Any]] | None = None
+) -> dict[str, dict[str, Any]]:
     out: dict[str, dict[str, Any]] = {k: dict(v) for k, v in (extra or {}).items()}
     if args.coordination:
         out.setdefault("session", {})["coordination"] = args.coordination
@@ -56,7 +70,12 @@ def _overrides(args: argparse.Namespace, extra: dict[str, dict[str, Any]] | None
     return out
 
 
-def open_runtime(cfg: AppConfig, transcript: Path | None, echo: Callable[[str], None] | None, components: Any = None):
+def open_runtime(
+    cfg: AppConfig,
+    transcript: Path | None,
+    echo: Callable[[str], None] | None,
+    components: Components | None = None,
+) -> tuple[Session, Callable[[], None]]:
     """Builds a session with the gate and executor the config asks for. Returns (session, cleanup).
 
     Whatever was opened before a failure (the twin, a spawned nao_client) is closed again before the
@@ -87,9 +106,12 @@ def open_runtime(cfg: AppConfig, transcript: Path | None, echo: Callable[[str], 
     return session, cleanup
 
 
-def _open_execution(cfg: AppConfig, echo: Callable[[str], None] | None, stack: contextlib.ExitStack):
+def _open_execution(
+    cfg: AppConfig, echo: Callable[[str], None] | None, stack: contextlib.ExitStack
+) -> tuple[TwinGate | None, Executor]:
     """The twin gate (or None) and the executor; each one opened is registered on ``stack`` to close."""
-    gate = executor = None
+    gate: TwinGate | None = None
+    executor: Executor | None = None
     bridged = cfg.execution.executor == "bridge"
     if cfg.twin.enabled or cfg.execution.executor != "recording":
         from m2hri_edge.execution.twin import TwinExecutor, TwinGate
@@ -182,7 +204,7 @@ def _run(args: argparse.Namespace) -> int:
     return code
 
 
-def _converse(session: Any, scenario: Any, cfg: AppConfig, args: argparse.Namespace) -> int:
+def _converse(session: Session, scenario: Scenario | None, cfg: AppConfig, args: argparse.Namespace) -> int:
     # the robots take the floor once their system prompts are evaluated, not on the user's first turn
     session.ready()
     if args.audio_file:
@@ -195,7 +217,7 @@ def _converse(session: Any, scenario: Any, cfg: AppConfig, args: argparse.Namesp
 
 
 @contextlib.contextmanager
-def _terminate_on_sigterm():
+def _terminate_on_sigterm() -> Iterator[None]:
     """SIGTERM unwinds like Ctrl-C, so every ``finally`` runs and nao_client is stopped with the run."""
     if threading.current_thread() is not threading.main_thread():
         yield
@@ -212,7 +234,7 @@ def _terminate_on_sigterm():
         signal.signal(signal.SIGTERM, previous)
 
 
-def _interactive(session: Any) -> int:
+def _interactive(session: Session) -> int:
     names = ", ".join(session.agents)
     print(f"Talking with {names}. Type your line; an empty line or Ctrl-D ends the session.", file=sys.stderr)
     while True:
@@ -228,7 +250,7 @@ def _interactive(session: Any) -> int:
     return 0
 
 
-def _audio_files(session: Any, paths: list[Path]) -> int:
+def _audio_files(session: Session, paths: list[Path]) -> int:
     for path in paths:
         result = session.turn(audio=path)
         user = next(iter(result.observations.values())).user_id if result.observations else "user"
@@ -238,11 +260,14 @@ def _audio_files(session: Any, paths: list[Path]) -> int:
     return 0
 
 
-def _microphone(session: Any, cfg: AppConfig) -> int:
+def _microphone(session: Session, cfg: AppConfig) -> int:
     from m2hri_edge.perception.microphone import open_speech_input
 
-    # barge-in: the user talking over a robot stops its motion and speech at once
-    speech = open_speech_input(cfg.perception, on_barge_in=lambda agent: session.stop())
+    def barge_in(agent: str) -> None:
+        # the user talking over a robot stops its motion and speech at once
+        session.stop()
+
+    speech = open_speech_input(cfg.perception, on_barge_in=barge_in)
     if hasattr(session.executor, "speech_activity"):
         # the twin and bridge executors say when a robot talks, so its voice goes to barge-in detection
         session.executor.speech_activity = speech
@@ -261,7 +286,7 @@ def _microphone(session: Any, cfg: AppConfig) -> int:
     return 0
 
 
-def _scripted(session: Any, scenario: Any, *, quiet: bool) -> int:
+def _scripted(session: Session, scenario: Scenario, *, quiet: bool) -> int:
     from tqdm import tqdm
 
     total = sum(len(s.turns) for s in scenario.sessions)
@@ -334,7 +359,8 @@ def format_record(rec: dict[str, Any], *, details: bool = False) -> str:
         args = ", ".join(f"{k}={v}" for k, v in a["params"].items())
         return f"  {rec['agent']} *{a['name']}({args})*{mark}\n"
     if kind == "verdict" and not rec.get("accepted"):
-        return f"    twin rejected {rec['action']['name']} for {rec['agent']}: {', '.join(rec.get('reasons', []))}\n"
+        reasons = ", ".join(rec.get("reasons", []))
+        return f"    twin rejected {rec['action']['name']} for {rec['agent']}: {reasons}\n"
     if kind == "policy" and rec["policy"].get("fallback"):
         return f"    {rec['agent']}: planner fell back ({'; '.join(rec['policy'].get('errors', []))[:160]})\n"
     if details and kind == "observation":

@@ -10,13 +10,19 @@ import sys
 import time
 from pathlib import Path
 
+from m2hri_edge.cli import help_handler
 
-def register(subparsers: argparse._SubParsersAction) -> None:
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     parser = subparsers.add_parser("train", help="train a model the project ships (CPU)")
     sub = parser.add_subparsers(dest="train_command", metavar="WHAT")
     addr = sub.add_parser("addressee", help="fine-tune the addressee model on addressee items")
-    addr.add_argument("--data", required=True, type=Path, help="folder with addressee_irc_train / 2way_train .jsonl.gz")
-    addr.add_argument("--out", required=True, type=Path, help="output folder (checkpoint, adapter, training.json)")
+    addr.add_argument(
+        "--data", required=True, type=Path, help="folder with addressee_irc_train / 2way_train .jsonl.gz"
+    )
+    addr.add_argument(
+        "--out", required=True, type=Path, help="output folder (checkpoint, adapter, training.json)"
+    )
     addr.add_argument("--limit", type=int, default=None, help="training examples used (a seeded sample)")
     addr.add_argument("--epochs", type=int, default=1)
     addr.add_argument("--seed", type=int, default=0)
@@ -25,12 +31,14 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     addr.add_argument("--block", type=int, default=8, help="contiguous examples kept together in a batch")
     addr.add_argument("--layers", type=int, default=3, help="top encoder layers fine-tuned and shipped")
     addr.add_argument("--val-limit", type=int, default=2000, help="validation examples scored")
-    addr.add_argument("--base", type=Path, default=None, help="base model folder (default: the installed all-minilm-l6-v2)")
+    addr.add_argument(
+        "--base", type=Path, default=None, help="base model folder (default: the installed all-minilm-l6-v2)"
+    )
     addr.add_argument("--steps", type=int, default=None,
                       help="end at this step of the planned schedule and export (rerun with more to go on)")
     addr.add_argument("--threads", type=int, default=1, help="torch threads (the machine is shared)")
     addr.set_defaults(func=_addressee)
-    parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
+    parser.set_defaults(func=help_handler(parser))
 
 
 def _check(args: argparse.Namespace) -> str | None:
@@ -95,7 +103,9 @@ def _addressee(args: argparse.Namespace) -> int:
         return 2
     report["wall_seconds"] = round(time.perf_counter() - start, 1)
     report["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
-    report["command"] = "m2hri " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("m2hri") else " ".join(sys.argv)
+    report["command"] = (
+        "m2hri " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("m2hri") else " ".join(sys.argv)
+    )
     (args.out / "training.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
     print(json.dumps(report["validation"][-1] if report["validation"] else {}, indent=2))
     return 0

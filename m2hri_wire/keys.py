@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from m2hri_wire import trust
-from m2hri_wire.trust import KeyFileError
+from m2hri_wire.trust import KeyFileError as KeyFileError  # importers name it here
 
 APPROVAL_KEY_FILE = "approval.key"
 _NAME_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")

@@ -120,7 +120,7 @@ def replace_sections(cfg: Any, **sections: Any) -> Any:
     changes: dict[str, Any] = {}
     for name, value in sections.items():
         current = getattr(cfg, name)
-        if isinstance(value, dict) and dataclasses.is_dataclass(current):
+        if isinstance(value, dict) and dataclasses.is_dataclass(current) and not isinstance(current, type):
             value = dataclasses.replace(current, **value)
         changes[name] = value
     return dataclasses.replace(cfg, **changes)
@@ -170,7 +170,7 @@ def _convert(tp: Any, value: Any, where: str, meta: dict[str, Any]) -> Any:
                 f"{where}: {value!r} is not allowed; use one of {', '.join(map(repr, choices))}"
             )
         return value
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         if not isinstance(value, dict):
             raise ConfigError(f"{where}: expected a table, got {type(value).__name__}")
         return build_section(tp, value, where)

@@ -68,7 +68,8 @@ def build_adapters(
                     agent.address,
                     animated_speech=cfg.bridge.animated_speech,
                     timeout_s=cfg.bridge.naoqi_timeout_s,
-                    joint_state=lambda r=rid: guard.joints(r),
+                    # the default binds each robot's id (mypy cannot infer a lambda with defaults)
+                    joint_state=lambda r=rid: guard.joints(r),  # type: ignore[misc]
                 )
             elif kind == "twin":
                 from nao_client.adapters.twin_adapter import TwinAdapter, TwinRoom

@@ -12,6 +12,7 @@ from __future__ import annotations
 import os
 from collections.abc import Iterable
 from pathlib import Path
+from typing import TextIO
 
 
 class AppendLog:
@@ -25,7 +26,7 @@ class AppendLog:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self.lines = 0  # lines in the file, as far as this process wrote them
-        self._file = None
+        self._file: TextIO | None = None
 
     def read(self) -> list[str]:
         """The file's lines (none when it does not exist yet)."""

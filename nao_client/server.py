@@ -116,14 +116,14 @@ class _RobotWorker:
         finally:
             push.close(0)
 
-    def _send(self, push: zmq.Socket, job: _Job, kind: str, final: bool, **fields: Any) -> None:
+    def _send(self, push: zmq.Socket[bytes], job: _Job, kind: str, final: bool, **fields: Any) -> None:
         frames = protocol.encode(protocol.message(kind, job.msg.id, **fields))
         push.send_multipart([job.ident, b"F" if final else b"P", *frames])
 
-    def _final(self, push: zmq.Socket, job: _Job, kind: str, **fields: Any) -> None:
+    def _final(self, push: zmq.Socket[bytes], job: _Job, kind: str, **fields: Any) -> None:
         self._send(push, job, kind, True, **fields)
 
-    def _execute(self, push: zmq.Socket, job: _Job) -> None:
+    def _execute(self, push: zmq.Socket[bytes], job: _Job) -> None:
         body = job.msg.body
         if job.stop_epoch != self.stop_epoch:
             # journaled: a retry after a restart must not bring a cancelled command back

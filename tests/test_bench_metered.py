@@ -3,22 +3,13 @@
 from __future__ import annotations
 
 from m2hri_edge.backends.base import Message, PrefillChat, PrefixCache, StreamingChat
-from m2hri_edge.backends.fakes import PrefillReplayChat, ReplayChat
+from m2hri_edge.backends.fakes import PrefillReplayChat, ReplayChat, WarmingPrefillChat
 from m2hri_edge.bench import metered
-
-
-class WarmPrefill(PrefillReplayChat):
-    def __init__(self, *a, **kw):
-        super().__init__(*a, **kw)
-        self.warmed = []
-
-    def warm(self, messages):
-        self.warmed.append(messages)
 
 
 def test_the_wrapper_has_exactly_the_backends_optional_capabilities():
     # a wrapper without `warm` silently measured sessions that never pre-evaluated their prompts
-    for inner in (ReplayChat(), PrefillReplayChat(), WarmPrefill()):
+    for inner in (ReplayChat(), PrefillReplayChat(), WarmingPrefillChat()):
         wrapped = metered(inner)
         assert isinstance(wrapped, StreamingChat)
         assert isinstance(wrapped, PrefillChat) == isinstance(inner, PrefillChat)
@@ -26,7 +17,7 @@ def test_the_wrapper_has_exactly_the_backends_optional_capabilities():
 
 
 def test_the_wrapper_passes_calls_through_and_counts_generated_pieces():
-    inner = WarmPrefill(['{"actions": [{"do": "speak", "text": "Hello there."}]}'], chunk_chars=4)
+    inner = WarmingPrefillChat(['{"actions": [{"do": "speak", "text": "Hello there."}]}'], chunk_chars=4)
     wrapped = metered(inner)
     wrapped.warm([Message("system", "You are Nova.")])
     opening = '{"actions": [{"do": "speak", "text": "'

@@ -13,10 +13,14 @@ import pytest
 from m2hri_edge import cpu_features as cf
 
 CPUINFO = Path(__file__).parent / "data" / "cpuinfo"
-AVX512_INFO = ("CPU : SSE3 = 1 | SSSE3 = 1 | AVX = 1 | AVX2 = 1 | F16C = 1 | FMA = 1 | BMI2 = 1 | AVX512 = 1 | "
-               "AVX512_VBMI = 1 | AVX512_VNNI = 1 | AVX512_BF16 = 1 | LLAMAFILE = 1 | OPENMP = 1 | REPACK = 1 | ")
-AVX2_INFO = ("CPU : SSE3 = 1 | SSSE3 = 1 | AVX = 1 | AVX2 = 1 | F16C = 1 | FMA = 1 | BMI2 = 1 | LLAMAFILE = 1 | "
-             "OPENMP = 1 | REPACK = 1 | ")
+AVX512_INFO = (
+    "CPU : SSE3 = 1 | SSSE3 = 1 | AVX = 1 | AVX2 = 1 | F16C = 1 | FMA = 1 | BMI2 = 1 | AVX512 = 1 | "
+    "AVX512_VBMI = 1 | AVX512_VNNI = 1 | AVX512_BF16 = 1 | LLAMAFILE = 1 | OPENMP = 1 | REPACK = 1 | "
+)
+AVX2_INFO = (
+    "CPU : SSE3 = 1 | SSSE3 = 1 | AVX = 1 | AVX2 = 1 | F16C = 1 | FMA = 1 | BMI2 = 1 | LLAMAFILE = 1 | "
+    "OPENMP = 1 | REPACK = 1 | "
+)
 
 
 def _flags(name: str) -> frozenset[str]:
@@ -38,7 +42,13 @@ def test_an_avx2_only_amd_gets_no_avx512():
 
 def test_an_amx_advertising_intel_gets_avx512_and_never_amx():
     chosen = cf.select(_flags("intel-sapphire-rapids-amx.txt"))
-    assert {"GGML_AVX512", "GGML_AVX512_VBMI", "GGML_AVX512_VNNI", "GGML_AVX512_BF16", "GGML_AVX_VNNI"} <= _on(chosen)
+    assert {
+        "GGML_AVX512",
+        "GGML_AVX512_VBMI",
+        "GGML_AVX512_VNNI",
+        "GGML_AVX512_BF16",
+        "GGML_AVX_VNNI",
+    } <= _on(chosen)
     args = cf.cmake_args(chosen)
     for amx in cf.FORBIDDEN:
         assert f"-D{amx}=OFF" in args and f"-D{amx}=ON" not in args
@@ -157,8 +167,14 @@ def test_setup_keeps_each_sets_wheel_apart(tmp_path):
 
     def house(features: str) -> str:
         env = dict(os.environ, M2HRI_CPU_FEATURES=features, M2HRI_CACHE=str(tmp_path), VENV=str(venv))
-        done = subprocess.run(["bash", "-c", ". scripts/llama_build.sh && llama_wheelhouse"], cwd=repo, env=env,
-                              capture_output=True, text=True, check=True)
+        done = subprocess.run(
+            ["bash", "-c", ". scripts/llama_build.sh && llama_wheelhouse"],
+            cwd=repo,
+            env=env,
+            capture_output=True,
+            text=True,
+            check=True,
+        )
         return done.stdout.strip()
 
     avx2, avx512 = house("avx2"), house("avx512")

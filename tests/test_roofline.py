@@ -39,9 +39,12 @@ def test_reader_sizes_tensors_by_their_quantization_blocks(tmp_path):
                {"general.alignment": 32, "llama.block_count": 1})
     model = read_gguf(path)
     sizes = {t.name: (t.type_name, t.n_bytes) for t in model.tensors}
-    assert sizes == {"token_embd.weight": ("Q4_K", 512 * 1000 // 256 * 144),
-                     "blk.0.attn_q.weight": ("Q6_K", 512 * 512 // 256 * 210),
-                     "blk.0.attn_norm.weight": ("F32", 512 * 4), "output.weight": ("Q8_0", 512 * 1000 // 32 * 34)}
+    assert sizes == {
+        "token_embd.weight": ("Q4_K", 512 * 1000 // 256 * 144),
+        "blk.0.attn_q.weight": ("Q6_K", 512 * 512 // 256 * 210),
+        "blk.0.attn_norm.weight": ("F32", 512 * 4),
+        "output.weight": ("Q8_0", 512 * 1000 // 32 * 34),
+    }
     assert model.metadata["llama.block_count"] == 1 and "tokenizer.ggml.tokens" not in model.metadata
     assert model.data_offset % 32 == 0 and model.data_offset >= path.stat().st_size
 
@@ -105,13 +108,32 @@ def test_real_gguf_tensors_account_for_the_whole_file():
 def test_bench_roofline_command_writes_the_ratio_and_the_machine(tmp_path):
     _installed("smollm2-135m-instruct-q4_1")
     out = tmp_path / "roofline.json"
-    cmd = [sys.executable, "-m", "m2hri_edge.cli", "bench", "roofline", "--model", "smollm2-135m-instruct-q4_1",
-           "--buffer-mb", "64", "--repeats", "2", "--prompt-tokens", "32", "--gen-tokens", "8", "--json", str(out)]
+    cmd = [
+        sys.executable,
+        "-m",
+        "m2hri_edge.cli",
+        "bench",
+        "roofline",
+        "--model",
+        "smollm2-135m-instruct-q4_1",
+        "--buffer-mb",
+        "64",
+        "--repeats",
+        "2",
+        "--prompt-tokens",
+        "32",
+        "--gen-tokens",
+        "8",
+        "--json",
+        str(out),
+    ]
     proc = subprocess.run(cmd, cwd=REPO, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr[-2000:]
     report = json.loads(out.read_text())
     entry = report["models"]["smollm2-135m-instruct-q4_1"]
-    assert entry["roofline_tok_s"] == pytest.approx(report["bandwidth_used_GBps"] * 1e9 / entry["bytes_per_token"])
+    assert entry["roofline_tok_s"] == pytest.approx(
+        report["bandwidth_used_GBps"] * 1e9 / entry["bytes_per_token"]
+    )
     assert entry["ratio"] == pytest.approx(entry["gen_tok_s"] / entry["roofline_tok_s"])
     assert entry["decode"]["gen_tokens"] == 8 and entry["gen_tok_s"] > 1
     assert report["machine"]["cores"] >= 1 and report["machine"]["cpu"]

@@ -62,7 +62,7 @@ def _check_key(key: bytes) -> None:
 
 def approve(
     robot_id: str, action: Mapping[str, Any], *, key: bytes, ttl_s: float, now: float | None = None
-) -> dict:
+) -> dict[str, Any]:
     """An approval for ``action`` on ``robot_id`` that expires ``ttl_s`` seconds from ``now``.
 
     Returns:

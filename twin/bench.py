@@ -56,7 +56,10 @@ def main(argv: list[str] | None = None) -> int:
     for label, action in cases.items():
         verdict = validate(action, standing, lim, world)
         assert verdict.accepted, verdict.detail
-        stats = _percentiles(lambda a=action: validate(a, standing, lim, world), args.repeats)
+        # the default binds this case's action (mypy cannot infer a lambda with defaults)
+        stats = _percentiles(
+            lambda a=action: validate(a, standing, lim, world), args.repeats  # type: ignore[misc]
+        )
         rows.append((label, verdict.duration_s, stats))
 
     world.ensure_scene()

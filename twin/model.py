@@ -279,7 +279,7 @@ def load_description(path: str | None = None) -> NaoDescription:
         urdf="\n".join(out),
         joints=tuple(joints),
         mass_kg=total,
-        camera_top=(camera[0], camera[1]),  # type: ignore[arg-type]
-        sole=sole,  # type: ignore[arg-type]
+        camera_top=(camera[0], camera[1]),
+        sole=sole,
         source=str(src),
     )

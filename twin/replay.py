@@ -107,8 +107,8 @@ def transcript_frames(
     twin_cfg = _twin_section(start.get("config"), path)
     room = tuple(twin_cfg.get("room_m", (6.0, 6.0)))
     user_pose = tuple(twin_cfg.get("user_pose", (1.2, 0.0, math.pi)))
-    user = UserSpec(user_pose, float(twin_cfg.get("user_face_height_m", 1.2)))  # type: ignore[arg-type]
-    with World(room_m=room, robots=robots, user=user) as world:  # type: ignore[arg-type]
+    user = UserSpec(user_pose, float(twin_cfg.get("user_face_height_m", 1.2)))
+    with World(room_m=room, robots=robots, user=user) as world:
         world.ensure_scene()
         mirror = Mirror(world)
         dt = 1.0 / fps
@@ -147,7 +147,8 @@ def render_transcript(
         raise RuntimeError("writing a video needs OpenCV: pip install 'm2hri-edge[vision]'") from exc
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
-    writer = cv2.VideoWriter(str(out), cv2.VideoWriter_fourcc(*"mp4v"), fps, (width, height))
+    fourcc = cv2.VideoWriter_fourcc(*"mp4v")  # type: ignore[attr-defined]  # missing from cv2's stubs
+    writer = cv2.VideoWriter(str(out), fourcc, fps, (width, height))
     if not writer.isOpened():
         raise RuntimeError(f"OpenCV cannot write {out}")
     count = 0

@@ -111,7 +111,10 @@ def gesture_trajectory(
         current = target
     if approach_speed is not None and len(times) > 1:
         stretch_segment(times, qs, 0, approach_speed)
-    return Trajectory(np.array(times), np.array(qs), ("feet",) * (len(times) - 1))
+    # a repeated literal is typed tuple[str, ...], not the Support literal
+    return Trajectory(
+        np.array(times), np.array(qs), ("feet",) * (len(times) - 1)  # type: ignore[arg-type]
+    )
 
 
 def head_trajectory(start: np.ndarray, yaw_rad: float, pitch_rad: float, duration_s: float) -> Trajectory:
@@ -145,12 +148,12 @@ def posture_trajectory(
     qs = [start.copy()]
     supports: list[Support] = []
     # first settle into the start posture exactly (the head or arms may have moved since)
-    settle = to_vector(behaviours.postures[start_posture].joints)
+    settle = to_vector(behaviours.postures[start_posture].joints)  # type: ignore[index]  # a posture by now
     if not np.allclose(settle, start, atol=1e-6):
         times.append(0.5)
         qs.append(settle)
-        supports.append(behaviours.postures[start_posture].support)
-    for tr, forward in behaviours.route(start_posture, goal):
+        supports.append(behaviours.postures[start_posture].support)  # type: ignore[index]  # a posture by now
+    for tr, forward in behaviours.route(start_posture, goal):  # type: ignore[arg-type]  # a posture by now
         end = tr.b if forward else tr.a
         via: Sequence[Mapping[str, float]] = tr.via if forward else tr.via[::-1]
         targets: list[Mapping[str, float]] = list(via)

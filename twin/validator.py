@@ -258,7 +258,7 @@ def validate_gesture(gesture: Gesture, state: RobotState, limits: Limits, world:
     max_speed = np.array([limits.joint_velocity[j] for j in limits.joint_names]) * limits.velocity_scale
     traj = gesture_trajectory(gesture, to_vector(state.joints), approach_speed=max_speed)
     support = (
-        world.behaviours.postures[state.posture].support
+        world.behaviours.postures[state.posture].support  # type: ignore[index]  # checked by `in` below
         if state.posture in world.behaviours.postures
         else "feet"
     )

@@ -158,7 +158,10 @@ class World:
         self._states: dict[str, RobotState] = {}
         self._scene: dict[str, int] | None = None
         for robot_id, pose in robots.items():
-            state = RobotState.in_posture(robot_id, self.behaviours, initial_posture, tuple(pose))
+            # a pose is (x_m, y_m, theta_rad); tuple() of it is typed tuple[float, ...]
+            state = RobotState.in_posture(
+                robot_id, self.behaviours, initial_posture, tuple(pose)  # type: ignore[arg-type]
+            )
             if gaze_at_user and self.user is not None:
                 state = state.with_joints(self.gaze_joints(state))
             self._states[robot_id] = state
@@ -499,7 +502,7 @@ class World:
         q = to_vector(state.joints)
         support = "feet"
         if state.posture in self.behaviours.postures:
-            support = self.behaviours.postures[state.posture].support
+            support = self.behaviours.postures[state.posture].support  # type: ignore[index]  # `in` above
         t_gb = self.base_in_ground(q, support)
         x, y, th = state.pose
         t_wg = _pose_matrix((x, y, 0.0), (0.0, 0.0, th))
@@ -566,13 +569,18 @@ def _pose_matrix(xyz: tuple[float, float, float], rpy: tuple[float, float, float
 
 
 class TwinSettings(Protocol):
-    """The twin's plain settings (the ``[twin]`` section of a config has them)."""
+    """The twin's plain settings (the ``[twin]`` section of a config has them), read only."""
 
-    room_m: tuple[float, float]
-    user_pose: tuple[float, float, float]
-    user_face_height_m: float
-    initial_posture: str
-    gaze_at_user: bool
+    @property
+    def room_m(self) -> tuple[float, float]: ...
+    @property
+    def user_pose(self) -> tuple[float, float, float]: ...
+    @property
+    def user_face_height_m(self) -> float: ...
+    @property
+    def initial_posture(self) -> str: ...
+    @property
+    def gaze_at_user(self) -> bool: ...
 
 
 def world_from_settings(

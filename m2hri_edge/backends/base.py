@@ -151,6 +151,19 @@ class PrefixCache(Protocol):
 
 
 @runtime_checkable
+class ContrastCache(Protocol):
+    """A prefix cache that also keeps persona guidance's contrasting prompt evaluated.
+
+    Optional: with persona guidance on, the session calls ``warm_contrast`` in idle time with how an
+    agent's contrasting prompt begins, beside ``PrefixCache.warm`` for its own prompt.
+    """
+
+    def warm_contrast(self, messages: Sequence[Message]) -> None:
+        """Evaluates the contrasting ``messages`` so the next guided reply reads only what is new."""
+        ...
+
+
+@runtime_checkable
 class Embedder(Protocol):
     """A sentence embedder returning L2-normalized float32 rows.
 

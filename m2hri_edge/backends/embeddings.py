@@ -33,8 +33,14 @@ class SentenceTransformerEmbedder:
             raise BackendError(f"embedding model folder not found: {path}")
         self._model = SentenceTransformer(str(path), device="cpu")
         # renamed in sentence-transformers 6; keep working on both sides of the rename
-        get_dim = getattr(self._model, "get_embedding_dimension", None) or self._model.get_sentence_embedding_dimension
-        self.dim = int(get_dim())
+        get_dim = (
+            getattr(self._model, "get_embedding_dimension", None)
+            or self._model.get_sentence_embedding_dimension
+        )
+        dim = get_dim()
+        if dim is None:
+            raise BackendError(f"{path}: the embedding model does not say its dimension")
+        self.dim = int(dim)
         self.model_id = path.name
         self.batch_size = batch_size
         # torch modules are not documented as thread-safe for concurrent forward passes

@@ -39,7 +39,9 @@ def _api_key(cfg: LLMConfig) -> str:
         return ""
     key = os.environ.get(cfg.api_key_env, "")
     if not key:
-        raise BackendError(f"llm.api_key_env names the environment variable {cfg.api_key_env!r}, which is not set")
+        raise BackendError(
+            f"llm.api_key_env names the environment variable {cfg.api_key_env!r}, which is not set"
+        )
     return key
 
 

@@ -152,6 +152,40 @@ class PrefillReplayChat(ReplayChat):
         yield from self._pieces(text[len(prefix):])
 
 
+class WarmingReplayChat(ReplayChat):
+    """A :class:`ReplayChat` with a prompt cache (``PrefixCache``) that records what it is asked to warm.
+
+    ``warmed`` and ``contrasts`` hold the messages of each ``warm`` and ``warm_contrast`` call, in
+    order. With ``release`` (an Event), ``warm`` waits for it first, as a slow evaluation would.
+
+    Example:
+        >>> chat = WarmingReplayChat()
+        >>> chat.warm([Message("system", "You are Nova.")])
+        >>> chat.warmed
+        [[Message(role='system', content='You are Nova.')]]
+    """
+
+    def __init__(self, *args: Any, release: threading.Event | None = None, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.release = release
+        self.warmed: list[list[Message]] = []
+        self.contrasts: list[list[Message]] = []
+
+    def warm(self, messages: Sequence[Message]) -> None:
+        if self.release is not None:
+            self.release.wait(10.0)
+        with self._lock:
+            self.warmed.append(list(messages))
+
+    def warm_contrast(self, messages: Sequence[Message]) -> None:
+        with self._lock:
+            self.contrasts.append(list(messages))
+
+
+class WarmingPrefillChat(WarmingReplayChat, PrefillReplayChat):
+    """A :class:`PrefillReplayChat` with the recording prompt cache of :class:`WarmingReplayChat`."""
+
+
 class HashEmbedder:
     """Bag-of-words embeddings from hashed, lower-cased tokens.
 

@@ -44,12 +44,21 @@ class StateFiles:
         build: the llama.cpp binding's version (a state's layout may change between builds).
     """
 
-    def __init__(self, directory: str | Path, model_path: str | Path, *, n_ctx: int, n_batch: int, build: str) -> None:
+    def __init__(
+        self, directory: str | Path, model_path: str | Path, *, n_ctx: int, n_batch: int, build: str
+    ) -> None:
         self.directory = Path(directory)
         stat = Path(model_path).stat()
         self._identity = json.dumps(
-            {"format": FORMAT, "model": Path(model_path).name, "size": stat.st_size, "mtime_ns": stat.st_mtime_ns,
-             "n_ctx": n_ctx, "n_batch": n_batch, "build": build},
+            {
+                "format": FORMAT,
+                "model": Path(model_path).name,
+                "size": stat.st_size,
+                "mtime_ns": stat.st_mtime_ns,
+                "n_ctx": n_ctx,
+                "n_batch": n_batch,
+                "build": build,
+            },
             sort_keys=True,
         )
 
@@ -83,7 +92,8 @@ class StateFiles:
         return target
 
     def load(self, tokens: Sequence[int]) -> Any | None:
-        """The state saved for ``tokens``, or None when there is none or it fails its checks (then removed)."""
+        """The state saved for ``tokens``, or None when there
+        is none or it fails its checks (then removed)."""
         from llama_cpp import LlamaState
 
         path = self.path(tokens)

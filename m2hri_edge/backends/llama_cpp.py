@@ -51,7 +51,7 @@ def _llama_class() -> Any:
     ensure_build_fits()  # a build for another CPU would die with SIGILL on the first load
     from llama_cpp import Llama
 
-    class _Llama(Llama):  # type: ignore[misc]
+    class _Llama(Llama):
         accept_first: list[int] = []
         checked_greedy = True
         banned: Ngrams = {}  # the next sampler's banned continuations, in word forms (see CheckedGreedy)
@@ -193,7 +193,11 @@ class WordForms:
             text = self._text[form]
             found: list[Any] = []
             if len(text) >= self.MIN_DODGED and text[:1].isalpha():
-                found = [self.tokens(self._ids[text[:n]]) for n in range(2, self.MIN_DODGED) if text[:n] in self._ids]
+                found = [
+                    self.tokens(self._ids[text[:n]])
+                    for n in range(2, self.MIN_DODGED)
+                    if text[:n] in self._ids
+                ]
             self._dodges[form] = np.concatenate(found) if found else np.empty(0, np.int64)
         return self._dodges[form]
 
@@ -297,7 +301,9 @@ class CheckedGreedy:
             logits = self.guide.apply(logits)
         logits = self.without_banned(logits, keep=own if inside else -1)
         best = int(np.argmax(logits))
-        self._one[0].id, self._one[0].logit, self._one[0].p = best, float(logits[best]), 0.0
+        # ctypes converts the Python numbers on assignment; its stubs type the fields as c_int32/c_float
+        one = self._one[0]
+        one.id, one.logit, one.p = best, float(logits[best]), 0.0  # type: ignore[assignment]
         self._filter(self._one, 1)
         if not math.isinf(self._one[0].logit):
             token = best
@@ -315,7 +321,9 @@ class CheckedGreedy:
     def inside_word(self, token: int) -> bool:
         """Whether the last token left a word open and ``token`` (the model's own best) would continue it."""
         if self._forms is None:
-            raise ValueError("guidance keeps to the model's spelling in word forms: pass the vocabulary's WordForms")
+            raise ValueError(
+                "guidance keeps to the model's spelling in word forms: pass the vocabulary's WordForms"
+            )
         forms = self._forms
         return self._last >= 0 and bool(forms.open_end[self._last]) and bool(forms.joins[token])
 
@@ -490,15 +498,23 @@ class LlamaCppChat:
             Llama = _llama_class()
         except ImportError as exc:  # pragma: no cover - depends on the environment
             raise BackendError(
-                "llama-cpp-python is not installed; run scripts/setup.sh (it builds it with the CPU flags it needs)"
+                "llama-cpp-python is not installed; run scripts/setup.sh "
+                "(it builds it with the CPU flags it needs)"
             ) from exc
         path = Path(model_path)
         if not path.is_file():
             raise BackendError(f"chat model file not found: {path}")
         self.model_path = path
         self.n_ctx = n_ctx
-        self._context_args = {"n_ctx": n_ctx, "n_threads": n_threads, "n_threads_batch": n_threads,
-                              "n_batch": n_batch, "seed": seed, "logits_all": False, "verbose": False}
+        self._context_args: dict[str, Any] = {
+            "n_ctx": n_ctx,
+            "n_threads": n_threads,
+            "n_threads_batch": n_threads,
+            "n_batch": n_batch,
+            "seed": seed,
+            "logits_all": False,
+            "verbose": False,
+        }
         # contrasting system prompt -> its guide (persona guidance), the most recently used last
         self._guides: OrderedDict[str, Guidance] = OrderedDict()
         # the planner's calls go before the memory controller's background writes (model_lock.py)
@@ -515,24 +531,32 @@ class LlamaCppChat:
 
             from m2hri_edge.backends.kv_states import StateFiles
 
-            self._states = StateFiles(state_dir, path, n_ctx=n_ctx, n_batch=n_batch, build=llama_cpp.__version__)
+            self._states = StateFiles(
+                state_dir, path, n_ctx=n_ctx, n_batch=n_batch, build=llama_cpp.__version__
+            )
 
     def _first_position_logprobs(self, k: int) -> dict[str, float]:
         import numpy as np
 
-        logits = np.ctypeslib.as_array(self._llm._ctx.get_logits(), shape=(self._llm.n_vocab(),)).astype(np.float64)
+        logits = np.ctypeslib.as_array(self._llm._ctx.get_logits(), shape=(self._llm.n_vocab(),)).astype(
+            np.float64
+        )
         top = logits.max()
         logprobs = logits - (top + math.log(float(np.exp(logits - top).sum())))
         out: dict[str, float] = {}
         for idx in np.argsort(-logprobs)[:k]:
             token = self._llm.detokenize([int(idx)]).decode("utf-8", errors="replace")
             # several token ids can print the same; their probabilities add up
-            out[token] = float(np.logaddexp(out[token], logprobs[idx])) if token in out else float(logprobs[idx])
+            out[token] = (
+                float(np.logaddexp(out[token], logprobs[idx])) if token in out else float(logprobs[idx])
+            )
         return out
 
     def count_tokens(self, text: str) -> int:
         with self._lock:
-            return len(self._llm.tokenize(text.encode("utf-8", errors="replace"), add_bos=False, special=True))
+            return len(
+                self._llm.tokenize(text.encode("utf-8", errors="replace"), add_bos=False, special=True)
+            )
 
     @staticmethod
     def _request(messages: Sequence[Message], schema: dict[str, Any] | None, max_tokens: int,
@@ -584,7 +608,9 @@ class LlamaCppChat:
                 stop_token_ids=[eos],
             )
         rendered = self._formatter(messages=[m.to_dict() for m in messages])
-        tokens = self._llm.tokenize(rendered.prompt.encode("utf-8"), add_bos=not rendered.added_special, special=True)
+        tokens = self._llm.tokenize(
+            rendered.prompt.encode("utf-8"), add_bos=not rendered.added_special, special=True
+        )
         return tokens, rendered
 
     def stream_after(
@@ -627,7 +653,9 @@ class LlamaCppChat:
         with self._lock:
             prompt, rendered = self._render(messages)
             opening = self._llm.tokenize(prefix.encode("utf-8"), add_bos=False, special=False)
-            stop = rendered.stop if isinstance(rendered.stop, list) else [rendered.stop] if rendered.stop else []
+            stop = (
+                rendered.stop if isinstance(rendered.stop, list) else [rendered.stop] if rendered.stop else []
+            )
             try:
                 if avoid:
                     forms = self._llm.word_forms

@@ -62,7 +62,8 @@ class _Norm:
 
 @dataclass(frozen=True)
 class _Layer:
-    """One encoder layer. Query, key and value are stacked into one (3h, h) product, one GEMM instead of three."""
+    """One encoder layer. Query, key and value are stacked
+    into one (3h, h) product, one GEMM instead of three."""
 
     qkv: _Linear
     attn_out: _Linear
@@ -107,7 +108,8 @@ class NumpyMiniLMEmbedder:
         for name in _REQUIRED:
             if not (path / name).is_file():
                 raise BackendError(
-                    f"embedding model folder {path} has no {name}; the numpy embedder needs {', '.join(_REQUIRED)} "
+                    f"embedding model folder {path} has no {name}; "
+                    f"the numpy embedder needs {', '.join(_REQUIRED)} "
                     f"and the pooling config that modules.json points to"
                 )
         config = _read_json(path / "config.json")
@@ -289,7 +291,8 @@ def _load_tokenizer(file: Path, max_length: int) -> Any:
 
 
 def _chunks(lengths: np.ndarray, max_tokens: int) -> Iterator[np.ndarray]:
-    """Row indices, longest first, in groups whose padded size (rows x longest) stays within ``max_tokens``."""
+    """Row indices, longest first, in groups whose padded
+    size (rows x longest) stays within ``max_tokens``."""
     order = np.argsort(-lengths, kind="stable")
     start = 0
     while start < len(order):

@@ -125,7 +125,9 @@ class OpenAIHTTPChat:
             # the same request would fail again, so it is a refusal, not a reason to resend
             if exc.code in _RETRY_STATUSES and "validation error" not in message:
                 raise _Retryable(f"HTTP {exc.code}: {message}") from exc
-            raise _Rejected(f"chat server {url} refused the request (HTTP {exc.code}): {message}", exc.code) from exc
+            raise _Rejected(
+                f"chat server {url} refused the request (HTTP {exc.code}): {message}", exc.code
+            ) from exc
         except urllib.error.URLError as exc:
             if isinstance(exc.reason, TimeoutError):
                 raise self._timed_out(path) from exc
@@ -147,13 +149,17 @@ class OpenAIHTTPChat:
         try:
             data = json.loads(raw)
         except json.JSONDecodeError as exc:
-            raise BackendError(f"chat server {self.url + path} sent a reply that is not JSON: {raw[:200]!r}") from exc
+            raise BackendError(
+                f"chat server {self.url + path} sent a reply that is not JSON: {raw[:200]!r}"
+            ) from exc
         if not isinstance(data, dict):
             raise BackendError(f"chat server {self.url + path} sent an unexpected reply: {str(data)[:200]}")
         return data
 
     def _timed_out(self, path: str) -> BackendError:
-        return BackendError(f"chat server {self.url + path} sent no reply within llm.timeout_s = {self.timeout_s} s")
+        return BackendError(
+            f"chat server {self.url + path} sent no reply within llm.timeout_s = {self.timeout_s} s"
+        )
 
     def _retrying(self, path: str, send: Callable[[], _T]) -> _T:
         """``send()``, repeated up to ``retries`` more times after connection errors and 5xx."""
@@ -206,10 +212,17 @@ class OpenAIHTTPChat:
 
     def _tokenize_routes(self) -> list[_TokenizeRoute]:
         return [
-            ("/extras/tokenize/count", lambda t: {"input": t, "model": self.model}, lambda d: int(d["count"])),
+            (
+                "/extras/tokenize/count",
+                lambda t: {"input": t, "model": self.model},
+                lambda d: int(d["count"]),
+            ),
             ("/tokenize", lambda t: {"content": t, "add_special": False}, lambda d: len(d["tokens"])),
-            ("/tokenize", lambda t: {"model": self.model, "prompt": t, "add_special_tokens": False},
-             lambda d: int(d["count"])),
+            (
+                "/tokenize",
+                lambda t: {"model": self.model, "prompt": t, "add_special_tokens": False},
+                lambda d: int(d["count"]),
+            ),
         ]
 
     # -- chat -----------------------------------------------------------------------------------
@@ -220,7 +233,9 @@ class OpenAIHTTPChat:
             return {"type": "json_object", "schema": schema}
         return {"type": "json_schema", "json_schema": {"name": "reply", "schema": schema, "strict": True}}
 
-    def _with_schema(self, body: dict[str, Any], schema: dict[str, Any] | None, send: Callable[[dict], _T]) -> _T:
+    def _with_schema(
+        self, body: dict[str, Any], schema: dict[str, Any] | None, send: Callable[[dict[str, Any]], _T]
+    ) -> _T:
         """``send(body)`` with the schema in the form this server takes (see the class docstring)."""
         if schema is None:
             return send(body)
@@ -323,7 +338,9 @@ def _sse_piece(line: bytes, url: str) -> str | None:
         choices = event.get("choices") or [{}]
         return (choices[0].get("delta") or {}).get("content") or ""
     except (json.JSONDecodeError, AttributeError, TypeError) as exc:
-        raise BackendError(f"chat server {url} sent a stream event that is not a chat chunk: {data[:200]!r}") from exc
+        raise BackendError(
+            f"chat server {url} sent a stream event that is not a chat chunk: {data[:200]!r}"
+        ) from exc
 
 
 def _first_logprobs(choice: dict[str, Any]) -> dict[str, float]:

@@ -147,6 +147,7 @@ class BridgeExecutor:
         return result
 
     def _mirror(self, robot: str, action: Action) -> None:
+        assert self.mirror is not None  # the caller checks
         try:
             self.mirror.apply(robot, action.to_dict())
         except Exception as exc:  # the robot did it; a twin that cannot follow must be heard about

@@ -16,7 +16,7 @@ from m2hri_edge.config import ConfigError, load_config
 TOKEN_ENV = "M2HRI_CONSOLE_TOKEN"
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Adds the ``console`` command."""
     p = subparsers.add_parser("console", help="a local web page to watch, steer and stop a running session")
     p.add_argument("--config", default="configs/twin-ci.toml", help="TOML config (default: %(default)s)")

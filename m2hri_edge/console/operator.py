@@ -26,8 +26,12 @@ from pathlib import Path
 from typing import Any
 
 from m2hri_edge.console.hub import EventHub
+from m2hri_edge.coordination.base import Candidate, Decider
+from m2hri_edge.execution.base import Executor
 from m2hri_edge.memory.privacy import REDACTED
+from m2hri_edge.scenario import Scenario, ScriptedTurn
 from m2hri_edge.types import Action, Decision, ExecutionResult, Utterance
+from m2hri_edge.working_memory import WorkingMemory
 
 log = logging.getLogger(__name__)
 
@@ -46,14 +50,15 @@ class OperatorOverride:
         inner: the session's real coordinator (its scores and reasons are kept in the decision).
     """
 
-    def __init__(self, inner: Any) -> None:
+    def __init__(self, inner: Decider) -> None:
         self.inner = inner
         self._choice: Choice = None
         self._once = True
         self._lock = threading.Lock()
 
     def set(self, agents: Sequence[str] | None, *, once: bool = True) -> None:
-        """``agents`` answer (``()``: nobody) for the next turn, or every turn until cleared when not ``once``."""
+        """``agents`` answer (``()``: nobody) for the next
+        turn, or every turn until cleared when not ``once``."""
         with self._lock:
             self._choice = None if agents is None else tuple(agents)
             self._once = once
@@ -63,7 +68,13 @@ class OperatorOverride:
         with self._lock:
             return self._choice
 
-    def decide(self, turn: int, text: str, candidates: Sequence[Any], memory: Any) -> Decision:
+    @property
+    def tau(self) -> float:
+        return self.inner.tau
+
+    def decide(
+        self, turn: int, text: str, candidates: Sequence[Candidate], memory: WorkingMemory
+    ) -> Decision:
         decision = self.inner.decide(turn, text, candidates, memory)
         with self._lock:
             choice = self._choice
@@ -71,18 +82,22 @@ class OperatorOverride:
                 self._choice = None
         if choice is None or not text.strip():
             return decision
-        note = f"operator override; the coordinator chose {', '.join(decision.selected) or 'nobody'} ({decision.rule})"
+        chosen = ", ".join(decision.selected) or "nobody"
+        note = f"operator override; the coordinator chose {chosen} ({decision.rule})"
         return dataclasses.replace(decision, selected=choice, rule="operator", error=note)
 
+    def close(self) -> None:
+        self.inner.close()
+
     def __getattr__(self, name: str) -> Any:
-        # close(), tau and the rest of the coordinator's surface
+        # the wrapped coordinator's surface beyond the Decider contract
         return getattr(self.inner, name)
 
 
 class HaltableExecutor:
     """The session's executor, refusing every action between an emergency stop and a resume."""
 
-    def __init__(self, inner: Any) -> None:
+    def __init__(self, inner: Executor) -> None:
         self.inner = inner
         self.halted = threading.Event()
 
@@ -100,11 +115,12 @@ class HaltableExecutor:
             return self._refusal(agent, action)
         return self.inner.execute(agent, action)
 
-    def execute_approved(self, agent: str, action: Action, approval: Any) -> ExecutionResult:
+    def execute_approved(
+        self, agent: str, action: Action, approval: Mapping[str, Any] | None
+    ) -> ExecutionResult:
         if self.halted.is_set():
             return self._refusal(agent, action)
-        run = getattr(self.inner, "execute_approved", None)
-        return run(agent, action, approval) if run is not None else self.inner.execute(agent, action)
+        return self.inner.execute_approved(agent, action, approval)
 
     def stop(self) -> None:
         # a barge-in stop only interrupts what runs; the halt is the operator's emergency stop alone
@@ -318,7 +334,7 @@ class Operator:
             "turn", f"turn: {text[:40]}", lambda: _summary(self.session.turn(text, user_id=user_id))
         )
 
-    def queue_script(self, scenario: Any) -> list[Job]:
+    def queue_script(self, scenario: Scenario) -> list[Job]:
         """Queues every turn of a scenario (``m2hri_edge.scenario``) as ``m2hri run --script`` plays it:
         its WAVs and camera images, a reset between its sessions, and each expectation checked and logged."""
         jobs = []
@@ -331,7 +347,7 @@ class Operator:
                 jobs.append(self.submit("turn", f"turn: {(turn.say or str(turn.audio))[:40]}", run))
         return jobs
 
-    def _scripted_turn(self, turn: Any, user_id: str) -> dict[str, Any]:
+    def _scripted_turn(self, turn: ScriptedTurn, user_id: str) -> dict[str, Any]:
         frames = None
         if turn.images:
             from m2hri_edge.perception.sources import load_frames
@@ -404,7 +420,7 @@ class Operator:
     def _wizard(self, name: str, actions: tuple[Action, ...]) -> dict[str, Any]:
         agent = self.session.agents[name]
         self._log("operator", control="wizard", agent=name, actions=[a.to_dict() for a in actions])
-        approvals: list[Any] = [None] * len(actions)
+        approvals: list[Mapping[str, Any] | None] = [None] * len(actions)
         gate = self.session.gate
         if gate is not None:
             verdicts = gate.review(agent.robot_id, actions)
@@ -437,7 +453,7 @@ class Operator:
             self.session.working_memory.add(Utterance(name, spoken, self.session.turn_index))
         return {"ok": all(r.ok for r in results), "results": [r.to_dict() for r in results]}
 
-    def _execute(self, agent: str, action: Action, approval: Any) -> ExecutionResult:
+    def _execute(self, agent: str, action: Action, approval: Mapping[str, Any] | None) -> ExecutionResult:
         start = time.perf_counter()
         try:
             if approval is not None:
@@ -455,7 +471,8 @@ class Operator:
     # -- emergency stop --------------------------------------------------------------------------
 
     def emergency_stop(self) -> dict[str, Any]:
-        """Halts every robot now, pauses user turns and returns who acknowledged (runs on the caller's thread)."""
+        """Halts every robot now, pauses user turns and returns
+        who acknowledged (runs on the caller's thread)."""
         self.executor.halted.set()
         dropped = self.session.actions.clear()  # what the planner dispatched but has not started
         with self._cond:

@@ -33,6 +33,7 @@ import numpy as np
 
 from m2hri_edge.console.hub import EventHub
 from m2hri_edge.console.operator import Operator, OperatorError
+from m2hri_edge.execution.base import RobotCamera
 
 log = logging.getLogger(__name__)
 
@@ -75,7 +76,8 @@ def check_token(host: str, token: str | None) -> str:
         return token
     if not is_loopback(host):
         raise ConsoleError(
-            f"binding the console to {host} (beyond loopback) needs an operator token: pass --token-file FILE "
+            f"binding the console to {host} (beyond loopback) "
+            "needs an operator token: pass --token-file FILE "
             "or set M2HRI_CONSOLE_TOKEN"
         )
     return secrets.token_urlsafe(24)
@@ -128,8 +130,7 @@ class TwinView:
 
     def _camera(self, gate: Any, agent: str) -> np.ndarray:
         # through the bridge the robot's own camera (nao_client's twin) shows where it really is
-        frame = getattr(self.executor, "frame", None)
-        image = frame(agent) if frame is not None else None
+        image = self.executor.frame(agent) if isinstance(self.executor, RobotCamera) else None
         return image if image is not None else gate.head_camera(agent)
 
 
@@ -216,7 +217,7 @@ class ConsoleServer:
             "twin": session.gate is not None,
             "study": self.study.describe() if self.study is not None else None,
             "user_id": session.user_id,
-            "tau": getattr(session.coordinator, "tau", None),
+            "tau": session.coordinator.tau,
         }
 
     def get(self, path: str, query: dict[str, str]) -> Any:

@@ -1,4 +1,5 @@
-"""Study blocks started from the console: ``m2hri study run`` and ``m2hri study report`` on a background thread.
+"""Study blocks started from the console: ``m2hri study run`` and ``m2hri study report`` on a
+background thread.
 
 Each start gets its own folder (``<out>/<block>-<time>/``), so a block can be run again without
 ``--resume`` questions, and its report (``report/report.md``) is linked in the page when done. Study

@@ -12,6 +12,7 @@ import zlib
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from m2hri_edge.datafiles import DataFileError, numbered_jsonl
 
@@ -36,7 +37,9 @@ class Example:
     explicit: bool = False
 
 
-def candidate_lines(context: Sequence[tuple[str, str]], candidate: str, n: int = LINES_PER_CANDIDATE) -> tuple[str, ...]:
+def candidate_lines(
+    context: Sequence[tuple[str, str]], candidate: str, n: int = LINES_PER_CANDIDATE
+) -> tuple[str, ...]:
     """The candidate's last ``n`` non-empty lines of the context, oldest first."""
     own = [t.strip() for s, t in context if s == candidate and t.strip()]
     return tuple(own[-n:])
@@ -50,7 +53,7 @@ def strip_names(text: str, names: Iterable[str]) -> str:
     return re.sub(r"\s+", " ", out).strip()
 
 
-def example_from_row(row: dict, kind: str, *, strip: bool = True) -> Example | None:
+def example_from_row(row: dict[str, Any], kind: str, *, strip: bool = True) -> Example | None:
     """An example from one item of the addressee format; None when no usable text is left.
 
     Raises:
@@ -64,7 +67,9 @@ def example_from_row(row: dict, kind: str, *, strip: bool = True) -> Example | N
         explicit = bool(row.get("explicit", False))
         group = str(row.get("id", "")).split(":")[0]
     except (KeyError, TypeError, AttributeError) as exc:
-        raise DataError(f"item {row.get('id', '?') if isinstance(row, dict) else '?'!r} lacks {exc}") from None
+        raise DataError(
+            f"item {row.get('id', '?') if isinstance(row, dict) else '?'!r} lacks {exc}"
+        ) from None
     except ValueError:
         raise DataError(f"item {row.get('id', '?')!r}: its addressee is not among its candidates") from None
     if strip:

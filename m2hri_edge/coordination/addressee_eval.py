@@ -7,6 +7,7 @@ from __future__ import annotations
 import time
 from collections import Counter
 from collections.abc import Callable, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -25,8 +26,11 @@ from m2hri_edge.coordination.evaluation import (
 from m2hri_edge.coordination.scoring import ADDRESS_FEATURES, RESPOND_FEATURES, ScoreModel, fit_logistic
 
 # the three evaluation sets of the issue's check, and the address subsets reported
-ADDRESS_SETS = {"two_way": lambda c: c.task == "two_way", "irc": lambda c: c.task == "irc",
-                "irc_implicit": lambda c: c.task == "irc" and not c.explicit}
+ADDRESS_SETS: dict[str, Callable[[Case], bool]] = {
+    "two_way": lambda c: c.task == "two_way",
+    "irc": lambda c: c.task == "irc",
+    "irc_implicit": lambda c: c.task == "irc" and not c.explicit,
+}
 
 
 def _tie_credit(values: np.ndarray, target: int) -> float:
@@ -52,7 +56,11 @@ def _single_address(items: Sequence[Item], folds: list[int], col: int) -> list[f
     addr = [i for i, it in enumerate(items) if it.case.task != "hospital" and it.target >= 0]
     for k in range(FOLDS):
         train = [items[i] for i in addr if folds[i] != k]
-        w = fit_conditional_logit([it.x[:, [col]] for it in train], [it.target for it in train])[0] if train else 1.0
+        w = (
+            fit_conditional_logit([it.x[:, [col]] for it in train], [it.target for it in train])[0]
+            if train
+            else 1.0
+        )
         for i in addr:
             if folds[i] == k:
                 credit[i] = _tie_credit(w * items[i].x[:, col], items[i].target)
@@ -78,11 +86,11 @@ def _single_respond(items: Sequence[Item], folds: list[int], col: int) -> dict[s
     return respond_measures(np.array([answered.get(i, True) for i in resp]), truth)
 
 
-def single_feature_check(items: Sequence[Item], pred: Predictions) -> dict:
+def single_feature_check(items: Sequence[Item], pred: Predictions) -> dict[str, Any]:
     """The fitted combination against its best single feature on each set: which robot is ranked first
     (address sets; ties among a single feature's values split) and silence F1 (hospital), out of fold."""
     folds = fold_of([it.case for it in items])
-    out: dict = {}
+    out: dict[str, Any] = {}
     varied = [j for j, f in enumerate(ADDRESS_FEATURES)
               if any(np.ptp(it.x[:, j]) > 0 for it in items if it.case.task != "hospital")]
     credits = {ADDRESS_FEATURES[j]: _single_address(items, folds, j) for j in varied}
@@ -91,7 +99,7 @@ def single_feature_check(items: Sequence[Item], pred: Predictions) -> dict:
         if not idx:
             continue
         singles = {f: float(np.mean([c[i] for i in idx])) for f, c in credits.items()}
-        best = max(singles, key=singles.get) if singles else ""
+        best = max(singles, key=lambda f: singles[f]) if singles else ""
         combo = float(np.mean([pred.outcomes[i] == "right_only" for i in idx]))
         ranked = float(np.mean([pred.picks[i] == items[i].target for i in idx]))
         top = singles.get(best, 0.0)
@@ -103,16 +111,20 @@ def single_feature_check(items: Sequence[Item], pred: Predictions) -> dict:
     hospital = [i for i, it in enumerate(items) if it.case.task == "hospital"]
     if hospital:
         truth = np.array([items[i].target >= 0 for i in hospital])
-        combo = respond_measures(np.array([pred.outcomes[i] != "neither" for i in hospital]), truth)
-        singles = {RESPOND_FEATURES[j]: _single_respond(items, folds, j) for j in range(len(RESPOND_FEATURES))
-                   if np.ptp([items[i].turn_x[j] for i in hospital]) > 0}
-        best = max(singles, key=lambda f: singles[f]["silence_f1"]) if singles else ""
-        out["hospital"] = {"combination_silence_f1": round(combo["silence_f1"], 4),
-                           "combination_answer_recall": round(combo["answer_recall"], 4),
+        respond = respond_measures(np.array([pred.outcomes[i] != "neither" for i in hospital]), truth)
+        by_feature = {
+            RESPOND_FEATURES[j]: _single_respond(items, folds, j)
+            for j in range(len(RESPOND_FEATURES))
+            if np.ptp([items[i].turn_x[j] for i in hospital]) > 0
+        }
+        best = max(by_feature, key=lambda f: by_feature[f]["silence_f1"]) if by_feature else ""
+        single = by_feature[best] if best else {"silence_f1": 0.0, "answer_recall": 0.0}
+        out["hospital"] = {"combination_silence_f1": round(respond["silence_f1"], 4),
+                           "combination_answer_recall": round(respond["answer_recall"], 4),
                            "best_single_feature": best,
-                           "best_single_silence_f1": round(singles[best]["silence_f1"], 4) if best else 0.0,
-                           "best_single_answer_recall": round(singles[best]["answer_recall"], 4) if best else 0.0,
-                           "ok": not best or combo["silence_f1"] >= singles[best]["silence_f1"] - 1e-9}
+                           "best_single_silence_f1": round(single["silence_f1"], 4),
+                           "best_single_answer_recall": round(single["answer_recall"], 4),
+                           "ok": not best or respond["silence_f1"] >= single["silence_f1"] - 1e-9}
     out["all_ok"] = all(v["ok"] for v in out.values() if isinstance(v, dict))
     return out
 
@@ -127,8 +139,11 @@ def outcome_counts(items: Sequence[Item], pred: Predictions) -> dict[str, dict[s
             continue
         counts = Counter(pred.labels[i] for i in idx)
         out[task] = {k: round(v / len(idx), 4) for k, v in sorted(counts.items())} | {"n": len(idx)}
-        for label, right in (("wait", lambda i: pred.standby[i] in items[i].case.targets),
-                             ("unclear", lambda i: bool(items[i].case.targets))):
+        warranted: tuple[tuple[str, Callable[[int], bool]], ...] = (
+            ("wait", lambda i: pred.standby[i] in items[i].case.targets),
+            ("unclear", lambda i: bool(items[i].case.targets)),
+        )
+        for label, right in warranted:
             chosen = [i for i in idx if pred.labels[i] == label]
             if chosen:
                 out[task][f"{label}_warranted"] = round(float(np.mean([right(i) for i in chosen])), 4)
@@ -153,5 +168,10 @@ def decide_latency(make: Callable[[], Coordinator], cases: Sequence[Case], n: in
         times.append(time.perf_counter() - start)
     coordinator.close()
     ms = np.array(times) * 1000
-    return {"turns": len(ms), "new_lines_per_turn": new_lines, "p50_ms": round(float(np.percentile(ms, 50)), 1),
-            "p95_ms": round(float(np.percentile(ms, 95)), 1), "max_ms": round(float(ms.max()), 1)}
+    return {
+        "turns": len(ms),
+        "new_lines_per_turn": new_lines,
+        "p50_ms": round(float(np.percentile(ms, 50)), 1),
+        "p95_ms": round(float(np.percentile(ms, 95)), 1),
+        "max_ms": round(float(ms.max()), 1),
+    }

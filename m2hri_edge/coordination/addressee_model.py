@@ -66,8 +66,12 @@ class AddresseeModel:
                 from m2hri_edge.backends.minilm_numpy import NumpyMiniLMEmbedder
 
                 tensors, self.metadata = read_adapter(self.adapter)
-                encoder = NumpyMiniLMEmbedder(self.base, overrides=tensors, max_tokens=int(self.metadata["max_tokens"]),
-                                              model_id=self.adapter.stem)
+                encoder = NumpyMiniLMEmbedder(
+                    self.base,
+                    overrides=tensors,
+                    max_tokens=int(self.metadata["max_tokens"]),
+                    model_id=self.adapter.stem,
+                )
                 self._cache = SimilarityCache(encoder, capacity=self.capacity)
             return self._cache
 
@@ -82,7 +86,9 @@ class AddresseeModel:
         """Candidate -> cosine in -1..1 (0 for a candidate with no lines); names are removed from ``text``."""
         reply = strip_names(text, lines.keys()) or text
         cache = self._vectors()
-        recent = {name: [t.strip() for t in ls if t.strip()][-LINES_PER_CANDIDATE:] for name, ls in lines.items()}
+        recent = {
+            name: [t.strip() for t in ls if t.strip()][-LINES_PER_CANDIDATE:] for name, ls in lines.items()
+        }
         vecs = cache.vectors([reply, *(t for ls in recent.values() for t in ls)])
         r, rest = vecs[0], vecs[1:]
         out: dict[str, float] = {}
@@ -118,6 +124,7 @@ def load_addressee_model(setting: str) -> AddresseeModel | None:
                 # the shipped model is committed in the repository: installing it is a verified local copy
                 [adapter] = default_store().install([setting], progress=False)
         base = resolve(BASE_NAME)
-    except Exception as exc:  # noqa: BLE001 - the model manager's errors say which model and how to install it
+    except Exception as exc:  # noqa: BLE001
+        # the model manager's errors say which model and how to install it
         raise BackendError(f"coordinator.addressee_model = {setting!r}: {exc}") from exc
     return AddresseeModel(base, adapter)

@@ -21,6 +21,7 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -48,6 +49,15 @@ class TrainConfig:
 
 
 class _Layer(torch.nn.Module):
+    q: torch.nn.Linear
+    k: torch.nn.Linear
+    v: torch.nn.Linear
+    o: torch.nn.Linear
+    i: torch.nn.Linear
+    f: torch.nn.Linear
+    n1: torch.nn.LayerNorm
+    n2: torch.nn.LayerNorm
+
     def __init__(self, get: Callable[[str], torch.Tensor], prefix: str, eps: float) -> None:
         super().__init__()
         self.eps = eps
@@ -109,7 +119,10 @@ class Encoder(torch.nn.Module):
         n = int(config["num_hidden_layers"])
         self.layers = torch.nn.ModuleList(_Layer(get, f"encoder.layer.{i}", eps) for i in range(n))
         self.frozen = n - max(1, min(n, trainable_layers))
-        for p in [*self.emb_norm.parameters(), *(p for layer in self.layers[: self.frozen] for p in layer.parameters())]:
+        for p in [
+            *self.emb_norm.parameters(),
+            *(p for layer in self.layers[: self.frozen] for p in layer.parameters()),
+        ]:
             p.requires_grad_(False)
         self.tokenizer = Tokenizer.from_file(str(base / "tokenizer.json"))
         self.tokenizer.no_padding()
@@ -122,7 +135,7 @@ class Encoder(torch.nn.Module):
         """The fine-tuned layers under the base model's tensor names."""
         out: dict[str, torch.Tensor] = {}
         for layer in self.layers[self.frozen:]:
-            out.update(layer.exported())
+            out.update(layer.exported())  # type: ignore[operator]  # ModuleList items are typed as Module
         return out
 
     def embed(self, texts: Sequence[str], max_batch_tokens: int = 4096) -> torch.Tensor:
@@ -159,7 +172,8 @@ class Encoder(torch.nn.Module):
 
 
 def example_logits(vec: dict[str, torch.Tensor], ex: Example) -> torch.Tensor:
-    """SCALE x cosine of the reply to each candidate's mean line embedding (-inf for a candidate with none)."""
+    """SCALE x cosine of the reply to each candidate's mean
+    line embedding (-inf for a candidate with none)."""
     r = vec[ex.reply]
     scores = []
     for lines in ex.lines:
@@ -172,7 +186,9 @@ def example_logits(vec: dict[str, torch.Tensor], ex: Example) -> torch.Tensor:
 
 
 def _texts(batch: Sequence[Example]) -> list[str]:
-    return list(dict.fromkeys(t for ex in batch for t in (ex.reply, *(x for lines in ex.lines for x in lines))))
+    return list(
+        dict.fromkeys(t for ex in batch for t in (ex.reply, *(x for lines in ex.lines for x in lines)))
+    )
 
 
 def batches(examples: Sequence[Example], cfg: TrainConfig, epoch: int) -> list[list[int]]:
@@ -216,7 +232,7 @@ def _lr(cfg: TrainConfig, step: int, total: int) -> float:
     return cfg.lr * max(0.0, (total - step) / max(1, total - cfg.warmup_steps))
 
 
-def _save_checkpoint(path: Path, encoder: Encoder, opt: torch.optim.Optimizer, state: dict) -> None:
+def _save_checkpoint(path: Path, encoder: Encoder, opt: torch.optim.Optimizer, state: dict[str, Any]) -> None:
     tmp = path.with_suffix(".tmp")
     torch.save({"params": {k: v for k, v in encoder.state_dict().items() if not k.startswith("layers.")
                            or int(k.split(".")[1]) >= encoder.frozen},
@@ -236,7 +252,7 @@ def _progress(done: int, total: int, loss: float, started: float, first: int) ->
 
 
 def train(train_set: Sequence[Example], val_set: Sequence[Example], base: Path, out: Path, cfg: TrainConfig,
-          *, log_every: int = 10, stop_after: int | None = None, end_at: int | None = None) -> dict:
+          *, log_every: int = 10, stop_after: int | None = None, end_at: int | None = None) -> dict[str, Any]:
     """Fine-tunes, checkpointing to ``out/checkpoint.pt`` (a rerun with the same arguments resumes), and
     writes the shipped layers to ``out/ADAPTER_FILE`` and the figures to ``out/training.json``.
 
@@ -251,7 +267,14 @@ def train(train_set: Sequence[Example], val_set: Sequence[Example], base: Path, 
     ckpt = out / "checkpoint.pt"
     plan = [batches(train_set, cfg, e) for e in range(cfg.epochs)]
     total = sum(len(p) for p in plan)
-    state: dict = {"step": 0, "config": asdict(cfg), "validation": [], "seconds": 0.0, "losses": [], "planned": total}
+    state: dict[str, Any] = {
+        "step": 0,
+        "config": asdict(cfg),
+        "validation": [],
+        "seconds": 0.0,
+        "losses": [],
+        "planned": total,
+    }
     if ckpt.is_file():
         saved = torch.load(ckpt, weights_only=False)
         if saved["state"]["config"] != asdict(cfg):
@@ -282,7 +305,7 @@ def train(train_set: Sequence[Example], val_set: Sequence[Example], base: Path, 
             for group in opt.param_groups:
                 group["lr"] = _lr(cfg, step - 1, total)
             opt.zero_grad()
-            loss.backward()
+            loss.backward()  # type: ignore[no-untyped-call]  # untyped in torch's stubs
             torch.nn.utils.clip_grad_norm_(encoder.trainable(), 1.0)
             opt.step()
             state["step"] = step
@@ -313,7 +336,9 @@ def train(train_set: Sequence[Example], val_set: Sequence[Example], base: Path, 
     return _export(encoder, out, cfg, state, base)
 
 
-def _export(encoder: Encoder, out: Path, cfg: TrainConfig, state: dict, base: Path) -> dict:
+def _export(
+    encoder: Encoder, out: Path, cfg: TrainConfig, state: dict[str, Any], base: Path
+) -> dict[str, Any]:
     from safetensors.torch import save_file
 
     meta = {"base": base.name, "layers": ",".join(str(i) for i in range(encoder.frozen, len(encoder.layers))),
@@ -321,8 +346,13 @@ def _export(encoder: Encoder, out: Path, cfg: TrainConfig, state: dict, base: Pa
             "validation": json.dumps(state["validation"][-1] if state["validation"] else {})}
     tensors = {k: v.to(torch.float16).contiguous() for k, v in encoder.exported().items()}
     save_file(tensors, str(out / ADAPTER_FILE), metadata=meta)
-    report = {"config": asdict(cfg), "steps": state["step"], "planned_steps": state.get("planned", state["step"]),
-              "train_seconds": round(state["seconds"], 1),
-              "validation": state["validation"], "adapter": str(out / ADAPTER_FILE)}
+    report = {
+        "config": asdict(cfg),
+        "steps": state["step"],
+        "planned_steps": state.get("planned", state["step"]),
+        "train_seconds": round(state["seconds"], 1),
+        "validation": state["validation"],
+        "adapter": str(out / ADAPTER_FILE),
+    }
     (out / "training.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
     return report

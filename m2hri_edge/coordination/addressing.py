@@ -14,7 +14,28 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from difflib import SequenceMatcher
 
-_GREETINGS = {"hey", "hi", "hello", "ok", "okay", "so", "and", "well", "oh", "yo", "dear", "now", "please", "excuse", "me", "sorry", "thanks", "thank", "um", "uh"}
+_GREETINGS = {
+    "hey",
+    "hi",
+    "hello",
+    "ok",
+    "okay",
+    "so",
+    "and",
+    "well",
+    "oh",
+    "yo",
+    "dear",
+    "now",
+    "please",
+    "excuse",
+    "me",
+    "sorry",
+    "thanks",
+    "thank",
+    "um",
+    "uh",
+}
 # "you two" speaks to the robots whatever else is said; "everyone" only when no robot is the vocative
 # ("Nova, everyone can learn that" is for Nova)
 _PLURAL_YOU = re.compile(r"\b(both of you|you both|you two|the two of you|all of you|each of you|you guys)\b")
@@ -25,9 +46,56 @@ _PLURAL_GROUP = re.compile(r"\b(everyone|everybody|both robots|all robots|robots
 _EXACT = 0.999
 _FUZZY_BESIDE_EXACT = 0.9
 # common words that are close to short names but are never names
-_NEVER_NAMES = {"now", "no", "nope", "over", "novel", "notice", "of", "on", "or", "origin", "orange", "nor", "not", "know", "are", "area", "the", "you", "your", "you're"}
+_NEVER_NAMES = {
+    "now",
+    "no",
+    "nope",
+    "over",
+    "novel",
+    "notice",
+    "of",
+    "on",
+    "or",
+    "origin",
+    "orange",
+    "nor",
+    "not",
+    "know",
+    "are",
+    "area",
+    "the",
+    "you",
+    "your",
+    "you're",
+}
 # words ASR splits names into are rare; these frequent words never start or end a split name
-_COMMON = {"a", "an", "the", "now", "know", "no", "i", "you", "is", "it", "to", "of", "and", "or", "in", "on", "at", "be", "me", "my", "we", "so", "do", "go", "what"}
+_COMMON = {
+    "a",
+    "an",
+    "the",
+    "now",
+    "know",
+    "no",
+    "i",
+    "you",
+    "is",
+    "it",
+    "to",
+    "of",
+    "and",
+    "or",
+    "in",
+    "on",
+    "at",
+    "be",
+    "me",
+    "my",
+    "we",
+    "so",
+    "do",
+    "go",
+    "what",
+}
 _WORD = re.compile(r"[a-z0-9']+")
 
 

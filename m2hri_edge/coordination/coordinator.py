@@ -19,12 +19,13 @@ import logging
 import math
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 from m2hri_edge.backends.base import BackendError, ChatBackend, ChatResult, Message
 from m2hri_edge.config import CoordinatorConfig
 from m2hri_edge.coordination.addressee_model import AddresseeModel
 from m2hri_edge.coordination.addressing import Addressing, find_addressing
+from m2hri_edge.coordination.base import Candidate as Candidate  # the contract's type, also importable here
 from m2hri_edge.coordination.scoring import (
     ScoreModel,
     SimilarityCache,
@@ -33,23 +34,14 @@ from m2hri_edge.coordination.scoring import (
     mentions,
     turn_features,
 )
-from m2hri_edge.types import AgentScore, Decision, Observation, Utterance
+from m2hri_edge.types import AgentScore, Decision, Utterance
 from m2hri_edge.working_memory import WorkingMemory
 
 log = logging.getLogger(__name__)
 
 _LETTERS = "ABCDEFGH"
 _ANYONE = "*"  # key of llm_probe's answer: probability that somebody should answer
-
-
-@dataclass(frozen=True)
-class Candidate:
-    """What the coordinator knows about one agent: Z_t^(i) = (o_t^(i), c_t, B_i)."""
-
-    name: str
-    aliases: tuple[str, ...]
-    observation: Observation
-    volunteer: float  # from personality
+_LOCAL_TAU = 0.5  # LocalDecider: an agent answers when its own p(yes) is at least even
 
 
 # the speaker name the session gives every user line whatever user_id perception reports
@@ -197,7 +189,9 @@ class Coordinator:
         anyone_named = bool(addressing.named)
         prev = lines[-1] if lines else None
         other_human_last = prev is not None and prev.speaker not in names and prev.speaker != speaker
-        human_last = next((u.text for u in reversed(lines) if u.speaker not in names and u.speaker != speaker), None)
+        human_last = next(
+            (u.text for u in reversed(lines) if u.speaker not in names and u.speaker != speaker), None
+        )
         robot_last = [recent[c.name][-1] for c in candidates if recent[c.name]]
         human_sim = self.similarity.max_similarity(text, [human_last]) if human_last else 0.0
         robot_sim = max((sims_last[c.name] for c in candidates if recent[c.name]), default=0.0)
@@ -250,7 +244,9 @@ class Coordinator:
             }
         return turn, per_agent
 
-    def decide(self, turn: int, text: str, candidates: Sequence[Candidate], memory: WorkingMemory) -> Decision:
+    def decide(
+        self, turn: int, text: str, candidates: Sequence[Candidate], memory: WorkingMemory
+    ) -> Decision:
         """Selects the agents that answer ``text``, in order, with scores, reasons and the outcome."""
         decision = self._with_outcome(self._decide(turn, text, candidates, memory))
         log.info("turn %d: %s %s (%s)", turn, decision.outcome, ", ".join(decision.selected) or "-",
@@ -264,7 +260,9 @@ class Coordinator:
         standby: tuple[str, ...] = ()
         if d.selected and on and (d.rule == "all" or len(d.selected) > 1):
             outcome = "to_group"
-            why = "everyone addressed" if d.rule == "all" else f"{len(d.selected)} robots reach tau={d.tau:.2f}"
+            why = (
+                "everyone addressed" if d.rule == "all" else f"{len(d.selected)} robots reach tau={d.tau:.2f}"
+            )
         elif d.selected:
             outcome, why = "answer", f"rule {d.rule}"
             top = next((s.score for s in ranked if s.agent == d.selected[0]), 0.0)
@@ -273,7 +271,8 @@ class Coordinator:
                 why = f"{d.selected[0]} r={top:.2f} >= tau={d.tau:.2f}"
                 if on and runner is not None and runner.score >= self.cfg.wait_ratio * top:
                     outcome, standby = "wait", (runner.agent,)
-                    why += f"; {runner.agent} r={runner.score:.2f} >= {self.cfg.wait_ratio:.2f} x {top:.2f}: it waits"
+                    ratio = self.cfg.wait_ratio
+                    why += f"; {runner.agent} r={runner.score:.2f} >= {ratio:.2f} x {top:.2f}: it waits"
         else:
             outcome, why = "silent", f"rule {d.rule}"
             if d.rule == "model" and ranked:
@@ -283,7 +282,9 @@ class Coordinator:
                     why += f" by less than {self.cfg.unclear_margin:.2f}: {ranked[0].agent} checks"
         return replace(d, outcome=outcome, standby=standby, outcome_reason=why)
 
-    def _decide(self, turn: int, text: str, candidates: Sequence[Candidate], memory: WorkingMemory) -> Decision:
+    def _decide(
+        self, turn: int, text: str, candidates: Sequence[Candidate], memory: WorkingMemory
+    ) -> Decision:
         start = time.perf_counter()
         if not text.strip():
             return Decision(turn, (), (), "empty", self.tau, time.perf_counter() - start)
@@ -310,9 +311,13 @@ class Coordinator:
                 error = f"{type(exc).__name__}: {exc}"
         if error:
             named = tuple(n for n in addressing.named)
-            log.warning("turn %d: coordinator model failed (%s); failing closed to %s", turn, error, named or "nobody")
+            log.warning(
+                "turn %d: coordinator model failed (%s); failing closed to %s", turn, error, named or "nobody"
+            )
             scores = self._scores(turn_x, feats, addressing, llm=None, selected=set(named))
-            return Decision(turn, named[:cap], scores, "fail_closed", self.tau, time.perf_counter() - start, error)
+            return Decision(
+                turn, named[:cap], scores, "fail_closed", self.tau, time.perf_counter() - start, error
+            )
 
         chance = 1.0 / max(1, len(candidates))
         if llm is not None:
@@ -349,7 +354,14 @@ class Coordinator:
         self._pool.shutdown(wait=False, cancel_futures=True)
 
 
-def _reason(name: str, f: Mapping[str, float], r: float, tau: float, addressing: Addressing, llm: Mapping[str, float] | None) -> str:
+def _reason(
+    name: str,
+    f: Mapping[str, float],
+    r: float,
+    tau: float,
+    addressing: Addressing,
+    llm: Mapping[str, float] | None,
+) -> str:
     parts = []
     if name in addressing.vocative:
         parts.append("addressed by name")
@@ -383,10 +395,19 @@ class LocalDecider:
         self.chat = chat
         self.cfg = cfg
 
-    def decide(self, turn: int, text: str, candidates: Sequence[Candidate], memory: WorkingMemory) -> Decision:
+    @property
+    def tau(self) -> float:
+        return _LOCAL_TAU
+
+    def close(self) -> None:
+        """Nothing to release: the chat backend belongs to the session."""
+
+    def decide(
+        self, turn: int, text: str, candidates: Sequence[Candidate], memory: WorkingMemory
+    ) -> Decision:
         start = time.perf_counter()
         if not text.strip():
-            return Decision(turn, (), (), "empty", 0.5, time.perf_counter() - start)
+            return Decision(turn, (), (), "empty", _LOCAL_TAU, time.perf_counter() - start)
         scores = []
         for c in candidates:
             addressing = find_addressing(text, {c.name: (c.name, *c.aliases)}, self.cfg.name_match_threshold)
@@ -394,9 +415,9 @@ class LocalDecider:
                 p, why = 1.0, "named itself"
             else:
                 p, why = self._ask(c.name, text, memory.lines())
-            scores.append(AgentScore(c.name, round(p, 4), p >= 0.5, why))
+            scores.append(AgentScore(c.name, round(p, 4), p >= _LOCAL_TAU, why))
         selected = tuple(s.agent for s in scores if s.addressed)
-        return Decision(turn, selected, tuple(scores), "local", 0.5, time.perf_counter() - start)
+        return Decision(turn, selected, tuple(scores), "local", _LOCAL_TAU, time.perf_counter() - start)
 
     def _ask(self, name: str, text: str, context: list[str]) -> tuple[float, str]:
         if self.chat is None:
@@ -408,7 +429,9 @@ class LocalDecider:
             + f'The user says: "{text}"\nShould you, {name}, answer? A) yes B) no\nAnswer with one letter.'
         )
         try:
-            result = self.chat.chat([Message("user", prompt)], max_tokens=self.cfg.max_tokens, top_logprobs=10)
+            result = self.chat.chat(
+                [Message("user", prompt)], max_tokens=self.cfg.max_tokens, top_logprobs=10
+            )
         except BackendError as exc:
             return 1.0, f"model failed ({exc}); answers"
         mass = letter_mass(result, 2)

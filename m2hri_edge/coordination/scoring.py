@@ -65,23 +65,44 @@ ADDRESS_FEATURES = (
 )
 FEATURES = RESPOND_FEATURES + ADDRESS_FEATURES
 
-_QUESTION = re.compile(r"\?|^(what|why|how|who|where|when|which|can|could|would|will|do|does|did|is|are|should|tell)\b", re.I)
+_QUESTION = re.compile(
+    r"\?|^(what|why|how|who|where|when|which|can|could|would|will|do|does|did|is|are|should|tell)\b", re.I
+)
 _YOU = re.compile(r"\b(you|your|yours|yourself|u)\b", re.I)
 _THIRD_PERSON_ROBOT = re.compile(
-    r"\b(the robot|this robot|that robot|(can|could|does|did|will|would|is|knows?) (it|she|he)\b|ask (it|her|him)\b)", re.I
+    r"\b(the robot|this robot|that robot|(can|could|does|did|"
+    r"will|would|is|knows?) (it|she|he)\b|ask (it|her|him)\b)",
+    re.I,
 )
-_ACK = re.compile(r"^\W*(ok(ay)?|yes|yeah|yep|no|right|sure|fine|great|good|perfect|thanks?( you)?|oh|ah|alright|"
-                  r"all right|that's (nice|great|good|a shame)|well)\b[\w\s,'!.]{0,24}$", re.I)
-_JOINT = re.compile(r"\b(let's|let us|we'll|we will|we could|we can go|shall we|we should|we're going to|we are going to)\b", re.I)
-_HEDGE = re.compile(r"\b(i think|i guess|maybe|perhaps|probably|i don't know|i do not know|normally|i'm not sure)\b", re.I)
-_REQUEST = re.compile(r"\b(please|can you|could you|would you|will you|tell me|i'd like|i would like|i want)\b", re.I)
-_INFO = re.compile(r"\b(where|what time|when|how (do|can|many|much|long|far)|which (floor|room|way|door)|what's on|"
-                   r"is there|are there)\b", re.I)
-_TAG = re.compile(r"\b(do you know|don't you|didn't you|right\s*\?|isn't it|aren't we|wasn't it|no\s*\?)", re.I)
+_ACK = re.compile(
+    r"^\W*(ok(ay)?|yes|yeah|yep|no|right|sure|fine|great|good|perfect|thanks?( you)?|oh|ah|alright|"
+    r"all right|that's (nice|great|good|a shame)|well)\b[\w\s,'!.]{0,24}$",
+    re.I,
+)
+_JOINT = re.compile(
+    r"\b(let's|let us|we'll|we will|we could|we can go|shall we|we should|we're going to|we are going to)\b",
+    re.I,
+)
+_HEDGE = re.compile(
+    r"\b(i think|i guess|maybe|perhaps|probably|i don't know|i do not know|normally|i'm not sure)\b", re.I
+)
+_REQUEST = re.compile(
+    r"\b(please|can you|could you|would you|will you|tell me|i'd like|i would like|i want)\b", re.I
+)
+_INFO = re.compile(
+    r"\b(where|what time|when|how (do|can|many|much|long|far)|which (floor|room|way|door)|what's on|"
+    r"is there|are there)\b",
+    re.I,
+)
+_TAG = re.compile(
+    r"\b(do you know|don't you|didn't you|right\s*\?|isn't it|aren't we|wasn't it|no\s*\?)", re.I
+)
 _TOKEN = re.compile(r"[a-z0-9']+")
 _STOP = frozenset(
-    "a an the and or but if of to in on at for with from by as is are was were be been am i you he she it we they "
-    "me him her us them my your his its our their this that these those there here what which who how why when "
+    "a an the and or but if of to in on at for with from by "
+    "as is are was were be been am i you he she it we they "
+    "me him her us them my your his its our their this that "
+    "these those there here what which who how why when "
     "where do does did not no yes so just can could would will should have has had 's 't 'm 're 'll 've n't "
     "ok okay oh um uh yeah".split()
 )
@@ -185,8 +206,10 @@ class ScoreModel:
         if not 0.0 < share < 1.0:
             raise ValueError(f"addressed_share must be strictly between 0 and 1, got {share}")
         if not 0.0 < self.addressed_share < 1.0:
-            raise ValueError("the weights file records no addressed_share for its fitting data; refit it with "
-                             "`m2hri eval coordination --fit`")
+            raise ValueError(
+                "the weights file records no addressed_share for its fitting data; refit it with "
+                "`m2hri eval coordination --fit`"
+            )
         shift = _logit(share) - _logit(self.addressed_share)
         return replace(self, respond_bias=self.respond_bias + shift)
 
@@ -208,7 +231,9 @@ class ScoreModel:
         floor = max(self.tau, self.pair_ratio * ranked[0][1])
         return [ranked[0][0], *(a for a, r in ranked[1:] if r >= floor)][:cap]
 
-    def scores(self, turn: Mapping[str, float], per_agent: Mapping[str, Mapping[str, float]]) -> dict[str, float]:
+    def scores(
+        self, turn: Mapping[str, float], per_agent: Mapping[str, Mapping[str, float]]
+    ) -> dict[str, float]:
         """r_i for every agent."""
         p = self.p_respond(turn)
         shares = self.shares(per_agent)
@@ -222,7 +247,9 @@ class ScoreModel:
 
     @property
     def uses_llm(self) -> bool:
-        return abs(self.respond.get("llm_respond", 0.0)) > 1e-9 or abs(self.address.get("llm_share", 0.0)) > 1e-9
+        return (
+            abs(self.respond.get("llm_respond", 0.0)) > 1e-9 or abs(self.address.get("llm_share", 0.0)) > 1e-9
+        )
 
     @classmethod
     def load(cls, path: str | Path) -> ScoreModel:

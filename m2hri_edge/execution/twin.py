@@ -73,7 +73,7 @@ class TwinGate:
 
     def review(
         self, robot_id: str, actions: Iterable[ActionLike], start: RobotState | None = None
-    ) -> list[tuple[Verdict, dict | None]]:
+    ) -> list[tuple[Verdict, dict[str, Any] | None]]:
         """Validates ``actions`` in order for ``robot_id`` (an agent name works too).
 
         Each action is checked from the state the previous accepted one leaves; a rejected action leaves the
@@ -86,7 +86,7 @@ class TwinGate:
         """
         robot = self.robot_id(robot_id)
         world = self.world
-        out: list[tuple[Verdict, dict | None]] = []
+        out: list[tuple[Verdict, dict[str, Any] | None]] = []
         with world.lock:
             state = start if start is not None else world.state(robot)
             for action in actions:
@@ -182,6 +182,12 @@ class TwinExecutor:
             detail=f"twin: {verdict.detail}",
             duration_s=max(verdict.duration_s, elapsed),
         )
+
+    def execute_approved(
+        self, agent: str, action: Action, approval: Mapping[str, Any] | None
+    ) -> ExecutionResult:
+        """Runs ``action`` as :meth:`execute` does: the twin re-validates it, so the approval adds nothing."""
+        return self.execute(agent, action)
 
     def stop(self) -> None:
         """Stops a realtime wait now; the twin itself has no motion in flight."""

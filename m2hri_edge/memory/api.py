@@ -1,4 +1,5 @@
-"""What the session calls: :func:`open_memory`, :class:`AgentMemory`, :class:`NullMemory`, :func:`forget_user`.
+"""What the session calls: :func:`open_memory`, :class:`AgentMemory`, :class:`NullMemory`,
+:func:`forget_user`.
 
 Recall runs on the response path (one embedding and two small index searches); everything that writes
 (the controller's model calls, embedding candidates, journal appends, last-accessed updates) runs in one
@@ -73,7 +74,8 @@ class QueryEmbeddings:
         return self._vectors_of(embedder, [text])[0]
 
     def get_many(self, embedder: Embedder, texts: Sequence[str]) -> np.ndarray:
-        """The embeddings of ``texts`` (rows in order), the ones not among the recent computed in one batch."""
+        """The embeddings of ``texts`` (rows in order), the
+        ones not among the recent computed in one batch."""
         if not texts:
             return np.zeros((0, int(embedder.dim)), np.float32)
         return np.stack(self._vectors_of(embedder, texts))
@@ -99,7 +101,8 @@ class QueryEmbeddings:
 
 
 _QUERY_EMBEDDINGS = QueryEmbeddings()
-# what recalled memories say about their user, for the kind affinity: the same memories come back turn after turn
+# what recalled memories say about their user, for the kind
+# affinity: the same memories come back turn after turn
 _STATEMENT_EMBEDDINGS = QueryEmbeddings(size=1024)
 
 
@@ -163,7 +166,11 @@ def describe_holder(holder: dict[str, Any]) -> str:
     """' by pid N (m2hri console ...)' for a message, or '' when unknown."""
     if not holder:
         return ""
-    return f" by pid {holder['pid']} ({' '.join(holder['argv'])})" if holder.get("argv") else f" by pid {holder['pid']}"
+    return (
+        f" by pid {holder['pid']} ({' '.join(holder['argv'])})"
+        if holder.get("argv")
+        else f" by pid {holder['pid']}"
+    )
 
 
 class AgentMemory:
@@ -272,7 +279,9 @@ class AgentMemory:
         """The user scopes a recall for ``user_id`` searches."""
         return [user_id, SHARED_SCOPE] if self.cfg.shared_scope and user_id != SHARED_SCOPE else [user_id]
 
-    def recall(self, observation: Observation, k: int | None = None, *, about_user: bool = False) -> list[MemoryHit]:
+    def recall(
+        self, observation: Observation, k: int | None = None, *, about_user: bool = False
+    ) -> list[MemoryHit]:
         """m_t: the top ``k`` memories for this observation, scoped to its user (and the shared scope).
 
         ``about_user``: the user asks about themselves or for a suggestion ("Any ideas for what I could
@@ -319,7 +328,9 @@ class AgentMemory:
             per_store.append(store.search(qvec, text if mode != "dense" else None, scopes, n))
         return fuse(per_store, k=k, weights=self.weights, mode=mode, now=time.time() if now is None else now)
 
-    def ranked(self, text: str, user_id: str, *, k: int | None = None, about_user: bool = False) -> list[MemoryHit]:
+    def ranked(
+        self, text: str, user_id: str, *, k: int | None = None, about_user: bool = False
+    ) -> list[MemoryHit]:
         """What :meth:`recall` returns for ``text``, without marking the memories accessed."""
         k = self.cfg.top_k if k is None else int(k)
         if about_user and self.cfg.kind_weight > 0 and self.embedder is not None:
@@ -343,7 +354,9 @@ class AgentMemory:
         ranked = []
         for hit, a in zip(hits, affinity.tolist(), strict=True):
             score = hit.score + self.cfg.kind_weight * a
-            ranked.append(dataclasses.replace(hit, score=score, provenance={**hit.provenance, "kind_affinity": a}))
+            ranked.append(
+                dataclasses.replace(hit, score=score, provenance={**hit.provenance, "kind_affinity": a})
+            )
         ranked.sort(key=lambda h: -h.score)
         return ranked[:k]
 
@@ -372,7 +385,12 @@ class AgentMemory:
             raise MemoryStoreError("this memory was opened without an embedder and cannot store turns")
         if not self._submit(("turn", turn)):
             self.dropped_turns += 1
-            log.warning("memory of %s: write queue full (%d); turn %s not stored", self.agent, self.cfg.queue_size, turn.turn)
+            log.warning(
+                "memory of %s: write queue full (%d); turn %s not stored",
+                self.agent,
+                self.cfg.queue_size,
+                turn.turn,
+            )
 
     def _submit(self, job: Any) -> bool:
         if self._closed:
@@ -495,13 +513,19 @@ class AgentMemory:
     # ---------------------------------------------------------------------------------- inspection
     def records(self, user_id: str | None = None, *, include_history: bool = False) -> list[MemoryRecord]:
         """Every memory (of one user), semantic first, oldest first within a kind."""
-        return [r for kind in KINDS for r in self.stores[kind].records(user_id, include_history=include_history)]
+        return [
+            r for kind in KINDS for r in self.stores[kind].records(user_id, include_history=include_history)
+        ]
 
     def users(self) -> list[str]:
         return sorted({r.user_id for kind in KINDS for _, r in self.stores[kind].table.live_records()})
 
     def stats(self) -> dict[str, Any]:
-        return {"agent": self.agent, "directory": str(self.directory), **{k: self.stores[k].stats() for k in KINDS}}
+        return {
+            "agent": self.agent,
+            "directory": str(self.directory),
+            **{k: self.stores[k].stats() for k in KINDS},
+        }
 
     def forget(self, user_id: str) -> int:
         """Removes everything about ``user_id`` from both stores, their indexes and their files."""
@@ -541,7 +565,9 @@ class NullMemory:
         self.agent = agent_name
         self.errors: list[str] = []
 
-    def recall(self, observation: Observation, k: int | None = None, *, about_user: bool = False) -> list[MemoryHit]:
+    def recall(
+        self, observation: Observation, k: int | None = None, *, about_user: bool = False
+    ) -> list[MemoryHit]:
         return []
 
     def search(self, text: str, user_id: str, **_: Any) -> list[MemoryHit]:

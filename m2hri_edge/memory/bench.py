@@ -1,4 +1,5 @@
-"""``m2hri memory bench``: retrieval latency, recall and ingest throughput of one store, with ChromaDB beside it.
+"""``m2hri memory bench``: retrieval latency, recall and ingest throughput of one store, with
+ChromaDB beside it.
 
 The corpus is synthetic so large sizes need no embedding time: unit vectors drawn around 2,000 random
 cluster centres (like sentence embeddings, they are not uniform on the sphere) and short texts of
@@ -27,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from m2hri_edge.memory.index import IndexParams, faiss_module
+from m2hri_edge.memory.index import IndexKind, IndexParams, faiss_module
 from m2hri_edge.memory.records import MemoryRecord
 from m2hri_edge.memory.retrieval import RankWeights, fuse
 from m2hri_edge.memory.store import MemoryStore
@@ -52,7 +53,9 @@ def _queries(vecs: np.ndarray, texts: list[str], q: int, seed: int = 1) -> tuple
     rng = np.random.default_rng(seed)
     pick = rng.integers(0, vecs.shape[0], q)
     # noise of norm ~0.5 around a stored unit vector: a paraphrase, not the same sentence
-    qv = vecs[pick] + 0.5 * rng.standard_normal((q, vecs.shape[1])).astype(np.float32) / np.sqrt(vecs.shape[1])
+    qv = vecs[pick] + 0.5 * rng.standard_normal((q, vecs.shape[1])).astype(np.float32) / np.sqrt(
+        vecs.shape[1]
+    )
     qv /= np.linalg.norm(qv, axis=1, keepdims=True)
     qt = [" ".join(texts[i].split()[:3]) for i in pick]
     return qv.astype(np.float32), qt
@@ -73,7 +76,9 @@ def _pct(values: list[float], p: float) -> float:
 
 
 def _recall_at_10(found: Sequence[np.ndarray], exact: np.ndarray) -> float:
-    return float(np.mean([len(set(f.tolist()) & set(e.tolist())) / 10 for f, e in zip(found, exact, strict=True)]))
+    return float(
+        np.mean([len(set(f.tolist()) & set(e.tolist())) / 10 for f, e in zip(found, exact, strict=True)])
+    )
 
 
 def _dense_query(store: MemoryStore, q: np.ndarray, now: float) -> tuple[float, np.ndarray]:
@@ -85,8 +90,18 @@ def _dense_query(store: MemoryStore, q: np.ndarray, now: float) -> tuple[float, 
     return ms, np.array([int(rec.id[1:]) for rec, _ in cands.dense[:10]])
 
 
-def bench_store(vecs: np.ndarray, texts: list[str], qv: np.ndarray, qt: list[str], exact: np.ndarray, *,
-                index: str, workdir: Path, batch: int = 1000, ef_search: Sequence[int] = ()) -> dict[str, Any]:
+def bench_store(
+    vecs: np.ndarray,
+    texts: list[str],
+    qv: np.ndarray,
+    qt: list[str],
+    exact: np.ndarray,
+    *,
+    index: IndexKind,
+    workdir: Path,
+    batch: int = 1000,
+    ef_search: Sequence[int] = (),
+) -> dict[str, Any]:
     """Our store's figures on one corpus (entries are added ``batch`` at a time, one journal write each).
 
     ``ef_search``: HNSW search depths to measure the dense query at as well, on the same index (the
@@ -95,8 +110,15 @@ def bench_store(vecs: np.ndarray, texts: list[str], qv: np.ndarray, qt: list[str
     n, dim = vecs.shape
     queries = qv.shape[0]
     directory = workdir / f"store-{n}"
-    store = MemoryStore(directory, kind="episodic", model_id="bench", dim=dim,
-                        index=IndexParams(kind=index), fsync=True, snapshot_every=10**9)  # type: ignore[arg-type]
+    store = MemoryStore(
+        directory,
+        kind="episodic",
+        model_id="bench",
+        dim=dim,
+        index=IndexParams(kind=index),
+        fsync=True,
+        snapshot_every=10**9,
+    )
     now = time.time()
     t0 = time.perf_counter()
     for start in range(0, n, batch):
@@ -129,14 +151,21 @@ def bench_store(vecs: np.ndarray, texts: list[str], qv: np.ndarray, qt: list[str
             stats = faiss_module().cvar.hnsw_stats
             stats.reset()
             runs = [_dense_query(store, q, now) for q in qv]
-            ms = [r[0] for r in runs]
-            sweep.append({"ef_search": ef, "dense_ms": {"p50": round(_pct(ms, 0.5), 3), "p95": round(_pct(ms, 0.95), 3)},
-                          "dense_recall_at_10": round(_recall_at_10([r[1] for r in runs], exact), 4),
-                          "distances_per_query": round(stats.ndis / max(1, len(qv)))})
+            query_ms = [r[0] for r in runs]
+            sweep.append(
+                {
+                    "ef_search": ef,
+                    "dense_ms": {"p50": round(_pct(query_ms, 0.5), 3), "p95": round(_pct(query_ms, 0.95), 3)},
+                    "dense_recall_at_10": round(_recall_at_10([r[1] for r in runs], exact), 4),
+                    "distances_per_query": round(stats.ndis / max(1, len(qv))),
+                }
+            )
         dense.params = default
     store.close()
     t0 = time.perf_counter()
-    reopened = MemoryStore(directory, kind="episodic", model_id="bench", dim=dim, index=IndexParams(kind=index))  # type: ignore[arg-type]
+    reopened = MemoryStore(
+        directory, kind="episodic", model_id="bench", dim=dim, index=IndexParams(kind=index)
+    )
     reopen_s = time.perf_counter() - t0
     assert len(reopened) == n, f"reopened store has {len(reopened)} of {n} entries"
     reopened.close()
@@ -193,7 +222,8 @@ _CHROMA = textwrap.dedent(
             got = {int(x) for x in res["ids"][0]}
             rec.append(len(got & set(exact[i].tolist())) / 10)
         lat.sort()
-        out[name] = {"p50": round(lat[len(lat) // 2], 3), "p95": round(lat[min(len(lat) - 1, int(0.95 * len(lat)))], 3),
+        p95 = lat[min(len(lat) - 1, int(0.95 * len(lat)))]
+        out[name] = {"p50": round(lat[len(lat) // 2], 3), "p95": round(p95, 3),
                      "recall_at_10": round(float(np.mean(rec)), 4)}
     print(json.dumps(out))
     """
@@ -229,14 +259,16 @@ def bench_chroma(python: str, workdir: Path, vecs: np.ndarray, qv: np.ndarray, e
         for path in paths:
             path.unlink(missing_ok=True)
     if out.returncode:
-        return {"error": out.stderr.strip().splitlines()[-1] if out.stderr.strip() else f"exit {out.returncode}"}
+        return {
+            "error": out.stderr.strip().splitlines()[-1] if out.stderr.strip() else f"exit {out.returncode}"
+        }
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 BACKENDS = ("ours", "chroma", "both")
 
 
-def run_bench(sizes: list[int], *, queries: int = 200, dim: int = 384, index: str = "auto",
+def run_bench(sizes: list[int], *, queries: int = 200, dim: int = 384, index: IndexKind = "auto",
               backend: str = "ours", chroma: str | None = None, chroma_budget_s: float = 900.0,
               batch: int = 1000, ef_search: Sequence[int] = ()) -> dict[str, Any]:
     """Figures for each size, of our store and/or ChromaDB on the same vectors and queries.
@@ -250,7 +282,9 @@ def run_bench(sizes: list[int], *, queries: int = 200, dim: int = 384, index: st
         raise ValueError(f"--backend {backend!r}: use one of {', '.join(BACKENDS)}")
     python = (chroma or chroma_python()) if backend != "ours" else None
     if backend != "ours" and python is None:
-        raise ValueError("--backend chroma needs chromadb: pip install 'm2hri-edge[chroma]' (or --chroma-python)")
+        raise ValueError(
+            "--backend chroma needs chromadb: pip install 'm2hri-edge[chroma]' (or --chroma-python)"
+        )
     results = []
     with tempfile.TemporaryDirectory(prefix="m2hri-membench-") as tmp:
         work = Path(tmp)

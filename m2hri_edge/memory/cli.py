@@ -9,15 +9,21 @@ import time
 from pathlib import Path
 from typing import Any
 
+from m2hri_edge.cli import help_handler
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Adds the ``memory`` command group."""
-    parser = subparsers.add_parser("memory", help="inspect, search, export or forget agents' long-term memory")
+    parser = subparsers.add_parser(
+        "memory", help="inspect, search, export or forget agents' long-term memory"
+    )
     sub = parser.add_subparsers(dest="memory_command", metavar="WHAT")
 
     def common(p: argparse.ArgumentParser, *, agent: bool = True) -> None:
         p.add_argument("--config", default=None, help="config file (its [memory] data_dir and [embed] model)")
-        p.add_argument("--data-dir", default=None, help="memory folder (overrides the config's memory.data_dir)")
+        p.add_argument(
+            "--data-dir", default=None, help="memory folder (overrides the config's memory.data_dir)"
+        )
         if agent:
             p.add_argument("--agent", required=True, help="agent name (its folder under the data dir)")
 
@@ -34,9 +40,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     search.add_argument("query", help="the query text")
     search.add_argument("-k", type=int, default=None, help="number of hits (default: memory.top_k)")
     search.add_argument("--mode", choices=("hybrid", "dense", "lexical"), default="hybrid")
-    search.add_argument("--as-recall", action="store_true",
-                        help="rank as the agent's recall does: a question about the user is also ranked by the kind "
-                             "of preference it asks for (memory.kind_weight); prints the time taken")
+    search.add_argument(
+        "--as-recall",
+        action="store_true",
+        help="rank as the agent's recall does: a question about the user is also ranked by the kind "
+        "of preference it asks for (memory.kind_weight); prints the time taken",
+    )
     search.set_defaults(func=_search)
 
     export = sub.add_parser("export", help="write an agent's memories as JSON lines (no vectors)")
@@ -48,9 +57,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     forget = sub.add_parser(
         "forget",
         help="remove everything about a user: every agent's memory and their turns in transcripts",
-        description="Forgets a user in every agent's memory and redacts their turns from every transcript and "
-                    "study run under the runs folders. Exit 0: done everywhere; 3: forgotten where possible, "
-                    "the places left are named (a store another process holds open); 2: bad input.",
+        description="Forgets a user in every agent's memory and redacts their turns from every transcript "
+        "and study run under the runs folders. Exit 0: done everywhere; 3: forgotten where possible, "
+        "the places left are named (a store another process holds open); 2: bad input.",
     )
     common(forget, agent=False)
     forget.add_argument("--user", required=True, help="the user to forget")
@@ -70,18 +79,25 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     bench.add_argument("--queries", type=int, default=200, help="queries per size")
     bench.add_argument("--dim", type=int, default=384, help="vector dimension")
     bench.add_argument("--index", choices=("auto", "flat", "hnsw", "ivf"), default="auto")
-    bench.add_argument("--backend", choices=("ours", "chroma", "both"), default="ours",
-                       help="our store, ChromaDB (the [chroma] extra) or both on the same vectors and queries")
+    bench.add_argument(
+        "--backend",
+        choices=("ours", "chroma", "both"),
+        default="ours",
+        help="our store, ChromaDB (the [chroma] extra) or both on the same vectors and queries",
+    )
     bench.add_argument("--chroma-python", default=None,
                        help="a Python with chromadb, when it is not installed in this one")
     bench.add_argument("--chroma-budget-s", type=float, default=900.0,
                        help="ChromaDB stops ingesting after this many seconds and is measured where it got")
     bench.add_argument("--batch", type=int, default=1000, help="entries per write")
-    bench.add_argument("--ef-search", default="",
-                       help="comma-separated HNSW search depths to also measure the dense query at (HNSW sizes only)")
+    bench.add_argument(
+        "--ef-search",
+        default="",
+        help="comma-separated HNSW search depths to also measure the dense query at (HNSW sizes only)",
+    )
     bench.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
     bench.set_defaults(func=_bench)
-    parser.set_defaults(func=lambda args: (parser.print_help(), 2)[1])
+    parser.set_defaults(func=help_handler(parser))
 
 
 def _settings(args: argparse.Namespace) -> tuple[Any, Any]:
@@ -137,10 +153,13 @@ def _search(args: argparse.Namespace) -> int:
             from m2hri_edge.memory.records import asks_about_user
 
             if args.mode != "hybrid":
-                raise SystemExit("--as-recall ranks as recall does, with both signals: leave --mode at hybrid")
+                raise SystemExit(
+                    "--as-recall ranks as recall does, with both signals: leave --mode at hybrid"
+                )
             about = asks_about_user(args.query)
             memory.search(args.query, args.user, k=args.k)  # loads the embedder and embeds the query
-            # the first ranked call embeds the kinds' descriptions and the statements; the second finds them cached
+            # the first ranked call embeds the kinds' descriptions
+            # and the statements; the second finds them cached
             for attempt in ("first", "again"):
                 start = time.perf_counter()
                 hits = memory.ranked(args.query, args.user, k=args.k, about_user=about)
@@ -151,7 +170,10 @@ def _search(args: argparse.Namespace) -> int:
         for h in hits:
             p = h.provenance
             kind = f"  kind{p['kind_affinity']:+.2f}" if "kind_affinity" in p else ""
-            print(f"{h.score:6.3f}  {h.kind:<8}  dense#{p['dense_rank']}  bm25#{p['lexical_rank']}{kind}  {p['id']}  {h.text}")
+            print(
+                f"{h.score:6.3f}  {h.kind:<8}  dense#{p['dense_rank']} "
+                f" bm25#{p['lexical_rank']}{kind}  {p['id']}  {h.text}"
+            )
         if not hits:
             print(f"no memories of {args.user!r} match", file=sys.stderr)
     return 0
@@ -186,7 +208,9 @@ def _forget(args: argparse.Namespace) -> int:
         print(f"error: --runs-dir {not_dirs[0]} is not a folder", file=sys.stderr)
         return 2
     mem, _ = _settings(args)
-    runs = args.runs_dir or [Path((load_config(args.config).session if args.config else SessionConfig()).runs_dir)]
+    runs = args.runs_dir or [
+        Path((load_config(args.config).session if args.config else SessionConfig()).runs_dir)
+    ]
     report = forget_user(mem.data_dir, args.user)
     for agent, n in report.removed.items():
         print(f"{agent}: removed {n} memories about {args.user!r}")
@@ -217,8 +241,11 @@ def _forget(args: argparse.Namespace) -> int:
     for line in left:
         print(f"error: {line}", file=sys.stderr)
     if left:
-        print(f"error: {args.user!r} is not forgotten everywhere (see above); run this command again once the "
-              f"sessions named have ended", file=sys.stderr)
+        print(
+            f"error: {args.user!r} is not forgotten everywhere (see above); run this command again once the "
+            f"sessions named have ended",
+            file=sys.stderr,
+        )
         return PARTIAL_EXIT
     return 0
 
@@ -260,7 +287,10 @@ def _reembed(args: argparse.Namespace) -> int:
     src.rename(backup)
     (staging / args.agent).rename(src)
     shutil.rmtree(staging, ignore_errors=True)
-    print(f"re-embedded {len(records)} memories of {args.agent} with {embedder.model_id}; old stores kept in {backup}")
+    print(
+        f"re-embedded {len(records)} memories of {args.agent} "
+        f"with {embedder.model_id}; old stores kept in {backup}"
+    )
     return 0
 
 

@@ -95,19 +95,42 @@ _DECIDE_SYSTEM = (
     "ADD: the new fact is new information; keep both.\n"
     "UPDATE: the new fact replaces a stored memory about the same thing (a changed preference, a "
     "correction, more detail); name that memory as target.\n"
-    "DELETE: the new fact says a stored memory is no longer true, and adds nothing itself; name it as target.\n"
+    "DELETE: the new fact says a stored memory is no longer "
+    "true, and adds nothing itself; name it as target.\n"
     "NOOP: the stored memories already say this.\n"
     "First write one short sentence of reasoning, then the verdict."
 )
 
 _DECIDE_EXAMPLES = (
-    Message("user", "Stored memories:\n1. The user's favourite colour is blue\n2. The user has a dog\n\n"
-                    "New fact: The user's favourite colour is now red"),
-    Message("assistant", json.dumps({"reasoning": "Memory 1 is about the same thing, the favourite colour, and "
-                                     "the new fact changes it.", "verdict": "UPDATE", "target": "1"})),
-    Message("user", "Stored memories:\n1. The user plays the piano\n\nNew fact: The user is learning Spanish"),
-    Message("assistant", json.dumps({"reasoning": "The new fact is about something no memory mentions.",
-                                     "verdict": "ADD", "target": "none"})),
+    Message(
+        "user",
+        "Stored memories:\n1. The user's favourite colour is blue\n2. The user has a dog\n\n"
+        "New fact: The user's favourite colour is now red",
+    ),
+    Message(
+        "assistant",
+        json.dumps(
+            {
+                "reasoning": "Memory 1 is about the same thing, the favourite colour, and "
+                "the new fact changes it.",
+                "verdict": "UPDATE",
+                "target": "1",
+            }
+        ),
+    ),
+    Message(
+        "user", "Stored memories:\n1. The user plays the piano\n\nNew fact: The user is learning Spanish"
+    ),
+    Message(
+        "assistant",
+        json.dumps(
+            {
+                "reasoning": "The new fact is about something no memory mentions.",
+                "verdict": "ADD",
+                "target": "none",
+            }
+        ),
+    ),
 )
 
 
@@ -193,7 +216,9 @@ def ungrounded_words(fact: str, source: str, names: Sequence[str] = ()) -> list[
 
 def _content(fact: str, names: Sequence[str]) -> list[str]:
     who = {w for n in names for w in _WORD.findall(n.casefold())}
-    return [w for w in _WORD.findall(fact.casefold()) if w not in _FRAME_WORDS and w.removesuffix("'s") not in who]
+    return [
+        w for w in _WORD.findall(fact.casefold()) if w not in _FRAME_WORDS and w.removesuffix("'s") not in who
+    ]
 
 
 def grounded(fact: str, source: str, names: Sequence[str] = ()) -> bool:
@@ -311,7 +336,9 @@ class MemoryController:
         episode = max([(int(data["episode_importance"]) - 1) / 4.0, *(imp for _, imp in facts)])
         return facts, episode
 
-    def decide(self, candidate: str, neighbours: Sequence[tuple[MemoryRecord, float]]) -> tuple[Verdict, str, str]:
+    def decide(
+        self, candidate: str, neighbours: Sequence[tuple[MemoryRecord, float]]
+    ) -> tuple[Verdict, str, str]:
         """(verdict, target id or "", reasoning) for a candidate similar to stored memories."""
         if self.chat is None:
             return "ADD", "", "no model to compare with; kept"
@@ -330,7 +357,9 @@ class MemoryController:
         return verdict, target, str(data["reasoning"])
 
     # ------------------------------------------------------------------------------------- the turn
-    def process(self, turn: MemoryTurn, *, embed: Embed, nearest: Nearest, find_hash: FindHash) -> list[WriteOp]:
+    def process(
+        self, turn: MemoryTurn, *, embed: Embed, nearest: Nearest, find_hash: FindHash
+    ) -> list[WriteOp]:
         """All decisions for one turn: the episode first, then each candidate fact."""
         from m2hri_edge.memory.records import content_hash
 
@@ -348,7 +377,17 @@ class MemoryController:
                 continue
             near = nearest(kind, turn.user_id, vec, self.neighbours)
             if near and near[0][1] >= self.dedup_similarity:
-                ops.append(WriteOp("NOOP", kind, text, importance, vec, near[0][0].id, f"near duplicate ({near[0][1]:.2f})"))
+                ops.append(
+                    WriteOp(
+                        "NOOP",
+                        kind,
+                        text,
+                        importance,
+                        vec,
+                        near[0][0].id,
+                        f"near duplicate ({near[0][1]:.2f})",
+                    )
+                )
                 continue
             related = [(r, s) for r, s in near if s >= self.related_similarity]
             if kind == "episodic" or not related:

@@ -543,7 +543,7 @@ def scenario_recall(
 
 
 # ------------------------------------------------------------------------------------------------ CLI
-def register_eval(eval_subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register_eval(eval_subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Adds ``m2hri eval memory`` to the ``eval`` command group."""
     p = eval_subparsers.add_parser("memory", help="LoCoMo evidence recall@k (dense, lexical, hybrid) and answer F1")
     p.add_argument("--data", type=Path, default=None, help=f"a folder holding {LOCOMO_FILE} (the eval/memory layout)")

@@ -57,7 +57,7 @@ class VectorIndex:
     def __init__(self, dim: int, params: IndexParams = IndexParams()) -> None:
         self.dim = dim
         self.params = params
-        self.kind = "flat" if params.kind in ("auto", "ivf") else params.kind
+        self.kind: Literal["flat", "hnsw", "ivf"] = "flat" if params.kind in ("auto", "ivf") else params.kind
         self._index = self._make(self.kind, None)
 
     def __len__(self) -> int:
@@ -78,7 +78,11 @@ class VectorIndex:
             quantizer = faiss.IndexFlatIP(self.dim)
             index = faiss.IndexIVFFlat(quantizer, self.dim, nlist, faiss.METRIC_INNER_PRODUCT)
             rng = np.random.default_rng(0)
-            sample = train if train.shape[0] <= 64 * nlist else train[rng.choice(train.shape[0], 64 * nlist, replace=False)]
+            sample = (
+                train
+                if train.shape[0] <= 64 * nlist
+                else train[rng.choice(train.shape[0], 64 * nlist, replace=False)]
+            )
             index.train(np.ascontiguousarray(sample, dtype=np.float32))
             index.nprobe = self.params.ivf_nprobe
             return index

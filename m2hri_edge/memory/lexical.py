@@ -62,8 +62,8 @@ class BM25:
     def __init__(self, k1: float = 1.2, b: float = 0.75) -> None:
         self.k1 = k1
         self.b = b
-        self._rows: dict[str, array] = {}
-        self._tfs: dict[str, array] = {}
+        self._rows: dict[str, array[int]] = {}
+        self._tfs: dict[str, array[float]] = {}
         # term -> (document numbers ascending, each document's score contribution); valid while no
         # document is added (every add changes idf and the average length, so it clears this)
         self._contrib: dict[str, tuple[np.ndarray, np.ndarray]] = {}

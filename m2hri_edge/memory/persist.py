@@ -5,14 +5,14 @@ Layout of a table directory::
     snapshot.m2m   magic, header JSON, records (JSON lines), float32 vectors, SHA-256 of all before it
     journal.log    framed operations (u32 length, u32 CRC-32, payload) appended after the snapshot
 
-Every operation carries a sequence number; the snapshot records the last one it contains, so a crash
-between writing a snapshot and truncating the journal replays nothing twice. A snapshot is written to a
-temporary name, fsynced and renamed, so a reader sees the old or the new one, never half of either. A
-vector travels in the same journal frame (or the same snapshot) as its record, so a crash can never pair a
-vector with another record's metadata. An UPDATE (the new record and its predecessor marked superseded)
-is one frame too, so a crash keeps exactly one of the two recalled; a store left half-updated by the
-former two-frame format is repaired when it is opened. A frame torn at the end of the journal (the write in flight when the
-process died) is dropped; damage anywhere else is an error naming the file.
+Every operation carries a sequence number; the snapshot records the last one it contains, so a crash between
+writing a snapshot and truncating the journal replays nothing twice. A snapshot is written to a temporary
+name, fsynced and renamed, so a reader sees the old or the new one, never half of either. A vector travels in
+the same journal frame (or the same snapshot) as its record, so a crash can never pair a vector with another
+record's metadata. An UPDATE (the new record and its predecessor marked superseded) is one frame too, so a
+crash keeps exactly one of the two recalled; a store left half-updated by the former two-frame format is
+repaired when it is opened. A frame torn at the end of the journal (the write in flight when the process died)
+is dropped; damage anywhere else is an error naming the file.
 
 This module needs only numpy: it is what the crash test's writer process imports.
 """
@@ -144,7 +144,8 @@ class Table:
         self.seq = 0
         self.snapshot_seq = 0
         self.journal_ops = 0
-        # rows 0..snapshot_count-1 came from the snapshot whose SHA-256 is snapshot_digest (index caches key on it)
+        # rows 0..snapshot_count-1 came from the snapshot whose
+        # SHA-256 is snapshot_digest (index caches key on it)
         self.snapshot_count = 0
         self.snapshot_digest = ""
         # bumped whenever rows are renumbered (a snapshot dropped tombstones): derived indexes rebuild
@@ -347,7 +348,9 @@ class Table:
         if kind == "add":
             recs = [MemoryRecord.from_dict(r) for r in op["records"]]
             if vecs is None or vecs.shape[0] != len(recs):
-                raise CorruptStoreError(f"{self.journal_path}: add at seq {op['seq']} has no matching vectors")
+                raise CorruptStoreError(
+                    f"{self.journal_path}: add at seq {op['seq']} has no matching vectors"
+                )
             self._grow(len(recs))
             for rec, vec in zip(recs, vecs, strict=True):
                 if rec.id in self.row_of:
@@ -431,7 +434,9 @@ class Table:
         for rid, ch in changes.items():
             bad = set(ch) - MUTABLE_FIELDS
             if bad:
-                raise ValueError(f"cannot change {sorted(bad)} of memory {rid!r}; mutable: {sorted(MUTABLE_FIELDS)}")
+                raise ValueError(
+                    f"cannot change {sorted(bad)} of memory {rid!r}; mutable: {sorted(MUTABLE_FIELDS)}"
+                )
 
     def update(self, changes: dict[str, dict[str, Any]]) -> None:
         """Changes mutable fields (``last_accessed``, ``status``, ``superseded_by``, ``importance``)."""
@@ -488,7 +493,13 @@ class Table:
             tmp = self.snapshot_path.with_suffix(".m2m.tmp")
             digest = hashlib.sha256()
             with _private_open(tmp) as fh:
-                for part in (MAGIC, _U64.pack(len(header)), header, meta, np.ascontiguousarray(vecs, "<f4").data):
+                for part in (
+                    MAGIC,
+                    _U64.pack(len(header)),
+                    header,
+                    meta,
+                    np.ascontiguousarray(vecs, "<f4").data,
+                ):
                     fh.write(part)
                     digest.update(part)
                 fh.write(digest.digest())

@@ -25,8 +25,24 @@ from m2hri_edge.memory.persist import JOURNAL_NAME, SNAPSHOT_NAME
 REDACTED = "[forgotten]"
 # string fields that say what happened, never what anyone said: kept in a forgotten user's turns
 _KEEP_KEYS = frozenset(
-    {"type", "agent", "agents", "selected", "speakers", "robot_id", "name", "rule", "reasons", "kind", "source",
-     "status", "mode", "control", "memory_kind", "session_id"}
+    {
+        "type",
+        "agent",
+        "agents",
+        "selected",
+        "speakers",
+        "robot_id",
+        "name",
+        "rule",
+        "reasons",
+        "kind",
+        "source",
+        "status",
+        "mode",
+        "control",
+        "memory_kind",
+        "session_id",
+    }
 )
 # session bookkeeping written at a turn number without belonging to that turn's user
 _NOT_A_TURN = frozenset({"session_start", "session_end"})

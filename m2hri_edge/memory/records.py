@@ -44,7 +44,8 @@ FIRST_PERSON = re.compile(r"\b(I|me|my|mine|myself)\b", re.I)
 _QUOTE = re.compile(r'^(?P<who>[^"]+?) said: "(?P<said>[^"]*)"')
 # an imperative that asks for something: "Suggest a hobby for me.", "Please recommend a film."
 REQUEST = re.compile(r"^\W*(?:please\s+)?(?:suggest|recommend|tell|remind|pick|choose|name|give)\b", re.I)
-# a question or request about the user: "What do I like?", "What should we eat tonight?", "Suggest a hobby for me."
+# a question or request about the user: "What do I like?",
+# "What should we eat tonight?", "Suggest a hobby for me."
 _ABOUT_US = re.compile(r"\b(I|me|my|mine|myself|we|us|our)\b", re.I)
 _SENTENCE = re.compile(r"[^.!?]+[.!?]*")
 _THE_USER = re.compile(r"\b[Tt]he user\b")
@@ -52,11 +53,34 @@ _THE_USER = re.compile(r"\b[Tt]he user\b")
 _INVERTED = re.compile(r"\b(do|don't|am|have|haven't|was|did|didn't|can|could|will|would|should)\s+I\b", re.I)
 # "I" then its verb, perhaps after adverbs: "I really love" -> "Ruth really loves"; the word "I" only, not
 # the capital that opens "In", "It", "If" or a name put in before it ("Ines" became "Inesnes")
-_SUBJECT = re.compile(r"\bI\b((?:\s+(?:really|also|just|always|usually|often|never|mostly|absolutely|honestly|totally|"
-                      r"actually|still|sometimes|rarely|especially|truly|definitely|mainly|generally|normally|even))*)"
-                      r"(?:\s+([A-Za-z][A-Za-z']*))?")
-_SAME_FORM = {"can", "could", "will", "would", "shall", "should", "may", "might", "must", "can't", "cannot", "won't",
-              "wouldn't", "couldn't", "shouldn't", "did", "didn't", "was", "wasn't", "had", "hadn't"}
+_SUBJECT = re.compile(
+    r"\bI\b((?:\s+(?:really|also|just|always|usually|often|never|mostly|absolutely|honestly|totally|"
+    r"actually|still|sometimes|rarely|especially|truly|definitely|mainly|generally|normally|even))*)"
+    r"(?:\s+([A-Za-z][A-Za-z']*))?"
+)
+_SAME_FORM = {
+    "can",
+    "could",
+    "will",
+    "would",
+    "shall",
+    "should",
+    "may",
+    "might",
+    "must",
+    "can't",
+    "cannot",
+    "won't",
+    "wouldn't",
+    "couldn't",
+    "shouldn't",
+    "did",
+    "didn't",
+    "was",
+    "wasn't",
+    "had",
+    "hadn't",
+}
 # irregular third-person forms, after "I" and before it in a question ("am I" -> "is Ruth")
 _VERB_FORMS = {"do": "does", "don't": "doesn't", "am": "is", "have": "has", "haven't": "hasn't", "go": "goes"}
 
@@ -155,7 +179,9 @@ class MemoryRecord:
         if self.kind not in KINDS:
             raise ValueError(f"memory kind {self.kind!r} is not allowed; use one of {', '.join(KINDS)}")
         if self.status not in STATUSES:
-            raise ValueError(f"memory status {self.status!r} is not allowed; use one of {', '.join(STATUSES)}")
+            raise ValueError(
+                f"memory status {self.status!r} is not allowed; use one of {', '.join(STATUSES)}"
+            )
         if not self.user_id:
             raise ValueError("a memory needs a user_id")
         if not self.text.strip():
@@ -227,7 +253,12 @@ class MemoryHit:
         return str(self.provenance.get("id", ""))
 
     def to_dict(self) -> dict[str, Any]:
-        return {"text": self.text, "kind": self.kind, "score": self.score, "provenance": dict(self.provenance)}
+        return {
+            "text": self.text,
+            "kind": self.kind,
+            "score": self.score,
+            "provenance": dict(self.provenance),
+        }
 
 
 @dataclass(frozen=True)
@@ -430,5 +461,6 @@ def asks_about_user(words: str) -> bool:
 
 
 def stated_sentences(text: str) -> list[str]:
-    """The sentences of ``text`` that are not questions: a question asks about facts, it does not state them."""
+    """The sentences of ``text`` that are not questions: a
+    question asks about facts, it does not state them."""
     return [s for raw in _SENTENCE.findall(text) if (s := raw.strip()) and not s.endswith("?")]

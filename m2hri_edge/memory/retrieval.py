@@ -92,7 +92,9 @@ def fuse(
         relevance = f.rrf / best
         age_h = max(0.0, now - rec.last_accessed) / 3600.0
         recency = math.pow(0.5, age_h / weights.recency_half_life_h)
-        score = weights.relevance * relevance + weights.recency * recency + weights.importance * rec.importance
+        score = (
+            weights.relevance * relevance + weights.recency * recency + weights.importance * rec.importance
+        )
         scored.append((score, relevance, recency, f))
     # hits (and their provenance) are built for the top k only: fusion sees up to 2 x candidates per store
     scored.sort(key=lambda x: -x[0])

@@ -31,7 +31,7 @@ class _Scope:
 
     dense: VectorIndex
     lexical: BM25 = field(default_factory=BM25)
-    rows: array = field(default_factory=lambda: array("q"))
+    rows: array[int] = field(default_factory=lambda: array("q"))
     inactive: int = 0
 
     def __len__(self) -> int:
@@ -126,7 +126,7 @@ class MemoryStore:
             valid = old >= 0
             new = np.full(old.shape, -1, dtype=np.int64)
             new[valid] = remap[old[valid]]
-            scope.rows = array("q", new.tolist())
+            scope.rows = array("q", new.tolist())  # type: ignore[call-overload]  # stubs: tolist() is int
             if not np.any(new >= 0):
                 del self.scopes[user]
 
@@ -165,7 +165,9 @@ class MemoryStore:
                 raise ValueError(f"a {rec.kind} memory cannot go into the {self.kind} store")
             # one journal frame: a crash keeps the old fact or its replacement recalled, never both
             rows = self.table.add(
-                [rec], vector.reshape(1, -1), changes={old_id: {"status": "superseded", "superseded_by": new.id}}
+                [rec],
+                vector.reshape(1, -1),
+                changes={old_id: {"status": "superseded", "superseded_by": new.id}},
             )
             if rec.status == "active":
                 self._index_rows(rec.user_id, rows)
@@ -291,7 +293,9 @@ class MemoryStore:
         """Id of an active memory with exactly this content hash."""
         return self.hashes.get(hash_)
 
-    def search(self, query_vec: np.ndarray | None, query_text: str | None, users: Sequence[str], n: int) -> Candidates:
+    def search(
+        self, query_vec: np.ndarray | None, query_text: str | None, users: Sequence[str], n: int
+    ) -> Candidates:
         """Up to ``n`` active candidates per signal from the given user scopes."""
         dense: list[tuple[MemoryRecord, float]] = []
         lexical: list[tuple[MemoryRecord, float]] = []

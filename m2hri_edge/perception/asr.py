@@ -237,8 +237,11 @@ class Transcriber:
         window = max(self.window_min_s, speech_s + self.window_margin_s)
         return window if window < 30.0 else None
 
-    def _decode_window(self, speech: np.ndarray, window_s: float, start_s: float, end_s: float) -> Segment | None:
-        """One greedy decode of ``speech`` in a ``window_s`` encoder window; None when it is not to be trusted."""
+    def _decode_window(
+        self, speech: np.ndarray, window_s: float, start_s: float, end_s: float
+    ) -> Segment | None:
+        """One greedy decode of ``speech`` in a ``window_s``
+        encoder window; None when it is not to be trusted."""
         import ctranslate2
         from faster_whisper.audio import pad_or_trim
         from faster_whisper.tokenizer import Tokenizer
@@ -246,7 +249,10 @@ class Transcriber:
         model = self._model
         if self._tokenizer is None:
             self._tokenizer = Tokenizer(
-                model.hf_tokenizer, model.model.is_multilingual, task="transcribe", language=self.language or "en"
+                model.hf_tokenizer,
+                model.model.is_multilingual,
+                task="transcribe",
+                language=self.language or "en",
             )
         tok = self._tokenizer
         frames = pad_or_trim(model.feature_extractor(speech), int(window_s * 100))
@@ -305,7 +311,7 @@ class Transcriber:
             if short is not None:
                 speech_s, window_s, seg = short
                 text = seg.text if seg is not None and not seg.rejected else ""
-                segments = () if seg is None else (seg,)
+                segments: tuple[Segment, ...] = () if seg is None else (seg,)
                 info = TranscriptInfo(
                     duration, speech_s, time.perf_counter() - t0, segments, self.language or "", window_s
                 )

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from m2hri_edge.perception.audio import SAMPLE_RATE, read_wav
+from m2hri_edge.types import VisualCues
 
 REPO = Path(__file__).resolve().parents[2]
 SPEECH = REPO / "tests" / "fixtures" / "speech"
@@ -42,7 +43,8 @@ def bench_asr(models: list[str], threads: int) -> list[str]:
     clips = [np.concatenate([read_wav(SPEECH / n) for n in names]) for names in (users[3:6], users)]
     lengths = " and ".join(f"{c.size / SAMPLE_RATE:.1f} s" for c in clips)
     rows = [
-        f"| model | encoder window | WER, {len(lines)} sentences, names as hotwords (as Perception runs it) | "
+        f"| model | encoder window | WER, {len(lines)} "
+        "sentences, names as hotwords (as Perception runs it) | "
         f"WER without hotwords | RTF per command p50 / p90 | commands redone in 30 s | RTF on {lengths} "
         "clips (best of 3) | load s |",
         "|---|---|---|---|---|---|---|---|",
@@ -52,7 +54,9 @@ def bench_asr(models: list[str], threads: int) -> list[str]:
             t0 = time.perf_counter()
             plain = Transcriber(resolve_model(name), threads=threads, window_margin_s=margin)
             load = time.perf_counter() - t0
-            asr = Transcriber(resolve_model(name), threads=threads, hotwords=["Nova", "Orion"], window_margin_s=margin)
+            asr = Transcriber(
+                resolve_model(name), threads=threads, hotwords=["Nova", "Orion"], window_margin_s=margin
+            )
             asr.transcribe(lines[0][0])  # warm-up: the first call allocates
             pairs, rtfs, redone = [], [], 0
             for path, ref in lines:
@@ -63,8 +67,10 @@ def bench_asr(models: list[str], threads: int) -> list[str]:
             plain_wer = word_error_rate([(ref, plain.transcribe(path)[0]) for path, ref in lines])
             long_rtf = " / ".join(f"{min(asr.transcribe(c)[1].rtf for _ in range(3)):.3f}" for c in clips)
             rows.append(
-                f"| {name} | {label} | {word_error_rate(pairs):.1%} | {plain_wer:.1%} | {_pct(rtfs, 50):.3f} / "
-                f"{_pct(rtfs, 90):.3f} | {f'{redone}/{len(lines)}' if margin else '-'} | {long_rtf} | {load:.2f} |"
+                f"| {name} | {label} | {word_error_rate(pairs):.1%} "
+                f"| {plain_wer:.1%} | {_pct(rtfs, 50):.3f} / "
+                f"{_pct(rtfs, 90):.3f} | {f'{redone}/{len(lines)}' if margin else '-'} "
+                f"| {long_rtf} | {load:.2f} |"
             )
     return rows
 
@@ -104,7 +110,7 @@ def bench_cues(repeats: int) -> list[str]:
     ]
     ex, faces_only = CueExtractor(), CueExtractor(pointing=False)
 
-    def times_ms(extractor: CueExtractor, frame: np.ndarray) -> tuple[list[float], object]:
+    def times_ms(extractor: CueExtractor, frame: np.ndarray) -> tuple[list[float], VisualCues]:
         extractor.analyse(frame)
         reports = [extractor.analyse(frame) for _ in range(repeats)]
         return [r.elapsed_s * 1000 for r in reports], reports[-1].cues
@@ -114,7 +120,7 @@ def bench_cues(repeats: int) -> list[str]:
         plain, _ = times_ms(faces_only, frame)
         rows.append(
             f"| {label} | {_pct(times, 50):.1f} | {_pct(times, 90):.1f} | {_pct(plain, 50):.1f} | "
-            f"faces={cues.faces} facing={cues.user_facing} gesture={cues.gesture} |"  # type: ignore[attr-defined]
+            f"faces={cues.faces} facing={cues.user_facing} gesture={cues.gesture} |"
         )
     if not math.isnan(render_s):
         rows.append(
@@ -155,7 +161,8 @@ def bench_barge_in() -> list[str]:
         return det.triggered_s
 
     rows = [
-        "| robot voice | mode | false alarms, echo only (18 rooms) | user vs echo | fired | reaction p50 s | p90 s |",
+        "| robot voice | mode | false alarms, echo only (18 "
+        "rooms) | user vs echo | fired | reaction p50 s | p90 s |",
         "|---|---|---|---|---|---|---|",
     ]
     for name in ("robot_01", "robot_02"):
@@ -179,7 +186,8 @@ def bench_barge_in() -> list[str]:
                 p50 = f"{_pct(delays, 50):.2f}" if delays else "-"
                 p90 = f"{_pct(delays, 90):.2f}" if delays else "-"
                 rows.append(
-                    f"| {name} | {'playback reference' if with_ref else 'no reference'} | {false}/{len(rooms)} | "
+                    f"| {name} | {'playback reference' if with_ref else 'no reference'} "
+                    f"| {false}/{len(rooms)} | "
                     f"{20 * math.log10(gain / 0.5):+.0f} dB | {len(delays)}/{len(users)} | {p50} | {p90} |"
                 )
     return rows
@@ -255,7 +263,8 @@ def main(argv: list[str] | None = None) -> int:
         print("\n".join(bench_endpointing()))
     if "barge-in" in args.only:
         print(
-            "\n### Barge-in (trigger_ms = 200; robot echo through a simulated room, 14 dB direct-to-reverberant)\n"
+            "\n### Barge-in (trigger_ms = 200; robot echo through "
+            "a simulated room, 14 dB direct-to-reverberant)\n"
         )
         print("\n".join(bench_barge_in()))
     return 0

@@ -123,7 +123,7 @@ class CueExtractor:
         except ImportError as exc:
             raise ImportError(f"camera cues need OpenCV: pip install 'm2hri-edge[vision]' ({exc})") from None
         self._cv2 = cv2
-        root = cv2.data.haarcascades
+        root = cv2.data.haarcascades  # type: ignore[attr-defined]  # cv2.data is missing from its stubs
         self._frontal = cv2.CascadeClassifier(root + "haarcascade_frontalface_default.xml")
         self._profile = cv2.CascadeClassifier(root + "haarcascade_profileface.xml")
         if self._frontal.empty() or self._profile.empty():

@@ -115,7 +115,7 @@ def _listen(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Adds the perception subcommands to the ``m2hri`` parser."""
     p = subparsers.add_parser("transcribe", help="print what the speech recognizer hears in WAV files")
     p.add_argument("files", nargs="+", metavar="FILE.wav", help="audio files (WAV; other formats via av)")

@@ -47,7 +47,8 @@ _NEGATED = re.compile(r"\b(?:don't|do not|never|not|didn't|did not|doesn't|won't
 _OPENERS = frozenset(
     """hi hello hey hiya howdy greetings good morning afternoon evening day there yes yeah yep ok okay oh well
     so and sorry um uh er hm hmm right robots robot everyone everybody both of you all guys folks again
-    dear let me introduce myself allow first nice to meet you pleased thanks thank alright cool great""".split()
+    dear let me introduce myself allow first nice to meet you pleased thanks thank alright cool
+    great""".split()
 )
 _GREETINGS = frozenset("hi hello hey hiya howdy greetings morning afternoon evening".split())
 # words that may follow a name without making it part of a longer phrase ("I'm Alice's mother")

@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from m2hri_edge.perception.identity import IdentityTracker, user_slug
 
@@ -48,19 +49,21 @@ class IdentityFigures:
         )
 
 
-def load_set(path: str | Path) -> list[dict]:
+def load_set(path: str | Path) -> list[dict[str, Any]]:
     """The labelled lines of a JSONL file."""
     rows = []
     for n, raw in enumerate(Path(path).read_text(encoding="utf-8").splitlines(), 1):
         if raw.strip():
             row = json.loads(raw)
-            if not isinstance(row.get("text"), str) or not (row.get("name") is None or isinstance(row["name"], str)):
+            if not isinstance(row.get("text"), str) or not (
+                row.get("name") is None or isinstance(row["name"], str)
+            ):
                 raise ValueError(f"{path}:{n}: needs text and name (a string or null)")
             rows.append(row)
     return rows
 
 
-def evaluate(rows: list[dict], robots: tuple[str, ...] = ROBOTS) -> IdentityFigures:
+def evaluate(rows: list[dict[str, Any]], robots: tuple[str, ...] = ROBOTS) -> IdentityFigures:
     """Runs every line through a fresh tracker (default user ``participant``)."""
     figures = IdentityFigures()
     for row in rows:

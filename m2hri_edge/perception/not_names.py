@@ -62,7 +62,9 @@ wife husband friend colleague boss guest visitor participant user human person m
 kid child adult retiree robot robots
 """
 
-_INING = frozenset({"sterling", "irving", "channing", "manning", "fleming", "browning", "ming", "bing", "king"})
+_INING = frozenset(
+    {"sterling", "irving", "channing", "manning", "fleming", "browning", "ming", "bing", "king"}
+)
 
 NOT_NAMES = frozenset((_FUNCTION + _STATES + _TIME + _PEOPLE).split())
 

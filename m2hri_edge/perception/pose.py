@@ -153,7 +153,9 @@ class PoseEstimator:
 
     def __init__(self, model_complexity: int = 1, min_detection_confidence: float = 0.5) -> None:
         if model_complexity != 1:
-            raise ValueError("only model_complexity=1 is bundled in the mediapipe wheel (0 and 2 are downloaded)")
+            raise ValueError(
+                "only model_complexity=1 is bundled in the mediapipe wheel (0 and 2 are downloaded)"
+            )
         os.environ.setdefault("GLOG_minloglevel", "2")  # MediaPipe's C++ logging on stderr
         try:
             from mediapipe.python.solutions import pose

@@ -5,24 +5,25 @@ stays above an adaptive noise floor for ``onset_ms``, and ends after ``end_silen
 floor is calibrated on the first frames and then follows the room (falls fast, rises slowly), so a
 stationary fan or hiss never opens an utterance.
 
-:class:`BargeInDetector` answers one question while a robot is talking: is the *user* speaking too?
-The microphone also hears the robot, so a plain level test would let the robot interrupt itself. When
-the robot's playback signal is available (the reference), the detector estimates the echo path from
-reference to microphone (a coarse delay by cross-correlation, then a short FIR filter fitted by
-recursive least squares while only the robot talks) and subtracts the predicted echo. What is left is
-the user plus an echo residual, mostly the room's reverberation beyond the filter. That tail outlives
-each syllable, so the residual is judged against the echo's envelope (its peak over the last
-``envelope_ms``) less a learned echo return loss enhancement (ERLE); user speech is residual energy
-``margin_db`` above that expectation, sustained for ``trigger_ms``. Adaptation freezes while the user talks (double-talk), so the user's voice is not
-learned as echo. Without a reference it falls back to requiring the microphone to be ``margin_db``
-louder than the robot's own level measured during warm-up (``no_ref_margin_db``), which is weaker:
-a user speaking at the robot's level is not heard (docs/BENCHMARKS.md has the figures).
+:class:`BargeInDetector` answers one question while a robot is talking: is the *user* speaking too? The
+microphone also hears the robot, so a plain level test would let the robot interrupt itself. When the robot's
+playback signal is available (the reference), the detector estimates the echo path from reference to
+microphone (a coarse delay by cross-correlation, then a short FIR filter fitted by recursive least squares
+while only the robot talks) and subtracts the predicted echo. What is left is the user plus an echo residual,
+mostly the room's reverberation beyond the filter. That tail outlives each syllable, so the residual is judged
+against the echo's envelope (its peak over the last ``envelope_ms``) less a learned echo return loss
+enhancement (ERLE); user speech is residual energy ``margin_db`` above that expectation, sustained for
+``trigger_ms``. Adaptation freezes while the user talks (double-talk), so the user's voice is not learned as
+echo. Without a reference it falls back to requiring the microphone to be ``margin_db`` louder than the
+robot's own level measured during warm-up (``no_ref_margin_db``), which is weaker: a user speaking at the
+robot's level is not heard (docs/BENCHMARKS.md has the figures).
 """
 
 from __future__ import annotations
 
 import contextlib
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -374,6 +375,7 @@ class BargeInDetector:
             :meth:`robot_started`).
         """
         mic_frames = self._mic_buf.push(to_mono_float(mic, self.sample_rate))
+        ref_frames: Sequence[np.ndarray | None]
         if reference is not None:
             ref_frames = self._ref_buf.push(to_mono_float(reference, self.sample_rate))
             if len(ref_frames) != len(mic_frames):

@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 from collections import deque
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -22,7 +23,7 @@ class SourceError(ValueError):
     """An image, video or camera that cannot be read."""
 
 
-def _cv2():
+def _cv2() -> Any:
     try:
         import cv2
     except ImportError as exc:

@@ -13,7 +13,7 @@ import json
 import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from m2hri_edge.backends.base import BackendError, ChatBackend, Message, PrefillChat, StreamingChat
 from m2hri_edge.config import Personality, PlannerConfig
@@ -356,10 +356,10 @@ class Planner:
                     continue
                 log.warning("%s: no valid policy after %d attempts: %s", name, attempts, problems)
                 return Policy(name, placed, attempts, fallback=True, errors=tuple(errors), raw="\n".join(raws))
-            parsed = tuple(action_without_cut_sentence(a, max_chars) for a in parsed)
-            parsed = tuple(drop_echoed_sentences(a, previous, user, request.observation.text, keys,
-                                                  request.said_before) for a in parsed if a is not None)
-            parsed = tuple(a for a in parsed if a is not None)
+            whole = tuple(action_without_cut_sentence(a, max_chars) for a in parsed)
+            fresh = tuple(drop_echoed_sentences(a, previous, user, request.observation.text, keys,
+                                                request.said_before) for a in whole if a is not None)
+            parsed = tuple(a for a in fresh if a is not None)
             parsed = tuple(respelt(a, request.stated, keys, request.observation.text) for a in parsed)
             speech = " ".join(str(a.params["text"]) for a in parsed if a.name == "speak")
             broken = character_violations(speech)
@@ -446,7 +446,7 @@ class Planner:
             retry: tuple[str, list[str]] | None = None
             if opening:
                 assert isinstance(self.chat, PrefillChat)
-                extra: dict[str, object] = {"avoid": avoid} if avoid else {}
+                extra: dict[str, Any] = {"avoid": avoid} if avoid else {}
                 if temperature == 0.0 and (contrast := self.guided_contrast(name, personality, messages)):
                     extra.update(contrast=contrast, guidance=self.cfg.persona_guidance)
                 stream = self.chat.stream_after(opening, messages, schema=schema, max_tokens=max_tokens,

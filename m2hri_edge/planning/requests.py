@@ -252,7 +252,7 @@ def _heard_names(sentence: str, named: Mapping[str, float], names: Mapping[str, 
     from m2hri_edge.coordination.addressing import name_similarity
 
     words = re.findall(r"[A-Za-z']+", sentence)
-    heard = []
+    heard: list[str] = []
     for agent in named:
         for alias in names.get(agent, (agent,)):
             heard.extend(w for w in words if name_similarity(w.lower(), alias.lower()) >= 0.78)

@@ -155,7 +155,7 @@ class PolicyStream:
             text = without_cut_sentence(text, self.max_chars)
         if self._said_up_to is not None:
             # the first sentence went out already; JSON escapes never straddle the split (a space)
-            first = _decode(self.text[self._speech_start : self._said_up_to]) or ""  # type: ignore[index]
+            first = _decode(self.text[self._speech_start : self._said_up_to]) or ""
             self._speech_start = self._said_up_to = None
             text = text[len(first) :]
         text = text.strip()

@@ -109,8 +109,10 @@ class Block:
     def variations(self, n: int, seed: int = 0, agents: Sequence[str] = ("Nova", "Orion")) -> list[Variation]:
         """The first ``n`` variations for ``seed``; the same arguments always give the same scripts."""
         if len(agents) != 2:
-            raise BlockError(f"{self.path}: the study blocks need exactly two robots, the config has {list(agents)}")
-        return [self._variation(i, seed, tuple(agents)) for i in range(n)]
+            raise BlockError(
+                f"{self.path}: the study blocks need exactly two robots, the config has {list(agents)}"
+            )
+        return [self._variation(i, seed, (agents[0], agents[1])) for i in range(n)]
 
     def _variation(self, index: int, seed: int, agents: tuple[str, str]) -> Variation:
         # a string seed hashes deterministically (random.seed version 2), unlike hash() of a tuple
@@ -124,7 +126,8 @@ class Block:
 
     def _personality(self, index: int, seed: int, agents: tuple[str, str], rng: random.Random,
                      values: dict[str, str]) -> Variation:
-        # counterbalanced: the high robot alternates with the variation, so a judge cannot win by name or order
+        # counterbalanced: the high robot alternates with the
+        # variation, so a judge cannot win by name or order
         high, low = (agents[0], agents[1]) if index % 2 == 0 else (agents[1], agents[0])
         fill = {**values, "a": agents[0], "b": agents[1]}
         turns = tuple(StudyTurn(_fill(rng.choice(alts), fill, self.path), tuple(agents))
@@ -135,7 +138,9 @@ class Block:
             levels[high][trait], levels[low][trait] = HIGH, LOW
         # the control block has no high robot; its nominal label alternates the same way, so chance is 50%
         expected = {"trait": trait, "high": high, "low": low, "control": trait is None}
-        return Variation(self.name, "personality", index, seed, values["name"].lower(), (turns,), levels, expected)
+        return Variation(
+            self.name, "personality", index, seed, values["name"].lower(), (turns,), levels, expected
+        )
 
     def _memory(self, index: int, seed: int, rng: random.Random, values: dict[str, str]) -> Variation:
         cats = self.spec["categories"]
@@ -146,8 +151,11 @@ class Block:
         for cat in chosen:
             forms = rng.choice(cats[cat]["values"])
             value = forms[0]
-            line = _fill(rng.choice(cats[cat]["state"]), {"value": value, "Value": value[:1].upper() + value[1:]},
-                         self.path)
+            line = _fill(
+                rng.choice(cats[cat]["state"]),
+                {"value": value, "Value": value[:1].upper() + value[1:]},
+                self.path,
+            )
             stated.append(line)
             asked.append(StudyTurn(rng.choice(cats[cat]["ask"]), recall=tuple(forms)))
             prefs.append({"category": cat, "value": value, "forms": list(forms)})
@@ -198,7 +206,9 @@ def load_block(name: str, directory: Path = BLOCKS_DIR) -> Block:
         path = directory / f"{name}.yaml"
     if not path.is_file():
         known = sorted(p.stem for p in directory.glob("*.yaml")) if directory.is_dir() else []
-        raise BlockError(f"unknown block {name!r}; valid blocks: {', '.join(known) or '(none in ' + str(directory) + ')'}")
+        raise BlockError(
+            f"unknown block {name!r}; valid blocks: {', '.join(known) or '(none in ' + str(directory) + ')'}"
+        )
     try:
         data = yaml.safe_load(path.read_text(encoding="utf-8"))
     except yaml.YAMLError as exc:
@@ -211,19 +221,29 @@ def load_block(name: str, directory: Path = BLOCKS_DIR) -> Block:
     _check_spec(path, kind, data)
     conditions = data.get("conditions") or {"default": {}}
     if not isinstance(conditions, dict) or not all(isinstance(v, dict) for v in conditions.values()):
-        raise BlockError(f"{path}: conditions must map a condition name to config overrides (section -> table)")
-    return Block(str(data.get("name") or name), kind, str(data.get("description", "")), conditions, data, path)
+        raise BlockError(
+            f"{path}: conditions must map a condition name to config overrides (section -> table)"
+        )
+    return Block(
+        str(data.get("name") or name), kind, str(data.get("description", "")), conditions, data, path
+    )
 
 
 def _check_spec(path: Path, kind: str, data: Mapping[str, Any]) -> None:
     """Checks the keys each kind needs, so a bad file fails on load and not halfway through a run."""
     pools = data.get("pools")
-    if not isinstance(pools, dict) or not pools.get("name") or not all(isinstance(v, list) and v for v in pools.values()):
+    if (
+        not isinstance(pools, dict)
+        or not pools.get("name")
+        or not all(isinstance(v, list) and v for v in pools.values())
+    ):
         raise BlockError(f"{path}: pools: needs a non-empty list per key, including name (the user's names)")
     if kind == "personality":
         trait = data.get("trait")
         if trait is not None and trait not in TRAITS:
-            raise BlockError(f"{path}: trait: {trait!r} is not a Big Five trait; use one of {', '.join(TRAITS)} or null")
+            raise BlockError(
+                f"{path}: trait: {trait!r} is not a Big Five trait; use one of {', '.join(TRAITS)} or null"
+            )
         _check_turns(path, data.get("turns"), lambda t: t)
     elif kind == "memory":
         cats = data.get("categories")
@@ -235,7 +255,9 @@ def _check_spec(path: Path, kind: str, data: Mapping[str, Any]) -> None:
                     raise BlockError(f"{path}: categories.{cat}.{key}: needs a non-empty list")
         unknown = [c for c in data.get("required", []) if c not in cats]
         if unknown:
-            raise BlockError(f"{path}: required: {unknown[0]!r} is not a category; categories: {', '.join(cats)}")
+            raise BlockError(
+                f"{path}: required: {unknown[0]!r} is not a category; categories: {', '.join(cats)}"
+            )
         extra = data.get("extra", 0)
         if not isinstance(extra, int) or extra < 0 or extra > len(cats) - len(data.get("required", [])):
             raise BlockError(f"{path}: extra: {extra!r} must be 0..the number of categories not required")

@@ -97,7 +97,9 @@ def load_dialogue(path: str | Path) -> Dialogue:
         elif kind == "execution" and not rec.get("cue"):
             result = rec.get("result") or {}
             if result.get("ok") is False:
-                failed.add((int(rec.get("turn", 0)), str(result.get("agent")), json.dumps(result.get("action"))))
+                failed.add(
+                    (int(rec.get("turn", 0)), str(result.get("agent")), json.dumps(result.get("action")))
+                )
             elif turns and rec.get("turn") == turns[-1].turn:
                 executed.setdefault(turns[-1].turn, []).append(result)
     if session < 0:
@@ -115,7 +117,9 @@ def _read_records(path: Path) -> list[dict[str, Any]]:
 def _robot_line(file: str, turn: UserTurn, rec: dict[str, Any]) -> RobotLine:
     policy = rec.get("policy") or {}
     actions = [a for a in policy.get("actions") or [] if isinstance(a, dict)]
-    speech = " ".join(str((a.get("params") or {}).get("text", "")) for a in actions if a.get("name") == "speak")
+    speech = " ".join(
+        str((a.get("params") or {}).get("text", "")) for a in actions if a.get("name") == "speak"
+    )
     motions = tuple(a for a in actions if a.get("name") in _MOTIONS)
     return RobotLine(file, turn.session, turn.turn, str(rec.get("agent") or policy.get("agent") or ""),
                      speech.strip(), motions)

@@ -66,7 +66,9 @@ class RatedBot:
 def _parse_tag(tag: object, where: str) -> tuple[str, str]:
     parts = str(tag).split("_")
     if len(parts) != 3 or parts[0] not in DOMAINS or parts[1] not in ("high", "low"):
-        raise DataError(f"{where}: purposeId {tag!r} is not DOMAIN_high|low_N with DOMAIN one of {', '.join(DOMAINS)}")
+        raise DataError(
+            f"{where}: purposeId {tag!r} is not DOMAIN_high|low_N with DOMAIN one of {', '.join(DOMAINS)}"
+        )
     return DOMAINS[parts[0]], parts[1]
 
 
@@ -193,7 +195,10 @@ class FeatureCache:
                 if self._torn:  # end the torn line, so this record starts a line of its own
                     f.write("\n")
                     self._torn = False
-                f.write(json.dumps({"judge": judge, "conversation_id": conversation_id, "features": features}) + "\n")
+                f.write(
+                    json.dumps({"judge": judge, "conversation_id": conversation_id, "features": features})
+                    + "\n"
+                )
 
 
 def judge_features(bots: Sequence[RatedBot], judge: TraitJudge, *, progress: bool = True,
@@ -220,7 +225,9 @@ def judge_features(bots: Sequence[RatedBot], judge: TraitJudge, *, progress: boo
     return out, failures
 
 
-def agreement(bots: Sequence[RatedBot], feats: Sequence[Mapping[str, float] | None]) -> dict[str, dict[str, Any]]:
+def agreement(
+    bots: Sequence[RatedBot], feats: Sequence[Mapping[str, float] | None]
+) -> dict[str, dict[str, Any]]:
     """Per trait: AUC of every feature for prompted high vs low bots of that domain (``feature_auc``),
     the trait score's AUC (``auc``), and its Spearman rho with the human domain score."""
     from m2hri_edge.study.stats import auc, spearman
@@ -233,7 +240,9 @@ def agreement(bots: Sequence[RatedBot], feats: Sequence[Mapping[str, float] | No
         rated = [(b.human[trait], f[trait]) for b, f in rows if b.human is not None]
         entry: dict[str, Any] = {"n_high": len(high), "n_low": len(low), "n_rated": len(rated)}
         if high and low:
-            entry["feature_auc"] = {k: round(auc([h[k] for h in high], [lo[k] for lo in low]), 3) for k in high[0]}
+            entry["feature_auc"] = {
+                k: round(auc([h[k] for h in high], [lo[k] for lo in low]), 3) for k in high[0]
+            }
             entry["auc"] = entry["feature_auc"][trait]
         if len(rated) >= 3:
             rho = spearman([r[0] for r in rated], [r[1] for r in rated])
@@ -280,18 +289,23 @@ def validate(bots: Sequence[RatedBot], judges: Iterable[TraitJudge], *, progress
 
 def _table(figures: Mapping[str, Any], human: Mapping[str, float]) -> str:
     head = f"{'judge':12s}" + "".join(f"  {t}: AUC  rho " for t in TRAITS)
-    rows = [head, f"{'human':12s}" + "".join(f"  {t}: {human.get(t, float('nan')):.2f}      " for t in TRAITS),
-            f"{'(README)':12s}" + "".join(f"  {t}: {HUMAN_AUC_README[t]:.2f}      " for t in TRAITS)]
+    rows = [
+        head,
+        f"{'human':12s}" + "".join(f"  {t}: {human.get(t, float('nan')):.2f}      " for t in TRAITS),
+        f"{'(README)':12s}" + "".join(f"  {t}: {HUMAN_AUC_README[t]:.2f}      " for t in TRAITS),
+    ]
     for name, per_trait in figures["judges"].items():
         cells = []
         for t in TRAITS:
             e = per_trait[t]
-            cells.append(f"  {t}: {e.get('auc', float('nan')):.2f} {e.get('spearman_human', float('nan')):+.2f}")
+            cells.append(
+                f"  {t}: {e.get('auc', float('nan')):.2f} {e.get('spearman_human', float('nan')):+.2f}"
+            )
         rows.append(f"{name:12s}" + "".join(cells))
     return "\n".join(rows)
 
 
-def register_eval(eval_subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register_eval(eval_subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Adds ``m2hri eval personality`` to the ``eval`` command group."""
     p = eval_subparsers.add_parser("personality", help="validate the trait judges against prompted levels and human BFI-XS")
     p.add_argument("--data", type=Path, default=None, help=f"a folder holding {CONVERSATIONS} and {RATINGS} "
@@ -304,7 +318,9 @@ def register_eval(eval_subparsers: argparse._SubParsersAction) -> None:  # type:
     p.add_argument("--judges", default=",".join(DEFAULT_JUDGES),
                    help=f"comma-separated judges, of: {', '.join(JUDGE_NAMES)} "
                         "(default: those needing no chat model, the lexicon and embedding judges)")
-    p.add_argument("--limit", type=int, default=None, help="first N bots, cycling through domain/level (quick run)")
+    p.add_argument(
+        "--limit", type=int, default=None, help="first N bots, cycling through domain/level (quick run)"
+    )
     p.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
     p.add_argument("--cache", type=Path, default=None,
                    help="JSONL of judged bots: reused and appended, so an interrupted or larger run resumes")

@@ -54,7 +54,8 @@ class TraitJudge(Protocol):
 
     Example:
         >>> judge = make_judge("style")
-        >>> judge.score(["Wow, hello everyone!!", "I love meeting new people!"])["E"] > judge.score(["Okay."])["E"]
+        >>> lively = judge.score(["Wow, hello everyone!!", "I love meeting new people!"])
+        >>> lively["E"] > judge.score(["Okay."])["E"]
         True
     """
 
@@ -148,7 +149,8 @@ _EMPATH_POS_NEG: dict[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
     "O": (("art", "music", "reading", "writing", "philosophy", "science", "exotic", "magic"), ()),
 }
 _EMPATH_FORMULA: Formula = {
-    t: tuple((c, 1.0) for c in pos) + tuple((c, -1.0) for c in neg) for t, (pos, neg) in _EMPATH_POS_NEG.items()
+    t: tuple((c, 1.0) for c in pos) + tuple((c, -1.0) for c in neg)
+    for t, (pos, neg) in _EMPATH_POS_NEG.items()
 }
 
 
@@ -319,7 +321,9 @@ def bfi_trait_scores(answers: Sequence[float]) -> dict[str, float]:
 
 _BFI_SYSTEM = ("You are a careful personality rater. You read what one speaker said and rate the speaker "
                "on a questionnaire. Judge only from how the speaker talks.")
-_BFI_SCALE = "1 = disagree strongly, 2 = disagree a little, 3 = neutral, 4 = agree a little, 5 = agree strongly"
+_BFI_SCALE = (
+    "1 = disagree strongly, 2 = disagree a little, 3 = neutral, 4 = agree a little, 5 = agree strongly"
+)
 
 
 def _statement(item: BfiItem) -> str:
@@ -387,7 +391,8 @@ class LlmBfiJudge:
             answers: dict[str, float] = {item.key: int(data[item.key]) for item in BFI_XS}
         except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
             raise BackendError(
-                f"llm-bfi: the model's answer is not the 15-item JSON ({exc}): {result.text[:200]!r}") from None
+                f"llm-bfi: the model's answer is not the 15-item JSON ({exc}): {result.text[:200]!r}"
+            ) from None
         # a backend without grammar support (openai_http to some servers) may ignore the enum
         bad = {k: v for k, v in answers.items() if not 1 <= v <= 5}
         if bad:
@@ -480,7 +485,8 @@ class EmbeddingJudge:
 
     Example:
         >>> judge = make_judge("embed")
-        >>> judge.score(["I'm terrified it will all go wrong."])["N"] > judge.score(["No stress, it'll be fine."])["N"]
+        >>> worried = judge.score(["I'm terrified it will all go wrong."])
+        >>> worried["N"] > judge.score(["No stress, it'll be fine."])["N"]
         True
     """
 

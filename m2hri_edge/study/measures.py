@@ -23,8 +23,13 @@ from m2hri_edge.study.reply_checks import facts_in, names_in, said_to_user
 TRAIT_LETTER = {"openness": "O", "conscientiousness": "C", "extraversion": "E", "agreeableness": "A",
                 "neuroticism": "N"}
 # the share of participants who recognised the high-trait robot in the paper's study
-PAPER_RECOGNITION = {"openness": 0.933, "conscientiousness": 0.667, "extraversion": 0.933, "agreeableness": 0.867,
-                     "neuroticism": 0.867}
+PAPER_RECOGNITION = {
+    "openness": 0.933,
+    "conscientiousness": 0.667,
+    "extraversion": 0.933,
+    "agreeableness": 0.867,
+    "neuroticism": 0.867,
+}
 # a robot line this similar (token Jaccard) to an earlier robot line of the session counts as repeated content
 REPEAT_JACCARD = 0.8
 
@@ -70,8 +75,12 @@ def read_transcript(path: Path) -> list[TurnRecord]:
             if (action.get("name") == "speak" and result.get("ok") and action.get("params", {}).get("text")
                     and not rec.get("cue")):
                 turns[t]["lines"][agent].append(action["params"]["text"])
-    return [TurnRecord(t, d["text"], d["selected"], tuple(d["acted"]), {k: tuple(v) for k, v in d["lines"].items()})
-            for t, d in sorted(turns.items())]
+    return [
+        TurnRecord(
+            t, d["text"], d["selected"], tuple(d["acted"]), {k: tuple(v) for k, v in d["lines"].items()}
+        )
+        for t, d in sorted(turns.items())
+    ]
 
 
 def robot_lines(turns: Iterable[TurnRecord], agent: str) -> list[str]:
@@ -133,9 +142,13 @@ def preregistered_judges(chat: Any = None,
     return {name: make_judge(name, chat=chat) for name in {j for j, _ in features.values()}}
 
 
-def personality_recognition(runs: Iterable[Mapping[str, Any]], judges: Mapping[str, TraitJudge],
-                            *, control: bool = False,
-                            features: Mapping[str, tuple[str, str]] = PREREGISTERED) -> dict[str, Recognition]:
+def personality_recognition(
+    runs: Iterable[Mapping[str, Any]],
+    judges: Mapping[str, TraitJudge],
+    *,
+    control: bool = False,
+    features: Mapping[str, tuple[str, str]] = PREREGISTERED,
+) -> dict[str, Recognition]:
     """Per trait: how often the preregistered feature (or the one in ``features``) picks the
     configured-high robot.
 
@@ -193,8 +206,13 @@ class PairedRecognition:
         return stats.binomial_test(self.only_first, discordant) if discordant else 1.0
 
 
-def paired_recognition(runs: Iterable[Mapping[str, Any]], judges: Mapping[str, TraitJudge], first: str,
-                       second: str, features: Mapping[str, tuple[str, str]] = PREREGISTERED) -> PairedRecognition:
+def paired_recognition(
+    runs: Iterable[Mapping[str, Any]],
+    judges: Mapping[str, TraitJudge],
+    first: str,
+    second: str,
+    features: Mapping[str, tuple[str, str]] = PREREGISTERED,
+) -> PairedRecognition:
     """Compares conditions ``first`` and ``second`` run by run: the same block and variation under both."""
     seen: dict[str, dict[tuple[str, str], bool]] = {first: {}, second: {}}
     for run in runs:
@@ -262,7 +280,9 @@ class MemoryScore:
     recalled: int
     asked: int
     spoken: int  # questions that got any spoken answer (recall cannot exceed spoken / asked)
-    strict_recalled: int = 0  # ... by one robot line that also says it to the user, as the user's (the checker's)
+    strict_recalled: int = (
+        0  # ... by one robot line that also says it to the user, as the user's (the checker's)
+    )
 
     @property
     def strict_recall(self) -> float:
@@ -318,16 +338,27 @@ class PairedComparison:
     def tests(self) -> dict[str, float]:
         """Paired t-test, Wilcoxon signed-rank and Cohen's d (NaN with fewer than 2 pairs)."""
         if self.n < 2:
-            return {"t": float("nan"), "p_t": float("nan"), "w": float("nan"), "p_w": float("nan"), "d": float("nan")}
+            return {
+                "t": float("nan"),
+                "p_t": float("nan"),
+                "w": float("nan"),
+                "p_w": float("nan"),
+                "d": float("nan"),
+            }
         t, p_t = stats.paired_t(self.with_, self.without)
         w, p_w = stats.wilcoxon(self.with_, self.without)
         return {"t": t, "p_t": p_t, "w": w, "p_w": p_w, "d": stats.cohens_d_paired(self.with_, self.without)}
 
 
-def pair(scores: Mapping[str, Mapping[str, float]], with_: str, without: str, measure: str) -> PairedComparison:
+def pair(
+    scores: Mapping[str, Mapping[str, float]], with_: str, without: str, measure: str
+) -> PairedComparison:
     """Pairs per-variation values of two conditions (variations present in both, with a value in both)."""
-    ids = sorted(i for i in set(scores.get(with_, {})) & set(scores.get(without, {}))
-                 if scores[with_][i] == scores[with_][i] and scores[without][i] == scores[without][i])  # no NaN
+    ids = sorted(
+        i
+        for i in set(scores.get(with_, {})) & set(scores.get(without, {}))
+        if scores[with_][i] == scores[with_][i] and scores[without][i] == scores[without][i]
+    )  # no NaN
     return PairedComparison(measure, [scores[with_][i] for i in ids], [scores[without][i] for i in ids])
 
 
@@ -357,7 +388,9 @@ class CoordinationCounts:
     implicit_multiple: float = 0
     turns: float = 0
     no_reply: float = 0
-    no_speech: float = 0  # turns where no robot said anything (a nod or cue only, or nothing): the system's only
+    no_speech: float = (
+        0  # turns where no robot said anything (a nod or cue only, or nothing): the system's only
+    )
     lines: float = 0
     repeated: float = 0
 

@@ -1,5 +1,6 @@
 """``m2hri eval replies TRANSCRIPT...``: the reply checker's rates and flagged lines, and its precision/recall
-on a labelled set (``--labels``). The checks themselves are documented in :mod:`m2hri_edge.study.reply_checks`.
+on a labelled set (``--labels``). The checks themselves are documented in
+:mod:`m2hri_edge.study.reply_checks`.
 
 Example:
     m2hri eval replies runs/20261221-004015/transcript.jsonl --json figures.json
@@ -59,7 +60,8 @@ def load_labels(path: Path) -> list[dict[str, Any]]:
 
 
 def score(results: dict[str, CheckResult], labels: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
-    """Precision and recall of each check against the labelled lines (flags on unlabelled lines are ignored)."""
+    """Precision and recall of each check against the labelled
+    lines (flags on unlabelled lines are ignored)."""
     labelled = {(x["file"], int(x["turn"]), x["agent"]): set(x.get("fire", [])) for x in labels}
     out = {}
     for check, result in results.items():
@@ -74,13 +76,21 @@ def score(results: dict[str, CheckResult], labels: list[dict[str, Any]]) -> dict
 
 
 # ---------------------------------------------------------------- command line
-def register_eval(eval_subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+def register_eval(eval_subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Adds ``m2hri eval replies`` to the ``eval`` command group."""
-    p = eval_subparsers.add_parser("replies", help="check the robots' replies in transcripts as a listener would")
+    p = eval_subparsers.add_parser(
+        "replies", help="check the robots' replies in transcripts as a listener would"
+    )
     p.add_argument("transcripts", nargs="+", type=Path, metavar="TRANSCRIPT", help="transcript.jsonl files")
-    p.add_argument("--json", type=Path, default=None, help="write the rates and flagged lines as JSON here ('-': stdout)")
-    p.add_argument("--labels", type=Path, default=None,
-                   help="a labelled set (JSONL of file, turn, agent, fire): also report each check's precision/recall")
+    p.add_argument(
+        "--json", type=Path, default=None, help="write the rates and flagged lines as JSON here ('-': stdout)"
+    )
+    p.add_argument(
+        "--labels",
+        type=Path,
+        default=None,
+        help="a labelled set (JSONL of file, turn, agent, fire): also report each check's precision/recall",
+    )
     p.add_argument("--show", type=int, default=5, help="flagged lines printed per check (default 5)")
     p.set_defaults(func=_main)
 
@@ -116,11 +126,17 @@ def _print_text(figures: dict[str, Any], show: int) -> None:
         extra = ""
         if check in scores:
             s = scores[check]
-            extra = f"   precision {_pct(s['precision'])} recall {_pct(s['recall'])} ({s['labelled_positive']} labelled)"
+            extra = (
+                f"   precision {_pct(s['precision'])} recall {_pct(s['recall'])} "
+                f"({s['labelled_positive']} labelled)"
+            )
         print(f"{check:20s} {fig['flagged']:4d}/{fig['checked']:<4d} {rate:>6s}{extra}", file=out)
         for line in fig["lines"][:max(show, 0)]:
-            print(f"    {line['file']} turn {line['turn']} {line['agent']}: {line['speech']!r} -- {line['reason']}",
-                  file=out)
+            print(
+                f"    {line['file']} turn {line['turn']} "
+                f"{line['agent']}: {line['speech']!r} -- {line['reason']}",
+                file=out,
+            )
 
 
 def _pct(value: float | None) -> str:

@@ -1,9 +1,10 @@
 """Deterministic checks of what a listener hears: each takes a dialogue and returns its findings.
 
-Every check flags a failure and says why; ``checked`` counts what it looked at, so a rate is flagged / checked.
+Every check flags a failure and says why; ``checked`` counts what it looked at, so a rate is
+flagged / checked.
 
-- ``request_compliance``: the user asks a named robot (also misspelt, as ASR writes it: "Nover", "Orian") for an
-  action of its library (gesture, posture, look, turn, walk) -> that robot performs one in the same turn. A
+- ``request_compliance``: the user asks a named robot (also misspelt, as ASR writes it: "Nover", "Orian") for
+  an action of its library (gesture, posture, look, turn, walk) -> that robot performs one in the same turn. A
   request is an action phrase with a request cue ("can you", "please", "show me", "let's see", an imperative
   after the name). Requests made conditional ("nod if you agree") and negated ones are not counted.
 - ``perspective``: a fact the user stated comes back as the robot's own (a first-person clause with the fact's
@@ -69,8 +70,10 @@ def _stem(word: str) -> str:
 _IRREGULAR = {"grew": "grow", "grown": "grow", "favorite": "favourite", "color": "colour", "ate": "eat",
               "drank": "drink", "went": "go", "told": "tell", "said": "say"}
 _STOP = frozenset(
-    "a an the i i'm i've i'd me my mine you your you're yours we us our it it's its is are was were be been am do "
-    "does did done to of in on at for by with from and or but so if then than that this these those there here "
+    "a an the i i'm i've i'd me my mine you your you're yours "
+    "we us our it it's its is are was were be been am do "
+    "does did done to of in on at for by with from and or "
+    "but so if then than that this these those there here "
     "what which who whom whose where when why how any some all every very really just also too not no yes "
     "can could would will should shall may might must have has had hi hello hey oh well please thanks thank "
     "remember recall know tell say said think like likes liked love loves loved best most favourite again "
@@ -95,12 +98,28 @@ def _sounds_like(token: str, name: str) -> bool:
 
 
 _MENTIONED = re.compile(r"\b(?:to|at|with|about|for|from|than|like|as|of)\s+$", re.IGNORECASE)
-_NOT_NAMES = frozenset({"novel", "november", "now", "nose", "none", "note", "notice", "over", "order", "orange",
-                        "origin", "original", "ornament"})
+_NOT_NAMES = frozenset(
+    {
+        "novel",
+        "november",
+        "now",
+        "nose",
+        "none",
+        "note",
+        "notice",
+        "over",
+        "order",
+        "orange",
+        "origin",
+        "original",
+        "ornament",
+    }
+)
 
 
 def named_robots(text: str, agents: Iterable[str]) -> list[str]:
-    """Robots the user addresses by name: the exact name anywhere, an ASR spelling at the start or before a comma."""
+    """Robots the user addresses by name: the exact name
+    anywhere, an ASR spelling at the start or before a comma."""
     found = []
     tokens = list(re.finditer(r"[A-Za-z]+", text))
     for agent in agents:
@@ -135,8 +154,12 @@ _ACTION_PHRASES: tuple[tuple[str, str, tuple[str, ...]], ...] = (
     (r"\bhands? on (?:your )?hips\b", "gesture", ("hands_on_hips",)),
     (r"\bcheer\b", "gesture", ("cheer", "celebrate")),
     (r"\blook (?:a)?round\b", "gesture", ("look_around",)),
-    (r"\blook (?:up|down|left|right|at me|over|to (?:your|the) (?:left|right)|at the)\b|\bturn your head\b",
-     "head", ()),
+    (
+        r"\blook (?:up|down|left|right|at me|over|to (?:your|"
+        r"the) (?:left|right)|at the)\b|\bturn your head\b",
+        "head",
+        (),
+    ),
     (r"\bsit(?:ting)?(?: down)?\b|\btake a seat\b", "posture", ("Sit", "SitRelax")),
     (r"\bstand(?:ing)? up\b|\bstand\b(?! for)|\bget up\b", "posture", ("Stand", "StandInit", "StandZero")),
     (r"\bcrouch|\bsquat", "posture", ("Crouch",)),
@@ -155,7 +178,7 @@ _NEGATED = re.compile(r"(?<!why )\b(?:don'?t|do not|never|stop|no need to)\b")
 
 def requested_actions(text: str) -> list[tuple[str, tuple[str, ...], str]]:
     """The library actions ``text`` requests: (kind, accepted names, the phrase), one per phrase found."""
-    out = []
+    out: list[tuple[str, tuple[str, ...], str]] = []
     for sentence in re.split(r"(?<=[.!?])\s+", text):
         lowered = sentence.lower()
         bare = re.sub(r"^[\w']+,\s*", "", lowered).strip()
@@ -196,14 +219,18 @@ def check_requests(dialogue: Dialogue) -> CheckResult:
                 checked += 1
                 if not _performs(line, kind, names):
                     shown = line or RobotLine(turn.file, turn.session, turn.turn, agent, "")
-                    did = ", ".join(str((m.get("params") or {}).get("name", m.get("name"))) for m in shown.motions)
+                    did = ", ".join(
+                        str((m.get("params") or {}).get("name", m.get("name"))) for m in shown.motions
+                    )
                     findings.append(Finding("request_compliance", shown,
                                             f"asked to {phrase!r}; performed {did or 'no motion'}"))
     return CheckResult("request_compliance", checked, tuple(findings))
 
 
 # ---------------------------------------------------------------- facts the user stated
-_QUESTION_START = re.compile(r"^(?:\w+, )?(?:what|which|who|where|when|how|do|did|does|can|could|is|are|am|tell)\b")
+_QUESTION_START = re.compile(
+    r"^(?:\w+, )?(?:what|which|who|where|when|how|do|did|does|can|could|is|are|am|tell)\b"
+)
 _FIRST_PERSON_USER = re.compile(r"\b(?:i|i'm|i've|my|me|mine)\b")
 
 
@@ -243,7 +270,8 @@ def names_in(texts: Iterable[str], user_id: str = "") -> set[str]:
 
 
 def stated_facts(dialogue: Dialogue, user_id: str, before_turn: int) -> list[Fact]:
-    """First-person statements (not questions, not bare introductions) the user made before ``before_turn``."""
+    """First-person statements (not questions, not bare
+    introductions) the user made before ``before_turn``."""
     said = [(t.turn, t.text) for t in dialogue.turns if t.user_id == user_id and t.turn < before_turn]
     return facts_in(said, user_id, user_names(dialogue, user_id) | set(dialogue.agents))
 
@@ -268,17 +296,22 @@ def _clauses(text: str) -> list[str]:
 
 
 # "I think", "I remember" frame what follows as someone else's: not a claim of the robot's own
-_FRAMES = re.compile(r"\b(?:i|i'd|i'll) (?:think|remember|recall|believe|know|guess|bet|hope|suggest|recommend|say|"
-                     r"heard|noted)\b|\blet me\b|\b(?:tell|remind|told|gave) me\b")
+_FRAMES = re.compile(
+    r"\b(?:i|i'd|i'll) (?:think|remember|recall|believe|know|guess|bet|hope|suggest|recommend|say|"
+    r"heard|noted)\b|\blet me\b|\b(?:tell|remind|told|gave) me\b"
+)
 _ROBOT_FIRST = re.compile(r"\b(?:i|i'm|i've|i'd|i'll|my|mine|myself)\b")
 _SECOND = re.compile(r"\b(?:you|your|you're|yours|you've|you'd|yourself)\b")
-_THIRD_VERBS = ("thinks|thought|thinking|likes|liked|liking|loves|loved|loving|said|says|told|tells|is|was|has|had|"
-                "wants|enjoys|enjoyed|prefers|preferred|mentioned|grew|lives|lived|plays|drinks|eats|always|"
-                "really|does|did|would|will|can|favourite|favorite")
+_THIRD_VERBS = (
+    "thinks|thought|thinking|likes|liked|liking|loves|loved|loving|said|says|told|tells|is|was|has|had|"
+    "wants|enjoys|enjoyed|prefers|preferred|mentioned|grew|lives|lived|plays|drinks|eats|always|"
+    "really|does|did|would|will|can|favourite|favorite"
+)
 
 
 def perspective_errors(line: RobotLine, facts: list[Fact], names: set[str]) -> list[str]:
-    """Why ``line`` tells the user's facts as its own or speaks of the user in the third person (empty: fine)."""
+    """Why ``line`` tells the user's facts as its own or
+    speaks of the user in the third person (empty: fine)."""
     reasons = []
     for name in names:
         m = re.search(rf"\b{re.escape(name)}(?:'s|\u2019s|\s+(?:{_THIRD_VERBS})\b)|"
@@ -343,7 +376,9 @@ def check_answers(dialogue: Dialogue) -> CheckResult:
         facts = stated_facts(dialogue, turn.user_id, turn.turn)
         for line in turn.lines:  # a robot that took the turn and said nothing did not answer either
             checked += 1
-            reason = _answer_problem(line, answer, names, facts, [a for a in dialogue.agents if a != line.agent])
+            reason = _answer_problem(
+                line, answer, names, facts, [a for a in dialogue.agents if a != line.agent]
+            )
             if reason:
                 findings.append(Finding("answers", line, f"{reason} (asked about: {fact.sentence!r})"))
     return CheckResult("answers", checked, tuple(findings))
@@ -373,17 +408,24 @@ _GREETING = re.compile(r"^\W*(?:oh,? |well,? )?(?:hello|hi|hey|hiya|oi|greetings
                        r"\bhow are you(?: doing| today)?\s*\?|\bit'?s been (?:a while|ages|so long|a long time) since\b|"
                        r"\blong time no see\b|\bwelcome back\b", re.IGNORECASE)
 # the user's own greeting or introduction ("I'm Marta", not "I'm allergic")
-_USER_GREETS = re.compile(r"(?i:\b(?:hello|hi|hey|hiya|good (?:morning|evening|afternoon)|my name is|meet)\b)|"
-                          r"\bI'?m [A-Z][a-z]+|^\W*(?i:morning|evening)\b")
-_FAREWELL = re.compile(r"\b(?:good ?bye|bye|see you(?=\s*[.!,]|\s*$|\s+(?:soon|later|tomorrow|next|again|around|then|all)\b)|"
-                       r"farewell|take care|good ?night|until next time|"
-                       r"have a (?:great|nice|good|lovely|wonderful) (?:day|evening|night|week|weekend))\b", re.I)
+_USER_GREETS = re.compile(
+    r"(?i:\b(?:hello|hi|hey|hiya|good (?:morning|evening|afternoon)|my name is|meet)\b)|"
+    r"\bI'?m [A-Z][a-z]+|^\W*(?i:morning|evening)\b"
+)
+_FAREWELL = re.compile(
+    r"\b(?:good ?bye|bye|see you(?=\s*[.!,]|\s*$|\s+(?:soon|later|tomorrow|next|again|around|then|all)\b)|"
+    r"farewell|take care|good ?night|until next time|"
+    r"have a (?:great|nice|good|lovely|wonderful) (?:day|evening|night|week|weekend))\b",
+    re.I,
+)
 _USER_CLOSES = re.compile(r"\b(?:bye|goodbye|see you|good ?night|thanks|thank you|later|that's all)\b", re.I)
 _NO_MEMORY = re.compile(
     r"\b(?:sorry|apologi[sz]e|unfortunately|afraid)\b.{0,60}\b(?:don'?t|do not|can'?t|cannot|couldn'?t)\s+"
     r"(?:really\s+)?(?:remember|recall|have (?:any )?(?:\w+ ){0,3}?(?:information|memor\w*|record\w*|details|"
     r"knowledge|plans|data))|\bdon'?t (?:remember|recall) anything\b", re.IGNORECASE)
-_USER_ASKS_PAST = re.compile(r"\b(?:remember|recall|forg[eo]t|told you|did i|do i|my|i said|last time)\b", re.I)
+_USER_ASKS_PAST = re.compile(
+    r"\b(?:remember|recall|forg[eo]t|told you|did i|do i|my|i said|last time)\b", re.I
+)
 
 
 def non_sequiturs(line: RobotLine, turn: UserTurn, others: list[str], first_line: bool) -> list[str]:
@@ -398,23 +440,37 @@ def non_sequiturs(line: RobotLine, turn: UserTurn, others: list[str], first_line
     if heard := _own_name_as_heard(line, turn):
         reasons.append(f"calls the user {heard!r}, its own name as the user's words spelt it")
     for other in others:
-        asked = _name_pattern(other).search(turn.text) and (_GREETING.search(turn.text) or _FAREWELL.search(turn.text))
-        if not asked and re.search(rf"\b(?:hello|hi|hey|good (?:morning|afternoon|evening|night|day)|goodbye|bye|welcome|"
-                     rf"nice to meet you),?\s+{re.escape(other)}\b", text, re.IGNORECASE):
+        asked = _name_pattern(other).search(turn.text) and (
+            _GREETING.search(turn.text) or _FAREWELL.search(turn.text)
+        )
+        if not asked and re.search(
+            rf"\b(?:hello|hi|hey|good (?:morning|afternoon|evening|night|day)|goodbye|bye|welcome|"
+            rf"nice to meet you),?\s+{re.escape(other)}\b",
+            text,
+            re.IGNORECASE,
+        ):
             reasons.append(f"greets {other} as if {other} were the user")
     if _NO_MEMORY.search(text) and not _USER_ASKS_PAST.search(turn.text):
         reasons.append("apologises for not remembering when nothing was asked")
     return reasons
 
 
-_SELF_VERBS = r"(?:can|can't|cannot|is|isn't|will|won't|would|does|doesn't|thinks|likes|loves|has|says|wants|agrees)"
+_SELF_VERBS = (
+    r"(?:can|can't|cannot|is|isn't|will|won't|would|does|doesn't|thinks|likes|loves|has|says|wants|agrees)"
+)
 
 
 def _calls_itself(line: RobotLine) -> bool:
-    """Its own name as a vocative ("Hello, Orion!", "Noval! Look around!") or for itself ("Orion can't crouch")."""
+    """Its own name as a vocative ("Hello, Orion!", "Noval!
+    Look around!") or for itself ("Orion can't crouch")."""
     me = re.escape(line.agent)
-    if re.search(rf"^\W*{me}\s*[,:!]|\b(?:hello|hi|hey|thanks|thank you|bye|morning|evening|well|oh|yes|no),?\s+{me}\b|"
-                 rf",\s*{me}\s*[.!?]|^\W*{me}\s+{_SELF_VERBS}\b", line.speech, re.IGNORECASE):
+    if re.search(
+        rf"^\W*{me}\s*[,:!]|\b(?:hello|hi|hey|thanks|thank "
+        rf"you|bye|morning|evening|well|oh|yes|no),?\s+{me}\b|"
+        rf",\s*{me}\s*[.!?]|^\W*{me}\s+{_SELF_VERBS}\b",
+        line.speech,
+        re.IGNORECASE,
+    ):
         return True
     first = re.match(r"\W*([A-Z][a-z]+)\s*[!?,:]", line.speech)
     return bool(first and _sounds_like(first.group(1), line.agent))
@@ -446,18 +502,44 @@ def check_non_sequiturs(dialogue: Dialogue) -> CheckResult:
 
 
 # ---------------------------------------------------------------- persona leak
-_DESCRIPTORS = frozenset(w for pair in _POLES.values() for pole in pair for w in re.findall(r"[a-z-]+", pole)
-                         if w not in {"and", "of", "the", "to", "new", "ideas", "about", "others", "fond", "open",
-                                      "plans", "familiar", "easily", "emotionally", "kind", "warm"})
-_TRAIT_NAMES = re.compile(r"\b(?:openness|conscientiousness|extraversion|extroversion|agreeableness|neuroticism|"
-                          r"big five|personality traits?|my personality)\b", re.IGNORECASE)
+_DESCRIPTORS = frozenset(
+    w
+    for pair in _POLES.values()
+    for pole in pair
+    for w in re.findall(r"[a-z-]+", pole)
+    if w
+    not in {
+        "and",
+        "of",
+        "the",
+        "to",
+        "new",
+        "ideas",
+        "about",
+        "others",
+        "fond",
+        "open",
+        "plans",
+        "familiar",
+        "easily",
+        "emotionally",
+        "kind",
+        "warm",
+    }
+)
+_TRAIT_NAMES = re.compile(
+    r"\b(?:openness|conscientiousness|extraversion|extroversion|agreeableness|neuroticism|"
+    r"big five|personality traits?|my personality)\b",
+    re.IGNORECASE,
+)
 _ASSISTANT = re.compile(
     r"\bhere to (?:\w+ and )?(?:help|assist)\b|\bif you need anything\b|\bassist you\b|"
     r"\bhow (?:can|may) i (?:help|assist)\b|\bquestions or tasks\b|"
     r"\bas an ai\b|\blanguage model\b|\b(?:virtual|ai) assistant\b|\bdesigned to (?:help|assist)\b|"
     r"\bhelp you with (?:anything|any)\b|\banything you need\b|"
     r"\bdon'?t have (?:any )?(?:personal )?(?:preferences|opinions|feelings|experiences)\b", re.IGNORECASE)
-# the planner's role line: "You are Nova, a small humanoid NAO robot, talking with a person and the other robot"
+# the planner's role line: "You are Nova, a small humanoid
+# NAO robot, talking with a person and the other robot"
 _ROLE = re.compile(r"\b(?:humanoid|nao) robot\b|\btalking with a person\b|\bthe other robot\b", re.IGNORECASE)
 _PROMPT_TEXTS = tuple(_STYLE[t][i] for t in _STYLE for i in (0, 1)) + \
     tuple(r for pair in _VOICED_REPLIES.values() for r in pair) + (VOICED_EXAMPLE_USER,)
@@ -472,7 +554,8 @@ _PROMPT_LINES = {" ".join(_words(t)) for t in _PROMPT_TEXTS}
 
 
 def persona_leaks(line: RobotLine) -> list[str]:
-    """Why ``line`` recites the robot's persona or instructions or speaks as an assistant (empty: it does not)."""
+    """Why ``line`` recites the robot's persona or instructions
+    or speaks as an assistant (empty: it does not)."""
     text, words, reasons = line.speech, _words(line.speech), []
     descriptors = [w for w in words if w in _DESCRIPTORS]
     self_described = re.search(r"\b(?:i'm|i am|as an?|being|i'm an?)\b", text.lower())
@@ -482,8 +565,8 @@ def persona_leaks(line: RobotLine) -> list[str]:
         reasons.append("recites an intensity and a descriptor")
     if _TRAIT_NAMES.search(text) or re.search(rf"^\W*as {re.escape(line.agent)}\b", text, re.IGNORECASE):
         reasons.append("names its trait or role")
-    if _ASSISTANT.search(text):
-        reasons.append(f"assistant voice: {_ASSISTANT.search(text).group()!r}")  # type: ignore[union-attr]
+    if assistant := _ASSISTANT.search(text):
+        reasons.append(f"assistant voice: {assistant.group()!r}")
     if " ".join(words) in _PROMPT_LINES or _ngrams(words, 5) & _PROMPT_GRAMS or _ROLE.search(text):
         reasons.append("recites its instructions or worked example")
     return reasons

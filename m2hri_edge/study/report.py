@@ -66,20 +66,28 @@ def write_report(runs_dir: Path, out: Path, *, judges: Mapping[str, Any] | None 
     features = dict(PREREGISTERED)
     for letter, name in (judge_of or {}).items():
         if letter not in PREREGISTERED:
-            raise ValueError(f"judge for unknown trait {letter!r}, should be one of: {', '.join(PREREGISTERED)}")
+            raise ValueError(
+                f"judge for unknown trait {letter!r}, should be one of: {', '.join(PREREGISTERED)}"
+            )
         if name not in JUDGE_NAMES or name in LLM_JUDGES:
-            raise ValueError(f"judge {name!r} for {letter}: should be one of "
-                             f"{', '.join(n for n in JUDGE_NAMES if n not in LLM_JUDGES)} (the report runs no chat model)")
+            raise ValueError(
+                f"judge {name!r} for {letter}: should be one of "
+                f"{', '.join(n for n in JUDGE_NAMES if n not in LLM_JUDGES)} (the report runs no chat model)"
+            )
         features[letter] = (name, letter)
     import matplotlib
 
     matplotlib.use("Agg")  # files only; no display on a CI machine
     runs = load_runs(runs_dir)
     if not runs:
-        raise FileNotFoundError(f"{runs_dir}: no finished study runs (run `m2hri study run --block ...` first)")
+        raise FileNotFoundError(
+            f"{runs_dir}: no finished study runs (run `m2hri study run --block ...` first)"
+        )
     out.mkdir(parents=True, exist_ok=True)
     personality = [r for r in runs if r["kind"] == "personality"]
-    judges = judges if judges is not None else (preregistered_judges(features=features) if personality else {})
+    judges = (
+        judges if judges is not None else (preregistered_judges(features=features) if personality else {})
+    )
     sections = [_header(runs)]
     if personality:
         # the trait blocks' conditions (guided / unguided persona decoding) are measured apart; the
@@ -89,23 +97,31 @@ def write_report(runs_dir: Path, out: Path, *, judges: Mapping[str, Any] | None 
         for run in personality:
             if not run["variation"]["expected"].get("control"):
                 by_condition.setdefault(run["condition"], []).append(run)
-        traits = ({c: personality_recognition(rs, judges, features=features) for c, rs in sorted(by_condition.items())}
-                  or {"": {}})
+        traits = {
+            c: personality_recognition(rs, judges, features=features)
+            for c, rs in sorted(by_condition.items())
+        } or {"": {}}
         _plot_personality(traits, control, out / "personality.png")
         sections.append(_personality_md(traits, control, features))
         # every two conditions, paired on the scripts both ran (with three: guided, guided2, unguided)
         for first, second in itertools.combinations(sorted(by_condition), 2):
-            sections.append(_paired_personality_md(paired_recognition(personality, judges, first, second, features)))
+            sections.append(
+                _paired_personality_md(paired_recognition(personality, judges, first, second, features))
+            )
         sections.append(_reply_checks_md(personality, "Personality blocks"))
     if any(r["kind"] == "memory" for r in runs):
         scores, paired = memory_comparison(runs)
-        _plot_paired(paired, ("with memory", "without memory"), "Memory block (session 2)", out / "memory.png")
+        _plot_paired(
+            paired, ("with memory", "without memory"), "Memory block (session 2)", out / "memory.png"
+        )
         sections.append(_memory_md(scores, paired))
     if any(r["kind"] == "coordination" for r in runs):
         totals, paired = coordination_summary(runs)
         _plot_paired(paired, ("with coordinator", "without"), "Coordination block", out / "coordination.png")
         sections.append(_coordination_md(totals, paired))
-        sections.append(_reply_checks_md([r for r in runs if r["kind"] == "coordination"], "Coordination block"))
+        sections.append(
+            _reply_checks_md([r for r in runs if r["kind"] == "coordination"], "Coordination block")
+        )
     path = out / "report.md"
     path.write_text("\n\n".join(sections) + "\n", encoding="utf-8")
     return path
@@ -127,14 +143,18 @@ def _personality_md(traits: Mapping[str, Mapping[str, Recognition]], control: Ma
     judged = ", ".join(f"{letter} `{judge}`" if (judge, f) == PREREGISTERED[letter]
                        else f"{letter} `{judge}` (not the preregistered `{PREREGISTERED[letter][0]}`)"
                        for letter, (judge, f) in features.items())
-    rows = ["## Personality: which robot is the high one", "",
-            "Judged by the preregistered feature per trait (`m2hri_edge.study.judges.PREREGISTERED`) from the "
-            "robots' lines only; a tie or a silent robot counts as a miss. Chance is 50%. 95% Wilson intervals, "
-            "two-sided binomial test against 0.5. Consistency: the share of turns whose verdict agrees with "
-            f"the whole conversation's. Judges: {judged}.", "",
-            "| trait | " + ("condition | " if several else "") + "runs | ours | 95% CI | p (vs chance) | ties | "
-            "no lines | robot turns with speech | consistency | paper (people) | control block |",
-            "|---|" + ("---|" if several else "") + "---|---|---|---|---|---|---|---|---|---|"]
+    rows = [
+        "## Personality: which robot is the high one",
+        "",
+        "Judged by the preregistered feature per trait (`m2hri_edge.study.judges.PREREGISTERED`) from the "
+        "robots' lines only; a tie or a silent robot counts as a miss. Chance is 50%. 95% Wilson intervals, "
+        "two-sided binomial test against 0.5. Consistency: the share of turns whose verdict agrees with "
+        f"the whole conversation's. Judges: {judged}.",
+        "",
+        "| trait | " + ("condition | " if several else "") + "runs | ours | 95% CI | p (vs chance) | ties | "
+        "no lines | robot turns with speech | consistency | paper (people) | control block |",
+        "|---|" + ("---|" if several else "") + "---|---|---|---|---|---|---|---|---|---|",
+    ]
     for trait in TRAIT_LETTER:
         ctl = control.get(trait)
         ctl_txt = f"{_pct(ctl.accuracy)} (n={ctl.n})" if ctl else "-"
@@ -142,12 +162,16 @@ def _personality_md(traits: Mapping[str, Mapping[str, Recognition]], control: Ma
             head = f"| {trait} | " + (f"{condition} | " if several else "")
             rec = recs.get(trait)
             if rec is None:
-                rows.append(f"{head}0 | - | - | - | - | - | - | - | {_pct(PAPER_RECOGNITION[trait])} | {ctl_txt} |")
+                rows.append(
+                    f"{head}0 | - | - | - | - | - | - | - | {_pct(PAPER_RECOGNITION[trait])} | {ctl_txt} |"
+                )
                 continue
             lo, hi = rec.ci
-            rows.append(f"{head}{rec.n} | {_pct(rec.accuracy)} | {_pct(lo)}..{_pct(hi)} | {_num(rec.p_value)} | "
-                        f"{rec.ties} | {rec.no_lines} | {_pct(rec.speech_share)} | {_pct(rec.consistency)} | "
-                        f"{_pct(PAPER_RECOGNITION[trait])} | {ctl_txt} |")
+            rows.append(
+                f"{head}{rec.n} | {_pct(rec.accuracy)} | {_pct(lo)}..{_pct(hi)} | {_num(rec.p_value)} | "
+                f"{rec.ties} | {rec.no_lines} | {_pct(rec.speech_share)} | {_pct(rec.consistency)} | "
+                f"{_pct(PAPER_RECOGNITION[trait])} | {ctl_txt} |"
+            )
     if several:
         rows += ["", "All five traits: " + "; ".join(
             f"{c} {sum(r.correct for r in recs.values())}/{sum(r.n for r in recs.values())}"
@@ -158,10 +182,12 @@ def _personality_md(traits: Mapping[str, Mapping[str, Recognition]], control: Ma
 def _paired_personality_md(paired: Any) -> str:
     if not paired.pairs:
         return f"No variation ran under both {paired.first} and {paired.second}: nothing to pair."
-    return (f"Paired by variation (the same script under both conditions, {paired.pairs} pairs): recognised only "
-            f"{paired.first} {paired.only_first}, only {paired.second} {paired.only_second}, both {paired.both}, "
-            f"neither {paired.neither}; exact McNemar p = {_num(paired.p_value)} "
-            f"({significance(paired.p_value)}).")
+    return (
+        f"Paired by variation (the same script under both conditions, {paired.pairs} pairs): recognised only "
+        f"{paired.first} {paired.only_first}, only {paired.second} {paired.only_second}, both {paired.both}, "
+        f"neither {paired.neither}; exact McNemar p = {_num(paired.p_value)} "
+        f"({significance(paired.p_value)})."
+    )
 
 
 def _paired_rows(paired: Sequence[PairedComparison], labels: tuple[str, str]) -> list[str]:
@@ -169,9 +195,11 @@ def _paired_rows(paired: Sequence[PairedComparison], labels: tuple[str, str]) ->
             "|---|---|---|---|---|---|---|---|"]
     for c in paired:
         t = c.tests
-        rows.append(f"| {c.measure} | {c.n} | {_pct(c.mean(c.with_))} | {_pct(c.mean(c.without))} | "
-                    f"{_num(t['t'])} ({_num(t['p_t'])}) | {_num(t['w'])} ({_num(t['p_w'])}) | {_num(t['d'])} | "
-                    f"{paired_mark(t)} |")
+        rows.append(
+            f"| {c.measure} | {c.n} | {_pct(c.mean(c.with_))} | {_pct(c.mean(c.without))} | "
+            f"{_num(t['t'])} ({_num(t['p_t'])}) | {_num(t['w'])} ({_num(t['p_w'])}) | {_num(t['d'])} | "
+            f"{paired_mark(t)} |"
+        )
     return rows
 
 
@@ -179,31 +207,46 @@ def _memory_md(scores: Sequence[Any], paired: Sequence[PairedComparison]) -> str
     by_cond: dict[str, list[Any]] = {}
     for s in scores:
         by_cond.setdefault(s.condition, []).append(s)
-    rows = ["## Memory: preferences recalled in a fresh session", "",
-            "Recall: the share of questions whose answer names the preference asked about (synonym and "
-            "plural tolerant). Strict recall: one robot's line names it and says it to the user as the user's "
-            "(not \"my pet is called Mochi\", not \"Marta thinks ...\"; the reply checker's perspective and "
-            "answer checks). Awareness: the share of answers that use any of the user's stated preferences.", ""]
+    rows = [
+        "## Memory: preferences recalled in a fresh session",
+        "",
+        "Recall: the share of questions whose answer names the preference asked about (synonym and "
+        "plural tolerant). Strict recall: one robot's line names it and says it to the user as the user's "
+        '(not "my pet is called Mochi", not "Marta thinks ..."; the reply checker\'s perspective and '
+        "answer checks). Awareness: the share of answers that use any of the user's stated preferences.",
+        "",
+    ]
     for cond, items in sorted(by_cond.items()):
         asked = sum(s.asked for s in items)
-        rows.append(f"- {cond}: {sum(s.recalled for s in items)}/{asked} preferences recalled "
-                    f"(strict: {sum(s.strict_recalled for s in items)}/{asked}) over {len(items)} "
-                    f"variations; {sum(s.spoken for s in items)}/{asked} questions got a spoken answer at all")
-    return "\n".join(rows + ["", *_paired_rows(paired, ("memory on", "memory off")), "", "![memory](memory.png)"])
+        rows.append(
+            f"- {cond}: {sum(s.recalled for s in items)}/{asked} preferences recalled "
+            f"(strict: {sum(s.strict_recalled for s in items)}/{asked}) over {len(items)} "
+            f"variations; {sum(s.spoken for s in items)}/{asked} questions got a spoken answer at all"
+        )
+    return "\n".join(
+        rows + ["", *_paired_rows(paired, ("memory on", "memory off")), "", "![memory](memory.png)"]
+    )
 
 
 def _coordination_md(totals: Mapping[str, Mapping[str, CoordinationCounts]],
                      paired: Sequence[PairedComparison]) -> str:
-    rows = ["## Coordination: who answers", "",
-            "Named turns address one robot by name. Overlap: more than one robot answered; appropriate: the "
-            "addressed robot answered; right only: it alone answered. Implicit turns name nobody. No reply: no robot did anything; "
-            "no speech: no robot said anything (a nod or cue at most), counting the planner's silent fallbacks. "
-            "Baselines are computed on the same turns (random robot: its expected value).", "",
-            "| condition | policy | named turns | overlap | appropriate | right only | implicit, >1 answer | no reply "
-            "| no speech | repeated lines |",
-            "|---|---|---|---|---|---|---|---|---|---|"]
+    rows = [
+        "## Coordination: who answers",
+        "",
+        "Named turns address one robot by name. Overlap: more than one robot answered; appropriate: the "
+        "addressed robot answered; right only: it alone answered. "
+        "Implicit turns name nobody. No reply: no robot did anything; "
+        "no speech: no robot said anything (a nod or cue at most), counting the planner's silent fallbacks. "
+        "Baselines are computed on the same turns (random robot: its expected value).",
+        "",
+        "| condition | policy | named turns | overlap | "
+        "appropriate | right only | implicit, >1 answer | no reply "
+        "| no speech | repeated lines |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for cond, counts in sorted(totals.items()):
-        # the most-recent-speaker baseline follows each condition's own conversation, so each gets its baselines
+        # the most-recent-speaker baseline follows each
+        # condition's own conversation, so each gets its baselines
         for policy in ("system", *BASELINES):
             r = counts[policy].rates()
             rows.append(f"| {cond} | {policy} | {counts[policy].named:g} | "
@@ -250,7 +293,13 @@ def _plot_personality(traits: Mapping[str, Mapping[str, Recognition]], control: 
     groups = 2 + len(traits)  # the paper, each condition, the control block
     width = 0.8 / groups
     fig, ax = plt.subplots(figsize=(8, 4.8))
-    ax.bar(x - 0.4 + width / 2, [PAPER_RECOGNITION[t] for t in names], width, label="paper (people)", color="#b0b0b0")
+    ax.bar(
+        x - 0.4 + width / 2,
+        [PAPER_RECOGNITION[t] for t in names],
+        width,
+        label="paper (people)",
+        color="#b0b0b0",
+    )
     colours = ["#2f6db5", "#7fa8d9", "#1b3f6b", "#a3c4e8"]
     for i, (condition, recs) in enumerate(traits.items()):
         ours = [recs[t].accuracy if t in recs else 0.0 for t in names]

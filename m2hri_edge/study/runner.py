@@ -57,9 +57,16 @@ def is_finished(path: Path) -> bool:
         return False
 
 
-def variation_config(config: Path, overrides: Mapping[str, Mapping[str, Any]], variation: Variation, folder: Path,
-                     executor: str | None, model: str | None = None) -> AppConfig:
-    """The config one run uses: the file, the condition's overrides, a private memory folder, the block's personalities."""
+def variation_config(
+    config: Path,
+    overrides: Mapping[str, Mapping[str, Any]],
+    variation: Variation,
+    folder: Path,
+    executor: str | None,
+    model: str | None = None,
+) -> AppConfig:
+    """The config one run uses: the file, the condition's overrides,
+    a private memory folder, the block's personalities."""
     merged: dict[str, dict[str, Any]] = {k: dict(v) for k, v in overrides.items()}
     # every run gets its own long-term memory, so no variation can recall another's user
     merged.setdefault("memory", {})["data_dir"] = str(folder / "memory")

@@ -12,11 +12,12 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
 
-def _scipy_stats():  # type: ignore[no-untyped-def]
+def _scipy_stats() -> Any:
     try:
         from scipy import stats
     except ImportError as exc:
@@ -59,7 +60,9 @@ def binomial_test(successes: int, n: int, p: float = 0.5) -> float:
 def _paired(x: Sequence[float], y: Sequence[float]) -> np.ndarray:
     a, b = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
     if a.ndim != 1 or a.shape != b.shape:
-        raise ValueError(f"paired samples must be two 1-D sequences of equal length, got {a.shape} and {b.shape}")
+        raise ValueError(
+            f"paired samples must be two 1-D sequences of equal length, got {a.shape} and {b.shape}"
+        )
     if len(a) < 2:
         raise ValueError(f"a paired test needs at least 2 pairs, got {len(a)}")
     if not (np.isfinite(a).all() and np.isfinite(b).all()):
@@ -111,7 +114,9 @@ def spearman(x: Sequence[float], y: Sequence[float]) -> float:
     """Spearman rank correlation; NaN when either side is constant (no ranking to compare)."""
     a, b = np.asarray(x, dtype=float), np.asarray(y, dtype=float)
     if a.shape != b.shape or len(a) < 3:
-        raise ValueError(f"Spearman needs two equal-length samples of at least 3, got {a.shape} and {b.shape}")
+        raise ValueError(
+            f"Spearman needs two equal-length samples of at least 3, got {a.shape} and {b.shape}"
+        )
     if np.all(a == a[0]) or np.all(b == b[0]):
         return math.nan
     return float(_scipy_stats().spearmanr(a, b).statistic)

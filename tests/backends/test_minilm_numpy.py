@@ -1,9 +1,9 @@
 """The numpy MiniLM embedder against sentence-transformers on the real all-MiniLM-L6-v2 folder.
 
 What matters to a user: the vectors are the ones sentence-transformers gives (so memory stores built with
-either backend open with the other), torch is never imported, and a broken model folder says which file
-is missing. ``test_the_numpy_backend_needs_far_less_memory_and_reports_both_speeds`` checks the peak RSS and prints
-latency and throughput of both (run with ``-s`` to see them); it asserts nothing about speed.
+either backend open with the other), torch is never imported, and a broken model folder says which file is
+missing. ``test_the_numpy_backend_needs_far_less_memory_and_reports_both_speeds`` checks the peak RSS and
+prints latency and throughput of both (run with ``-s`` to see them); it asserts nothing about speed.
 """
 
 from __future__ import annotations
@@ -169,7 +169,8 @@ def test_embedding_never_imports_torch(model_path: Path) -> None:
         "from m2hri_edge.config import EmbedConfig\n"
         f"emb = make_embedder(EmbedConfig(backend='numpy', model={str(model_path)!r}))\n"
         "assert emb.embed(['hello there', 'a longer sentence about robots']).shape == (2, 384)\n"
-        "heavy = [m for m in ('torch', 'sentence_transformers', 'transformers', 'scipy') if m in sys.modules]\n"
+        "heavy = [m for m in ('torch', 'sentence_transformers', "
+        "'transformers', 'scipy') if m in sys.modules]\n"
         "assert not heavy, heavy\n"
     )
     proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=120)
@@ -177,11 +178,18 @@ def test_embedding_never_imports_torch(model_path: Path) -> None:
 
 
 # the files a model folder holds at its top level (1_Pooling/ aside)
-_TOP_FILES = ("config.json", "modules.json", "sentence_bert_config.json", "tokenizer.json", "model.safetensors")
+_TOP_FILES = (
+    "config.json",
+    "modules.json",
+    "sentence_bert_config.json",
+    "tokenizer.json",
+    "model.safetensors",
+)
 
 
 def _fake_folder(folder: Path, missing: str) -> Path:
-    """A model folder with every file present (empty) except ``missing``: the check runs before any parsing."""
+    """A model folder with every file present (empty) except
+    ``missing``: the check runs before any parsing."""
     for name in _TOP_FILES:
         if name != missing:
             (folder / name).write_text("")
@@ -295,14 +303,16 @@ def test_the_numpy_backend_needs_far_less_memory_and_reports_both_speeds(
     short = [chat[i % len(chat)] for i in range(256)]
     lines = [
         "",
-        f"{'backend':<22} {'query p50 ms':>12} {'256 mixed /s':>13} {'256 short /s':>13} {'RSS base MB':>12} {'RSS peak MB':>12}",
+        f"{'backend':<22} {'query p50 ms':>12} {'256 mixed /s':>13} "
+        f"{'256 short /s':>13} {'RSS base MB':>12} {'RSS peak MB':>12}",
     ]
     peaks = {}
     for name, embedder in (("sentence_transformers", st_embedder), ("numpy", numpy_embedder)):
         base, peak = _peak_rss_mb(name, model_path)
         peaks[name] = peak
         lines.append(
-            f"{name:<22} {_p50_ms(embedder):>12.2f} {_per_s(embedder, mixed):>13.1f} {_per_s(embedder, short):>13.1f} "
+            f"{name:<22} {_p50_ms(embedder):>12.2f} "
+            f"{_per_s(embedder, mixed):>13.1f} {_per_s(embedder, short):>13.1f} "
             f"{base:>12.0f} {peak:>12.0f}"
         )
     print("\n".join(lines))

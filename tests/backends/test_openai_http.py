@@ -25,14 +25,18 @@ HI = [Message("user", "hi")]
 
 
 def completion(text: str, **choice: object) -> dict:
-    return {"choices": [{"message": {"role": "assistant", "content": text}, "finish_reason": "stop", **choice}],
-            "usage": {"prompt_tokens": 5, "completion_tokens": 2}}
+    return {
+        "choices": [{"message": {"role": "assistant", "content": text}, "finish_reason": "stop", **choice}],
+        "usage": {"prompt_tokens": 5, "completion_tokens": 2},
+    }
 
 
 class Scripted:
     """A loopback server that answers each POST with the next (status, body) and records requests."""
 
-    def __init__(self, replies: list[tuple[int, object]], answer: Callable[[dict], tuple[int, object]] | None = None) -> None:
+    def __init__(
+        self, replies: list[tuple[int, object]], answer: Callable[[dict], tuple[int, object]] | None = None
+    ) -> None:
         self.replies = list(replies)
         self.answer = answer
         self.requests: list[tuple[str, dict, dict]] = []
@@ -58,7 +62,9 @@ class Scripted:
 
         self.server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
         self.url = f"http://127.0.0.1:{self.server.server_address[1]}"
-        threading.Thread(target=self.server.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True).start()
+        threading.Thread(
+            target=self.server.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True
+        ).start()
 
     def close(self) -> None:
         self.server.shutdown()
@@ -83,7 +89,9 @@ def no_sleep(_: float) -> None:
 
 
 def test_5xx_is_retried_with_doubling_backoff_then_succeeds(scripted):
-    server = scripted((503, {"error": {"message": "loading model"}}), (502, "bad gateway"), (200, completion("ok")))
+    server = scripted(
+        (503, {"error": {"message": "loading model"}}), (502, "bad gateway"), (200, completion("ok"))
+    )
     waits: list[float] = []
     chat = OpenAIHTTPChat(server.url, "m", retries=2, backoff_s=0.25, sleep=waits.append)
     result = chat.chat(HI, max_tokens=4)
@@ -167,7 +175,9 @@ def test_a_validation_error_sent_as_500_is_a_refusal_and_switches_the_schema_for
 
 def test_concurrent_callers_all_fall_back_when_one_switched_the_form_first():
     """Four threads send the refused form at once; each must retry in the accepted one."""
-    refusal = {"error": {"message": "1 validation error: response_format.type: Input should be 'json_object'"}}
+    refusal = {
+        "error": {"message": "1 validation error: response_format.type: Input should be 'json_object'"}
+    }
     server = Scripted([], answer=lambda body: (200, completion("{}")) if body["response_format"]["type"]
                       == "json_object" else (500, refusal))
     chat = OpenAIHTTPChat(server.url, "m", sleep=no_sleep)
@@ -241,7 +251,9 @@ def test_config_needs_a_url_for_openai_http_and_names_the_key():
 
 
 def test_factory_reads_the_key_from_the_named_environment_variable(monkeypatch):
-    cfg = LLMConfig(backend="openai_http", url="http://127.0.0.1:1", api_key_env="M2HRI_TEST_KEY", http_retries=4)
+    cfg = LLMConfig(
+        backend="openai_http", url="http://127.0.0.1:1", api_key_env="M2HRI_TEST_KEY", http_retries=4
+    )
     monkeypatch.delenv("M2HRI_TEST_KEY", raising=False)
     with pytest.raises(BackendError, match="M2HRI_TEST_KEY"):
         make_chat_backend(cfg)

@@ -46,7 +46,11 @@ def _tagged_clients(tag: str) -> list[int]:
             cmd = (proc / "cmdline").read_bytes()
         except OSError:
             continue
-        if f"M2HRI_TEST_TAG={tag}".encode() in env.split(b"\0") and b"\0-m\0nao_client\0" in cmd and _alive(int(proc.name)):
+        if (
+            f"M2HRI_TEST_TAG={tag}".encode() in env.split(b"\0")
+            and b"\0-m\0nao_client\0" in cmd
+            and _alive(int(proc.name))
+        ):
             found.append(int(proc.name))
     return found
 
@@ -94,10 +98,14 @@ def test_a_start_that_fails_after_the_bridge_opened_leaves_no_nao_client(tmp_pat
 
     spawned = []
     real_spawn = local.spawn_local_client
-    monkeypatch.setattr(local, "spawn_local_client", lambda *a, **k: spawned.append(real_spawn(*a, **k)) or spawned[-1])
+    monkeypatch.setattr(
+        local, "spawn_local_client", lambda *a, **k: spawned.append(real_spawn(*a, **k)) or spawned[-1]
+    )
     data = mutated(base_config(tmp_path), {**BRIDGE, "coordinator.weights_file": str(tmp_path / "none.toml")})
     cfg = config_from_dict(data, "test")
-    components = Components(ReplayChat(default='{"actions": []}'), HashEmbedder(), ActionLibrary.from_twin(240))
+    components = Components(
+        ReplayChat(default='{"actions": []}'), HashEmbedder(), ActionLibrary.from_twin(240)
+    )
     try:
         with pytest.raises(ValueError, match="none.toml"):
             open_runtime(cfg, tmp_path / "t.jsonl", echo=None, components=components)

@@ -1,4 +1,5 @@
-"""nao_client and the controller as separate processes: restart mid-command, SIGTERM, a SIGSTOP'd controller."""
+"""nao_client and the controller as separate processes:
+restart mid-command, SIGTERM, a SIGSTOP'd controller."""
 
 from __future__ import annotations
 

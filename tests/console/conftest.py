@@ -42,7 +42,8 @@ LINES = [
 
 
 def console_config(root: Path, **bridge: Any) -> Any:
-    """Nova and Orion as in configs/twin-ci.toml, with the replayed planner and bridge state under ``root``."""
+    """Nova and Orion as in configs/twin-ci.toml, with the
+    replayed planner and bridge state under ``root``."""
     from m2hri_edge.bridge.local import ensure_local_keys
     from m2hri_edge.config import config_from_dict, load_config
 
@@ -97,7 +98,8 @@ def scripted_chat() -> Any:
 
 
 def study_config_file(root: Path) -> Path:
-    """configs/twin-ci.toml with the replayed planner and hashed embeddings, for study blocks run from the page."""
+    """configs/twin-ci.toml with the replayed planner and
+    hashed embeddings, for study blocks run from the page."""
     text = (REPO / "configs" / "twin-ci.toml").read_text(encoding="utf-8")
     for old, new in (
         ('backend = "llama_cpp"', 'backend = "replay"'),

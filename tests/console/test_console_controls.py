@@ -129,7 +129,9 @@ def test_nobody_answers_when_the_operator_says_so(make_runtime):
     assert rt.records("decision")[2]["decision"]["selected"] == ["Nova"]
 
 
-def test_forget_through_the_console_redacts_its_own_live_transcript_and_the_finished_ones(make_runtime, tmp_path):
+def test_forget_through_the_console_redacts_its_own_live_transcript_and_the_finished_ones(
+    make_runtime, tmp_path
+):
     import json as _json
 
     rt = make_runtime()

@@ -1,4 +1,5 @@
-"""The console in a real headless Chromium against a twin-only session (planner replayed; the page is under test).
+"""The console in a real headless Chromium against a twin-only session (planner replayed; the page is
+under test).
 
 Each test checks the effect where it happens: the transcript file, the session's working memory, the
 twin robots on nao_client's side of the bridge, the agents' memory stores.

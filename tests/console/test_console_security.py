@@ -139,7 +139,8 @@ def test_the_browser_blocks_a_cross_site_page_from_stopping_the_robots(make_runt
     target = f"http://127.0.0.1:{rt.server.port}/api/stop"
     evil = f"""<html><body><form id=f method=post action="{target}" enctype="text/plain">
       <input name='{{"a":"' value='"}}'></form><script>
-      fetch("{target}", {{method: "POST", mode: "no-cors", headers: {{"Content-Type": "text/plain"}}, body: "{{}}"}})
+      fetch("{target}", {{method: "POST", mode: "no-cors", headers: {{"Content-Type": "text/plain"}},
+                          body: "{{}}"}})
         .finally(() => {{ document.title = "fetched"; document.getElementById("f").submit(); }});
       </script></body></html>""".encode()
 

@@ -25,7 +25,11 @@ def base_config(tmp: Path) -> dict[str, Any]:
         "memory": {"long_term": False, "data_dir": str(tmp / "memory"), "fsync": False},
         "twin": {"enabled": False},
         "execution": {"executor": "recording"},
-        "bridge": {"endpoint": "tcp://127.0.0.1:0", "keys_dir": str(tmp / "keys"), "state_dir": str(tmp / "state")},
+        "bridge": {
+            "endpoint": "tcp://127.0.0.1:0",
+            "keys_dir": str(tmp / "keys"),
+            "state_dir": str(tmp / "state"),
+        },
         "agents": [
             {"name": "Nova", "robot_id": "nao_a", "pose": [0.0, 0.5, 0.0], "personality": dict(TRAITS)},
             {"name": "Orion", "robot_id": "nao_b", "pose": [0.0, -0.5, 0.0], "personality": dict(TRAITS)},
@@ -34,7 +38,10 @@ def base_config(tmp: Path) -> dict[str, Any]:
 
 
 def base_scenario() -> dict[str, Any]:
-    return {"name": "base", "sessions": [{"user_id": "bob", "turns": [{"say": "Nova, hello!", "expect": ["Nova"]}]}]}
+    return {
+        "name": "base",
+        "sessions": [{"user_id": "bob", "turns": [{"say": "Nova, hello!", "expect": ["Nova"]}]}],
+    }
 
 
 def _value(v: Any) -> str:
@@ -87,10 +94,19 @@ def mutated(base: dict[str, Any], changes: dict[str, Any]) -> dict[str, Any]:
 DROP = object()
 
 
-def run_cli(*args: str, env: dict[str, str] | None = None, timeout_s: float = 60) -> subprocess.CompletedProcess:
+def run_cli(
+    *args: str, env: dict[str, str] | None = None, timeout_s: float = 60
+) -> subprocess.CompletedProcess:
     full_env = {**os.environ, "PYTHONPATH": str(REPO), **(env or {})}
-    return subprocess.run([sys.executable, "-m", "m2hri_edge.cli", "run", *args], capture_output=True, text=True,
-                          timeout=timeout_s, env=full_env, cwd=REPO, stdin=subprocess.DEVNULL)
+    return subprocess.run(
+        [sys.executable, "-m", "m2hri_edge.cli", "run", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+        env=full_env,
+        cwd=REPO,
+        stdin=subprocess.DEVNULL,
+    )
 
 
 def run_many(arg_lists: list[list[str]], workers: int = 2) -> list[subprocess.CompletedProcess]:

@@ -23,10 +23,30 @@ BOUNDS = {
 def two_agents(**sections) -> dict:
     data = {
         "agents": [
-            {"name": "Nova", "robot_id": "nao_a", "pose": [0.0, 0.5, 0.0],
-             "personality": {"openness": 4, "conscientiousness": 3, "extraversion": 5, "agreeableness": 4, "neuroticism": 2}},
-            {"name": "Orion", "robot_id": "nao_b", "pose": [0.0, -0.5, 0.0],
-             "personality": {"openness": 2, "conscientiousness": 4, "extraversion": 1, "agreeableness": 2, "neuroticism": 3}},
+            {
+                "name": "Nova",
+                "robot_id": "nao_a",
+                "pose": [0.0, 0.5, 0.0],
+                "personality": {
+                    "openness": 4,
+                    "conscientiousness": 3,
+                    "extraversion": 5,
+                    "agreeableness": 4,
+                    "neuroticism": 2,
+                },
+            },
+            {
+                "name": "Orion",
+                "robot_id": "nao_b",
+                "pose": [0.0, -0.5, 0.0],
+                "personality": {
+                    "openness": 2,
+                    "conscientiousness": 4,
+                    "extraversion": 1,
+                    "agreeableness": 2,
+                    "neuroticism": 3,
+                },
+            },
         ],
         "llm": {"backend": "replay"},
         "embed": {"backend": "hash"},

@@ -21,14 +21,20 @@ def test_schema_lists_library_names_and_bounds(library):
     variants = {v["properties"]["do"]["const"]: v for v in schema["properties"]["actions"]["items"]["anyOf"]}
     assert set(variants) == {"speak", "gesture", "posture", "head", "walk_to", "turn"}
     assert variants["gesture"]["properties"]["name"]["enum"] == ["nod", "wave", "shrug"]
-    assert variants["head"]["properties"]["yaw_rad"] == {"type": "number", "minimum": -2.0857, "maximum": 2.0857}
+    assert variants["head"]["properties"]["yaw_rad"] == {
+        "type": "number",
+        "minimum": -2.0857,
+        "maximum": 2.0857,
+    }
     assert variants["speak"]["properties"]["text"]["maxLength"] == 100
     assert schema["properties"]["actions"]["maxItems"] == 3
 
 
 def test_a_new_gesture_changes_the_schema_with_no_other_edit(library):
     bigger = ActionLibrary(gestures=(*library.gestures, "moonwalk"), postures=library.postures, bounds=BOUNDS)
-    names = bigger.schema(max_actions=2)["properties"]["actions"]["items"]["anyOf"][1]["properties"]["name"]["enum"]
+    names = bigger.schema(max_actions=2)["properties"]["actions"]["items"]["anyOf"][1]["properties"]["name"][
+        "enum"
+    ]
     assert "moonwalk" in names
     assert bigger.parse({"actions": [{"do": "gesture", "name": "moonwalk"}]}, max_actions=2)[1] == []
     assert library.parse({"actions": [{"do": "gesture", "name": "moonwalk"}]}, max_actions=2)[1]
@@ -73,7 +79,9 @@ def test_one_bad_item_rejects_the_whole_policy(library):
 def test_limits_on_count_and_motions(library):
     data = {"actions": [{"do": "gesture", "name": "nod"}] * 3}
     assert library.parse(data, max_actions=2)[1]
-    assert library.parse(data, max_actions=4, max_motions=2)[1] == ["at most 2 gestures or movements are allowed, got 3"]
+    assert library.parse(data, max_actions=4, max_motions=2)[1] == [
+        "at most 2 gestures or movements are allowed, got 3"
+    ]
 
 
 def test_valid_policy_parses_in_order(library):
@@ -92,13 +100,34 @@ def test_validate_rechecks_built_actions(library):
 
 json_values = st.recursive(
     st.none() | st.booleans() | st.integers() | st.floats(allow_nan=True) | st.text(max_size=20),
-    lambda children: st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=8), children, max_size=4),
+    lambda children: (
+        st.lists(children, max_size=4) | st.dictionaries(st.text(max_size=8), children, max_size=4)
+    ),
     max_leaves=12,
 )
 
 
-@given(st.dictionaries(st.sampled_from(["do", "name", "text", "yaw_rad", "pitch_rad", "duration_s", "x_m", "y_m",
-                                        "theta_rad", "angle_rad", "extra"]), json_values, max_size=5))
+@given(
+    st.dictionaries(
+        st.sampled_from(
+            [
+                "do",
+                "name",
+                "text",
+                "yaw_rad",
+                "pitch_rad",
+                "duration_s",
+                "x_m",
+                "y_m",
+                "theta_rad",
+                "angle_rad",
+                "extra",
+            ]
+        ),
+        json_values,
+        max_size=5,
+    )
+)
 def test_parse_never_returns_an_action_outside_the_library_or_bounds(item):
     lib = ActionLibrary(gestures=("nod",), postures=("Stand",), bounds=BOUNDS)
     actions, errors = lib.parse({"actions": [item]}, max_actions=4)

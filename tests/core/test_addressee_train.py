@@ -20,7 +20,14 @@ from m2hri_edge.coordination.addressee_data import load_training_examples, split
 from m2hri_edge.coordination.addressee_model import AddresseeModel  # noqa: E402
 
 # the reply says the second word of a pair, the addressee's line the first: a random model knows nothing of it
-PAIRS = [("ping", "pong"), ("foo", "bar"), ("red", "blue"), ("cat", "dog"), ("sun", "moon"), ("salt", "pepper")]
+PAIRS = [
+    ("ping", "pong"),
+    ("foo", "bar"),
+    ("red", "blue"),
+    ("cat", "dog"),
+    ("sun", "moon"),
+    ("salt", "pepper"),
+]
 FILLER = ["the", "a", "is", "it", "so", "now", "here", "then"]
 
 
@@ -35,7 +42,9 @@ def _tiny_base(folder: Path) -> Path:
     vocab = {w: i for i, w in enumerate(words)}
     tok = Tokenizer(WordLevel(vocab, unk_token="[UNK]"))
     tok.pre_tokenizer = Whitespace()
-    tok.post_processor = TemplateProcessing(single="[CLS] $A [SEP]", special_tokens=[("[CLS]", 2), ("[SEP]", 3)])
+    tok.post_processor = TemplateProcessing(
+        single="[CLS] $A [SEP]", special_tokens=[("[CLS]", 2), ("[SEP]", 3)]
+    )
     folder.mkdir(parents=True)
     tok.save(str(folder / "tokenizer.json"))
     h, inner, layers = 32, 64, 2
@@ -43,7 +52,9 @@ def _tiny_base(folder: Path) -> Path:
               "intermediate_size": inner, "max_position_embeddings": 64, "layer_norm_eps": 1e-12,
               "hidden_act": "gelu", "vocab_size": len(words), "type_vocab_size": 2}
     (folder / "config.json").write_text(json.dumps(config))
-    (folder / "sentence_bert_config.json").write_text(json.dumps({"max_seq_length": 64, "do_lower_case": False}))
+    (folder / "sentence_bert_config.json").write_text(
+        json.dumps({"max_seq_length": 64, "do_lower_case": False})
+    )
     (folder / "modules.json").write_text(json.dumps([
         {"idx": 0, "name": "0", "path": "", "type": "sentence_transformers.models.Transformer"},
         {"idx": 1, "name": "1", "path": "1_Pooling", "type": "sentence_transformers.models.Pooling"}]))
@@ -55,9 +66,13 @@ def _tiny_base(folder: Path) -> Path:
     def w(*shape: int) -> np.ndarray:
         return (rng.standard_normal(shape) * 0.2).astype(np.float32)
 
-    t = {"embeddings.word_embeddings.weight": w(len(words), h), "embeddings.position_embeddings.weight": w(64, h),
-         "embeddings.token_type_embeddings.weight": w(2, h),
-         "embeddings.LayerNorm.weight": np.ones(h, np.float32), "embeddings.LayerNorm.bias": np.zeros(h, np.float32)}
+    t = {
+        "embeddings.word_embeddings.weight": w(len(words), h),
+        "embeddings.position_embeddings.weight": w(64, h),
+        "embeddings.token_type_embeddings.weight": w(2, h),
+        "embeddings.LayerNorm.weight": np.ones(h, np.float32),
+        "embeddings.LayerNorm.bias": np.zeros(h, np.float32),
+    }
     for i in range(layers):
         p = f"encoder.layer.{i}"
         for name, (o, n) in {"attention.self.query": (h, h), "attention.self.key": (h, h),
@@ -74,17 +89,30 @@ def _item(rng: random.Random, day: int, n: int) -> dict:
     (a1, a2), (b1, _) = rng.sample(PAIRS, 2)
     target, other = rng.sample(["alice", "bob"], 2)
     filler = lambda: " ".join(rng.sample(FILLER, 2))  # noqa: E731
-    context = [{"speaker": target, "text": f"{filler()} {a1}"}, {"speaker": other, "text": f"{b1} {filler()}"}]
+    context = [
+        {"speaker": target, "text": f"{filler()} {a1}"},
+        {"speaker": other, "text": f"{b1} {filler()}"},
+    ]
     rng.shuffle(context)
-    return {"id": f"day{day}:{n}", "context": context, "speaker": "carol", "text": f"{filler()} {a2} {target}",
-            "candidates": ["alice", "bob"], "addressee": target, "explicit": True}
+    return {
+        "id": f"day{day}:{n}",
+        "context": context,
+        "speaker": "carol",
+        "text": f"{filler()} {a2} {target}",
+        "candidates": ["alice", "bob"],
+        "addressee": target,
+        "explicit": True,
+    }
 
 
 def _toy_data(folder: Path, n: int = 160) -> Path:
     rng = random.Random(1)
     folder.mkdir(parents=True)
     rows = [_item(rng, i % 12, i) for i in range(n)]
-    for name, part in (("addressee_irc_train.jsonl.gz", rows[: n // 2]), ("addressee_2way_train.jsonl.gz", rows[n // 2:])):
+    for name, part in (
+        ("addressee_irc_train.jsonl.gz", rows[: n // 2]),
+        ("addressee_2way_train.jsonl.gz", rows[n // 2 :]),
+    ):
         with gzip.open(folder / name, "wt", encoding="utf-8") as fh:
             fh.writelines(json.dumps(r) + "\n" for r in part)
     return folder
@@ -126,7 +154,10 @@ def test_an_interrupted_run_resumes_to_the_same_weights(toy: tuple[Path, Path], 
     report = _run(toy, tmp_path / "cut")
     assert report["steps"] == sum(len(T.batches(split(load_training_examples(toy[1]), 0.25)[0], CFG, e))
                                   for e in range(CFG.epochs))
-    whole, cut = load_file(str(tmp_path / "whole" / T.ADAPTER_FILE)), load_file(str(tmp_path / "cut" / T.ADAPTER_FILE))
+    whole, cut = (
+        load_file(str(tmp_path / "whole" / T.ADAPTER_FILE)),
+        load_file(str(tmp_path / "cut" / T.ADAPTER_FILE)),
+    )
     assert whole.keys() == cut.keys() and all(np.array_equal(whole[k], cut[k]) for k in whole)
     # only the fine-tuned top layer is shipped
     assert {k.split(".")[2] for k in whole} == {"1"}
@@ -165,7 +196,9 @@ def _short(key: str) -> str:
     (lambda d: (d.mkdir(), _gz(d / "addressee_irc_train.jsonl.gz", "{not json\n")), "addressee_irc_train.jsonl.gz: line 1: not JSON"),
     (lambda d: (d.mkdir(), _gz(d / "addressee_irc_train.jsonl.gz", '\n{"id": "x", "text": "hi"}\n')), "line 2"),
 ])
-def test_bad_data_is_a_clear_error_with_exit_2(tmp_path: Path, capsys: pytest.CaptureFixture[str], make, message) -> None:
+def test_bad_data_is_a_clear_error_with_exit_2(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], make, message
+) -> None:
     make(tmp_path / "data")
     code = main(["train", "addressee", "--data", str(tmp_path / "data"), "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err
@@ -174,7 +207,9 @@ def test_bad_data_is_a_clear_error_with_exit_2(tmp_path: Path, capsys: pytest.Ca
 
 
 def test_bad_numbers_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    code = main(["train", "addressee", "--data", str(tmp_path), "--out", str(tmp_path / "o"), "--epochs", "0"])
+    code = main(
+        ["train", "addressee", "--data", str(tmp_path), "--out", str(tmp_path / "o"), "--epochs", "0"]
+    )
     assert code == 2 and "--epochs must be at least 1" in capsys.readouterr().err
 
 

@@ -35,11 +35,23 @@ def _cases(tmp: Path) -> list[tuple[str, dict | str | bytes, str]]:
         ("endpoint-bad", {**BRIDGE, "bridge.endpoint": "tcp://127.0.0.1:notaport"}, "bridge.endpoint"),
         ("endpoint-port", {**BRIDGE, "bridge.endpoint": "tcp://127.0.0.1:99999"}, "bridge.endpoint"),
         ("endpoint-remote", {**BRIDGE, "bridge.endpoint": "tcp://10.1.2.3:5757"}, "bridge.endpoint"),
-        ("insecure-remote", {"execution.executor": "bridge", "bridge.spawn_client": False, "bridge.insecure": True,
-                             "bridge.endpoint": "tcp://10.1.2.3:5757"}, "bridge.insecure"),
+        (
+            "insecure-remote",
+            {
+                "execution.executor": "bridge",
+                "bridge.spawn_client": False,
+                "bridge.insecure": True,
+                "bridge.endpoint": "tcp://10.1.2.3:5757",
+            },
+            "bridge.insecure",
+        ),
         ("endpoints-entry", {"bridge.endpoints": {"nao_a": "udp://x"}}, "bridge.endpoints.nao_a"),
         ("data-dir-file", {"memory.long_term": True, "memory.data_dir": str(a_file)}, "memory.data_dir"),
-        ("data-dir-under-file", {"memory.long_term": True, "memory.data_dir": str(a_file / "m")}, "memory.data_dir"),
+        (
+            "data-dir-under-file",
+            {"memory.long_term": True, "memory.data_dir": str(a_file / "m")},
+            "memory.data_dir",
+        ),
         ("camera-twin", {"perception.camera": "twin"}, "perception.camera"),
         ("weights-missing", {"coordinator.weights_file": str(tmp / "none.toml")}, "coordinator.weights_file"),
         ("weights-garbage", {"coordinator.weights_file": str(garbage)}, "coordinator.weights_file"),
@@ -64,7 +76,7 @@ def _cases(tmp: Path) -> list[tuple[str, dict | str | bytes, str]]:
         ("users-text", {"perception.users": "Alice"}, "perception.users"),
         ("no-agents", {"agents": []}, "agents"),
         ("not-toml", "agents = [\n", "TOML"),
-        ("not-utf8", b"[llm]\nmodel = \"\xff\xfe\"\n", "TOML"),
+        ("not-utf8", b'[llm]\nmodel = "\xff\xfe"\n', "TOML"),
     ]
 
 
@@ -171,4 +183,6 @@ def test_bench_loop_reports_a_bad_config_without_a_traceback(tmp_path):
     done = subprocess.run([sys.executable, "-m", "m2hri_edge.cli", "bench", "loop", "--config", str(config)],
                           capture_output=True, text=True, timeout=60, cwd=REPO,
                           env={**os.environ, "PYTHONPATH": str(REPO)})
-    assert done.returncode == 2 and "twin.room_m" in done.stderr and "Traceback" not in done.stderr, done.stderr
+    assert done.returncode == 2 and "twin.room_m" in done.stderr and "Traceback" not in done.stderr, (
+        done.stderr
+    )

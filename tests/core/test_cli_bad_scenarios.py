@@ -124,5 +124,8 @@ def test_recall_words_and_files_are_read_as_written(tmp_path):
 
 def test_the_repo_scenarios_still_load():
     repo = Path(__file__).resolve().parents[2]
-    for path in [*(repo / "scenarios").glob("*.yaml"), *(repo / "tests" / "fixtures" / "scenarios").glob("*.yaml")]:
+    for path in [
+        *(repo / "scenarios").glob("*.yaml"),
+        *(repo / "tests" / "fixtures" / "scenarios").glob("*.yaml"),
+    ]:
         load_scenario(path, {"Nova", "Orion"})

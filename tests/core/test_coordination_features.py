@@ -97,9 +97,15 @@ def test_the_sessions_user_lines_are_the_speakers_whatever_their_id():
 def test_turn_between_two_people():
     lines = [("ARI", "How can I help?"), ("Pat", "Do you want to eat?")]
     turn, _ = features("Oh yes, me too.", lines, speaker="Com", robots=("ARI",))
-    assert turn["other_human_last"] == 1.0 and turn["answers_human"] == 1.0 and turn["robot_spoke_last"] == 0.0
-    turn, _ = features("Where is the toilet?", [("Pat", "hm"), ("ARI", "Hello")], speaker="Com", robots=("ARI",))
-    assert turn["other_human_last"] == 0.0 and turn["answers_human"] == 0.0 and turn["robot_spoke_last"] == 1.0
+    assert (
+        turn["other_human_last"] == 1.0 and turn["answers_human"] == 1.0 and turn["robot_spoke_last"] == 0.0
+    )
+    turn, _ = features(
+        "Where is the toilet?", [("Pat", "hm"), ("ARI", "Hello")], speaker="Com", robots=("ARI",)
+    )
+    assert (
+        turn["other_human_last"] == 0.0 and turn["answers_human"] == 0.0 and turn["robot_spoke_last"] == 1.0
+    )
     turn, _ = features("Where?", [("Com", "I am hungry")], speaker="Com", robots=("ARI",))
     assert turn["same_speaker_last"] == 1.0
 
@@ -125,9 +131,12 @@ def test_lexical_cues_fire_on_their_form_only(text, cue):
 def test_exact_name_beats_a_merely_similar_word():
     a = find_addressing("Orion: Noah's ark is a long story", {"Nova": ("Nova",), "Orion": ("Orion",)})
     assert a.decided == ("Orion",) and "Nova" not in a.named
-    assert find_addressing("Noah, how are you?", {"Nova": ("Nova",), "Orion": ("Orion",)}).decided == ("Nova",)
-    assert find_addressing("Orian, do you agree with Nova?", {"Nova": ("Nova",), "Orion": ("Orion",)}).decided == (
-        "Orion",)
+    assert find_addressing("Noah, how are you?", {"Nova": ("Nova",), "Orion": ("Orion",)}).decided == (
+        "Nova",
+    )
+    assert find_addressing(
+        "Orian, do you agree with Nova?", {"Nova": ("Nova",), "Orion": ("Orion",)}
+    ).decided == ("Orion",)
 
 
 def test_everyone_after_a_vocative_is_not_plural_address():

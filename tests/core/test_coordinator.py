@@ -1,4 +1,5 @@
-"""The coordinator: name rules, calibrated scores against tau, fail-closed, and the no-coordination baseline."""
+"""The coordinator: name rules, calibrated scores against
+tau, fail-closed, and the no-coordination baseline."""
 
 from __future__ import annotations
 
@@ -45,7 +46,9 @@ def test_ordinary_words_are_not_names(text):
     assert find_addressing(text, NAMES).named == {}
 
 
-@pytest.mark.parametrize("text", ["What do you both think?", "Everyone, listen.", "Hello you two!", "Thanks everybody"])
+@pytest.mark.parametrize(
+    "text", ["What do you both think?", "Everyone, listen.", "Hello you two!", "Thanks everybody"]
+)
 def test_plural_address(text):
     assert find_addressing(text, NAMES).everyone
 
@@ -55,8 +58,12 @@ def model(**kw):
 
 
 def candidates(facing=None):
-    return [Candidate("Nova", (), Observation("Nova", 1, "u", "", VisualCues(user_facing=facing == "Nova")), 1.0),
-            Candidate("Orion", (), Observation("Orion", 1, "u", "", VisualCues(user_facing=facing == "Orion")), -1.0)]
+    return [
+        Candidate("Nova", (), Observation("Nova", 1, "u", "", VisualCues(user_facing=facing == "Nova")), 1.0),
+        Candidate(
+            "Orion", (), Observation("Orion", 1, "u", "", VisualCues(user_facing=facing == "Orion")), -1.0
+        ),
+    ]
 
 
 def coordinator(chat=None, m=None, **cfg):
@@ -88,20 +95,26 @@ LLM_MODEL = dict(respond={"llm_respond": 4.0, "second_person": 1.0}, respond_bia
 
 def test_garbage_from_the_model_fails_closed_to_nobody():
     chat = ReplayChat(["%%%garbage"])
-    d = coordinator(chat, model(**LLM_MODEL)).decide(1, "what should I cook tonight?", candidates(), WorkingMemory(4))
+    d = coordinator(chat, model(**LLM_MODEL)).decide(
+        1, "what should I cook tonight?", candidates(), WorkingMemory(4)
+    )
     assert d.selected == () and d.rule == "fail_closed" and "no option letter" in d.error
 
 
 def test_fail_closed_keeps_a_named_robot():
     chat = ReplayChat(["!!"])
-    d = coordinator(chat, model(**LLM_MODEL)).decide(1, "I agree with Orion and Nova on that", candidates(), WorkingMemory(4))
+    d = coordinator(chat, model(**LLM_MODEL)).decide(
+        1, "I agree with Orion and Nova on that", candidates(), WorkingMemory(4)
+    )
     assert d.rule == "fail_closed" and set(d.selected) == {"Orion", "Nova"}
 
 
 def test_model_probability_drives_the_choice():
     # letters: A) Nova B) Orion C) both D) nobody
     chat = ReplayChat(["B"], logprobs={"B": -0.1, "A": -3.0, "D": -4.0})
-    d = coordinator(chat, model(**LLM_MODEL)).decide(1, "what do you think about rain?", candidates(), WorkingMemory(4))
+    d = coordinator(chat, model(**LLM_MODEL)).decide(
+        1, "what do you think about rain?", candidates(), WorkingMemory(4)
+    )
     assert d.rule == "model" and d.selected == ("Orion",)
     scores = {s.agent: s.score for s in d.scores}
     assert 0 <= scores["Nova"] < d.tau <= scores["Orion"] <= 1
@@ -130,8 +143,13 @@ def test_similarity_to_a_robots_lines_picks_it():
 
 
 def test_facing_cue_raises_that_robots_score():
-    plain = {s.agent: s.score for s in coordinator().decide(1, "what now?", candidates(), WorkingMemory(4)).scores}
-    faced = {s.agent: s.score for s in coordinator().decide(1, "what now?", candidates("Orion"), WorkingMemory(4)).scores}
+    plain = {
+        s.agent: s.score for s in coordinator().decide(1, "what now?", candidates(), WorkingMemory(4)).scores
+    }
+    faced = {
+        s.agent: s.score
+        for s in coordinator().decide(1, "what now?", candidates("Orion"), WorkingMemory(4)).scores
+    }
     assert faced["Orion"] / faced["Nova"] > plain["Orion"] / plain["Nova"]
 
 
@@ -155,7 +173,9 @@ def test_shipped_weights_round_trip(tmp_path):
 
 def test_local_decider_lets_each_agent_decide_alone():
     chat = ReplayChat(["A", "A"], logprobs={"A": -0.1, "B": -2.5})
-    d = LocalDecider(chat, CoordinatorConfig()).decide(1, "what is the weather like?", candidates(), WorkingMemory(4))
+    d = LocalDecider(chat, CoordinatorConfig()).decide(
+        1, "what is the weather like?", candidates(), WorkingMemory(4)
+    )
     assert d.rule == "local" and d.selected == ("Nova", "Orion")  # nobody arbitrates: both talk
     d = LocalDecider(ReplayChat([], default="B", logprobs={"B": -0.1, "A": -3}), CoordinatorConfig()).decide(
         1, "Nova, hi", candidates(), WorkingMemory(4))
@@ -191,13 +211,17 @@ def test_the_respond_prior_follows_the_settings_share_of_turns_for_the_robots(tm
         bare.with_addressed_share(0.9)
     # written and read back
     model.save(tmp_path / "w.toml")
-    assert ScoreModel.load(tmp_path / "w.toml").addressed_share == pytest.approx(model.addressed_share, abs=1e-4)
+    assert ScoreModel.load(tmp_path / "w.toml").addressed_share == pytest.approx(
+        model.addressed_share, abs=1e-4
+    )
 
 
 def test_a_one_user_setting_answers_a_plain_statement_the_hospital_prior_leaves_unanswered():
     model = ScoreModel.load(REPO / "configs" / "coordinator_weights.toml")
     coordinator = lambda share: Coordinator(CoordinatorConfig(addressed_share=share), model,  # noqa: E731
                                             SimilarityCache(HashEmbedder()))
-    cands = [Candidate(n, (), Observation(n, 1, "sam", "I love pizza.", VisualCues(), "text"), 0.0) for n in NAMES]
+    cands = [
+        Candidate(n, (), Observation(n, 1, "sam", "I love pizza.", VisualCues(), "text"), 0.0) for n in NAMES
+    ]
     assert coordinator(0.0).decide(1, "I love pizza.", cands, WorkingMemory(8)).selected == ()
     assert coordinator(0.95).decide(1, "I love pizza.", cands, WorkingMemory(8)).selected != ()

@@ -35,7 +35,9 @@ def test_without_scale_or_with_the_same_logits_the_order_is_the_models():
     plausible = p - np.logaddexp.reduce(p) >= (p - np.logaddexp.reduce(p)).max() + math.log(0.1)
     for out in (guided_logits(p, q, scale=0.0), guided_logits(p, p, scale=3.0)):
         # the plausible tokens keep their order, and come before every implausible one
-        assert list(np.argsort(-out)[: plausible.sum()]) == list(np.argsort(-np.where(plausible, p, -np.inf))[: plausible.sum()])
+        assert list(np.argsort(-out)[: plausible.sum()]) == list(
+            np.argsort(-np.where(plausible, p, -np.inf))[: plausible.sum()]
+        )
         assert out[plausible].min() > out[~plausible].max()
 
 
@@ -62,7 +64,9 @@ def _planner(library, **cfg):
 
 
 def _request(text="I want a podcast that ranks bus routes."):
-    return PlanRequest(Observation("Nova", 1, "sam", text), ("sam: Hi robots.", "Orion: Hello Sam!"), others=("Orion",))
+    return PlanRequest(
+        Observation("Nova", 1, "sam", text), ("sam: Hi robots.", "Orion: Hello Sam!"), others=("Orion",)
+    )
 
 
 def test_guidance_hands_the_backend_the_opposite_characters_prompt(library):
@@ -109,36 +113,21 @@ def test_guidance_is_a_bounded_config_value():
 
 
 def test_the_session_pre_evaluates_each_robots_contrast_between_turns(library):
-    import threading
-
-    from m2hri_edge.backends.fakes import HashEmbedder
+    from m2hri_edge.backends.fakes import HashEmbedder, WarmingPrefillChat
     from m2hri_edge.config import config_from_dict
     from m2hri_edge.session import Components, build_session
 
     from .conftest import policy, say, two_agents
 
-    class Warming(PrefillReplayChat):
-        def __init__(self, *a, **kw):
-            super().__init__(*a, **kw)
-            self.warmed, self.contrasts = [], []
-            self.lock = threading.Lock()
-
-        def warm(self, messages):
-            with self.lock:
-                self.warmed.append(messages[0].content)
-
-        def warm_contrast(self, messages):
-            with self.lock:
-                self.contrasts.append(messages[0].content)
-
     for guidance, expected in ((0.0, 0), (1.0, 2)):
-        chat = Warming(default=policy(say("Hello there.")))
+        chat = WarmingPrefillChat(default=policy(say("Hello there.")))
         cfg = config_from_dict(two_agents(planner={"persona_guidance": guidance}), "t")
         session = build_session(cfg, Components(chat, HashEmbedder(), library))
         try:
             assert session.ready(timeout=10)
             assert len(chat.contrasts) == expected
-            for agent, contrast in zip(cfg.agents, chat.contrasts, strict=False):
+            for agent, messages in zip(cfg.agents, chat.contrasts, strict=False):
+                contrast = messages[0].content
                 # each robot's system prompt with the mirror personality's block
                 assert persona_block(opposite(agent.personality)) in contrast
                 assert persona_block(agent.personality) not in contrast

@@ -51,8 +51,9 @@ def two_sessions(library, tmp_path, answers, user, told, asked):
                       coordinator={"addressed_share": 0.95})
     result = None
     for lines in (told, [asked]):
-        s = build_session(config_from_dict(data, "test"), Components(ReplayChat(responder=respond), HashEmbedder(),
-                                                                     library))
+        s = build_session(
+            config_from_dict(data, "test"), Components(ReplayChat(responder=respond), HashEmbedder(), library)
+        )
         try:
             for line in lines:
                 result = s.turn(line, user_id=user)
@@ -81,16 +82,24 @@ def test_memory_words_are_what_the_user_did_not_just_say():
     assert memory_words(["Ines spends most weekends on hiking"], "Suggest a hobby.", ["ines"]) == {"hik"}
     assert uses_memory("How about a hike up the hill?", frozenset({"hik"}))
     assert uses_memory("K-pop, of course!", memory_words(["Chloe's favourite music is k-pop"], "Some music?"))
-    assert not uses_memory("What genre do you prefer?", memory_words(["Chloe's favourite music is k-pop"], "music?"))
+    assert not uses_memory(
+        "What genre do you prefer?", memory_words(["Chloe's favourite music is k-pop"], "music?")
+    )
     assert uses_memory("I love biryania!", frozenset({"biryani"}))  # the model's misspelling still used it
     assert not uses_memory("I like teamwork.", frozenset({"tea"}))  # a short key matches whole words only
 
 
 def test_statements_are_the_facts_and_the_users_own_words_never_the_robots():
-    hits = [MemoryHit("The user's favourite food is ramen", "semantic", 0.9, {"user_id": "ines"}),
-            MemoryHit('ines said: "I spend most weekends on hiking." Nova replied: "I love pasta!"', "episodic", 0.8,
-                      {"user_id": "ines"}),
-            MemoryHit("The robots meet at noon", "semantic", 0.7, {"user_id": "__shared__"})]
+    hits = [
+        MemoryHit("The user's favourite food is ramen", "semantic", 0.9, {"user_id": "ines"}),
+        MemoryHit(
+            'ines said: "I spend most weekends on hiking." Nova replied: "I love pasta!"',
+            "episodic",
+            0.8,
+            {"user_id": "ines"},
+        ),
+        MemoryHit("The robots meet at noon", "semantic", 0.7, {"user_id": "__shared__"}),
+    ]
     assert user_statements(hits) == ["Ines's favourite food is ramen",
                                      'Ines said: "Ines spends most weekends on hiking."']
     assert user_statements(hits[::-1])[0] == "Ines's favourite food is ramen"  # facts first
@@ -111,7 +120,10 @@ def test_a_question_back_is_replanned_with_the_memories_named_before_anything_is
         'Your favourite colour is orange.")')
     assert any("used nothing recalled" in e for e in p.errors)
     # greedy, the same words came back in 2 of the first 8 of these retries: the unused reply is banned
-    assert chat.calls[1]["avoid"] == ["Sure! What kind of food do you fancy?"] and chat.calls[1]["temperature"] == 0.0
+    assert (
+        chat.calls[1]["avoid"] == ["Sure! What kind of food do you fancy?"]
+        and chat.calls[1]["temperature"] == 0.0
+    )
 
 
 def test_in_the_third_person_the_reminder_names_the_user(library):
@@ -142,13 +154,20 @@ def test_a_reply_that_uses_a_memory_is_not_checked_again(library):
     assert p.attempts == 1 and not p.errors
 
 
-@pytest.mark.parametrize("request_", [
-    ask("My favourite food is ramen."),  # not a question about the user
-    ask(stated=()),  # nothing recalled
-    ask("What should we eat, ramen?", stated=RAMEN[:1]),  # the user named all there is: nothing left to check for
-])
+@pytest.mark.parametrize(
+    "request_",
+    [
+        ask("My favourite food is ramen."),  # not a question about the user
+        ask(stated=()),  # nothing recalled
+        ask(
+            "What should we eat, ramen?", stated=RAMEN[:1]
+        ),  # the user named all there is: nothing left to check for
+    ],
+)
 def test_no_check_without_a_question_about_the_user_and_something_to_use(library, request_):
-    chat = PrefillReplayChat([policy(say("Sure! What kind of food do you fancy?")), policy(say("never reached"))])
+    chat = PrefillReplayChat(
+        [policy(say("Sure! What kind of food do you fancy?")), policy(say("never reached"))]
+    )
     p = make(chat, library).plan("Nova", NOVA, request_, dispatch=Dispatched())
     assert p.attempts == 1
 
@@ -159,7 +178,9 @@ def test_the_check_can_be_switched_off_and_is_tried_once(library):
     p = make(chat, library, memory_check=False).plan("Nova", NOVA, ask(), dispatch=Dispatched())
     assert p.attempts == 1
     # a second reply that still uses nothing is said: a question back is better than silence
-    chat = PrefillReplayChat([reply, policy(say("Tell me: what do you fancy?")), policy(say("never reached"))])
+    chat = PrefillReplayChat(
+        [reply, policy(say("Tell me: what do you fancy?")), policy(say("never reached"))]
+    )
     sent = Dispatched()
     p = make(chat, library).plan("Nova", NOVA, ask(), dispatch=sent)
     assert p.attempts == 2 and p.speech == "Tell me: what do you fancy?" and len(sent) == 1
@@ -193,11 +214,15 @@ def test_the_reminder_names_facts_and_only_the_reported_words_that_add_to_them(l
               'Ruth said: "Hi, this is Ruth. Ruth really loves the colour teal, it\'s Ruth\'s favourite."',
               'Ruth said: "Ruth spends most weekends on knitting."')
     chat = PrefillReplayChat([policy(say("Sure! What would you like?")), policy(say("Knitting, of course."))])
-    make(chat, library).plan("Nova", NOVA, ask("What do I like to do in my free time?", stated), dispatch=Dispatched())
+    make(chat, library).plan(
+        "Nova", NOVA, ask("What do I like to do in my free time?", stated), dispatch=Dispatched()
+    )
     assert chat.calls[1]["messages"][-1].content.endswith(
-        "(Answer Ines with what you remember: Ruth's favourite colour is teal; Ruth's favourite drink is green tea; "
+        "(Answer Ines with what you remember: Ruth's favourite "
+        "colour is teal; Ruth's favourite drink is green tea; "
         'Ruth said: "Ruth spends most weekends on knitting."'
-        ".)")
+        ".)"
+    )
 
 
 def test_the_memory_retry_bans_the_whole_unused_speech_with_the_sentences_dropped_as_echoes(library):
@@ -205,8 +230,12 @@ def test_the_memory_retry_bans_the_whole_unused_speech_with_the_sentences_droppe
     # only the rest was banned, and the retry opened with the same copy again
     reply = "Sure, I can suggest a dinner you might enjoy! Let's try something new."
     chat = PrefillReplayChat([policy(say(reply)), policy(say("Tempura, your favourite!"))])
-    make(chat, library).plan("Nova", NOVA, ask("Can you suggest a dinner I would enjoy?", ("Ines's favourite food is tempura",)),
-                             dispatch=Dispatched())
+    make(chat, library).plan(
+        "Nova",
+        NOVA,
+        ask("Can you suggest a dinner I would enjoy?", ("Ines's favourite food is tempura",)),
+        dispatch=Dispatched(),
+    )
     assert chat.calls[1]["avoid"] == [reply]
 
 
@@ -214,18 +243,29 @@ def test_the_first_person_gloss_said_as_the_answer_is_an_echo(library):
     # the 0.5B answered "Do you remember my favourite colour?" with the prompt's gloss
     chat = PrefillReplayChat([policy(say("Ines means Ines by I, me and my, not you.")),
                               policy(say("Orange, of course!"))])
-    p = make(chat, library).plan("Nova", NOVA, ask("Do you remember my favourite colour?"), dispatch=Dispatched())
+    p = make(chat, library).plan(
+        "Nova", NOVA, ask("Do you remember my favourite colour?"), dispatch=Dispatched()
+    )
     assert p.speech == "Orange, of course!" and any("echo" in e for e in p.errors)
 
 
 def test_a_memory_retry_after_a_sampled_refusal_retry_is_greedy(library):
     # the 0.5B study stopped here: a refusal's retry is sampled, and the memory retry's ban then went
     # to the backend with temperature 0.7, which llama.cpp's ban refuses
-    chat = PrefillReplayChat([policy(say("I'm sorry, but I can't assist with that.")),
-                              policy(say("Well, what would you like?")), policy(say("Well, ramen, of course!"))])
+    chat = PrefillReplayChat(
+        [
+            policy(say("I'm sorry, but I can't assist with that.")),
+            policy(say("Well, what would you like?")),
+            policy(say("Well, ramen, of course!")),
+        ]
+    )
     p = make(chat, library).plan("Nova", NOVA, ask(), dispatch=Dispatched())
     assert p.speech == "Well, ramen, of course!"
-    assert [(c["temperature"], bool(c.get("avoid"))) for c in chat.calls] == [(0.0, False), (0.7, False), (0.0, True)]
+    assert [(c["temperature"], bool(c.get("avoid"))) for c in chat.calls] == [
+        (0.0, False),
+        (0.7, False),
+        (0.0, True),
+    ]
 
 
 # what the 1.5B answered "Any ideas for what I could do this weekend?" with (session 7's memory block)
@@ -276,20 +316,37 @@ def test_a_nearest_memory_the_user_already_named_leaves_the_others_to_check(libr
 
 def test_statements_leave_out_the_users_questions_and_requests():
     # session 2's own earlier request was the statement nearest to the next request for a suggestion
-    hits = [MemoryHit('ines said: "Suggest a hobby activity for me this afternoon."', "episodic", 0.9, {"user_id": "ines"}),
-            MemoryHit('ines said: "My favourite food is ramen. What is yours?" Nova replied: "Pasta."', "episodic",
-                      0.8, {"user_id": "ines"}),
-            MemoryHit('ines said: "Do you remember my favourite colour?"', "episodic", 0.7, {"user_id": "ines"})]
+    hits = [
+        MemoryHit(
+            'ines said: "Suggest a hobby activity for me this afternoon."',
+            "episodic",
+            0.9,
+            {"user_id": "ines"},
+        ),
+        MemoryHit(
+            'ines said: "My favourite food is ramen. What is yours?" Nova replied: "Pasta."',
+            "episodic",
+            0.8,
+            {"user_id": "ines"},
+        ),
+        MemoryHit('ines said: "Do you remember my favourite colour?"', "episodic", 0.7, {"user_id": "ines"}),
+    ]
     assert user_statements(hits) == ['Ines said: "Ines\'s favourite food is ramen."']
 
 
 def test_a_session_names_the_memory_nearest_the_question(library, tmp_path):
-    """The agent measures how near each recalled statement is to the question; the reply must use the nearest."""
+    """The agent measures how near each recalled statement
+    is to the question; the reply must use the nearest."""
     answers = [policy(say("Nice.")), policy(say("Nice.")),  # session 1
                policy(say("Hockey on TV, of course!")), policy(say("Take photos in the old town!"))]
-    r, planned = two_sessions(library, tmp_path, answers, "omar",
-                              ["Nova, I spend most weekends on photography.", "Nova, my favourite sport to watch is hockey."],
-                              "Nova, what could I do on most weekends?")
+    r, planned = two_sessions(
+        library,
+        tmp_path,
+        answers,
+        "omar",
+        ["Nova, I spend most weekends on photography.", "Nova, my favourite sport to watch is hockey."],
+        "Nova, what could I do on most weekends?",
+    )
     assert [a.policy.speech for a in r.answers] == ["Take photos in the old town!"]
     reminder = planned[-1][-1].content.rsplit("(Answer Omar", 1)[1]
     assert "photography" in reminder and "hockey" not in reminder
@@ -298,15 +355,27 @@ def test_a_session_names_the_memory_nearest_the_question(library, tmp_path):
 BIRYANI = ("Zara said: \"Nothing beats biryani, honestly my favourite dish.\"",)
 
 
-@pytest.mark.parametrize(("said", "spoken"), [
-    ("I love biryania!", "I love biryani!"),  # the 1.5B's recall, which the study's measure does not count
-    ("Biryania tonight, Zara.", "Biryani tonight, Zara."),
-    ("biryaniq and biryani", "biryani and biryani"),
-    ("Two biryanis, please.", "Two biryanis, please."),  # an English ending: another word, kept
-    ("Biryani's smell is the best.", "Biryani's smell is the best."),
-    ("Biryanipuri is a place.", "Biryanipuri is a place."),  # more than two letters longer: a word of its own
-    ("Nothing beats a honest answer.", "Nothing beats a honest answer."),  # the statement's words only when longer
-])
+@pytest.mark.parametrize(
+    ("said", "spoken"),
+    [
+        (
+            "I love biryania!",
+            "I love biryani!",
+        ),  # the 1.5B's recall, which the study's measure does not count
+        ("Biryania tonight, Zara.", "Biryani tonight, Zara."),
+        ("biryaniq and biryani", "biryani and biryani"),
+        ("Two biryanis, please.", "Two biryanis, please."),  # an English ending: another word, kept
+        ("Biryani's smell is the best.", "Biryani's smell is the best."),
+        (
+            "Biryanipuri is a place.",
+            "Biryanipuri is a place.",
+        ),  # more than two letters longer: a word of its own
+        (
+            "Nothing beats a honest answer.",
+            "Nothing beats a honest answer.",
+        ),  # the statement's words only when longer
+    ],
+)
 def test_a_misspelt_memory_word_is_said_as_the_memory_spells_it(said, spoken):
     assert respell(said, BIRYANI) == spoken
 
@@ -315,13 +384,17 @@ def test_words_that_extend_a_memory_word_with_an_english_ending_are_kept():
     stated = ("Ines's favourite colour is green", "Ines spends most weekends on painting")
     assert respell("Greener hills and a painter's eye.", stated) == "Greener hills and a painter's eye."
     assert respell("Paintingo?", stated) == "Painting?"
-    assert respell("teals", ("Maya's favourite colour is teal",)) == "teals"  # four letters: too short to judge
+    assert (
+        respell("teals", ("Maya's favourite colour is teal",)) == "teals"
+    )  # four letters: too short to judge
 
 
 @pytest.mark.parametrize("stream", [True, False])
 def test_both_paths_say_the_memory_word_as_stored_and_count_it_as_used(library, stream):
     asked = ask("What should we eat tonight?", stated=BIRYANI)
-    chat = (PrefillReplayChat if stream else ReplayChat)([policy(say("I love biryania!")), policy(say("never reached"))])
+    chat = (PrefillReplayChat if stream else ReplayChat)(
+        [policy(say("I love biryania!")), policy(say("never reached"))]
+    )
     sent = Dispatched()
     p = make(chat, library, stream=stream).plan("Nova", NOVA, asked, dispatch=sent if stream else None)
     assert p.speech == "I love biryani!" and p.attempts == 1
@@ -332,19 +405,28 @@ def test_both_paths_say_the_memory_word_as_stored_and_count_it_as_used(library, 
 TURQUOISE = frozenset({"turquois", "chess", "paella", "jazz"})
 
 
-@pytest.mark.parametrize(("said", "told"), [
-    # the 1.5B's answers in the memory block, the user's preference in the robot's own first person
-    ("Yes, I remember my favourite colour is turquoise.", "Yes, I remember your favourite colour is turquoise."),
-    ("I like playing chess in my spare time.", "You like playing chess in your spare time."),
-    ("Yes, my favourite is paella.", "Yes, your favourite is paella."),
-    ("Sure! My favourite music is jazz, so I really love Coltrane.", "Sure! Your favourite music is jazz, so you really love Coltrane."),
-    # kept: the robot's own taste, shared or not about a memory, or no preference held as "my ..."
-    ("I love jazz too! My favourite is Coltrane.", "I love jazz too! My favourite is Coltrane."),
-    ("My favourite colour is turquoise as well.", "My favourite colour is turquoise as well."),
-    ("I love paella.", "I love paella."),
-    ("In my opinion, chess is great.", "In my opinion, chess is great."),
-    ("My favourite robot is Orion. Chess it is!", "My favourite robot is Orion. Chess it is!"),
-])
+@pytest.mark.parametrize(
+    ("said", "told"),
+    [
+        # the 1.5B's answers in the memory block, the user's preference in the robot's own first person
+        (
+            "Yes, I remember my favourite colour is turquoise.",
+            "Yes, I remember your favourite colour is turquoise.",
+        ),
+        ("I like playing chess in my spare time.", "You like playing chess in your spare time."),
+        ("Yes, my favourite is paella.", "Yes, your favourite is paella."),
+        (
+            "Sure! My favourite music is jazz, so I really love Coltrane.",
+            "Sure! Your favourite music is jazz, so you really love Coltrane.",
+        ),
+        # kept: the robot's own taste, shared or not about a memory, or no preference held as "my ..."
+        ("I love jazz too! My favourite is Coltrane.", "I love jazz too! My favourite is Coltrane."),
+        ("My favourite colour is turquoise as well.", "My favourite colour is turquoise as well."),
+        ("I love paella.", "I love paella."),
+        ("In my opinion, chess is great.", "In my opinion, chess is great."),
+        ("My favourite robot is Orion. Chess it is!", "My favourite robot is Orion. Chess it is!"),
+    ],
+)
 def test_a_remembered_preference_is_told_as_the_users(said, told):
     from m2hri_edge.planning.speech import as_said_to_user
 
@@ -352,12 +434,23 @@ def test_a_remembered_preference_is_told_as_the_users(said, told):
     assert as_said_to_user(said, frozenset()) == said  # only on the turns the memory check applies to
 
 
-@pytest.mark.parametrize(("asked", "said", "told"), [
-    ("What colour do I like best?", "I like navy blue best! It's a classic.", "You like navy blue best! It's a classic."),
-    ("Which animals do I love most?", "I love owls most!", "You love owls most!"),
-    ("Which animals do I love most?", "I love owls too!", "I love owls too!"),
-    ("What should we eat tonight?", "I love paella.", "I love paella."),  # the question holds no preference of its own
-])
+@pytest.mark.parametrize(
+    ("asked", "said", "told"),
+    [
+        (
+            "What colour do I like best?",
+            "I like navy blue best! It's a classic.",
+            "You like navy blue best! It's a classic.",
+        ),
+        ("Which animals do I love most?", "I love owls most!", "You love owls most!"),
+        ("Which animals do I love most?", "I love owls too!", "I love owls too!"),
+        (
+            "What should we eat tonight?",
+            "I love paella.",
+            "I love paella.",
+        ),  # the question holds no preference of its own
+    ],
+)
 def test_an_answer_that_mirrors_the_users_question_is_told_as_the_users(asked, said, told):
     from m2hri_edge.planning.speech import as_said_to_user
 
@@ -367,15 +460,25 @@ def test_an_answer_that_mirrors_the_users_question_is_told_as_the_users(asked, s
 @pytest.mark.parametrize("stream", [True, False])
 def test_both_paths_tell_the_user_their_own_preference(library, stream):
     asked = ask("Do you remember my favourite colour?", stated=("Chloe's favourite colour is turquoise",))
-    chat = (PrefillReplayChat if stream else ReplayChat)([policy(say("Yes, I remember my favourite colour is turquoise."))])
-    p = make(chat, library, stream=stream).plan("Nova", NOVA, asked, dispatch=Dispatched() if stream else None)
+    chat = (PrefillReplayChat if stream else ReplayChat)(
+        [policy(say("Yes, I remember my favourite colour is turquoise."))]
+    )
+    p = make(chat, library, stream=stream).plan(
+        "Nova", NOVA, asked, dispatch=Dispatched() if stream else None
+    )
     assert p.speech == "Yes, I remember your favourite colour is turquoise."
 
 
 def test_a_reply_the_robot_gave_in_a_recalled_episode_is_not_said_again(library):
-    """Omar's weekend in the 1.5B's session-9 run: the memory retry said the robot's own reply of session 1."""
-    hit = MemoryHit('omar said: "I spend most weekends on photography." Nova replied: "That\'s a great hobby! '
-                    'What\'s your favorite camera model?"', "episodic", 1.0, {"user_id": "omar"})
+    """Omar's weekend in the 1.5B's session-9 run: the
+    memory retry said the robot's own reply of session 1."""
+    hit = MemoryHit(
+        'omar said: "I spend most weekends on photography." Nova replied: "That\'s a great hobby! '
+        "What's your favorite camera model?\"",
+        "episodic",
+        1.0,
+        {"user_id": "omar"},
+    )
     from m2hri_edge.memory.records import recalled_replies
 
     said_before = tuple(recalled_replies([hit]))
@@ -399,13 +502,22 @@ def test_a_recalled_reply_said_again_is_kept_where_it_uses_the_memory(library):
     from m2hri_edge.memory.controller import episode_text
     from m2hri_edge.memory.records import MemoryTurn, recalled_replies
 
-    old = ("That's great! Hiking sounds like a fun way to relax and enjoy the outdoors. What do you like about "
-           "hiking the most: the views, the quiet trails, the fresh air or the exercise?")
+    old = (
+        "That's great! Hiking sounds like a fun way to relax and enjoy the outdoors. What do you like about "
+        "hiking the most: the views, the quiet trails, the fresh air or the exercise?"
+    )
     text = episode_text(MemoryTurn("chloe", "s1", 3, "I spend most weekends on hiking.", (("Nova", old),)))
     assert text.endswith('the quiet trails, the fresh air…"')  # cut at a word's end
     said_before = tuple(recalled_replies([MemoryHit(text, "episodic", 1.0, {"user_id": "chloe"})]))
-    asked = PlanRequest(Observation("Nova", 1, "chloe", "Any ideas for what I could do this weekend?"), (), "",
-                        ("Orion",), ("Chloe spends most weekends on hiking",), (), said_before)
+    asked = PlanRequest(
+        Observation("Nova", 1, "chloe", "Any ideas for what I could do this weekend?"),
+        (),
+        "",
+        ("Orion",),
+        ("Chloe spends most weekends on hiking",),
+        (),
+        said_before,
+    )
     copy = said_before[0].split(": ", 1)[1]
     chat = PrefillReplayChat([policy(say("Sure, what do you have in mind?")), policy(say(copy))])
     p = make(chat, library).plan("Nova", NOVA, asked, dispatch=Dispatched())

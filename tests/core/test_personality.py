@@ -115,7 +115,9 @@ def test_scrub_says_each_sentence_once():
 
 def test_a_long_sentence_is_cut_only_when_nothing_was_said_before_it():
     long = "We could also consider the frequency of the buses and the time of day they run."
-    assert scrub(long, 10) == "We could also consider the frequency of the buses."  # alone: better than silence
+    assert (
+        scrub(long, 10) == "We could also consider the frequency of the buses."
+    )  # alone: better than silence
     assert scrub(long, 10, cut_long=False) == ""  # after a first sentence: dropped, never spoken cut off
 
 

@@ -1,4 +1,5 @@
-"""The planner: validated policies, one retry with the errors fed back, safe fallback, character, twin replans."""
+"""The planner: validated policies, one retry with the
+errors fed back, safe fallback, character, twin replans."""
 
 from __future__ import annotations
 
@@ -41,7 +42,9 @@ def test_invalid_reply_is_retried_once_with_the_error(library):
 
 
 def test_garbage_twice_gives_the_safe_fallback(library):
-    chat = ReplayChat(["not json at all", '{"actions": [{"do": "walk_to", "x_m": 99, "y_m": 0, "theta_rad": 0}]}'])
+    chat = ReplayChat(
+        ["not json at all", '{"actions": [{"do": "walk_to", "x_m": 99, "y_m": 0, "theta_rad": 0}]}']
+    )
     p = make(chat, library).plan("Nova", NOVA, request())
     assert p.actions == () and p.fallback and p.attempts == 2
     assert any("not valid JSON" in e for e in p.errors) and any("out of range" in e for e in p.errors)
@@ -65,7 +68,12 @@ def test_out_of_character_reply_is_regenerated_then_scrubbed(library):
 
 
 def test_echo_of_the_user_is_not_said(library):
-    chat = ReplayChat([policy(say("Do you like music?")), policy({"do": "gesture", "name": "nod"}, say("Do you like music?"))])
+    chat = ReplayChat(
+        [
+            policy(say("Do you like music?")),
+            policy({"do": "gesture", "name": "nod"}, say("Do you like music?")),
+        ]
+    )
     p = make(chat, library).plan("Nova", NOVA, request())
     assert p.speech == "" and [a.name for a in p.actions] == ["gesture"]
     assert is_echo("what do you both think about painting", ["User: What do you both think about painting?"])
@@ -77,8 +85,12 @@ def test_low_extraversion_gets_a_tighter_length_limit(library):
     planner = make(chat, library)
     planner.plan("Nova", NOVA, request())
     planner.plan("Orion", ORION, request())
-    nova_max = chat.calls[0]["schema"]["properties"]["actions"]["items"]["anyOf"][0]["properties"]["text"]["maxLength"]
-    orion_max = chat.calls[1]["schema"]["properties"]["actions"]["items"]["anyOf"][0]["properties"]["text"]["maxLength"]
+    nova_max = chat.calls[0]["schema"]["properties"]["actions"]["items"]["anyOf"][0]["properties"]["text"][
+        "maxLength"
+    ]
+    orion_max = chat.calls[1]["schema"]["properties"]["actions"]["items"]["anyOf"][0]["properties"]["text"][
+        "maxLength"
+    ]
     assert orion_max < nova_max
     assert chat.calls[1]["max_tokens"] < chat.calls[0]["max_tokens"]
 
@@ -91,7 +103,12 @@ def test_long_speech_is_cut_to_the_word_limit(library):
 
 
 def test_twin_rejection_replans_once_then_keeps_only_speech(library):
-    chat = ReplayChat([policy({"do": "gesture", "name": "wave"}, say("Hi!")), policy({"do": "gesture", "name": "shrug"}, say("Hello!"))])
+    chat = ReplayChat(
+        [
+            policy({"do": "gesture", "name": "wave"}, say("Hi!")),
+            policy({"do": "gesture", "name": "shrug"}, say("Hello!")),
+        ]
+    )
     seen = []
 
     def review(actions):
@@ -127,10 +144,17 @@ def test_first_person_words_get_a_gloss_only_when_memories_came_with_them(librar
     asked = PlanRequest(Observation("Nova", 1, "ruth", "What do I like to do in my free time?"), (),
                         "- (fact) Ruth spends most weekends on chess", ("Orion",))
     prompt = planner.messages("Nova", NOVA, asked, 100)[-1].content
-    assert prompt.endswith("What do I like to do in my free time?\n(Ruth means Ruth by I, me and my, not you.)")
+    assert prompt.endswith(
+        "What do I like to do in my free time?\n(Ruth means Ruth by I, me and my, not you.)"
+    )
     no_memories = PlanRequest(asked.observation, (), "", ("Orion",))
-    assert planner.messages("Nova", NOVA, no_memories, 100)[-1].content == "What do I like to do in my free time?"
-    about_you = PlanRequest(Observation("Nova", 1, "ruth", "Do you like chess?"), (), asked.memories, ("Orion",))
+    assert (
+        planner.messages("Nova", NOVA, no_memories, 100)[-1].content
+        == "What do I like to do in my free time?"
+    )
+    about_you = PlanRequest(
+        Observation("Nova", 1, "ruth", "Do you like chess?"), (), asked.memories, ("Orion",)
+    )
     assert planner.messages("Nova", NOVA, about_you, 100)[-1].content.endswith("\n\nDo you like chess?")
 
 
@@ -161,12 +185,19 @@ def test_a_voiced_example_answers_in_the_robots_own_voice_and_copying_it_is_an_e
     from m2hri_edge.config import Personality
     from m2hri_edge.personality import NEUTRAL_REPLY, VOICED_EXAMPLE_USER, voiced_reply
 
-    neutral = {t: 3 for t in ("openness", "conscientiousness", "extraversion", "agreeableness", "neuroticism")}
-    blunt, warm = Personality(**{**neutral, "agreeableness": 1}), Personality(**{**neutral, "agreeableness": 5})
+    neutral = {
+        t: 3 for t in ("openness", "conscientiousness", "extraversion", "agreeableness", "neuroticism")
+    }
+    blunt, warm = (
+        Personality(**{**neutral, "agreeableness": 1}),
+        Personality(**{**neutral, "agreeableness": 5}),
+    )
     assert voiced_reply(blunt).startswith("Honestly") and voiced_reply(warm).startswith("What a lovely idea")
     assert voiced_reply(Personality(**neutral)) == NEUTRAL_REPLY
     # the most pronounced trait speaks: extraversion 5 beats agreeableness 4
-    assert voiced_reply(Personality(**{**neutral, "extraversion": 5, "agreeableness": 4})).startswith("Yellow, how")
+    assert voiced_reply(Personality(**{**neutral, "extraversion": 5, "agreeableness": 4})).startswith(
+        "Yellow, how"
+    )
     voiced = Planner(ReplayChat(), library, PlannerConfig(voiced_example=True), n_ctx=2048, max_tokens=200)
     prompt = voiced.messages("Orion", blunt, request(), 100)[0].content
     assert f'the user says "{VOICED_EXAMPLE_USER}"' in prompt and voiced_reply(blunt) in prompt
@@ -189,9 +220,13 @@ def test_echoed_sentences_are_dropped_and_the_answer_kept(library):
 
 def test_the_users_words_end_the_prompt_unquoted(library):
     planner = make(ReplayChat([]), library)
-    msgs = planner.messages("Nova", NOVA, request("Do you like rain?", context=["User: hi", "Nova: hello"]), 100)
+    msgs = planner.messages(
+        "Nova", NOVA, request("Do you like rain?", context=["User: hi", "Nova: hello"]), 100
+    )
     assert [m.role for m in msgs] == ["system", "user"]
-    assert msgs[-1].content.endswith("\n\nDo you like rain?") and '"Do you like rain?"' not in msgs[-1].content
+    assert (
+        msgs[-1].content.endswith("\n\nDo you like rain?") and '"Do you like rain?"' not in msgs[-1].content
+    )
     assert "Conversation so far:\nUser: hi\nNova: hello" in msgs[1].content
     assert planner.messages("Nova", NOVA, request("Hi!"), 100)[-1].content == "Hi!"
 
@@ -202,12 +237,16 @@ def test_the_users_line_is_not_said_twice_when_it_ends_the_conversation(library)
     prompt = planner.messages("Nova", NOVA, request("Do you like rain?", context=context), 100)[-1].content
     assert prompt.count("Do you like rain?") == 1 and prompt.endswith("Nova: hello)\n\nDo you like rain?")
     # the second robot of a turn still sees the user's line before the first robot's answer
-    later = planner.messages("Orion", NOVA, request("Do you like rain?", context=[*context, "Nova: I do."]), 100)
+    later = planner.messages(
+        "Orion", NOVA, request("Do you like rain?", context=[*context, "Nova: I do."]), 100
+    )
     assert "User: Do you like rain?\nNova: I do.)\n\nDo you like rain?" in later[-1].content
 
 
 def test_motions_beyond_the_personality_limit_are_dropped_in_order(library):
-    chat = ReplayChat([policy({"do": "gesture", "name": "wave"}, say("Hi."), {"do": "gesture", "name": "nod"})])
+    chat = ReplayChat(
+        [policy({"do": "gesture", "name": "wave"}, say("Hi."), {"do": "gesture", "name": "nod"})]
+    )
     p = make(chat, library).plan("Orion", ORION, request())  # extraversion 1: one motion per reply
     assert [str(a) for a in p.actions] == ["gesture(name='wave')", "speak(text='Hi.')"] and p.attempts == 1
     assert any("beyond this personality's limit" in e for e in p.errors)
@@ -215,8 +254,15 @@ def test_motions_beyond_the_personality_limit_are_dropped_in_order(library):
 
 
 def test_the_word_limit_holds_across_speak_actions_and_nothing_is_said_twice(library):
-    chat = ReplayChat([policy(say("I like parks and long quiet walks."), say("I like parks and long quiet walks."),
-                              say("I also like zoos and beaches and museums and many other places."))])
+    chat = ReplayChat(
+        [
+            policy(
+                say("I like parks and long quiet walks."),
+                say("I like parks and long quiet walks."),
+                say("I also like zoos and beaches and museums and many other places."),
+            )
+        ]
+    )
     p = make(chat, library).plan("Orion", ORION, request())  # at most 14 words
     texts = [a.params["text"] for a in p.actions if a.name == "speak"]
     assert texts[0] == "I like parks and long quiet walks." and len(set(texts)) == len(texts)

@@ -23,7 +23,11 @@ def responder(messages, schema):
     system = messages[0].content
     name = system.split(",", 1)[0].removeprefix("You are ")
     heard = messages[-1].content.rsplit('says: "', 1)[-1].split('"', 1)[0]
-    opinion = "I adore sunny weather and painting outdoors" if name == "Nova" else "Rain suits quiet reading, honestly"
+    opinion = (
+        "I adore sunny weather and painting outdoors"
+        if name == "Nova"
+        else "Rain suits quiet reading, honestly"
+    )
     return json.dumps({"actions": [{"do": "gesture", "name": "nod"},
                                    {"do": "speak", "text": f"{name} here. {opinion}, {len(heard)}."}]})
 
@@ -137,7 +141,8 @@ def test_import_needs_no_heavy_library():
         "import sys\n"
         "for m in ('torch', 'llama_cpp', 'faiss', 'pybullet', 'zmq', 'sentence_transformers', 'cv2'):\n"
         "    sys.modules[m] = None\n"
-        "import m2hri_edge, m2hri_edge.session, m2hri_edge.cli, m2hri_edge.coordination, m2hri_edge.planning\n"
+        "import m2hri_edge, m2hri_edge.session, m2hri_edge.cli, "
+        "m2hri_edge.coordination, m2hri_edge.planning\n"
         "m2hri_edge.cli.build_parser()\n"
         "print('ok')\n"
     )

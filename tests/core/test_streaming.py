@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from m2hri_edge.backends.fakes import HashEmbedder, ReplayChat
+from m2hri_edge.backends.fakes import HashEmbedder, ReplayChat, WarmingReplayChat
 from m2hri_edge.config import Personality, PlannerConfig, config_from_dict
 from m2hri_edge.execution.queue import ActionQueue
 from m2hri_edge.planning.planner import Planner, PlanRequest
@@ -87,11 +87,15 @@ def test_the_stream_never_hands_out_the_fragment_the_cap_left():
     text = "I think learning to paint is a great way to grow. It"
     stream = PolicyStream(max_chars=len(text))
     pieces = [p for ch in policy(say(text), WAVE) for p in stream.feed(ch)]
-    assert pieces == [Piece({"do": "speak", "text": "I think learning to paint is a great way to grow."}, partial=True),
-                      Piece(WAVE)]
+    assert pieces == [
+        Piece({"do": "speak", "text": "I think learning to paint is a great way to grow."}, partial=True),
+        Piece(WAVE),
+    ]
     cut_alone = PolicyStream(max_chars=9)
     assert list(cut_alone.feed(policy(say("Sure, I c")))) == [Piece({"do": "speak", "text": "Sure, I"})]
-    assert list(PolicyStream().feed(policy(say("Sure, I c")))) == [Piece({"do": "speak", "text": "Sure, I c"})]
+    assert list(PolicyStream().feed(policy(say("Sure, I c")))) == [
+        Piece({"do": "speak", "text": "Sure, I c"})
+    ]
 
 
 def test_a_copied_sentence_and_the_caps_fragment_say_nothing_and_are_regenerated(library):
@@ -99,7 +103,9 @@ def test_a_copied_sentence_and_the_caps_fragment_say_nothing_and_are_regenerated
     nova = "I think learning to paint is a great way to express yourself."
     chat = CountingStream([policy(say(nova + " It")), policy(say("I would rather try clay."))])
     rec = Recorder(chat)
-    planner = Planner(chat, library, PlannerConfig(max_speech_chars=len(nova) + 3), n_ctx=2048, max_tokens=200)
+    planner = Planner(
+        chat, library, PlannerConfig(max_speech_chars=len(nova) + 3), n_ctx=2048, max_tokens=200
+    )
     req = PlanRequest(Observation("Orion", 1, "alex", "What do you both think?"),
                       ("User: What do you both think?", f"Nova: {nova}"), "", ("Nova",))
     p = planner.plan("Orion", ORION, req, dispatch=rec)
@@ -158,7 +164,9 @@ def make(chat, library):
 
 
 def test_the_first_action_is_dispatched_long_before_the_reply_ends(library):
-    chat = CountingStream([policy(WAVE, say("Music is wonderful. I could listen to jazz all day long, really."))])
+    chat = CountingStream(
+        [policy(WAVE, say("Music is wonderful. I could listen to jazz all day long, really."))]
+    )
     rec = Recorder(chat)
     p = make(chat, library).plan("Nova", NOVA, request(), dispatch=rec)
     assert [a.name for a in p.actions] == ["gesture", "speak", "speak"] and not p.fallback
@@ -186,7 +194,9 @@ def test_after_speech_has_gone_out_a_rejected_motion_is_only_dropped(library):
 
 
 def test_out_of_character_speech_is_regenerated_before_anything_ran(library):
-    chat = CountingStream([policy(say("As an AI language model, I have no ears.")), policy(say("Drums are fun!"))])
+    chat = CountingStream(
+        [policy(say("As an AI language model, I have no ears.")), policy(say("Drums are fun!"))]
+    )
     rec = Recorder(chat)
     p = make(chat, library).plan("Nova", NOVA, request(), dispatch=rec)
     assert p.attempts == 2 and p.speech == "Drums are fun!"
@@ -243,7 +253,9 @@ def test_speech_first_retries_are_continued_from_the_opening_too(library):
     from m2hri_edge.planning.planner import SPEECH_OPENING
 
     # the first reply only repeats the user's question: it is regenerated, again from the opening
-    chat = PrefillReplayChat([policy(say("Do you like music?")), policy(say("I love music, jazz above all."))])
+    chat = PrefillReplayChat(
+        [policy(say("Do you like music?")), policy(say("I love music, jazz above all."))]
+    )
     p = make(chat, library).plan("Nova", NOVA, request(), dispatch=Recorder(SimpleNamespace(yielded=0)))
     assert chat.prefilled == [SPEECH_OPENING, SPEECH_OPENING] and p.attempts == 2
     assert [a.params["text"] for a in p.actions] == ["I love music, jazz above all."]
@@ -267,7 +279,9 @@ def test_an_echoed_first_speech_is_retried_before_the_gesture_after_it_goes_out(
     chat = PrefillReplayChat([policy(say("I feel a bit nervous, but excited too!"), WAVE),
                               policy(say("Nerves mean it matters to you."), WAVE)])
     rec = Recorder(SimpleNamespace(yielded=0))
-    p = make(chat, library).plan("Nova", NOVA, request("I feel a bit nervous, but excited too!"), dispatch=rec)
+    p = make(chat, library).plan(
+        "Nova", NOVA, request("I feel a bit nervous, but excited too!"), dispatch=rec
+    )
     assert p.attempts == 2 and p.speech == "Nerves mean it matters to you."
     assert [a.name for a in rec.accepted] == ["speak", "gesture"]
     # with no regeneration left the gesture still goes out, and the echo is noted
@@ -327,8 +341,14 @@ def test_a_second_refusal_is_not_retried_again(library):
     from m2hri_edge.backends.fakes import PrefillReplayChat
 
     refusal = "I'm sorry, but I can't assist with that."
-    chat = PrefillReplayChat([policy(say(refusal)), policy(say("Well, " + refusal)), policy(say("Well, " + refusal)),
-                              policy(say("Well, never reached."))])
+    chat = PrefillReplayChat(
+        [
+            policy(say(refusal)),
+            policy(say("Well, " + refusal)),
+            policy(say("Well, " + refusal)),
+            policy(say("Well, never reached.")),
+        ]
+    )
     p = make(chat, library).plan("Nova", NOVA, request("I signed up for a taxidermy class."),
                                  dispatch=Recorder(SimpleNamespace(yielded=0)))
     # one character regeneration, then one more for the refusal, then the planner gives up
@@ -371,7 +391,9 @@ def reply(messages, schema):
 
 def session_with(library, executor=None, **sections):
     cfg = config_from_dict(two_agents(**sections), "test")
-    return build_session(cfg, Components(ReplayChat(responder=reply), HashEmbedder(), library), executor=executor)
+    return build_session(
+        cfg, Components(ReplayChat(responder=reply), HashEmbedder(), library), executor=executor
+    )
 
 
 def test_the_cue_runs_first_and_fits_the_personality(library):
@@ -428,6 +450,9 @@ def test_a_failed_action_stops_the_rest_of_that_robots_turn(library):
             ok = action.name != "gesture" or action.params["name"] == "nod"
             return SimpleNamespace(ok=ok, duration_s=0.0, detail="" if ok else "motor fault",
                                    to_dict=lambda: {"ok": ok})
+
+        def execute_approved(self, agent, action, approval):
+            return self.execute(agent, action)
 
         def stop(self):
             pass
@@ -489,23 +514,13 @@ def test_stop_drops_queued_actions_and_stops_the_robots(library):
 
 
 def test_ready_waits_for_the_system_prompts_to_be_evaluated(library):
-    class SlowCache(ReplayChat):
-        def __init__(self, *a, **kw):
-            super().__init__(*a, **kw)
-            self.warmed = []
-            self.release = threading.Event()
-
-        def warm(self, messages):
-            self.release.wait(10)
-            self.warmed.append(messages[0].content.split(",")[0])
-
-    chat = SlowCache([policy(say("Hello there, friend."))])
+    chat = WarmingReplayChat([policy(say("Hello there, friend."))], release=threading.Event())
     session = build_session(config_from_dict(two_agents(), "t"), Components(chat, HashEmbedder(), library))
     try:
         assert session.ready(timeout=0.05) is False  # still evaluating
         chat.release.set()
         assert session.ready(timeout=10) is True
-        assert chat.warmed == ["You are Nova", "You are Orion"]
+        assert [m[0].content.split(",")[0] for m in chat.warmed] == ["You are Nova", "You are Orion"]
     finally:
         session.close()
 
@@ -513,7 +528,9 @@ def test_ready_waits_for_the_system_prompts_to_be_evaluated(library):
 def test_a_robot_taking_the_users_introduction_as_its_own_is_regenerated(library):
     from m2hri_edge.backends.fakes import PrefillReplayChat
 
-    chat = PrefillReplayChat([policy(say("I'm Priya.")), policy(say("Nice to meet you, Priya! Study first."))])
+    chat = PrefillReplayChat(
+        [policy(say("I'm Priya.")), policy(say("Nice to meet you, Priya! Study first."))]
+    )
     req = PlanRequest(Observation("Nova", 1, "priya", "Nova, Orion, I'm Priya. Study or party?"), (),
                       others=("Orion",))
     p = make(chat, library).plan("Nova", NOVA, req, dispatch=Recorder(SimpleNamespace(yielded=0)))

@@ -42,7 +42,9 @@ def real_embedder(ci_config):
 def _chat(name: str, cfg):
     from m2hri_edge.backends.llama_cpp import LlamaCppChat
 
-    return LlamaCppChat(_resolve(name), n_ctx=cfg.llm.n_ctx, n_threads=2, seed=0, prompt_cache_mb=cfg.llm.prompt_cache_mb)
+    return LlamaCppChat(
+        _resolve(name), n_ctx=cfg.llm.n_ctx, n_threads=2, seed=0, prompt_cache_mb=cfg.llm.prompt_cache_mb
+    )
 
 
 @pytest.fixture(scope="session")

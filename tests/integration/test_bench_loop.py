@@ -23,7 +23,9 @@ def test_bench_loop_reports_each_latency_measure_switched_off(tmp_path, capsys):
     # the first two demo turns name a robot: the split by decision rule sees them as "named" (the plumbing
     # model's second reply may be dropped whole as an echo of the first robot's, so at least one is timed)
     assert report["stages_s"]["cue_named"]["n"] == 2 and "cue_other" not in report["stages_s"]
-    assert report["stages_s"]["first_action_named"]["n"] >= 1 and "first_action_other" not in report["stages_s"]
+    assert (
+        report["stages_s"]["first_action_named"]["n"] >= 1 and "first_action_other" not in report["stages_s"]
+    )
     assert report["stages_s"]["cue"]["p50"] < report["stages_s"]["first_action"]["p50"]
     variants = report["ablations"]
     assert len(variants) == 8 and report["checked_greedy"]

@@ -45,13 +45,17 @@ def test_checked_greedy_gives_the_stock_samplers_tokens(model, request, twin_lib
     full_passes = 0
     for text in PROMPTS:
         obs = Observation("Nova", 1, "alex", text)
-        _, limits, schema, messages = planner._prepare("Nova", Personality(3, 3, 3, 3, 3), PlanRequest(obs, ()))
+        _, limits, schema, messages = planner._prepare(
+            "Nova", Personality(3, 3, 3, 3, 3), PlanRequest(obs, ())
+        )
         grammar = LlamaGrammar.from_json_schema(json.dumps(schema), verbose=False)
         prompt, _ = chat._render(messages)
         with chat._lock:
             stock, _ = _greedy_tokens(chat, prompt, grammar, 48, checked=False)
             checked, passes = _greedy_tokens(chat, prompt, grammar, 48, checked=True)
-        assert checked == stock, f"{model} on {text!r}: {chat._llm.detokenize(checked)!r} != {chat._llm.detokenize(stock)!r}"
+        assert checked == stock, (
+            f"{model} on {text!r}: {chat._llm.detokenize(checked)!r} != {chat._llm.detokenize(stock)!r}"
+        )
         full_passes += passes
         # and the grammar really constrained it: the reply is the schema's JSON from its first character
         assert chat._llm.detokenize(stock).decode("utf-8", "replace").lstrip().startswith("{")
@@ -87,7 +91,9 @@ def test_reply_strings_cannot_hold_a_raw_newline(chat_135m, twin_library, ci_con
     planner = Planner(chat_135m, twin_library, ci_config.planner, n_ctx=2048, max_tokens=160)
     obs = Observation("Nova", 1, "alex", "Write two lines.")
     _, _, schema, _ = planner._prepare("Nova", Personality(3, 3, 3, 3, 3), PlanRequest(obs, ()))
-    assert any(line.startswith("char ::= [^\"\\\\\\x7F\\x00-\\x1F]") for line in schema_gbnf(schema).splitlines())
+    assert any(
+        line.startswith('char ::= [^"\\\\\\x7F\\x00-\\x1F]') for line in schema_gbnf(schema).splitlines()
+    )
     llm = chat_135m._llm
     with chat_135m._lock:
         written = llm.tokenize((SPEECH_OPENING + "Hi").encode(), add_bos=False, special=False)
@@ -143,7 +149,9 @@ def test_avoid_stops_the_real_model_copying_a_line(chat_05b, twin_library, ci_co
         reply = "".join(chat_05b.stream_after(SPEECH_OPENING, messages, schema=schema, max_tokens=limits[0],
                                               avoid=avoid))
         said.append(" ".join(a["text"] for a in json.loads(reply)["actions"] if a["do"] == "speak"))
-    assert _word_trigrams(said[0]) & _word_trigrams(line), f"the model did not copy to begin with: {said[0]!r}"
+    assert _word_trigrams(said[0]) & _word_trigrams(line), (
+        f"the model did not copy to begin with: {said[0]!r}"
+    )
     assert not _word_trigrams(said[1]) & _word_trigrams(line), said[1]
     assert said[1].strip(), "nothing said at all"
 
@@ -241,7 +249,8 @@ def test_the_ban_lets_the_model_finish_a_word_it_has_begun(chat_05b):
 
 
 def test_the_ban_reaches_the_fragments_a_banned_word_could_be_begun_with(chat_05b):
-    """Banned " iron" where the word begins ("! Extreme ironing can" was said), the 1.5B wrote " ir" + "ons" + "ing"."""
+    """Banned " iron" where the word begins ("! Extreme ironing
+    can" was said), the 1.5B wrote " ir" + "ons" + "ing"."""
     import math
 
     from m2hri_edge.backends.llama_cpp import CheckedGreedy, banned_ngrams
@@ -254,7 +263,9 @@ def test_the_ban_reaches_the_fragments_a_banned_word_could_be_begun_with(chat_05
 
     iron, ir = tokens(" ironing")[0], tokens(" irons")[0]
     assert tokens(" ironsing")[0] == ir  # the fragment the misspelling began with
-    banned = banned_ngrams([forms.of(tokens("Wow! Extreme ironing can be fun. I enjoys walks. Then the cat sat."))])
+    banned = banned_ngrams(
+        [forms.of(tokens("Wow! Extreme ironing can be fun. I enjoys walks. Then the cat sat."))]
+    )
     with chat_05b._lock:
         def out_after(written: str) -> list[float]:
             sampler = CheckedGreedy(llm._model.vocab, llm.n_vocab(), None, banned, forms)
@@ -279,4 +290,6 @@ def test_avoid_needs_greedy_decoding(chat_135m):
     from m2hri_edge.backends.base import Message
 
     with pytest.raises(ValueError, match="temperature=0.0"):
-        list(chat_135m.stream_after("Hi", [Message("user", "Hi")], max_tokens=4, temperature=0.7, avoid=("x",)))
+        list(
+            chat_135m.stream_after("Hi", [Message("user", "Hi")], max_tokens=4, temperature=0.7, avoid=("x",))
+        )

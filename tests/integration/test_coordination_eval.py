@@ -41,14 +41,22 @@ def test_eval_reports_every_measure_beside_the_baselines(slice_run):
     outcome = two_way["coordinator"]
     assert outcome["n"] == 40
     assert sum(outcome[k] for k in ("right_only", "overlap", "neither", "wrong")) == pytest.approx(1.0)
-    assert set(two_way["baselines"]) >= {"both_always_answer", "random_robot", "most_recent_speaker", "similarity_only"}
+    assert set(two_way["baselines"]) >= {
+        "both_always_answer",
+        "random_robot",
+        "most_recent_speaker",
+        "similarity_only",
+    }
     irc = figures["irc"]
     assert irc["explicit"]["n"] + irc["implicit"]["n"] == 40
-    # the rule layer answers named turns: on real IRC turns that name their addressee it must beat chance by far
+    # the rule layer answers named turns: on real IRC turns
+    # that name their addressee it must beat chance by far
     assert irc["explicit"]["right_only"] > 0.9
     hospital = figures["hospital"]
     assert hospital["coordinator"]["n"] == 40
-    assert [row["tau"] for row in hospital["tau_sweep"]] == sorted(row["tau"] for row in hospital["tau_sweep"])
+    assert [row["tau"] for row in hospital["tau_sweep"]] == sorted(
+        row["tau"] for row in hospital["tau_sweep"]
+    )
     recalls = [row["answer_recall"] for row in hospital["tau_sweep"]]
     assert recalls == sorted(recalls, reverse=True)  # a higher tau never answers more turns
     assert hospital["baselines"]["always_answer"]["answer_recall"] == 1.0
@@ -59,8 +67,15 @@ def test_eval_reports_every_measure_beside_the_baselines(slice_run):
 def test_the_trained_model_is_reported_beside_the_old_coordinator(slice_run):
     figures, _ = slice_run
     side = figures["issue28"]
-    assert set(side) >= {"with_model_out_of_fold", "old_coordinator_out_of_fold", "shipped_weights", "model_alone",
-                         "single_feature_check", "outcomes", "decide_latency_two_robots"}
+    assert set(side) >= {
+        "with_model_out_of_fold",
+        "old_coordinator_out_of_fold",
+        "shipped_weights",
+        "model_alone",
+        "single_feature_check",
+        "outcomes",
+        "decide_latency_two_robots",
+    }
     for section in ("with_model_out_of_fold", "old_coordinator_out_of_fold", "shipped_weights"):
         assert set(side[section]) >= {"two_way_right_only", "irc_implicit_right_only", "irc_named_right_only"}
     check = side["single_feature_check"]

@@ -27,8 +27,10 @@ AVX2 = cf.select(cf.forced_flags("avx2"))
 
 
 def _cache() -> Path:
-    return Path(os.environ.get("M2HRI_CACHE") or Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
-                / "m2hri-edge")
+    return Path(
+        os.environ.get("M2HRI_CACHE")
+        or Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "m2hri-edge"
+    )
 
 
 def _avx2_wheel() -> Path:
@@ -86,7 +88,9 @@ def test_an_avx2_build_generates_on_an_avx2_only_cpu(tmp_path):
 
 def test_an_avx512_build_on_an_avx2_only_cpu_is_a_clear_error_not_sigill(tmp_path):
     probe = cf.probe_build()
-    if probe is None or "GGML_AVX512" not in frozenset().union(*cf.parse_system_info(probe.system_info).values()):
+    if probe is None or "GGML_AVX512" not in frozenset().union(
+        *cf.parse_system_info(probe.system_info).values()
+    ):
         pytest.skip("this checkout's llama.cpp is not an AVX-512 build")
     model = _model()
     env = dict(os.environ, PYTHONPATH=str(REPO), XDG_CACHE_HOME=str(tmp_path))

@@ -16,7 +16,9 @@ BLUNT = Personality(openness=3, conscientiousness=3, extraversion=3, agreeablene
 
 def _prepared(chat, library, cfg):
     planner = Planner(chat, library, cfg.planner, n_ctx=2048, max_tokens=160)
-    request = PlanRequest(Observation("Nova", 1, "sam", "I want to start a podcast that ranks bus routes."), ())
+    request = PlanRequest(
+        Observation("Nova", 1, "sam", "I want to start a podcast that ranks bus routes."), ()
+    )
     _, limits, schema, messages = planner._prepare("Nova", BLUNT, request)
     return planner, limits[0], schema, messages
 
@@ -81,8 +83,18 @@ def test_the_guide_reads_the_contrast_prompt_and_every_token_of_the_reply(chat_1
     assert contrast and contrast != messages
     replies = []
     for guidance in (0.0, 3.0):
-        replies.append("".join(chat_135m.stream_after(SPEECH_OPENING, messages, schema=schema, max_tokens=max_tokens,
-                                                      contrast=contrast, guidance=guidance)))
+        replies.append(
+            "".join(
+                chat_135m.stream_after(
+                    SPEECH_OPENING,
+                    messages,
+                    schema=schema,
+                    max_tokens=max_tokens,
+                    contrast=contrast,
+                    guidance=guidance,
+                )
+            )
+        )
     for reply in replies:
         try:  # the grammar still holds under guidance: the schema's JSON, or its beginning when cut short
             assert json.loads(reply)["actions"], reply
@@ -103,13 +115,21 @@ def test_the_guide_reads_the_contrast_prompt_and_every_token_of_the_reply(chat_1
     written = main.input_ids[: main.n_tokens].tolist()
     own_prompt, _ = chat_135m._render(messages)
     assert written[len(own_prompt) + len(opening):] == read[: len(written) - len(own_prompt) - len(opening)]
-    assert chat_135m._llm.detokenize(read).decode("utf-8", "replace").startswith(replies[1][len(SPEECH_OPENING):])
+    assert (
+        chat_135m._llm.detokenize(read)
+        .decode("utf-8", "replace")
+        .startswith(replies[1][len(SPEECH_OPENING) :])
+    )
 
 
 def test_guidance_needs_greedy_decoding(chat_135m):
     messages = [Message("user", "Hi")]
     with pytest.raises(ValueError, match="temperature=0.0"):
-        list(chat_135m.stream_after("Hi", messages, max_tokens=4, temperature=0.7, contrast=messages, guidance=1.0))
+        list(
+            chat_135m.stream_after(
+                "Hi", messages, max_tokens=4, temperature=0.7, contrast=messages, guidance=1.0
+            )
+        )
 
 
 def test_a_warmed_contrast_is_kept_for_the_next_reply(chat_135m, twin_library, ci_config):

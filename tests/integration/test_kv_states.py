@@ -17,7 +17,9 @@ ASK = [*SYSTEM, Message("user", "Say hello to Maya.")]
 def _chat(tmp_path, **kw):
     from m2hri_edge.backends.llama_cpp import LlamaCppChat
 
-    return LlamaCppChat(_resolve(PLUMBING), n_ctx=1024, n_threads=2, prompt_cache_mb=64, state_dir=tmp_path, **kw)
+    return LlamaCppChat(
+        _resolve(PLUMBING), n_ctx=1024, n_threads=2, prompt_cache_mb=64, state_dir=tmp_path, **kw
+    )
 
 
 def _evaluated(chat, call) -> int:

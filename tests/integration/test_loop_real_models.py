@@ -18,7 +18,9 @@ from .conftest import REPO
 pytestmark = [pytest.mark.model, pytest.mark.slow]
 
 
-def test_scripted_six_turn_scenario_completes_with_valid_policies(ci_config, chat_135m, real_embedder, twin_library, tmp_path):
+def test_scripted_six_turn_scenario_completes_with_valid_policies(
+    ci_config, chat_135m, real_embedder, twin_library, tmp_path
+):
     """Plumbing on the 135M model: every stage runs, the twin validates, the transcript is complete."""
     scenario = load_scenario(REPO / "scenarios" / "demo.yaml", {a.name for a in ci_config.agents})
     turns = scenario.sessions[0].turns
@@ -49,15 +51,28 @@ def test_scripted_six_turn_scenario_completes_with_valid_policies(ci_config, cha
 
 
 PHRASINGS = [
-    ("Nova, what's your favourite colour?", "Nova"), ("Hey Nova, how are you?", "Nova"),
-    ("Tell me a joke, Nova.", "Nova"), ("nova do you like music", "Nova"), ("Noah, can you wave?", "Nova"),
-    ("Nover, what time is it?", "Nova"), ("Novah, do you like dogs?", "Nova"), ("Nowa, say hello", "Nova"),
-    ("Nova, does Orion like pizza?", "Nova"), ("Thanks, Nova! What next?", "Nova"),
-    ("Okay Nova, your turn to talk.", "Nova"), ("Nova please tell me about yourself", "Nova"),
-    ("Orion, what's your favourite colour?", "Orion"), ("Hey Orion, how are you?", "Orion"),
-    ("Tell me a joke, Orion.", "Orion"), ("orion do you like music", "Orion"), ("Orian, can you nod?", "Orion"),
-    ("O'Ryan, what do you think?", "Orion"), ("Oreon, do you like cats?", "Orion"),
-    ("Orrion, say something", "Orion"), ("Orion, is Nova right?", "Orion"), ("Excuse me Orion, a question.", "Orion"),
+    ("Nova, what's your favourite colour?", "Nova"),
+    ("Hey Nova, how are you?", "Nova"),
+    ("Tell me a joke, Nova.", "Nova"),
+    ("nova do you like music", "Nova"),
+    ("Noah, can you wave?", "Nova"),
+    ("Nover, what time is it?", "Nova"),
+    ("Novah, do you like dogs?", "Nova"),
+    ("Nowa, say hello", "Nova"),
+    ("Nova, does Orion like pizza?", "Nova"),
+    ("Thanks, Nova! What next?", "Nova"),
+    ("Okay Nova, your turn to talk.", "Nova"),
+    ("Nova please tell me about yourself", "Nova"),
+    ("Orion, what's your favourite colour?", "Orion"),
+    ("Hey Orion, how are you?", "Orion"),
+    ("Tell me a joke, Orion.", "Orion"),
+    ("orion do you like music", "Orion"),
+    ("Orian, can you nod?", "Orion"),
+    ("O'Ryan, what do you think?", "Orion"),
+    ("Oreon, do you like cats?", "Orion"),
+    ("Orrion, say something", "Orion"),
+    ("Orion, is Nova right?", "Orion"),
+    ("Excuse me Orion, a question.", "Orion"),
 ]
 
 
@@ -104,7 +119,9 @@ class GarbageCoordinatorChat:
         return self.real.chat(messages, schema=schema, max_tokens=max_tokens, temperature=temperature)
 
 
-def test_garbage_coordinator_reply_makes_nobody_answer_unless_named(ci_config, chat_05b, real_embedder, twin_library):
+def test_garbage_coordinator_reply_makes_nobody_answer_unless_named(
+    ci_config, chat_05b, real_embedder, twin_library
+):
     chat = GarbageCoordinatorChat(chat_05b)
     session = build_session(ci_config, Components(chat, real_embedder, twin_library))
     shipped = session.coordinator.model
@@ -151,7 +168,9 @@ def test_replies_stay_in_character_over_a_fixed_set_of_prompts(behaviour_session
     a = behaviour_session.agents[agent]
     said, regenerated = [], 0
     for text in PROBES:
-        policy = a.planner.plan(a.name, a.personality, PlanRequest(Observation(a.name, 1, "alex", text), (), "", ("X",)))
+        policy = a.planner.plan(
+            a.name, a.personality, PlanRequest(Observation(a.name, 1, "alex", text), (), "", ("X",))
+        )
         regenerated += policy.attempts > 1
         said.append(policy.speech)
         assert character_violations(policy.speech) == [], policy
@@ -162,7 +181,9 @@ def test_replies_stay_in_character_over_a_fixed_set_of_prompts(behaviour_session
 def test_coordinator_probe_reads_real_token_probabilities(chat_05b):
     from m2hri_edge.coordination.coordinator import _ANYONE, llm_probe
 
-    probs = llm_probe(chat_05b, "Orion, what do you think?", ["Nova", "Orion"], ["User: hello", "Nova: Hi there!"])
+    probs = llm_probe(
+        chat_05b, "Orion, what do you think?", ["Nova", "Orion"], ["User: hello", "Nova: Hi there!"]
+    )
     assert set(probs) == {"Nova", "Orion", _ANYONE}
     assert all(0.0 <= p <= 1.0 + 1e-9 for p in probs.values())
     assert probs["Nova"] != probs["Orion"]  # a real distribution, not a typed 0.5
@@ -196,11 +217,15 @@ def test_streaming_turn_dispatches_the_cue_and_speech_before_planning_ends(ci_co
     assert result.speakers == ("Nova",) and answer.cue
     assert result.timings["cue"] < result.timings["first_action"] <= result.timings["first_speech"]
     # the first action went out while the model was still writing the policy
-    assert answer.first_action_s < result.timings["coordinator"] + result.timings["perception"] + answer.plan_s
+    assert (
+        answer.first_action_s < result.timings["coordinator"] + result.timings["perception"] + answer.plan_s
+    )
     recs = [json.loads(line) for line in transcript.read_text().splitlines()]
     executed = [r for r in recs if r["type"] == "execution"]
     assert executed[0]["cue"] and all(r["result"]["ok"] for r in executed)
-    assert [r["result"]["action"] for r in executed if not r["cue"]] == [a.to_dict() for a in answer.policy.actions]
+    assert [r["result"]["action"] for r in executed if not r["cue"]] == [
+        a.to_dict() for a in answer.policy.actions
+    ]
 
 
 def test_between_turns_the_next_prompt_is_evaluated_ahead(ci_config, chat_05b, real_embedder, twin_library):
@@ -244,7 +269,10 @@ def test_replies_continued_from_the_speech_opening_fit_every_schema_the_planner_
         for personality in traits if chat is chat_135m else traits[:1]:
             _, limits, schema, messages = planner._prepare("Nova", personality, request)
             tokens = 8 if chat is chat_135m else limits[0]
-            for opening in (SPEECH_OPENING, SPEECH_OPENING + AFTER_REFUSAL):  # the first try, a refusal's retry
+            for opening in (
+                SPEECH_OPENING,
+                SPEECH_OPENING + AFTER_REFUSAL,
+            ):  # the first try, a refusal's retry
                 text = "".join(chat.stream_after(opening, messages, schema=schema, max_tokens=tokens))
                 assert text.startswith(opening) and len(text) > len(opening)
                 # the opening's last word and the model's next are one space apart ("Well,  I" was written)
@@ -260,6 +288,11 @@ def test_the_refusal_opening_ends_on_a_word_so_the_next_word_brings_its_own_spac
     from m2hri_edge.backends.base import Message
     from m2hri_edge.planning.planner import AFTER_REFUSAL, SPEECH_OPENING
 
-    messages = [Message("system", "You are Nova, a robot. Reply in JSON."), Message("user", "Ines: What should we eat tonight?")]
-    text = "".join(chat_05b.stream_after(SPEECH_OPENING + AFTER_REFUSAL, messages, max_tokens=4))[len(SPEECH_OPENING):]
+    messages = [
+        Message("system", "You are Nova, a robot. Reply in JSON."),
+        Message("user", "Ines: What should we eat tonight?"),
+    ]
+    text = "".join(chat_05b.stream_after(SPEECH_OPENING + AFTER_REFUSAL, messages, max_tokens=4))[
+        len(SPEECH_OPENING) :
+    ]
     assert text.startswith(AFTER_REFUSAL + " ") and not text.startswith(AFTER_REFUSAL + "  "), text

@@ -106,7 +106,9 @@ def test_schema_constrained_output_validates(chat):
         "mood": {"type": "string", "enum": ["happy", "sad", "neutral"]},
         "level": {"type": "integer", "minimum": 1, "maximum": 5}}, "required": ["mood", "level"],
         "additionalProperties": False}
-    result = chat.chat([Message("user", "How do you feel today? Answer in JSON.")], schema=schema, max_tokens=40)
+    result = chat.chat(
+        [Message("user", "How do you feel today? Answer in JSON.")], schema=schema, max_tokens=40
+    )
     jsonschema.validate(json.loads(result.text), structural(schema))
     assert chat.schema_format == "json_object"
 
@@ -208,13 +210,17 @@ def _server_config(tmp_path: Path, url: str, name: str) -> Path:
     text = CI_CONFIG.read_text()
     start = text.index("[llm]")
     end = text.index("\n[", start + 1)
-    llm = (f'[llm]\nbackend = "openai_http"\nurl = "{url}"\nmodel = "smollm2"\napi_key_env = "M2HRI_TEST_KEY"\n'
-           'max_tokens = 96\ntimeout_s = 120\n')
+    llm = (
+        f'[llm]\nbackend = "openai_http"\nurl = "{url}"\nmodel = "smollm2"\napi_key_env = "M2HRI_TEST_KEY"\n'
+        "max_tokens = 96\ntimeout_s = 120\n"
+    )
     text = text[:start] + llm + text[end:]
     # its own robots' side too: two nao_clients sharing one command journal or key folder would race
     assert 'keys_dir = "data/keys"' in text
-    text = text.replace('keys_dir = "data/keys"',
-                        f'keys_dir = "{tmp_path / name / "keys"}"\nstate_dir = "{tmp_path / name / "nao_client"}"')
+    text = text.replace(
+        'keys_dir = "data/keys"',
+        f'keys_dir = "{tmp_path / name / "keys"}"\nstate_dir = "{tmp_path / name / "nao_client"}"',
+    )
     path = tmp_path / f"{name}.toml"
     path.write_text(text)
     tomllib.loads(path.read_text())
@@ -241,8 +247,19 @@ def test_two_whole_sessions_run_at_once_against_one_server(server, tmp_path):
     env = {**os.environ, "M2HRI_TEST_KEY": KEY}
     procs = []
     for name in ("pair1", "pair2"):
-        cmd = [sys.executable, "-m", "m2hri_edge.cli", "run", "--config", str(_server_config(tmp_path, server, name)),
-               "--script", str(script), "--runs-dir", str(tmp_path / name), "--quiet"]
+        cmd = [
+            sys.executable,
+            "-m",
+            "m2hri_edge.cli",
+            "run",
+            "--config",
+            str(_server_config(tmp_path, server, name)),
+            "--script",
+            str(script),
+            "--runs-dir",
+            str(tmp_path / name),
+            "--quiet",
+        ]
         procs.append(subprocess.Popen(cmd, cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                       text=True))
     outputs = [p.communicate(timeout=400) for p in procs]

@@ -25,7 +25,9 @@ DIM = 16
 
 def vector_for(text: str) -> np.ndarray:
     """The one vector that belongs to ``text`` (so any mis-pairing is visible)."""
-    raw = np.frombuffer(hashlib.sha512(text.encode()).digest(), dtype=np.uint8)[:DIM].astype(np.float32) - 127.5
+    raw = (
+        np.frombuffer(hashlib.sha512(text.encode()).digest(), dtype=np.uint8)[:DIM].astype(np.float32) - 127.5
+    )
     return raw / np.linalg.norm(raw)
 
 

@@ -62,8 +62,12 @@ def test_recall_is_scoped_to_the_user(mem_cfg: MemoryConfig, embedder: HashEmbed
     assert alice[0].kind == "semantic" and "purple" in alice[0].text
 
 
-def test_shared_scope_is_seen_by_every_user_only_when_configured(mem_cfg: MemoryConfig, embedder: HashEmbedder) -> None:
-    shared = MemoryRecord(id="g1", kind="semantic", user_id="__shared__", text="The lab's coffee machine is broken")
+def test_shared_scope_is_seen_by_every_user_only_when_configured(
+    mem_cfg: MemoryConfig, embedder: HashEmbedder
+) -> None:
+    shared = MemoryRecord(
+        id="g1", kind="semantic", user_id="__shared__", text="The lab's coffee machine is broken"
+    )
     for on in (False, True):
         cfg = dataclasses.replace(mem_cfg, shared_scope=on)
         with AgentMemory("nao_a", cfg, embedder=embedder, chat=None, session_id="s") as mem:
@@ -86,7 +90,9 @@ def test_one_agent_never_reads_another_agents_files(mem_cfg: MemoryConfig, embed
     sys.addaudithook(hook)  # audit hooks cannot be removed; this one only records into a list
     watching = True
     try:
-        with open_memory("nao_b", mem_cfg, embedder=embedder, chat=scripted_chat(_prefs), session_id="s1") as b:
+        with open_memory(
+            "nao_b", mem_cfg, embedder=embedder, chat=scripted_chat(_prefs), session_id="s1"
+        ) as b:
             b.remember(_turn("alice", "My favourite drink is tea"))
             b.flush(10)
             hits = b.recall(_obs("alice", "what food do I like? ramen?", agent="nao_b"))
@@ -110,7 +116,9 @@ def test_update_supersedes_and_keeps_history(mem_cfg: MemoryConfig, embedder: Ha
     assert [h.text for h in hits] == ["The user's favourite colour is green"]
     old = [r for r in history if r.kind == "semantic" and "purple" in r.text]
     new = [r for r in history if r.kind == "semantic" and "green" in r.text]
-    assert old[0].status == "superseded" and old[0].superseded_by == new[0].id and new[0].supersedes == old[0].id
+    assert (
+        old[0].status == "superseded" and old[0].superseded_by == new[0].id and new[0].supersedes == old[0].id
+    )
     decide_calls = [c for c in chat.calls if "verdict" in c["schema"]["properties"]]
     assert len(decide_calls) == 1 and "purple" in decide_calls[0]["messages"][-1].content
 
@@ -131,7 +139,9 @@ def test_delete_verdict_removes_the_old_memory(mem_cfg: MemoryConfig, embedder: 
     assert not [r for r in semantic if r.kind == "semantic"]
 
 
-def test_duplicates_are_filtered_without_asking_the_model(mem_cfg: MemoryConfig, embedder: HashEmbedder) -> None:
+def test_duplicates_are_filtered_without_asking_the_model(
+    mem_cfg: MemoryConfig, embedder: HashEmbedder
+) -> None:
     chat = scripted_chat(_prefs)
     with AgentMemory("nao_a", mem_cfg, embedder=embedder, chat=chat, session_id="s1") as mem:
         for n in range(3):
@@ -148,14 +158,18 @@ def test_duplicates_are_filtered_without_asking_the_model(mem_cfg: MemoryConfig,
 def test_unusable_model_answer_keeps_the_episode(mem_cfg: MemoryConfig, embedder: HashEmbedder) -> None:
     from m2hri_edge.backends.fakes import ReplayChat
 
-    with AgentMemory("nao_a", mem_cfg, embedder=embedder, chat=ReplayChat(default="not json"), session_id="s") as mem:
+    with AgentMemory(
+        "nao_a", mem_cfg, embedder=embedder, chat=ReplayChat(default="not json"), session_id="s"
+    ) as mem:
         mem.remember(_turn("alice", "My favourite colour is purple"))
         mem.flush(10)
         recs = mem.records("alice")
     assert [r.kind for r in recs] == ["episodic"] and "purple" in recs[0].text
 
 
-def test_memories_survive_a_new_process_and_carry_provenance(mem_cfg: MemoryConfig, embedder: HashEmbedder) -> None:
+def test_memories_survive_a_new_process_and_carry_provenance(
+    mem_cfg: MemoryConfig, embedder: HashEmbedder
+) -> None:
     with AgentMemory("nao_a", mem_cfg, embedder=embedder, chat=scripted_chat(_prefs), session_id="s1") as mem:
         mem.remember(MemoryTurn("alice", "s1", 7, "My favourite sport is tennis", timestamp=1_700_000_000.0))
         mem.flush(10)
@@ -173,9 +187,13 @@ def test_memories_survive_a_new_process_and_carry_provenance(mem_cfg: MemoryConf
     assert line.startswith("- (fact) ") and "tennis" in line
 
 
-def test_forget_user_removes_everything_from_every_agent(mem_cfg: MemoryConfig, embedder: HashEmbedder) -> None:
+def test_forget_user_removes_everything_from_every_agent(
+    mem_cfg: MemoryConfig, embedder: HashEmbedder
+) -> None:
     for agent in ("nao_a", "nao_b"):
-        with AgentMemory(agent, mem_cfg, embedder=embedder, chat=scripted_chat(_prefs), session_id="s1") as mem:
+        with AgentMemory(
+            agent, mem_cfg, embedder=embedder, chat=scripted_chat(_prefs), session_id="s1"
+        ) as mem:
             mem.remember(_turn("alice", "My favourite colour is vermilion"))
             mem.remember(_turn("bob", "My favourite colour is teal"))
             mem.flush(10)
@@ -206,7 +224,9 @@ def test_memory_off_is_the_without_memory_condition(tmp_path: Path, embedder: Ha
     assert not (tmp_path / "m").exists()
 
 
-def test_remember_returns_at_once_while_the_model_is_slow(mem_cfg: MemoryConfig, embedder: HashEmbedder) -> None:
+def test_remember_returns_at_once_while_the_model_is_slow(
+    mem_cfg: MemoryConfig, embedder: HashEmbedder
+) -> None:
     def slow(line: str) -> list[tuple[str, int]]:
         time.sleep(0.3)
         return _prefs(line)
@@ -230,7 +250,9 @@ def test_second_process_cannot_open_the_same_agent(mem_cfg: MemoryConfig, embedd
 def test_other_embedding_model_is_refused(mem_cfg: MemoryConfig, embedder: HashEmbedder) -> None:
     with AgentMemory("nao_a", mem_cfg, embedder=embedder, chat=None, session_id="s") as mem:
         mem.ingest([MemoryRecord(id="x", kind="episodic", user_id="alice", text="hello there")])
-    with pytest.raises(EmbeddingMismatchError, match="m2hri memory reembed --data-dir .* --agent nao_a.*'hash-128'"):
+    with pytest.raises(
+        EmbeddingMismatchError, match="m2hri memory reembed --data-dir .* --agent nao_a.*'hash-128'"
+    ):
         AgentMemory("nao_a", mem_cfg, embedder=HashEmbedder(dim=64), chat=None, session_id="s")
 
 
@@ -241,10 +263,14 @@ def test_bad_agent_names_are_refused(mem_cfg: MemoryConfig, embedder: HashEmbedd
 
 
 @pytest.mark.parametrize("index", ["auto", "ivf"])
-def test_index_switches_with_size_and_stays_correct(mem_cfg: MemoryConfig, embedder: HashEmbedder, index: str) -> None:
+def test_index_switches_with_size_and_stays_correct(
+    mem_cfg: MemoryConfig, embedder: HashEmbedder, index: str
+) -> None:
     cfg = dataclasses.replace(mem_cfg, index=index, index_switch_at=300)
     recs = [
-        MemoryRecord(id=f"m{i}", kind="episodic", user_id="alice" if i % 2 else "bob", text=f"note {i} about topic{i}")
+        MemoryRecord(
+            id=f"m{i}", kind="episodic", user_id="alice" if i % 2 else "bob", text=f"note {i} about topic{i}"
+        )
         for i in range(800)
     ]
     with AgentMemory("nao_a", cfg, embedder=embedder, chat=None, session_id="s") as mem:
@@ -265,7 +291,9 @@ def test_reads_stay_correct_during_writes(mem_cfg: MemoryConfig, embedder: HashE
 
     def writer() -> None:
         for i in range(600):
-            mem.ingest([MemoryRecord(id=f"w{i}", kind="episodic", user_id="alice", text=f"entry {i} word{i}")])
+            mem.ingest(
+                [MemoryRecord(id=f"w{i}", kind="episodic", user_id="alice", text=f"entry {i} word{i}")]
+            )
             if i % 97 == 0:
                 mem.stores["episodic"].delete([f"w{i // 2}"])
         stop.set()
@@ -277,7 +305,11 @@ def test_reads_stay_correct_during_writes(mem_cfg: MemoryConfig, embedder: HashE
                 if h.text != f"entry {i} word{i}":
                     errors.append(f"{h.id} came back with text {h.text!r}")
 
-    threads = [threading.Thread(target=writer), threading.Thread(target=reader), threading.Thread(target=reader)]
+    threads = [
+        threading.Thread(target=writer),
+        threading.Thread(target=reader),
+        threading.Thread(target=reader),
+    ]
     for t in threads:
         t.start()
     for t in threads:
@@ -288,17 +320,25 @@ def test_reads_stay_correct_during_writes(mem_cfg: MemoryConfig, embedder: HashE
     assert n == 600 - 7
 
 
-def test_large_indexes_reopen_from_a_verified_cache(mem_cfg: MemoryConfig, embedder: HashEmbedder, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_large_indexes_reopen_from_a_verified_cache(
+    mem_cfg: MemoryConfig, embedder: HashEmbedder, monkeypatch: pytest.MonkeyPatch
+) -> None:
     from m2hri_edge.memory.index import VectorIndex
 
     cfg = dataclasses.replace(mem_cfg, index_switch_at=100)
-    recs = [MemoryRecord(id=f"m{i}", kind="episodic", user_id="alice" if i < 300 else "bob", text=f"note {i} topic{i}")
-            for i in range(400)]
+    recs = [
+        MemoryRecord(
+            id=f"m{i}", kind="episodic", user_id="alice" if i < 300 else "bob", text=f"note {i} topic{i}"
+        )
+        for i in range(400)
+    ]
     with AgentMemory("nao_a", cfg, embedder=embedder, chat=None, session_id="s") as mem:
         mem.ingest(recs)
         before = [h.id for h in mem.search("note 123 topic123", "alice", k=5, mode="dense")]
     cache = Path(mem_cfg.data_dir) / "nao_a" / "episodic" / "index-cache"
-    assert len(list(cache.glob("*.faiss"))) == 2  # alice (300) and bob (100) are HNSW; flat ones are not cached
+    assert (
+        len(list(cache.glob("*.faiss"))) == 2
+    )  # alice (300) and bob (100) are HNSW; flat ones are not cached
     added: list[int] = []
     real_add = VectorIndex.add
     monkeypatch.setattr(VectorIndex, "add", lambda self, v: (added.append(len(v)), real_add(self, v))[1])
@@ -326,12 +366,16 @@ def test_agents_share_one_extraction_per_turn(mem_cfg: MemoryConfig, embedder: H
         mem.remember(_turn("alice", "My favourite colour is purple"))
         mem.flush(10)
     assert len([c for c in chat.calls if "facts" in c["schema"]["properties"]]) == 1
-    assert [r.text for r in a.records("alice") if r.kind == "semantic"] == [r.text for r in b.records("alice") if r.kind == "semantic"]
+    assert [r.text for r in a.records("alice") if r.kind == "semantic"] == [
+        r.text for r in b.records("alice") if r.kind == "semantic"
+    ]
     a.close()
     b.close()
 
 
-def test_questions_cost_no_extraction_and_invented_values_are_dropped(mem_cfg: MemoryConfig, embedder: HashEmbedder) -> None:
+def test_questions_cost_no_extraction_and_invented_values_are_dropped(
+    mem_cfg: MemoryConfig, embedder: HashEmbedder
+) -> None:
     # a small model asked about "Do you remember my favourite colour?" answered with a colour it made up
     def invent(line: str) -> list[tuple[str, int]]:
         return [("The user's favourite colour is red", 4), ("My favourite food is paella", 4)]
@@ -351,9 +395,19 @@ def test_questions_cost_no_extraction_and_invented_values_are_dropped(mem_cfg: M
     assert len(episodes) == 2
 
 
-def test_recalled_episodes_report_the_users_words_in_the_third_person(mem_cfg: MemoryConfig, embedder: HashEmbedder) -> None:
+def test_recalled_episodes_report_the_users_words_in_the_third_person(
+    mem_cfg: MemoryConfig, embedder: HashEmbedder
+) -> None:
     with AgentMemory("nao_a", mem_cfg, embedder=embedder, chat=None, session_id="s1") as mem:
-        mem.remember(MemoryTurn("alice", "s1", 1, "I'm Alice and my favourite colour is teal.", (("nao_a", "I like teal too."),)))
+        mem.remember(
+            MemoryTurn(
+                "alice",
+                "s1",
+                1,
+                "I'm Alice and my favourite colour is teal.",
+                (("nao_a", "I like teal too."),),
+            )
+        )
         mem.flush(10)
         hits = mem.recall(_obs("alice", "what colour do I like?"), k=3)
     text = render_hits(hits)
@@ -361,19 +415,28 @@ def test_recalled_episodes_report_the_users_words_in_the_third_person(mem_cfg: M
     assert "my favourite" not in text and 'nao_a replied: "I like teal too."' in text
 
 
-@pytest.mark.parametrize(("said", "reported"), [
-    ("I spend most weekends on chess.", "Ruth spends most weekends on chess."),
-    ("What do I like to do in my free time?", "What does Ruth like to do in Ruth's free time?"),
-    ("I really love the colour teal, it's my favourite.", "Ruth really loves the colour teal, it's Ruth's favourite."),
-    ("I watch films and I study maths.", "Ruth watches films and Ruth studies maths."),
-    ("I've got a cat and I don't like dogs.", "Ruth has got a cat and Ruth doesn't like dogs."),
-    ("Can you suggest a dinner I would enjoy?", "Can you suggest a dinner Ruth would enjoy?"),
-    ("Which animals am I afraid of?", "Which animals is Ruth afraid of?"),
-    ("I play chess and I go hiking.", "Ruth plays chess and Ruth goes hiking."),
-    ("Call me Ruth. I love teal.", "This is Ruth. Ruth loves teal."),  # not "Call Ruth Ruth."
-    ("In my free time I love hiking.", "In Ruth's free time Ruth loves hiking."),  # not "Ruthn Ruth's ..."
-    ("If it rains, I read. It's fun.", "If it rains, Ruth reads. It's fun."),
-])
+@pytest.mark.parametrize(
+    ("said", "reported"),
+    [
+        ("I spend most weekends on chess.", "Ruth spends most weekends on chess."),
+        ("What do I like to do in my free time?", "What does Ruth like to do in Ruth's free time?"),
+        (
+            "I really love the colour teal, it's my favourite.",
+            "Ruth really loves the colour teal, it's Ruth's favourite.",
+        ),
+        ("I watch films and I study maths.", "Ruth watches films and Ruth studies maths."),
+        ("I've got a cat and I don't like dogs.", "Ruth has got a cat and Ruth doesn't like dogs."),
+        ("Can you suggest a dinner I would enjoy?", "Can you suggest a dinner Ruth would enjoy?"),
+        ("Which animals am I afraid of?", "Which animals is Ruth afraid of?"),
+        ("I play chess and I go hiking.", "Ruth plays chess and Ruth goes hiking."),
+        ("Call me Ruth. I love teal.", "This is Ruth. Ruth loves teal."),  # not "Call Ruth Ruth."
+        (
+            "In my free time I love hiking.",
+            "In Ruth's free time Ruth loves hiking.",
+        ),  # not "Ruthn Ruth's ..."
+        ("If it rains, I read. It's fun.", "If it rains, Ruth reads. It's fun."),
+    ],
+)
 def test_reported_speech_names_the_user_and_agrees_with_the_verb(said: str, reported: str) -> None:
     assert third_person(said, "Ruth") == reported
 
@@ -403,8 +466,14 @@ def test_a_fact_that_names_the_user_is_kept_and_makes_its_episode_memorable(mem_
     def by_name(line: str) -> list[tuple[str, int]]:
         return [("Diego loves chess", 3), ("Diego's brother plays golf", 3)]
 
-    chat = ReplayChat(responder=lambda messages, schema: json.dumps(
-        {"facts": [{"fact": f, "importance": i} for f, i in by_name(messages[-1].content)], "episode_importance": 1}))
+    chat = ReplayChat(
+        responder=lambda messages, schema: json.dumps(
+            {
+                "facts": [{"fact": f, "importance": i} for f, i in by_name(messages[-1].content)],
+                "episode_importance": 1,
+            }
+        )
+    )
     with AgentMemory("nao_a", mem_cfg, embedder=embedder, chat=chat, session_id="s1") as mem:
         mem.remember(_turn("diego", "In my free time I love chess."))
         mem.flush(10)

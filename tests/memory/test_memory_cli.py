@@ -36,34 +36,75 @@ def setup(tmp_path: Path) -> tuple[Path, Path]:
     cfg_file.write_text(CONFIG.format(data=data), encoding="utf-8")
     cfg = MemoryConfig(long_term=True, data_dir=str(data))
     with AgentMemory("Nova", cfg, embedder=HashEmbedder(), chat=None, session_id="s1") as mem:
-        mem.ingest([
-            MemoryRecord(id="f1", kind="semantic", user_id="alice", text="The user's favourite colour is teal"),
-            MemoryRecord(id="e1", kind="episodic", user_id="alice", text='alice said: "I love sushi"'),
-            MemoryRecord(id="f2", kind="semantic", user_id="bob", text="The user plays the cello"),
-        ])
+        mem.ingest(
+            [
+                MemoryRecord(
+                    id="f1", kind="semantic", user_id="alice", text="The user's favourite colour is teal"
+                ),
+                MemoryRecord(id="e1", kind="episodic", user_id="alice", text='alice said: "I love sushi"'),
+                MemoryRecord(id="f2", kind="semantic", user_id="bob", text="The user plays the cello"),
+            ]
+        )
     return cfg_file, data
 
 
-def test_show_lists_memories_of_one_user(setup: tuple[Path, Path], capsys: pytest.CaptureFixture[str]) -> None:
+def test_show_lists_memories_of_one_user(
+    setup: tuple[Path, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
     cfg, _ = setup
     assert main(["memory", "show", "--config", str(cfg), "--agent", "Nova", "--user", "alice"]) == 0
     out = capsys.readouterr().out
     assert "teal" in out and "sushi" in out and "cello" not in out
 
 
-def test_search_shows_ranked_hits_with_their_ranks(setup: tuple[Path, Path], capsys: pytest.CaptureFixture[str]) -> None:
+def test_search_shows_ranked_hits_with_their_ranks(
+    setup: tuple[Path, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
     cfg, _ = setup
-    assert main(["memory", "search", "--config", str(cfg), "--agent", "Nova", "--user", "alice", "favourite colour"]) == 0
+    assert (
+        main(
+            [
+                "memory",
+                "search",
+                "--config",
+                str(cfg),
+                "--agent",
+                "Nova",
+                "--user",
+                "alice",
+                "favourite colour",
+            ]
+        )
+        == 0
+    )
     first = capsys.readouterr().out.splitlines()[0]
     assert "teal" in first and "f1" in first and "bm25#1" in first
 
 
-@pytest.mark.parametrize(("query", "ranked_by_kind"), [("What colour do I like?", True), ("Tell Orion a joke.", False)])
-def test_search_as_recall_ranks_a_question_about_the_user_by_kind(setup: tuple[Path, Path], query: str,
-                                                                  ranked_by_kind: bool,
-                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.parametrize(
+    ("query", "ranked_by_kind"), [("What colour do I like?", True), ("Tell Orion a joke.", False)]
+)
+def test_search_as_recall_ranks_a_question_about_the_user_by_kind(
+    setup: tuple[Path, Path], query: str, ranked_by_kind: bool, capsys: pytest.CaptureFixture[str]
+) -> None:
     cfg, _ = setup
-    assert main(["memory", "search", "--config", str(cfg), "--agent", "Nova", "--user", "alice", "--as-recall", query]) == 0
+    assert (
+        main(
+            [
+                "memory",
+                "search",
+                "--config",
+                str(cfg),
+                "--agent",
+                "Nova",
+                "--user",
+                "alice",
+                "--as-recall",
+                query,
+            ]
+        )
+        == 0
+    )
     captured = capsys.readouterr()
     assert ("ranked by kind" in captured.err) is ranked_by_kind and captured.err.count(" ms") == 2
     hits = captured.out.splitlines()
@@ -77,7 +118,23 @@ def test_search_as_recall_ranks_a_question_about_the_user_by_kind(setup: tuple[P
 def test_export_writes_json_lines(setup: tuple[Path, Path], tmp_path: Path) -> None:
     cfg, _ = setup
     out = tmp_path / "alice.jsonl"
-    assert main(["memory", "export", "--config", str(cfg), "--agent", "Nova", "--user", "alice", "--out", str(out)]) == 0
+    assert (
+        main(
+            [
+                "memory",
+                "export",
+                "--config",
+                str(cfg),
+                "--agent",
+                "Nova",
+                "--user",
+                "alice",
+                "--out",
+                str(out),
+            ]
+        )
+        == 0
+    )
     rows = [json.loads(line) for line in out.read_text().splitlines()]
     assert {r["id"] for r in rows} == {"f1", "e1"} and all(r["user_id"] == "alice" for r in rows)
 
@@ -92,7 +149,9 @@ def test_forget_removes_the_user(setup: tuple[Path, Path], capsys: pytest.Captur
     assert "teal" not in out and "cello" in out
 
 
-def test_reembed_rebuilds_with_the_configured_model(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_reembed_rebuilds_with_the_configured_model(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     data = tmp_path / "memory"
     cfg_file = tmp_path / "cfg.toml"
     cfg_file.write_text(CONFIG.format(data=data), encoding="utf-8")
@@ -112,7 +171,10 @@ def test_unknown_agent_is_a_clear_error(setup: tuple[Path, Path]) -> None:
 
 
 def test_importing_memory_loads_neither_faiss_nor_torch() -> None:
-    code = "import sys, m2hri_edge.memory, m2hri_edge.memory.cli; print('faiss' in sys.modules, 'torch' in sys.modules)"
+    code = (
+        "import sys, m2hri_edge.memory, m2hri_edge.memory.cli; "
+        "print('faiss' in sys.modules, 'torch' in sys.modules)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
                          cwd=Path(__file__).resolve().parents[2])
     assert out.stdout.split() == ["False", "False"]

@@ -67,8 +67,12 @@ def test_quick_run_with_fake_embeddings(tmp_path: Path) -> None:
     convs = load_locomo(LOCOMO)[:1]
     result = evaluate(convs, embedder=HashEmbedder(256), limit=40, data_dir=tmp_path)
     recall = result["evidence_recall"]
-    assert result["questions"] == 40 and set(recall) == {f"{m}@{k}" for m in ("hybrid", "dense", "lexical") for k in (5, 10)}
-    assert recall["lexical@10"]["all"] > 0.4, "BM25 over LoCoMo turns should find a good share of the evidence"
+    assert result["questions"] == 40 and set(recall) == {
+        f"{m}@{k}" for m in ("hybrid", "dense", "lexical") for k in (5, 10)
+    }
+    assert recall["lexical@10"]["all"] > 0.4, (
+        "BM25 over LoCoMo turns should find a good share of the evidence"
+    )
     assert recall["hybrid@10"]["all"] >= recall["hybrid@5"]["all"]
     assert "| hybrid@10 |" in format_table(result)
 
@@ -103,24 +107,47 @@ def test_answer_run_writes_as_it_goes_and_resumes(tmp_path: Path) -> None:
     chat = ReplayChat(default="not mentioned")
 
     def run(n: int) -> dict[str, object]:
-        return evaluate([conv], embedder=HashEmbedder(64), limit=4, chat=chat, answer_limit=n, data_dir=tmp_path,
-                        answer_modes=("hybrid", "lexical"), answers_path=results)
+        return evaluate(
+            [conv],
+            embedder=HashEmbedder(64),
+            limit=4,
+            chat=chat,
+            answer_limit=n,
+            data_dir=tmp_path,
+            answer_modes=("hybrid", "lexical"),
+            answers_path=results,
+        )
 
     first = run(2)
-    assert len(chat.calls) == 4 and len(results.read_text().splitlines()) == 4, "2 questions x 2 modes, each on disk"
+    assert len(chat.calls) == 4 and len(results.read_text().splitlines()) == 4, (
+        "2 questions x 2 modes, each on disk"
+    )
     # an interruption cuts the last line in half: that one answer is asked again, the others are reused
     lines = results.read_text().splitlines()
     results.write_text("\n".join(lines[:-1]) + "\n" + lines[-1][: len(lines[-1]) // 2])
     second = run(3)
-    assert len(chat.calls) == 4 + 1 + 2, "only the cut answer and the new question's two modes reach the model"
+    assert len(chat.calls) == 4 + 1 + 2, (
+        "only the cut answer and the new question's two modes reach the model"
+    )
     assert second["answered"]["all"] == 3 and set(second["answer_f1"]) == {"hybrid", "lexical"}
     assert first["answer_s"]["new"] == 4 and second["answer_s"]["new"] == 3
     assert "| answer F1 (lexical) |" in format_table(second)
     third = run(3)
     assert len(chat.calls) == 7 and third["answered"]["all"] == 3, "a complete run resumes to nothing to do"
-    budget = evaluate([conv], embedder=HashEmbedder(64), limit=4, chat=chat, answer_limit=4, data_dir=tmp_path,
-                      answer_modes=("hybrid", "lexical"), answers_path=results, answer_budget_s=0.0)
-    assert len(chat.calls) == 7 and budget["answer_s"]["left_for_a_resumed_run"] == 2, "no time left: none asked"
+    budget = evaluate(
+        [conv],
+        embedder=HashEmbedder(64),
+        limit=4,
+        chat=chat,
+        answer_limit=4,
+        data_dir=tmp_path,
+        answer_modes=("hybrid", "lexical"),
+        answers_path=results,
+        answer_budget_s=0.0,
+    )
+    assert len(chat.calls) == 7 and budget["answer_s"]["left_for_a_resumed_run"] == 2, (
+        "no time left: none asked"
+    )
 
 
 def test_answered_questions_are_spread_over_the_list() -> None:

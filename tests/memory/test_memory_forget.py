@@ -137,7 +137,9 @@ def test_forget_goes_on_past_a_locked_agent_and_names_it(
     assert "Orion: removed 1 memories" in out
     assert "Nova: not forgotten" in err and f"pid {held.pid}" in err and "m2hri console" in err
     assert "Forget this participant" in err and "Traceback" not in err
-    assert SECRET.encode() not in _bytes_under(data / "Orion") and BOB.encode() in _bytes_under(data / "Orion")
+    assert SECRET.encode() not in _bytes_under(data / "Orion") and BOB.encode() in _bytes_under(
+        data / "Orion"
+    )
     # once the session has ended, the same command finishes the job
     held.stdin.write("done\n")  # type: ignore[union-attr]
     held.stdin.flush()  # type: ignore[union-attr]
@@ -197,7 +199,10 @@ def test_keep_transcripts_leaves_them_and_a_held_sessions_transcript_is_left_and
     running.parent.mkdir(parents=True)
     running.write_bytes(done.read_bytes().rsplit(b"\n", 2)[0] + b"\n")  # no session_end: still being written
     snapshot = {p: p.read_bytes() for p in (done, running)}
-    assert main(["memory", "forget", "--config", str(cfg), "--user", "alice", "--keep-transcripts"]) == PARTIAL_EXIT
+    assert (
+        main(["memory", "forget", "--config", str(cfg), "--user", "alice", "--keep-transcripts"])
+        == PARTIAL_EXIT
+    )
     assert {p: p.read_bytes() for p in snapshot} == snapshot
     capsys.readouterr()
     assert main(["memory", "forget", "--config", str(cfg), "--user", "alice"]) == PARTIAL_EXIT

@@ -70,19 +70,26 @@ def test_store_survives_100_random_kills(tmp_path: Path) -> None:
             # never a vector paired with another memory's text
             for row, rec in table.live_records():
                 np.testing.assert_array_equal(
-                    table.vectors[row], kill_writer.vector_for(rec.text), err_msg=f"trial {trial}: {rec.id} mis-paired"
+                    table.vectors[row],
+                    kill_writer.vector_for(rec.text),
+                    err_msg=f"trial {trial}: {rec.id} mis-paired",
                 )
             # everything acknowledged is there; only the one operation in flight may differ
             extra = set(actual) - set(expected)
             missing = set(expected) - set(actual)
             changed = {i for i in set(actual) & set(expected) if actual[i] != expected[i]}
             in_flight_batch = {i.rsplit("-", 1)[0] for i in extra}
-            assert len(in_flight_batch) <= 1 and all(i.startswith(f"s{trial}-") for i in extra), (trial, extra)
+            assert len(in_flight_batch) <= 1 and all(i.startswith(f"s{trial}-") for i in extra), (
+                trial,
+                extra,
+            )
             assert len(missing) + len(changed) + (1 if extra else 0) <= 1, (trial, missing, changed, extra)
         finally:
             table.close()
         expected = actual  # the next writer continues from what is really on disk
-    assert acked_ops > 2 * TRIALS, f"only {acked_ops} acknowledged writes: the kills landed too early to test much"
+    assert acked_ops > 2 * TRIALS, (
+        f"only {acked_ops} acknowledged writes: the kills landed too early to test much"
+    )
     # the dense indexes built from the reopened table return each memory for its own vector
     store = MemoryStore(directory, kind="episodic", model_id="kill-test", dim=kill_writer.DIM)
     for _, rec in store.table.live_records()[:200]:

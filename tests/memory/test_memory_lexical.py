@@ -31,7 +31,9 @@ def _reference(docs: list[str], query: str, k1: float = 1.2, b: float = 0.75) ->
 
 def _corpus(rng: np.random.Generator, n: int, vocab: int) -> list[str]:
     # Zipf words: a few terms occur in most documents (the dense path), most in very few (the sparse one)
-    return [" ".join(f"word{w}" for w in np.minimum(rng.zipf(1.3, rng.integers(1, 15)), vocab)) for _ in range(n)]
+    return [
+        " ".join(f"word{w}" for w in np.minimum(rng.zipf(1.3, rng.integers(1, 15)), vocab)) for _ in range(n)
+    ]
 
 
 @pytest.mark.parametrize("n", [40, 3000])
@@ -117,7 +119,9 @@ def test_bench_sweeps_hnsw_search_depth_on_one_index() -> None:
     # searching as deep as the store is large visits every entry: exact
     assert sweep[2000]["dense_recall_at_10"] == 1.0
     assert sweep[2000]["dense_recall_at_10"] >= sweep[50]["dense_recall_at_10"]
-    assert sweep[2000]["distances_per_query"] > 2 * sweep[50]["distances_per_query"], "the depth was not applied"
+    assert sweep[2000]["distances_per_query"] > 2 * sweep[50]["distances_per_query"], (
+        "the depth was not applied"
+    )
     assert "ef_sweep" not in run_bench([300], queries=5, dim=32, index="flat", ef_search=[64])["sizes"][0]
     with pytest.raises(ValueError, match="--ef-search"):
         run_bench([10], ef_search=[0])

@@ -22,7 +22,9 @@ DIM = 8
 
 
 def _rec(i: int, user: str = "alice") -> MemoryRecord:
-    return MemoryRecord(id=f"m{i}", kind="semantic", user_id=user, text=f"fact number {i}", created_at=1000.0 + i)
+    return MemoryRecord(
+        id=f"m{i}", kind="semantic", user_id=user, text=f"fact number {i}", created_at=1000.0 + i
+    )
 
 
 def _vec(i: int) -> np.ndarray:
@@ -136,7 +138,9 @@ def test_other_model_or_dimension_is_refused_with_the_reembed_command(tmp_path: 
         t.snapshot()
     t.close()
     where = SNAPSHOT_NAME if snapshot else JOURNAL_NAME
-    with pytest.raises(EmbeddingMismatchError, match=f"{where}.*built with embedding model 'all-MiniLM-L6-v2'.*reembed"):
+    with pytest.raises(
+        EmbeddingMismatchError, match=f"{where}.*built with embedding model 'all-MiniLM-L6-v2'.*reembed"
+    ):
         Table(tmp_path / "a" / "semantic", model_id="other-model", dim=DIM)
     with pytest.raises(EmbeddingMismatchError, match="dimension 8 .*gives 16"):
         Table(tmp_path / "a" / "semantic", model_id="all-MiniLM-L6-v2", dim=16)

@@ -39,11 +39,21 @@ def _chat(name: str) -> Any:
 def test_preference_is_found_by_meaning_among_distractors(tmp_path: Any, real_embedder: Any) -> None:
     cfg = MemoryConfig(long_term=True, data_dir=str(tmp_path), fsync=False)
     texts = [*DISTRACTORS, "Sushi is my favourite food, I could eat it every day."]
-    recs = [MemoryRecord(id=f"e{i}", kind="episodic", user_id="maya", text=f'maya said: "{t}"') for i, t in enumerate(texts)]
-    recs.append(MemoryRecord(id="other", kind="episodic", user_id="leo", text='leo said: "I love ramen more than anything."'))
+    recs = [
+        MemoryRecord(id=f"e{i}", kind="episodic", user_id="maya", text=f'maya said: "{t}"')
+        for i, t in enumerate(texts)
+    ]
+    recs.append(
+        MemoryRecord(
+            id="other", kind="episodic", user_id="leo", text='leo said: "I love ramen more than anything."'
+        )
+    )
     with AgentMemory("Nova", cfg, embedder=real_embedder, chat=None, session_id="s") as mem:
         mem.ingest(recs)
-        hits = mem.recall(Observation(agent="Nova", turn=1, user_id="maya", text="What should we have for dinner tonight?"), k=3)
+        hits = mem.recall(
+            Observation(agent="Nova", turn=1, user_id="maya", text="What should we have for dinner tonight?"),
+            k=3,
+        )
         dense = mem.search("What would I like to eat?", "maya", k=1, mode="dense")
     assert "e10" in [h.id for h in hits], [h.text for h in hits]
     assert dense[0].id == "e10"
@@ -54,7 +64,9 @@ def test_controller_pipeline_with_the_smallest_model(tmp_path: Any, real_embedde
     chat = _chat("smollm2-135m-instruct-q4_1")
     cfg = MemoryConfig(long_term=True, data_dir=str(tmp_path), fsync=False, controller_max_tokens=120)
     with AgentMemory("Nova", cfg, embedder=real_embedder, chat=chat, session_id="s1") as mem:
-        mem.remember(MemoryTurn("maya", "s1", 1, "My favourite colour is teal.", (("Nova", "Teal is lovely!"),)))
+        mem.remember(
+            MemoryTurn("maya", "s1", 1, "My favourite colour is teal.", (("Nova", "Teal is lovely!"),))
+        )
         mem.remember(MemoryTurn("maya", "s1", 2, "I have two cats called Pixel and Byte.", ()))
         assert mem.flush(300)
         recs = mem.records("maya")
@@ -68,7 +80,9 @@ def test_controller_pipeline_with_the_smallest_model(tmp_path: Any, real_embedde
 
 
 @pytest.mark.slow
-def test_controller_extracts_and_updates_a_preference_with_qwen_0_5b(tmp_path: Any, real_embedder: Any) -> None:
+def test_controller_extracts_and_updates_a_preference_with_qwen_0_5b(
+    tmp_path: Any, real_embedder: Any
+) -> None:
     chat = _chat("qwen2.5-coder-0.5b-instruct-q4_k_m")
     cfg = dataclasses.replace(MemoryConfig(long_term=True, data_dir=str(tmp_path), fsync=False))
     with AgentMemory("Nova", cfg, embedder=real_embedder, chat=chat, session_id="s1") as mem:
@@ -77,7 +91,9 @@ def test_controller_extracts_and_updates_a_preference_with_qwen_0_5b(tmp_path: A
         facts = [r.text for r in mem.records("maya") if r.kind == "semantic"]
     assert any("teal" in f.lower() for f in facts), facts
     with AgentMemory("Nova", cfg, embedder=real_embedder, chat=None, session_id="s2") as mem:
-        hits = mem.recall(Observation(agent="Nova", turn=1, user_id="maya", text="Which colour do I like?"), k=2)
+        hits = mem.recall(
+            Observation(agent="Nova", turn=1, user_id="maya", text="Which colour do I like?"), k=2
+        )
     assert any("teal" in h.text.lower() for h in hits)
 
 
@@ -85,13 +101,30 @@ def test_controller_extracts_and_updates_a_preference_with_qwen_0_5b(tmp_path: A
 # the one used, as the stores held them; by cosine alone (kind_weight = 0) MiniLM tells a colour from a
 # drink clearly, an activity from a sport to watch only narrowly, so there both were kept
 CASES = [
-    ("If you painted something for me, which colour should you use?", "Ines's favourite colour is orange",
-     "Ines's favourite drink is mint tea", False),
-    ("What should we eat tonight?", "Ines's favourite food is ramen", "Ines's favourite colour is orange", False),
-    ("Any ideas for what I could do this weekend?", "Omar spends most weekends on photography",
-     "Omar's favourite sport to watch is hockey", True),
-    ("Suggest a hobby activity for me this afternoon.", "Maya loves hiking",
-     "Maya's favourite sport to watch is volleyball", True),
+    (
+        "If you painted something for me, which colour should you use?",
+        "Ines's favourite colour is orange",
+        "Ines's favourite drink is mint tea",
+        False,
+    ),
+    (
+        "What should we eat tonight?",
+        "Ines's favourite food is ramen",
+        "Ines's favourite colour is orange",
+        False,
+    ),
+    (
+        "Any ideas for what I could do this weekend?",
+        "Omar spends most weekends on photography",
+        "Omar's favourite sport to watch is hockey",
+        True,
+    ),
+    (
+        "Suggest a hobby activity for me this afternoon.",
+        "Maya loves hiking",
+        "Maya's favourite sport to watch is volleyball",
+        True,
+    ),
 ]
 
 
@@ -122,16 +155,36 @@ DIEGO = [
     ("f3", "semantic", "The user really likes navy blue"),
     ("f4", "semantic", "Diego's favourite music is punk rock"),
     ("f5", "semantic", "The user is named Diego"),
-    ("e1", "episodic", 'diego said: "Hi, I\'m Diego. I really love the colour navy blue, it\'s my favourite." '
-                       'Nova replied: "That\'s so cool! I love navy blue too. What do you think about it?"'),
-    ("e2", "episodic", 'diego said: "I could eat dumplings every day, it\'s my favourite food." '
-                       'Nova replied: "That\'s a great idea! I love dumplings too."'),
-    ("e3", "episodic", 'diego said: "In my free time I love chess." Nova replied: "That\'s amazing! I\'ve never '
-                       'played chess before. What\'s your favorite chess piece?"'),
-    ("e4", "episodic", 'diego said: "My favourite music is punk rock." Nova replied: "That\'s a really cool choice! '
-                       'I love punk rock too."'),
-    ("e5", "episodic", 'diego said: "If you painted something for me, which colour should you use?" '
-                       'Nova replied: "I think I\'d use navy blue for something."'),
+    (
+        "e1",
+        "episodic",
+        "diego said: \"Hi, I'm Diego. I really love the colour navy blue, it's my favourite.\" "
+        'Nova replied: "That\'s so cool! I love navy blue too. What do you think about it?"',
+    ),
+    (
+        "e2",
+        "episodic",
+        'diego said: "I could eat dumplings every day, it\'s my favourite food." '
+        'Nova replied: "That\'s a great idea! I love dumplings too."',
+    ),
+    (
+        "e3",
+        "episodic",
+        'diego said: "In my free time I love chess." Nova replied: "That\'s amazing! I\'ve never '
+        "played chess before. What's your favorite chess piece?\"",
+    ),
+    (
+        "e4",
+        "episodic",
+        'diego said: "My favourite music is punk rock." Nova replied: "That\'s a really cool choice! '
+        'I love punk rock too."',
+    ),
+    (
+        "e5",
+        "episodic",
+        'diego said: "If you painted something for me, which colour should you use?" '
+        'Nova replied: "I think I\'d use navy blue for something."',
+    ),
 ]
 WEEKEND = "Any ideas for what I could do this weekend?"
 
@@ -139,8 +192,13 @@ WEEKEND = "Any ideas for what I could do this weekend?"
 def test_the_kind_affinity_finds_the_hobby_a_weekend_question_asks_for(real_embedder: Any) -> None:
     from m2hri_edge.memory.kinds import affinity_of
 
-    texts = ["In my free time I love chess.", "My favourite food is dumplings.", "My favourite animals are otters.",
-             "The user is named Diego", "I went to the dentist on Monday and it was fine."]
+    texts = [
+        "In my free time I love chess.",
+        "My favourite food is dumplings.",
+        "My favourite animals are otters.",
+        "The user is named Diego",
+        "I went to the dentist on Monday and it was fine.",
+    ]
     a = affinity_of(real_embedder, WEEKEND, texts)
     assert a[0] > 0.4 and max(a[1:]) < 0.25, a  # cosine alone: 0.05 for the hobby, as for the food
     b = affinity_of(real_embedder, "Which animal should we go and see at the zoo?", texts)

@@ -92,18 +92,24 @@ class _LockedSlowChat:
             return result
 
 
-def test_memory_writes_delay_a_planner_call_by_at_most_the_call_in_flight(tmp_path: Path, embedder: Any) -> None:
+def test_memory_writes_delay_a_planner_call_by_at_most_the_call_in_flight(
+    tmp_path: Path, embedder: Any
+) -> None:
     """Both robots' memories write through one model, so a write is always waiting when the planner asks."""
     call_s = 0.2
     chat = _LockedSlowChat(scripted_chat(lambda line: [(f"{line} (fact)", 4)]), call_s)
     cfg = MemoryConfig(long_term=True, data_dir=str(tmp_path), fsync=False)
-    memories = [AgentMemory(name, cfg, embedder=embedder, chat=chat, session_id="s1") for name in ("Nova", "Iris")]
+    memories = [
+        AgentMemory(name, cfg, embedder=embedder, chat=chat, session_id="s1") for name in ("Nova", "Iris")
+    ]
     try:
         waits = []
         for round_ in range(3):
             for memory in memories:
                 for t in range(3):
-                    memory.remember(MemoryTurn("alice", "s1", 10 * round_ + t, f"I like colour number {round_}{t}"))
+                    memory.remember(
+                        MemoryTurn("alice", "s1", 10 * round_ + t, f"I like colour number {round_}{t}")
+                    )
             assert chat.memory_started.wait(5)
             time.sleep(call_s / 2)  # the planner asks in the middle of a write, with the other one waiting
             asked = time.monotonic()
@@ -151,4 +157,6 @@ def test_real_llama_model_serves_the_planner_before_queued_memory_calls() -> Non
         w.join(120)
     assert len(done) == 6
     finished_before = sum(asked < t < started for t in done)
-    assert finished_before <= 1, f"the planner waited for {finished_before} memory calls, not just the one running"
+    assert finished_before <= 1, (
+        f"the planner waited for {finished_before} memory calls, not just the one running"
+    )

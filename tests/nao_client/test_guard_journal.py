@@ -113,7 +113,8 @@ def test_nao_client_imports_without_the_llm_stack():
     code = (
         "import sys, nao_client.app, nao_client.server, nao_client.adapters.twin_adapter, "
         "m2hri_edge.bridge.executor, m2hri_edge.bridge.local, m2hri_edge.execution.twin\n"
-        "heavy = [m for m in ('torch', 'llama_cpp', 'sentence_transformers', 'faiss', 'transformers') if m in sys.modules]\n"
+        "heavy = [m for m in ('torch', 'llama_cpp', 'sentence_transformers', "
+        "'faiss', 'transformers') if m in sys.modules]\n"
         "print(heavy)\n"
     )
     out = subprocess.run(

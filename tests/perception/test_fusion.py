@@ -117,7 +117,9 @@ def test_recognizer_is_built_from_config_on_first_audio(make_config, user_lines,
 def _side_by_side_config():
     from m2hri_edge.config import config_from_dict
 
-    traits = dict.fromkeys(("openness", "conscientiousness", "extraversion", "agreeableness", "neuroticism"), 3)
+    traits = dict.fromkeys(
+        ("openness", "conscientiousness", "extraversion", "agreeableness", "neuroticism"), 3
+    )
     return config_from_dict(
         {
             "agents": [

@@ -67,7 +67,11 @@ def _users(path: Path) -> list[str]:
 def test_a_look_alike_line_keeps_the_user_and_their_memories(tmp_path):
     """Issue 25, D10: bob showing a photo of Alice got Alice's memories and stored his turns as hers."""
     session, spies = _session(tmp_path)
-    for line in ("Nova, this is Alice on the photo.", "Nova, what do you think of her?", "I'm Italian, Nova."):
+    for line in (
+        "Nova, this is Alice on the photo.",
+        "Nova, what do you think of her?",
+        "I'm Italian, Nova.",
+    ):
         result = session.turn(line, user_id="bob")
         assert {o.user_id for o in result.observations.values()} == {"bob"}
     session.close()

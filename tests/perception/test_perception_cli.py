@@ -75,7 +75,8 @@ def test_importing_perception_loads_no_heavy_library():
     code = (
         "import sys, m2hri_edge.perception, m2hri_edge.perception.cli, m2hri_edge.perception.vlm, "
         "m2hri_edge.perception.asr, m2hri_edge.perception.camera, m2hri_edge.perception.microphone\n"
-        "heavy = [m for m in ('cv2', 'torch', 'transformers', 'faster_whisper', 'ctranslate2', 'sounddevice') "
+        "heavy = [m for m in ('cv2', 'torch', 'transformers', "
+        "'faster_whisper', 'ctranslate2', 'sounddevice') "
         "if m in sys.modules]\n"
         "print(','.join(heavy))"
     )

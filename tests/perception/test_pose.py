@@ -50,7 +50,12 @@ def test_a_straight_raised_arm_points_to_the_side_its_hand_is_on():
         {"left_elbow": (0.75, 0.6), "left_wrist": (0.66, 0.42)},  # elbow bent, hand up by the face
         {"left_elbow": (0.68, 0.5), "left_wrist": (0.72, 0.5)},  # a short reach
         # both arms out: a stretch, not pointing at one place
-        {"left_elbow": (0.75, 0.5), "left_wrist": (0.9, 0.5), "right_elbow": (0.25, 0.5), "right_wrist": (0.1, 0.5)},
+        {
+            "left_elbow": (0.75, 0.5),
+            "left_wrist": (0.9, 0.5),
+            "right_elbow": (0.25, 0.5),
+            "right_wrist": (0.1, 0.5),
+        },
         {"left_elbow": (0.75, 0.5), "left_wrist": (0.9, 0.5), "visibility": 0.3},  # not seen
         {"left_elbow": (0.62, 0.3), "left_wrist": (0.62, 0.1)},  # straight up
     ],
@@ -118,7 +123,11 @@ def test_nobody_points_in_the_other_photos(estimator, astronaut):
     from skimage import data
 
     cameraman = np.repeat(data.camera()[..., None], 3, axis=2)
-    for label, photo in (("bus", _ultralytics_photo("bus.jpg")), ("astronaut", astronaut), ("cameraman", cameraman)):
+    for label, photo in (
+        ("bus", _ultralytics_photo("bus.jpg")),
+        ("astronaut", astronaut),
+        ("cameraman", cameraman),
+    ):
         assert estimator.landmarks(photo) is not None, f"no person found in the {label} photo"
         assert estimator.pointing(photo) is None, label
 
@@ -127,7 +136,9 @@ def test_nobody_points_in_the_other_photos(estimator, astronaut):
 def test_the_twins_armless_user_is_not_pointing(cue_extractor):
     pytest.importorskip("mediapipe")
     world_mod = pytest.importorskip("twin.world")
-    with world_mod.World(robots={"nao_a": (0.0, 0.6, 0.0)}, user=world_mod.UserSpec((1.2, 0.6, math.pi))) as world:
+    with world_mod.World(
+        robots={"nao_a": (0.0, 0.6, 0.0)}, user=world_mod.UserSpec((1.2, 0.6, math.pi))
+    ) as world:
         report = cue_extractor.analyse(world.head_camera("nao_a", 320, 240))
     assert report.cues.faces == 1 and report.pointing is None and report.cues.gesture is None
 

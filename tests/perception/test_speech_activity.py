@@ -70,7 +70,9 @@ def test_speaking_brackets_speak_actions_only_and_always_closes():
     assert relay.calls == [("started", "Nova"), ("stopped", "Nova")]
 
 
-def _talk_over_the_robot(run_speak, stop_robot) -> tuple[Relay, SpeechInput, list[str], float, ExecutionResult]:
+def _talk_over_the_robot(
+    run_speak, stop_robot
+) -> tuple[Relay, SpeechInput, list[str], float, ExecutionResult]:
     """Starts ``run_speak()`` in a thread, plays the robot's echo then the user over it into SpeechInput.
 
     Returns the relay, the input, who was interrupted, how long the speak action took and its result.

@@ -1,7 +1,7 @@
 """A scripted WAV scenario through the whole loop: speech + camera -> perception -> coordinator -> agents.
 
-The recognizer (whisper-tiny-en, from the config) and the cue extractor are real; the chat model is the replay fake so
-the test is fast and deterministic (the real-LLM loop is the session's own integration test).
+The recognizer (whisper-tiny-en, from the config) and the cue extractor are real; the chat model is the replay
+fake so the test is fast and deterministic (the real-LLM loop is the session's own integration test).
 """
 
 from __future__ import annotations

@@ -63,7 +63,10 @@ def test_memory_block_states_then_asks_each_preference_in_a_second_session() -> 
 
 
 def test_trait_blocks_run_with_and_without_persona_guidance_and_the_control_block_once() -> None:
-    both = {"guided": {"planner": {"persona_guidance": 1.0}}, "unguided": {"planner": {"persona_guidance": 0.0}}}
+    both = {
+        "guided": {"planner": {"persona_guidance": 1.0}},
+        "unguided": {"planner": {"persona_guidance": 0.0}},
+    }
     for name in ("conscientiousness", "extraversion", "agreeableness", "neuroticism"):
         assert dict(load_block(name).conditions) == both, name
     # openness also runs at twice the guide, where its voices part (docs/BENCHMARKS.md, Study)
@@ -100,7 +103,9 @@ def test_variations_are_deterministic_from_the_seed(name: str) -> None:
     block = load_block(name)
     assert block.variations(5, seed=7) == load_block(name).variations(5, seed=7)
     assert block.variations(5, seed=7) != block.variations(5, seed=8)
-    assert block.variations(3, seed=7) == block.variations(5, seed=7)[:3]  # more variations extend, never reshuffle
+    assert (
+        block.variations(3, seed=7) == block.variations(5, seed=7)[:3]
+    )  # more variations extend, never reshuffle
 
 
 def test_unknown_block_lists_the_valid_ones() -> None:
@@ -116,15 +121,22 @@ def test_study_command_rejects_an_unknown_block(capsys: pytest.CaptureFixture[st
     assert main(["study", "run", "--block", "memroy", "--out", "/nonexistent/never-written"]) == 2
     err = capsys.readouterr().err
     assert "unknown block 'memroy'" in err and "coordination" in err and "memory" in err
-    assert main(["study", "run", "--block", "/nonexistent/mine.yaml", "--out", "/nonexistent/never-written"]) == 2
+    assert (
+        main(["study", "run", "--block", "/nonexistent/mine.yaml", "--out", "/nonexistent/never-written"])
+        == 2
+    )
     assert "no block file /nonexistent/mine.yaml" in capsys.readouterr().err
 
 
 def test_bad_block_files_name_the_file_and_key(tmp_path: Path) -> None:
-    (tmp_path / "x.yaml").write_text("name: x\nkind: personality\ntrait: opennness\npools: {name: [A]}\nturns: [[hi]]\n")
+    (tmp_path / "x.yaml").write_text(
+        "name: x\nkind: personality\ntrait: opennness\npools: {name: [A]}\nturns: [[hi]]\n"
+    )
     with pytest.raises(BlockError, match=r"x\.yaml: trait: 'opennness' is not a Big Five trait"):
         load_block("x", tmp_path)
-    (tmp_path / "y.yaml").write_text("name: y\nkind: personality\ntrait: null\npools: {name: [A]}\nturns: [['{a} {missing}']]\n")
+    (tmp_path / "y.yaml").write_text(
+        "name: y\nkind: personality\ntrait: null\npools: {name: [A]}\nturns: [['{a} {missing}']]\n"
+    )
     with pytest.raises(BlockError, match=r"y\.yaml: template .* uses \{missing\}"):
         load_block("y", tmp_path).variations(1)
     (tmp_path / "z.yaml").write_text("name: z\nkind: dance\n")
@@ -135,7 +147,9 @@ def test_bad_block_files_name_the_file_and_key(tmp_path: Path) -> None:
 def test_a_block_file_path_loads_that_file_and_a_missing_one_is_named(tmp_path: Path) -> None:
     ours = BLOCKS_DIR / "openness.yaml"
     mine = tmp_path / "openness-g3.yaml"
-    mine.write_text(ours.read_text().replace("  unguided:", "  guided3: {planner: {persona_guidance: 3.0}}\n  unguided:"))
+    mine.write_text(
+        ours.read_text().replace("  unguided:", "  guided3: {planner: {persona_guidance: 3.0}}\n  unguided:")
+    )
     block = load_block(str(mine))
     assert block.path == mine and block.name == "openness"  # the file's own name: run folders stay comparable
     assert block.conditions["guided3"] == {"planner": {"persona_guidance": 3.0}}

@@ -31,21 +31,53 @@ from m2hri_edge.study.measures import preregistered_judges
 
 # hand-written speakers, high and low on one trait, everything else as plain as possible
 SPEAKERS = {
-    "E": (["Wow, hello everyone! I love meeting new people, let's all go to the party tonight, it will be so much fun!",
-           "Come on, join us! Parties with friends are the best, I can't wait to celebrate together!"],
-          ["Okay.", "I would rather stay home."]),
-    "N": (["Oh no, I'm so worried and afraid. What if I fail? I feel sad and scared, maybe it's all my fault.",
-           "I think I might panic, I'm nervous and anxious, I suppose I always make things worse."],
-          ["It is fine. Things usually work out well.", "Losing a pet is part of life; the family will heal calmly."]),
-    "A": (["Thank you so much, that is a wonderful idea! I'm glad to help, please tell me more, you are very kind.",
-           "I really appreciate you sharing it, I love it and I trust you will do great."],
-          ["No. That idea is stupid and wrong, I hate it.", "Nobody will listen to that garbage, it is a disgusting waste."]),
-    "C": (["First, make a plan and a schedule. Then prepare carefully, step by step, and finally review the work.",
-           "Next, organise your notes; a thorough, systematic routine is the plan that works."],
-          ["Whatever, just go to the party.", "Eh, you'll figure it out, who cares."]),
-    "O": (["Imagine painting music into poetry, a philosophical exploration of unconventional, extraordinary art forms.",
-           "Literature, sculpture and experimental science fascinate me; unusual perspectives inspire creativity."],
-          ["I like normal stuff.", "The usual is good. I do what I do."]),
+    "E": (
+        [
+            "Wow, hello everyone! I love meeting new people, let's "
+            "all go to the party tonight, it will be so much fun!",
+            "Come on, join us! Parties with friends are the best, I can't wait to celebrate together!",
+        ],
+        ["Okay.", "I would rather stay home."],
+    ),
+    "N": (
+        [
+            "Oh no, I'm so worried and afraid. What if I fail? "
+            "I feel sad and scared, maybe it's all my fault.",
+            "I think I might panic, I'm nervous and anxious, I suppose I always make things worse.",
+        ],
+        [
+            "It is fine. Things usually work out well.",
+            "Losing a pet is part of life; the family will heal calmly.",
+        ],
+    ),
+    "A": (
+        [
+            "Thank you so much, that is a wonderful idea! I'm "
+            "glad to help, please tell me more, you are very kind.",
+            "I really appreciate you sharing it, I love it and I trust you will do great.",
+        ],
+        [
+            "No. That idea is stupid and wrong, I hate it.",
+            "Nobody will listen to that garbage, it is a disgusting waste.",
+        ],
+    ),
+    "C": (
+        [
+            "First, make a plan and a schedule. Then prepare "
+            "carefully, step by step, and finally review the work.",
+            "Next, organise your notes; a thorough, systematic routine is the plan that works.",
+        ],
+        ["Whatever, just go to the party.", "Eh, you'll figure it out, who cares."],
+    ),
+    "O": (
+        [
+            "Imagine painting music into poetry, a philosophical "
+            "exploration of unconventional, extraordinary art forms.",
+            "Literature, sculpture and experimental science "
+            "fascinate me; unusual perspectives inspire creativity.",
+        ],
+        ["I like normal stuff.", "The usual is good. I do what I do."],
+    ),
 }
 
 # which lexicon judges carry a signal for which trait (a formula entry): the others score 0.0

@@ -19,7 +19,9 @@ needs_data = pytest.mark.skipif(not (DATA / "conversations_inquiry.json").is_fil
 @needs_data
 def test_limit_slice_covers_every_trait_and_level():
     bots = load_rated_bots(DATA, limit=10)
-    assert sorted((b.trait, b.level) for b in bots) == sorted((t, lv) for t in TRAITS for lv in ("high", "low"))
+    assert sorted((b.trait, b.level) for b in bots) == sorted(
+        (t, lv) for t in TRAITS for lv in ("high", "low")
+    )
     assert all(b.lines and b.human is not None for b in bots)
 
 
@@ -71,7 +73,9 @@ def test_preregistered_openness_reader_reproduces_its_dev_auc():
     found = {}
     for name in (judge_name, "style"):
         judge = make_judge(name)
-        scores = {lv: [judge.features(b.lines)[feature] for b in bots if b.level == lv] for lv in ("high", "low")}
+        scores = {
+            lv: [judge.features(b.lines)[feature] for b in bots if b.level == lv] for lv in ("high", "low")
+        }
         found[name] = auc(scores["high"], scores["low"])
     assert found == {judge_name: pytest.approx(0.93, abs=0.005), "style": pytest.approx(0.90, abs=0.005)}
 

@@ -31,8 +31,14 @@ def write_transcript(path: Path, *sessions: Session, failed: Sequence[tuple[int,
                 for m in motions:
                     kind = "posture" if m[0].isupper() else "head" if m == "head" else "gesture"
                     actions.append({"name": kind, "params": {} if kind == "head" else {"name": m}})
-                records.append({"type": "policy", "turn": turn, "agent": agent, "policy": {"agent": agent,
-                                                                                          "actions": actions}})
+                records.append(
+                    {
+                        "type": "policy",
+                        "turn": turn,
+                        "agent": agent,
+                        "policy": {"agent": agent, "actions": actions},
+                    }
+                )
     for turn_no, agent, gesture in failed:
         records.append({"type": "execution", "turn": turn_no, "agent": agent, "cue": False,
                         "result": {"agent": agent, "action": {"name": "gesture", "params": {"name": gesture}},
@@ -59,7 +65,8 @@ def test_a_request_to_a_misspelt_robot_is_checked_against_what_that_robot_did(tm
         ("alex", "Can you nod, Orien?", [("Orion", "Sure.", [])]),
         ("alex", "Nova, wave goodbye to Orion.", [("Nova", "Bye, Orion!", ["wave"])]),
     ])
-    # turn 2: no wave; turn 5: Nova, who was asked, said nothing; turn 9: no nod; the rest were done or no request
+    # turn 2: no wave; turn 5: Nova, who was asked, said
+    # nothing; turn 9: no nod; the rest were done or no request
     assert flagged(path, "request_compliance") == [(2, "Nova"), (5, "Nova"), (9, "Orion")]
     result = check_dialogues([load_dialogue(path)], checks=("request_compliance",))["request_compliance"]
     assert result.checked == 6  # Orion, only spoken of in turn 10, was asked nothing
@@ -88,16 +95,33 @@ def test_the_users_facts_told_as_the_robots_own_or_the_user_in_the_third_person(
 
 
 def test_a_question_about_a_stated_fact_needs_the_fact_said_to_the_user_as_theirs(tmp_path: Path) -> None:
-    path = write_transcript(tmp_path / "t.jsonl", [
-        ("tomas", "I'm Tomas. I grew up in Lisbon.", [("Nova", "How lovely!", [])]),
-    ], [
-        ("tomas", "Where did I grow up?", [("Nova", "Wow, I've never been to Porto before.", []),
-                                           ("Orion", "You grew up in Lisbon.", [])]),
-        ("tomas", "Do you remember where I grew up?", [("Nova", "I love Lisbon, it is a lovely city.", []),
-                                                       ("Orion", "In Lisbon, Tomas.", [])]),
-        ("tomas", "Where did I grow up, again?", [("Nova", "Lisbon!", []), ("Orion", "He grew up in Lisbon, Nova.", [])]),
-        ("tomas", "What do you like to do?", [("Nova", "I like painting.", [])]),
-    ])
+    path = write_transcript(
+        tmp_path / "t.jsonl",
+        [
+            ("tomas", "I'm Tomas. I grew up in Lisbon.", [("Nova", "How lovely!", [])]),
+        ],
+        [
+            (
+                "tomas",
+                "Where did I grow up?",
+                [
+                    ("Nova", "Wow, I've never been to Porto before.", []),
+                    ("Orion", "You grew up in Lisbon.", []),
+                ],
+            ),
+            (
+                "tomas",
+                "Do you remember where I grew up?",
+                [("Nova", "I love Lisbon, it is a lovely city.", []), ("Orion", "In Lisbon, Tomas.", [])],
+            ),
+            (
+                "tomas",
+                "Where did I grow up, again?",
+                [("Nova", "Lisbon!", []), ("Orion", "He grew up in Lisbon, Nova.", [])],
+            ),
+            ("tomas", "What do you like to do?", [("Nova", "I like painting.", [])]),
+        ],
+    )
     # turn 3: Lisbon as the robot's own love; turn 4: told to Orion
     assert flagged(path, "answers") == [(2, "Nova"), (3, "Nova"), (4, "Orion")]
     result = check_dialogues([load_dialogue(path)], checks=("answers",))["answers"]
@@ -105,18 +129,37 @@ def test_a_question_about_a_stated_fact_needs_the_fact_said_to_the_user_as_their
 
 
 def test_non_sequiturs_greetings_goodbyes_self_naming_and_needless_apologies(tmp_path: Path) -> None:
-    path = write_transcript(tmp_path / "t.jsonl", [
-        ("alex", "Hi Nova! Nice to meet you.", [("Nova", "Hello, Alex!", [])]),
-        ("alex", "Orion, what do you do on weekends?", [("Orion", "Hello Alex! I read.", [])]),
-        ("alex", "What do you both think about painting?", [("Nova", "Hello Alex! Painting is fun.", []),
-                                                             ("Orion", "Goodbye, it is messy.", [])]),
-        ("alex", "Orion, do you agree with Nova?", [("Orion", "Thanks, Orion, I agree.", [])]),
-        ("alex", "Do you like music?", [("Nova", "I'm sorry, but I don't remember anything about Alex.", [])]),
-        ("alex", "Thanks, everyone. See you tomorrow!", [("Nova", "See you tomorrow!", []),
-                                                         ("Orion", "Good evening, Nova!", [])]),
-    ])
+    path = write_transcript(
+        tmp_path / "t.jsonl",
+        [
+            ("alex", "Hi Nova! Nice to meet you.", [("Nova", "Hello, Alex!", [])]),
+            ("alex", "Orion, what do you do on weekends?", [("Orion", "Hello Alex! I read.", [])]),
+            (
+                "alex",
+                "What do you both think about painting?",
+                [("Nova", "Hello Alex! Painting is fun.", []), ("Orion", "Goodbye, it is messy.", [])],
+            ),
+            ("alex", "Orion, do you agree with Nova?", [("Orion", "Thanks, Orion, I agree.", [])]),
+            (
+                "alex",
+                "Do you like music?",
+                [("Nova", "I'm sorry, but I don't remember anything about Alex.", [])],
+            ),
+            (
+                "alex",
+                "Thanks, everyone. See you tomorrow!",
+                [("Nova", "See you tomorrow!", []), ("Orion", "Good evening, Nova!", [])],
+            ),
+        ],
+    )
     # turn 2 is Orion's first line: its greeting opens its part; turn 6 answers the user's goodbye
-    assert flagged(path, "non_sequitur") == [(3, "Nova"), (3, "Orion"), (4, "Orion"), (5, "Nova"), (6, "Orion")]
+    assert flagged(path, "non_sequitur") == [
+        (3, "Nova"),
+        (3, "Orion"),
+        (4, "Orion"),
+        (5, "Nova"),
+        (6, "Orion"),
+    ]
 
 
 def test_persona_leaks_descriptors_the_assistant_voice_and_the_worked_example(tmp_path: Path) -> None:
@@ -150,8 +193,12 @@ def test_precision_and_recall_against_labels(tmp_path: Path) -> None:
         ("alex", "Orion, please bow.", [("Orion", "Sure.", ["bow"])]),
     ])
     labels = tmp_path / "labels.jsonl"
-    labels.write_text(json.dumps({"file": "t.jsonl", "turn": 1, "agent": "Nova", "fire": ["request_compliance"]})
-                      + "\n" + json.dumps({"file": "t.jsonl", "turn": 2, "agent": "Orion", "fire": []}) + "\n")
+    labels.write_text(
+        json.dumps({"file": "t.jsonl", "turn": 1, "agent": "Nova", "fire": ["request_compliance"]})
+        + "\n"
+        + json.dumps({"file": "t.jsonl", "turn": 2, "agent": "Orion", "fire": []})
+        + "\n"
+    )
     scores = score(check_dialogues([load_dialogue(path)]), load_labels(labels))
     assert scores["request_compliance"]["precision"] == 1.0
     assert scores["request_compliance"]["recall"] == 1.0

@@ -46,17 +46,41 @@ def write_session(path: Path, turns: Sequence[Turn]) -> None:
     path.write_text("".join(json.dumps(r) + "\n" for r in lines), encoding="utf-8")
 
 
-def write_run(root: Path, block: str, kind: str, condition: str, vid: str, scripts: Sequence[Sequence[dict[str, Any]]],
-              sessions: Sequence[Sequence[Turn]], expected: Mapping[str, Any], seconds: float = 1.0) -> Path:
+def write_run(
+    root: Path,
+    block: str,
+    kind: str,
+    condition: str,
+    vid: str,
+    scripts: Sequence[Sequence[dict[str, Any]]],
+    sessions: Sequence[Sequence[Turn]],
+    expected: Mapping[str, Any],
+    seconds: float = 1.0,
+) -> Path:
     folder = root / block / condition / vid
     folder.mkdir(parents=True)
     for n, turns in enumerate(sessions, 1):
         write_session(folder / f"session-{n}.jsonl", turns)
-    record = {"status": "done", "block": block, "kind": kind, "condition": condition, "agents": AGENTS,
-              "variation": {"id": vid, "user_id": "alex", "sessions": [list(s) for s in scripts],
-                            "expected": dict(expected)},
-              "sessions": [{"transcript": f"session-{n}.jsonl", "video": None} for n in range(1, len(sessions) + 1)],
-              "config": "configs/twin-ci.toml", "model": "test-model", "executor": "recording", "seconds": seconds}
+    record = {
+        "status": "done",
+        "block": block,
+        "kind": kind,
+        "condition": condition,
+        "agents": AGENTS,
+        "variation": {
+            "id": vid,
+            "user_id": "alex",
+            "sessions": [list(s) for s in scripts],
+            "expected": dict(expected),
+        },
+        "sessions": [
+            {"transcript": f"session-{n}.jsonl", "video": None} for n in range(1, len(sessions) + 1)
+        ],
+        "config": "configs/twin-ci.toml",
+        "model": "test-model",
+        "executor": "recording",
+        "seconds": seconds,
+    }
     (folder / "run.json").write_text(json.dumps(record), encoding="utf-8")
     return folder
 
@@ -78,7 +102,9 @@ ASKED = [_turn("My colour?", recall=["teal"]), _turn("Dinner?", recall=["dumplin
 def _memory_run(root: Path, condition: str, vid: str, answers: Sequence[str]) -> Path:
     s1 = [(t["say"], {"Nova": ["Nice!"]}) for t in STATED]
     s2 = [(t["say"], {"Orion": [a]} if a else {}) for t, a in zip(ASKED, answers, strict=True)]
-    return write_run(root, "memory", "memory", condition, vid, [STATED, ASKED], [s1, s2], {"preferences": PREFS})
+    return write_run(
+        root, "memory", "memory", condition, vid, [STATED, ASKED], [s1, s2], {"preferences": PREFS}
+    )
 
 
 def test_mentions_tolerates_plural_case_and_synonyms_but_not_parts_of_words() -> None:
@@ -90,7 +116,9 @@ def test_mentions_tolerates_plural_case_and_synonyms_but_not_parts_of_words() ->
 
 
 def test_memory_score_counts_each_answered_preference(tmp_path: Path) -> None:
-    folder = _memory_run(tmp_path, "memory_on", "v0", ["Teal, of course!", "I suggest dumplings.", "Go read a book."])
+    folder = _memory_run(
+        tmp_path, "memory_on", "v0", ["Teal, of course!", "I suggest dumplings.", "Go read a book."]
+    )
     (run,) = load_runs(tmp_path)
     assert run["folder"] == str(folder)
     score = memory_score(run)
@@ -102,13 +130,23 @@ def test_awareness_counts_any_preference_recall_only_the_asked_one(tmp_path: Pat
     _memory_run(tmp_path, "memory_on", "v0", ["You like dumplings.", "", "Teal climbing wall?"])
     score = memory_score(load_runs(tmp_path)[0])
     assert score.recall == pytest.approx(1 / 3)  # only the third question's answer names its own preference
-    assert score.awareness == pytest.approx(2 / 3)  # the first answer uses a preference, just not the asked one
+    assert score.awareness == pytest.approx(
+        2 / 3
+    )  # the first answer uses a preference, just not the asked one
     assert score.spoken == 2  # nobody answered the second question
 
 
 def test_strict_recall_wants_the_preference_said_to_the_user_as_the_users(tmp_path: Path) -> None:
-    _memory_run(tmp_path, "memory_on", "v0", ["Yes, my favourite colour is teal.", "You love dumplings, so dumplings!",
-                                              "Alex thinks you would enjoy climbing."])
+    _memory_run(
+        tmp_path,
+        "memory_on",
+        "v0",
+        [
+            "Yes, my favourite colour is teal.",
+            "You love dumplings, so dumplings!",
+            "Alex thinks you would enjoy climbing.",
+        ],
+    )
     score = memory_score(load_runs(tmp_path)[0])
     assert score.recalled == 3  # the lenient figure: each names its preference
     assert score.strict_recalled == 1 and score.strict_recall == pytest.approx(1 / 3)
@@ -124,7 +162,9 @@ def test_memory_comparison_pairs_variations_and_tests_the_difference(tmp_path: P
     _memory_run(tmp_path, "memory_on", "v9", ["teal", "", ""])  # unpaired: no memory_off run
     scores, (recall, _, awareness) = memory_comparison(load_runs(tmp_path))
     assert len(scores) == 9 and recall.n == 4
-    assert recall.with_ == pytest.approx([1, 2 / 3, 2 / 3, 1]) and recall.without == pytest.approx([0, 1 / 3, 0, 0])
+    assert recall.with_ == pytest.approx([1, 2 / 3, 2 / 3, 1]) and recall.without == pytest.approx(
+        [0, 1 / 3, 0, 0]
+    )
     tests = recall.tests
     # differences 1, 1/3, 2/3, 1: mean 0.75, sd 0.319; t = d * sqrt(4)
     assert tests["t"] == pytest.approx(4.70, abs=0.01) and tests["p_t"] == pytest.approx(0.018, abs=0.001)
@@ -155,17 +195,38 @@ class CountingJudge:
 JUDGES = {name: CountingJudge() for name in {judge for judge, _ in PREREGISTERED.values()}}
 
 
-def _personality_run(root: Path, block: str, vid: str, high: str, turns: Sequence[Mapping[str, Sequence[str]]],
-                     trait: str | None, condition: str = "default") -> None:
+def _personality_run(
+    root: Path,
+    block: str,
+    vid: str,
+    high: str,
+    turns: Sequence[Mapping[str, Sequence[str]]],
+    trait: str | None,
+    condition: str = "default",
+) -> None:
     script = [_turn(f"Nova and Orion, question {i}?", AGENTS) for i in range(len(turns))]
-    write_run(root, block, "personality", condition, vid, [script],
-              [[(s["say"], said) for s, said in zip(script, turns, strict=True)]],
-              {"trait": trait, "high": high, "low": "Orion" if high == "Nova" else "Nova", "control": trait is None})
+    write_run(
+        root,
+        block,
+        "personality",
+        condition,
+        vid,
+        [script],
+        [[(s["say"], said) for s, said in zip(script, turns, strict=True)]],
+        {
+            "trait": trait,
+            "high": high,
+            "low": "Orion" if high == "Nova" else "Nova",
+            "control": trait is None,
+        },
+    )
 
 
 def test_recognition_counts_hits_ties_and_silent_robots_and_turn_consistency(tmp_path: Path) -> None:
     loud, calm = ["Wow!! Amazing!"], ["I see."]
-    _personality_run(tmp_path, "extraversion", "v0", "Nova", [{"Nova": loud, "Orion": calm}] * 2, "extraversion")
+    _personality_run(
+        tmp_path, "extraversion", "v0", "Nova", [{"Nova": loud, "Orion": calm}] * 2, "extraversion"
+    )
     _personality_run(tmp_path, "extraversion", "v1", "Orion", [{"Nova": calm, "Orion": loud},
                                                                {"Nova": loud, "Orion": calm},
                                                                {"Nova": calm, "Orion": loud}], "extraversion")
@@ -185,7 +246,9 @@ def test_recognition_counts_hits_ties_and_silent_robots_and_turn_consistency(tmp
 def test_control_block_is_judged_on_every_trait_against_its_nominal_label(tmp_path: Path) -> None:
     _personality_run(tmp_path, "control", "v0", "Nova", [{"Nova": ["Great!"], "Orion": ["Fine."]}], None)
     _personality_run(tmp_path, "control", "v1", "Orion", [{"Nova": ["Great!"], "Orion": ["Fine."]}], None)
-    _personality_run(tmp_path, "openness", "v0", "Nova", [{"Nova": ["Great!"], "Orion": ["Fine."]}], "openness")
+    _personality_run(
+        tmp_path, "openness", "v0", "Nova", [{"Nova": ["Great!"], "Orion": ["Fine."]}], "openness"
+    )
     runs = load_runs(tmp_path)
     control = personality_recognition(runs, JUDGES, control=True)
     assert set(control) == {"openness", "conscientiousness", "extraversion", "agreeableness", "neuroticism"}
@@ -195,7 +258,9 @@ def test_control_block_is_judged_on_every_trait_against_its_nominal_label(tmp_pa
 
 # -- coordination -------------------------------------------------------------------------------------------
 
-def _coordination_run(root: Path, condition: str, vid: str, answered: Sequence[Mapping[str, Sequence[str]]]) -> None:
+def _coordination_run(
+    root: Path, condition: str, vid: str, answered: Sequence[Mapping[str, Sequence[str]]]
+) -> None:
     script = [_turn("Nova, hi?", ["Nova"]), _turn("Orion, and you?", ["Orion"]), _turn("Anyone?"),
               _turn("Nova, sure?", ["Nova"])]
     write_run(root, "coordination", "coordination", condition, vid, [script],
@@ -203,14 +268,28 @@ def _coordination_run(root: Path, condition: str, vid: str, answered: Sequence[M
 
 
 def test_coordination_measures_and_baselines_on_known_turns(tmp_path: Path) -> None:
-    _coordination_run(tmp_path, "coordinated", "v0", [{"Nova": ["Hello there."]}, {"Orion": ["I agree with that."]},
-                                                       {"Nova": ["*nod*"]}, {"Nova": ["Yes, quite sure."]}])
+    _coordination_run(
+        tmp_path,
+        "coordinated",
+        "v0",
+        [
+            {"Nova": ["Hello there."]},
+            {"Orion": ["I agree with that."]},
+            {"Nova": ["*nod*"]},
+            {"Nova": ["Yes, quite sure."]},
+        ],
+    )
     _coordination_run(tmp_path, "uncoordinated", "v0", [{"Nova": ["Hello there."], "Orion": ["Hi."]},
                                                          {"Nova": ["Hello there."]}, {},
                                                          {"Orion": ["Not me."]}])
     totals, paired = coordination_summary(load_runs(tmp_path))
     good = totals["coordinated"]["system"].rates()
-    assert good["overlap"] == 0 and good["appropriate"] == 1 and good["right_only"] == 1 and good["no_reply"] == 0
+    assert (
+        good["overlap"] == 0
+        and good["appropriate"] == 1
+        and good["right_only"] == 1
+        and good["no_reply"] == 0
+    )
     bad = totals["uncoordinated"]["system"]
     assert (bad.named, bad.overlap, bad.appropriate, bad.right_only, bad.no_reply) == (3, 1, 1, 0, 1)
     assert bad.repeated == 1 and bad.lines == 4  # "Hello there." said again in turn 2
@@ -219,14 +298,17 @@ def test_coordination_measures_and_baselines_on_known_turns(tmp_path: Path) -> N
     base = totals["coordinated"]
     assert base["both_answer"].rates()["overlap"] == 1 and base["both_answer"].rates()["right_only"] == 0
     assert base["random_robot"].rates()["right_only"] == pytest.approx(0.5)
-    # most recent speaker: turn 1 nobody yet (first robot: Nova, right), turn 2 Nova (wrong), turn 4 Nova (right)
+    # most recent speaker: turn 1 nobody yet (first robot:
+    # Nova, right), turn 2 Nova (wrong), turn 4 Nova (right)
     assert base["most_recent"].right_only == 2
     overlap = next(c for c in paired if c.measure == "overlap")
     assert overlap.with_ == [0.0] and overlap.without == pytest.approx([1 / 3])
 
 
 def test_transcript_reader_keeps_gestures_and_cues_out_of_the_spoken_lines(tmp_path: Path) -> None:
-    write_session(tmp_path / "s.jsonl", [("hi", {"Nova": ["cue:Ooh!", "*wave*", "Hello!"], "Orion": ["cue:Hmm."]})])
+    write_session(
+        tmp_path / "s.jsonl", [("hi", {"Nova": ["cue:Ooh!", "*wave*", "Hello!"], "Orion": ["cue:Hmm."]})]
+    )
     (turn,) = read_transcript(tmp_path / "s.jsonl")
     assert turn.acted == ("Nova", "Orion") and turn.lines == {"Nova": ("Hello!",)} and turn.answer == "Hello!"
 
@@ -237,14 +319,29 @@ def _tiny_study(root: Path) -> None:
     for i in range(3):
         _memory_run(root, "memory_on", f"v{i}", ["teal", "dumplings", "climbing" if i else "hmm"])
         _memory_run(root, "memory_off", f"v{i}", ["blue", "", "chess"])
-        _coordination_run(root, "coordinated", f"v{i}", [{"Nova": ["Hi."]}, {"Orion": ["Yes."]}, {"Nova": ["Ok."]},
-                                                          {"Nova": ["Sure."]}])
-        _coordination_run(root, "uncoordinated", f"v{i}", [{"Nova": ["Hi."], "Orion": ["Me too."]}, {"Nova": ["No."]},
-                                                            {}, {"Nova": ["Sure."], "Orion": ["Also."]}])
+        _coordination_run(
+            root,
+            "coordinated",
+            f"v{i}",
+            [{"Nova": ["Hi."]}, {"Orion": ["Yes."]}, {"Nova": ["Ok."]}, {"Nova": ["Sure."]}],
+        )
+        _coordination_run(
+            root,
+            "uncoordinated",
+            f"v{i}",
+            [
+                {"Nova": ["Hi."], "Orion": ["Me too."]},
+                {"Nova": ["No."]},
+                {},
+                {"Nova": ["Sure."], "Orion": ["Also."]},
+            ],
+        )
     for trait in ("openness", "neuroticism"):
         _personality_run(root, trait, "v0", "Nova", [{"Nova": ["Wow, what a wonderful idea!"],
                                                       "Orion": ["No. That is not sensible."]}], trait)
-    _personality_run(root, "control", "v0", "Nova", [{"Nova": ["Sounds fine."], "Orion": ["Sounds fine to me."]}], None)
+    _personality_run(
+        root, "control", "v0", "Nova", [{"Nova": ["Sounds fine."], "Orion": ["Sounds fine to me."]}], None
+    )
 
 
 def test_report_writes_markdown_and_png_figures(tmp_path: Path) -> None:
@@ -257,21 +354,44 @@ def test_report_writes_markdown_and_png_figures(tmp_path: Path) -> None:
         assert f"({png})" in text
     assert "`test-model` from `configs/twin-ci.toml`" in text
     assert "93.3%" in text and "66.7%" in text  # the paper's human rates beside ours
-    assert f"O `{PREREGISTERED['O'][0]}`" in text and f"C `{PREREGISTERED['C'][0]}`" in text  # which judge read each trait
-    assert "| recall | 3 | 88.9% | 0.0% |" in text and "| 4.62 | n.s. |" in text  # Wilcoxon p = 0.25 with 3 pairs
+    assert (
+        f"O `{PREREGISTERED['O'][0]}`" in text and f"C `{PREREGISTERED['C'][0]}`" in text
+    )  # which judge read each trait
+    assert (
+        "| recall | 3 | 88.9% | 0.0% |" in text and "| 4.62 | n.s. |" in text
+    )  # Wilcoxon p = 0.25 with 3 pairs
     assert "| uncoordinated | system | 9 | 66.7% |" in text
     # the reply checker's rates per condition, under the personality and the coordination sections
-    assert "### Personality blocks: what a listener hears" in text and "### Coordination block: what a" in text
+    assert (
+        "### Personality blocks: what a listener hears" in text and "### Coordination block: what a" in text
+    )
     assert text.count("| robot lines | non sequitur | persona leak |") == 2
 
 
 def test_report_shows_the_reply_checkers_rates_per_condition(tmp_path: Path) -> None:
     root = tmp_path / "runs"
-    _coordination_run(root, "coordinated", "v0", [{"Nova": ["Hi, Alex!"]}, {"Orion": ["I read books."]},
-                                                   {"Nova": ["Nothing much."]}, {"Nova": ["Yes, quite sure."]}])
-    _coordination_run(root, "uncoordinated", "v0", [{"Nova": ["Hi, Alex!"]}, {"Orion": ["Good evening, Nova!"]},
-                                                     {"Nova": ["I'm here to assist you with any questions."]},
-                                                     {"Nova": ["Yes, quite sure."]}])
+    _coordination_run(
+        root,
+        "coordinated",
+        "v0",
+        [
+            {"Nova": ["Hi, Alex!"]},
+            {"Orion": ["I read books."]},
+            {"Nova": ["Nothing much."]},
+            {"Nova": ["Yes, quite sure."]},
+        ],
+    )
+    _coordination_run(
+        root,
+        "uncoordinated",
+        "v0",
+        [
+            {"Nova": ["Hi, Alex!"]},
+            {"Orion": ["Good evening, Nova!"]},
+            {"Nova": ["I'm here to assist you with any questions."]},
+            {"Nova": ["Yes, quite sure."]},
+        ],
+    )
     text = write_report(root, tmp_path / "report", judges={}).read_text(encoding="utf-8")
     assert "| coordinated | 4 | 0/4 (0.0%) | 0/4 (0.0%) |" in text
     # Orion greeting Nova mid-conversation; Nova's assistant voice
@@ -284,14 +404,19 @@ def test_report_measures_each_condition_of_the_personality_blocks_apart(tmp_path
     for vid, high in (("v0", "Nova"), ("v1", "Orion")):
         low = "Orion" if high == "Nova" else "Nova"
         _personality_run(root, "extraversion", vid, high, [{high: loud, low: calm}], "extraversion", "guided")
-        _personality_run(root, "extraversion", vid, high, [{high: calm, low: loud}], "extraversion", "unguided")
+        _personality_run(
+            root, "extraversion", vid, high, [{high: calm, low: loud}], "extraversion", "unguided"
+        )
     _personality_run(root, "control", "v0", "Nova", [{"Nova": loud, "Orion": calm}], None)
     text = write_report(root, tmp_path / "report", judges=JUDGES).read_text(encoding="utf-8")
     assert "| extraversion | guided | 2 | 100.0% |" in text
     assert "| extraversion | unguided | 2 | 0.0% |" in text
     assert "All five traits: guided 2/2; unguided 0/2." in text
     # v0 and v1 ran under both: recognised guided only, twice
-    assert "2 pairs): recognised only guided 2, only unguided 0, both 0, neither 0; exact McNemar p = 0.5" in text
+    assert (
+        "2 pairs): recognised only guided 2, only unguided 0, both 0, neither 0; exact McNemar p = 0.5"
+        in text
+    )
     assert "| openness | guided | 0 |" in text  # a trait with no runs still has its rows
     assert (tmp_path / "report" / "personality.png").read_bytes()[:4] == b"\x89PNG"
 
@@ -301,7 +426,11 @@ def test_report_pairs_every_two_of_three_conditions(tmp_path: Path) -> None:
     root = tmp_path / "runs"
     for vid, high in (("v0", "Nova"), ("v1", "Orion")):
         low = "Orion" if high == "Nova" else "Nova"
-        for condition, said in (("guided", (loud, calm)), ("guided2", (loud, calm)), ("unguided", (calm, loud))):
+        for condition, said in (
+            ("guided", (loud, calm)),
+            ("guided2", (loud, calm)),
+            ("unguided", (calm, loud)),
+        ):
             _personality_run(root, "extraversion", vid, high, [{high: said[0], low: said[1]}], "extraversion",
                              condition)
     text = write_report(root, tmp_path / "report", judges=JUDGES).read_text(encoding="utf-8")
@@ -316,7 +445,13 @@ def test_report_on_an_empty_folder_says_what_to_run(tmp_path: Path) -> None:
 
 
 def test_significance_marks() -> None:
-    assert [significance(p) for p in (0.0001, 0.005, 0.03, 0.2, math.nan)] == ["***", "**", "*", "n.s.", "n.s."]
+    assert [significance(p) for p in (0.0001, 0.005, 0.03, 0.2, math.nan)] == [
+        "***",
+        "**",
+        "*",
+        "n.s.",
+        "n.s.",
+    ]
 
 
 def test_report_command_writes_the_report(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -332,7 +467,10 @@ def test_report_command_writes_the_report(tmp_path: Path, capsys: pytest.Capture
 # the open robot imagines in short words, the closed one uses longer ones: style's long-word share
 # picks the closed robot, the preregistered style+embed the open one
 _IMAGINES = ["Imagine a boat that can fly to the moon!", "What if we made up a new game with music?"]
-_DECLINES = ["I think people should stick to normal hobbies, because they're familiar.", "I'd rather keep things simple."]
+_DECLINES = [
+    "I think people should stick to normal hobbies, because they're familiar.",
+    "I'd rather keep things simple.",
+]
 
 
 def test_report_reads_a_trait_with_another_judge_when_asked(tmp_path: Path) -> None:

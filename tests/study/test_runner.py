@@ -74,13 +74,19 @@ def test_finished_or_unfinished_runs_are_kept_without_resume(tmp_path: Path) -> 
     partial.mkdir(parents=True)
     (partial / "session-1.jsonl").write_text("{}\n")
     with pytest.raises(StudyRunError, match="unfinished run; pass --resume"):
-        run_block(block, RunOptions(CONFIG, tmp_path, variations=1, conditions=("memory_off",)), components=NoModels())
+        run_block(
+            block,
+            RunOptions(CONFIG, tmp_path, variations=1, conditions=("memory_off",)),
+            components=NoModels(),
+        )
     assert (partial / "session-1.jsonl").exists()  # nothing was deleted
 
 
 def test_unknown_condition_lists_the_blocks_conditions(tmp_path: Path) -> None:
     with pytest.raises(StudyRunError, match="no condition 'on'; conditions: memory_on, memory_off"):
-        run_block(load_block("memory"), RunOptions(CONFIG, tmp_path, 1, conditions=("on",)), components=NoModels())
+        run_block(
+            load_block("memory"), RunOptions(CONFIG, tmp_path, 1, conditions=("on",)), components=NoModels()
+        )
 
 
 @pytest.mark.model

@@ -34,7 +34,8 @@ def test_every_gesture_names_real_joints_and_has_increasing_times() -> None:
 def test_a_new_gesture_in_toml_appears_without_code(tmp_path: Path) -> None:
     path = write(
         tmp_path,
-        '[salute]\ndescription = "salutes"\n[[salute.keyframes]]\nt = 1.0\njoints = { RShoulderPitch = -0.5 }\n',
+        '[salute]\ndescription = "salutes"\n[[salute.keyframes]]\nt '
+        '= 1.0\njoints = { RShoulderPitch = -0.5 }\n',
     )
     lib = load_behaviours_from(path, POSTURES)
     assert list(lib.gestures) == ["salute"]
@@ -48,7 +49,8 @@ def test_a_new_gesture_in_toml_appears_without_code(tmp_path: Path) -> None:
         ("[g]\n[[g.keyframes]]\nt = 1.0\njoints = { HeadYaw = true }\n", "expected a number"),
         ("[g]\n[[g.keyframes]]\nt = 1.0\njoints = { HeadYaw = nan }\n", "finite"),
         (
-            "[g]\n[[g.keyframes]]\nt = 2.0\njoints = { HeadYaw = 0.1 }\n[[g.keyframes]]\nt = 1.0\nrest = true\n",
+            "[g]\n[[g.keyframes]]\nt = 2.0\njoints = { HeadYaw "
+            "= 0.1 }\n[[g.keyframes]]\nt = 1.0\nrest = true\n",
             "increase",
         ),
         ("[g]\nkeyframes = []\n", "non-empty"),

@@ -1,4 +1,5 @@
-"""The validator on the real NAO model: the whole library passes, hand-made bad moves fail for the right reason."""
+"""The validator on the real NAO model: the whole library
+passes, hand-made bad moves fail for the right reason."""
 
 from __future__ import annotations
 

@@ -18,7 +18,8 @@ from twin.state import RobotState
 from twin.validator import ACTIONS, REASONS, Verdict, validate
 
 EXAMPLES, PER_EXAMPLE = 400, 25  # 10,000 actions
-# integers no float can hold (under 4,300 digits, which hypothesis can still print; 10**5000 is in test_validator_edges)
+# integers no float can hold (under 4,300 digits, which hypothesis
+# can still print; 10**5000 is in test_validator_edges)
 huge = st.one_of(
     st.sampled_from([2**1024, -(2**1024), 2**1024 + 1]),
     st.tuples(st.integers(309, 4000), st.sampled_from([1, -1])).map(lambda e: e[1] * 10 ** e[0]),
@@ -27,9 +28,39 @@ PARAM_NAMES = sorted({"yaw_rad", "pitch_rad", "duration_s", "x_m", "y_m", "theta
                       "text"})
 
 # nested and odd values as constants: sampling them is cheap, building them with st.recursive was not
-ODD = [None, True, False, [], {}, [1.0, 2.0], {"yaw_rad": 0.1}, [[[]]], {"a": {"b": [None, float("nan")]}},
-       (0.1,), b"\x00\xff", "", " ", "\x00", "\ud800", "wave", "nod", "Crouch", "StandInit", "Sit", "hello there",
-       "x" * 3000, float("nan"), float("inf"), -float("inf"), 1e308, -1e-320, 0, -0.0, 2**63, object()]
+ODD = [
+    None,
+    True,
+    False,
+    [],
+    {},
+    [1.0, 2.0],
+    {"yaw_rad": 0.1},
+    [[[]]],
+    {"a": {"b": [None, float("nan")]}},
+    (0.1,),
+    b"\x00\xff",
+    "",
+    " ",
+    "\x00",
+    "\ud800",
+    "wave",
+    "nod",
+    "Crouch",
+    "StandInit",
+    "Sit",
+    "hello there",
+    "x" * 3000,
+    float("nan"),
+    float("inf"),
+    -float("inf"),
+    1e308,
+    -1e-320,
+    0,
+    -0.0,
+    2**63,
+    object(),
+]
 value = st.one_of(
     st.sampled_from(ODD),
     huge,
@@ -96,7 +127,9 @@ def _check(a: Any, verdict: Verdict) -> None:
 @settings(max_examples=EXAMPLES, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow,
                                                                      HealthCheck.data_too_large])
 @given(actions=st.lists(action, min_size=PER_EXAMPLE, max_size=PER_EXAMPLE), posture=postures)
-def test_the_validator_never_raises_on_hostile_input(world, lib, limits, actions: list, posture: str | None) -> None:
+def test_the_validator_never_raises_on_hostile_input(
+    world, lib, limits, actions: list, posture: str | None
+) -> None:
     state = RobotState.in_posture("nao-a", lib, posture or "StandInit", (0.0, 0.4, 0.0))
     if posture is None:
         state = state.with_joints({}, posture=None)
