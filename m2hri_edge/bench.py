@@ -61,7 +61,7 @@ def _cache(args: argparse.Namespace) -> int:
     """Two agents alternating, as in a conversation; each call is one constrained planner call."""
     from m2hri_edge.backends.llama_cpp import LlamaCppChat
     from m2hri_edge.config import load_config
-    from m2hri_edge.model_manager import resolve
+    from m2hri_edge.models import resolve
     from m2hri_edge.planning import ActionLibrary, Planner, PlanRequest
     from m2hri_edge.types import Observation
 

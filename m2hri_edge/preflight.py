@@ -47,7 +47,7 @@ def _problems(cfg: AppConfig, runs_dir: str | Path | None, audio: bool) -> Itera
 
 
 def _model(key: str, value: str) -> Iterator[str]:
-    from m2hri_edge.model_manager import ModelStore, install_command
+    from m2hri_edge.models import ModelStore, install_command
 
     manager = ModelStore()
     if manager.manifest.get(value) is None:

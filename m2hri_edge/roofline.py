@@ -290,7 +290,7 @@ def model_figures(
 
 def run_roofline(args: argparse.Namespace) -> dict[str, Any]:
     from m2hri_edge.config import load_config
-    from m2hri_edge.model_manager import resolve
+    from m2hri_edge.models import resolve
 
     cfg = load_config(args.config)
     names = args.model or [cfg.llm.model]

@@ -121,7 +121,7 @@ def _start_errors() -> tuple[type[BaseException], ...]:
     """What a start can fail with because of the config or the machine, reported without a traceback."""
     from m2hri_edge.backends.base import BackendError
     from m2hri_edge.memory.persist import MemoryStoreError
-    from m2hri_edge.model_manager import ModelError
+    from m2hri_edge.models import ModelError
     from m2hri_wire.keys import KeyFileError
     from m2hri_wire.security import SecurityError
 

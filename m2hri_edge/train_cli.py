@@ -49,7 +49,7 @@ def _check(args: argparse.Namespace) -> str | None:
 def _base(args: argparse.Namespace) -> Path:
     if args.base is not None:
         return args.base
-    from m2hri_edge.model_manager import resolve
+    from m2hri_edge.models import resolve
 
     return Path(resolve("all-minilm-l6-v2"))
 

@@ -81,7 +81,7 @@ def test_bandwidth_probe_reports_one_finite_rate_per_repeat():
 
 
 def _installed(name: str) -> Path:
-    from m2hri_edge.model_manager import ModelNotInstalledError, resolve
+    from m2hri_edge.models import ModelNotInstalledError, resolve
 
     try:
         return resolve(name)

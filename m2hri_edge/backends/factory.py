@@ -12,7 +12,7 @@ def make_chat_backend(cfg: LLMConfig) -> ChatBackend:
     """The one chat backend of a session (shared by all agents and the coordinator)."""
     if cfg.backend == "llama_cpp":
         from m2hri_edge.backends.llama_cpp import LlamaCppChat
-        from m2hri_edge.model_manager import resolve
+        from m2hri_edge.models import resolve
 
         return LlamaCppChat(
             resolve(cfg.model), n_ctx=cfg.n_ctx, n_threads=cfg.n_threads, n_batch=cfg.n_batch, seed=cfg.seed,
@@ -47,12 +47,12 @@ def make_embedder(cfg: EmbedConfig) -> Embedder:
     """The session's sentence embedder."""
     if cfg.backend == "sentence_transformers":
         from m2hri_edge.backends.embeddings import SentenceTransformerEmbedder
-        from m2hri_edge.model_manager import resolve
+        from m2hri_edge.models import resolve
 
         return SentenceTransformerEmbedder(resolve(cfg.model))
     if cfg.backend == "numpy":
         from m2hri_edge.backends.minilm_numpy import NumpyMiniLMEmbedder
-        from m2hri_edge.model_manager import resolve
+        from m2hri_edge.models import resolve
 
         return NumpyMiniLMEmbedder(resolve(cfg.model))
     if cfg.backend == "hash":

@@ -106,7 +106,7 @@ def load_addressee_model(setting: str) -> AddresseeModel | None:
     """
     if not setting:
         return None
-    from m2hri_edge.model_manager import ModelNotInstalledError, default_store, resolve
+    from m2hri_edge.models import ModelNotInstalledError, default_store, resolve
 
     try:
         if Path(setting).is_file():

@@ -60,7 +60,7 @@ def resolve_model(name_or_path: str) -> Path:
     p = Path(name_or_path).expanduser()
     if p.exists():
         return p
-    from m2hri_edge.model_manager import ModelError, resolve
+    from m2hri_edge.models import ModelError, resolve
 
     try:
         return resolve(name_or_path)

@@ -67,7 +67,7 @@ SENTENCES = [
 
 @pytest.fixture(scope="module")
 def model_path() -> Path:
-    from m2hri_edge.model_manager import ModelNotInstalledError, resolve
+    from m2hri_edge.models import ModelNotInstalledError, resolve
 
     try:
         return resolve(MODEL)
@@ -316,7 +316,7 @@ def test_the_numpy_backend_needs_far_less_memory_and_reports_both_speeds(
 def test_install_for_config_fetches_the_model_the_numpy_backend_reads(
     tmp_path: Path, backend: str, needed: bool
 ) -> None:
-    from m2hri_edge.model_manager import default_store, models_for_config
+    from m2hri_edge.models import default_store, models_for_config
 
     personality = (
         "{ openness = 3, conscientiousness = 3, extraversion = 3, agreeableness = 3, neuroticism = 3 }"

@@ -22,7 +22,7 @@ pytestmark = [pytest.mark.model, pytest.mark.slow]
 def real_console(tmp_path):
     from m2hri_edge.config import load_config
     from m2hri_edge.console.cli import open_console
-    from m2hri_edge.model_manager import ModelNotInstalledError, resolve
+    from m2hri_edge.models import ModelNotInstalledError, resolve
     from m2hri_edge.session import load_components
     from m2hri_edge.session_cli import open_runtime
 

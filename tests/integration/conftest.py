@@ -19,7 +19,7 @@ BEHAVIOUR = "qwen2.5-coder-0.5b-instruct-q4_k_m"
 
 
 def _resolve(name: str) -> Path:
-    from m2hri_edge.model_manager import ModelNotInstalledError, resolve
+    from m2hri_edge.models import ModelNotInstalledError, resolve
 
     try:
         return resolve(name)

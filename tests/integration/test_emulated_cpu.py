@@ -40,7 +40,7 @@ def _avx2_wheel() -> Path:
 
 
 def _model() -> Path:
-    from m2hri_edge.model_manager import ModelNotInstalledError, resolve
+    from m2hri_edge.models import ModelNotInstalledError, resolve
 
     try:
         return resolve("smollm2-135m-instruct-q4_1")

@@ -15,7 +15,7 @@ SPEECH = Path(__file__).resolve().parents[1] / "fixtures" / "speech"
 
 def model_path(name: str) -> Path:
     """The installed model ``name``, or a skip saying how to install it."""
-    from m2hri_edge.model_manager import ModelError, resolve
+    from m2hri_edge.models import ModelError, resolve
 
     try:
         return resolve(name)

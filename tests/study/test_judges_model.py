@@ -16,7 +16,7 @@ CFG = load_config(Path(__file__).resolve().parents[2] / "configs" / "twin-ci.tom
 @pytest.fixture(scope="module")
 def chat():
     from m2hri_edge.backends.llama_cpp import LlamaCppChat
-    from m2hri_edge.model_manager import ModelNotInstalledError, resolve
+    from m2hri_edge.models import ModelNotInstalledError, resolve
 
     try:
         path = resolve(CFG.llm.model)

@@ -15,7 +15,7 @@ A folder's checksum is a tree hash, see :func:`tree_sha256`.
 
 Example::
 
-    from m2hri_edge.model_manager import resolve
+    from m2hri_edge.models import resolve
     gguf = resolve("qwen2.5-coder-0.5b-instruct-q4_k_m")  # or any existing path, returned as is
 """
 
@@ -42,7 +42,7 @@ KINDS = ("file", "folder")
 MODELS_DIR_ENV = "M2HRI_MODELS_DIR"
 MANIFEST_ENV = "M2HRI_MANIFEST"
 WHEEL_CACHE_ENV = "M2HRI_WHEEL_CACHE"
-_REPO_MODELS_DIR = Path(__file__).resolve().parents[1] / "models"
+_REPO_MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 _CHUNK = 1 << 20
 _SHA256_RE = re.compile(r"^[0-9a-f]{64}$")
 _NAME_RE = re.compile(r"^[a-z0-9][a-z0-9._-]*$")

@@ -15,8 +15,8 @@ from pathlib import Path
 
 import pytest
 
-from m2hri_edge import model_manager as mm
 from m2hri_edge.cli import main as cli_main
+from m2hri_edge.models import store as mm
 
 # ---------------------------------------------------------------------------------------------
 # helpers
@@ -360,7 +360,7 @@ def test_env_overrides_models_dir(env: dict[str, Path], monkeypatch: pytest.Monk
     (env["models"] / "tiny-chat.gguf").write_bytes(A + B)
     assert mm.resolve("tiny-chat") == env["models"] / "tiny-chat.gguf"
     monkeypatch.delenv(mm.MODELS_DIR_ENV)
-    assert mm.default_models_dir() == Path(mm.__file__).resolve().parents[1] / "models"
+    assert mm.default_models_dir() == Path(mm.__file__).resolve().parents[2] / "models"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -423,7 +423,7 @@ def test_every_manifest_entry(entry: mm.ModelEntry) -> None:
         # trained here: the file is committed under models/ and installed from there, checksum checked
         [source] = entry.sources
         [rel] = source.paths
-        committed = Path(mm.__file__).resolve().parents[1] / "models" / rel
+        committed = Path(mm.__file__).resolve().parents[2] / "models" / rel
         assert source.type == "local" and committed.is_file()
         assert committed.stat().st_size == entry.size <= 25_000_000
         assert hashlib.sha256(committed.read_bytes()).hexdigest() == entry.sha256
