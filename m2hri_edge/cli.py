@@ -16,7 +16,7 @@ from m2hri_edge.cpu_features import CpuMismatchError
 
 # module -> provides register(subparsers); each handler returns a process exit code
 _STAGE_COMMANDS = (
-    "m2hri_edge.models.store",  # models list | install | verify
+    "m2hri_edge.models.cli",  # models list | install | verify
     "m2hri_edge.cpu_features",  # doctor
     "m2hri_edge.session_cli",  # run, replay
     "m2hri_edge.eval_cli",  # eval coordination | memory | personality | replies

@@ -12,48 +12,50 @@ CTranslate2 model); the manifest gives its size and checksum and an ordered list
 A successful check leaves a small stamp beside the model, so :func:`resolve` only compares ``stat()``
 results and ``m2hri models verify`` rehashes fully.
 
+One module per concern: ``manifest`` (reading and validating it), ``hashing`` (checksums and stamps),
+``files`` (the models directory and atomic placement), ``wheels`` (carrier distributions), ``store``
+(resolve, verify, install), ``cli`` (``m2hri models``).
+
 Example::
 
     from m2hri_edge.models import resolve
     gguf = resolve("qwen2.5-coder-0.5b-instruct-q4_k_m")  # or any existing path, returned as is
 """
 
-from m2hri_edge.models.store import (
-    KINDS,
-    MANIFEST_ENV,
-    MODELS_DIR_ENV,
-    ROLES,
-    WHEEL_CACHE_ENV,
+from m2hri_edge.models.errors import (
     ChecksumError,
     InstallError,
-    Manifest,
     ManifestError,
-    ModelEntry,
     ModelError,
     ModelNotInstalledError,
-    ModelStatus,
-    ModelStore,
+    UnknownModelError,
+    install_command,
+)
+from m2hri_edge.models.files import MODELS_DIR_ENV, default_models_dir
+from m2hri_edge.models.hashing import content_sha256, content_size, stamp_path, tree_digest, tree_sha256
+from m2hri_edge.models.manifest import (
+    KINDS,
+    MANIFEST_ENV,
+    ROLES,
+    Manifest,
+    ModelEntry,
     Part,
     Source,
-    UnknownModelError,
-    content_sha256,
-    content_size,
     default_manifest_path,
-    default_models_dir,
-    default_store,
-    default_wheel_cache,
-    install,
-    install_command,
-    iter_entries,
     load_manifest,
     manifest_from_dict,
+)
+from m2hri_edge.models.store import (
+    ModelStatus,
+    ModelStore,
+    default_store,
+    install,
+    iter_entries,
     models_for_config,
     resolve,
-    stamp_path,
-    tree_digest,
-    tree_sha256,
     verify,
 )
+from m2hri_edge.models.wheels import WHEEL_CACHE_ENV, default_wheel_cache
 
 __all__ = [
     "KINDS",

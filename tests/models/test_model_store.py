@@ -15,8 +15,9 @@ from pathlib import Path
 
 import pytest
 
+from m2hri_edge import models as mm
 from m2hri_edge.cli import main as cli_main
-from m2hri_edge.models import store as mm
+from m2hri_edge.models import hashing
 
 # ---------------------------------------------------------------------------------------------
 # helpers
@@ -285,8 +286,8 @@ def test_stamp_makes_resolve_skip_hashing(env: dict[str, Path], monkeypatch: pyt
     store = offline_store(manifest, env)
     store.install(["tiny-chat"], progress=False)
     calls: list[Path] = []
-    real_hash = mm._hash_file
-    monkeypatch.setattr(mm, "_hash_file", lambda p, cb=None: calls.append(p) or real_hash(p, cb))
+    real_hash = hashing._hash_file
+    monkeypatch.setattr(hashing, "_hash_file", lambda p, cb=None: calls.append(p) or real_hash(p, cb))
     assert store.resolve("tiny-chat") == env["models"] / "tiny-chat.gguf"
     assert calls == []
     # same size, new content and mtime: the stamp no longer matches, so resolve rehashes and refuses it
