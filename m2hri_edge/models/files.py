@@ -33,6 +33,15 @@ def default_models_dir() -> Path:
     return Path(env).expanduser() if env else REPO_MODELS_DIR
 
 
+def file_reader(path: Path) -> Reader:
+    """A reader of the whole file ``path``."""
+
+    def opener() -> BinaryIO:
+        return open(path, "rb")
+
+    return opener, path.stat().st_size
+
+
 def assemble(models_dir: Path, entry: ModelEntry, plan: Plan, progress: bool) -> None:
     """Writes ``plan`` (dest -> ordered readers) to a temp name, verifies it, then renames it into place."""
     target = models_dir / entry.path

@@ -120,7 +120,7 @@ def stamp_is_fresh(models_dir: Path, entry: ModelEntry) -> bool:
     """True when the stamp names this checksum and the files' sizes and mtimes are unchanged."""
     try:
         data = json.loads(stamp_path(models_dir, entry).read_text(encoding="utf-8"))
-        return (
+        return bool(
             data.get("version") == _STAMP_VERSION
             and data.get("sha256") == entry.sha256
             and data.get("files") == _stat_map(models_dir / entry.path)

@@ -156,7 +156,7 @@ def _req(d: dict[str, Any], key: str, tp: type, where: str = "") -> Any:
     value = d[key]
     if tp is int and isinstance(value, bool) or not isinstance(value, tp):
         raise ManifestError(f"{prefix}{key}: expected {tp.__name__}, got {type(value).__name__} {value!r}")
-    if tp is str and not value.strip():
+    if isinstance(value, str) and not value.strip():
         raise ManifestError(f"{prefix}{key}: must not be empty")
     return value
 
@@ -203,7 +203,7 @@ def _entry_from_dict(d: Any) -> ModelEntry:
     return ModelEntry(
         name=name,
         role=role,
-        kind=kind,  # type: ignore[arg-type]
+        kind=kind,
         path=path,
         size=size,
         sha256=sha,

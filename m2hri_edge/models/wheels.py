@@ -7,6 +7,7 @@ user's ``--find-links``/``--no-index``). Wheels are zip files and are never inst
 
 from __future__ import annotations
 
+import functools
 import os
 import re
 import subprocess
@@ -103,7 +104,7 @@ def parts_plan(parts: Iterable[Part], carriers: dict[Dist, Carrier]) -> Plan:
     for part in parts:
         c = carriers[(part.package, part.version)]
         size = c.size(part.member)
-        groups.setdefault(part.dest, []).append((lambda c=c, m=part.member: c.open(m), size))
+        groups.setdefault(part.dest, []).append((functools.partial(c.open, part.member), size))
     return list(groups.items())
 
 
