@@ -159,11 +159,13 @@ def clean_input(raw: str | bytes, max_chars: int) -> tuple[str, list[str]]:
     problems: list[str] = []
     if isinstance(raw, bytes):
         try:
-            raw = raw.decode("utf-8")
+            decoded = raw.decode("utf-8")
         except UnicodeDecodeError as exc:
             problems.append(f"input was not valid UTF-8 (byte {exc.start}); invalid bytes replaced")
-            raw = raw.decode("utf-8", errors="replace")
-    text = unicodedata.normalize("NFC", raw)
+            decoded = raw.decode("utf-8", errors="replace")
+    else:
+        decoded = raw
+    text = unicodedata.normalize("NFC", decoded)
     if _CONTROL.search(text):
         problems.append("control characters removed from input")
         text = _CONTROL.sub(" ", text)
@@ -334,7 +336,9 @@ class Session:
         for agent in self.agents.values():
             others = [n for n in self.agents if n != agent.name]
             prefix = agent.planner.prompt_prefix(agent.name, agent.personality, self._last_user, lines, others)
-            self._warm_pool.submit(self._warm, agent.planner.chat.warm, prefix)
+            chat = agent.planner.chat
+            if isinstance(chat, PrefixCache):
+                self._warm_pool.submit(self._warm, chat.warm, prefix)
             contrast = agent.planner.guided_contrast(agent.name, agent.personality, prefix)
             if contrast and isinstance(agent.planner.chat, ContrastCache):
                 # persona guidance reads every reply under this prompt too (planner.persona_guidance)
@@ -491,7 +495,7 @@ class Session:
 
             try:
                 agent.memory.remember(MemoryTurn(user_id=user_id, session_id=self.session_id, turn=t,
-                                                 user_text=text, replies=replies, timestamp=time.time()))
+                                                 user_text=text, replies=tuple(replies), timestamp=time.time()))
             except Exception as exc:
                 log.error("%s: could not queue the memory write: %s", agent.name, exc)
 

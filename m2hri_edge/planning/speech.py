@@ -236,3 +236,19 @@ def uses_memory(speech: str, keys: frozenset[str]) -> bool:
     misspelt memory word is respelt before the check, :func:`respell`)."""
     long = [k for k in keys if len(k) >= 5]
     return any((w := _key(t)) in keys or any(w.startswith(k) for k in long) for t in tokenize(speech))
+
+
+_ME = re.compile(r"\b(?:I|me|my|mine|myself)\b|\bI'(?:m|ve|d|ll)\b")
+_US = re.compile(r"\b(?:we|us|our|ours|let's)\b", re.I)
+# what an answer about the user opens with, so that the model goes on speaking to the user
+ANSWER_LEAD = "You"
+
+
+def answer_lead(words: str) -> str:
+    """How an answer to ``words`` from memory begins: "You" when the user asks about themself alone.
+
+    Asked "Which language am I learning?", a small model mirrors the question's "I" ("I'm learning
+    Korean."); begun with "You", the same model says the user's fact to the user. A question about
+    "we" or "us" is left to the model.
+    """
+    return ANSWER_LEAD if _ME.search(words) and not _US.search(words) else ""

@@ -522,3 +522,17 @@ def test_a_recalled_reply_said_again_is_kept_where_it_uses_the_memory(library):
     chat = PrefillReplayChat([policy(say("Sure, what do you have in mind?")), policy(say(copy))])
     p = make(chat, library).plan("Nova", NOVA, asked, dispatch=Dispatched())
     assert p.speech == "That's great! Hiking sounds like a fun way to relax and enjoy the outdoors."
+
+
+@pytest.mark.parametrize(("words", "lead"), [
+    ("Which language am I learning?", "You"),
+    ("Do you remember my pet's name?", "You"),
+    ("What should I order tonight?", "You"),
+    ("Which team should we cheer for at the weekend?", ""),
+    ("Let's pick a film for me.", ""),
+    ("What is your favourite colour?", ""),
+])
+def test_an_answer_about_the_user_opens_with_you(words, lead):
+    from m2hri_edge.planning.speech import answer_lead
+
+    assert answer_lead(words) == lead
