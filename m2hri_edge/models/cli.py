@@ -1,7 +1,7 @@
 """``m2hri models list | install | verify``: the model manager on the command line.
 
-Errors print one line ``m2hri models ACTION: what went wrong`` on stderr and exit 1; nothing is left half
-installed.
+Errors print one line ``m2hri models ACTION: what went wrong`` on stderr and exit 2 for bad input, 1 for a
+failed download or check; nothing is left half installed.
 """
 
 from __future__ import annotations
@@ -11,11 +11,12 @@ import sys
 from typing import Any
 
 from m2hri_edge.cli import help_handler
-from m2hri_edge.models.errors import ModelError
+from m2hri_edge.models.errors import ManifestError, ModelError, UnknownModelError
 from m2hri_edge.models.files import MODELS_DIR_ENV
 from m2hri_edge.models.manifest import MANIFEST_ENV, ROLES, Manifest, load_manifest
 from m2hri_edge.models.store import ModelStore, models_for_config
 from m2hri_edge.models.wheels import WHEEL_CACHE_ENV
+from m2hri_wire.settings import ConfigError
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
@@ -58,8 +59,10 @@ def _store_from_args(args: argparse.Namespace, **kw: Any) -> ModelStore:
 
 
 def _fail(action: str, exc: BaseException) -> int:
+    """One line on stderr; exit 2 for what the user gave wrong (a name, a manifest, a config, the
+    arguments), 1 for what failed on the way (a download, a checksum)."""
     print(f"m2hri models {action}: {exc}", file=sys.stderr)
-    return 1
+    return 2 if isinstance(exc, (UnknownModelError, ManifestError, ConfigError, ValueError)) else 1
 
 
 def _fmt_size(n: int) -> str:
@@ -95,7 +98,6 @@ def _selected_names(args: argparse.Namespace, manifest: Manifest) -> list[str]:
 
 
 def _cmd_install(args: argparse.Namespace) -> int:
-    from m2hri_edge.config import ConfigError
 
     pip_args: list[str] = []
     for link in args.find_links:

@@ -46,10 +46,10 @@ def test_cli_install_list_verify(env: dict[str, Path], tmp_path: Path, capsys: p
     assert "tiny-chat\tcorrupt" in captured.out and "1 of 1 model(s) failed" in captured.err
     assert _cli(env, manifest, "verify", "tiny-other", "--no-progress") == 1
     assert "tiny-other\tmissing\trun: m2hri models install tiny-other" in capsys.readouterr().out
-    assert _cli(env, manifest, "install", "nope", *offline) == 1
+    assert _cli(env, manifest, "install", "nope", *offline) == 2  # the user's mistake
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "unknown model 'nope'" in err[0]
-    assert _cli(env, manifest, "install", *offline) == 1
+    assert _cli(env, manifest, "install", *offline) == 2
     assert "name at least one model" in capsys.readouterr().err
 
 
@@ -70,5 +70,5 @@ def test_cli_install_for_config(env: dict[str, Path], tmp_path: Path, capsys: py
     assert (env["models"] / "tiny-chat.gguf").read_bytes() == A + B
     assert (env["models"] / "tiny-asr.gguf").read_bytes() == A
     config.write_text(config.read_text().replace('"tiny-asr"', '"missing-asr"'), encoding="utf-8")
-    assert _cli(env, manifest, "install", "--config", str(config), *offline) == 1
+    assert _cli(env, manifest, "install", "--config", str(config), *offline) == 2
     assert "perception.asr_model = 'missing-asr'" in capsys.readouterr().err
