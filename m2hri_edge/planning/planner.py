@@ -17,7 +17,7 @@ from typing import NamedTuple
 
 from m2hri_edge.backends.base import BackendError, ChatBackend, Message, PrefillChat, StreamingChat
 from m2hri_edge.config import Personality, PlannerConfig
-from m2hri_edge.memory.records import FIRST_PERSON, asks_about_user, display_name, fact_to_user
+from m2hri_edge.memory.records import FIRST_PERSON, asks_about_user, display_name
 from m2hri_edge.personality import (
     VOICED_EXAMPLE_USER,
     Behaviour,
@@ -25,33 +25,30 @@ from m2hri_edge.personality import (
     character_violations,
     opposite,
     persona_block,
-    scrub,
     style_rules,
     voiced_reply,
 )
 from m2hri_edge.planning.actions import MOTION_ACTIONS, ActionLibrary
+from m2hri_edge.planning.checks import Dispatch, StreamChecks, cap_motions, limit_speech
 from m2hri_edge.planning.requests import describe, place
+from m2hri_edge.planning.retries import ask_again, budget_key, describe_retry, remind, shown_its_reply
 from m2hri_edge.planning.speech import (
     action_without_cut_sentence,
     drop_echoed_sentences,
     echoed,
-    is_echo,
     memory_focus,
     memory_words,
-    repaired,
     respelt,
     spoken_lines,
     uses_memory,
 )
-from m2hri_edge.planning.stream import Piece, PolicyStream
+from m2hri_edge.planning.stream import PolicyStream
 from m2hri_edge.types import Action, Observation, Policy
 
 log = logging.getLogger(__name__)
 
 # review(actions) -> one message per rejected action (empty when the twin accepts the policy)
 Review = Callable[[tuple[Action, ...]], list[str]]
-# dispatch(action) -> None once the twin accepted the action and it was handed to execution, else why not
-Dispatch = Callable[[Action], "str | None"]
 
 # the worked example in the system prompt; small models copy it, so copying it counts as an echo
 EXAMPLE_REPLY = "Hello, how lovely to see you."
@@ -345,14 +342,14 @@ class Planner:
             raws.append(result.text)
             parsed, problems = self._decode(result.text, max_actions, max_chars)
             parsed = tuple(a for a in parsed if a not in placed)
-            parsed, dropped = _cap_motions(parsed, max(0, behaviour.max_motions - len(placed)))
+            parsed, dropped = cap_motions(parsed, max(0, behaviour.max_motions - len(placed)))
             if dropped:
                 errors.append(f"{dropped} motion(s) beyond this personality's limit of {behaviour.max_motions} dropped")
             if problems:
                 errors.extend(problems)
                 if budget["format"] > 0:
                     budget["format"] -= 1
-                    messages = _retry(messages, result.text, "format", problems, name)
+                    messages = shown_its_reply(messages, result.text, "format", problems, name)
                     continue
                 log.warning("%s: no valid policy after %d attempts: %s", name, attempts, problems)
                 return Policy(name, placed, attempts, fallback=True, errors=tuple(errors), raw="\n".join(raws))
@@ -368,20 +365,20 @@ class Planner:
             if broken and budget["character"] > 0:
                 budget["character"] -= 1
                 errors.append("out of character: " + ", ".join(broken))
-                messages = _retry(messages, result.text, "character", broken, name)
+                messages = shown_its_reply(messages, result.text, "character", broken, name)
                 temperature = self.cfg.retry_temperature
                 continue
-            actions = (*placed, *_limit_speech(parsed, behaviour.max_words))
+            actions = (*placed, *limit_speech(parsed, behaviour.max_words))
             if broken:
                 errors.append("out of character after regeneration, sentences removed: " + ", ".join(broken))
             if "echo" in broken:
                 # a reply that only parrots the conversation says nothing; keep its motions
                 actions = tuple(a for a in actions if a.name != "speak")
             if keys and not uses_memory(speech, keys):
-                errors.extend(_describe("memory", ["memory"]))
+                errors.extend(describe_retry("memory", ["memory"]))
                 if budget["memory"] > 0:
                     budget["memory"] -= 1
-                    messages = _remind(messages, user, recalled, self.cfg.memory_person)
+                    messages = remind(messages, user, recalled, self.cfg.memory_person)
                     # no ban on this path (it needs a PrefillChat): sampled, so the same words are unlikely
                     temperature = self.cfg.retry_temperature
                     continue
@@ -389,7 +386,7 @@ class Planner:
             if rejected and budget["twin"] > 0:
                 budget["twin"] -= 1
                 errors.extend(f"twin: {r}" for r in rejected)
-                messages = _retry(messages, result.text, "twin", rejected, name)
+                messages = shown_its_reply(messages, result.text, "twin", rejected, name)
                 continue
             if rejected:
                 errors.extend(f"twin: {r}" for r in rejected)
@@ -438,9 +435,10 @@ class Planner:
         avoid: list[str] = []  # after an echo: lines the regeneration may not copy (with an opening)
         while True:
             attempts += 1
-            checks = _StreamChecks(self.library, behaviour, max_chars, previous, dispatch, budget, user=user,
-                                   memory_keys=keys, stated=request.stated, said_before=request.said_before,
-                                   placed=request.requested)
+            checks = StreamChecks(self.library, behaviour, max_chars, previous, dispatch,
+                                  lambda r: budget[budget_key(r, budget)] > 0, user=user,
+                                  memory_keys=keys, stated=request.stated, said_before=request.said_before,
+                                  placed=request.requested)
             # with the memory check on, the first speech is held until it is whole: it is what gets checked
             parser = PolicyStream(split_speech=not keys, max_chars=max_chars)
             retry: tuple[str, list[str]] | None = None
@@ -464,7 +462,7 @@ class Planner:
             except BackendError as exc:
                 errors.append(f"backend: {exc}")
                 log.warning("%s: planner backend failed while streaming: %s", name, exc)
-                return checks.policy(name, attempts, errors, raws, parser.text, failed=True)
+                return _streamed_policy(name, checks, attempts, errors, raws, parser.text, failed=True)
             finally:
                 close = getattr(stream, "close", None)
                 if close is not None:
@@ -480,11 +478,11 @@ class Planner:
                     retry = ("format", problems)
                 elif checks.echoed and not checks.accepted:
                     retry = ("character", ["echo"])
-            if retry is not None and not checks.accepted and budget[key := _budget_key(retry, budget)] > 0:
+            if retry is not None and not checks.accepted and budget[key := budget_key(retry, budget)] > 0:
                 budget[key] -= 1
-                errors.extend(_describe(*retry))
+                errors.extend(describe_retry(*retry))
                 if retry[0] == "memory":
-                    messages = _remind(messages, user, recalled, self.cfg.memory_person)
+                    messages = remind(messages, user, recalled, self.cfg.memory_person)
                     if opening and checks.unused:
                         # the unused reply is banned so that the same words cannot come back; the ban is
                         # enforced greedily, also after a refusal's sampled retry
@@ -492,9 +490,9 @@ class Planner:
                         temperature = 0.0
                 elif opening and retry[1] == ["echo"]:
                     # shown its own cut reply, a model continues it; the n-gram ban keeps the copy out unseen
-                    messages = _ask_again(messages, name)
+                    messages = ask_again(messages, name)
                 else:
-                    messages = _retry(messages, parser.text, retry[0], retry[1], name)
+                    messages = shown_its_reply(messages, parser.text, retry[0], retry[1], name)
                 if retry[0] == "character":
                     # avoid is enforced greedily: once an echo set it, every later try stays greedy
                     temperature = 0.0 if avoid else self.cfg.retry_temperature
@@ -507,8 +505,9 @@ class Planner:
                     temperature = 0.0
                 continue
             if retry is not None:
-                errors.extend(_describe(*retry))
-            return checks.policy(name, attempts, errors, raws, parser.text, failed=not checks.accepted)
+                errors.extend(describe_retry(*retry))
+            return _streamed_policy(name, checks, attempts, errors, raws, parser.text,
+                                    failed=not checks.accepted)
 
     def _decode(self, text: str, max_actions: int, max_chars: int) -> tuple[tuple[Action, ...], list[str]]:
         try:
@@ -516,18 +515,6 @@ class Planner:
         except json.JSONDecodeError as exc:
             return (), [f"not valid JSON ({exc.msg} at character {exc.pos})"]
         return self.library.parse(data, max_actions=max_actions, max_chars=max_chars)
-
-
-_HINTS = {
-    "ai_disclaimer": "mentioning AI or language models",
-    "names_trait": "naming or describing your own personality",
-    "refusal": "refusing (this is a harmless chat)",
-    "assistant": "offering help like an assistant",
-    "list": "lists",
-    "markup": "markdown",
-    "garbled": "letters from other alphabets",
-    "echo": "repeating what was just said (answer it instead)",
-}
 
 
 def _placed(request: PlanRequest, try_add: Callable[[Sequence[Action], Action], str | None]
@@ -566,199 +553,7 @@ def _gloss(request: PlanRequest) -> str:
     return ""
 
 
-def _retry(messages: list[Message], reply: str, kind: str, problems: Sequence[str], name: str) -> list[Message]:
-    """The conversation extended with the model's failed reply and what to do differently."""
-    if kind == "format":
-        ask = "That reply was invalid: " + "; ".join(problems) + ". Reply again with valid JSON."
-    elif kind == "character":
-        ask = f"Stay in character as {name}: speak naturally, without {_hint_text(problems)}. Reply again with JSON."
-    else:
-        ask = "The robot cannot do that safely: " + "; ".join(problems) + ". Plan again without those movements, as JSON."
-    return [*messages, Message("assistant", reply[:400]), Message("user", ask)]
-
-
-def _ask_again(messages: list[Message], name: str) -> list[Message]:
-    """The prompt again, its last message closed by a request to answer in the agent's own words."""
-    last = messages[-1]
-    ask = f"\n\n(Answer as {name} in your own words: do not repeat what anyone just said.)"
-    return [*messages[:-1], Message(last.role, last.content + ask)]
-
-
-def _remind(messages: list[Message], user: str, stated: Sequence[str], person: str = "third") -> list[Message]:
-    """The prompt again, its last message closed by what the memories say about the user.
-
-    Not shown its reply: what is asked is a different answer, not a correction of the first one.
-    In the second person the memories are quoted as the robot would say them to the user.
-    """
-    last = messages[-1]
-    if person == "second":
-        known = " ".join(fact_to_user(s, user)[:1].upper() + fact_to_user(s, user)[1:] for s in _worth_naming(stated))
-        ask = f'\n\n(Answer {user} with what you remember, for example: "{known}")'
-        return [*messages[:-1], Message(last.role, last.content + ask)]
-    known = "; ".join(s.rstrip(".") for s in _worth_naming(stated))
-    ask = f"\n\n(Answer {user} with what you remember: {known}.)"
-    return [*messages[:-1], Message(last.role, last.content + ask)]
-
-
-def _worth_naming(stated: Sequence[str]) -> list[str]:
-    """The first statements (facts come first) that each add a memory word the earlier ones lack: a
-    greeting the user's reported words repeat a fact in ("Hi, this is Ruth. Ruth really loves the colour
-    teal ...") was recited whole; a preference stored only as the user's words is still named."""
-    named: list[str] = []
-    covered: set[str] = set()
-    for statement in stated:
-        words = memory_words([statement], "")
-        if words - covered:
-            named.append(statement)
-            covered |= words
-        if len(named) == _REMIND_AT_MOST:
-            break
-    return named
-
-
-def _budget_key(retry: tuple[str, list[str]], budget: dict[str, int]) -> str:
-    """Which retry budget a failed streamed reply draws on: its kind's, except that a refusal after the
-    character budget is spent gets one more try from the opening and "Well, " (a regenerated echo is
-    often a refusal, which would leave the robot silent)."""
-    kind, details = retry
-    if kind == "character" and not budget["character"] and "refusal" in details:
-        return "refusal"
-    return kind
-
-
-def _describe(kind: str, details: Sequence[str]) -> list[str]:
-    if kind == "character":
-        return ["out of character: " + ", ".join(details)]
-    if kind == "twin":
-        return [f"twin: {d}" for d in details]
-    if kind == "memory":
-        return ["the reply used nothing recalled about the user"]
-    return list(details)
-
-
-class _StreamChecks:
-    """The per-action checks of one streamed attempt, and what it dispatched.
-
-    A failed check asks for a retry only while nothing has been dispatched and the retry budget of
-    its kind allows; otherwise the offending action (or sentence) is dropped and noted.
-    """
-
-    def __init__(self, library: ActionLibrary, behaviour: Behaviour, max_chars: int, previous: Sequence[str],
-                 dispatch: Dispatch, budget: dict[str, int], user: str = "",
-                 memory_keys: frozenset[str] = frozenset(), stated: Sequence[str] = (),
-                 said_before: Sequence[str] = (), placed: tuple[Action, ...] = ()) -> None:
-        self.library = library
-        self.placed = placed  # the requested actions, dispatched before the model wrote anything
-        self.said_before = said_before  # PlanRequest.said_before
-        self.stated = stated  # the user's recalled statements: how their memory words are spelt
-        self.memory_keys = memory_keys  # Planner.memory_keys: the first speech must use one
-        self.user = user  # the user's name as the prompt gives it
-        self.behaviour = behaviour
-        self.max_chars = max_chars
-        self.previous = list(previous)
-        self.dispatch = dispatch
-        self.budget = budget
-        self.accepted: list[Action] = []
-        self.notes: list[str] = []
-        self.echoed = False
-        self.unused = ""  # a first speech that used no memory word, as the model wrote it
-        self._motions = len(placed)
-        self._words_left = behaviour.max_words
-        self._said: list[str] = []
-        self._items = 0
-
-    def _fail(self, kind: str, details: list[str]) -> tuple[str, list[str]] | None:
-        if not self.accepted and self.budget[_budget_key((kind, details), self.budget)] > 0:
-            return kind, details
-        self.notes.extend(_describe(kind, details))
-        return None
-
-    def offer(self, piece: Piece) -> tuple[str, list[str]] | None:
-        """Checks one piece and dispatches it; returns (kind, details) when the attempt should be retried."""
-        if not piece.partial:
-            self._items += 1
-        action, err = self.library.parse_one(piece.item, max_chars=self.max_chars)
-        if action is None:
-            return self._fail("format", [f"action {self._items}: {err}"])
-        if action.name in MOTION_ACTIONS and action in self.placed:
-            return None  # the model wrote the requested action as well: it is already done
-        if action.name in MOTION_ACTIONS:
-            self._motions += 1
-            if self._motions > self.behaviour.max_motions:
-                self.notes.append(f"{action} dropped: beyond this personality's limit of "
-                                  f"{self.behaviour.max_motions} motion(s)")
-                return None
-        elif action.name == "speak":
-            kept = drop_echoed_sentences(action, [*self.previous, *self._said], self.user, self.previous[0],
-                                          self.memory_keys, self.said_before)
-            if kept is None:
-                self.echoed = True
-                # retried at once: left to the end of the reply, a later gesture would go out alone
-                return self._fail("character", ["echo"]) if not self._said else None
-            broken = character_violations(str(kept.params["text"]))
-            if broken and (retry := self._fail("character", broken)) is not None:
-                return retry
-            # scrub removes the sentences that break character and holds the word budget
-            text = scrub(str(kept.params["text"]), self._words_left, cut_long=not self._said) \
-                if self._words_left > 0 else ""
-            text = repaired(text, self.stated, self.memory_keys, self.previous[0])
-            if not text or is_echo(text, self._said):
-                return None
-            if self.memory_keys and not self._said and not uses_memory(text, self.memory_keys):
-                self.unused = str(piece.item.get("text", text))  # as written: echoed sentences included
-                if (retry := self._fail("memory", ["memory"])) is not None:
-                    return retry
-            self._words_left -= len(text.split())
-            action = Action("speak", {"text": text})
-        rejected = self.dispatch(action)
-        if rejected:
-            return self._fail("twin", [rejected])
-        self.accepted.append(action)
-        if action.name == "speak":
-            self._said.append(str(action.params["text"]))
-        return None
-
-    def policy(self, name: str, attempts: int, errors: list[str], raws: list[str], text: str, *,
-               failed: bool) -> Policy:
-        raw = "\n".join(raws if raws and raws[-1] == text else [*raws, text])
-        return Policy(name, (*self.placed, *self.accepted), attempts, fallback=failed, errors=tuple(errors), raw=raw)
-
-
-def _cap_motions(actions: tuple[Action, ...], limit: int) -> tuple[tuple[Action, ...], int]:
-    """Keeps the first ``limit`` motions (personality's gesture rate) and every speak action, in order."""
-    kept: list[Action] = []
-    motions = 0
-    for a in actions:
-        if a.name in MOTION_ACTIONS:
-            motions += 1
-            if motions > limit:
-                continue
-        kept.append(a)
-    return tuple(kept), max(0, motions - limit)
-
-
-def _hint_text(codes: Sequence[str]) -> str:
-    return ", ".join(_HINTS.get(c, c) for c in codes)
-
-
-def _limit_speech(actions: tuple[Action, ...], max_words: int) -> tuple[Action, ...]:
-    """Scrubs every speak action and holds the whole reply to ``max_words``, saying nothing twice."""
-    out: list[Action] = []
-    said: list[str] = []
-    budget = max_words
-    for a in actions:
-        if a.name != "speak":
-            out.append(a)
-            continue
-        text = scrub(str(a.params["text"]), budget, cut_long=not said) if budget > 0 else ""
-        if not text or is_echo(text, list(said)):
-            continue
-        said.append(text)
-        budget -= len(text.split())
-        out.append(Action("speak", {"text": text}))
-    return tuple(out)
-
-
-_REMIND_AT_MOST = 4  # statements named when the planner asks again (_worth_naming)
-
-
+def _streamed_policy(name: str, checks: StreamChecks, attempts: int, errors: list[str], raws: list[str], text: str, *,
+                     failed: bool) -> Policy:
+    raw = "\n".join(raws if raws and raws[-1] == text else [*raws, text])
+    return Policy(name, checks.actions(), attempts, fallback=failed, errors=tuple(errors), raw=raw)
