@@ -11,8 +11,8 @@ from __future__ import annotations
 
 import json
 import logging
-from collections.abc import Callable, Sequence
-from dataclasses import dataclass, replace
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass, field, replace
 from typing import NamedTuple
 
 from m2hri_edge.backends.base import BackendError, ChatBackend, Message, PrefillChat, StreamingChat
@@ -31,7 +31,7 @@ from m2hri_edge.personality import (
 from m2hri_edge.planning.actions import MOTION_ACTIONS, ActionLibrary
 from m2hri_edge.planning.checks import Dispatch, StreamChecks, cap_motions, limit_speech
 from m2hri_edge.planning.requests import describe, place
-from m2hri_edge.planning.retries import ask_again, budget_key, describe_retry, remind, shown_its_reply
+from m2hri_edge.planning.retries import Retry, ask_again, budget_key, describe_retry, remind, shown_its_reply
 from m2hri_edge.planning.speech import (
     action_without_cut_sentence,
     drop_echoed_sentences,
@@ -49,6 +49,8 @@ log = logging.getLogger(__name__)
 
 # review(actions) -> one message per rejected action (empty when the twin accepts the policy)
 Review = Callable[[tuple[Action, ...]], list[str]]
+# allows(retry) -> whether the budget of that retry's kind has a try left
+Allows = Callable[[Retry], bool]
 
 # the worked example in the system prompt; small models copy it, so copying it counts as an echo
 EXAMPLE_REPLY = "Hello, how lovely to see you."
@@ -91,6 +93,50 @@ class PlanRequest:
     requested: tuple[Action, ...] = ()
     # requested actions the twin refused: the model is told it cannot do them now
     refused: tuple[Action, ...] = ()
+
+
+@dataclass(frozen=True)
+class _Turn:
+    """What one agent's turn is planned under: its request with the requested actions placed, its limits,
+    the schema and what the checks compare the reply with."""
+
+    name: str
+    personality: Personality
+    request: PlanRequest
+    behaviour: Behaviour
+    max_tokens: int
+    max_chars: int
+    max_actions: int
+    schema: dict
+    recalled: Sequence[str]  # the statements a reply must use (Planner._recalled)
+    keys: frozenset[str]  # their memory words (Planner.memory_keys)
+    previous: list[str]  # what the reply may not echo: the user's words, the example reply, the context, the gloss
+    user: str  # the user's name as the prompt gives it
+    streamed: bool
+
+
+@dataclass
+class _Try:
+    """How the next attempt asks the model; each retry changes it (Planner._next_try)."""
+
+    messages: list[Message]
+    temperature: float = 0.0  # greedy; a regeneration samples (see PlannerConfig.retry_temperature)
+    opening: str = ""  # the speech-first opening (Planner.speech_opening), "" without one
+    avoid: list[str] = field(default_factory=list)  # after an echo: lines the regeneration may not copy
+    attempts: int = 0
+
+
+@dataclass(frozen=True)
+class _Attempt:
+    """What one attempt gave: the policy's actions (the placed ones first), the reply and the retry it asks for."""
+
+    actions: tuple[Action, ...]
+    raw: str | None  # the model's reply as written; None when the backend gave nothing
+    notes: list[str]  # errors to record, besides the retry's own
+    retry: Retry | None = None  # the retry asked for; the loop grants it while its kind's budget allows
+    failed: bool = False  # the policy is a fallback
+    unused: str = ""  # streamed: a first speech that used no memory word (banned on its retry)
+    interrupted: bool = False  # the backend failed in the middle of the stream
 
 
 # with long-term memory on: without it, questions about the user were answered about the robot
@@ -312,88 +358,133 @@ class Planner:
         """Returns a validated policy; never raises on model misbehaviour.
 
         With ``dispatch`` (and a backend that streams) each action is handed over as soon as it is
-        written and valid, and the policy returned holds what was dispatched; see :meth:`_plan_streaming`.
+        written and valid, and the policy returned holds what was dispatched; see :meth:`_streamed`.
+        Otherwise the reply is checked as a whole (:meth:`_whole`). Either way one loop
+        (:meth:`_attempts`) retries a failed check within its budget.
         """
         if dispatch is not None and isinstance(self.chat, StreamingChat):
-            return self._plan_streaming(name, personality, request, dispatch)
+            request, notes = _placed(request, lambda done, a: dispatch(a))
+            turn, messages = self._turn(name, personality, request, streamed=True)
+            return self._attempts(turn, _Try(messages, opening=self.speech_opening()), notes,
+                                  lambda state, allows: self._streamed(turn, state, allows, dispatch))
         request, notes = _placed(request, lambda done, a: _first_rejection(review, (*done, a)))
-        placed = request.requested
-        behaviour, limits, schema, messages = self._prepare(name, personality, request)
-        max_tokens, max_chars, max_actions = limits
-        errors: list[str] = list(notes)
-        raws: list[str] = []
-        attempts = 0
-        budget = {"format": self.cfg.retries, "character": self.cfg.regenerate_out_of_character, "twin": 1,
-                  "memory": 1}
+        turn, messages = self._turn(name, personality, request, streamed=False)
+        return self._attempts(turn, _Try(messages), notes,
+                              lambda state, allows: self._whole(turn, state, allows, review))
+
+    def _turn(self, name: str, personality: Personality, request: PlanRequest, *, streamed: bool
+              ) -> tuple[_Turn, list[Message]]:
+        behaviour, (max_tokens, max_chars, max_actions), schema, messages = self._prepare(name, personality, request)
         recalled, keys = self._recalled(name, request)
-        actions: tuple[Action, ...] | None = None
+        example = self.example(personality).reply
         # the gloss is an instruction: saying it back is an echo
-        previous = [request.observation.text, self.example(personality).reply, *request.context, _gloss(request)]
-        user = display_name(request.observation.user_id)
-        temperature = 0.0  # greedy; a regeneration samples (see PlannerConfig.retry_temperature)
+        previous = [request.observation.text, example, *request.context, _gloss(request)]
+        turn = _Turn(name, personality, request, behaviour, max_tokens, max_chars, max_actions, schema, recalled, keys,
+                     previous, display_name(request.observation.user_id), streamed)
+        return turn, messages
+
+    def _attempts(self, turn: _Turn, state: _Try, errors: list[str], attempt: Callable[[_Try, Allows], _Attempt]
+                  ) -> Policy:
+        """The retry loop: runs ``attempt`` until it passes its checks or its retry kind's budget is spent."""
+        budget = {"format": self.cfg.retries, "character": self.cfg.regenerate_out_of_character, "twin": 1,
+                  "refusal": 1 if state.opening else 0, "memory": 1}  # see budget_key
+
+        def allows(retry: Retry) -> bool:
+            return budget[budget_key(retry, budget)] > 0
+
+        raws: list[str] = []
         while True:
-            attempts += 1
-            try:
-                result = self.chat.chat(messages, schema=schema, max_tokens=max_tokens, temperature=temperature)
-            except BackendError as exc:
-                errors.append(f"backend: {exc}")
-                log.warning("%s: planner backend failed: %s", name, exc)
-                return Policy(name, placed, attempts, fallback=True, errors=tuple(errors), raw="\n".join(raws))
-            raws.append(result.text)
-            parsed, problems = self._decode(result.text, max_actions, max_chars)
-            parsed = tuple(a for a in parsed if a not in placed)
-            parsed, dropped = cap_motions(parsed, max(0, behaviour.max_motions - len(placed)))
-            if dropped:
-                errors.append(f"{dropped} motion(s) beyond this personality's limit of {behaviour.max_motions} dropped")
-            if problems:
-                errors.extend(problems)
-                if budget["format"] > 0:
-                    budget["format"] -= 1
-                    messages = shown_its_reply(messages, result.text, "format", problems, name)
+            state.attempts += 1
+            out = attempt(state, allows)
+            if out.raw is not None and not (out.interrupted and raws and raws[-1] == out.raw):
+                raws.append(out.raw)
+            errors.extend(out.notes)
+            if out.retry is not None:
+                errors.extend(describe_retry(*out.retry))
+                if allows(out.retry):
+                    budget[budget_key(out.retry, budget)] -= 1
+                    self._next_try(turn, state, out)
                     continue
-                log.warning("%s: no valid policy after %d attempts: %s", name, attempts, problems)
-                return Policy(name, placed, attempts, fallback=True, errors=tuple(errors), raw="\n".join(raws))
-            parsed = tuple(action_without_cut_sentence(a, max_chars) for a in parsed)
-            parsed = tuple(drop_echoed_sentences(a, previous, user, request.observation.text, keys,
-                                                  request.said_before) for a in parsed if a is not None)
-            parsed = tuple(a for a in parsed if a is not None)
-            parsed = tuple(respelt(a, request.stated, keys, request.observation.text) for a in parsed)
-            speech = " ".join(str(a.params["text"]) for a in parsed if a.name == "speak")
-            broken = character_violations(speech)
-            if not speech and echoed(raws[-1]):
-                broken.append("echo")
-            if broken and budget["character"] > 0:
-                budget["character"] -= 1
-                errors.append("out of character: " + ", ".join(broken))
-                messages = shown_its_reply(messages, result.text, "character", broken, name)
-                temperature = self.cfg.retry_temperature
-                continue
-            actions = (*placed, *limit_speech(parsed, behaviour.max_words))
-            if broken:
-                errors.append("out of character after regeneration, sentences removed: " + ", ".join(broken))
-            if "echo" in broken:
-                # a reply that only parrots the conversation says nothing; keep its motions
-                actions = tuple(a for a in actions if a.name != "speak")
-            if keys and not uses_memory(speech, keys):
-                errors.extend(describe_retry("memory", ["memory"]))
-                if budget["memory"] > 0:
-                    budget["memory"] -= 1
-                    messages = remind(messages, user, recalled, self.cfg.memory_person)
-                    # no ban on this path (it needs a PrefillChat): sampled, so the same words are unlikely
-                    temperature = self.cfg.retry_temperature
-                    continue
-            rejected = review(actions) if review is not None and actions else []
-            if rejected and budget["twin"] > 0:
-                budget["twin"] -= 1
-                errors.extend(f"twin: {r}" for r in rejected)
-                messages = shown_its_reply(messages, result.text, "twin", rejected, name)
-                continue
-            if rejected:
-                errors.extend(f"twin: {r}" for r in rejected)
-                speech_only = (*placed, *(a for a in actions[len(placed):] if a.name not in MOTION_ACTIONS))
-                log.warning("%s: twin rejected the replanned policy; keeping only speech", name)
-                return Policy(name, speech_only, attempts, fallback=True, errors=tuple(errors), raw="\n".join(raws))
-            return Policy(name, actions, attempts, fallback=False, errors=tuple(errors), raw="\n".join(raws))
+            return Policy(turn.name, out.actions, state.attempts, fallback=out.failed, errors=tuple(errors),
+                          raw="\n".join(raws))
+
+    def _next_try(self, turn: _Turn, state: _Try, out: _Attempt) -> None:
+        """Changes the messages, temperature, opening and bans of ``state`` for the retry ``out`` asks."""
+        assert out.retry is not None and out.raw is not None
+        kind, details = out.retry
+        if kind == "memory":
+            state.messages = remind(state.messages, turn.user, turn.recalled, self.cfg.memory_person)
+            if state.opening and out.unused:
+                # the unused reply is banned so that the same words cannot come back; the ban is
+                # enforced greedily, also after a refusal's sampled retry
+                state.avoid = [*state.avoid, out.unused]
+                state.temperature = 0.0
+            elif not turn.streamed:
+                # no ban on this path (it needs a PrefillChat): sampled, so the same words are unlikely
+                state.temperature = self.cfg.retry_temperature
+        elif state.opening and details == ["echo"]:
+            # shown its own cut reply, a model continues it; the n-gram ban keeps the copy out unseen
+            state.messages = ask_again(state.messages, turn.name)
+        else:
+            state.messages = shown_its_reply(state.messages, out.raw, kind, details, turn.name)
+        if kind == "character":
+            # avoid is enforced greedily: once an echo set it, every later try stays greedy
+            state.temperature = 0.0 if state.avoid else self.cfg.retry_temperature
+        if state.opening and "refusal" in details:
+            state.opening = SPEECH_OPENING + AFTER_REFUSAL
+        if state.opening and "echo" in details:
+            # sampling can write the copied line again word for word; greedy with its word runs banned, it cannot
+            request = turn.request
+            state.avoid = [request.observation.text, turn.previous[1],
+                           *spoken_lines([*request.context, *request.said_before])]
+            state.temperature = 0.0
+
+    def _whole(self, turn: _Turn, state: _Try, allows: Allows, review: Review | None) -> _Attempt:
+        """One attempt at the whole policy: the reply, decoded and checked as a whole, then the twin."""
+        placed, request = turn.request.requested, turn.request
+        try:
+            result = self.chat.chat(state.messages, schema=turn.schema, max_tokens=turn.max_tokens,
+                                    temperature=state.temperature)
+        except BackendError as exc:
+            log.warning("%s: planner backend failed: %s", turn.name, exc)
+            return _Attempt(placed, None, [f"backend: {exc}"], failed=True)
+        text, limit = result.text, turn.behaviour.max_motions
+        parsed, problems = self._decode(text, turn.max_actions, turn.max_chars)
+        parsed, dropped = cap_motions(tuple(a for a in parsed if a not in placed), max(0, limit - len(placed)))
+        notes = [f"{dropped} motion(s) beyond this personality's limit of {limit} dropped"] if dropped else []
+        if problems:
+            if not allows(Retry("format", problems)):
+                log.warning("%s: no valid policy after %d attempts: %s", turn.name, state.attempts, problems)
+            return _Attempt(placed, text, notes, Retry("format", problems), failed=True)
+        cut = (action_without_cut_sentence(a, turn.max_chars) for a in parsed)
+        kept = (drop_echoed_sentences(a, turn.previous, turn.user, request.observation.text, turn.keys,
+                                      request.said_before) for a in cut if a is not None)
+        parsed = tuple(respelt(a, request.stated, turn.keys, request.observation.text) for a in kept if a is not None)
+        speech = " ".join(str(a.params["text"]) for a in parsed if a.name == "speak")
+        broken = character_violations(speech)
+        if not speech and echoed(text):
+            broken.append("echo")
+        if broken and allows(Retry("character", broken)):
+            return _Attempt(placed, text, notes, Retry("character", broken))
+        actions = (*placed, *limit_speech(parsed, turn.behaviour.max_words))
+        if broken:
+            notes.append("out of character after regeneration, sentences removed: " + ", ".join(broken))
+        if "echo" in broken:
+            # a reply that only parrots the conversation says nothing; keep its motions
+            actions = tuple(a for a in actions if a.name != "speak")
+        if turn.keys and not uses_memory(speech, turn.keys):
+            if allows(Retry("memory", ["memory"])):
+                return _Attempt(actions, text, notes, Retry("memory", ["memory"]))
+            notes.extend(describe_retry("memory", ["memory"]))
+        rejected = review(actions) if review is not None and actions else []
+        if rejected and allows(Retry("twin", rejected)):
+            return _Attempt(actions, text, notes, Retry("twin", rejected))
+        if rejected:
+            notes.extend(describe_retry("twin", rejected))
+            speech_only = (*placed, *(a for a in actions[len(placed):] if a.name not in MOTION_ACTIONS))
+            log.warning("%s: twin rejected the replanned policy; keeping only speech", turn.name)
+            return _Attempt(speech_only, text, notes, failed=True)
+        return _Attempt(actions, text, notes)
 
     def speech_opening(self) -> str:
         """The opening the reply is continued from, or "" when it is generated as a whole.
@@ -407,107 +498,62 @@ class Planner:
             return ""
         return SPEECH_OPENING
 
-    def _plan_streaming(self, name: str, personality: Personality, request: PlanRequest,
-                        dispatch: Dispatch) -> Policy:
-        """Streams the reply and dispatches each action as soon as it is complete and valid.
+    def _streamed(self, turn: _Turn, state: _Try, allows: Allows, dispatch: Dispatch) -> _Attempt:
+        """One streamed attempt: each action is dispatched as soon as it is complete and valid.
 
         Each action gets, one at a time, the checks the whole-policy path applies: the schema item,
         the personality's motion limit, echo and character checks, the word budget, and the twin
-        (inside ``dispatch``). Until the first action is dispatched a failure is retried exactly as
-        in :meth:`plan`; after that nothing can be taken back, so a later failure drops only that
+        (inside ``dispatch``). Until the first action is dispatched a failure asks for a retry as in
+        :meth:`_whole`; after that nothing can be taken back, so a later failure drops only that
         action. Nothing that failed a check is ever dispatched.
         """
-        assert isinstance(self.chat, StreamingChat)
-        request, notes = _placed(request, lambda done, a: dispatch(a))
-        behaviour, limits, schema, messages = self._prepare(name, personality, request)
-        max_tokens, max_chars, max_actions = limits
-        example = self.example(personality).reply
-        previous = [request.observation.text, example, *request.context, _gloss(request)]
-        user = display_name(request.observation.user_id)
-        errors: list[str] = list(notes)
-        raws: list[str] = []
-        attempts = 0
-        opening = self.speech_opening()
-        budget = {"format": self.cfg.retries, "character": self.cfg.regenerate_out_of_character, "twin": 1,
-                  "refusal": 1 if opening else 0, "memory": 1}  # see _budget_key
-        recalled, keys = self._recalled(name, request)
-        temperature = 0.0  # greedy; a regeneration samples (see PlannerConfig.retry_temperature)
-        avoid: list[str] = []  # after an echo: lines the regeneration may not copy (with an opening)
-        while True:
-            attempts += 1
-            checks = StreamChecks(self.library, behaviour, max_chars, previous, dispatch,
-                                  lambda r: budget[budget_key(r, budget)] > 0, user=user,
-                                  memory_keys=keys, stated=request.stated, said_before=request.said_before,
-                                  placed=request.requested)
-            # with the memory check on, the first speech is held until it is whole: it is what gets checked
-            parser = PolicyStream(split_speech=not keys, max_chars=max_chars)
-            retry: tuple[str, list[str]] | None = None
-            if opening:
-                assert isinstance(self.chat, PrefillChat)
-                extra: dict[str, object] = {"avoid": avoid} if avoid else {}
-                if temperature == 0.0 and (contrast := self.guided_contrast(name, personality, messages)):
-                    extra.update(contrast=contrast, guidance=self.cfg.persona_guidance)
-                stream = self.chat.stream_after(opening, messages, schema=schema, max_tokens=max_tokens,
-                                                temperature=temperature, **extra)
-            else:
-                stream = self.chat.stream(messages, schema=schema, max_tokens=max_tokens, temperature=temperature)
-            try:
-                for chunk in stream:
-                    for piece in parser.feed(chunk):
-                        retry = checks.offer(piece)
-                        if retry is not None:
-                            break
-                    if retry is not None:
+        request = turn.request
+        checks = StreamChecks(self.library, turn.behaviour, turn.max_chars, turn.previous, dispatch, allows,
+                              user=turn.user, memory_keys=turn.keys, stated=request.stated,
+                              said_before=request.said_before, placed=request.requested)
+        # with the memory check on, the first speech is held until it is whole: it is what gets checked
+        parser = PolicyStream(split_speech=not turn.keys, max_chars=turn.max_chars)
+        retry: Retry | None = None
+        stream = self._stream(turn, state)
+        try:
+            for chunk in stream:
+                for piece in parser.feed(chunk):
+                    if (retry := checks.offer(piece)) is not None:
                         break
-            except BackendError as exc:
-                errors.append(f"backend: {exc}")
-                log.warning("%s: planner backend failed while streaming: %s", name, exc)
-                return _streamed_policy(name, checks, attempts, errors, raws, parser.text, failed=True)
-            finally:
-                close = getattr(stream, "close", None)
-                if close is not None:
-                    close()
-            raws.append(parser.text)
-            errors.extend(checks.notes)
-            if retry is None:
-                # the whole reply is in: a truncated or invalid one, or speech that only echoed, is retried
-                _, problems = self._decode(parser.text, max_actions, max_chars)
-                if problems and checks.accepted:
-                    errors.extend(f"after the dispatched actions: {p}" for p in problems)
-                elif problems:
-                    retry = ("format", problems)
-                elif checks.echoed and not checks.accepted:
-                    retry = ("character", ["echo"])
-            if retry is not None and not checks.accepted and budget[key := budget_key(retry, budget)] > 0:
-                budget[key] -= 1
-                errors.extend(describe_retry(*retry))
-                if retry[0] == "memory":
-                    messages = remind(messages, user, recalled, self.cfg.memory_person)
-                    if opening and checks.unused:
-                        # the unused reply is banned so that the same words cannot come back; the ban is
-                        # enforced greedily, also after a refusal's sampled retry
-                        avoid = [*avoid, checks.unused]
-                        temperature = 0.0
-                elif opening and retry[1] == ["echo"]:
-                    # shown its own cut reply, a model continues it; the n-gram ban keeps the copy out unseen
-                    messages = ask_again(messages, name)
-                else:
-                    messages = shown_its_reply(messages, parser.text, retry[0], retry[1], name)
-                if retry[0] == "character":
-                    # avoid is enforced greedily: once an echo set it, every later try stays greedy
-                    temperature = 0.0 if avoid else self.cfg.retry_temperature
-                if opening and "refusal" in retry[1]:
-                    opening = SPEECH_OPENING + AFTER_REFUSAL
-                if opening and "echo" in retry[1]:
-                    # sampling can write the copied line again word for word; greedy with its word runs
-                    # banned, it cannot
-                    avoid = [request.observation.text, example, *spoken_lines([*request.context, *request.said_before])]
-                    temperature = 0.0
-                continue
-            if retry is not None:
-                errors.extend(describe_retry(*retry))
-            return _streamed_policy(name, checks, attempts, errors, raws, parser.text,
-                                    failed=not checks.accepted)
+                if retry is not None:
+                    break
+        except BackendError as exc:
+            log.warning("%s: planner backend failed while streaming: %s", turn.name, exc)
+            return _Attempt(checks.actions(), parser.text, [f"backend: {exc}"], failed=True, interrupted=True)
+        finally:
+            close = getattr(stream, "close", None)
+            if close is not None:
+                close()
+        notes = list(checks.notes)
+        if retry is None:
+            # the whole reply is in: a truncated or invalid one, or speech that only echoed, is retried
+            _, problems = self._decode(parser.text, turn.max_actions, turn.max_chars)
+            if problems and checks.accepted:
+                notes.extend(f"after the dispatched actions: {p}" for p in problems)
+            elif problems:
+                retry = Retry("format", problems)
+            elif checks.echoed and not checks.accepted:
+                retry = Retry("character", ["echo"])
+        return _Attempt(checks.actions(), parser.text, notes, retry, failed=not checks.accepted, unused=checks.unused)
+
+    def _stream(self, turn: _Turn, state: _Try) -> Iterator[str]:
+        """The reply's text as it is written: continued from the opening when there is one."""
+        if state.opening:
+            assert isinstance(self.chat, PrefillChat)
+            extra: dict[str, object] = {"avoid": state.avoid} if state.avoid else {}
+            if state.temperature == 0.0 and (contrast := self.guided_contrast(turn.name, turn.personality,
+                                                                               state.messages)):
+                extra.update(contrast=contrast, guidance=self.cfg.persona_guidance)
+            return self.chat.stream_after(state.opening, state.messages, schema=turn.schema,
+                                          max_tokens=turn.max_tokens, temperature=state.temperature, **extra)
+        assert isinstance(self.chat, StreamingChat)
+        return self.chat.stream(state.messages, schema=turn.schema, max_tokens=turn.max_tokens,
+                                temperature=state.temperature)
 
     def _decode(self, text: str, max_actions: int, max_chars: int) -> tuple[tuple[Action, ...], list[str]]:
         try:
@@ -551,9 +597,3 @@ def _gloss(request: PlanRequest) -> str:
     if request.memories and FIRST_PERSON.search(request.observation.text or ""):
         return f"{user} means {user} by I, me and my, not you."
     return ""
-
-
-def _streamed_policy(name: str, checks: StreamChecks, attempts: int, errors: list[str], raws: list[str], text: str, *,
-                     failed: bool) -> Policy:
-    raw = "\n".join(raws if raws and raws[-1] == text else [*raws, text])
-    return Policy(name, checks.actions(), attempts, fallback=failed, errors=tuple(errors), raw=raw)
