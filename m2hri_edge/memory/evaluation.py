@@ -1,11 +1,8 @@
 """``m2hri eval memory``: LoCoMo evidence recall and answer F1 through an agent's real memory.
 
 Ingest path (documented, not the controller): every LoCoMo dialogue turn becomes one episodic memory
-of the conversation's user scope (``<sample_id>:<speaker_a>``), stored with :meth:`AgentMemory.ingest`
-into the same stores, embedder and indexes the session uses. The memory text is ``"<speaker>: <text>"``
-(plus ``[shares a photo of <caption>]`` when the turn shared an image, as LoCoMo's own baselines do); the
-previous turn is indexed with it as hidden context, so a reply like "Yes, last Saturday!" can be found by
-what it answers. Each memory cites exactly its own dialogue id, so recall is measured per turn.
+(:mod:`m2hri_edge.memory.locomo`), stored with :meth:`AgentMemory.ingest` into the same stores, embedder
+and indexes the session uses.
 
 Evidence recall@k: for each question, the share of its evidence turns among the top-k memories' cited
 turns, averaged per category. Answer F1 (``--answers``): the chat model answers from the top-k memories;
@@ -24,194 +21,16 @@ import tempfile
 import time
 from collections import Counter, defaultdict
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
-from m2hri_edge.datafiles import DataFileError, add_file_options, choose_inputs, read_json
-from m2hri_edge.memory.records import MemoryRecord
+from m2hri_edge.datafiles import DataFileError, add_file_options, choose_inputs
+from m2hri_edge.memory.locomo import AUDIT_FILE, CATEGORIES, LOCOMO_FILE, Conversation, Question, load_locomo
 from m2hri_edge.memory.retrieval import MODES
 
-CATEGORIES = {1: "multi_hop", 2: "temporal", 3: "open_domain", 4: "single_hop", 5: "adversarial"}
-_EVIDENCE = re.compile(r"D\d+:\d+")
 _NO_ANSWER = "not mentioned"
-LOCOMO_FILE, AUDIT_FILE = "locomo_dev.json", "locomo_audit_dev.json"
-_AUDIT_ID = re.compile(r"locomo_(\d+)_qa(\d+)")
-# sample ids of the full LoCoMo (locomo10.json) in its order: the audit's locomo_<n> is the n-th of these
-LOCOMO10 = ("conv-26", "conv-30", "conv-41", "conv-42", "conv-43", "conv-44", "conv-47", "conv-48", "conv-49", "conv-50")
-
-
-@dataclass(frozen=True)
-class Question:
-    """One LoCoMo question about one conversation."""
-
-    qid: str
-    user_id: str
-    text: str
-    answer: str
-    evidence: tuple[str, ...]
-    category: int
-
-
-@dataclass(frozen=True)
-class Conversation:
-    """One LoCoMo conversation as memories and questions."""
-
-    sample_id: str
-    user_id: str
-    records: tuple[MemoryRecord, ...]
-    questions: tuple[Question, ...]
-
-
-def _session_time(text: str) -> float:
-    """LoCoMo's "1:56 pm on 8 May, 2023" as unix time (UTC)."""
-    for fmt in ("%I:%M %p on %d %B, %Y", "%I:%M %p on %d %b, %Y"):
-        try:
-            return datetime.strptime(text.strip(), fmt).replace(tzinfo=UTC).timestamp()
-        except ValueError:
-            continue
-    raise ValueError(f"unrecognized LoCoMo session time {text!r}")
-
-
-def question_id(sample_id: str, qi: int) -> str:
-    """The id LoCoMo's audit uses: ``locomo_<conversation in the full LoCoMo>_qa<question>``, whatever the split."""
-    if sample_id in LOCOMO10:
-        return f"locomo_{LOCOMO10.index(sample_id)}_qa{qi}"
-    return f"{sample_id}_qa{qi}"
-
-
-def _same_question(a: str, b: str) -> bool:
-    return " ".join(a.split()).casefold() == " ".join(b.split()).casefold()
-
-
-def _audit_target(item: Any, where: str, data: list[dict[str, Any]], path: Path) -> tuple[int, int]:
-    """(conversation, question) positions in ``data`` of one audit entry; ValueError when it matches nothing."""
-    if not isinstance(item, dict) or not isinstance(item.get("question"), str):
-        raise ValueError(f"{where}: expected an object with a question_id and a question")
-    m = _AUDIT_ID.fullmatch(str(item.get("question_id", "")))
-    if m is None:
-        raise ValueError(f"{where}: question_id {item.get('question_id')!r} is not locomo_<conversation>_qa<n>")
-    conv_n, hint = int(m.group(1)), int(m.group(2))
-    if conv_n >= len(LOCOMO10):
-        raise ValueError(f"{where}: LoCoMo has {len(LOCOMO10)} conversations, there is no locomo_{conv_n}")
-    sample = LOCOMO10[conv_n]
-    positions = [ci for ci, conv in enumerate(data) if conv.get("sample_id") == sample]
-    if not positions:
-        raise ValueError(f"{where}: it corrects conversation {sample}, which is not in {path}; "
-                         f"use the audit file that goes with this data")
-    ci = positions[0]
-    matches = [qi for qi, q in enumerate(data[ci]["qa"]) if _same_question(str(q.get("question", "")), item["question"])]
-    if not matches:
-        raise ValueError(f"{where}: no question of {sample} in {path} reads {item['question'][:80]!r}")
-    if hint in matches:
-        return ci, hint
-    if len(matches) > 1:
-        raise ValueError(f"{where}: {sample} asks {item['question'][:80]!r} at questions {matches}, none at {hint}")
-    return ci, matches[0]
-
-
-def audit_fixes(audited: Path, data: list[dict[str, Any]], path: Path) -> dict[tuple[int, int], list[str]]:
-    """Corrected evidence by (conversation, question) position in ``data``.
-
-    The audit numbers questions by their position in the full ten-conversation LoCoMo, so each entry is
-    matched by its conversation's sample id and its question's text; an entry that matches nothing in
-    ``data`` is an error, never a silent miss or a correction applied to another question.
-    """
-    items = read_json(audited, "LoCoMo audit", expect=list)
-    fixes: dict[tuple[int, int], list[str]] = {}
-    for n, item in enumerate(items):
-        where = f"{audited}: entry {n}"
-        target = _audit_target(item, where, data, path)
-        evidence = item.get("correct_evidence") or []
-        if not isinstance(evidence, list) or not all(isinstance(e, str) and _EVIDENCE.fullmatch(e) for e in evidence):
-            raise ValueError(f"{where}: correct_evidence must be a list of dialogue ids like 'D1:3'")
-        fixes[target] = list(evidence)
-    return fixes
-
-
-def load_locomo(path: str | Path, *, audited: Path | None = None, context: bool = True) -> list[Conversation]:
-    """Reads ``locomo_dev.json``; with ``audited`` uses the corrected evidence of the audit file.
-
-    ``context=False`` indexes each turn alone (the ablation of the previous-turn context).
-    """
-    path = Path(path)
-    data = read_json(path, "LoCoMo", expect=list)
-    for ci, conv in enumerate(data):
-        _check_conversation(conv, f"{path}: conversation {ci}")
-    fixes = audit_fixes(Path(audited), data, path) if audited is not None else {}
-    out = []
-    for ci, conv in enumerate(data):
-        try:
-            out.append(_conversation(conv, ci, fixes, context))
-        except (KeyError, TypeError, ValueError, AttributeError) as exc:
-            what = f"lacks {exc}" if isinstance(exc, KeyError) else str(exc)
-            raise DataFileError(f"{path}: conversation {ci} ({conv['sample_id']}): {what}; "
-                                "expected LoCoMo's layout (turns with speaker, dia_id, text)") from None
-    return out
-
-
-def _check_conversation(conv: Any, where: str) -> None:
-    """The top of one LoCoMo conversation: sample_id, conversation with speaker_a and session_N, qa."""
-    if not isinstance(conv, dict):
-        raise DataFileError(f"{where}: expected an object with sample_id, conversation and qa")
-    missing = [k for k in ("sample_id", "conversation", "qa") if k not in conv]
-    if missing:
-        raise DataFileError(f"{where}: lacks {', '.join(map(repr, missing))}; expected a LoCoMo file")
-    c = conv["conversation"]
-    if not isinstance(c, dict) or "speaker_a" not in c or not any(re.fullmatch(r"session_\d+", k) for k in c):
-        raise DataFileError(f"{where}: its conversation needs speaker_a and session_1, session_2, ...")
-    if not isinstance(conv["qa"], list):
-        raise DataFileError(f"{where}: qa must be a list of questions")
-
-
-def _conversation(conv: dict[str, Any], ci: int, fixes: dict[tuple[int, int], list[str]],
-                  context: bool) -> Conversation:
-    """One checked LoCoMo conversation as memory records and questions."""
-    c = conv["conversation"]
-    user = f"{conv['sample_id']}:{c['speaker_a']}"
-    records: list[MemoryRecord] = []
-    n_sessions = max(int(m.group(1)) for k in c if (m := re.fullmatch(r"session_(\d+)", k)))
-    for s in range(1, n_sessions + 1):
-        turns = c.get(f"session_{s}") or []
-        when = _session_time(c[f"session_{s}_date_time"])
-        previous = ""
-        for ti, turn in enumerate(turns):
-            text = f"{turn['speaker']}: {turn['text']}"
-            if turn.get("blip_caption"):
-                text += f" [shares a photo of {turn['blip_caption']}]"
-            records.append(
-                MemoryRecord(
-                    id=f"{conv['sample_id']}-{turn['dia_id']}",
-                    kind="episodic",
-                    user_id=user,
-                    text=text,
-                    source_text=turn["text"],
-                    session_id=f"{conv['sample_id']}/session_{s}",
-                    turn=ti,
-                    # turns of a session are a few seconds apart; keeps their order in time
-                    created_at=when + ti,
-                    importance=0.5,
-                    evidence=(turn["dia_id"],),
-                    context=previous if context else "",
-                )
-            )
-            previous = text
-    questions = []
-    for qi, q in enumerate(conv["qa"]):
-        qid = question_id(conv["sample_id"], qi)
-        evidence = fixes.get((ci, qi)) or [e for item in q.get("evidence", []) for e in _EVIDENCE.findall(item)]
-        answer = q.get("answer", q.get("adversarial_answer", ""))
-        questions.append(Question(qid, user, q["question"], str(answer), tuple(evidence), int(q["category"])))
-    return Conversation(conv["sample_id"], user, tuple(records), tuple(questions))
-
-
-def first_sessions(conv: Conversation, n: int) -> Conversation:
-    """The conversation cut after session ``n``, keeping only questions answerable from those sessions."""
-    keep = {f"D{s}" for s in range(1, n + 1)}
-    records = tuple(r for r in conv.records if r.evidence[0].split(":")[0] in keep)
-    questions = tuple(q for q in conv.questions if q.evidence and all(e.split(":")[0] in keep for e in q.evidence))
-    return Conversation(conv.sample_id, conv.user_id, records, questions)
 
 
 def evidence_recall(retrieved: Sequence[Iterable[str]], evidence: Sequence[str]) -> float:
@@ -362,6 +181,8 @@ def evaluate(
     from m2hri_edge.memory.api import AgentMemory
 
     cfg = memory_cfg or MemoryConfig()
+    tally = _Tally()
+    log: AnswerLog | None = None
     with tempfile.TemporaryDirectory(prefix="m2hri-locomo-", dir=data_dir) as tmp:
         cfg = dataclasses.replace(cfg, long_term=True, data_dir=tmp, fsync=False, snapshot_every=1_000_000)
         t0 = time.perf_counter()
@@ -369,83 +190,129 @@ def evaluate(
         try:
             n_mem = sum(memory.ingest(list(c.records)) for c in conversations)
             ingest_s = time.perf_counter() - t0
-            per: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
-            latencies: list[float] = []
-            answers: dict[str, dict[str, list[float]]] = defaultdict(lambda: defaultdict(list))
-            answer_s: list[float] = []
-            left = 0  # answers not asked for lack of time budget
             log = AnswerLog(answers_path) if chat is not None else None
-            n_q = 0
-            kmax = max(ks)
+            answering = (None if log is None
+                         else _Answering(chat, log, answer_modes, answer_k, answer_budget_s))
             for conv in conversations:
                 qs = [q for q in conv.questions if q.evidence][: limit or None]
-                # one batch for all queries; the timed searches below then measure retrieval alone
-                qvecs = embedder.embed([q.text for q in qs]) if qs else None
-                answered = _spread(len(qs), answer_limit)
-                for qi, q in enumerate(qs):
-                    n_q += 1
-                    cat = CATEGORIES.get(q.category, str(q.category))
-                    for mode in modes:
-                        start = time.perf_counter()
-                        hits = memory.search(q.text, q.user_id, k=kmax, mode=mode, query_vec=qvecs[qi])  # type: ignore[arg-type,index]
-                        if mode == "hybrid":
-                            latencies.append(time.perf_counter() - start)
-                        for k in ks:
-                            r = evidence_recall([h.provenance["evidence"] for h in hits[:k]], q.evidence)
-                            per[f"{mode}@{k}"][cat].append(r)
-                            per[f"{mode}@{k}"]["all"].append(r)
-                            if q.category != 5:
-                                per[f"{mode}@{k}"]["all_but_adversarial"].append(r)
-                    if log is None or qi not in answered:
-                        continue
-                    for mode in answer_modes:
-                        row = log.done.get((q.qid, mode))
-                        if row is None and answer_budget_s is not None and sum(answer_s) >= answer_budget_s:
-                            left += 1
-                            continue
-                        if row is None:
-                            hits = memory.search(q.text, q.user_id, k=answer_k, mode=mode, query_vec=qvecs[qi])  # type: ignore[arg-type,index]
-                            start = time.perf_counter()
-                            pred = generate_answer(chat, q.text, hits)
-                            seconds = time.perf_counter() - start
-                            answer_s.append(seconds)
-                            row = {"qid": q.qid, "mode": mode, "category": q.category, "question": q.text,
-                                   "answer": q.answer, "prediction": pred, "seconds": round(seconds, 2),
-                                   "f1": answer_f1(pred, q.answer, q.category)}
-                            log.write(row)
-                        for key in (cat, "all") + (("all_but_adversarial",) if q.category != 5 else ()):
-                            answers[mode][key].append(float(row["f1"]))
+                _measure(memory, embedder, qs, tally, modes=modes, ks=ks,
+                         answering=answering, answered=_spread(len(qs), answer_limit))
         finally:
             memory.close()
             if log is not None:
                 log.close()
-    latencies.sort()
+    return _summary(tally, conversations=len(conversations), memories=n_mem, ingest_s=ingest_s)
+
+
+def _category_keys(q: Question) -> tuple[str, ...]:
+    """The rows a question's figures count in: its category, all, and all but adversarial."""
+    cat = CATEGORIES.get(q.category, str(q.category))
+    return (cat, "all") + (("all_but_adversarial",) if q.category != 5 else ())
+
+
+def _rows() -> dict[str, dict[str, list[float]]]:
+    return defaultdict(lambda: defaultdict(list))
+
+
+@dataclass
+class _Tally:
+    """What a run measures, question by question."""
+
+    # "<mode>@<k>" -> category row -> evidence recall of each question
+    recall: dict[str, dict[str, list[float]]] = field(default_factory=_rows)
+    latencies: list[float] = field(default_factory=list)  # hybrid searches, seconds
+    # answer mode -> category row -> F1 of each answer
+    f1: dict[str, dict[str, list[float]]] = field(default_factory=_rows)
+    answer_s: list[float] = field(default_factory=list)  # model time of each answer produced in this run
+    left: int = 0  # answers not asked for lack of time budget
+    questions: int = 0
+
+
+@dataclass(frozen=True)
+class _Answering:
+    """How the chat model answers: from which retrieval modes and memories, within which time budget."""
+
+    chat: Any
+    log: AnswerLog
+    modes: Sequence[str]
+    k: int
+    budget_s: float | None
+
+
+def _measure(memory: Any, embedder: Any, qs: Sequence[Question], tally: _Tally, *, modes: Sequence[str],
+             ks: Sequence[int], answering: _Answering | None, answered: set[int]) -> None:
+    """Evidence recall of one conversation's questions, and the answers of those in ``answered``."""
+    # one batch for all queries; the timed searches below then measure retrieval alone
+    qvecs = embedder.embed([q.text for q in qs]) if qs else []
+    for qi, q in enumerate(qs):
+        tally.questions += 1
+        keys = _category_keys(q)
+        for mode in modes:
+            start = time.perf_counter()
+            hits = memory.search(q.text, q.user_id, k=max(ks), mode=mode, query_vec=qvecs[qi])
+            if mode == "hybrid":
+                tally.latencies.append(time.perf_counter() - start)
+            for k in ks:
+                r = evidence_recall([h.provenance["evidence"] for h in hits[:k]], q.evidence)
+                for key in keys:
+                    tally.recall[f"{mode}@{k}"][key].append(r)
+        if answering is not None and qi in answered:
+            _answer(memory, q, qvecs[qi], answering, tally)
+
+
+def _answer(memory: Any, q: Question, qvec: Any, answering: _Answering, tally: _Tally) -> None:
+    """Scores the model's answer to one question from each answer mode; a stored answer is reused."""
+    for mode in answering.modes:
+        row = answering.log.done.get((q.qid, mode))
+        if row is None and answering.budget_s is not None and sum(tally.answer_s) >= answering.budget_s:
+            tally.left += 1
+            continue
+        if row is None:
+            hits = memory.search(q.text, q.user_id, k=answering.k, mode=mode, query_vec=qvec)
+            start = time.perf_counter()
+            pred = generate_answer(answering.chat, q.text, hits)
+            seconds = time.perf_counter() - start
+            tally.answer_s.append(seconds)
+            row = {"qid": q.qid, "mode": mode, "category": q.category, "question": q.text,
+                   "answer": q.answer, "prediction": pred, "seconds": round(seconds, 2),
+                   "f1": answer_f1(pred, q.answer, q.category)}
+            answering.log.write(row)
+        for key in _category_keys(q):
+            tally.f1[mode][key].append(float(row["f1"]))
+
+
+def _means(rows: dict[str, dict[str, list[float]]]) -> dict[str, dict[str, float]]:
+    """Each row's mean, to four places, categories in order."""
+    return {key: {cat: round(sum(v) / len(v), 4) for cat, v in sorted(cats.items())}
+            for key, cats in rows.items()}
+
+
+def _summary(tally: _Tally, *, conversations: int, memories: int, ingest_s: float) -> dict[str, Any]:
+    """The figures of a run, as :func:`evaluate` returns them."""
+    latencies = sorted(tally.latencies)
 
     def pct(p: float) -> float:
         return latencies[min(len(latencies) - 1, int(p * len(latencies)))] * 1000 if latencies else 0.0
 
-    return {
-        "conversations": len(conversations),
-        "memories": n_mem,
-        "questions": n_q,
+    out: dict[str, Any] = {
+        "conversations": conversations,
+        "memories": memories,
+        "questions": tally.questions,
         "ingest_s": round(ingest_s, 2),
         # retrieval after the query is embedded (embedding one query adds ~10 ms on 2 CPU cores)
         "hybrid_search_ms": {"p50": round(pct(0.5), 2), "p95": round(pct(0.95), 2)},
-        "evidence_recall": {
-            key: {cat: round(sum(v) / len(v), 4) for cat, v in sorted(cats.items())} for key, cats in per.items()
-        },
-        "counts": {cat: len(v) for cat, v in sorted(next(iter(per.values()), {}).items())},
-        **(
-            {"answer_f1": {mode: {cat: round(sum(v) / len(v), 4) for cat, v in sorted(cats.items())}
-                           for mode, cats in answers.items()},
-             "answered": {cat: len(v) for cat, v in sorted(next(iter(answers.values())).items())},
-             # model time of the answers produced in this run (resumed ones are not timed again)
-             "answer_s": {"new": len(answer_s), "mean": round(sum(answer_s) / len(answer_s), 2) if answer_s else None,
-                          "left_for_a_resumed_run": left}}
-            if answers
-            else {}
-        ),
+        "evidence_recall": _means(tally.recall),
+        "counts": {cat: len(v) for cat, v in sorted(next(iter(tally.recall.values()), {}).items())},
     }
+    if tally.f1:
+        answer_s = tally.answer_s
+        out["answer_f1"] = _means(tally.f1)
+        out["answered"] = {cat: len(v) for cat, v in sorted(next(iter(tally.f1.values())).items())}
+        # model time of the answers produced in this run (resumed ones are not timed again)
+        out["answer_s"] = {"new": len(answer_s),
+                           "mean": round(sum(answer_s) / len(answer_s), 2) if answer_s else None,
+                           "left_for_a_resumed_run": tally.left}
+    return out
 
 
 def format_table(result: dict[str, Any]) -> str:

@@ -11,12 +11,11 @@ from m2hri_edge.memory.evaluation import (
     answer_f1,
     evaluate,
     evidence_recall,
-    first_sessions,
     format_table,
-    load_locomo,
     scenario_recall,
     token_f1,
 )
+from m2hri_edge.memory.locomo import first_sessions, load_locomo
 
 DATA = Path(__file__).resolve().parents[3] / "shared" / "eval" / "memory"
 LOCOMO = DATA / "locomo_dev.json"
