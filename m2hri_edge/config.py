@@ -96,7 +96,7 @@ class LLMConfig:
     # so the next start-up reads it instead of evaluating it again ("" = off; needs prompt_cache_mb > 0)
     kv_state_dir: str = ""
     # llama_cpp only: greedy replies under the schema ask the grammar about the best token first and
-    # filter the whole vocabulary only when it is rejected (backends/llama_cpp.py, CheckedGreedy);
+    # filter the whole vocabulary only when it is rejected (backends/llama_sampling.py, CheckedGreedy);
     # the same tokens as llama.cpp's own sampler, without filtering the whole vocabulary at every step
     checked_greedy: bool = True
     # openai_http only: base URL of an OpenAI-compatible server (docs/SHARED-SERVER.md)
@@ -175,7 +175,7 @@ class PlannerConfig:
     # instead of one warm greeting for every robot
     voiced_example: bool = False
     # persona guidance: each streamed reply is decoded against the same model's reading of it under the
-    # opposite personality's prompt (backends.llama_cpp.Guidance), log p + g x (log p - log q); 0 is off.
+    # opposite personality's prompt (backends.llama_sampling.Guidance), log p + g x (log p - log q); 0 is off.
     # It costs a second context on the same weights and a second decode step per token
     persona_guidance: float = field(default=0.0, metadata=bounds(0.0, 5.0))
     # a reply to a question about the user that uses nothing recalled about them is planned once more,

@@ -130,10 +130,10 @@ class PrefillChat(Protocol):
         """Yields ``prefix``, then the model's continuation of it in pieces.
 
         ``avoid`` (greedy decoding only): texts the continuation must not copy; the llama.cpp
-        backend bans every run of three of their tokens while it decodes (``AVOID_NGRAM``).
+        backend bans every run of three of their tokens while it decodes (``decoding.AVOID_NGRAM``).
         ``contrast`` and ``guidance`` (greedy decoding only): the same conversation under a
-        contrasting prompt, and how strongly to decode away from it (the llama.cpp backend's
-        ``Guidance``; 0 is none).
+        contrasting prompt, and how strongly to decode away from it (``llama_sampling.Guidance``;
+        0 is none).
         """
         ...
 

@@ -2,19 +2,18 @@
 
 from __future__ import annotations
 
-import ctypes
 import json
 import logging
 import math
-import re
 import time
-import unicodedata
 from collections import OrderedDict
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 from m2hri_edge.backends.base import BackendError, ChatResult, Message
+from m2hri_edge.backends.decoding import Ngrams, WordForms, avoid_forms, banned_ngrams
+from m2hri_edge.backends.llama_sampling import CheckedGreedy, Guidance, plain_greedy, token_pieces
 from m2hri_edge.backends.model_lock import ModelLock
 
 log = logging.getLogger(__name__)
@@ -61,13 +60,13 @@ def _llama_class() -> Any:
         @property
         def word_forms(self) -> WordForms:
             if self._forms is None:
-                self._forms = WordForms(self._model.vocab, self._n_vocab)
+                self._forms = WordForms(token_pieces(self._model.vocab, self._n_vocab))
             return self._forms
 
         def _init_sampler(self, *args: Any, **kwargs: Any) -> Any:
             banned, self.banned = self.banned, {}
             guide, self.guide = self.guide, None
-            if banned or guide is not None or (self.checked_greedy and _plain_greedy(kwargs)):
+            if banned or guide is not None or (self.checked_greedy and plain_greedy(kwargs)):
                 sampler: Any = CheckedGreedy(self._model.vocab, self._n_vocab, kwargs.get("grammar"), banned,
                                              self.word_forms if banned or guide is not None else None)
             else:
@@ -80,12 +79,6 @@ def _llama_class() -> Any:
             return sampler
 
     return _Llama
-
-
-# (n - 1) tokens -> the tokens that may not follow them
-Ngrams = dict[tuple[int, ...], set[int]]
-# a reply asked not to copy given texts may repeat no run of this many of their tokens
-AVOID_NGRAM = 3
 
 
 # llama-cpp-python's JSON-schema converter lets a JSON string hold raw control characters (its issue
@@ -113,342 +106,6 @@ def schema_grammar(schema: dict[str, Any]) -> Any:
     from llama_cpp import LlamaGrammar
 
     return LlamaGrammar.from_string(schema_gbnf(schema), verbose=False)
-
-
-def banned_ngrams(token_lists: Sequence[Sequence[int]], n: int = AVOID_NGRAM) -> Ngrams:
-    """Every run of ``n`` tokens in ``token_lists``, as its first n - 1 tokens -> the banned n-th."""
-    banned: Ngrams = {}
-    for tokens in token_lists:
-        for i in range(len(tokens) - n + 1):
-            banned.setdefault(tuple(tokens[i : i + n - 1]), set()).add(tokens[i + n - 1])
-    return banned
-
-
-class WordForms:
-    """Each token's word form: tokens whose text differs only in case, surrounding whitespace and
-    underscores, and the kind of apostrophe (" two", "two", "Two", "_two"; "'t", "’t") share one, so
-    a ban on a run of forms bans every spelling of it.
-
-    Banned token by token, a copied run comes back as the same words in other tokens ("Twohours per
-    podcastepisode"). Tokens that print nothing but
-    whitespace (or nothing, as special tokens do) have :data:`BLANK` and are skipped in runs.
-
-    It also knows where words are split: :attr:`joins` (the token's text starts with a letter, digit or
-    apostrophe, so it glues onto a word before it) and :attr:`open_end` (its text ends with one, so
-    the next token may continue the word). A token whose bytes are not whole UTF-8 characters is
-    both: it is inside a character. And :meth:`dodges` gives the fragments a word may be begun with
-    ("ir" + "ons" for "iron"), the way round a ban on a word where it begins.
-    """
-
-    BLANK = 0
-    # a banned word shorter than this has no fragments banned with it, and a fragment is shorter
-    MIN_DODGED = 4
-
-    def __init__(self, vocab: Any, n_vocab: int) -> None:
-        import llama_cpp
-        import numpy as np
-
-        buffer = ctypes.create_string_buffer(256)
-        ids: dict[bytes, int] = {b"": self.BLANK}
-        forms = np.empty(n_vocab, np.int32)
-        foreign = np.zeros(n_vocab, bool)
-        joins = np.zeros(n_vocab, bool)
-        open_end = np.zeros(n_vocab, bool)
-        for token in range(n_vocab):
-            n = llama_cpp.llama_token_to_piece(vocab, token, buffer, len(buffer), 0, False)
-            piece = buffer.raw[: max(n, 0)]
-            joins[token], open_end[token] = _word_edges(piece)
-            # a typographic apostrophe, or an underscore that glues words ("bus_routes"), leaves the word the same
-            form = (piece.strip().strip(b"_").strip().lower()
-                    .replace(b"\xe2\x80\x99", b"'").replace(b"\xe2\x80\x98", b"'"))
-            forms[token] = ids.setdefault(form, len(ids))
-            foreign[token] = _foreign(piece)
-        self.forms = forms
-        # tokens with letters of another alphabet, or bytes of a split character: a banned copy's other way out
-        self.foreign = foreign
-        self.joins = joins
-        self.open_end = open_end
-        self._order = np.argsort(forms, kind="stable")
-        self._starts = np.searchsorted(forms[self._order], np.arange(len(ids) + 1))
-        self._text = list(ids)  # form -> its text (ids are handed out in insertion order)
-        self._ids = ids
-        self._dodges: dict[int, Any] = {}
-
-    def of(self, tokens: Sequence[int]) -> list[int]:
-        """The forms of a token sequence, blanks left out."""
-        return [f for f in (int(self.forms[t]) for t in tokens) if f != self.BLANK]
-
-    def tokens(self, form: int) -> Any:
-        """Every token id of one form."""
-        return self._order[self._starts[form] : self._starts[form + 1]]
-
-    def dodges(self, form: int) -> Any:
-        """The tokens that would begin ``form``'s word as a fragment, where a ban forbids it: its first
-        two or three letters ("ir", "iro" for "iron"), for a form of at least :data:`MIN_DODGED`
-        characters that begins with a letter; none otherwise. Longer beginnings are words of their
-        own ("enjoy" of "enjoys") and stay allowed, as do longer words ("ironic")."""
-        import numpy as np
-
-        if form not in self._dodges:
-            text = self._text[form]
-            found: list[Any] = []
-            if len(text) >= self.MIN_DODGED and text[:1].isalpha():
-                found = [self.tokens(self._ids[text[:n]]) for n in range(2, self.MIN_DODGED) if text[:n] in self._ids]
-            self._dodges[form] = np.concatenate(found) if found else np.empty(0, np.int64)
-        return self._dodges[form]
-
-
-def _word_edges(piece: bytes) -> tuple[bool, bool]:
-    """Whether a token's text would continue a word before it, and whether a word may go on after it."""
-    try:
-        text = piece.decode("utf-8")
-    except UnicodeDecodeError:
-        return bool(piece), bool(piece)  # part of a character split over tokens
-
-    def wordish(ch: str) -> bool:
-        return ch.isalnum() or ch in "'\u2019"
-
-    return bool(text) and wordish(text[0]), bool(text) and wordish(text[-1])
-
-
-def _foreign(piece: bytes) -> bool:
-    """True for a token that is not Latin-script text: a letter of another script, or undecodable bytes."""
-    try:
-        text = piece.decode("utf-8")
-    except UnicodeDecodeError:
-        return True
-    return any(ch.isalpha() and not unicodedata.name(ch, "").startswith("LATIN") for ch in text)
-
-
-def _plain_greedy(kwargs: dict[str, Any]) -> bool:
-    """Greedy decoding under a grammar with nothing else in the sampler chain (no penalties)."""
-    return (kwargs.get("grammar") is not None and kwargs.get("temp") == 0.0
-            and kwargs.get("logits_processor") is None and kwargs.get("repeat_penalty", 1.0) == 1.0
-            and not kwargs.get("frequency_penalty") and not kwargs.get("presence_penalty")
-            and not kwargs.get("mirostat_mode"))
-
-
-class CheckedGreedy:
-    """Greedy sampling under a grammar that asks the grammar about the best token first.
-
-    llama.cpp's grammar sampler tests every token of the vocabulary against the grammar before the
-    greedy pick (151k tokens for Qwen), a large share of each step's time. The best unconstrained token is usually allowed (the model follows the schema on its own
-    most of the time), and when it is, it is also the best allowed token, so it is tested alone.
-    Only when the grammar rejects it is the whole vocabulary filtered, as llama.cpp does. The tokens
-    chosen are the same as the stock sampler's; only the work differs.
-
-    With ``banned`` (see :func:`banned_ngrams`, over :class:`WordForms`) it also never writes a token
-    whose form would complete one of the given n-grams after the forms accepted so far: a reply asked
-    not to copy a line cannot copy any run of ``n`` of its words' tokens, in any case or spacing,
-    whatever the model prefers.
-
-    With ``guide`` (a :class:`Guidance`) the logits are first pushed away from what the same model
-    would write under a contrasting prompt (:func:`guided_logits`), and every accepted token is read
-    by the guide too. Guidance chooses words, not spellings: inside a word (the last token left it
-    open and the model's own best token would go on with it) the model's own logits decide, and the
-    ban lets that token through (:meth:`without_banned`): where both prompts agree on the spelling,
-    their small differences would only pick a wrong piece.
-
-    Implements what ``Llama.generate`` uses of a sampler: ``sample(ctx, idx)`` and ``accept(token)``.
-    """
-
-    guide: Guidance | None = None
-
-    def __init__(self, vocab: Any, n_vocab: int, grammar: Any, banned: Ngrams | None = None,
-                 forms: WordForms | None = None) -> None:
-        import llama_cpp
-        import numpy as np
-
-        self._lib = llama_cpp
-        self._grammar = None
-        if grammar is not None:
-            self._grammar = llama_cpp.llama_sampler_init_grammar(
-                vocab, grammar._grammar.encode("utf-8"), grammar._root.encode("utf-8"))
-            if not self._grammar:
-                raise BackendError("llama.cpp could not build the grammar of the reply schema")
-        self.banned = banned or {}
-        if self.banned and forms is None:
-            raise ValueError("banned n-grams are in word forms: pass the vocabulary's WordForms")
-        self._forms = forms
-        self._key = len(next(iter(self.banned))) if self.banned else 0
-        self._history: list[int] = []
-        self._last = -1  # the last token accepted (-1: none yet)
-        self.n_vocab = n_vocab
-        self._one = (llama_cpp.llama_token_data * 1)()
-        self._all = (llama_cpp.llama_token_data * n_vocab)()
-        self._all_view = np.ctypeslib.as_array(self._all)  # structured view: id, logit, p
-        self.full_passes = 0  # how often the whole vocabulary had to be filtered (for tests and benches)
-
-    def _filter(self, data: Any, size: int) -> None:
-        if not self._grammar:
-            return
-        lib = self._lib
-        array = lib.llama_token_data_array(data=data, size=size, selected=-1, sorted=False)
-        lib.llama_sampler_apply(self._grammar, ctypes.byref(array))
-
-    def sample(self, ctx: Any, idx: int = -1) -> int:
-        import numpy as np
-
-        pointer = self._lib.llama_get_logits_ith(ctx.ctx, idx)
-        logits = np.ctypeslib.as_array(pointer, shape=(self.n_vocab,))
-        own = int(np.argmax(logits))
-        inside = (self.guide is not None or bool(self._key)) and self.inside_word(own)
-        if self.guide is not None and not inside:
-            logits = self.guide.apply(logits)
-        logits = self.without_banned(logits, keep=own if inside else -1)
-        best = int(np.argmax(logits))
-        self._one[0].id, self._one[0].logit, self._one[0].p = best, float(logits[best]), 0.0
-        self._filter(self._one, 1)
-        if not math.isinf(self._one[0].logit):
-            token = best
-        else:
-            self.full_passes += 1
-            view = self._all_view
-            view["id"] = np.arange(self.n_vocab, dtype=view["id"].dtype)
-            view["logit"] = logits
-            view["p"] = 0.0
-            self._filter(self._all, self.n_vocab)
-            token = int(view["id"][int(np.argmax(view["logit"]))])
-        self.accept(token)
-        return token
-
-    def inside_word(self, token: int) -> bool:
-        """Whether the last token left a word open and ``token`` (the model's own best) would continue it."""
-        if self._forms is None:
-            raise ValueError("guidance keeps to the model's spelling in word forms: pass the vocabulary's WordForms")
-        forms = self._forms
-        return self._last >= 0 and bool(forms.open_end[self._last]) and bool(forms.joins[token])
-
-    def without_banned(self, logits: Any, keep: int = -1) -> Any:
-        """``logits``, or with a ban a copy with -inf for every token that would complete a banned run
-        and for every token of another alphabet (:attr:`WordForms.foreign`), the ban's other way out.
-
-        ``keep``: a token the run ban leaves alone, the model's own best one inside a word (see
-        :meth:`inside_word`): banned there, the model misspells the word to get round the ban, so the
-        word is finished as the model spells it; the next word of a copied run is still banned.
-
-        Where a banned word begins, the fragments it could be begun with are banned with it
-        (:meth:`WordForms.dodges`), so " iron" banned cannot come back as " ir" + "ons".
-        """
-        import numpy as np
-
-        if not self._key:
-            return logits
-        assert self._forms is not None
-        logits = np.array(logits, dtype=np.float32)
-        kept = float(logits[keep]) if keep >= 0 else 0.0
-        for form in self.banned.get(tuple(self._history[-self._key:]), ()):
-            logits[self._forms.tokens(form)] = -np.inf
-            logits[self._forms.dodges(form)] = -np.inf
-        if keep >= 0:
-            logits[keep] = kept
-        logits[self._forms.foreign] = -np.inf
-        return logits
-
-    def accept(self, token: int) -> None:
-        self._last = token
-        if self._key and self._forms is not None:
-            self._history.extend(self._forms.of([token]))
-        if self._grammar:
-            self._lib.llama_sampler_accept(self._grammar, token)
-        if self.guide is not None:
-            self.guide.read(token)
-
-    def __del__(self) -> None:
-        grammar, self._grammar = getattr(self, "_grammar", None), None
-        if grammar:
-            self._lib.llama_sampler_free(grammar)
-
-
-def guided_logits(logits: Any, contrast: Any, scale: float, plausible: float = 0.1) -> Any:
-    """Contrastive guidance: log p + scale x (log p - log q), over the plausible tokens only.
-
-    ``logits`` are the model's under its own prompt (p), ``contrast`` the same model's for the same
-    text so far under a contrasting prompt (q). Tokens the prompt makes likelier than the contrast
-    does gain, tokens the contrast prefers lose; with ``scale`` 0, or the same logits twice, the
-    order of the tokens is unchanged. Only tokens with p at least ``plausible`` x the best p may be
-    chosen: a token both prompts find unlikely can have a large ratio and would otherwise win
-    (the plausibility constraint of contrastive decoding, Li et al. 2023).
-    """
-    import numpy as np
-
-    p = np.asarray(logits, dtype=np.float32)
-    q = np.asarray(contrast, dtype=np.float32)
-    log_p = p - np.logaddexp.reduce(p)
-    log_q = q - np.logaddexp.reduce(q)
-    out = log_p + scale * (log_p - log_q)
-    # below every plausible token, in the model's own order: what the grammar allows is still chosen
-    # when it allows no plausible token
-    implausible = log_p < log_p.max() + math.log(plausible)
-    out[implausible] = log_p[implausible] - 1e4
-    return out
-
-
-def eval_after_kept_prefix(llm: Any, tokens: Sequence[int], then: Sequence[int] = ()) -> None:
-    """Evaluates ``tokens`` and then ``then`` in a plain ``Llama``, in one call, keeping the longest
-    prefix of ``tokens`` that it already holds.
-
-    The last of ``tokens`` is always evaluated again, so its logits are fresh afterwards.
-    """
-    kept = 0
-    for a, b in zip(llm.input_ids[: llm.n_tokens].tolist(), tokens, strict=False):
-        if a != b:
-            break
-        kept += 1
-    kept = min(kept, len(tokens) - 1)
-    llm.n_tokens = kept
-    llm.eval([*tokens[kept:], *then])
-
-
-class Guidance:
-    """A second llama.cpp context that reads the reply under a contrasting prompt.
-
-    The planner's persona guidance (``planner.persona_guidance``) gives each robot's reply, token by
-    token, the same model's logits for the same text under the opposite personality's prompt;
-    :func:`guided_logits` then favours what this robot's character makes likely and the opposite
-    character does not. The context is a plain ``Llama`` on the same model file (llama.cpp maps the
-    weights, so the two share them in memory) with its own KV cache, which keeps the longest common
-    prefix from one reply to the next: one guide per contrasting system prompt. ``scale`` is the
-    guidance of the reply being decoded (set by :meth:`LlamaCppChat.stream_after`).
-    """
-
-    def __init__(self, llm: Any, plausible: float = 0.1) -> None:
-        self._llm = llm
-        self.scale = 0.0
-        self.plausible = plausible
-        self.read_tokens = 0  # tokens read since begin (for tests)
-
-    def begin(self, tokens: Sequence[int]) -> None:
-        """Evaluates the contrasting prompt (and reply opening), reusing the prefix kept from before."""
-        eval_after_kept_prefix(self._llm, tokens)
-        self.read_tokens = 0
-
-    def apply(self, logits: Any) -> Any:
-        import llama_cpp
-        import numpy as np
-
-        pointer = llama_cpp.llama_get_logits_ith(self._llm._ctx.ctx, -1)
-        contrast = np.ctypeslib.as_array(pointer, shape=(len(logits),))
-        return guided_logits(logits, contrast, self.scale, self.plausible)
-
-    def read(self, token: int) -> None:
-        self._llm.eval([token])
-        self.read_tokens += 1
-
-    def close(self) -> None:
-        close = getattr(self._llm, "close", None)
-        if close is not None:
-            close()
-
-
-def _avoid_forms(texts: Sequence[str]) -> list[str]:
-    """Each text whole and each of its sentences alone: a sentence begins with a different token
-    after a space than at the start of a text."""
-    forms: list[str] = []
-    for text in texts:
-        forms.append(text)
-        forms.extend(s.strip() for s in re.findall(r"[^.!?]+[.!?]*", text)[1:] if s.strip())
-    return forms
 
 
 def _pieces(chunks: Any, text_of: Any) -> Iterator[str]:
@@ -606,13 +263,13 @@ class LlamaCppChat:
         schema's grammar accepts (llama.cpp aborts the process on a token its grammar rejects), which
         is why only fixed, tested openings are passed here.
 
-        ``avoid``: texts the continuation may not copy any run of :data:`AVOID_NGRAM` tokens from
+        ``avoid``: texts the continuation may not copy any run of ``decoding.AVOID_NGRAM`` tokens from
         (greedy decoding only). Each text is tokenized whole and sentence by sentence, so a copy
         that starts mid-line is caught as well as one that starts at a sentence.
 
         ``contrast`` and ``guidance`` (greedy decoding only): the same conversation under a contrasting
         system prompt, and how strongly the continuation is pushed away from what the model would
-        write there (:func:`guided_logits`; 0 is no guidance). See :class:`Guidance`. A contrast equal
+        write there (``decoding.guided_logits``; 0 is no guidance). See :class:`Guidance`. A contrast equal
         to ``messages`` is no guidance either: the reply is the unguided one, on every build.
         """
         if avoid and temperature != 0.0:
@@ -633,7 +290,7 @@ class LlamaCppChat:
                     forms = self._llm.word_forms
                     self._llm.banned = banned_ngrams(
                         [forms.of(self._llm.tokenize(t.encode("utf-8"), add_bos=False, special=False))
-                         for t in _avoid_forms(avoid)])
+                         for t in avoid_forms(avoid)])
                 if guided:
                     guide = self._guide(contrast[0].content if contrast else "")
                     guide.begin(self._render(contrast)[0] + opening)

@@ -1,8 +1,8 @@
-"""The n-gram ban the llama.cpp backend applies when a reply must not copy given lines."""
+"""The n-gram ban a greedy reply is decoded under when it must not copy given lines."""
 
 from __future__ import annotations
 
-from m2hri_edge.backends.llama_cpp import _avoid_forms, banned_ngrams
+from m2hri_edge.backends.decoding import avoid_forms, banned_ngrams
 
 
 def test_every_run_of_n_tokens_is_banned_after_its_first_n_minus_1():
@@ -17,5 +17,5 @@ def test_lines_shorter_than_n_ban_nothing():
 
 def test_each_sentence_is_also_tokenized_on_its_own():
     # a sentence's first word is a different token after a space than at the start of a text
-    forms = _avoid_forms(["I am sad. It hurts! Why?", "Hello"])
+    forms = avoid_forms(["I am sad. It hurts! Why?", "Hello"])
     assert forms == ["I am sad. It hurts! Why?", "It hurts!", "Why?", "Hello"]

@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
+from m2hri_edge.backends.decoding import guided_logits, word_edges
 from m2hri_edge.backends.fakes import PrefillReplayChat
-from m2hri_edge.backends.llama_cpp import _word_edges, guided_logits
 from m2hri_edge.config import PlannerConfig
 from m2hri_edge.personality import Personality, opposite, persona_block, style_rules
 from m2hri_edge.planning.planner import SPEECH_OPENING, Planner, PlanRequest
@@ -158,4 +158,4 @@ def test_the_session_pre_evaluates_each_robots_contrast_between_turns(library):
     (b"ing.", (True, False)),
 ])
 def test_word_edges_say_where_a_token_joins_and_leaves_a_word(piece, edges):
-    assert _word_edges(piece) == edges
+    assert word_edges(piece) == edges

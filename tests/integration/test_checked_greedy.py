@@ -82,7 +82,8 @@ def test_reply_strings_cannot_hold_a_raw_newline(chat_135m, twin_library, ci_con
 
     from llama_cpp import LlamaGrammar
 
-    from m2hri_edge.backends.llama_cpp import CheckedGreedy, schema_gbnf, schema_grammar
+    from m2hri_edge.backends.llama_cpp import schema_gbnf, schema_grammar
+    from m2hri_edge.backends.llama_sampling import CheckedGreedy
 
     planner = Planner(chat_135m, twin_library, ci_config.planner, n_ctx=2048, max_tokens=160)
     obs = Observation("Nova", 1, "alex", "Write two lines.")
@@ -112,7 +113,7 @@ def test_sampled_replies_keep_the_stock_sampler(chat_135m):
     """Only plain greedy decoding takes the checked path; temperature keeps llama.cpp's own chain."""
     from llama_cpp import LlamaGrammar
 
-    from m2hri_edge.backends.llama_cpp import CheckedGreedy
+    from m2hri_edge.backends.llama_sampling import CheckedGreedy
 
     grammar = LlamaGrammar.from_json_schema(json.dumps({"type": "object"}), verbose=False)
     llm = chat_135m._llm
@@ -153,7 +154,8 @@ def test_a_banned_run_is_banned_in_every_spelling_of_its_words(chat_05b):
     "two hours per podcast episode": the same words as other tokens (no space, capitalised)."""
     import math
 
-    from m2hri_edge.backends.llama_cpp import CheckedGreedy, banned_ngrams
+    from m2hri_edge.backends.decoding import banned_ngrams
+    from m2hri_edge.backends.llama_sampling import CheckedGreedy
 
     llm = chat_05b._llm
     forms = llm.word_forms
@@ -171,7 +173,7 @@ def test_a_banned_run_is_banned_in_every_spelling_of_its_words(chat_05b):
             for t in tokens(written):
                 sampler.accept(t)
             logits = [0.0] * llm.n_vocab()
-            return any(math.isinf(sampler.without_banned(logits)[t]) for t in tokens(candidate)[:1])
+            return any(math.isinf(sampler.ban.without_banned(logits)[t]) for t in tokens(candidate)[:1])
 
         assert blocked("Twohours", " per") and blocked(" Two hours", " per") and blocked("two hours", "per")
         assert not blocked("Two days", " per") and not blocked("Twohours", " in")
@@ -180,14 +182,14 @@ def test_a_banned_run_is_banned_in_every_spelling_of_its_words(chat_05b):
         sampler = CheckedGreedy(llm._model.vocab, llm.n_vocab(), None, can, forms)
         for t in tokens("I can\u2019t"):
             sampler.accept(t)
-        assert math.isinf(sampler.without_banned([0.0] * llm.n_vocab())[tokens(" stop")[0]])
+        assert math.isinf(sampler.ban.without_banned([0.0] * llm.n_vocab())[tokens(" stop")[0]])
         # nor glue the next word on with an underscore (the 0.5B's "bus_routes" for a banned "bus routes")
         routes = banned_ngrams([forms.of(tokens("I'm interested in ranking bus routes in town."))])
         sampler = CheckedGreedy(llm._model.vocab, llm.n_vocab(), None, routes, forms)
         for t in tokens("ranking bus"):
             sampler.accept(t)
         assert tokens(" bus_routes")[1:] == tokens("_routes")
-        assert math.isinf(sampler.without_banned([0.0] * llm.n_vocab())[tokens("_routes")[0]])
+        assert math.isinf(sampler.ban.without_banned([0.0] * llm.n_vocab())[tokens("_routes")[0]])
         # nor can it write around the ban in another alphabet ("human评", "a课堂", "Amара")
         assert blocked("human", "评") and blocked("a", "课堂") and blocked("Am", "ара")
         assert not blocked("a", " caf\u00e9") and not blocked("human", " rating")
@@ -201,7 +203,8 @@ def test_the_ban_lets_the_model_finish_a_word_it_has_begun(chat_05b):
 
     import numpy as np
 
-    from m2hri_edge.backends.llama_cpp import CheckedGreedy, banned_ngrams
+    from m2hri_edge.backends.decoding import banned_ngrams
+    from m2hri_edge.backends.llama_sampling import CheckedGreedy
 
     llm = chat_05b._llm
     forms = llm.word_forms
@@ -226,17 +229,17 @@ def test_the_ban_lets_the_model_finish_a_word_it_has_begun(chat_05b):
 
         sampler = sampler_after("Extreme iron")
         logits = preferring(ing)
-        assert sampler.inside_word(ing)
-        assert math.isinf(sampler.without_banned(logits)[ing])  # the run itself is banned
-        assert sampler.without_banned(logits, keep=ing)[ing] == 10.0  # but the word may be finished
+        assert sampler.ban.inside_word(ing)
+        assert math.isinf(sampler.ban.without_banned(logits)[ing])  # the run itself is banned
+        assert sampler.ban.without_banned(logits, keep=ing)[ing] == 10.0  # but the word may be finished
         sampler.accept(ing)
-        assert not sampler.inside_word(tokens(" can")[0])
-        assert math.isinf(sampler.without_banned(preferring(tokens(".")[0]))[tokens(".")[0]])
+        assert not sampler.ban.inside_word(tokens(" can")[0])
+        assert math.isinf(sampler.ban.without_banned(preferring(tokens(".")[0]))[tokens(".")[0]])
         # the model's own best is a new word: no way round the ban by gluing it on ("Twohours")
         sampler = sampler_after("Ironing. Two")
         logits = preferring(spaced, hours)
-        assert not sampler.inside_word(spaced)
-        out = sampler.without_banned(logits)
+        assert not sampler.ban.inside_word(spaced)
+        out = sampler.ban.without_banned(logits)
         assert math.isinf(out[spaced]) and math.isinf(out[hours])
 
 
@@ -244,7 +247,8 @@ def test_the_ban_reaches_the_fragments_a_banned_word_could_be_begun_with(chat_05
     """Banned " iron" where the word begins ("! Extreme ironing can" was said), the 1.5B wrote " ir" + "ons" + "ing"."""
     import math
 
-    from m2hri_edge.backends.llama_cpp import CheckedGreedy, banned_ngrams
+    from m2hri_edge.backends.decoding import banned_ngrams
+    from m2hri_edge.backends.llama_sampling import CheckedGreedy
 
     llm = chat_05b._llm
     forms = llm.word_forms
@@ -260,7 +264,7 @@ def test_the_ban_reaches_the_fragments_a_banned_word_could_be_begun_with(chat_05
             sampler = CheckedGreedy(llm._model.vocab, llm.n_vocab(), None, banned, forms)
             for t in tokens(written):
                 sampler.accept(t)
-            return sampler.without_banned([0.0] * llm.n_vocab())
+            return sampler.ban.without_banned([0.0] * llm.n_vocab())
 
         after = out_after("Oh! Extreme")
         assert math.isinf(after[iron]) and math.isinf(after[ir])

@@ -51,7 +51,8 @@ def test_the_guide_sees_the_prompt_as_the_model_does_within_the_stated_tolerance
     import llama_cpp
     import numpy as np
 
-    from m2hri_edge.backends.llama_cpp import Guidance, eval_after_kept_prefix, guided_logits
+    from m2hri_edge.backends.decoding import guided_logits
+    from m2hri_edge.backends.llama_sampling import Guidance, eval_after_kept_prefix
 
     _, _, _, messages = _prepared(chat_135m, twin_library, ci_config)
     tokens = chat_135m._render(messages)[0] + chat_135m._llm.tokenize(SPEECH_OPENING.encode(), add_bos=False)
@@ -128,12 +129,12 @@ def test_a_warmed_contrast_is_kept_for_the_next_reply(chat_135m, twin_library, c
 
 
 def test_inside_a_word_the_model_spells_as_it_would_unguided(chat_135m, twin_library, ci_config, monkeypatch):
-    from m2hri_edge.backends import llama_cpp as backend
+    from m2hri_edge.backends import decoding, llama_sampling
 
     planner, max_tokens, schema, messages = _prepared(chat_135m, twin_library, ci_config)
     contrast = planner.contrast("Nova", BLUNT, messages)
     steps = []  # (inside a word, the model's own best token, the guide was asked)
-    inside_word, apply = backend.CheckedGreedy.inside_word, backend.Guidance.apply
+    inside_word, apply = decoding.CopyBan.inside_word, llama_sampling.Guidance.apply
 
     def recorded_inside_word(self, token):
         inside = inside_word(self, token)
@@ -144,8 +145,8 @@ def test_inside_a_word_the_model_spells_as_it_would_unguided(chat_135m, twin_lib
         steps[-1][2] = True
         return apply(self, logits)
 
-    monkeypatch.setattr(backend.CheckedGreedy, "inside_word", recorded_inside_word)
-    monkeypatch.setattr(backend.Guidance, "apply", recorded_apply)
+    monkeypatch.setattr(decoding.CopyBan, "inside_word", recorded_inside_word)
+    monkeypatch.setattr(llama_sampling.Guidance, "apply", recorded_apply)
     reply = "".join(chat_135m.stream_after(SPEECH_OPENING, messages, schema=schema, max_tokens=max_tokens,
                                            contrast=contrast, guidance=3.0))
     main = chat_135m._llm
