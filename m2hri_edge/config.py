@@ -188,6 +188,8 @@ class PlannerConfig:
     # how recalled memories about the present user read in the prompt: "second", as the robot would say
     # them to the user ("Your dog is called Pepper."), or "third", naming the user ("Ruth's dog ...")
     memory_person: Literal["second", "third"] = "second"
+    # an answer from memory to a question about the user alone begins with "You" (speech-first backends)
+    answer_lead: bool = True
 
 
 @dataclass(frozen=True)

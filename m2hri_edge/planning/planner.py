@@ -34,6 +34,7 @@ from m2hri_edge.planning.requests import describe, place
 from m2hri_edge.planning.retries import Retry, ask_again, budget_key, describe_retry, remind, shown_its_reply
 from m2hri_edge.planning.speech import (
     action_without_cut_sentence,
+    answer_lead,
     drop_echoed_sentences,
     echoed,
     memory_focus,
@@ -365,7 +366,7 @@ class Planner:
         if dispatch is not None and isinstance(self.chat, StreamingChat):
             request, notes = _placed(request, lambda done, a: dispatch(a))
             turn, messages = self._turn(name, personality, request, streamed=True)
-            return self._attempts(turn, _Try(messages, opening=self.speech_opening()), notes,
+            return self._attempts(turn, _Try(messages, opening=self._opening(turn)), notes,
                                   lambda state, allows: self._streamed(turn, state, allows, dispatch))
         request, notes = _placed(request, lambda done, a: _first_rejection(review, (*done, a)))
         turn, messages = self._turn(name, personality, request, streamed=False)
@@ -485,6 +486,14 @@ class Planner:
             log.warning("%s: twin rejected the replanned policy; keeping only speech", turn.name)
             return _Attempt(speech_only, text, notes, failed=True)
         return _Attempt(actions, text, notes)
+
+    def _opening(self, turn: _Turn) -> str:
+        """The speech-first opening, led by "You" for an answer from memory about the user alone
+        (``planner.answer_lead``; speech.answer_lead): the model then speaks to the user, not as them."""
+        opening = self.speech_opening()
+        if opening and turn.keys and self.cfg.answer_lead:
+            return opening + answer_lead(turn.request.observation.text)
+        return opening
 
     def speech_opening(self) -> str:
         """The opening the reply is continued from, or "" when it is generated as a whole.

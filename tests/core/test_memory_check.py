@@ -32,6 +32,7 @@ class Dispatched(list):
 
 def make(chat, library, **cfg) -> Planner:
     cfg.setdefault("memory_person", "third")  # the checks' logic; the second person has its own tests
+    cfg.setdefault("answer_lead", False)  # scripted replies; the lead has its own tests
     return Planner(chat, library, PlannerConfig(**cfg), n_ctx=2048, max_tokens=200)
 
 
@@ -536,3 +537,15 @@ def test_an_answer_about_the_user_opens_with_you(words, lead):
     from m2hri_edge.planning.speech import answer_lead
 
     assert answer_lead(words) == lead
+
+
+def test_an_answer_from_memory_about_the_user_is_begun_with_you(library):
+    opening = '{"actions": [{"do": "speak", "text": "'
+    chat = PrefillReplayChat([policy(say("Your favourite food is ramen, so ramen it is!"))])
+    p = make(chat, library, answer_lead=True).plan("Nova", NOVA, ask("What should I eat tonight?"), dispatch=Dispatched())
+    assert chat.prefilled == [opening + "You"] and p.speech.startswith("Your favourite food is ramen")
+    # about "we", or with nothing recalled that the reply must use, the model begins as it likes
+    chat = PrefillReplayChat([policy(say("Ramen, of course!"))] * 2)
+    make(chat, library, answer_lead=True).plan("Nova", NOVA, ask("What should we eat tonight?"), dispatch=Dispatched())
+    make(chat, library, answer_lead=True).plan("Nova", NOVA, ask("What should I eat tonight?", ()), dispatch=Dispatched())
+    assert chat.prefilled == [opening, opening]

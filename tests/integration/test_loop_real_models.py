@@ -257,6 +257,7 @@ def test_replies_continued_from_the_speech_opening_fit_every_schema_the_planner_
 
     from m2hri_edge.config import Personality, PlannerConfig
     from m2hri_edge.planning.planner import AFTER_REFUSAL, SPEECH_OPENING, Planner, PlanRequest
+    from m2hri_edge.planning.speech import ANSWER_LEAD
     from m2hri_edge.types import Observation
 
     request = PlanRequest(Observation("Nova", 1, "alex", "Do you like music?"), (), "", ("Orion",))
@@ -272,7 +273,8 @@ def test_replies_continued_from_the_speech_opening_fit_every_schema_the_planner_
             for opening in (
                 SPEECH_OPENING,
                 SPEECH_OPENING + AFTER_REFUSAL,
-            ):  # the first try, a refusal's retry
+                SPEECH_OPENING + ANSWER_LEAD,
+            ):  # the first try, a refusal's retry, an answer about the user from memory
                 text = "".join(chat.stream_after(opening, messages, schema=schema, max_tokens=tokens))
                 assert text.startswith(opening) and len(text) > len(opening)
                 # the opening's last word and the model's next are one space apart ("Well,  I" was written)
