@@ -212,8 +212,8 @@ class Planner:
         situation.extend(obs.notes)
         user = display_name(obs.user_id)
         situation.extend(_doing(request, user))
-        said = f", as you would say it to {user}" if self.cfg.memory_person == "second" else ""
-        head = [f"What you remember about {user}{said}:\n{request.memories}"] if request.memories else []
+        # the header stays short: a longer one ("..., as you would say it to Ben:") was recited as the answer
+        head = [f"What you remember about {user}:\n{request.memories}"] if request.memories else []
         context = list(request.context)
         words = obs.text or "(silence)"
         if context and context[-1].split(": ", 1)[-1] == words:
