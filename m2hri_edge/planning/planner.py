@@ -593,7 +593,8 @@ def _doing(request: PlanRequest, user: str) -> list[str]:
     lines = []
     if request.requested:
         doing = ", then ".join(describe(a) for a in request.requested)
-        lines.append(f"You are doing what {user} asked: {doing}. Say a short line that goes with it.")
+        lines.append(f"{user} asked you to do it and you are {doing} now. Say one short sentence about it, "
+                     f"as the one {doing}, in your own words.")
     if request.refused:
         lines.append(f"You cannot do this right now: {', '.join(describe(a) for a in request.refused)}. "
                      "Say so briefly.")

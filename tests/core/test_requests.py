@@ -164,7 +164,7 @@ def test_the_requested_action_is_performed_whatever_the_model_writes(library):
     p = planner.plan("Orion", ORION, plan_request("Orion, do a shrug for me.", [shrug]))
     assert p.actions[0] == shrug and p.speech
     prompt = chat.calls[0]["messages"][-1].content
-    assert "You are doing what Alex asked: shrugging." in prompt
+    assert "Alex asked you to do it and you are shrugging now." in prompt
 
 
 def test_the_model_repeating_the_request_does_not_do_it_twice(library):
