@@ -19,7 +19,7 @@ import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
-from m2hri_edge.coordination.addressing import find_addressing, normalize
+from m2hri_edge.coordination.addressing import find_addressing, name_similarity, normalize
 from m2hri_edge.planning.actions import ActionLibrary
 from m2hri_edge.types import Action
 
@@ -181,20 +181,16 @@ def _spans(sentence: str, library: ActionLibrary) -> list[tuple[int, int, Action
             if any(s < m.end() and m.start() < e for s, e, _ in found):
                 continue
             action = build(m)
-            if action is not None and _in_library(action, library):
-                found.append((m.start(), m.end(), _clip(action, library)))
+            if action is None:
+                continue
+            action = _clip(action, library)
+            if not library.validate([action]):  # a gesture or posture this library lacks is not asked for
+                found.append((m.start(), m.end(), action))
     return sorted(found, key=lambda f: f[0])
 
 
-def _in_library(action: Action, library: ActionLibrary) -> bool:
-    if action.name == "gesture":
-        return action.params["name"] in library.gestures
-    if action.name == "posture":
-        return action.params["name"] in library.postures
-    return action.name in library.specs
-
-
 def _clip(action: Action, library: ActionLibrary) -> Action:
+    """``action`` with its numbers moved into the library's bounds ("walk 9 meters" walks as far as allowed)."""
     bounds = library.bounds.get(action.name)
     if not bounds:
         return action
@@ -236,35 +232,32 @@ def find_requests(text: str, library: ActionLibrary, names: Mapping[str, Sequenc
     for m in _SENTENCE.finditer(text):
         sentence = m.group()
         addressing = find_addressing(sentence, names, threshold)
+        heard = _heard_names(sentence, addressing.named, names, threshold)
         if addressing.everyone:
             agents = tuple(names)
         elif addressing.vocative:
             agents = addressing.vocative
-        elif actors := _actors(sentence, addressing.named, names):
+        elif actors := _actors(sentence, heard):
             agents = actors
-        heard = _heard_names(sentence, addressing.named, names)
-        out.extend(ActionRequest(action, phrase, agents) for action, phrase in sentence_requests(sentence, library, heard))
+        words = [w for ws in heard.values() for w in ws]
+        out.extend(ActionRequest(action, phrase, agents) for action, phrase in sentence_requests(sentence, library, words))
     return out
 
 
-def _heard_names(sentence: str, named: Mapping[str, float], names: Mapping[str, Sequence[str]]) -> list[str]:
-    """The words of ``sentence`` that were heard as robot names (exact or as ASR spelt them)."""
-    from m2hri_edge.coordination.addressing import name_similarity
-
+def _heard_names(sentence: str, named: Mapping[str, float], names: Mapping[str, Sequence[str]],
+                 threshold: float) -> dict[str, list[str]]:
+    """Per robot named, the words of ``sentence`` heard as its name (exact or as ASR spelt them)."""
     words = re.findall(r"[A-Za-z']+", sentence)
-    heard: list[str] = []
-    for agent in named:
-        for alias in names.get(agent, (agent,)):
-            heard.extend(w for w in words if name_similarity(w.lower(), alias.lower()) >= 0.78)
-    return heard
+    return {agent: [w for alias in names.get(agent, (agent,)) for w in words
+                    if name_similarity(w.lower(), alias.lower()) >= threshold] for agent in named}
 
 
-def _actors(sentence: str, named: Mapping[str, float], names: Mapping[str, Sequence[str]]) -> tuple[str, ...]:
+def _actors(sentence: str, heard: Mapping[str, Sequence[str]]) -> tuple[str, ...]:
     """Robots named as the ones to act ("Can Orion bow?"), not merely mentioned ("wave to Orion")."""
     lowered = normalize(sentence)
     out = []
-    for agent in named:
-        for word in _heard_names(sentence, {agent: 1.0}, names):
+    for agent, words in heard.items():
+        for word in words:
             at = lowered.find(word.lower())
             if at >= 0 and _THIRD_PERSON.search(lowered[:at]):
                 out.append(agent)
