@@ -53,11 +53,10 @@ _THE_USER = re.compile(r"\b[Tt]he user\b")
 _INVERTED = re.compile(r"\b(do|don't|am|have|haven't|was|did|didn't|can|could|will|would|should)\s+I\b", re.I)
 # "I" then its verb, perhaps after adverbs: "I really love" -> "Ruth really loves"; the word "I" only, not
 # the capital that opens "In", "It", "If" or a name put in before it ("Ines" became "Inesnes")
-_SUBJECT = re.compile(
-    r"\bI\b((?:\s+(?:really|also|just|always|usually|often|never|mostly|absolutely|honestly|totally|"
-    r"actually|still|sometimes|rarely|especially|truly|definitely|mainly|generally|normally|even))*)"
-    r"(?:\s+([A-Za-z][A-Za-z']*))?"
-)
+# adverbs between a subject and its verb, which the verb agrees across ("I really love", "the user now lives")
+_ADVERBS = (r"(?:\s+(?:really|also|just|always|usually|often|never|mostly|absolutely|honestly|totally|"
+            r"actually|still|now|sometimes|rarely|especially|truly|definitely|mainly|generally|normally|even))*")
+_SUBJECT = re.compile(rf"\bI\b({_ADVERBS})(?:\s+([A-Za-z][A-Za-z']*))?")
 _SAME_FORM = {
     "can",
     "could",
@@ -343,8 +342,6 @@ _YOU_FORMS = (
     (re.compile(r"\bI\b"), "you"),
 )
 _BE_TO_YOU = {"is": "are", "was": "were", "has": "have", "does": "do"}
-_ADVERBS = (r"(?:\s+(?:really|also|just|always|usually|often|never|mostly|absolutely|honestly|totally|still|now|"
-            r"sometimes|especially))*")
 
 
 # a capitalized word and a comma that open the user's words are the robot addressed ("Nova, my dog ..."),

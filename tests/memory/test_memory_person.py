@@ -21,6 +21,7 @@ SHARED = MemoryHit("The robots meet at noon", "semantic", 0.7, {"user_id": "__sh
     ("The user watches hockey", "you watch hockey."),
     ("The user was born in Osaka", "you were born in Osaka."),
     ("The user supports Celtic", "you support Celtic."),
+    ("The user rarely eats meat", "you rarely eat meat."),
 ])
 def test_facts_about_the_user_are_said_to_them(fact, said):
     assert fact_to_user(fact) == said
@@ -61,3 +62,9 @@ def test_the_robot_addressed_is_not_part_of_what_the_user_told():
     assert "You told me: your cat is called Mochi." in render_hits([hit], person="second")
     well = MemoryHit('marta said: "Well, my cat is called Mochi."', "episodic", 0.8, {"user_id": "marta"})
     assert "You told me: Well, your cat is called Mochi." in render_hits([well], person="second")
+
+
+def test_the_third_person_agrees_across_the_same_adverbs():
+    from m2hri_edge.memory.records import third_person
+
+    assert third_person("I now live in Lyon", "Ruth") == "Ruth now lives in Lyon"
