@@ -11,7 +11,7 @@ import re
 from collections.abc import Sequence
 
 from m2hri_edge.memory.lexical import stem, tokenize
-from m2hri_edge.memory.records import introduction
+from m2hri_edge.memory.records import FIRST_PERSON, introduction
 from m2hri_edge.planning.stream import without_cut_sentence
 from m2hri_edge.types import Action
 
@@ -238,7 +238,6 @@ def uses_memory(speech: str, keys: frozenset[str]) -> bool:
     return any((w := _key(t)) in keys or any(w.startswith(k) for k in long) for t in tokenize(speech))
 
 
-_ME = re.compile(r"\b(?:I|me|my|mine|myself)\b|\bI'(?:m|ve|d|ll)\b")
 _US = re.compile(r"\b(?:we|us|our|ours|let's)\b", re.I)
 # what an answer about the user opens with, so that the model goes on speaking to the user
 ANSWER_LEAD = "You"
@@ -251,4 +250,4 @@ def answer_lead(words: str) -> str:
     Korean."); begun with "You", the same model says the user's fact to the user. A question about
     "we" or "us" is left to the model.
     """
-    return ANSWER_LEAD if _ME.search(words) and not _US.search(words) else ""
+    return ANSWER_LEAD if FIRST_PERSON.search(words) and not _US.search(words) else ""

@@ -528,6 +528,7 @@ def test_a_recalled_reply_said_again_is_kept_where_it_uses_the_memory(library):
 @pytest.mark.parametrize(("words", "lead"), [
     ("Which language am I learning?", "You"),
     ("Do you remember my pet's name?", "You"),
+    ("My pet's name, do you remember it?", "You"),
     ("What should I order tonight?", "You"),
     ("Which team should we cheer for at the weekend?", ""),
     ("Let's pick a film for me.", ""),
