@@ -190,6 +190,9 @@ class PlannerConfig:
     memory_person: Literal["second", "third"] = "second"
     # an answer from memory to a question about the user alone begins with "You" (speech-first backends)
     answer_lead: bool = True
+    # ... and with the one recalled fact it is about, said to the user ("Your sister's name is Klara."),
+    # when the recall is unambiguous; the model adds its own words after it
+    fact_lead: bool = True
 
 
 @dataclass(frozen=True)

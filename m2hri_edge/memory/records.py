@@ -80,6 +80,10 @@ _SAME_FORM = {
     "had",
     "hadn't",
 }
+# past forms that do not end in -ed: the same after any subject ("I grew up" -> "Ruth grew up")
+_IRREGULAR_PAST = frozenset("""grew went came saw took made got gave told said knew thought found left felt became
+    began ran wrote drove bought brought ate drank met sang swam spoke broke chose fell flew forgot held kept
+    lost paid sat slept spent stood taught understood won wore""".split())
 # irregular third-person forms, after "I" and before it in a question ("am I" -> "is Ruth")
 _VERB_FORMS = {"do": "does", "don't": "doesn't", "am": "is", "have": "has", "haven't": "hasn't", "go": "goes"}
 
@@ -88,7 +92,7 @@ def _third_person_verb(verb: str) -> str:
     low = verb.lower()
     if low in _VERB_FORMS:
         return _VERB_FORMS[low]
-    if low in _SAME_FORM or low.endswith("ed") or "'" in low:
+    if low in _SAME_FORM or low in _IRREGULAR_PAST or low.endswith("ed") or "'" in low:
         return verb
     if re.search(r"(s|sh|ch|x|z|o)$", low):
         return verb + "es"

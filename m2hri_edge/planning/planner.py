@@ -35,6 +35,7 @@ from m2hri_edge.planning.retries import Retry, ask_again, budget_key, describe_r
 from m2hri_edge.planning.speech import (
     action_without_cut_sentence,
     answer_lead,
+    fact_lead,
     drop_echoed_sentences,
     echoed,
     memory_focus,
@@ -488,12 +489,16 @@ class Planner:
         return _Attempt(actions, text, notes)
 
     def _opening(self, turn: _Turn) -> str:
-        """The speech-first opening, led by "You" for an answer from memory about the user alone
-        (``planner.answer_lead``; speech.answer_lead): the model then speaks to the user, not as them."""
+        """The speech-first opening of an answer from memory about the user alone (``planner.answer_lead``):
+        the one recalled fact it is about, said to the user (``planner.fact_lead``; speech.fact_lead), else
+        "You" (speech.answer_lead): the model then goes on speaking to the user, not as them."""
         opening = self.speech_opening()
-        if opening and turn.keys and self.cfg.answer_lead:
-            return opening + answer_lead(turn.request.observation.text)
-        return opening
+        if not (opening and turn.keys and self.cfg.answer_lead):
+            return opening
+        words, request = turn.request.observation.text, turn.request
+        names = [request.observation.user_id, turn.name, *request.others]
+        fact = fact_lead(self._focus(request), turn.user, words, names) if self.cfg.fact_lead else ""
+        return opening + (json.dumps(fact + " ", ensure_ascii=False)[1:-1] if fact else answer_lead(words))
 
     def speech_opening(self) -> str:
         """The opening the reply is continued from, or "" when it is generated as a whole.

@@ -11,7 +11,7 @@ import re
 from collections.abc import Sequence
 
 from m2hri_edge.memory.lexical import stem, tokenize
-from m2hri_edge.memory.records import FIRST_PERSON, introduction
+from m2hri_edge.memory.records import FIRST_PERSON, fact_to_user, introduction
 from m2hri_edge.planning.stream import without_cut_sentence
 from m2hri_edge.types import Action
 
@@ -251,3 +251,35 @@ def answer_lead(words: str) -> str:
     "we" or "us" is left to the model.
     """
     return ANSWER_LEAD if FIRST_PERSON.search(words) and not _US.search(words) else ""
+
+
+# the longest recalled statement an answer begins with: a longer one is told in the model's own words
+FACT_LEAD_MAX_WORDS = 16
+# the first person left in a statement (the user's "our rabbit"), which the robot would say as its own
+_OWN_WORDS = re.compile(r"\b(?:I|I'm|I've|I'd|I'll|me|my|mine|myself|we|we're|us|our|ours)\b", re.I)
+_TOLD = re.compile(r"^you told me:\s*", re.I)
+
+
+def fact_lead(focus: Sequence[str], user: str, words: str, names: Sequence[str] = ()) -> str:
+    """The recalled statement an answer about the user alone begins with, said to the user, or "".
+
+    ``focus`` holds the statements nearest the question, nearest first (:func:`memory_focus`); the lead
+    is the nearest one when the others say nothing it does not (a fact and the episode it came from),
+    so an ambiguous recall is left to the model. Asked "What's my sibling called?", "Your sister's name
+    is Klara." rather than the model's "You're my sibling, Kofi." ``names`` (the user's and the robots')
+    must not be in it, nor the first person: a statement the second person cannot be made of is skipped.
+    """
+    if not focus or not answer_lead(words):
+        return ""
+    first = memory_words(focus[:1], words, names)
+    if not first or any(memory_words([s], words, names) - first for s in focus[1:]):
+        return ""
+    said = fact_to_user(focus[0], user)
+    told = _TOLD.match(said)
+    inner = said[told.end():] if told else said
+    named = {n.casefold() for n in (user, *names) if n}
+    if (len(said.split()) > FACT_LEAD_MAX_WORDS or _OWN_WORDS.search(inner) or len(_sentences(inner)) != 1
+            or named & {w.casefold() for w in re.findall(r"[A-Za-z]+", inner)}):
+        return ""
+    said = f"You told me {inner}" if told else inner
+    return said[:1].upper() + said[1:]

@@ -550,3 +550,45 @@ def test_an_answer_from_memory_about_the_user_is_begun_with_you(library):
     make(chat, library, answer_lead=True).plan("Nova", NOVA, ask("What should we eat tonight?"), dispatch=Dispatched())
     make(chat, library, answer_lead=True).plan("Nova", NOVA, ask("What should I eat tonight?", ()), dispatch=Dispatched())
     assert chat.prefilled == [opening, opening]
+
+
+@pytest.mark.parametrize(("focus", "words", "lead"), [
+    (["Ines's favourite food is ramen"], "What should I eat tonight?", "Your favourite food is ramen."),
+    (['Ines said: "Ines grew up in Lisbon."', "Ines grew up in Lisbon."], "Where did I grow up?",
+     "You told me you grew up in Lisbon."),
+    (["Nairobi is where Ines was born and raised."], "Do you remember where I'm from?",
+     "Nairobi is where you were born and raised."),
+    (["Ines's brother Kwame lives nearby."], "What's my sibling called?", "Your brother Kwame lives nearby."),
+    # two recalled statements that say different things: the model chooses
+    (["Ines's favourite food is ramen", "Ines's favourite colour is orange"], "What do I like?", ""),
+    (["Our rabbit's name is Biscuit."], "What's my pet called?", ""),  # "our" would be the robot's
+    (["Ines told Nova about Orion's sister."], "What's my sibling called?", ""),  # names a robot
+    (["Ines's favourite food is ramen"], "What should we eat tonight?", ""),  # about "we": no lead
+    ([], "What should I eat tonight?", ""),
+    (["Ines has been learning to play the cello with a teacher from the conservatory every Tuesday "
+      "evening for years."], "Which instrument do I play?", ""),  # too long to say as it is
+])
+def test_an_answer_from_memory_begins_with_the_one_recalled_fact(focus, words, lead):
+    from m2hri_edge.planning.speech import fact_lead
+
+    assert fact_lead(focus, "Ines", words, ["ines", "Nova", "Orion"]) == lead
+
+
+def test_the_planner_begins_the_answer_with_the_fact_nearest_the_question(library):
+    opening = '{"actions": [{"do": "speak", "text": "'
+    reply = policy(say("Your favourite food is ramen. Shall we find a ramen bar?"))
+    chat = PrefillReplayChat([reply])
+    request = ask("What should I eat tonight?")
+    near = PlanRequest(request.observation, (), request.memories, ("Orion",), request.stated, (0.62, 0.31))
+    p = make(chat, library, answer_lead=True).plan("Nova", NOVA, near, dispatch=Dispatched())
+    assert chat.prefilled == [opening + "Your favourite food is ramen. "]
+    assert p.speech.startswith("Your favourite food is ramen.")
+    # both statements equally near: the recall is ambiguous, so only "You"
+    chat = PrefillReplayChat([policy(say("You love ramen and orange things!"))])
+    even = PlanRequest(request.observation, (), request.memories, ("Orion",), request.stated, (0.5, 0.49))
+    make(chat, library, answer_lead=True).plan("Nova", NOVA, even, dispatch=Dispatched())
+    assert chat.prefilled == [opening + "You"]
+    # planner.fact_lead off: "You" as before
+    chat = PrefillReplayChat([policy(say("You love ramen!"))])
+    make(chat, library, answer_lead=True, fact_lead=False).plan("Nova", NOVA, near, dispatch=Dispatched())
+    assert chat.prefilled == [opening + "You"]

@@ -68,3 +68,11 @@ def test_the_third_person_agrees_across_the_same_adverbs():
     from m2hri_edge.memory.records import third_person
 
     assert third_person("I now live in Lyon", "Ruth") == "Ruth now lives in Lyon"
+
+
+def test_a_past_form_without_ed_is_the_same_after_any_subject():
+    from m2hri_edge.memory.records import third_person
+
+    assert third_person("I grew up in Lisbon and went to school there.", "Marta") == \
+        "Marta grew up in Lisbon and went to school there."
+    assert third_person("I read everything by Toni Morrison.", "Marta") == "Marta reads everything by Toni Morrison."
