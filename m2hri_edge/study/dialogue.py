@@ -65,6 +65,22 @@ class Dialogue:
 _MOTIONS = frozenset({"gesture", "posture", "head", "walk_to", "turn"})
 
 
+@dataclass(frozen=True)
+class Finding:
+    """One flagged line; ``line.speech`` is "" when the robot said nothing."""
+
+    check: str
+    line: RobotLine
+    reason: str
+
+
+@dataclass(frozen=True)
+class CheckResult:
+    check: str
+    checked: int
+    findings: tuple[Finding, ...]
+
+
 def load_dialogue(path: str | Path) -> Dialogue:
     """Reads a transcript written by ``m2hri run`` (or the study runner).
 

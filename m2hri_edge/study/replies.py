@@ -16,8 +16,8 @@ from pathlib import Path
 from typing import Any
 
 from m2hri_edge.datafiles import numbered_jsonl
-from m2hri_edge.study.dialogue import Dialogue, TranscriptError, load_dialogue
-from m2hri_edge.study.reply_checks import CHECKS, RUNNERS, CheckResult, Finding
+from m2hri_edge.study.dialogue import CheckResult, Dialogue, Finding, TranscriptError, load_dialogue
+from m2hri_edge.study.reply_checks import CHECKS, RUNNERS
 
 
 def check_dialogues(dialogues: Iterable[Dialogue], checks: Sequence[str] = CHECKS) -> dict[str, CheckResult]:

@@ -235,3 +235,23 @@ def test_the_command_prints_rates_and_writes_json(tmp_path: Path, capsys: pytest
         "checked": 1, "flagged": 1, "rate": 1.0,
         "lines": [{"file": "t.jsonl", "turn": 1, "agent": "Nova", "speech": "Hello, Alex!",
                    "reason": "asked to 'wave'; performed no motion"}]}
+
+
+@pytest.mark.parametrize(("speech", "asked", "gives"), [
+    ("I'd appreciate it if you could nod.", "Orion, I'd like you to nod.", "you could nod"),
+    ("Thank you for standing up, Greta!", "Nova, stand up please.", "thank you for standing"),
+    ("Wow! I can't wait to see you celebrate.", "Nova, let me see you celebrate.", "you celebrate"),
+    ("I'm glad you're nodding.", "Noah, please nod.", "you're nodding"),
+    ("I'd love to see Greta wave!", "Nova, show me a wave.", "greta wave"),
+    # the robot is the one doing it
+    ("Sure, I'll wave for you!", "Nova, can you wave?", ""),
+    ("I'm showing you a wave.", "Orion, show me a wave!", ""),
+    ("Of course! I'm nodding, as you asked.", "Orion, can you nod for me?", ""),
+    ("Would you like me to bow again?", "Orion, please bow.", ""),
+    ("Thanks for asking! Here is my bow.", "Orion, please bow.", ""),
+    ("I bow to you, Greta.", "Orion, please bow.", ""),
+])
+def test_a_robot_that_gives_the_user_the_requested_action_is_found(speech, asked, gives):
+    from m2hri_edge.study.reply_requests import _requested_keys, gives_user_the_action
+
+    assert gives_user_the_action(speech, _requested_keys(asked), ["greta"]) == gives
