@@ -11,6 +11,7 @@ from collections.abc import Callable, Sequence
 
 from m2hri_edge.personality import Behaviour, character_violations, scrub
 from m2hri_edge.planning.actions import MOTION_ACTIONS, ActionLibrary
+from m2hri_edge.planning.requests import gives_user, without_user_part
 from m2hri_edge.planning.retries import Retry, describe_retry
 from m2hri_edge.planning.speech import drop_echoed_sentences, is_echo, repaired, uses_memory
 from m2hri_edge.planning.stream import Piece
@@ -79,12 +80,13 @@ class StreamChecks:
                 self.echoed = True
                 # retried at once: left to the end of the reply, a later gesture would go out alone
                 return self._fail("character", ["echo"]) if not self._said else None
-            broken = character_violations(str(kept.params["text"]))
+            said = str(kept.params["text"])
+            broken = character_violations(said) + gives_user(said, self.placed)
             if broken and (retry := self._fail("character", broken)) is not None:
                 return retry
             # scrub removes the sentences that break character and holds the word budget
-            text = scrub(str(kept.params["text"]), self._words_left, cut_long=not self._said) \
-                if self._words_left > 0 else ""
+            text = scrub(without_user_part(said, self.placed), self._words_left,
+                         cut_long=not self._said) if self._words_left > 0 else ""
             text = repaired(text, self.stated, self.memory_keys, self.previous[0])
             if not text or is_echo(text, self._said):
                 return None
@@ -118,6 +120,15 @@ def cap_motions(actions: tuple[Action, ...], limit: int) -> tuple[tuple[Action, 
                 continue
         kept.append(a)
     return tuple(kept), max(0, motions - limit)
+
+
+def without_users_part(action: Action, requested: Sequence[Action]) -> Action | None:
+    """A speak action without its sentences that give the user the requested actions (None when nothing is
+    left); any other action as it is."""
+    if action.name != "speak":
+        return action
+    text = without_user_part(str(action.params["text"]), requested)
+    return Action("speak", {"text": text}) if text else None
 
 
 def limit_speech(actions: tuple[Action, ...], max_words: int) -> tuple[Action, ...]:

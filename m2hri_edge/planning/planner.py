@@ -29,15 +29,15 @@ from m2hri_edge.personality import (
     voiced_reply,
 )
 from m2hri_edge.planning.actions import MOTION_ACTIONS, ActionLibrary
-from m2hri_edge.planning.checks import Dispatch, StreamChecks, cap_motions, limit_speech
-from m2hri_edge.planning.requests import describe, place
+from m2hri_edge.planning.checks import Dispatch, StreamChecks, cap_motions, limit_speech, without_users_part
+from m2hri_edge.planning.requests import describe, gives_user, place
 from m2hri_edge.planning.retries import Retry, ask_again, budget_key, describe_retry, remind, shown_its_reply
 from m2hri_edge.planning.speech import (
     action_without_cut_sentence,
     answer_lead,
-    fact_lead,
     drop_echoed_sentences,
     echoed,
+    fact_lead,
     memory_focus,
     memory_words,
     respelt,
@@ -463,11 +463,13 @@ class Planner:
                                       request.said_before) for a in cut if a is not None)
         parsed = tuple(respelt(a, request.stated, turn.keys, request.observation.text) for a in kept if a is not None)
         speech = " ".join(str(a.params["text"]) for a in parsed if a.name == "speak")
-        broken = character_violations(speech)
+        broken = character_violations(speech) + gives_user(speech, placed)
         if not speech and echoed(text):
             broken.append("echo")
         if broken and allows(Retry("character", broken)):
             return _Attempt(placed, text, notes, Retry("character", broken))
+        if "user_part" in broken:
+            parsed = tuple(mended for a in parsed if (mended := without_users_part(a, placed)) is not None)
         actions = (*placed, *limit_speech(parsed, turn.behaviour.max_words))
         if broken:
             notes.append("out of character after regeneration, sentences removed: " + ", ".join(broken))

@@ -335,3 +335,33 @@ def place(requested: Sequence[Action], try_add: TryAdd) -> tuple[tuple[Action, .
         else:
             placed.append(action)
     return tuple(placed), tuple(refused), notes
+
+
+def _forms(action: Action) -> str:
+    """The forms of the verb ``describe`` gives ``action``: "nod|nods|nodded|nodding" for a nod."""
+    ing = describe(action).split()[0]
+    if not ing.endswith("ing"):
+        return re.escape(ing)
+    base = ing[:-3]
+    base = base[:-1] if len(base) > 2 and base[-1] == base[-2] else base
+    stems = {base, base + "e"} if not base.endswith("e") else {base}
+    return "|".join(sorted(rf"{re.escape(s)}(?:s|es|d|ed)?" for s in stems)) + rf"|{re.escape(ing)}"
+
+
+def gives_user(speech: str, requested: Sequence[Action]) -> list[str]:
+    """["user_part"] when ``speech`` makes the user the one doing an action asked of the robot:
+    "I'd appreciate it if you could nod.", "Thank you for standing up!", "I can't wait to see you
+    celebrate." A small model mirrors the request; the robot asked is the one doing it."""
+    for action in requested:
+        verb = _forms(action)
+        subject = (r"(?<!\bfor )(?<!\bto )(?<!\bat )(?<!\bshow )(?<!\bgive )\byou(?:'re|'ll)?"
+                   r"(?: (?:are|will|can|could|would|should|might|to|want to|really|just|also|now))*")
+        if re.search(rf"{subject} (?:{verb})\b|\bthanks?(?: you)? (?:so much )?for (?:{verb})\b", speech, re.I):
+            return ["user_part"]
+    return []
+
+
+def without_user_part(text: str, requested: Sequence[Action]) -> str:
+    """``text`` without the sentences that make the user the one doing the requested actions."""
+    sentences = re.findall(r"[^.!?]+[.!?]*", text)
+    return " ".join(s.strip() for s in sentences if s.strip() and not gives_user(s, requested))

@@ -199,6 +199,28 @@ def test_streaming_dispatches_the_request_before_the_model_speaks(library):
     assert order == ["gesture", "speak"] and p.actions[0] == wave and not p.fallback
 
 
+@pytest.mark.parametrize("streamed", [False, True])
+def test_a_reply_that_gives_the_user_the_requested_action_is_planned_again(library, streamed):
+    nod = Action("gesture", {"name": "nod"})
+    chat = ReplayChat([policy(say("I'd appreciate it if you could nod.")), policy(say("There, a firm nod."))])
+    planner = Planner(chat, library, PlannerConfig(), n_ctx=2048, max_tokens=200)
+    kwargs = {"dispatch": lambda action: None} if streamed else {}
+    p = planner.plan("Orion", ORION, plan_request("Orion, I'd like you to nod.", [nod]), **kwargs)
+    assert p.actions[0] == nod and p.speech == "There, a firm nod." and len(chat.calls) == 2
+    assert "as if the user were doing what you are doing" in chat.calls[1]["messages"][-1].content
+
+
+@pytest.mark.parametrize("streamed", [False, True])
+def test_the_users_part_is_left_out_when_the_model_keeps_writing_it(library, streamed):
+    stand = Action("posture", {"name": "Stand"})
+    again = policy(say("Thank you for standing up, Alex! Up I go."))
+    chat = ReplayChat([again, again, again])
+    planner = Planner(chat, library, PlannerConfig(), n_ctx=2048, max_tokens=200)
+    kwargs = {"dispatch": lambda action: None} if streamed else {}
+    p = planner.plan("Orion", ORION, plan_request("Orion, stand up please.", [stand]), **kwargs)
+    assert p.actions[0] == stand and p.speech == "Up I go."
+
+
 # -- in a session ------------------------------------------------------------------------------------
 
 
