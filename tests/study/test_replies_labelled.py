@@ -15,7 +15,7 @@ DATA = Path(__file__).parent / "data" / "replies"
 # check -> (lowest precision, lowest recall, fewest labelled positives), a little under what it reaches
 FLOORS = {
     "request_compliance": (0.95, 0.95, 30),
-    "user_part": (0.95, 0.8, 8),  # few positives: the 1.5B's request runs
+    "user_part": (0.95, 0.8, 12),  # few positives: the 1.5B's request runs
     "perspective": (0.85, 0.9, 25),
     "answers": (0.95, 0.95, 20),
     "non_sequitur": (0.95, 0.95, 50),
