@@ -263,18 +263,29 @@ _TOLD = re.compile(r"^you told me:\s*", re.I)
 def fact_lead(focus: Sequence[str], user: str, words: str, names: Sequence[str] = ()) -> str:
     """The recalled statement an answer about the user alone begins with, said to the user, or "".
 
-    ``focus`` holds the statements nearest the question, nearest first (:func:`memory_focus`); the lead
-    is the nearest one when the others say nothing it does not (a fact and the episode it came from),
-    so an ambiguous recall is left to the model. Asked "What's my sibling called?", "Your sister's name
-    is Klara." rather than the model's "You're my sibling, Kofi." ``names`` (the user's and the robots')
-    must not be in it, nor the first person: a statement the second person cannot be made of is skipped.
+    ``focus`` holds the statements nearest the question, nearest first (:func:`memory_focus`). The lead
+    is one that says everything the others say (a fact and the episode it came from), a stored fact
+    before the user's own words, so an ambiguous recall is left to the model. Asked "What's my sibling
+    called?", "Your sister's name is Klara." rather than the model's "You're my sibling, Kofi." ``names``
+    (the user's and the robots') must not be in it, nor the first person: a statement the second person
+    cannot be made of is skipped.
     """
     if not focus or not answer_lead(words):
         return ""
-    first = memory_words(focus[:1], words, names)
-    if not first or any(memory_words([s], words, names) - first for s in focus[1:]):
-        return ""
-    said = fact_to_user(focus[0], user)
+    keys = [memory_words([s], words, names) for s in focus]
+    covering = [i for i, k in enumerate(keys) if k and all(other <= k for other in keys)]
+    for i in sorted(covering, key=lambda i: _TOLD_BY.match(focus[i]) is not None):
+        if said := _said_to(focus[i], user, names):
+            return said
+    return ""
+
+
+_TOLD_BY = re.compile(r'^[^"]+ said: "')
+
+
+def _said_to(statement: str, user: str, names: Sequence[str]) -> str:
+    """``statement`` as one sentence to the user, or "" when it cannot be said so (see fact_lead)."""
+    said = fact_to_user(statement, user)
     told = _TOLD.match(said)
     inner = said[told.end():] if told else said
     named = {n.casefold() for n in (user, *names) if n}

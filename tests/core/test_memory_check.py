@@ -554,8 +554,12 @@ def test_an_answer_from_memory_about_the_user_is_begun_with_you(library):
 
 @pytest.mark.parametrize(("focus", "words", "lead"), [
     (["Ines's favourite food is ramen"], "What should I eat tonight?", "Your favourite food is ramen."),
+    # the stored fact before the user's words it came from; the words when they are all there is
     (['Ines said: "Ines grew up in Lisbon."', "Ines grew up in Lisbon."], "Where did I grow up?",
-     "You told me you grew up in Lisbon."),
+     "You grew up in Lisbon."),
+    (['Ines said: "Ines grew up in Lisbon."'], "Where did I grow up?", "You told me you grew up in Lisbon."),
+    (['Ines said: "Hi, this is Ines. Our rabbit is called Ziggy."', "Ines's rabbit is called Ziggy."],
+     "What's my pet called?", "Your rabbit is called Ziggy."),
     (["Nairobi is where Ines was born and raised."], "Do you remember where I'm from?",
      "Nairobi is where you were born and raised."),
     (["Ines's brother Kwame lives nearby."], "What's my sibling called?", "Your brother Kwame lives nearby."),
