@@ -8,7 +8,7 @@ which kinds it is about, and the kind affinity of two texts (0 when either is ab
 particular, 1 when both are surely about the same) is high when a question and a memory are about
 the same kind, whatever their words.
 
-The kinds are the everyday preferences of a companion conversation; a text about none of them has a
+The kinds are the everyday preferences and personal facts of a companion conversation; a text about none of them has a
 flat distribution and an affinity near 0 with everything, so it neither gains nor loses.
 """
 
@@ -33,6 +33,17 @@ PREFERENCE_KINDS: dict[str, str] = {
     "book": "books: a favourite book to read",
     "film": "films: a favourite movie or TV show",
     "place": "places: a favourite place or travel destination",
+    # facts about the person rather than tastes: what a companion is told and asked about again
+    "family": "family: brothers, sisters, parents, children and relatives",
+    "pet": "pets: a pet animal that lives at home and its name",
+    "work": "work: a job, profession or occupation",
+    "home": "home: where one grew up, comes from or lives",
+    "health": "health: allergies, illnesses and things to avoid",
+    "language": "languages: a language one speaks or is learning",
+    "vehicle": "vehicles: a car, bike or motorbike one drives or rides",
+    "instrument": "instruments: a musical instrument one plays or practises",
+    "season": "seasons: a favourite season or time of year",
+    "team": "teams: a sports team or club one supports",
 }
 
 # softmax temperature over the cosine similarities to the descriptions: MiniLM puts a statement

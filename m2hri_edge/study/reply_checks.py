@@ -170,12 +170,17 @@ def perspective_errors(line: RobotLine, facts: list[Fact], names: set[str]) -> l
         if m:
             reasons.append(f"speaks of the user in the third person: {m.group()!r}")
     fact_words = set().union(*(f.words for f in facts)) if facts else set()
+    told: set[str] = set()  # fact words already said to the user in this line
     for clause in _clauses(line.speech):
         lowered = clause.lower()
         framed = _FRAMES.sub(" ", lowered)
-        if not _ROBOT_FIRST.search(framed) or _SECOND.search(lowered):
+        if _SECOND.search(lowered):
+            told |= _content(clause) & fact_words
             continue
-        shared = sorted(_content(clause) & fact_words)
+        if not _ROBOT_FIRST.search(framed):
+            continue
+        # after "You read everything by Toni Morrison.", "I love her work" is the robot's own view
+        shared = sorted((_content(clause) & fact_words) - told)
         if shared:
             reasons.append(f"tells the user's {', '.join(shared)} as its own: {clause.strip()!r}")
     return reasons

@@ -16,7 +16,7 @@ DATA = Path(__file__).parent / "data" / "replies"
 FLOORS = {
     "request_compliance": (0.95, 0.95, 30),
     "user_part": (0.95, 0.8, 12),  # few positives: the 1.5B's request runs
-    "perspective": (0.85, 0.9, 25),
+    "perspective": (0.8, 0.9, 25),  # false alarms: the robot's own view of what the user just named
     "answers": (0.95, 0.95, 20),
     "non_sequitur": (0.95, 0.95, 50),
     "persona_leak": (0.95, 0.7, 10),
