@@ -8,8 +8,8 @@ which kinds it is about, and the kind affinity of two texts (0 when either is ab
 particular, 1 when both are surely about the same) is high when a question and a memory are about
 the same kind, whatever their words.
 
-The kinds are the everyday preferences and personal facts of a companion conversation; a text about none of them has a
-flat distribution and an affinity near 0 with everything, so it neither gains nor loses.
+The kinds are the everyday preferences and personal facts of a companion conversation; a text about none
+of them has a flat distribution and an affinity near 0 with everything, so it neither gains nor loses.
 """
 
 from __future__ import annotations

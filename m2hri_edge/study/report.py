@@ -259,8 +259,8 @@ def _coordination_md(totals: Mapping[str, Mapping[str, CoordinationCounts]],
                              "![coordination](coordination.png)"])
 
 
-_SHOWN_CHECKS = ("non_sequitur", "persona_leak", "repetition", "perspective", "request_compliance", "user_part",
-                 "answers")
+_SHOWN_CHECKS = ("non_sequitur", "persona_leak", "repetition", "perspective", "request_compliance",
+                 "user_part", "answers")
 
 
 def _reply_checks_md(runs: Sequence[Mapping[str, Any]], title: str) -> str:

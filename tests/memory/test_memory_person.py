@@ -75,4 +75,5 @@ def test_a_past_form_without_ed_is_the_same_after_any_subject():
 
     assert third_person("I grew up in Lisbon and went to school there.", "Marta") == \
         "Marta grew up in Lisbon and went to school there."
-    assert third_person("I read everything by Toni Morrison.", "Marta") == "Marta reads everything by Toni Morrison."
+    assert third_person("I read everything by Toni Morrison.", "Marta") == \
+        "Marta reads everything by Toni Morrison."
