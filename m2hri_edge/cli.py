@@ -19,9 +19,9 @@ _STAGE_COMMANDS = (
     "m2hri_edge.models.cli",  # models list | install | verify
     "m2hri_edge.cpu_features",  # doctor
     "m2hri_edge.session_cli",  # run, replay
-    "m2hri_edge.eval_cli",  # eval coordination | memory | personality | replies
+    "m2hri_edge.evaluation.cli",  # eval coordination | memory | personality | replies
     "m2hri_edge.train_cli",  # train addressee
-    "m2hri_edge.bench",  # bench loop
+    "m2hri_edge.evaluation.bench",  # bench loop
     "m2hri_edge.memory.cli",  # memory show | search | export | forget
     "m2hri_edge.perception.cli",  # transcribe
     "m2hri_edge.bridge.cli",  # keys generate | authorize, bridge serve

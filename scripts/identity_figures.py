@@ -11,7 +11,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from m2hri_edge.perception.identity_eval import evaluate, load_set  # noqa: E402
+from m2hri_edge.evaluation.identity import evaluate, load_set  # noqa: E402
 
 DEFAULT = Path(__file__).resolve().parents[1] / "tests" / "fixtures" / "identity" / "sentences.jsonl"
 

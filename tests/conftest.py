@@ -3,7 +3,9 @@
 import importlib.util
 from pathlib import Path
 from types import ModuleType
+from typing import Any
 
+import pytest
 from hypothesis import HealthCheck, settings
 
 SCRIPTS = Path(__file__).resolve().parents[1] / "scripts"
@@ -19,3 +21,15 @@ def load_script(name: str) -> ModuleType:
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
+
+
+@pytest.fixture(scope="session")
+def real_embedder() -> Any:
+    """all-MiniLM-L6-v2 through the session's own factory; skips when the model is not installed."""
+    from m2hri_edge.backends.factory import make_embedder
+    from m2hri_edge.config import EmbedConfig
+
+    try:
+        return make_embedder(EmbedConfig())
+    except Exception as exc:  # noqa: BLE001 - any failure to load means "not installed here"
+        pytest.skip(f"all-MiniLM-L6-v2 not available ({exc}); run `m2hri models install all-minilm-l6-v2`")

@@ -1,7 +1,8 @@
 """The import arrows of the layout (docs/ARCHITECTURE.md): the robot side never reaches the controller.
 
 ``twin/``, ``nao_client/`` and the wire contract ``m2hri_wire/`` import nothing of ``m2hri_edge``; the
-controller's bridge never imports nao_client (it starts it as a process); ``twin/`` has no import cycle.
+controller's bridge never imports nao_client (it starts it as a process); ``twin/`` has no import cycle;
+measurement lives in ``m2hri_edge/evaluation/``, which the product reaches only from a command module.
 Imports are read from the source with ``ast``, function-level (lazy) imports included; an import under
 ``if TYPE_CHECKING:`` never runs and is left out.
 """
@@ -9,6 +10,7 @@ Imports are read from the source with ``ast``, function-level (lazy) imports inc
 from __future__ import annotations
 
 import ast
+import re
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -94,6 +96,28 @@ def test_the_controller_never_imports_nao_client() -> None:
         for name, path in modules("m2hri_edge").items()
     }
     assert not {k: v for k, v in bad.items() if v}
+
+
+_MEASUREMENT_NAME = re.compile(r"(^|_)(eval|evaluation|bench|benchmark|roofline)$")
+
+
+def test_measurement_lives_in_the_evaluation_library_only() -> None:
+    # the stage packages are the product; every evaluation and benchmark module is under m2hri_edge.evaluation
+    strays = [n for n in modules("m2hri_edge") if not _reaches(n, "m2hri_edge.evaluation")
+              and _MEASUREMENT_NAME.search(n.rpartition(".")[2])]
+    assert not strays
+
+
+def test_the_product_reaches_the_evaluation_library_only_through_a_command() -> None:
+    mods = modules("m2hri_edge")
+    bad = {
+        name: sorted(i for i in imports_of(name, path) if _reaches(i, "m2hri_edge.evaluation"))
+        for name, path in mods.items()
+        if not _reaches(name, "m2hri_edge.evaluation") and name.rpartition(".")[2] != "cli"
+    }
+    assert not {k: v for k, v in bad.items() if v}
+    coordination = "m2hri_edge.evaluation.coordination"
+    assert "m2hri_edge.coordination.coordinator" in imports_of(coordination, mods[coordination])  # real arrows
 
 
 def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:

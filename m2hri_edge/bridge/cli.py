@@ -173,7 +173,7 @@ def _stop(args: argparse.Namespace) -> int:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from m2hri_edge.bridge.bench import run_bench
+    from m2hri_edge.evaluation.bridge import run_bench
 
     print(run_bench(args.n, args.throughput_n))
     return 0

@@ -302,7 +302,7 @@ def _integers(text: str, option: str) -> list[int]:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from m2hri_edge.memory.bench import run_bench
+    from m2hri_edge.evaluation.memory_bench import run_bench
 
     try:
         sizes = _integers(args.sizes, "--sizes")

@@ -1,4 +1,4 @@
-"""Shared fixtures of the memory tests: a temporary memory config and embedders."""
+"""Shared fixtures of the memory tests: a temporary memory config and an embedder."""
 
 from __future__ import annotations
 
@@ -18,15 +18,3 @@ def mem_cfg(tmp_path: Any) -> MemoryConfig:
 @pytest.fixture
 def embedder() -> HashEmbedder:
     return HashEmbedder(dim=128)
-
-
-@pytest.fixture(scope="session")
-def real_embedder() -> Any:
-    """all-MiniLM-L6-v2 through the session's own factory; skips when the model is not installed."""
-    from m2hri_edge.backends.factory import make_embedder
-    from m2hri_edge.config import EmbedConfig
-
-    try:
-        return make_embedder(EmbedConfig())
-    except Exception as exc:  # noqa: BLE001 - any failure to load means "not installed here"
-        pytest.skip(f"all-MiniLM-L6-v2 not available ({exc}); run `m2hri models install all-minilm-l6-v2`")

@@ -7,9 +7,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from m2hri_edge.evaluation.wer import word_error_rate
 from m2hri_edge.perception.asr import ASRError, Transcriber, resolve_model
 from m2hri_edge.perception.audio import SAMPLE_RATE, AudioError, read_wav
-from m2hri_edge.perception.wer import word_error_rate
 
 pytestmark = pytest.mark.model
 

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from m2hri_edge.perception.identity_eval import evaluate, load_set
+from m2hri_edge.evaluation.identity import evaluate, load_set
 from tests.conftest import load_script
 
 SETS = Path(__file__).resolve().parents[1] / "fixtures" / "identity"

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from m2hri_edge.evaluation.wer import word_error_rate
 from m2hri_edge.perception.asr import Transcriber
-from m2hri_edge.perception.wer import word_error_rate
 
 pytestmark = pytest.mark.model
 FIXTURES = Path(__file__).resolve().parents[1] / "fixtures"

@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from m2hri_edge.evaluation.perception import room_echo
 from m2hri_edge.perception.audio import SAMPLE_RATE, read_wav
-from m2hri_edge.perception.benchmark import room_echo
 from m2hri_edge.perception.microphone import utterances, watch_barge_in
 from m2hri_edge.perception.segmenter import BargeInDetector, UtteranceSegmenter
 

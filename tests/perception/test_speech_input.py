@@ -7,10 +7,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from m2hri_edge.evaluation.wer import word_error_rate
 from m2hri_edge.perception.audio import SAMPLE_RATE, read_wav
 from m2hri_edge.perception.microphone import SpeechInput
 from m2hri_edge.perception.segmenter import BargeInDetector, UtteranceSegmenter
-from m2hri_edge.perception.wer import word_error_rate
 
 SPEECH = Path(__file__).resolve().parents[1] / "fixtures" / "speech"
 CHUNK = 320

@@ -11,8 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from m2hri_edge.evaluation.wer import word_error_rate
 from m2hri_edge.perception import Perception
-from m2hri_edge.perception.wer import word_error_rate
 
 pytestmark = pytest.mark.model
 REPO = Path(__file__).resolve().parents[2]

@@ -1,6 +1,6 @@
 """``m2hri bench loop``: per-turn latency by stage over a fixed scripted conversation.
 
-(``bench roofline`` lives in :mod:`m2hri_edge.roofline`.)
+(``bench roofline`` lives in :mod:`m2hri_edge.evaluation.roofline`.)
 
 Runs a scenario (default ``scenarios/demo.yaml``, repeated ``--rounds`` times) through the real
 session with the twin validating, and reports p50/p95 per stage, the time from the user's input to
@@ -22,9 +22,9 @@ from typing import Any
 
 import numpy as np
 
-from m2hri_edge import roofline
 from m2hri_edge.backends.base import ChatResult, Message, PrefillChat, PrefixCache
 from m2hri_edge.cli import help_handler
+from m2hri_edge.evaluation import roofline
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:

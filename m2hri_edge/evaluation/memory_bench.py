@@ -90,6 +90,42 @@ def _dense_query(store: MemoryStore, q: np.ndarray, now: float) -> tuple[float, 
     return ms, np.array([int(rec.id[1:]) for rec, _ in cands.dense[:10]])
 
 
+def _ingest(store: MemoryStore, vecs: np.ndarray, texts: list[str], batch: int, now: float) -> None:
+    n = len(texts)
+    for start in range(0, n, batch):
+        recs = [MemoryRecord(id=f"m{i}", kind="episodic", user_id=_USER, text=texts[i], created_at=now)
+                for i in range(start, min(n, start + batch))]
+        store.add(recs, vecs[start : start + len(recs)])
+
+
+def _p50_p95(ms: list[float]) -> dict[str, float]:
+    return {"p50": round(_pct(ms, 0.5), 3), "p95": round(_pct(ms, 0.95), 3)}
+
+
+def _ef_sweep(
+    store: MemoryStore, qv: np.ndarray, exact: np.ndarray, ef_search: Sequence[int], now: float
+) -> list[dict[str, Any]]:
+    """The dense query at each HNSW search depth, on the same index (restored to its own depth after)."""
+    dense = store.scopes[_USER].dense
+    default = dense.params
+    sweep = []
+    for ef in ef_search:
+        dense.params = replace(default, hnsw_ef_search=ef)
+        stats = faiss_module().cvar.hnsw_stats
+        stats.reset()
+        runs = [_dense_query(store, q, now) for q in qv]
+        sweep.append(
+            {
+                "ef_search": ef,
+                "dense_ms": _p50_p95([r[0] for r in runs]),
+                "dense_recall_at_10": round(_recall_at_10([r[1] for r in runs], exact), 4),
+                "distances_per_query": round(stats.ndis / max(1, len(qv))),
+            }
+        )
+    dense.params = default
+    return sweep
+
+
 def bench_store(
     vecs: np.ndarray,
     texts: list[str],
@@ -121,10 +157,7 @@ def bench_store(
     )
     now = time.time()
     t0 = time.perf_counter()
-    for start in range(0, n, batch):
-        recs = [MemoryRecord(id=f"m{i}", kind="episodic", user_id=_USER, text=texts[i], created_at=now)
-                for i in range(start, min(n, start + batch))]
-        store.add(recs, vecs[start : start + len(recs)])
+    _ingest(store, vecs, texts, batch, now)
     ingest_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     store.snapshot()
@@ -142,25 +175,7 @@ def bench_store(
         fuse([cands], k=10, weights=_WEIGHTS, mode="hybrid", now=now)
         hybrid_ms.append((time.perf_counter() - t) * 1000)
     recall = _recall_at_10(found, exact)
-    sweep = []
-    dense = store.scopes[_USER].dense
-    if kind == "hnsw":
-        default = dense.params
-        for ef in ef_search:
-            dense.params = replace(default, hnsw_ef_search=ef)
-            stats = faiss_module().cvar.hnsw_stats
-            stats.reset()
-            runs = [_dense_query(store, q, now) for q in qv]
-            query_ms = [r[0] for r in runs]
-            sweep.append(
-                {
-                    "ef_search": ef,
-                    "dense_ms": {"p50": round(_pct(query_ms, 0.5), 3), "p95": round(_pct(query_ms, 0.95), 3)},
-                    "dense_recall_at_10": round(_recall_at_10([r[1] for r in runs], exact), 4),
-                    "distances_per_query": round(stats.ndis / max(1, len(qv))),
-                }
-            )
-        dense.params = default
+    sweep = _ef_sweep(store, qv, exact, ef_search, now) if kind == "hnsw" else []
     store.close()
     t0 = time.perf_counter()
     reopened = MemoryStore(
@@ -178,8 +193,8 @@ def bench_store(
         "snapshot_s": round(snapshot_s, 2),
         "reopen_s": round(reopen_s, 2),
         "disk_mb": round(size_mb, 1),
-        "dense_ms": {"p50": round(_pct(dense_ms, 0.5), 3), "p95": round(_pct(dense_ms, 0.95), 3)},
-        "hybrid_ms": {"p50": round(_pct(hybrid_ms, 0.5), 3), "p95": round(_pct(hybrid_ms, 0.95), 3)},
+        "dense_ms": _p50_p95(dense_ms),
+        "hybrid_ms": _p50_p95(hybrid_ms),
         "dense_recall_at_10": round(recall, 4),
         **({"ef_sweep": sweep} if sweep else {}),
     }

@@ -12,7 +12,8 @@ from typing import Any
 import numpy as np
 
 from m2hri_edge.coordination.coordinator import Coordinator
-from m2hri_edge.coordination.evaluation import (
+from m2hri_edge.coordination.scoring import ADDRESS_FEATURES, RESPOND_FEATURES, ScoreModel, fit_logistic
+from m2hri_edge.evaluation.coordination import (
     FOLDS,
     Case,
     Item,
@@ -23,7 +24,6 @@ from m2hri_edge.coordination.evaluation import (
     fold_of,
     respond_measures,
 )
-from m2hri_edge.coordination.scoring import ADDRESS_FEATURES, RESPOND_FEATURES, ScoreModel, fit_logistic
 
 # the three evaluation sets of the check, and the address subsets reported
 ADDRESS_SETS: dict[str, Callable[[Case], bool]] = {

@@ -2,7 +2,7 @@
 
 Run from the repository root (needs the installed Whisper models, OpenCV, scikit-image and the twin)::
 
-    python -m m2hri_edge.perception.benchmark --threads 2
+    python -m m2hri_edge.evaluation.perception --threads 2
 
 Every figure is from this one run; the output is Markdown ready to paste.
 """
@@ -34,8 +34,8 @@ def bench_asr(models: list[str], threads: int) -> list[str]:
 
     RTF is measured per 1.8-3.1 s command and on two longer clips made of consecutive sentences.
     """
+    from m2hri_edge.evaluation.wer import word_error_rate
     from m2hri_edge.perception.asr import Transcriber, resolve_model
-    from m2hri_edge.perception.wer import word_error_rate
 
     index = json.loads((SPEECH / "index.json").read_text(encoding="utf-8"))
     lines = [(SPEECH / n, m["text"]) for n, m in sorted(index.items()) if not n.startswith("robot_")]

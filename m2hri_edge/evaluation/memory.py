@@ -1,7 +1,7 @@
 """``m2hri eval memory``: LoCoMo evidence recall and answer F1 through an agent's real memory.
 
 Ingest path (documented, not the controller): every LoCoMo dialogue turn becomes one episodic memory
-(:mod:`m2hri_edge.memory.locomo`), stored with :meth:`AgentMemory.ingest` into the same stores, embedder
+(:mod:`m2hri_edge.evaluation.locomo`), stored with :meth:`AgentMemory.ingest` into the same stores, embedder
 and indexes the session uses.
 
 Evidence recall@k: for each question, the share of its evidence turns among the top-k memories' cited
@@ -27,7 +27,14 @@ from pathlib import Path
 from typing import Any
 
 from m2hri_edge.datafiles import DataFileError, add_file_options, choose_inputs
-from m2hri_edge.memory.locomo import AUDIT_FILE, CATEGORIES, LOCOMO_FILE, Conversation, Question, load_locomo
+from m2hri_edge.evaluation.locomo import (
+    AUDIT_FILE,
+    CATEGORIES,
+    LOCOMO_FILE,
+    Conversation,
+    Question,
+    load_locomo,
+)
 from m2hri_edge.memory.retrieval import MODES
 
 _NO_ANSWER = "not mentioned"

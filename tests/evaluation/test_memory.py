@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 
 from m2hri_edge.backends.fakes import HashEmbedder
-from m2hri_edge.memory.evaluation import (
+from m2hri_edge.evaluation.locomo import first_sessions, load_locomo
+from m2hri_edge.evaluation.memory import (
     answer_f1,
     evaluate,
     evidence_recall,
@@ -15,7 +16,6 @@ from m2hri_edge.memory.evaluation import (
     scenario_recall,
     token_f1,
 )
-from m2hri_edge.memory.locomo import first_sessions, load_locomo
 
 DATA = Path(__file__).resolve().parents[3] / "shared" / "eval" / "memory"
 LOCOMO = DATA / "locomo_dev.json"
@@ -150,6 +150,6 @@ def test_answer_run_writes_as_it_goes_and_resumes(tmp_path: Path) -> None:
 
 
 def test_answered_questions_are_spread_over_the_list() -> None:
-    from m2hri_edge.memory.evaluation import _spread
+    from m2hri_edge.evaluation.memory import _spread
 
     assert _spread(10, 3) == {0, 3, 6} and _spread(5, None) == set(range(5)) and _spread(3, 8) == {0, 1, 2}

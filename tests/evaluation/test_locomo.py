@@ -9,7 +9,7 @@ from typing import Any
 import pytest
 
 from m2hri_edge.cli import main
-from m2hri_edge.memory.locomo import load_locomo
+from m2hri_edge.evaluation.locomo import load_locomo
 
 
 def _conversation(sample_id: str, questions: list[str]) -> dict[str, Any]:

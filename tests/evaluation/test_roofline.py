@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from m2hri_edge.roofline import GGUFError, GGUFModel, Tensor, read_bandwidth, read_gguf
+from m2hri_edge.evaluation.roofline import GGUFError, GGUFModel, Tensor, read_bandwidth, read_gguf
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 
 
 def _string(text: str) -> bytes:

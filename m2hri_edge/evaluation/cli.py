@@ -17,8 +17,8 @@ from m2hri_edge.datafiles import DataFileError, add_file_options, choose_inputs
 if TYPE_CHECKING:
     from m2hri_edge.config import AppConfig
     from m2hri_edge.coordination.coordinator import Coordinator
-    from m2hri_edge.coordination.evaluation import Item
     from m2hri_edge.coordination.scoring import ScoreModel
+    from m2hri_edge.evaluation.coordination import Item
 
 from m2hri_edge.cli import help_handler
 
@@ -36,7 +36,7 @@ _COORDINATION_FILES = (
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
-    from m2hri_edge.coordination.evaluation import STANDARD_FILES
+    from m2hri_edge.evaluation.coordination import STANDARD_FILES
 
     parser = subparsers.add_parser("eval", help="measure a stage on external evaluation data")
     sub = parser.add_subparsers(dest="eval_command", metavar="WHAT")
@@ -70,8 +70,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                             "beats its best single feature by most (minimax)")
     coord.add_argument("--latency-turns", type=int, default=200, help="two-way turns timed through decide()")
     coord.set_defaults(func=_coordination)
-    for module_name, fn in (("m2hri_edge.memory.evaluation", "register_eval"),
-                            ("m2hri_edge.study.evaluation", "register_eval"),
+    for module_name, fn in (("m2hri_edge.evaluation.memory", "register_eval"),
+                            ("m2hri_edge.evaluation.personality", "register_eval"),
                             ("m2hri_edge.study.replies", "register_eval")):
         try:
             module = importlib.import_module(module_name)
@@ -88,7 +88,7 @@ def _coordination(args: argparse.Namespace) -> int:
     from m2hri_edge.backends.factory import make_chat_backend, make_embedder
     from m2hri_edge.config import ConfigError, load_config
     from m2hri_edge.coordination.addressee_model import load_addressee_model
-    from m2hri_edge.coordination.evaluation import (
+    from m2hri_edge.evaluation.coordination import (
         STANDARD_FILES,
         featurize_all,
         load_sets,
@@ -159,7 +159,7 @@ def _weights_to_score(args: argparse.Namespace, cfg: AppConfig) -> tuple[str, Sc
 
 def _score_weights(items: list[Item], coordinator: Coordinator, file: str, model: ScoreModel) -> dict:
     """The weights decide every turn as they are (nothing fitted): the full report and its headline."""
-    from m2hri_edge.coordination.evaluation import cross_validate, report
+    from m2hri_edge.evaluation.coordination import cross_validate, report
 
     figures = report(items, cross_validate(items, coordinator, fixed=model))
     section = {"file": file, "refit": False, "tau": model.tau, "uses_addressee_model": model.uses_addressee,
@@ -173,7 +173,7 @@ def _score_weights(items: list[Item], coordinator: Coordinator, file: str, model
 
 def _refit(args, cfg, items, coordinator, embedder, addressee, cases, paths) -> dict:
     """The out-of-fold figures (refitted per fold), the --fit weights file, and the side-by-side sections."""
-    from m2hri_edge.coordination.evaluation import BALANCE_GRID, cross_validate, report, stderr_progress
+    from m2hri_edge.evaluation.coordination import BALANCE_GRID, cross_validate, report, stderr_progress
 
     grid = (0.5,) if args.balance == "equal" else BALANCE_GRID
     pred = cross_validate(items, coordinator, priors=_PRIORS, progress=stderr_progress, grid=grid)
@@ -185,7 +185,7 @@ def _refit(args, cfg, items, coordinator, embedder, addressee, cases, paths) -> 
 
 
 def _fit_and_save(args, cfg, items, figures, grid, addressee, paths) -> dict:
-    from m2hri_edge.coordination.evaluation import fit
+    from m2hri_edge.evaluation.coordination import fit
 
     model = fit(items, priors=_PRIORS, grid=grid)
     hospital = figures.get("hospital", {}).get("coordinator", {})
@@ -237,14 +237,14 @@ def _headline(rep: dict) -> dict[str, float]:
 def _side_by_side(args, cfg, items, coordinator, pred, embedder, addressee, cases, grid) -> dict:
     """The trained model alone, the coordinator with it and without it (both refitted out of fold), and
     the shipped weights file as it is; the single-feature check; outcome counts; decide() latency."""
-    from m2hri_edge.coordination.addressee_eval import (
+    from m2hri_edge.coordination.scoring import ScoreModel
+    from m2hri_edge.evaluation.addressee import (
         decide_latency,
         model_alone,
         outcome_counts,
         single_feature_check,
     )
-    from m2hri_edge.coordination.evaluation import cross_validate, make_coordinator, report
-    from m2hri_edge.coordination.scoring import ScoreModel
+    from m2hri_edge.evaluation.coordination import cross_validate, make_coordinator, report
     from m2hri_edge.session import resolve_path
 
     out: dict = {"with_model_out_of_fold": _headline(report(items, pred))}

@@ -13,7 +13,7 @@ import pytest
 
 from m2hri_edge.cli import main
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 SHIPPED = REPO / "configs" / "coordinator_weights.toml"
 REAL = REPO.parent / "shared" / "eval" / "coordination"
 NAMES = ["alice", "bob", "carol", "dave"]

@@ -8,7 +8,12 @@ from pathlib import Path
 import pytest
 
 from m2hri_edge.cli import main
-from m2hri_edge.study.evaluation import DEFAULT_JUDGES, HUMAN_AUC_README, load_human_ratings, load_rated_bots
+from m2hri_edge.evaluation.personality import (
+    DEFAULT_JUDGES,
+    HUMAN_AUC_README,
+    load_human_ratings,
+    load_rated_bots,
+)
 from m2hri_edge.study.judges import PREREGISTERED, TRAITS, make_judge
 
 DATA = Path(__file__).resolve().parents[2].parent / "shared" / "eval" / "personality"
@@ -29,7 +34,7 @@ def test_limit_slice_covers_every_trait_and_level():
 def test_human_keying_reproduces_the_readme_auc():
     # reverse-keying wrong gives A .78 and O .46 on these raters; the README's figures come from a
     # larger split of the same data, so agreement is close, not exact
-    from m2hri_edge.study.evaluation import human_auc
+    from m2hri_edge.evaluation.personality import human_auc
 
     ours = human_auc(load_human_ratings(DATA / "human_ratings_inquiry.csv"))
     for trait, theirs in HUMAN_AUC_README.items():
@@ -93,7 +98,7 @@ def test_eval_command_names_a_missing_data_file(tmp_path, capsys):
 
 
 def test_bad_ratings_header_is_named(tmp_path):
-    from m2hri_edge.study.evaluation import DataError
+    from m2hri_edge.evaluation.personality import DataError
 
     path = tmp_path / "human_ratings_inquiry.csv"
     path.write_text("Tag,Domain,Level,Is quiet.\nAGR_high_0,AGR,high,3\n")
@@ -102,7 +107,7 @@ def test_bad_ratings_header_is_named(tmp_path):
 
 
 def test_cache_survives_a_torn_last_line(tmp_path, capsys):
-    from m2hri_edge.study.evaluation import FeatureCache
+    from m2hri_edge.evaluation.personality import FeatureCache
 
     path = tmp_path / "cache.jsonl"
     FeatureCache(path).put("style", "c1", {"E": 1.5})

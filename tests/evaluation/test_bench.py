@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from m2hri_edge.backends.base import Message, PrefillChat, PrefixCache, StreamingChat
 from m2hri_edge.backends.fakes import PrefillReplayChat, ReplayChat, WarmingPrefillChat
-from m2hri_edge.bench import metered
+from m2hri_edge.evaluation.bench import metered
 
 
 def test_the_wrapper_has_exactly_the_backends_optional_capabilities():
