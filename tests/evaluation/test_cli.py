@@ -13,6 +13,8 @@ import pytest
 
 from m2hri_edge.cli import main
 
+from .eval_runs import run_eval, write
+
 REPO = Path(__file__).resolve().parents[2]
 SHIPPED = REPO / "configs" / "coordinator_weights.toml"
 REAL = REPO.parent / "shared" / "eval" / "coordination"
@@ -42,18 +44,6 @@ def _dialogue(path: Path, n: int = 9) -> Path:
     return path
 
 
-@pytest.fixture(scope="module")
-def config(tmp_path_factory) -> Path:
-    """The CI config with the hash embedder and no trained addressee model."""
-    text = (REPO / "configs" / "twin-ci.toml").read_text(encoding="utf-8")
-    text = text.replace('backend = "numpy"', 'backend = "hash"').replace(
-        'addressee_model = "addressee-minilm"', 'addressee_model = ""')
-    assert 'backend = "hash"' in text and 'addressee_model = ""' in text
-    path = tmp_path_factory.mktemp("cfg") / "hash.toml"
-    path.write_text(text, encoding="utf-8")
-    return path
-
-
 @pytest.fixture
 def files(tmp_path: Path) -> dict[str, Path]:
     folder = tmp_path / "talks"
@@ -65,20 +55,12 @@ def files(tmp_path: Path) -> dict[str, Path]:
             "hospital": folder}
 
 
-def _write(path: Path, text: str) -> Path:
-    path.write_text(text, encoding="utf-8")
-    return path
-
-
 def _run(config: Path, tmp_path: Path, *args: str) -> tuple[int, dict | None]:
-    out = tmp_path / "figures.json"
-    out.unlink(missing_ok=True)
-    rc = main(["eval", "coordination", "--config", str(config), "--latency-turns", "3", "--json", str(out), *args])
-    return rc, json.loads(out.read_text()) if out.is_file() else None
+    return run_eval(tmp_path, "coordination", "--config", str(config), "--latency-turns", "3", *args)
 
 
-def test_files_of_any_name_are_read_and_scored(config, files, tmp_path) -> None:
-    rc, figures = _run(config, tmp_path, "--two-way", str(files["two_way"]), "--irc", str(files["irc"]),
+def test_files_of_any_name_are_read_and_scored(hash_config, files, tmp_path) -> None:
+    rc, figures = _run(hash_config, tmp_path, "--two-way", str(files["two_way"]), "--irc", str(files["irc"]),
                        "--hospital", str(files["hospital"]))
     assert rc == 0 and figures is not None
     assert figures["inputs"] == {k: str(v) for k, v in files.items()} and figures["skipped"] == []
@@ -87,17 +69,17 @@ def test_files_of_any_name_are_read_and_scored(config, files, tmp_path) -> None:
     assert figures["hospital"]["coordinator"]["n"] == 7 + 10  # the people's turns; ARI only opens each dialogue
 
 
-def test_an_explicit_file_overrides_the_folder_and_a_missing_set_is_skipped(config, files, tmp_path, capsys) -> None:
+def test_an_explicit_file_overrides_the_folder_and_a_missing_set_is_skipped(hash_config, files, tmp_path, capsys) -> None:
     data = tmp_path / "data"
     data.mkdir()
     _jsonl(data / "addressee_2way_dev.jsonl", [_item(i, 2) for i in range(4)])
-    rc, figures = _run(config, tmp_path, "--data", str(data), "--hospital", str(files["hospital"] / "first.txt"))
+    rc, figures = _run(hash_config, tmp_path, "--data", str(data), "--hospital", str(files["hospital"] / "first.txt"))
     assert rc == 0 and figures is not None
     assert figures["two_way"]["coordinator"]["n"] == 4 and "irc" not in figures
     assert figures["hospital"]["coordinator"]["n"] == 7  # one dialogue file, not the folder
     assert figures["skipped"] == [f"irc: no addressee_irc_dev.jsonl in {data} (--irc FILE gives it)"]
     assert "skipped irc: no addressee_irc_dev.jsonl" in capsys.readouterr().err
-    rc, figures = _run(config, tmp_path, "--data", str(data), "--two-way", str(files["two_way"]))
+    rc, figures = _run(hash_config, tmp_path, "--data", str(data), "--two-way", str(files["two_way"]))
     assert rc == 0 and figures is not None and figures["two_way"]["coordinator"]["n"] == 12
 
 
@@ -121,16 +103,16 @@ def _locomo(path: Path) -> Path:
     ("--hospital", lambda d: _jsonl(d / "talk.txt", [_item(0, 2)]), "{p}: no line reads 'NN Speaker->Addressee"),
     ("--data", lambda d: _jsonl(d / "x.jsonl", [_item(0, 2)]), "--data {p}: not a folder"),
 ])
-def test_wrong_input_is_one_clear_line_and_exit_2(config, tmp_path, capsys, option, make, message) -> None:
+def test_wrong_input_is_one_clear_line_and_exit_2(hash_config, tmp_path, capsys, option, make, message) -> None:
     path = make(tmp_path)
-    rc, figures = _run(config, tmp_path, option, str(path))
+    rc, figures = _run(hash_config, tmp_path, option, str(path))
     err = capsys.readouterr().err
     assert rc == 2 and figures is None
     assert f"error: {message.format(p=path)}" in err and "Traceback" not in err
 
 
-def test_nothing_given_names_the_options(config, tmp_path, capsys) -> None:
-    assert _run(config, tmp_path)[0] == 2
+def test_nothing_given_names_the_options(hash_config, tmp_path, capsys) -> None:
+    assert _run(hash_config, tmp_path)[0] == 2
     assert "give --data DIR or a file with --two-way, --irc, --hospital" in capsys.readouterr().err
 
 
@@ -142,9 +124,9 @@ def _weights(tmp_path: Path, old: str, new: str) -> Path:
     return path
 
 
-def test_given_weights_score_as_the_configs_weights_file_does(config, files, tmp_path) -> None:
+def test_given_weights_score_as_the_configs_weights_file_does(hash_config, files, tmp_path) -> None:
     sets = ["--two-way", str(files["two_way"]), "--irc", str(files["irc"]), "--hospital", str(files["hospital"])]
-    rc, figures = _run(config, tmp_path, *sets, "--weights", str(SHIPPED))
+    rc, figures = _run(hash_config, tmp_path, *sets, "--weights", str(SHIPPED))
     assert rc == 0 and figures is not None
     given, shipped = figures["given_weights"], figures["issue28"]["shipped_weights"]
     assert given["file"] == str(SHIPPED) and given["refit"] is False
@@ -152,43 +134,43 @@ def test_given_weights_score_as_the_configs_weights_file_does(config, files, tmp
                                                                                 "uses_addressee_model")}
     assert "two_way" in figures and "issue28" in figures  # the out-of-fold refit ran beside them
     # the file is what decides: a tau no turn reaches silences the robot on every turn
-    rc, strict = _run(config, tmp_path, *sets, "--weights", str(_weights(tmp_path, "tau = 0.6580", "tau = 1.0")),
+    rc, strict = _run(hash_config, tmp_path, *sets, "--weights", str(_weights(tmp_path, "tau = 0.6580", "tau = 1.0")),
                       "--no-refit")
     assert rc == 0 and strict is not None
     assert strict["given_weights"]["hospital"]["coordinator"]["answer_recall"] == 0.0
     assert given["hospital"]["coordinator"]["answer_recall"] > 0.0
 
 
-def test_no_refit_scores_only_the_weights(config, files, tmp_path, capsys) -> None:
-    rc, figures = _run(config, tmp_path, "--hospital", str(files["hospital"]), "--two-way", str(files["two_way"]),
+def test_no_refit_scores_only_the_weights(hash_config, files, tmp_path, capsys) -> None:
+    rc, figures = _run(hash_config, tmp_path, "--hospital", str(files["hospital"]), "--two-way", str(files["two_way"]),
                        "--no-refit")
     assert rc == 0 and figures is not None
     assert not {"two_way", "hospital", "issue28", "fitted", "folds"} & set(figures)
     given = figures["given_weights"]
     assert Path(given["file"]).name == "coordinator_weights.toml"  # the config's weights_file
     assert given["two_way"]["coordinator"]["n"] == 12 and "irc" not in given
-    assert main(["eval", "coordination", "--config", str(config), "--hospital", str(files["hospital"]),
+    assert main(["eval", "coordination", "--config", str(hash_config), "--hospital", str(files["hospital"]),
                  "--no-refit", "--fit"]) == 2
     assert "--no-refit fits nothing" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("make, message", [
     (lambda d: d / "none.toml", "no such coordinator weights file"),
-    (lambda d: _write(d / "w.toml", "[model\ntau = 1"), "not TOML"),
+    (lambda d: write(d / "w.toml", "[model\ntau = 1"), "not TOML"),
     (lambda d: _weights(d, "respond_bias = 0.260469\n", ""), "no key 'respond_bias'"),
     (lambda d: _weights(d, "\nsim_margin =", "\nsim_marginal ="), "unknown feature 'sim_marginal'"),
 ])
-def test_a_bad_weights_file_is_a_clear_error(config, files, tmp_path, capsys, make, message) -> None:
+def test_a_bad_weights_file_is_a_clear_error(hash_config, files, tmp_path, capsys, make, message) -> None:
     path = make(tmp_path)
-    rc, figures = _run(config, tmp_path, "--hospital", str(files["hospital"]), "--weights", str(path))
+    rc, figures = _run(hash_config, tmp_path, "--hospital", str(files["hospital"]), "--weights", str(path))
     err = capsys.readouterr().err
     assert rc == 2 and figures is None
     assert f"error: --weights: {path}: " in err and message in err and "Traceback" not in err
 
 
 @pytest.mark.skipif(not REAL.is_dir(), reason=f"{REAL} is absent: the dev data is not part of the repository")
-def test_the_real_files_read_under_explicit_options(config, tmp_path) -> None:
-    rc, figures = _run(config, tmp_path, "--two-way", str(REAL / "addressee_2way_dev.jsonl"),
+def test_the_real_files_read_under_explicit_options(hash_config, tmp_path) -> None:
+    rc, figures = _run(hash_config, tmp_path, "--two-way", str(REAL / "addressee_2way_dev.jsonl"),
                        "--irc", str(REAL / "addressee_irc_dev.jsonl"), "--hospital", str(REAL / "hri_hospital_dev"),
                        "--limit", "5", "--no-refit", "--weights", str(SHIPPED))
     assert rc == 0 and figures is not None and figures["turns"] == 15

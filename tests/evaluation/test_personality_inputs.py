@@ -8,8 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from m2hri_edge.cli import main
 from m2hri_edge.study.judges import BFI_XS
+
+from .eval_runs import run_eval, write
 
 
 def _conversations(path: Path, n: int = 4) -> Path:
@@ -33,16 +34,8 @@ def _ratings(path: Path, n: int = 4) -> Path:
     return path
 
 
-def _write(path: Path, text: str) -> Path:
-    path.write_text(text, encoding="utf-8")
-    return path
-
-
 def _run(tmp_path: Path, *args: str) -> tuple[int, dict | None]:
-    out = tmp_path / "figures.json"
-    out.unlink(missing_ok=True)
-    rc = main(["eval", "personality", "--judges", "style", "--quiet", "--json", str(out), *args])
-    return rc, json.loads(out.read_text()) if out.is_file() else None
+    return run_eval(tmp_path, "personality", "--judges", "style", "--quiet", *args)
 
 
 def test_files_of_any_name_are_judged(tmp_path: Path) -> None:
@@ -69,9 +62,9 @@ def test_an_explicit_file_overrides_the_folders(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("make, message", [
     (lambda d: ["--conversations", str(d / "none.json")], "--conversations {d}/none.json: no such file"),
-    (lambda d: ["--conversations", str(_write(d / "x.json", "[1]"))],
+    (lambda d: ["--conversations", str(write(d / "x.json", "[1]"))],
      "{d}/x.json: expected a conversations (an object of id -> turns) file (a JSON object at the top), got a JSON list"),
-    (lambda d: ["--conversations", str(_write(d / "x.json", '{"c1": "hi"}'))],
+    (lambda d: ["--conversations", str(write(d / "x.json", '{"c1": "hi"}'))],
      "{d}/x.json: conversation c1: expected a list of turns with role and text"),
     (lambda d: ["--conversations", str(_conversations(d / "c.json")), "--ratings", str(_conversations(d / "r.json"))],
      "{d}/r.json: expected a header with Tag and Level columns"),
