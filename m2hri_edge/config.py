@@ -169,7 +169,8 @@ class PlannerConfig:
     # evaluates '{"actions": [{"do": "speak", "text": "' with the prompt instead of generating it
     speech_first: bool = True
     # the personality's style rules again at the start of each turn's message (before the conversation,
-    # so it is pre-evaluated with it): from the system prompt alone a small model drifts to its assistant voice
+    # so it is pre-evaluated with it): from the system prompt alone a small model drifts to its
+    # assistant voice
     persona_reminder: bool = True
     # the system prompt's worked example answers in the robot's own voice (personality.voiced_reply)
     # instead of one warm greeting for every robot
@@ -300,7 +301,7 @@ class AppConfig:
         raise KeyError(f"unknown agent {name!r}; agents are {', '.join(a.name for a in self.agents)}")
 
     def with_overrides(self, **sections: Any) -> AppConfig:
-        """A copy with whole sections or fields replaced, e.g. ``with_overrides(memory={"long_term": True})``."""
+        """A copy with whole sections or fields replaced: ``with_overrides(memory={"long_term": True})``."""
         return replace_sections(self, **sections)
 
 
@@ -322,7 +323,9 @@ def config_from_dict(data: dict[str, Any], source: str = "<memory>") -> AppConfi
         check_robot_ids([a.robot_id for a in cfg.agents])
         or check_room(cfg.twin, [a.pose for a in cfg.agents])
         or _check_twin(cfg)
-        or check_bridge(cfg.bridge, spawns_client=cfg.execution.executor == "bridge" and cfg.bridge.spawn_client)
+        or check_bridge(
+            cfg.bridge, spawns_client=cfg.execution.executor == "bridge" and cfg.bridge.spawn_client
+        )
     )
     if problem:
         raise ConfigError(f"{source}: {problem}")

@@ -79,16 +79,23 @@ def read_json(path: str | Path, what: str, *, expect: type = object,
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:
-        lines = "JSON Lines, one object a line, not one JSON document" if _is_jsonl(text) else f"not JSON ({exc.msg})"
+        lines = (
+            "JSON Lines, one object a line, not one JSON document"
+            if _is_jsonl(text)
+            else f"not JSON ({exc.msg})"
+        )
         raise error(f"{path}: line {exc.lineno}: {lines}; expected a {what} file") from None
     if not isinstance(data, expect):
-        raise error(f"{path}: expected a {what} file (a JSON {_kind(expect())} at the top), got a JSON {_kind(data)}")
+        raise error(
+            f"{path}: expected a {what} file (a JSON {_kind(expect())} at the top), got a JSON {_kind(data)}"
+        )
     return data
 
 
 def _kind(value: object) -> str:
     return {dict: "object", list: "list", str: "string", bool: "boolean", type(None): "null"}.get(
-        type(value), "number")
+        type(value), "number"
+    )
 
 
 def _whole_json_hint(text: str, what: str) -> str:
@@ -108,8 +115,14 @@ def _is_jsonl(text: str) -> bool:
         return False
 
 
-def choose_inputs(data: Path | None, given: Mapping[str, Path | None], standard: Mapping[str, str],
-                  options: Mapping[str, str], *, data_option: str = "--data") -> tuple[dict[str, Path], list[str]]:
+def choose_inputs(
+    data: Path | None,
+    given: Mapping[str, Path | None],
+    standard: Mapping[str, str],
+    options: Mapping[str, str],
+    *,
+    data_option: str = "--data",
+) -> tuple[dict[str, Path], list[str]]:
     """The file for each input: the explicit option when given, else the standard name inside ``data``.
 
     Returns (inputs found, a note for each input skipped). An explicit file must exist; a standard name
@@ -135,7 +148,9 @@ def choose_inputs(data: Path | None, given: Mapping[str, Path | None], standard:
             skipped.append(f"{key}: {where} ({options[key]} FILE gives it)")
     if not chosen:
         names = ", ".join(options[k] for k in standard)
-        where = f"{data} holds none of {', '.join(standard.values())}" if data is not None else "no input given"
+        where = (
+            f"{data} holds none of {', '.join(standard.values())}" if data is not None else "no input given"
+        )
         raise DataFileError(f"{where}; give {data_option} DIR or a file with {names}")
     return chosen, skipped
 
@@ -143,5 +158,11 @@ def choose_inputs(data: Path | None, given: Mapping[str, Path | None], standard:
 def add_file_options(parser: argparse.ArgumentParser, files: Iterable[tuple[str, str, str]]) -> None:
     """``--OPTION FILE`` arguments (option, dest, help), each overriding the standard name in ``--data``."""
     for option, dest, help_text in files:
-        parser.add_argument(option, dest=dest, type=Path, default=None, metavar="FILE",
-                            help=f"{help_text} (any name; overrides the one in --data)")
+        parser.add_argument(
+            option,
+            dest=dest,
+            type=Path,
+            default=None,
+            metavar="FILE",
+            help=f"{help_text} (any name; overrides the one in --data)",
+        )

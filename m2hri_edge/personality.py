@@ -236,15 +236,37 @@ _VIOLATIONS: tuple[tuple[str, re.Pattern[str]], ...] = (
         ),
     ),
     ("names_trait", re.compile(r"\b(as|being) an? (\w+[ ,]+){0,3}(robot|person|ai)\b", re.I)),
-    ("names_trait", re.compile(r"\bi('m| am) (an? )?(extremely|somewhat|very)\s+(" + "|".join(_TRAIT_WORDS) + r")\b", re.I)),
-    ("refusal", re.compile(r"\b(i('m| am) sorry,? but i (can(no|')t|am unable)|i can(no|')t (help|assist) with)\b", re.I)),
+    (
+        "names_trait",
+        re.compile(
+            r"\bi('m| am) (an? )?(extremely|somewhat|very)\s+(" + "|".join(_TRAIT_WORDS) + r")\b", re.I
+        ),
+    ),
+    (
+        "refusal",
+        re.compile(
+            r"\b(i('m| am) sorry,? but i (can(no|')t|am unable)|i can(no|')t (help|assist) with)\b", re.I
+        ),
+    ),
     # the assistant's way of declining: once said, the model copies it into its next answers
-    ("refusal", re.compile(r"\bi('m| am) sorry,? but i (don't|do not) have (any )?(specific )?"
-                           r"(information|recommendations|preferences|details)\b", re.I)),
+    (
+        "refusal",
+        re.compile(
+            r"\bi('m| am) sorry,? but i (don't|do not) have (any )?(specific )?"
+            r"(information|recommendations|preferences|details)\b",
+            re.I,
+        ),
+    ),
     # the assistant's offer of help: a robot in conversation does not serve requests
-    ("assistant", re.compile(r"\b(i('m| am) (just |always )?here to (help|assist)|how (can|may) i (help|assist)|"
-                             r"assist you|if you need anything|let me know if (you need|there's anything)|"
-                             r"feel free to ask)\b", re.I)),
+    (
+        "assistant",
+        re.compile(
+            r"\b(i('m| am) (just |always )?here to (help|assist)|how (can|may) i (help|assist)|"
+            r"assist you|if you need anything|let me know if (you need|there's anything)|"
+            r"feel free to ask)\b",
+            re.I,
+        ),
+    ),
     ("list", re.compile(r"(^|\n|\s)(\d+[.)]|[-*\u2022])\s+\w")),
     ("markup", re.compile(r"(\*\*|__|#{1,6}\s|`)")),
 )

@@ -49,7 +49,9 @@ def check_endpoint(endpoint: str, what: str = "bridge.endpoint") -> None:
             f"{what}: {endpoint!r} is not a ZMQ endpoint; use tcp://HOST:PORT, e.g. tcp://192.168.1.20:5757"
         )
     if endpoint.startswith("tcp://") and int(endpoint.rsplit(":", 1)[1]) > 65535:
-        raise SecurityError(f"{what}: {endpoint!r} has no valid port; ports are 0..65535 (0 picks a free one)")
+        raise SecurityError(
+            f"{what}: {endpoint!r} has no valid port; ports are 0..65535 (0 picks a free one)"
+        )
 
 
 def is_loopback(endpoint: str) -> bool:
@@ -63,7 +65,8 @@ def check_local_endpoint(endpoint: str, key: str = "bridge.endpoint") -> None:
     if not is_loopback(endpoint):
         raise SecurityError(
             f"{key}: {endpoint!r} is not a loopback address; bridge.spawn_client = true starts nao_client on "
-            "this machine, so use tcp://127.0.0.1:PORT (or set bridge.spawn_client = false to reach a lab nao_client)"
+            "this machine, so use tcp://127.0.0.1:PORT (or set bridge.spawn_client = false to reach a lab "
+            "nao_client)"
         )
 
 

@@ -258,7 +258,8 @@ def check_room(twin: TwinConfig, agent_poses: Sequence[tuple[float, float, float
     w, d = twin.room_m
     if w <= 0 or d <= 0:
         return f"twin.room_m: {[w, d]} must be two sizes above 0 (width, depth in metres)"
-    poses = [(f"agents[{i}].pose", p) for i, p in enumerate(agent_poses)] + [("twin.user_pose", twin.user_pose)]
+    poses = [(f"agents[{i}].pose", p) for i, p in enumerate(agent_poses)]
+    poses.append(("twin.user_pose", twin.user_pose))
     for key, (x, y, _) in poses:
         if abs(x) > w / 2 or abs(y) > d / 2:
             return f"{key}: ({x:g}, {y:g}) is outside the {w:g} x {d:g} m room (twin.room_m, centred on 0, 0)"
@@ -266,7 +267,8 @@ def check_room(twin: TwinConfig, agent_poses: Sequence[tuple[float, float, float
 
 
 def check_bridge(b: BridgeConfig, spawns_client: bool = False) -> str | None:
-    """Endpoints well formed; loopback where nao_client is started here (``spawns_client``) or the link is plain."""
+    """Endpoints well formed; loopback where nao_client is started here (``spawns_client``) or the link is
+    plain."""
     named = [("bridge.endpoint", b.endpoint)] + ([("bridge.bind", b.bind)] if b.bind else [])
     named += [(f"bridge.endpoints.{robot}", e) for robot, e in b.endpoints.items()]
     try:
@@ -282,7 +284,9 @@ def check_bridge(b: BridgeConfig, spawns_client: bool = False) -> str | None:
     return None
 
 
-def read_toml(path: str | Path, overrides: Mapping[str, Mapping[str, Any]] | None = None) -> tuple[dict[str, Any], str]:
+def read_toml(
+    path: str | Path, overrides: Mapping[str, Mapping[str, Any]] | None = None
+) -> tuple[dict[str, Any], str]:
     """A config file's document (``overrides``, section -> {key: value}, merged in) and its source name."""
     path = Path(path)
     try:
@@ -305,7 +309,8 @@ def robot_side_from_dict(data: Mapping[str, Any], source: str = "<memory>") -> R
     doc: dict[str, Any] = {k: data[k] for k in ("agents", "twin", "bridge") if k in data}
     if isinstance(doc.get("agents"), list):
         doc["agents"] = [
-            {k: v for k, v in a.items() if k in ROBOT_KEYS} if isinstance(a, dict) else a for a in doc["agents"]
+            {k: v for k, v in a.items() if k in ROBOT_KEYS} if isinstance(a, dict) else a
+            for a in doc["agents"]
         ]
     try:
         cfg = build_section(RobotSideConfig, doc, "")

@@ -61,7 +61,8 @@ def build_adapters(
 
                 if not agent.address:
                     raise ConfigError(
-                        f"{cfg.source}: agents.{agent.name}.address: the NAOqi URL is needed for the qi adapter"
+                        f"{cfg.source}: agents.{agent.name}.address: the NAOqi URL is needed for the qi "
+                        "adapter"
                     )
                 adapters[rid] = QiAdapter(
                     rid,
@@ -171,8 +172,9 @@ def run(args: argparse.Namespace) -> int:
     serve = threading.Thread(target=server.serve, name="nao-client-loop", daemon=True)
     serve.start()
     if args.parent_pid:
-        threading.Thread(target=_watch_parent, args=(args.parent_pid, server, serve), name="nao-client-parent",
-                         daemon=True).start()
+        threading.Thread(
+            target=_watch_parent, args=(args.parent_pid, server, serve), name="nao-client-parent", daemon=True
+        ).start()
     while serve.is_alive():
         serve.join(0.1)  # the main thread must stay free to run the signal handler
     # closing a NAOqi session can hang on a dead link: give it half a second, motion is already stopped
@@ -198,8 +200,9 @@ def follows_parent(parent_pid: int, death_signal: bool) -> bool:
     return os.getppid() == parent_pid
 
 
-def _watch_parent(parent_pid: int, server: NaoClientServer, serving: threading.Thread,
-                  period_s: float = 0.2) -> None:
+def _watch_parent(
+    parent_pid: int, server: NaoClientServer, serving: threading.Thread, period_s: float = 0.2
+) -> None:
     """A nao_client started by a run must not outlive it, even when the run was SIGKILLed."""
     while serving.is_alive():
         serving.join(period_s)

@@ -33,7 +33,8 @@ def refuse_late(
     if span > ttl_ms / 1000 + _FLOAT_SLACK_S:
         return "ttl_exceeded", (
             f"deadline {span:.3f} s after issued_at; nao_client runs a command at most "
-            f"bridge.command_ttl_ms = {ttl_ms} ms after it was issued (the controller's config must not ask for more)"
+            f"bridge.command_ttl_ms = {ttl_ms} ms after it was issued (the controller's config must not ask "
+            "for more)"
         )
     if now > deadline:
         return "expired", f"deadline passed {now - deadline:.3f} s ago (issued {now - issued_at:.3f} s ago)"

@@ -1,4 +1,5 @@
-"""nao_client's command-line options (``m2hri bridge serve`` hands its arguments to ``python -m nao_client``)."""
+"""nao_client's command-line options (``m2hri bridge serve`` hands its arguments to ``python -m
+nao_client``)."""
 
 from __future__ import annotations
 

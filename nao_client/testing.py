@@ -194,14 +194,25 @@ class FakeNaoqi:
         self.close()
 
 
-def run_nao_client(keys_dir: str | Path, work: Path, timeout_s: float = 60) -> subprocess.CompletedProcess[str]:
-    """Runs ``python -m nao_client`` for one robot on the recording adapter with ``keys_dir``; returns when it exits."""
+def run_nao_client(
+    keys_dir: str | Path, work: Path, timeout_s: float = 60
+) -> subprocess.CompletedProcess[str]:
+    """Runs ``python -m nao_client`` for one robot on the recording adapter with ``keys_dir``.
+
+    Returns when it exits.
+    """
     config = work / "lab.toml"
     config.write_text(
         "[[agents]]\nname = 'A'\nrobot_id = 'nao_a'\n"
-        "personality = {openness = 3, conscientiousness = 3, extraversion = 3, agreeableness = 3, neuroticism = 3}\n"
+        "personality = {openness = 3, conscientiousness = 3, extraversion = 3, agreeableness = 3, "
+        "neuroticism = 3}\n"
         f"[bridge]\nendpoint = 'tcp://127.0.0.1:0'\nkeys_dir = '{keys_dir}'\n"
         f"state_dir = '{work / 'state'}'\nadapter = 'recording'\n"
     )
-    return subprocess.run([sys.executable, "-m", "nao_client", "--config", str(config)], capture_output=True,
-                          text=True, timeout=timeout_s, env=child_env())
+    return subprocess.run(
+        [sys.executable, "-m", "nao_client", "--config", str(config)],
+        capture_output=True,
+        text=True,
+        timeout=timeout_s,
+        env=child_env(),
+    )

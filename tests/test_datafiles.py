@@ -21,16 +21,24 @@ def test_jsonl_rows_keep_their_line_numbers_across_blank_lines(tmp_path: Path) -
     assert read_jsonl(gz, "item") == [{"a": 1}]
 
 
-@pytest.mark.parametrize("content, message", [
-    (None, "items.jsonl: no such file"),
-    ('{"a": 1, "b": 2}\n{oops\n', "items.jsonl: line 2: not JSON"),
-    ('{"a": 1, "b": 2}\n[1, 2]\n', r"items.jsonl: line 2: expected a JSON object \(one item a line\), got a JSON list"),
-    ('{"a": 1, "b": 2}\n\n{"a": 1}\n', "items.jsonl: line 3: the item lacks 'b'"),
-    # a JSON document (a LoCoMo file, say) where JSON Lines belong
-    ('[{"qa": []},\n {"qa": []}]\n', "items.jsonl: line 1: not JSON .*one JSON document, not JSON Lines"),
-    (b"\xff\xfe\x00", "items.jsonl: unreadable as UTF-8"),
-])
-def test_bad_jsonl_names_file_line_and_problem(tmp_path: Path, content: str | bytes | None, message: str) -> None:
+@pytest.mark.parametrize(
+    "content, message",
+    [
+        (None, "items.jsonl: no such file"),
+        ('{"a": 1, "b": 2}\n{oops\n', "items.jsonl: line 2: not JSON"),
+        (
+            '{"a": 1, "b": 2}\n[1, 2]\n',
+            r"items.jsonl: line 2: expected a JSON object \(one item a line\), got a JSON list",
+        ),
+        ('{"a": 1, "b": 2}\n\n{"a": 1}\n', "items.jsonl: line 3: the item lacks 'b'"),
+        # a JSON document (a LoCoMo file, say) where JSON Lines belong
+        ('[{"qa": []},\n {"qa": []}]\n', "items.jsonl: line 1: not JSON .*one JSON document, not JSON Lines"),
+        (b"\xff\xfe\x00", "items.jsonl: unreadable as UTF-8"),
+    ],
+)
+def test_bad_jsonl_names_file_line_and_problem(
+    tmp_path: Path, content: str | bytes | None, message: str
+) -> None:
     path = tmp_path / "items.jsonl"
     if isinstance(content, bytes):
         path.write_bytes(content)
@@ -43,7 +51,10 @@ def test_bad_jsonl_names_file_line_and_problem(tmp_path: Path, content: str | by
 def test_a_json_document_of_the_wrong_shape_is_named(tmp_path: Path) -> None:
     path = tmp_path / "conv.json"
     path.write_text(json.dumps([1, 2]), encoding="utf-8")
-    with pytest.raises(DataFileError, match=r"conv.json: expected a LoCoMo file \(a JSON object at the top\), got a JSON list"):
+    with pytest.raises(
+        DataFileError,
+        match=r"conv.json: expected a LoCoMo file \(a JSON object at the top\), got a JSON list",
+    ):
         read_json(path, "LoCoMo", expect=dict)
     path.write_text('{"a": 1}\n{"a": 2}\n', encoding="utf-8")
     with pytest.raises(DataFileError, match="conv.json: line 2: JSON Lines, one object a line"):

@@ -52,7 +52,7 @@ def _runtime_nodes(tree: ast.AST) -> Iterator[ast.AST]:
 
 
 def imports_of(name: str, path: Path) -> set[str]:
-    """Every module ``name`` imports at run time, as absolute dotted names (``from a import b`` gives a.b too)."""
+    """Every module ``name`` imports at run time, as absolute dotted names (``from a import b``: a.b too)."""
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     found: set[str] = set()
     for node in _runtime_nodes(ast.parse(path.read_text(encoding="utf-8"), str(path))):
@@ -103,8 +103,11 @@ _MEASUREMENT_NAME = re.compile(r"(^|_)(eval|evaluation|bench|benchmark|roofline)
 
 def test_measurement_lives_in_the_evaluation_library_only() -> None:
     # the stage packages are the product; every evaluation and benchmark module is under m2hri_edge.evaluation
-    strays = [n for n in modules("m2hri_edge") if not _reaches(n, "m2hri_edge.evaluation")
-              and _MEASUREMENT_NAME.search(n.rpartition(".")[2])]
+    strays = [
+        n
+        for n in modules("m2hri_edge")
+        if not _reaches(n, "m2hri_edge.evaluation") and _MEASUREMENT_NAME.search(n.rpartition(".")[2])
+    ]
     assert not strays
 
 
@@ -117,7 +120,9 @@ def test_the_product_reaches_the_evaluation_library_only_through_a_command() -> 
     }
     assert not {k: v for k, v in bad.items() if v}
     coordination = "m2hri_edge.evaluation.coordination"
-    assert "m2hri_edge.coordination.coordinator" in imports_of(coordination, mods[coordination])  # real arrows
+    assert "m2hri_edge.coordination.coordinator" in imports_of(
+        coordination, mods[coordination]
+    )  # real arrows
 
 
 def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
@@ -145,7 +150,9 @@ def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
 
 def twin_graph() -> dict[str, set[str]]:
     mods = modules("twin")
-    return {name: {i for i in imports_of(name, path) if i in mods and i != name} for name, path in mods.items()}
+    return {
+        name: {i for i in imports_of(name, path) if i in mods and i != name} for name, path in mods.items()
+    }
 
 
 def test_find_cycle_finds_a_circle_and_only_a_circle() -> None:
@@ -182,7 +189,8 @@ def _without_controller(code: str) -> subprocess.CompletedProcess[str]:
 def test_nao_client_and_the_twin_import_with_m2hri_edge_forbidden() -> None:
     proc = _without_controller(
         "import nao_client.server, twin.world\n"
-        "import nao_client.app, nao_client.guard, nao_client.adapters.twin_adapter, nao_client.adapters.qi_adapter\n"
+        "import nao_client.app, nao_client.guard, nao_client.adapters.twin_adapter\n"
+        "import nao_client.adapters.qi_adapter\n"
         "import twin.mirror, twin.render, twin.replay, twin.cli\n"
     )
     assert proc.returncode == 0, proc.stderr

@@ -29,7 +29,8 @@ class ApprovalError(ValueError):
     """An approval is missing, malformed, expired, for another robot, or does not match the action.
 
     Attributes:
-        reason: one of "missing", "malformed", "bad_key", "expired", "wrong_robot", "action_changed", "bad_mac".
+        reason: one of "missing", "malformed", "bad_key", "expired", "wrong_robot", "action_changed",
+            "bad_mac".
     """
 
     def __init__(self, reason: str, detail: str = "") -> None:

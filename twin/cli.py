@@ -1,4 +1,4 @@
-"""``m2hri twin check | show | render``: validate one action, render a still, turn a transcript into a video."""
+"""``m2hri twin check | show | render``: check an action, render a still, turn a transcript into a video."""
 
 from __future__ import annotations
 

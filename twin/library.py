@@ -242,7 +242,8 @@ def _parse_postures(data: dict[str, Any], where: str) -> tuple[dict[str, Posture
         if not isinstance(standing, bool):
             raise _err(f"{at}.standing", f"expected true or false, got {standing!r}")
         if standing and support != "feet":
-            raise _err(f"{at}.standing", f"a {support} posture cannot be standing; standing needs support 'feet'")
+            raise _err(f"{at}.standing",
+                       f"a {support} posture cannot be standing; standing needs support 'feet'")
         postures[name] = Posture(
             name, MappingProxyType(joints), support, str(table.get("description", "")), standing
         )

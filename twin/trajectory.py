@@ -75,7 +75,8 @@ class Trajectory:
 
 
 def stretch_segment(times: list[float], qs: list[np.ndarray], index: int, max_speed: np.ndarray) -> None:
-    """Lengthens segment ``index`` (and shifts later keyframes) so its peak speed stays under ``max_speed``."""
+    """Lengthens segment ``index`` (and shifts later keyframes) so its peak speed stays under
+    ``max_speed``."""
     dt = times[index + 1] - times[index]
     need = float(np.max(PEAK_SPEED_FACTOR * np.abs(qs[index + 1] - qs[index]) / max_speed))
     if need > dt:
@@ -113,7 +114,9 @@ def gesture_trajectory(
         stretch_segment(times, qs, 0, approach_speed)
     # a repeated literal is typed tuple[str, ...], not the Support literal
     return Trajectory(
-        np.array(times), np.array(qs), ("feet",) * (len(times) - 1)  # type: ignore[arg-type]
+        np.array(times),
+        np.array(qs),
+        ("feet",) * (len(times) - 1),  # type: ignore[arg-type]
     )
 
 

@@ -141,7 +141,9 @@ def _show(value: Any, limit: int = 40) -> str:
 
 def _check_number(name: str, key: str, value: Any) -> tuple[float, Verdict | None]:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        return 0.0, _reject("bad_type", f"{name}.{key} must be a number, got {type(value).__name__} {_show(value)}")
+        return 0.0, _reject(
+            "bad_type", f"{name}.{key} must be a number, got {type(value).__name__} {_show(value)}"
+        )
     bounds = ACTION_BOUNDS.get(name, {}).get(key)
     reason = _RANGE_REASON.get(name, {}).get(key, "walk_limit" if bounds else "bad_value")
     allowed = f"; allowed {bounds[0]:g}..{bounds[1]:g}" if bounds else ""
@@ -224,7 +226,8 @@ def validate(action: Mapping[str, Any], state: RobotState, limits: Limits, world
         if gesture is None:
             return _reject(
                 "unknown_gesture",
-                f"unknown gesture {_show(params['name'])}; gestures are {', '.join(sorted(behaviours.gestures))}",
+                f"unknown gesture {_show(params['name'])}; "
+                f"gestures are {', '.join(sorted(behaviours.gestures))}",
             )
         return validate_gesture(gesture, state, limits, world)
     if name == "posture":
@@ -316,7 +319,8 @@ def check_trajectory(
         k = int(np.flatnonzero(split)[0])
         problems.add(
             "joint_limit",
-            f"{what}: LHipYawPitch ({traj.q[k, lhyp]:.3f}) and RHipYawPitch ({traj.q[k, rhyp]:.3f}) differ at "
+            f"{what}: LHipYawPitch ({traj.q[k, lhyp]:.3f}) and RHipYawPitch ({traj.q[k, rhyp]:.3f}) "
+            "differ at "
             f"t={traj.times[k]:.2f} s; NAO moves them with one motor",
         )
     speed = traj.segment_peak_speed()
@@ -386,7 +390,8 @@ def head_coupling_breach(traj: Trajectory, limits: Limits, names: tuple[str, ...
             t = float(traj.times[i] + u * (traj.times[i + 1] - traj.times[i]))
             lo, hi = limits.head_pitch_range(yaw)
             return (
-                f"HeadPitch {pitch:.3f} rad at HeadYaw {yaw:.3f} rad (t={t:.2f} s) is outside {lo:.3f}..{hi:.3f} "
+                f"HeadPitch {pitch:.3f} rad at HeadYaw {yaw:.3f} rad (t={t:.2f} s) is outside "
+                f"{lo:.3f}..{hi:.3f} "
                 f"by {over:.3f} rad"
             )
     return ""
@@ -449,7 +454,8 @@ def support_margin(
         if tilt > _FLAT_TILT_RAD or abs(rel[2, 3]) > _FLAT_HEIGHT_M:
             return (
                 -1.0,
-                f"the feet are not both flat on the floor (tilt {tilt:.2f} rad, step {rel[2, 3] * 1000:.0f} mm)",
+                f"the feet are not both flat on the floor (tilt {tilt:.2f} rad, "
+                f"step {rel[2, 3] * 1000:.0f} mm)",
             )
         com_xy = (g_inv[:3, :3] @ com + g_inv[:3, 3])[:2]
         key = b"f" + np.round(rel, 5).tobytes()
@@ -521,7 +527,8 @@ def _check_locomotion(
     if margin < limits.walk_balance_margin_m:
         problems.add(
             "balance",
-            f"{name}: {why or f'the centre of mass is {margin * 1000:.0f} mm inside the feet'}; walking needs "
+            f"{name}: {why or f'the centre of mass is {margin * 1000:.0f} mm inside the feet'}; "
+            "walking needs "
             f"{limits.walk_balance_margin_m * 1000:.0f} mm (lower the arms first)",
         )
     start = np.array([x, y])

@@ -1,11 +1,13 @@
 """Sentence-transformers BERT embeddings (all-MiniLM-L6-v2) computed in numpy, without torch.
 
-Through torch and sentence-transformers, a process that only embeds holds several times the resident
-memory this module needs (docs/BENCHMARKS.md, Embeddings), and it counts toward the session's peak RSS. The model is a 22M-parameter encoder whose forward pass is a handful of matrix products. This
-backend reads the same model folder (``model.safetensors``, ``tokenizer.json`` and the sentence-transformers
-configs) and runs the same pipeline: BERT encoder, mean over the real tokens, L2 normalization. Its vectors equal
+Through torch and sentence-transformers, a process that only embeds holds several times the resident memory
+this module needs (docs/BENCHMARKS.md, Embeddings), and it counts toward the session's peak RSS. The model
+is a 22M-parameter encoder whose forward pass is a handful of matrix products. This backend reads the same
+model folder (``model.safetensors``, ``tokenizer.json`` and the sentence-transformers configs) and runs the
+same pipeline: BERT encoder, mean over the real tokens, L2 normalization. Its vectors equal
 :class:`~m2hri_edge.backends.embeddings.SentenceTransformerEmbedder`'s to float32 rounding, and it reports
-the same ``model_id`` (the folder's name) and ``dim``, so a memory store built by either opens with the other.
+the same ``model_id`` (the folder's name) and ``dim``, so a memory store built by either opens with the
+other.
 
 Only what such a folder can describe and this module computes is accepted: a BERT with absolute positions
 and exact (erf) GELU, followed by mean pooling and optionally Normalize. Anything else (a Dense head, CLS
@@ -97,9 +99,15 @@ class NumpyMiniLMEmbedder:
         (1, 384)
     """
 
-    def __init__(self, model_path: str | Path, *, max_batch_tokens: int = 2048,
-                 overrides: Mapping[str, np.ndarray] | None = None, max_tokens: int | None = None,
-                 model_id: str | None = None) -> None:
+    def __init__(
+        self,
+        model_path: str | Path,
+        *,
+        max_batch_tokens: int = 2048,
+        overrides: Mapping[str, np.ndarray] | None = None,
+        max_tokens: int | None = None,
+        model_id: str | None = None,
+    ) -> None:
         """``overrides`` replaces tensors of the folder's model by name (a fine-tuned overlay such as the
         addressee model's top layers); ``max_tokens`` truncates texts shorter than the folder's limit."""
         path = Path(model_path)

@@ -112,7 +112,7 @@ def _authorize(args: argparse.Namespace) -> int:
 
 
 def _serve(args: argparse.Namespace) -> int:
-    """Becomes ``python -m nao_client ARGS`` (same process, so signals and the exit status are nao_client's)."""
+    """Becomes ``python -m nao_client ARGS`` (same process: signals and the exit status are nao_client's)."""
     import os
 
     from m2hri_edge.bridge.local import nao_client_command, nao_client_env

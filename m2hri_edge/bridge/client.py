@@ -182,7 +182,7 @@ class BridgeClient:
         budget_s: float,
         on_reply: Callable[[Message], None] | None = None,
     ) -> Message:
-        """Sends ``body`` and waits for a reply of one of ``final_types`` (other replies go to ``on_reply``)."""
+        """Sends ``body`` and waits for a reply of one of ``final_types`` (others go to ``on_reply``)."""
         if self._closing.is_set():
             raise BridgeError(f"bridge client for {self.endpoint} is closed")
         pending = _Pending(

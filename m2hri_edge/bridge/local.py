@@ -81,7 +81,7 @@ class LocalClient:
         return str(self.cfg.bridge.endpoint)
 
     def stop(self, timeout_s: float = 3.0) -> int:
-        """SIGTERM (nao_client stops all motion and exits), then SIGKILL if it overstays; returns its status."""
+        """SIGTERM (nao_client stops all motion and exits), then SIGKILL if it overstays; its exit status."""
         if self.process.poll() is None:
             self.process.send_signal(signal.SIGTERM)
             try:
@@ -122,8 +122,9 @@ def spawn_local_client(
     fd, name = tempfile.mkstemp(prefix="m2hri_nao_client_", suffix=".json")
     with os.fdopen(fd, "w", encoding="utf-8") as f:
         json.dump(_plain_config(cfg.with_overrides(bridge={"bind": endpoint})), f)
-    cmd = nao_client_command("--config-json", name, "--adapter", adapter, "--parent-pid", str(os.getpid()),
-                             *extra_args)
+    cmd = nao_client_command(
+        "--config-json", name, "--adapter", adapter, "--parent-pid", str(os.getpid()), *extra_args
+    )
     if threading.current_thread() is threading.main_thread():
         # Linux sends the death signal when the *thread* that started the child ends, so only from main
         cmd.append("--parent-death-signal")

@@ -136,10 +136,12 @@ def run_bench(n: int = 2000, throughput_n: int = 5000) -> str:
     ]
     for label, r in rows:
         lines.append(
-            f"| {label} | {r['p50_ms']:.2f} ms | {r['p99_ms']:.2f} ms | {r['mean_ms']:.2f} ms | {r['per_s']:.0f} |"
+            f"| {label} | {r['p50_ms']:.2f} ms | {r['p99_ms']:.2f} ms | {r['mean_ms']:.2f} ms "
+            f"| {r['per_s']:.0f} |"
         )
     lines.append(
-        f"\n{rows[0][1]['n']} round trips per mode, {rows[0][1]['throughput_n']} commands in the throughput run."
+        f"\n{rows[0][1]['n']} round trips per mode, "
+        f"{rows[0][1]['throughput_n']} commands in the throughput run."
     )
     lines += [
         "",

@@ -28,10 +28,21 @@ _PRIORS = {"facing": 1.0, "volunteer": 0.5, "named": 2.0, "other_named": -2.0}
 
 
 _COORDINATION_FILES = (
-    ("--two-way", "two_way", "two-way addressee items, JSONL with context, speaker, text, candidates (two), addressee"),
-    ("--irc", "irc", "IRC reply-link addressee items, JSONL in the same format (2 or more candidates, explicit)"),
-    ("--hospital", "hospital", "hospital dialogues: a folder of .txt files or one, lines 'NN Speaker->Addressee: "
-                               "text @annotation$'"),
+    (
+        "--two-way",
+        "two_way",
+        "two-way addressee items, JSONL with context, speaker, text, candidates (two), addressee",
+    ),
+    (
+        "--irc",
+        "irc",
+        "IRC reply-link addressee items, JSONL in the same format (2 or more candidates, explicit)",
+    ),
+    (
+        "--hospital",
+        "hospital",
+        "hospital dialogues: a folder of .txt files or one, lines 'NN Speaker->Addressee: text @annotation$'",
+    ),
 )
 
 
@@ -41,38 +52,70 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     parser = subparsers.add_parser("eval", help="measure a stage on external evaluation data")
     sub = parser.add_subparsers(dest="eval_command", metavar="WHAT")
     coord = sub.add_parser(
-        "coordination", help="fit and measure the coordinator on addressee / hospital data",
-        description="Scores the coordinator on up to three sets: two-way addressee items, IRC reply links and "
-                    "hospital dialogues. Give the folder with the standard names (--data), files of any name "
-                    "(--two-way, --irc, --hospital; each overrides --data's), or both; a set not given is "
-                    "skipped. By default the weights are refitted out of fold (5 folds by dialogue); --weights "
-                    "FILE also scores that weights file as it is, and --no-refit scores only the weights "
-                    "(--weights, else the config's weights_file), fitting nothing; their figures are under "
-                    "given_weights in the JSON.")
-    coord.add_argument("--data", type=Path, default=None, help="a folder holding " +
-                       ", ".join(STANDARD_FILES.values()) + " (the eval/coordination layout)")
+        "coordination",
+        help="fit and measure the coordinator on addressee / hospital data",
+        description="Scores the coordinator on up to three sets: two-way addressee items, IRC reply links "
+        "and "
+        "hospital dialogues. Give the folder with the standard names (--data), files of any name "
+        "(--two-way, --irc, --hospital; each overrides --data's), or both; a set not given is "
+        "skipped. By default the weights are refitted out of fold (5 folds by dialogue); --weights "
+        "FILE also scores that weights file as it is, and --no-refit scores only the weights "
+        "(--weights, else the config's weights_file), fitting nothing; their figures are under "
+        "given_weights in the JSON.",
+    )
+    coord.add_argument(
+        "--data",
+        type=Path,
+        default=None,
+        help="a folder holding " + ", ".join(STANDARD_FILES.values()) + " (the eval/coordination layout)",
+    )
     add_file_options(coord, _COORDINATION_FILES)
-    coord.add_argument("--weights", type=Path, default=None, metavar="FILE",
-                       help="a coordinator weights TOML (like configs/coordinator_weights.toml) scored as it is, "
-                            "no refit, beside the out-of-fold figures")
-    coord.add_argument("--no-refit", action="store_true",
-                       help="fit nothing: score only the weights (--weights, else the config's weights_file)")
-    coord.add_argument("--config", default="configs/twin-ci.toml", help="config naming the embedder and chat model")
-    coord.add_argument("--limit", type=int, default=None, help="turns per task, from the start of each file (quick run)")
+    coord.add_argument(
+        "--weights",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="a coordinator weights TOML (like configs/coordinator_weights.toml) scored as it is, "
+        "no refit, beside the out-of-fold figures",
+    )
+    coord.add_argument(
+        "--no-refit",
+        action="store_true",
+        help="fit nothing: score only the weights (--weights, else the config's weights_file)",
+    )
+    coord.add_argument(
+        "--config", default="configs/twin-ci.toml", help="config naming the embedder and chat model"
+    )
+    coord.add_argument(
+        "--limit", type=int, default=None, help="turns per task, from the start of each file (quick run)"
+    )
     coord.add_argument("--fit", action="store_true", help="write fitted weights and tau")
-    coord.add_argument("--out", default="configs/coordinator_weights.toml", help="weights file to write with --fit")
-    coord.add_argument("--llm", action="store_true", help="also compute the chat model's probability feature (slow)")
+    coord.add_argument(
+        "--out", default="configs/coordinator_weights.toml", help="weights file to write with --fit"
+    )
+    coord.add_argument(
+        "--llm", action="store_true", help="also compute the chat model's probability feature (slow)"
+    )
     coord.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
-    coord.add_argument("--addressee-model", default=None,
-                       help="trained addressee model (manifest name or file; default: the config's; '' = none)")
-    coord.add_argument("--balance", choices=("equal", "minimax"), default="equal",
-                       help="address fit: each set weighs the same (equal), or the weighting whose weaker set "
-                            "beats its best single feature by most (minimax)")
+    coord.add_argument(
+        "--addressee-model",
+        default=None,
+        help="trained addressee model (manifest name or file; default: the config's; '' = none)",
+    )
+    coord.add_argument(
+        "--balance",
+        choices=("equal", "minimax"),
+        default="equal",
+        help="address fit: each set weighs the same (equal), or the weighting whose weaker set "
+        "beats its best single feature by most (minimax)",
+    )
     coord.add_argument("--latency-turns", type=int, default=200, help="two-way turns timed through decide()")
     coord.set_defaults(func=_coordination)
-    for module_name, fn in (("m2hri_edge.evaluation.memory", "register_eval"),
-                            ("m2hri_edge.evaluation.personality", "register_eval"),
-                            ("m2hri_edge.study.replies", "register_eval")):
+    for module_name, fn in (
+        ("m2hri_edge.evaluation.memory", "register_eval"),
+        ("m2hri_edge.evaluation.personality", "register_eval"),
+        ("m2hri_edge.study.replies", "register_eval"),
+    ):
         try:
             module = importlib.import_module(module_name)
         except ModuleNotFoundError as exc:
@@ -102,8 +145,12 @@ def _coordination(args: argparse.Namespace) -> int:
         return _fail("--fit refits the weights; --no-refit fits nothing: give one of them")
     try:
         cfg = load_config(args.config)
-        paths, skipped = choose_inputs(args.data, {k: getattr(args, k) for k in STANDARD_FILES}, STANDARD_FILES,
-                                       {dest: option for option, dest, _ in _COORDINATION_FILES})
+        paths, skipped = choose_inputs(
+            args.data,
+            {k: getattr(args, k) for k in STANDARD_FILES},
+            STANDARD_FILES,
+            {dest: option for option, dest, _ in _COORDINATION_FILES},
+        )
         cases = load_sets(paths, limit=args.limit)
         weights = _weights_to_score(args, cfg)
     except (ConfigError, DataFileError) as exc:
@@ -121,11 +168,20 @@ def _coordination(args: argparse.Namespace) -> int:
         return _fail(str(exc))
     embedder = make_embedder(cfg.embed)
     coordinator = make_coordinator(embedder, chat=chat, addressee=addressee)
-    print(f"{len(cases)} turns from {', '.join(map(str, paths.values()))} (limit {args.limit or 'none'}"
-          f"{', with the chat model' if chat else ''}; addressee model {setting or 'none'})", file=sys.stderr)
+    print(
+        f"{len(cases)} turns from {', '.join(map(str, paths.values()))} (limit {args.limit or 'none'}"
+        f"{', with the chat model' if chat else ''}; addressee model {setting or 'none'})",
+        file=sys.stderr,
+    )
     items = featurize_all(coordinator, cases, chat=chat, progress=stderr_progress)
-    figures = {"turns": len(items), "embedder": cfg.embed.model, "addressee_model": setting, "limit": args.limit,
-               "inputs": {k: str(v) for k, v in paths.items()}, "skipped": skipped}
+    figures = {
+        "turns": len(items),
+        "embedder": cfg.embed.model,
+        "addressee_model": setting,
+        "limit": args.limit,
+        "inputs": {k: str(v) for k, v in paths.items()},
+        "skipped": skipped,
+    }
     if not args.no_refit:
         figures |= _refit(args, cfg, items, coordinator, embedder, addressee, cases, paths)
     if weights is not None:
@@ -154,7 +210,9 @@ def _weights_to_score(args: argparse.Namespace, cfg: AppConfig) -> tuple[str, Sc
     try:
         return str(path), ScoreModel.load(path)
     except ValueError as exc:
-        raise DataFileError(f"--weights: {exc}" if args.weights is not None else f"weights_file: {exc}") from None
+        raise DataFileError(
+            f"--weights: {exc}" if args.weights is not None else f"weights_file: {exc}"
+        ) from None
 
 
 def _score_weights(items: list[Item], coordinator: Coordinator, file: str, model: ScoreModel) -> dict:
@@ -162,11 +220,20 @@ def _score_weights(items: list[Item], coordinator: Coordinator, file: str, model
     from m2hri_edge.evaluation.coordination import cross_validate, report
 
     figures = report(items, cross_validate(items, coordinator, fixed=model))
-    section = {"file": file, "refit": False, "tau": model.tau, "uses_addressee_model": model.uses_addressee,
-               "headline": _headline(figures), **figures}
+    section = {
+        "file": file,
+        "refit": False,
+        "tau": model.tau,
+        "uses_addressee_model": model.uses_addressee,
+        "headline": _headline(figures),
+        **figures,
+    }
     if model.uses_addressee and coordinator.addressee is None:
-        print(f"warning: {file} weighs the addressee model's features, but none is loaded "
-              "(--addressee-model ''): they read 0", file=sys.stderr)
+        print(
+            f"warning: {file} weighs the addressee model's features, but none is loaded "
+            "(--addressee-model ''): they read 0",
+            file=sys.stderr,
+        )
     print(f"  given weights {file} (as they are, no refit): {section['headline']}", file=sys.stderr)
     return section
 
@@ -191,28 +258,45 @@ def _fit_and_save(args, cfg, items, figures, grid, addressee, paths) -> dict:
     hospital = figures.get("hospital", {}).get("coordinator", {})
     two_way = figures.get("two_way", {}).get("coordinator", {})
     implicit = figures.get("irc", {}).get("implicit", {})
-    model = replace(model, provenance={**model.provenance,
-        "fitted_by": "m2hri eval coordination --fit" + (" --llm" if args.llm else "") +
-                     (f" --limit {args.limit}" if args.limit else ""),
-        "data": " + ".join(f"{task}: {Path(path).name}" for task, path in paths.items()),
-        "turns": len(items),
-        "embedder": cfg.embed.model,
-        "addressee_model": (cfg.coordinator.addressee_model if args.addressee_model is None
-                            else args.addressee_model) or "none",
-        "addressee_model_sha256": hashlib.sha256(addressee.adapter.read_bytes()).hexdigest() if addressee else "",
-        "tau_rule": "best silence F1 on the hospital turns among the taus answering >= 90% of those addressed",
-        "cv_two_way_right_only": round(two_way.get("right_only", 0.0), 4),
-        "cv_irc_implicit_right_only": round(implicit.get("right_only", 0.0), 4),
-        "cv_hospital_answer_recall": round(hospital.get("answer_recall", 0.0), 4),
-        "cv_hospital_silence_precision": round(hospital.get("silence_precision", 0.0), 4),
-        "priors": ", ".join(f"{k}={v}" for k, v in _PRIORS.items()) + " (not in the dev data; set by hand)",
-    })
-    model.save(args.out, header="Coordinator calibration. Regenerate with the command in [provenance].fitted_by\n"
-                                "and --data pointing at eval/coordination.")
+    model = replace(
+        model,
+        provenance={
+            **model.provenance,
+            "fitted_by": "m2hri eval coordination --fit"
+            + (" --llm" if args.llm else "")
+            + (f" --limit {args.limit}" if args.limit else ""),
+            "data": " + ".join(f"{task}: {Path(path).name}" for task, path in paths.items()),
+            "turns": len(items),
+            "embedder": cfg.embed.model,
+            "addressee_model": (
+                cfg.coordinator.addressee_model if args.addressee_model is None else args.addressee_model
+            )
+            or "none",
+            "addressee_model_sha256": hashlib.sha256(addressee.adapter.read_bytes()).hexdigest()
+            if addressee
+            else "",
+            "tau_rule": "best silence F1 on the hospital turns among the taus answering >= 90% of those "
+            "addressed",
+            "cv_two_way_right_only": round(two_way.get("right_only", 0.0), 4),
+            "cv_irc_implicit_right_only": round(implicit.get("right_only", 0.0), 4),
+            "cv_hospital_answer_recall": round(hospital.get("answer_recall", 0.0), 4),
+            "cv_hospital_silence_precision": round(hospital.get("silence_precision", 0.0), 4),
+            "priors": ", ".join(f"{k}={v}" for k, v in _PRIORS.items())
+            + " (not in the dev data; set by hand)",
+        },
+    )
+    model.save(
+        args.out,
+        header="Coordinator calibration. Regenerate with the command in [provenance].fitted_by\n"
+        "and --data pointing at eval/coordination.",
+    )
     print(f"wrote {args.out}", file=sys.stderr)
-    return {"tau": model.tau, "respond_bias": round(model.respond_bias, 3),
-            "respond_weights": {k: round(v, 3) for k, v in model.respond.items()},
-            "address_weights": {k: round(v, 3) for k, v in model.address.items()}}
+    return {
+        "tau": model.tau,
+        "respond_bias": round(model.respond_bias, 3),
+        "respond_weights": {k: round(v, 3) for k, v in model.respond.items()},
+        "address_weights": {k: round(v, 3) for k, v in model.address.items()},
+    }
 
 
 _DROP = ("addressee", "addressee_margin")
@@ -253,9 +337,12 @@ def _side_by_side(args, cfg, items, coordinator, pred, embedder, addressee, case
     # with --fit, the file just written (fitted on all of these turns: in sample)
     weights = args.out if args.fit else str(cfg.coordinator.weights_file)
     shipped = ScoreModel.load(args.out if args.fit else resolve_path(cfg, weights))
-    out["shipped_weights"] = {"file": str(weights), "in_sample": bool(args.fit),
-                              "uses_addressee_model": shipped.uses_addressee,
-                              **_headline(report(items, cross_validate(items, coordinator, fixed=shipped)))}
+    out["shipped_weights"] = {
+        "file": str(weights),
+        "in_sample": bool(args.fit),
+        "uses_addressee_model": shipped.uses_addressee,
+        **_headline(report(items, cross_validate(items, coordinator, fixed=shipped))),
+    }
     if addressee is not None:
         out["model_alone"] = model_alone(items)
     out["single_feature_check"] = single_feature_check(items, pred)

@@ -23,7 +23,18 @@ _EVIDENCE = re.compile(r"D\d+:\d+")
 LOCOMO_FILE, AUDIT_FILE = "locomo_dev.json", "locomo_audit_dev.json"
 _AUDIT_ID = re.compile(r"locomo_(\d+)_qa(\d+)")
 # sample ids of the full LoCoMo (locomo10.json) in its order: the audit's locomo_<n> is the n-th of these
-LOCOMO10 = ("conv-26", "conv-30", "conv-41", "conv-42", "conv-43", "conv-44", "conv-47", "conv-48", "conv-49", "conv-50")
+LOCOMO10 = (
+    "conv-26",
+    "conv-30",
+    "conv-41",
+    "conv-42",
+    "conv-43",
+    "conv-44",
+    "conv-47",
+    "conv-48",
+    "conv-49",
+    "conv-50",
+)
 
 
 @dataclass(frozen=True)
@@ -59,7 +70,10 @@ def _session_time(text: str) -> float:
 
 
 def question_id(sample_id: str, qi: int) -> str:
-    """The id LoCoMo's audit uses: ``locomo_<conversation in the full LoCoMo>_qa<question>``, whatever the split."""
+    """The id LoCoMo's audit uses, whatever the split.
+
+    ``locomo_<conversation in the full LoCoMo>_qa<question>``.
+    """
     if sample_id in LOCOMO10:
         return f"locomo_{LOCOMO10.index(sample_id)}_qa{qi}"
     return f"{sample_id}_qa{qi}"
@@ -70,28 +84,38 @@ def _same_question(a: str, b: str) -> bool:
 
 
 def _audit_target(item: Any, where: str, data: list[dict[str, Any]], path: Path) -> tuple[int, int]:
-    """(conversation, question) positions in ``data`` of one audit entry; ValueError when it matches nothing."""
+    """(conversation, question) positions in ``data`` of one audit entry; ValueError if it matches nothing."""
     if not isinstance(item, dict) or not isinstance(item.get("question"), str):
         raise ValueError(f"{where}: expected an object with a question_id and a question")
     m = _AUDIT_ID.fullmatch(str(item.get("question_id", "")))
     if m is None:
-        raise ValueError(f"{where}: question_id {item.get('question_id')!r} is not locomo_<conversation>_qa<n>")
+        raise ValueError(
+            f"{where}: question_id {item.get('question_id')!r} is not locomo_<conversation>_qa<n>"
+        )
     conv_n, hint = int(m.group(1)), int(m.group(2))
     if conv_n >= len(LOCOMO10):
         raise ValueError(f"{where}: LoCoMo has {len(LOCOMO10)} conversations, there is no locomo_{conv_n}")
     sample = LOCOMO10[conv_n]
     positions = [ci for ci, conv in enumerate(data) if conv.get("sample_id") == sample]
     if not positions:
-        raise ValueError(f"{where}: it corrects conversation {sample}, which is not in {path}; "
-                         f"use the audit file that goes with this data")
+        raise ValueError(
+            f"{where}: it corrects conversation {sample}, which is not in {path}; "
+            f"use the audit file that goes with this data"
+        )
     ci = positions[0]
-    matches = [qi for qi, q in enumerate(data[ci]["qa"]) if _same_question(str(q.get("question", "")), item["question"])]
+    matches = [
+        qi
+        for qi, q in enumerate(data[ci]["qa"])
+        if _same_question(str(q.get("question", "")), item["question"])
+    ]
     if not matches:
         raise ValueError(f"{where}: no question of {sample} in {path} reads {item['question'][:80]!r}")
     if hint in matches:
         return ci, hint
     if len(matches) > 1:
-        raise ValueError(f"{where}: {sample} asks {item['question'][:80]!r} at questions {matches}, none at {hint}")
+        raise ValueError(
+            f"{where}: {sample} asks {item['question'][:80]!r} at questions {matches}, none at {hint}"
+        )
     return ci, matches[0]
 
 
@@ -108,7 +132,9 @@ def audit_fixes(audited: Path, data: list[dict[str, Any]], path: Path) -> dict[t
         where = f"{audited}: entry {n}"
         target = _audit_target(item, where, data, path)
         evidence = item.get("correct_evidence") or []
-        if not isinstance(evidence, list) or not all(isinstance(e, str) and _EVIDENCE.fullmatch(e) for e in evidence):
+        if not isinstance(evidence, list) or not all(
+            isinstance(e, str) and _EVIDENCE.fullmatch(e) for e in evidence
+        ):
             raise ValueError(f"{where}: correct_evidence must be a list of dialogue ids like 'D1:3'")
         fixes[target] = list(evidence)
     return fixes
@@ -130,8 +156,10 @@ def load_locomo(path: str | Path, *, audited: Path | None = None, context: bool 
             out.append(_conversation(conv, ci, fixes, context))
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             what = f"lacks {exc}" if isinstance(exc, KeyError) else str(exc)
-            raise DataFileError(f"{path}: conversation {ci} ({conv['sample_id']}): {what}; "
-                                "expected LoCoMo's layout (turns with speaker, dia_id, text)") from None
+            raise DataFileError(
+                f"{path}: conversation {ci} ({conv['sample_id']}): {what}; "
+                "expected LoCoMo's layout (turns with speaker, dia_id, text)"
+            ) from None
     return out
 
 
@@ -149,8 +177,9 @@ def _check_conversation(conv: Any, where: str) -> None:
         raise DataFileError(f"{where}: qa must be a list of questions")
 
 
-def _conversation(conv: dict[str, Any], ci: int, fixes: dict[tuple[int, int], list[str]],
-                  context: bool) -> Conversation:
+def _conversation(
+    conv: dict[str, Any], ci: int, fixes: dict[tuple[int, int], list[str]], context: bool
+) -> Conversation:
     """One checked LoCoMo conversation as memory records and questions."""
     c = conv["conversation"]
     user = f"{conv['sample_id']}:{c['speaker_a']}"
@@ -184,7 +213,9 @@ def _conversation(conv: dict[str, Any], ci: int, fixes: dict[tuple[int, int], li
     questions = []
     for qi, q in enumerate(conv["qa"]):
         qid = question_id(conv["sample_id"], qi)
-        evidence = fixes.get((ci, qi)) or [e for item in q.get("evidence", []) for e in _EVIDENCE.findall(item)]
+        evidence = fixes.get((ci, qi)) or [
+            e for item in q.get("evidence", []) for e in _EVIDENCE.findall(item)
+        ]
         answer = q.get("answer", q.get("adversarial_answer", ""))
         questions.append(Question(qid, user, q["question"], str(answer), tuple(evidence), int(q["category"])))
     return Conversation(conv["sample_id"], user, tuple(records), tuple(questions))
@@ -194,5 +225,7 @@ def first_sessions(conv: Conversation, n: int) -> Conversation:
     """The conversation cut after session ``n``, keeping only questions answerable from those sessions."""
     keep = {f"D{s}" for s in range(1, n + 1)}
     records = tuple(r for r in conv.records if r.evidence[0].split(":")[0] in keep)
-    questions = tuple(q for q in conv.questions if q.evidence and all(e.split(":")[0] in keep for e in q.evidence))
+    questions = tuple(
+        q for q in conv.questions if q.evidence and all(e.split(":")[0] in keep for e in q.evidence)
+    )
     return Conversation(conv.sample_id, conv.user_id, records, questions)

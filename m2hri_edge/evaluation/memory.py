@@ -325,15 +325,20 @@ def _summary(tally: _Tally, *, conversations: int, memories: int, ingest_s: floa
 def format_table(result: dict[str, Any]) -> str:
     """The evidence recall figures as a Markdown table (rows: mode@k, columns: category)."""
     recall = result["evidence_recall"]
-    cats = [c for c in (*CATEGORIES.values(), "all_but_adversarial", "all") if any(c in v for v in recall.values())]
+    cats = [c for c in (*CATEGORIES.values(), "all_but_adversarial", "all")
+            if any(c in v for v in recall.values())]
     lines = ["| retrieval | " + " | ".join(cats) + " |", "|---" * (len(cats) + 1) + "|"]
     for key in sorted(recall, key=lambda s: (s.split("@")[0] != "dense", s.split("@")[0] != "lexical", s)):
-        lines.append(f"| {key} | " + " | ".join(f"{recall[key].get(c, float('nan')):.3f}" for c in cats) + " |")
+        lines.append(
+            f"| {key} | " + " | ".join(f"{recall[key].get(c, float('nan')):.3f}" for c in cats) + " |"
+        )
     counts = result.get("counts", {})
     lines.append("| questions | " + " | ".join(str(counts.get(c, 0)) for c in cats) + " |")
     answered = result.get("answered", {})
     for mode, f1 in result.get("answer_f1", {}).items():
-        lines.append(f"| answer F1 ({mode}) | " + " | ".join(f"{f1[c]:.3f}" if c in f1 else "" for c in cats) + " |")
+        lines.append(
+            f"| answer F1 ({mode}) | " + " | ".join(f"{f1[c]:.3f}" if c in f1 else "" for c in cats) + " |"
+        )
     if answered:
         lines.append("| answered | " + " | ".join(str(answered.get(c, 0)) for c in cats) + " |")
     return "\n".join(lines)
@@ -419,45 +424,84 @@ def scenario_recall(
 # ------------------------------------------------------------------------------------------------ CLI
 def register_eval(eval_subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Adds ``m2hri eval memory`` to the ``eval`` command group."""
-    p = eval_subparsers.add_parser("memory", help="LoCoMo evidence recall@k (dense, lexical, hybrid) and answer F1")
-    p.add_argument("--data", type=Path, default=None, help=f"a folder holding {LOCOMO_FILE} (the eval/memory layout)")
-    add_file_options(p, (("--locomo", "locomo", "LoCoMo conversations and questions, JSON"),
-                         ("--audit", "audit", f"a LoCoMo audit, JSON; implies --audited ({AUDIT_FILE} in --data)")))
+    p = eval_subparsers.add_parser(
+        "memory", help="LoCoMo evidence recall@k (dense, lexical, hybrid) and answer F1"
+    )
+    p.add_argument(
+        "--data", type=Path, default=None, help=f"a folder holding {LOCOMO_FILE} (the eval/memory layout)"
+    )
+    add_file_options(
+        p,
+        (
+            ("--locomo", "locomo", "LoCoMo conversations and questions, JSON"),
+            ("--audit", "audit", f"a LoCoMo audit, JSON; implies --audited ({AUDIT_FILE} in --data)"),
+        ),
+    )
     p.add_argument("--config", default=None, help="config naming the embedder, chat model and memory weights")
     p.add_argument("--limit", type=int, default=None, help="questions per conversation (quick run)")
     p.add_argument("--mode", choices=(*MODES, "all"), default="all", help="retrieval mode(s) to measure")
     p.add_argument("--audited", action="store_true", help="use the audit file's corrected evidence")
-    p.add_argument("--no-context", action="store_true", help="index each turn without the previous one (ablation)")
-    p.add_argument("--answers", type=int, default=0, metavar="N",
-                   help="also answer N questions per conversation with the chat model and score LoCoMo F1")
-    p.add_argument("--answer-modes", default="hybrid",
-                   help="comma-separated retrieval modes the model answers from (hybrid,dense,lexical)")
-    p.add_argument("--results", type=Path, default=None,
-                   help="JSONL file the answers are appended to as they come; a rerun resumes from it")
-    p.add_argument("--answer-budget-s", type=float, default=None,
-                   help="start no new answer after this many seconds of model time (resume later with --results)")
+    p.add_argument(
+        "--no-context", action="store_true", help="index each turn without the previous one (ablation)"
+    )
+    p.add_argument(
+        "--answers",
+        type=int,
+        default=0,
+        metavar="N",
+        help="also answer N questions per conversation with the chat model and score LoCoMo F1",
+    )
+    p.add_argument(
+        "--answer-modes",
+        default="hybrid",
+        help="comma-separated retrieval modes the model answers from (hybrid,dense,lexical)",
+    )
+    p.add_argument(
+        "--results",
+        type=Path,
+        default=None,
+        help="JSONL file the answers are appended to as they come; a rerun resumes from it",
+    )
+    p.add_argument(
+        "--answer-budget-s",
+        type=float,
+        default=None,
+        help="start no new answer after this many seconds of model time (resume later with --results)",
+    )
     p.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
     p.set_defaults(func=_main)
     sc = eval_subparsers.add_parser(
         "memory-scenario", help="share of a scenario's checks.recall words that memory recall brings back"
     )
-    sc.add_argument("--script", required=True, type=Path, help="scenario YAML (e.g. scenarios/memory_preferences.yaml)")
-    sc.add_argument("--config", default=None, help="config naming the embedder, chat model and memory settings")
-    sc.add_argument("--controller", action="store_true", help="store through the LLM controller (else episodes only)")
+    sc.add_argument(
+        "--script", required=True, type=Path, help="scenario YAML (e.g. scenarios/memory_preferences.yaml)"
+    )
+    sc.add_argument(
+        "--config", default=None, help="config naming the embedder, chat model and memory settings"
+    )
+    sc.add_argument(
+        "--controller", action="store_true", help="store through the LLM controller (else episodes only)"
+    )
     sc.add_argument("--limit", type=int, default=None, help="first N users only")
     sc.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
     sc.set_defaults(func=_scenario_main)
 
 
 def _locomo_inputs(args: argparse.Namespace) -> tuple[Path, Path | None]:
-    """The LoCoMo file (--locomo, else --data's) and the audit file (--audit, else --data's with --audited)."""
+    """The LoCoMo file (--locomo, else --data's) and the audit (--audit, else --data's with --audited)."""
     wanted = {"locomo": LOCOMO_FILE, **({"audit": AUDIT_FILE} if args.audited or args.audit else {})}
-    found, _ = choose_inputs(args.data, {"locomo": args.locomo, "audit": args.audit}, wanted,
-                             {"locomo": "--locomo", "audit": "--audit"})
+    found, _ = choose_inputs(
+        args.data,
+        {"locomo": args.locomo, "audit": args.audit},
+        wanted,
+        {"locomo": "--locomo", "audit": "--audit"},
+    )
     for key in wanted:
         if key not in found:
-            raise DataFileError(f"{'--audited needs' if key == 'audit' else 'needs'} {wanted[key]} in --data, "
-                                f"or --{key} FILE" + (f" ({args.data} lacks it)" if args.data else ""))
+            raise DataFileError(
+                f"{'--audited needs' if key == 'audit' else 'needs'} {wanted[key]} in --data, "
+                f"or --{key} FILE" + (f" ({args.data} lacks it)" if args.data else "")
+            )
     return found["locomo"], found.get("audit")
 
 
@@ -478,7 +522,9 @@ def _main(args: argparse.Namespace) -> int:
     answer_modes = tuple(m.strip() for m in args.answer_modes.split(",") if m.strip())
     bad = [m for m in answer_modes if m not in MODES]
     if bad or not answer_modes:
-        print(f"error: --answer-modes {args.answer_modes!r}: use modes from {', '.join(MODES)}", file=sys.stderr)
+        print(
+            f"error: --answer-modes {args.answer_modes!r}: use modes from {', '.join(MODES)}", file=sys.stderr
+        )
         return 2
     try:
         conversations = load_locomo(data, audited=audit, context=not args.no_context)
@@ -490,8 +536,15 @@ def _main(args: argparse.Namespace) -> int:
     modes = MODES if args.mode == "all" else (args.mode,)
     start = time.perf_counter()
     result = evaluate(
-        conversations, embedder=embedder, modes=modes, limit=args.limit, chat=chat,
-        answer_limit=args.answers or None, memory_cfg=mem_cfg, answer_modes=answer_modes, answers_path=args.results,
+        conversations,
+        embedder=embedder,
+        modes=modes,
+        limit=args.limit,
+        chat=chat,
+        answer_limit=args.answers or None,
+        memory_cfg=mem_cfg,
+        answer_modes=answer_modes,
+        answers_path=args.results,
         answer_budget_s=args.answer_budget_s,
     )
     result["seconds"] = round(time.perf_counter() - start, 1)
@@ -520,8 +573,9 @@ def _scenario_main(args: argparse.Namespace) -> int:
         embed_cfg, llm_cfg, mem_cfg = EmbedConfig(), LLMConfig(), MemoryConfig()
     chat = make_chat_backend(llm_cfg) if args.controller else None
     start = time.perf_counter()
-    result = scenario_recall(args.script, embedder=make_embedder(embed_cfg), chat=chat, memory_cfg=mem_cfg,
-                             limit=args.limit)
+    result = scenario_recall(
+        args.script, embedder=make_embedder(embed_cfg), chat=chat, memory_cfg=mem_cfg, limit=args.limit
+    )
     result["seconds"] = round(time.perf_counter() - start, 1)
     if chat is not None:
         result["chat_model"] = llm_cfg.model

@@ -307,23 +307,53 @@ def _table(figures: Mapping[str, Any], human: Mapping[str, float]) -> str:
 
 def register_eval(eval_subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Adds ``m2hri eval personality`` to the ``eval`` command group."""
-    p = eval_subparsers.add_parser("personality", help="validate the trait judges against prompted levels and human BFI-XS")
-    p.add_argument("--data", type=Path, default=None, help=f"a folder holding {CONVERSATIONS} and {RATINGS} "
-                                                              "(the eval/personality layout)")
-    add_file_options(p, (("--conversations", "conversations", "conversations, JSON: id -> turns with role and text, "
-                                                              "the system turn's purposeId DOMAIN_high|low_N"),
-                         ("--ratings", "ratings", "human BFI-XS ratings, CSV with Tag, Level and the 15 items "
-                                                  "(optional: without them no human figures)")))
-    p.add_argument("--config", default="configs/twin-ci.toml", help="config naming the chat model (LLM judges) and the embedder (embedding judges)")
-    p.add_argument("--judges", default=",".join(DEFAULT_JUDGES),
-                   help=f"comma-separated judges, of: {', '.join(JUDGE_NAMES)} "
-                        "(default: those needing no chat model, the lexicon and embedding judges)")
+    p = eval_subparsers.add_parser(
+        "personality", help="validate the trait judges against prompted levels and human BFI-XS"
+    )
+    p.add_argument(
+        "--data",
+        type=Path,
+        default=None,
+        help=f"a folder holding {CONVERSATIONS} and {RATINGS} (the eval/personality layout)",
+    )
+    add_file_options(
+        p,
+        (
+            (
+                "--conversations",
+                "conversations",
+                "conversations, JSON: id -> turns with role and text, "
+                "the system turn's purposeId DOMAIN_high|low_N",
+            ),
+            (
+                "--ratings",
+                "ratings",
+                "human BFI-XS ratings, CSV with Tag, Level and the 15 items "
+                "(optional: without them no human figures)",
+            ),
+        ),
+    )
+    p.add_argument(
+        "--config",
+        default="configs/twin-ci.toml",
+        help="config naming the chat model (LLM judges) and the embedder (embedding judges)",
+    )
+    p.add_argument(
+        "--judges",
+        default=",".join(DEFAULT_JUDGES),
+        help=f"comma-separated judges, of: {', '.join(JUDGE_NAMES)} "
+        "(default: those needing no chat model, the lexicon and embedding judges)",
+    )
     p.add_argument(
         "--limit", type=int, default=None, help="first N bots, cycling through domain/level (quick run)"
     )
     p.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
-    p.add_argument("--cache", type=Path, default=None,
-                   help="JSONL of judged bots: reused and appended, so an interrupted or larger run resumes")
+    p.add_argument(
+        "--cache",
+        type=Path,
+        default=None,
+        help="JSONL of judged bots: reused and appended, so an interrupted or larger run resumes",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.set_defaults(func=_main)
 
@@ -332,16 +362,22 @@ def _main(args: argparse.Namespace) -> int:
     names = [n.strip() for n in args.judges.split(",") if n.strip()]
     unknown = [n for n in names if n not in JUDGE_NAMES]
     if unknown or not names:
-        print(f"error: --judges {args.judges!r}: unknown {', '.join(unknown) or '(none given)'}; "
-              f"should be of: {', '.join(JUDGE_NAMES)}", file=sys.stderr)
+        print(
+            f"error: --judges {args.judges!r}: unknown {', '.join(unknown) or '(none given)'}; "
+            f"should be of: {', '.join(JUDGE_NAMES)}",
+            file=sys.stderr,
+        )
         return 2
     if args.limit is not None and args.limit < 1:
         print(f"error: --limit must be at least 1, got {args.limit}", file=sys.stderr)
         return 2
     try:
-        paths, skipped = choose_inputs(args.data, {"conversations": args.conversations, "ratings": args.ratings},
-                                       {"conversations": CONVERSATIONS, "ratings": RATINGS},
-                                       {"conversations": "--conversations", "ratings": "--ratings"})
+        paths, skipped = choose_inputs(
+            args.data,
+            {"conversations": args.conversations, "ratings": args.ratings},
+            {"conversations": CONVERSATIONS, "ratings": RATINGS},
+            {"conversations": "--conversations", "ratings": "--ratings"},
+        )
         if "conversations" not in paths:
             raise DataError(f"needs the conversations: {CONVERSATIONS} in --data, or --conversations FILE")
         bots = read_rated_bots(paths["conversations"], paths.get("ratings"), args.limit)

@@ -146,7 +146,9 @@ def manifest_from_dict(data: dict[str, Any], source: str = "<memory>") -> Manife
     return Manifest(tuple(entries), source)
 
 
-_ENTRY_KEYS = {"name", "role", "kind", "path", "size", "sha256", "licence", "upstream", "sources", "description"}
+_ENTRY_KEYS = {
+    "name", "role", "kind", "path", "size", "sha256", "licence", "upstream", "sources", "description",
+}
 
 
 def _req(d: dict[str, Any], key: str, tp: type, where: str = "") -> Any:
@@ -164,7 +166,12 @@ def _req(d: dict[str, Any], key: str, tp: type, where: str = "") -> Any:
 def _safe_relpath(value: str, where: str) -> str:
     """A relative POSIX path that stays inside its folder (manifest data must not write elsewhere)."""
     p = PurePosixPath(value)
-    if p.is_absolute() or "\\" in value or any(part in ("..", "") for part in value.split("/")) or value == ".":
+    if (
+        p.is_absolute()
+        or "\\" in value
+        or any(part in ("..", "") for part in value.split("/"))
+        or value == "."
+    ):
         raise ManifestError(f"{where}: {value!r} must be a relative path inside the folder, without '..'")
     return str(p)
 
@@ -221,7 +228,9 @@ def _source_from_dict(s: Any, kind: str, where: str) -> Source:
     if stype == "local":
         unknown = sorted(set(s) - {"type", "paths"})
         if unknown:
-            raise ManifestError(f"{where}: unknown key {unknown[0]!r} for a local source; allowed: type, paths")
+            raise ManifestError(
+                f"{where}: unknown key {unknown[0]!r} for a local source; allowed: type, paths"
+            )
         paths = s.get("paths", [])
         if not isinstance(paths, list) or not all(isinstance(p, str) and p.strip() for p in paths):
             raise ManifestError(f"{where}.paths: expected an array of non-empty strings")
@@ -230,7 +239,9 @@ def _source_from_dict(s: Any, kind: str, where: str) -> Source:
         raise ManifestError(f"{where}.type: {stype!r} is not allowed; use 'local' or 'packages'")
     unknown = sorted(set(s) - {"type", "parts"})
     if unknown:
-        raise ManifestError(f"{where}: unknown key {unknown[0]!r} for a packages source; allowed: type, parts")
+        raise ManifestError(
+            f"{where}: unknown key {unknown[0]!r} for a packages source; allowed: type, parts"
+        )
     raw_parts = s.get("parts")
     if not isinstance(raw_parts, list) or not raw_parts:
         raise ManifestError(f"{where}.parts: needs at least one part")
@@ -248,7 +259,9 @@ def _source_from_dict(s: Any, kind: str, where: str) -> Source:
         if kind == "folder":
             dest = _safe_relpath(_req(p, "dest", str, pw), f"{pw}.dest")
         elif "dest" in p:
-            raise ManifestError(f"{pw}.dest: only folder models name a destination; a file model's parts are concatenated")
+            raise ManifestError(
+                f"{pw}.dest: only folder models name a destination; a file model's parts are concatenated"
+            )
         else:
             dest = ""
         parts.append(Part(package, version, member, dest))

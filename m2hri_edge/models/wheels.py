@@ -79,8 +79,14 @@ class Carrier:
             self._zip.close()
 
 
-def find_carriers(name: str, dists: Sequence[Dist], wheel_cache: Path, pip_args: Sequence[str], progress: bool,
-                  say: Callable[[str], object]) -> tuple[dict[Dist, Carrier], list[Dist]]:
+def find_carriers(
+    name: str,
+    dists: Sequence[Dist],
+    wheel_cache: Path,
+    pip_args: Sequence[str],
+    progress: bool,
+    say: Callable[[str], object],
+) -> tuple[dict[Dist, Carrier], list[Dist]]:
     """A carrier for each distribution (installed, cached or downloaded now) and the ones downloaded now."""
     found = {d: installed_carrier(*d) for d in dists}
     missing = [d for d, c in found.items() if c is None]
@@ -93,7 +99,9 @@ def find_carriers(name: str, dists: Sequence[Dist], wheel_cache: Path, pip_args:
         for d in to_fetch:
             found[d] = cached_wheel(wheel_cache, *d)
             if found[d] is None:
-                raise InstallError(f"pip reported success but no wheel for {d[0]}=={d[1]} is in {wheel_cache}")
+                raise InstallError(
+                    f"pip reported success but no wheel for {d[0]}=={d[1]} is in {wheel_cache}"
+                )
     carriers = {d: c for d, c in found.items() if c is not None}
     return carriers, to_fetch
 
@@ -131,7 +139,7 @@ def installed_carrier(package: str, version: str) -> Carrier | None:
 
 
 def cached_wheel(wheel_cache: Path, package: str, version: str) -> Carrier | None:
-    """The wheel of ``package``==``version`` in the cache; a truncated one is deleted so pip fetches it again."""
+    """The wheel of ``package``==``version`` in the cache; a truncated one is deleted, to be fetched again."""
     if not wheel_cache.is_dir():
         return None
     prefix = f"{_norm_dist(package)}-{version}-"
@@ -145,16 +153,30 @@ def cached_wheel(wheel_cache: Path, package: str, version: str) -> Carrier | Non
 
 
 def pip_download(wheel_cache: Path, pip_args: Sequence[str], dists: Sequence[Dist], progress: bool) -> None:
-    """Fetches the wheels of ``dists`` into ``wheel_cache`` with ``pip download``; its last line on failure."""
+    """Fetches the wheels of ``dists`` into ``wheel_cache`` (``pip download``); on failure, its last line."""
     wheel_cache.mkdir(parents=True, exist_ok=True)
     cmd = [
-        sys.executable, "-m", "pip", "download", "--no-deps", "--only-binary=:all:",
-        "--disable-pip-version-check", "--no-cache-dir", "--dest", str(wheel_cache),
-        *pip_args, *(f"{p}=={v}" for p, v in dists),
+        sys.executable,
+        "-m",
+        "pip",
+        "download",
+        "--no-deps",
+        "--only-binary=:all:",
+        "--disable-pip-version-check",
+        "--no-cache-dir",
+        "--dest",
+        str(wheel_cache),
+        *pip_args,
+        *(f"{p}=={v}" for p, v in dists),
     ]
     # pip's own progress goes to the terminal; without progress its output is kept for the error message
-    proc = subprocess.run(cmd, stdout=sys.stderr if progress else subprocess.PIPE,
-                          stderr=None if progress else subprocess.STDOUT, text=True, check=False)
+    proc = subprocess.run(
+        cmd,
+        stdout=sys.stderr if progress else subprocess.PIPE,
+        stderr=None if progress else subprocess.STDOUT,
+        text=True,
+        check=False,
+    )
     if proc.returncode != 0:
         lines = [ln for ln in (proc.stdout or "").splitlines() if ln.strip()]
         why = lines[-1].strip() if lines else "see pip's output above"

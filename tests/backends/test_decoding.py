@@ -10,8 +10,29 @@ import pytest
 from m2hri_edge.backends.decoding import CopyBan, WordForms, banned_ngrams
 
 # token id -> its bytes; 0 prints nothing, as a special token does
-PIECES = [b"", b" two", b"Two", b" TWO", b" hours", b"hours", b" per", b" days", b"\xe8\xaf\x84", b" ir", b" iron",
-          b"ing", b"ons", b" ironic", b".", b" the", b" th", b" can", b"'t", b"\xe2\x80\x99t", b" I"]
+PIECES = [
+    b"",
+    b" two",
+    b"Two",
+    b" TWO",
+    b" hours",
+    b"hours",
+    b" per",
+    b" days",
+    b"\xe8\xaf\x84",
+    b" ir",
+    b" iron",
+    b"ing",
+    b"ons",
+    b" ironic",
+    b".",
+    b" the",
+    b" th",
+    b" can",
+    b"'t",
+    b"\xe2\x80\x99t",
+    b" I",
+]
 TOKEN = {piece: i for i, piece in enumerate(PIECES)}
 
 

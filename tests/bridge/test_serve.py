@@ -18,14 +18,29 @@ def test_bridge_serve_becomes_nao_client_and_stops_on_sigterm(tmp_path: Path) ->
     config = tmp_path / "lab.toml"
     config.write_text(
         "[[agents]]\nname = 'A'\nrobot_id = 'nao_a'\n"
-        "personality = {openness = 3, conscientiousness = 3, extraversion = 3, agreeableness = 3, neuroticism = 3}\n"
+        "personality = {openness = 3, conscientiousness = 3, extraversion = 3, agreeableness = 3, "
+        "neuroticism = 3}\n"
         f"[bridge]\nendpoint = 'tcp://127.0.0.1:0'\nkeys_dir = '{cfg.bridge.keys_dir}'\n"
         f"state_dir = '{tmp_path / 'state'}'\nadapter = 'recording'\n",
         encoding="utf-8",
     )
     proc = subprocess.Popen(
-        [sys.executable, "-m", "m2hri_edge.cli", "bridge", "serve", "--config", str(config), "--robots", "nao_a"],
-        cwd=REPO, env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        [
+            sys.executable,
+            "-m",
+            "m2hri_edge.cli",
+            "bridge",
+            "serve",
+            "--config",
+            str(config),
+            "--robots",
+            "nao_a",
+        ],
+        cwd=REPO,
+        env=child_env(),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
     )
     try:
         assert proc.stdout is not None
@@ -46,11 +61,27 @@ def test_bridge_serve_becomes_nao_client_and_stops_on_sigterm(tmp_path: Path) ->
 def test_bridge_serve_passes_nao_clients_own_options_and_errors(tmp_path: Path) -> None:
     run = subprocess.run(
         [sys.executable, "-m", "m2hri_edge.cli", "bridge", "serve", "--help"],
-        cwd=REPO, env=child_env(), capture_output=True, text=True, timeout=60,
+        cwd=REPO,
+        env=child_env(),
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert run.returncode == 0 and run.stdout.startswith("usage: nao_client"), run.stdout
     run = subprocess.run(
-        [sys.executable, "-m", "m2hri_edge.cli", "bridge", "serve", "--config", str(tmp_path / "missing.toml")],
-        cwd=REPO, env=child_env(), capture_output=True, text=True, timeout=60,
+        [
+            sys.executable,
+            "-m",
+            "m2hri_edge.cli",
+            "bridge",
+            "serve",
+            "--config",
+            str(tmp_path / "missing.toml"),
+        ],
+        cwd=REPO,
+        env=child_env(),
+        capture_output=True,
+        text=True,
+        timeout=60,
     )
     assert run.returncode == 2 and "missing.toml: cannot read config" in run.stderr, run.stderr

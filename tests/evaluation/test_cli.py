@@ -25,8 +25,15 @@ def _item(i: int, n_candidates: int) -> dict:
     rng = random.Random(i)
     cands = rng.sample(NAMES, n_candidates)
     context = [{"speaker": rng.choice(cands), "text": f"line {j} about topic {i % 3}"} for j in range(3)]
-    return {"id": f"day{i % 6}:{i}", "context": context, "speaker": "user", "text": f"a reply on topic {i % 3}",
-            "candidates": cands, "addressee": cands[i % n_candidates], "explicit": i % 4 == 0}
+    return {
+        "id": f"day{i % 6}:{i}",
+        "context": context,
+        "speaker": "user",
+        "text": f"a reply on topic {i % 3}",
+        "candidates": cands,
+        "addressee": cands[i % n_candidates],
+        "explicit": i % 4 == 0,
+    }
 
 
 def _jsonl(path: Path, rows: list[dict]) -> Path:
@@ -50,9 +57,11 @@ def files(tmp_path: Path) -> dict[str, Path]:
     folder.mkdir()
     _dialogue(folder / "first.txt")
     _dialogue(folder / "second.txt", 12)
-    return {"two_way": _jsonl(tmp_path / "my pairs.data", [_item(i, 2) for i in range(12)]),
-            "irc": _jsonl(tmp_path / "links.json", [_item(i, 3) for i in range(10)]),
-            "hospital": folder}
+    return {
+        "two_way": _jsonl(tmp_path / "my pairs.data", [_item(i, 2) for i in range(12)]),
+        "irc": _jsonl(tmp_path / "links.json", [_item(i, 3) for i in range(10)]),
+        "hospital": folder,
+    }
 
 
 def _run(config: Path, tmp_path: Path, *args: str) -> tuple[int, dict | None]:
@@ -60,20 +69,34 @@ def _run(config: Path, tmp_path: Path, *args: str) -> tuple[int, dict | None]:
 
 
 def test_files_of_any_name_are_read_and_scored(hash_config, files, tmp_path) -> None:
-    rc, figures = _run(hash_config, tmp_path, "--two-way", str(files["two_way"]), "--irc", str(files["irc"]),
-                       "--hospital", str(files["hospital"]))
+    rc, figures = _run(
+        hash_config,
+        tmp_path,
+        "--two-way",
+        str(files["two_way"]),
+        "--irc",
+        str(files["irc"]),
+        "--hospital",
+        str(files["hospital"]),
+    )
     assert rc == 0 and figures is not None
     assert figures["inputs"] == {k: str(v) for k, v in files.items()} and figures["skipped"] == []
     assert figures["two_way"]["coordinator"]["n"] == 12
     assert figures["irc"]["explicit"]["n"] + figures["irc"]["implicit"]["n"] == 10
-    assert figures["hospital"]["coordinator"]["n"] == 7 + 10  # the people's turns; ARI only opens each dialogue
+    assert (
+        figures["hospital"]["coordinator"]["n"] == 7 + 10
+    )  # the people's turns; ARI only opens each dialogue
 
 
-def test_an_explicit_file_overrides_the_folder_and_a_missing_set_is_skipped(hash_config, files, tmp_path, capsys) -> None:
+def test_an_explicit_file_overrides_the_folder_and_a_missing_set_is_skipped(
+    hash_config, files, tmp_path, capsys
+) -> None:
     data = tmp_path / "data"
     data.mkdir()
     _jsonl(data / "addressee_2way_dev.jsonl", [_item(i, 2) for i in range(4)])
-    rc, figures = _run(hash_config, tmp_path, "--data", str(data), "--hospital", str(files["hospital"] / "first.txt"))
+    rc, figures = _run(
+        hash_config, tmp_path, "--data", str(data), "--hospital", str(files["hospital"] / "first.txt")
+    )
     assert rc == 0 and figures is not None
     assert figures["two_way"]["coordinator"]["n"] == 4 and "irc" not in figures
     assert figures["hospital"]["coordinator"]["n"] == 7  # one dialogue file, not the folder
@@ -84,26 +107,56 @@ def test_an_explicit_file_overrides_the_folder_and_a_missing_set_is_skipped(hash
 
 
 def _locomo(path: Path) -> Path:
-    path.write_text(json.dumps([{"qa": [], "conversation": {"speaker_a": "A"}, "sample_id": "c1"}]), encoding="utf-8")
+    path.write_text(
+        json.dumps([{"qa": [], "conversation": {"speaker_a": "A"}, "sample_id": "c1"}]), encoding="utf-8"
+    )
     return path
 
 
-@pytest.mark.parametrize("option, make, message", [
-    ("--two-way", lambda d: d / "nowhere.jsonl", "--two-way {p}: no such file"),
-    ("--two-way", lambda d: _locomo(d / "locomo.json"), "{p}: line 1: expected a JSON object (one addressee item a "
-                                                        "line), got a JSON list; the file is one JSON document"),
-    ("--irc", lambda d: (_jsonl(d / "x.jsonl", [_item(0, 3)]), (d / "x.jsonl").open("a").write("{oops\n"))[0],
-     "{p}: line 2: not JSON"),
-    ("--irc", lambda d: _jsonl(d / "x.jsonl", [_item(0, 3), {k: v for k, v in _item(1, 3).items() if k != "addressee"}]),
-     "{p}: line 2: the addressee item lacks 'addressee'"),
-    ("--two-way", lambda d: _jsonl(d / "x.jsonl", [_item(0, 2), _item(1, 3)]),
-     "{p}: line 2: a two-way item has two candidates, this one 3 (an IRC reply-link file? give it with --irc)"),
-    ("--two-way", lambda d: _jsonl(d / "x.jsonl", [{**_item(0, 2), "addressee": "zed"}]),
-     "{p}: line 1: addressee 'zed' is not among the candidates"),
-    ("--hospital", lambda d: _jsonl(d / "talk.txt", [_item(0, 2)]), "{p}: no line reads 'NN Speaker->Addressee"),
-    ("--data", lambda d: _jsonl(d / "x.jsonl", [_item(0, 2)]), "--data {p}: not a folder"),
-])
-def test_wrong_input_is_one_clear_line_and_exit_2(hash_config, tmp_path, capsys, option, make, message) -> None:
+@pytest.mark.parametrize(
+    "option, make, message",
+    [
+        ("--two-way", lambda d: d / "nowhere.jsonl", "--two-way {p}: no such file"),
+        (
+            "--two-way",
+            lambda d: _locomo(d / "locomo.json"),
+            "{p}: line 1: expected a JSON object (one addressee item a "
+            "line), got a JSON list; the file is one JSON document",
+        ),
+        (
+            "--irc",
+            lambda d: (_jsonl(d / "x.jsonl", [_item(0, 3)]), (d / "x.jsonl").open("a").write("{oops\n"))[0],
+            "{p}: line 2: not JSON",
+        ),
+        (
+            "--irc",
+            lambda d: _jsonl(
+                d / "x.jsonl", [_item(0, 3), {k: v for k, v in _item(1, 3).items() if k != "addressee"}]
+            ),
+            "{p}: line 2: the addressee item lacks 'addressee'",
+        ),
+        (
+            "--two-way",
+            lambda d: _jsonl(d / "x.jsonl", [_item(0, 2), _item(1, 3)]),
+            "{p}: line 2: a two-way item has two candidates, this one 3 (an IRC reply-link file? give it "
+            "with --irc)",
+        ),
+        (
+            "--two-way",
+            lambda d: _jsonl(d / "x.jsonl", [{**_item(0, 2), "addressee": "zed"}]),
+            "{p}: line 1: addressee 'zed' is not among the candidates",
+        ),
+        (
+            "--hospital",
+            lambda d: _jsonl(d / "talk.txt", [_item(0, 2)]),
+            "{p}: no line reads 'NN Speaker->Addressee",
+        ),
+        ("--data", lambda d: _jsonl(d / "x.jsonl", [_item(0, 2)]), "--data {p}: not a folder"),
+    ],
+)
+def test_wrong_input_is_one_clear_line_and_exit_2(
+    hash_config, tmp_path, capsys, option, make, message
+) -> None:
     path = make(tmp_path)
     rc, figures = _run(hash_config, tmp_path, option, str(path))
     err = capsys.readouterr().err
@@ -125,41 +178,78 @@ def _weights(tmp_path: Path, old: str, new: str) -> Path:
 
 
 def test_given_weights_score_as_the_configs_weights_file_does(hash_config, files, tmp_path) -> None:
-    sets = ["--two-way", str(files["two_way"]), "--irc", str(files["irc"]), "--hospital", str(files["hospital"])]
+    sets = [
+        "--two-way",
+        str(files["two_way"]),
+        "--irc",
+        str(files["irc"]),
+        "--hospital",
+        str(files["hospital"]),
+    ]
     rc, figures = _run(hash_config, tmp_path, *sets, "--weights", str(SHIPPED))
     assert rc == 0 and figures is not None
     given, shipped = figures["given_weights"], figures["issue28"]["shipped_weights"]
     assert given["file"] == str(SHIPPED) and given["refit"] is False
-    assert given["headline"] == {k: v for k, v in shipped.items() if k not in ("file", "in_sample",
-                                                                                "uses_addressee_model")}
+    assert given["headline"] == {
+        k: v for k, v in shipped.items() if k not in ("file", "in_sample", "uses_addressee_model")
+    }
     assert "two_way" in figures and "issue28" in figures  # the out-of-fold refit ran beside them
     # the file is what decides: a tau no turn reaches silences the robot on every turn
-    rc, strict = _run(hash_config, tmp_path, *sets, "--weights", str(_weights(tmp_path, "tau = 0.6580", "tau = 1.0")),
-                      "--no-refit")
+    rc, strict = _run(
+        hash_config,
+        tmp_path,
+        *sets,
+        "--weights",
+        str(_weights(tmp_path, "tau = 0.6580", "tau = 1.0")),
+        "--no-refit",
+    )
     assert rc == 0 and strict is not None
     assert strict["given_weights"]["hospital"]["coordinator"]["answer_recall"] == 0.0
     assert given["hospital"]["coordinator"]["answer_recall"] > 0.0
 
 
 def test_no_refit_scores_only_the_weights(hash_config, files, tmp_path, capsys) -> None:
-    rc, figures = _run(hash_config, tmp_path, "--hospital", str(files["hospital"]), "--two-way", str(files["two_way"]),
-                       "--no-refit")
+    rc, figures = _run(
+        hash_config,
+        tmp_path,
+        "--hospital",
+        str(files["hospital"]),
+        "--two-way",
+        str(files["two_way"]),
+        "--no-refit",
+    )
     assert rc == 0 and figures is not None
     assert not {"two_way", "hospital", "issue28", "fitted", "folds"} & set(figures)
     given = figures["given_weights"]
     assert Path(given["file"]).name == "coordinator_weights.toml"  # the config's weights_file
     assert given["two_way"]["coordinator"]["n"] == 12 and "irc" not in given
-    assert main(["eval", "coordination", "--config", str(hash_config), "--hospital", str(files["hospital"]),
-                 "--no-refit", "--fit"]) == 2
+    assert (
+        main(
+            [
+                "eval",
+                "coordination",
+                "--config",
+                str(hash_config),
+                "--hospital",
+                str(files["hospital"]),
+                "--no-refit",
+                "--fit",
+            ]
+        )
+        == 2
+    )
     assert "--no-refit fits nothing" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("make, message", [
-    (lambda d: d / "none.toml", "no such coordinator weights file"),
-    (lambda d: write(d / "w.toml", "[model\ntau = 1"), "not TOML"),
-    (lambda d: _weights(d, "respond_bias = 0.260469\n", ""), "no key 'respond_bias'"),
-    (lambda d: _weights(d, "\nsim_margin =", "\nsim_marginal ="), "unknown feature 'sim_marginal'"),
-])
+@pytest.mark.parametrize(
+    "make, message",
+    [
+        (lambda d: d / "none.toml", "no such coordinator weights file"),
+        (lambda d: write(d / "w.toml", "[model\ntau = 1"), "not TOML"),
+        (lambda d: _weights(d, "respond_bias = 0.260469\n", ""), "no key 'respond_bias'"),
+        (lambda d: _weights(d, "\nsim_margin =", "\nsim_marginal ="), "unknown feature 'sim_marginal'"),
+    ],
+)
 def test_a_bad_weights_file_is_a_clear_error(hash_config, files, tmp_path, capsys, make, message) -> None:
     path = make(tmp_path)
     rc, figures = _run(hash_config, tmp_path, "--hospital", str(files["hospital"]), "--weights", str(path))
@@ -170,9 +260,23 @@ def test_a_bad_weights_file_is_a_clear_error(hash_config, files, tmp_path, capsy
 
 @pytest.mark.skipif(not REAL.is_dir(), reason=f"{REAL} is absent: the dev data is not part of the repository")
 def test_the_real_files_read_under_explicit_options(hash_config, tmp_path) -> None:
-    rc, figures = _run(hash_config, tmp_path, "--two-way", str(REAL / "addressee_2way_dev.jsonl"),
-                       "--irc", str(REAL / "addressee_irc_dev.jsonl"), "--hospital", str(REAL / "hri_hospital_dev"),
-                       "--limit", "5", "--no-refit", "--weights", str(SHIPPED))
+    rc, figures = _run(
+        hash_config,
+        tmp_path,
+        "--two-way",
+        str(REAL / "addressee_2way_dev.jsonl"),
+        "--irc",
+        str(REAL / "addressee_irc_dev.jsonl"),
+        "--hospital",
+        str(REAL / "hri_hospital_dev"),
+        "--limit",
+        "5",
+        "--no-refit",
+        "--weights",
+        str(SHIPPED),
+    )
     assert rc == 0 and figures is not None and figures["turns"] == 15
     assert {t: figures["given_weights"][t]["coordinator"]["n"] for t in ("two_way", "hospital")} == {
-        "two_way": 5, "hospital": 5}
+        "two_way": 5,
+        "hospital": 5,
+    }

@@ -14,10 +14,18 @@ from .eval_runs import run_eval, write
 def _conversation(sample_id: str) -> dict[str, Any]:
     turns = [{"speaker": "Ann", "dia_id": "D1:1", "text": "I adopted a cat called Miso."},
              {"speaker": "Ben", "dia_id": "D1:2", "text": "Lovely! I started pottery classes."}]
-    return {"sample_id": sample_id,
-            "conversation": {"speaker_a": "Ann", "speaker_b": "Ben", "session_1": turns,
-                             "session_1_date_time": "1:56 pm on 8 May, 2023"},
-            "qa": [{"question": "What is Ann's cat called?", "answer": "Miso", "evidence": ["D1:1"], "category": 4}]}
+    return {
+        "sample_id": sample_id,
+        "conversation": {
+            "speaker_a": "Ann",
+            "speaker_b": "Ben",
+            "session_1": turns,
+            "session_1_date_time": "1:56 pm on 8 May, 2023",
+        },
+        "qa": [
+            {"question": "What is Ann's cat called?", "answer": "Miso", "evidence": ["D1:1"], "category": 4}
+        ],
+    }
 
 
 def _run(config: Path, tmp_path: Path, *args: str) -> tuple[int, dict | None]:
@@ -47,23 +55,65 @@ def _jsonl(path: Path) -> Path:
     return path
 
 
-@pytest.mark.parametrize("args, message", [
-    (lambda d: ["--locomo", str(d / "none.json")], "--locomo {d}/none.json: no such file"),
-    # an addressee JSONL file where LoCoMo belongs
-    (lambda d: ["--locomo", str(_jsonl(d / "x.jsonl"))], "{d}/x.jsonl: line 2: JSON Lines, one object a line"),
-    (lambda d: ["--locomo", str(write(d / "x.json", "{}"))],
-     "{d}/x.json: expected a LoCoMo file (a JSON list at the top), got a JSON object"),
-    (lambda d: ["--locomo", str(write(d / "x.json", json.dumps([{"qa": []}])))],
-     "{d}/x.json: conversation 0: lacks 'sample_id', 'conversation'"),
-    (lambda d: ["--locomo", str(write(d / "x.json", json.dumps(
-        [{**_conversation("c"), "conversation": {"speaker_a": "A", "session_1": [{"text": "hi"}],
-                                                 "session_1_date_time": "1:56 pm on 8 May, 2023"}}])))],
-     "{d}/x.json: conversation 0 (c): lacks 'speaker'"),
-    (lambda d: ["--data", str(d), "--audited"], "{d} holds none of locomo_dev.json, locomo_audit_dev.json"),
-    (lambda d: ["--locomo", str(write(d / "x.json", json.dumps([_conversation("c")]))),
-                "--data", str(d), "--audited"], "--audited needs locomo_audit_dev.json in --data, or --audit FILE"),
-])
-def test_a_wrong_file_is_one_clear_line_and_exit_2(hash_config: Path, tmp_path: Path, capsys, args, message) -> None:
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (lambda d: ["--locomo", str(d / "none.json")], "--locomo {d}/none.json: no such file"),
+        # an addressee JSONL file where LoCoMo belongs
+        (
+            lambda d: ["--locomo", str(_jsonl(d / "x.jsonl"))],
+            "{d}/x.jsonl: line 2: JSON Lines, one object a line",
+        ),
+        (
+            lambda d: ["--locomo", str(write(d / "x.json", "{}"))],
+            "{d}/x.json: expected a LoCoMo file (a JSON list at the top), got a JSON object",
+        ),
+        (
+            lambda d: ["--locomo", str(write(d / "x.json", json.dumps([{"qa": []}])))],
+            "{d}/x.json: conversation 0: lacks 'sample_id', 'conversation'",
+        ),
+        (
+            lambda d: [
+                "--locomo",
+                str(
+                    write(
+                        d / "x.json",
+                        json.dumps(
+                            [
+                                {
+                                    **_conversation("c"),
+                                    "conversation": {
+                                        "speaker_a": "A",
+                                        "session_1": [{"text": "hi"}],
+                                        "session_1_date_time": "1:56 pm on 8 May, 2023",
+                                    },
+                                }
+                            ]
+                        ),
+                    )
+                ),
+            ],
+            "{d}/x.json: conversation 0 (c): lacks 'speaker'",
+        ),
+        (
+            lambda d: ["--data", str(d), "--audited"],
+            "{d} holds none of locomo_dev.json, locomo_audit_dev.json",
+        ),
+        (
+            lambda d: [
+                "--locomo",
+                str(write(d / "x.json", json.dumps([_conversation("c")]))),
+                "--data",
+                str(d),
+                "--audited",
+            ],
+            "--audited needs locomo_audit_dev.json in --data, or --audit FILE",
+        ),
+    ],
+)
+def test_a_wrong_file_is_one_clear_line_and_exit_2(
+    hash_config: Path, tmp_path: Path, capsys, args, message
+) -> None:
     rc, figures = _run(hash_config, tmp_path, *args(tmp_path))
     err = capsys.readouterr().err
     assert rc == 2 and figures is None

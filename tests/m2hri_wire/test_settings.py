@@ -15,15 +15,23 @@ from m2hri_edge.config import config_from_dict, load_config
 from m2hri_wire.settings import ConfigError, load_robot_side, robot_side_from_dict
 
 REPO = Path(__file__).resolve().parents[2]
-PERSONALITY = {t: 3 for t in ("openness", "conscientiousness", "extraversion", "agreeableness", "neuroticism")}
+PERSONALITY = {
+    t: 3 for t in ("openness", "conscientiousness", "extraversion", "agreeableness", "neuroticism")
+}
 
 
 def document() -> dict[str, Any]:
     return {
         "agents": [
             {"name": "Nova", "robot_id": "nao_a", "pose": [0.0, 0.5, 0.0], "personality": PERSONALITY},
-            {"name": "Orion", "robot_id": "nao_b", "pose": [0.0, -0.5, 0.0], "personality": PERSONALITY,
-             "voice": "low", "aliases": ["Ori"]},
+            {
+                "name": "Orion",
+                "robot_id": "nao_b",
+                "pose": [0.0, -0.5, 0.0],
+                "personality": PERSONALITY,
+                "voice": "low",
+                "aliases": ["Ori"],
+            },
         ],
         "bridge": {"endpoint": "tcp://127.0.0.1:5757"},
         "session": {"user_id": "alex"},
@@ -63,7 +71,11 @@ def test_the_controllers_sections_and_agent_keys_are_not_read() -> None:
     [
         (("agents", 1, "robot_id"), "nao_a", "robot_id values must be unique"),
         (("agents", 0, "pose"), [9.0, 0.0, 0.0], "agents[0].pose: (9, 0) is outside the 6 x 6 m room"),
-        (("bridge", "endpoint"), "192.168.1.20:5757", "bridge.endpoint: '192.168.1.20:5757' is not a ZMQ endpoint"),
+        (
+            ("bridge", "endpoint"),
+            "192.168.1.20:5757",
+            "bridge.endpoint: '192.168.1.20:5757' is not a ZMQ endpoint",
+        ),
         (("bridge", "insecure"), "yes", "bridge.insecure: expected true or false"),
         (("bridge", "watchdog_ms"), 5, "bridge.watchdog_ms: 5 is out of range"),
         (("twin", "room_m"), [0.0, 4.0], "twin.room_m: [0.0, 4.0] must be two sizes above 0"),
@@ -71,7 +83,9 @@ def test_the_controllers_sections_and_agent_keys_are_not_read() -> None:
         (("agents",), [], "agents: needs at least 1 entries"),
     ],
 )
-def test_a_bad_value_gets_the_same_error_on_both_ends(path: tuple[Any, ...], value: Any, expected: str) -> None:
+def test_a_bad_value_gets_the_same_error_on_both_ends(
+    path: tuple[Any, ...], value: Any, expected: str
+) -> None:
     doc = changed(path, value)
     with pytest.raises(ConfigError) as robot:
         robot_side_from_dict(doc, "lab.toml")
@@ -93,13 +107,17 @@ def test_nao_client_refuses_an_unknown_posture_with_exit_2(tmp_path: Path) -> No
 
     config = tmp_path / "lab.toml"
     config.write_text(
-        "[[agents]]\nname = 'A'\nrobot_id = 'nao_a'\n[twin]\ninitial_posture = 'Handstand'\n", encoding="utf-8"
+        "[[agents]]\nname = 'A'\nrobot_id = 'nao_a'\n[twin]\ninitial_posture = 'Handstand'\n",
+        encoding="utf-8",
     )
     with pytest.raises(ConfigError, match=r"lab.toml: twin.initial_posture: 'Handstand' is not a posture"):
         _load(argparse.Namespace(config=str(config), config_json=None))
     proc = subprocess.run(
         [sys.executable, "-m", "nao_client", "--config", str(config)],
-        cwd=REPO, capture_output=True, text=True, timeout=120,
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=120,
     )
     assert proc.returncode == 2 and "'Handstand' is not a posture" in proc.stderr
     assert "Traceback" not in proc.stderr

@@ -38,24 +38,37 @@ GOOD = file_entry("tiny-chat", A, TWO_PARTS[:1])
         ({"colour": "red"}, r"unknown key 'colour'"),
         ({"sources": []}, r"sources: needs at least one"),
         ({"sources": [{"type": "http", "url": "x"}]}, r"sources\[0\]\.type: 'http' is not allowed"),
-        ({"sources": [{"type": "packages", "parts": [dict(TWO_PARTS[0], dest="x")]}]},
-         r"sources\[0\]\.parts\[0\]\.dest: only folder models name a destination"),
-        ({"kind": "folder", "sources": [{"type": "packages", "parts": [dict(TWO_PARTS[0], dest="../../etc/x")]}]},
-         r"sources\[0\]\.parts\[0\]\.dest: '\.\./\.\./etc/x' must be a relative path inside the folder"),
-        ({"kind": "folder", "sources": [{"type": "packages", "parts": [TWO_PARTS[0]]}]},
-         r"sources\[0\]\.parts\[0\]\.dest: missing"),
+        (
+            {"sources": [{"type": "packages", "parts": [dict(TWO_PARTS[0], dest="x")]}]},
+            r"sources\[0\]\.parts\[0\]\.dest: only folder models name a destination",
+        ),
+        (
+            {
+                "kind": "folder",
+                "sources": [{"type": "packages", "parts": [dict(TWO_PARTS[0], dest="../../etc/x")]}],
+            },
+            r"sources\[0\]\.parts\[0\]\.dest: '\.\./\.\./etc/x' must be a relative path inside the folder",
+        ),
+        (
+            {"kind": "folder", "sources": [{"type": "packages", "parts": [TWO_PARTS[0]]}]},
+            r"sources\[0\]\.parts\[0\]\.dest: missing",
+        ),
     ],
 )
 def test_bad_entry_names_file_and_entry(tmp_path: Path, change: dict[str, object], message: str) -> None:
     bad = dict(GOOD, **change)
     path = write_manifest(tmp_path / "manifest.toml", [GOOD, bad])
-    with pytest.raises(mm.ManifestError, match=re.escape(str(path)) + r": models\[1\] \(tiny-chat\): " + message):
+    with pytest.raises(
+        mm.ManifestError, match=re.escape(str(path)) + r": models\[1\] \(tiny-chat\): " + message
+    ):
         mm.load_manifest(path)
 
 
 def test_duplicate_and_missing(tmp_path: Path) -> None:
     path = write_manifest(tmp_path / "m.toml", [GOOD, dict(GOOD, path="other.gguf")])
-    with pytest.raises(mm.ManifestError, match=r"models\[1\] \(tiny-chat\): name 'tiny-chat' is already used by models\[0\]"):
+    with pytest.raises(
+        mm.ManifestError, match=r"models\[1\] \(tiny-chat\): name 'tiny-chat' is already used by models\[0\]"
+    ):
         mm.load_manifest(path)
     no_sha = {k: v for k, v in GOOD.items() if k != "sha256"}
     path = write_manifest(tmp_path / "m.toml", [no_sha])
@@ -97,21 +110,33 @@ def test_every_manifest_entry(entry: mm.ModelEntry) -> None:
         assert ("model.bin" if entry.role == "asr" else "model.safetensors") in dests
     # what every model is meant for, so that config defaults and the docs stay true
     expected_roles = {
-        "smollm2-135m-instruct-q4_1": "chat", "qwen2.5-coder-0.5b-instruct-q4_k_m": "chat",
-        "qwen2.5-coder-1.5b-instruct-q4_k_m": "chat", "all-minilm-l6-v2": "embed",
-        "whisper-tiny-en": "asr", "whisper-base": "asr",
+        "smollm2-135m-instruct-q4_1": "chat",
+        "qwen2.5-coder-0.5b-instruct-q4_k_m": "chat",
+        "qwen2.5-coder-1.5b-instruct-q4_k_m": "chat",
+        "all-minilm-l6-v2": "embed",
+        "whisper-tiny-en": "asr",
+        "whisper-base": "asr",
     }
     assert expected_roles[entry.name] == entry.role
 
 
 def test_manifest_lists_the_offline_stack() -> None:
     assert set(REAL.names) == {
-        "smollm2-135m-instruct-q4_1", "qwen2.5-coder-0.5b-instruct-q4_k_m", "qwen2.5-coder-1.5b-instruct-q4_k_m",
-        "all-minilm-l6-v2", "whisper-tiny-en", "whisper-base", "addressee-minilm",
+        "smollm2-135m-instruct-q4_1",
+        "qwen2.5-coder-0.5b-instruct-q4_k_m",
+        "qwen2.5-coder-1.5b-instruct-q4_k_m",
+        "all-minilm-l6-v2",
+        "whisper-tiny-en",
+        "whisper-base",
+        "addressee-minilm",
     }
     # the configs' defaults name models that exist in the manifest
     from m2hri_edge.config import CoordinatorConfig, EmbedConfig, LLMConfig, PerceptionConfig
 
-    for default in (LLMConfig().model, EmbedConfig().model, PerceptionConfig().asr_model,
-                    CoordinatorConfig().addressee_model):
+    for default in (
+        LLMConfig().model,
+        EmbedConfig().model,
+        PerceptionConfig().asr_model,
+        CoordinatorConfig().addressee_model,
+    ):
         assert REAL.get(default) is not None

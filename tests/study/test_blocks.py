@@ -70,15 +70,20 @@ def test_trait_blocks_run_with_and_without_persona_guidance_and_the_control_bloc
     for name in ("conscientiousness", "extraversion", "agreeableness", "neuroticism"):
         assert dict(load_block(name).conditions) == both, name
     # openness also runs at twice the guide, where its voices part (docs/BENCHMARKS.md, Study)
-    assert dict(load_block("openness").conditions) == {**both, "guided2": {"planner": {"persona_guidance": 2.0}}}
+    assert dict(load_block("openness").conditions) == {
+        **both,
+        "guided2": {"planner": {"persona_guidance": 2.0}},
+    }
     # equal robots have no opposite to be guided away from: one condition
     assert list(load_block("control").conditions) == ["default"]
 
 
 def test_memory_block_conditions_switch_long_term_memory_only() -> None:
     block = load_block("memory")
-    assert dict(block.conditions) == {"memory_on": {"memory": {"long_term": True}},
-                                      "memory_off": {"memory": {"long_term": False}}}
+    assert dict(block.conditions) == {
+        "memory_on": {"memory": {"long_term": True}},
+        "memory_off": {"memory": {"long_term": False}},
+    }
 
 
 def test_coordination_block_names_single_robots_and_has_implicit_turns() -> None:

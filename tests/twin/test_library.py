@@ -91,8 +91,10 @@ def test_the_model_keeps_naos_tree_mass_and_limits_without_meshes() -> None:
 def test_twin_imports_without_the_llm_stack_or_m2hri_edge() -> None:
     code = (
         "import sys\n"
-        "import twin.library, twin.limits, twin.validator, twin.approval, twin.world, twin.mirror, twin.render, twin.replay\n"
-        "bad = [m for m in ('m2hri_edge', 'llama_cpp', 'torch', 'sentence_transformers') if m in sys.modules]\n"
+        "import twin.library, twin.limits, twin.validator, twin.approval, twin.world, twin.mirror\n"
+        "import twin.render, twin.replay\n"
+        "bad = [m for m in ('m2hri_edge', 'llama_cpp', 'torch', 'sentence_transformers')\n"
+        "       if m in sys.modules]\n"
         "assert not bad, bad\n"
         "assert 'pybullet' not in sys.modules, 'pybullet is imported lazily'\n"
     )
