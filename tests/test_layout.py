@@ -120,9 +120,8 @@ def test_the_product_reaches_the_evaluation_library_only_through_a_command() -> 
     }
     assert not {k: v for k, v in bad.items() if v}
     coordination = "m2hri_edge.evaluation.coordination"
-    assert "m2hri_edge.coordination.coordinator" in imports_of(
-        coordination, mods[coordination]
-    )  # real arrows
+    # the graph holds the real arrows: the library imports the stage it measures
+    assert "m2hri_edge.coordination.coordinator" in imports_of(coordination, mods[coordination])
 
 
 def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:

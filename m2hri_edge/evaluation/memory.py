@@ -24,7 +24,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from m2hri_edge.datafiles import DataFileError, add_file_options, choose_inputs
 from m2hri_edge.evaluation.locomo import (
@@ -36,6 +36,9 @@ from m2hri_edge.evaluation.locomo import (
     load_locomo,
 )
 from m2hri_edge.memory.retrieval import MODES
+
+if TYPE_CHECKING:
+    from m2hri_edge.config import EmbedConfig, LLMConfig, MemoryConfig
 
 _NO_ANSWER = "not mentioned"
 
@@ -505,20 +508,25 @@ def _locomo_inputs(args: argparse.Namespace) -> tuple[Path, Path | None]:
     return found["locomo"], found.get("audit")
 
 
+def _sections(config: str | None) -> tuple[EmbedConfig, LLMConfig, MemoryConfig]:
+    """The embedder, chat model and memory sections of ``config``, or their defaults without one."""
+    from m2hri_edge.config import EmbedConfig, LLMConfig, MemoryConfig, load_config
+
+    if config:
+        app = load_config(config)
+        return app.embed, app.llm, app.memory
+    return EmbedConfig(), LLMConfig(), MemoryConfig()
+
+
 def _main(args: argparse.Namespace) -> int:
     from m2hri_edge.backends.factory import make_chat_backend, make_embedder
-    from m2hri_edge.config import EmbedConfig, LLMConfig, MemoryConfig, load_config
 
     try:
         data, audit = _locomo_inputs(args)
     except DataFileError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    if args.config:
-        app = load_config(args.config)
-        embed_cfg, llm_cfg, mem_cfg = app.embed, app.llm, app.memory
-    else:
-        embed_cfg, llm_cfg, mem_cfg = EmbedConfig(), LLMConfig(), MemoryConfig()
+    embed_cfg, llm_cfg, mem_cfg = _sections(args.config)
     answer_modes = tuple(m.strip() for m in args.answer_modes.split(",") if m.strip())
     bad = [m for m in answer_modes if m not in MODES]
     if bad or not answer_modes:
@@ -561,16 +569,11 @@ def _main(args: argparse.Namespace) -> int:
 
 def _scenario_main(args: argparse.Namespace) -> int:
     from m2hri_edge.backends.factory import make_chat_backend, make_embedder
-    from m2hri_edge.config import EmbedConfig, LLMConfig, MemoryConfig, load_config
 
     if not args.script.is_file():
         print(f"error: --script {args.script} not found", file=sys.stderr)
         return 2
-    if args.config:
-        app = load_config(args.config)
-        embed_cfg, llm_cfg, mem_cfg = app.embed, app.llm, app.memory
-    else:
-        embed_cfg, llm_cfg, mem_cfg = EmbedConfig(), LLMConfig(), MemoryConfig()
+    embed_cfg, llm_cfg, mem_cfg = _sections(args.config)
     chat = make_chat_backend(llm_cfg) if args.controller else None
     start = time.perf_counter()
     result = scenario_recall(

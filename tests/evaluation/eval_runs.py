@@ -32,3 +32,25 @@ def hash_config(folder: Path) -> Path:
         'addressee_model = "addressee-minilm"', 'addressee_model = ""')
     assert 'backend = "hash"' in text and 'addressee_model = ""' in text
     return write(folder / "hash.toml", text)
+
+
+# a LoCoMo conversation's first session: two speakers, one fact worth asking about
+ANN_AND_BEN = (
+    {"speaker": "Ann", "dia_id": "D1:1", "text": "I adopted a cat called Miso."},
+    {"speaker": "Ben", "dia_id": "D1:2", "text": "Lovely! I started pottery classes."},
+    {"speaker": "Ann", "dia_id": "D1:3", "text": "Miso sleeps on my keyboard."},
+)
+
+
+def locomo_conversation(sample_id: str, qa: list[dict[str, Any]], turns: int = 3) -> dict[str, Any]:
+    """One conversation in LoCoMo's format: the first ``turns`` of ANN_AND_BEN and the questions ``qa``."""
+    return {
+        "sample_id": sample_id,
+        "conversation": {
+            "speaker_a": "Ann",
+            "speaker_b": "Ben",
+            "session_1": list(ANN_AND_BEN[:turns]),
+            "session_1_date_time": "1:56 pm on 8 May, 2023",
+        },
+        "qa": qa,
+    }

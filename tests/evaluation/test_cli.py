@@ -68,24 +68,20 @@ def _run(config: Path, tmp_path: Path, *args: str) -> tuple[int, dict | None]:
     return run_eval(tmp_path, "coordination", "--config", str(config), "--latency-turns", "3", *args)
 
 
+def _all_sets(files: dict[str, Path]) -> list[str]:
+    """The three file options, each naming its file of ``files``."""
+    two_way, irc, hospital = (str(files[k]) for k in ("two_way", "irc", "hospital"))
+    return ["--two-way", two_way, "--irc", irc, "--hospital", hospital]
+
+
 def test_files_of_any_name_are_read_and_scored(hash_config, files, tmp_path) -> None:
-    rc, figures = _run(
-        hash_config,
-        tmp_path,
-        "--two-way",
-        str(files["two_way"]),
-        "--irc",
-        str(files["irc"]),
-        "--hospital",
-        str(files["hospital"]),
-    )
+    rc, figures = _run(hash_config, tmp_path, *_all_sets(files))
     assert rc == 0 and figures is not None
     assert figures["inputs"] == {k: str(v) for k, v in files.items()} and figures["skipped"] == []
     assert figures["two_way"]["coordinator"]["n"] == 12
     assert figures["irc"]["explicit"]["n"] + figures["irc"]["implicit"]["n"] == 10
-    assert (
-        figures["hospital"]["coordinator"]["n"] == 7 + 10
-    )  # the people's turns; ARI only opens each dialogue
+    # the people's turns; ARI only opens each dialogue
+    assert figures["hospital"]["coordinator"]["n"] == 7 + 10
 
 
 def test_an_explicit_file_overrides_the_folder_and_a_missing_set_is_skipped(
@@ -178,14 +174,7 @@ def _weights(tmp_path: Path, old: str, new: str) -> Path:
 
 
 def test_given_weights_score_as_the_configs_weights_file_does(hash_config, files, tmp_path) -> None:
-    sets = [
-        "--two-way",
-        str(files["two_way"]),
-        "--irc",
-        str(files["irc"]),
-        "--hospital",
-        str(files["hospital"]),
-    ]
+    sets = _all_sets(files)
     rc, figures = _run(hash_config, tmp_path, *sets, "--weights", str(SHIPPED))
     assert rc == 0 and figures is not None
     given, shipped = figures["given_weights"], figures["issue28"]["shipped_weights"]
@@ -195,49 +184,23 @@ def test_given_weights_score_as_the_configs_weights_file_does(hash_config, files
     }
     assert "two_way" in figures and "issue28" in figures  # the out-of-fold refit ran beside them
     # the file is what decides: a tau no turn reaches silences the robot on every turn
-    rc, strict = _run(
-        hash_config,
-        tmp_path,
-        *sets,
-        "--weights",
-        str(_weights(tmp_path, "tau = 0.6580", "tau = 1.0")),
-        "--no-refit",
-    )
+    unreachable = _weights(tmp_path, "tau = 0.6580", "tau = 1.0")
+    rc, strict = _run(hash_config, tmp_path, *sets, "--weights", str(unreachable), "--no-refit")
     assert rc == 0 and strict is not None
     assert strict["given_weights"]["hospital"]["coordinator"]["answer_recall"] == 0.0
     assert given["hospital"]["coordinator"]["answer_recall"] > 0.0
 
 
 def test_no_refit_scores_only_the_weights(hash_config, files, tmp_path, capsys) -> None:
-    rc, figures = _run(
-        hash_config,
-        tmp_path,
-        "--hospital",
-        str(files["hospital"]),
-        "--two-way",
-        str(files["two_way"]),
-        "--no-refit",
-    )
+    hospital, two_way = str(files["hospital"]), str(files["two_way"])
+    rc, figures = _run(hash_config, tmp_path, "--hospital", hospital, "--two-way", two_way, "--no-refit")
     assert rc == 0 and figures is not None
     assert not {"two_way", "hospital", "issue28", "fitted", "folds"} & set(figures)
     given = figures["given_weights"]
     assert Path(given["file"]).name == "coordinator_weights.toml"  # the config's weights_file
     assert given["two_way"]["coordinator"]["n"] == 12 and "irc" not in given
-    assert (
-        main(
-            [
-                "eval",
-                "coordination",
-                "--config",
-                str(hash_config),
-                "--hospital",
-                str(files["hospital"]),
-                "--no-refit",
-                "--fit",
-            ]
-        )
-        == 2
-    )
+    argv = ["eval", "coordination", "--config", str(hash_config), "--hospital", hospital]
+    assert main([*argv, "--no-refit", "--fit"]) == 2
     assert "--no-refit fits nothing" in capsys.readouterr().err
 
 

@@ -11,23 +11,12 @@ import pytest
 from m2hri_edge.cli import main
 from m2hri_edge.evaluation.locomo import load_locomo
 
+from .eval_runs import locomo_conversation
+
 
 def _conversation(sample_id: str, questions: list[str]) -> dict[str, Any]:
-    turns = [
-        {"speaker": "Ann", "dia_id": "D1:1", "text": "I adopted a cat called Miso."},
-        {"speaker": "Ben", "dia_id": "D1:2", "text": "Lovely! I started pottery classes."},
-        {"speaker": "Ann", "dia_id": "D1:3", "text": "Miso sleeps on my keyboard."},
-    ]
-    return {
-        "sample_id": sample_id,
-        "conversation": {
-            "speaker_a": "Ann",
-            "speaker_b": "Ben",
-            "session_1": turns,
-            "session_1_date_time": "1:56 pm on 8 May, 2023",
-        },
-        "qa": [{"question": q, "answer": "x", "evidence": ["D1:1"], "category": 4} for q in questions],
-    }
+    qa = [{"question": q, "answer": "x", "evidence": ["D1:1"], "category": 4} for q in questions]
+    return locomo_conversation(sample_id, qa)
 
 
 def _entry(question_id: str, question: str, evidence: list[str]) -> dict[str, Any]:

@@ -8,24 +8,12 @@ from typing import Any
 
 import pytest
 
-from .eval_runs import run_eval, write
+from .eval_runs import locomo_conversation, run_eval, write
 
 
 def _conversation(sample_id: str) -> dict[str, Any]:
-    turns = [{"speaker": "Ann", "dia_id": "D1:1", "text": "I adopted a cat called Miso."},
-             {"speaker": "Ben", "dia_id": "D1:2", "text": "Lovely! I started pottery classes."}]
-    return {
-        "sample_id": sample_id,
-        "conversation": {
-            "speaker_a": "Ann",
-            "speaker_b": "Ben",
-            "session_1": turns,
-            "session_1_date_time": "1:56 pm on 8 May, 2023",
-        },
-        "qa": [
-            {"question": "What is Ann's cat called?", "answer": "Miso", "evidence": ["D1:1"], "category": 4}
-        ],
-    }
+    qa = [{"question": "What is Ann's cat called?", "answer": "Miso", "evidence": ["D1:1"], "category": 4}]
+    return locomo_conversation(sample_id, qa, turns=2)
 
 
 def _run(config: Path, tmp_path: Path, *args: str) -> tuple[int, dict | None]:
