@@ -11,6 +11,7 @@ from m2hri_edge.bridge.testing import lab_config
 from nao_client.testing import child_env
 
 REPO = Path(__file__).resolve().parents[2]
+SERVE = [sys.executable, "-m", "m2hri_edge.cli", "bridge", "serve"]
 
 
 def test_bridge_serve_becomes_nao_client_and_stops_on_sigterm(tmp_path: Path) -> None:
@@ -25,22 +26,8 @@ def test_bridge_serve_becomes_nao_client_and_stops_on_sigterm(tmp_path: Path) ->
         encoding="utf-8",
     )
     proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "m2hri_edge.cli",
-            "bridge",
-            "serve",
-            "--config",
-            str(config),
-            "--robots",
-            "nao_a",
-        ],
-        cwd=REPO,
-        env=child_env(),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        text=True,
+        [*SERVE, "--config", str(config), "--robots", "nao_a"],
+        cwd=REPO, env=child_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     try:
         assert proc.stdout is not None
@@ -60,28 +47,12 @@ def test_bridge_serve_becomes_nao_client_and_stops_on_sigterm(tmp_path: Path) ->
 
 def test_bridge_serve_passes_nao_clients_own_options_and_errors(tmp_path: Path) -> None:
     run = subprocess.run(
-        [sys.executable, "-m", "m2hri_edge.cli", "bridge", "serve", "--help"],
-        cwd=REPO,
-        env=child_env(),
-        capture_output=True,
-        text=True,
-        timeout=60,
+        [*SERVE, "--help"],
+        cwd=REPO, env=child_env(), capture_output=True, text=True, timeout=60,
     )
     assert run.returncode == 0 and run.stdout.startswith("usage: nao_client"), run.stdout
     run = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "m2hri_edge.cli",
-            "bridge",
-            "serve",
-            "--config",
-            str(tmp_path / "missing.toml"),
-        ],
-        cwd=REPO,
-        env=child_env(),
-        capture_output=True,
-        text=True,
-        timeout=60,
+        [*SERVE, "--config", str(tmp_path / "missing.toml")],
+        cwd=REPO, env=child_env(), capture_output=True, text=True, timeout=60,
     )
     assert run.returncode == 2 and "missing.toml: cannot read config" in run.stderr, run.stderr
