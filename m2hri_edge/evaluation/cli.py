@@ -1,4 +1,4 @@
-"""``m2hri eval ...``: measurements on external data. Each stage adds its own subcommand."""
+"""``m2hri eval ...``: measurements on external data; each area module of the library adds its subcommand."""
 
 from __future__ import annotations
 
@@ -23,7 +23,7 @@ if TYPE_CHECKING:
 from m2hri_edge.cli import help_handler
 
 # priors for cues the dev data does not contain (nobody in it faces a robot or has a personality),
-# and for names, whose dev-data signal is an artefact (see coordination.evaluation.NOT_FITTED)
+# and for names, whose dev-data signal is an artefact (see evaluation.coordination.NOT_FITTED)
 _PRIORS = {"facing": 1.0, "volunteer": 0.5, "named": 2.0, "other_named": -2.0}
 
 
