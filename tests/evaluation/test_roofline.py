@@ -135,6 +135,7 @@ def test_bench_roofline_command_writes_the_ratio_and_the_machine(tmp_path):
         report["bandwidth_used_GBps"] * 1e9 / entry["bytes_per_token"]
     )
     assert entry["ratio"] == pytest.approx(entry["gen_tok_s"] / entry["roofline_tok_s"])
-    assert entry["decode"]["gen_tokens"] == 8 and entry["gen_tok_s"] > 1
+    # no speed floor: a shared machine decoded at 0.1 tok/s
+    assert entry["decode"]["gen_tokens"] == 8 and entry["gen_tok_s"] > 0
     assert report["machine"]["cores"] >= 1 and report["machine"]["cpu"]
     assert "bench roofline" in report["command"]
