@@ -13,8 +13,9 @@ from typing import Any
 
 from m2hri_edge.config import AgentConfig, Personality
 from m2hri_edge.coordination.base import Candidate
-from m2hri_edge.memory.records import MemoryHit, asks_about_user, recalled_replies, user_statements
+from m2hri_edge.memory.records import MemoryHit, recalled_replies, user_statements
 from m2hri_edge.personality import Behaviour, behaviour_of
+from m2hri_edge.perspective import asks_about_user
 from m2hri_edge.planning.actions import ActionLibrary
 from m2hri_edge.planning.planner import Dispatch, Planner, PlanRequest, Review
 from m2hri_edge.types import Action, Observation, Policy

@@ -111,6 +111,16 @@ def test_measurement_lives_in_the_evaluation_library_only() -> None:
     assert not strays
 
 
+def test_planning_reaches_memory_only_through_its_package() -> None:
+    # memory's modules are its own; the planner uses the names m2hri_edge.memory exports
+    inner = [m for m in modules("m2hri_edge/memory") if m != "m2hri_edge.memory"]
+    bad = {
+        name: sorted(i for i in imports_of(name, path) if any(_reaches(i, m) for m in inner))
+        for name, path in modules("m2hri_edge/planning").items()
+    }
+    assert inner and not {k: v for k, v in bad.items() if v}
+
+
 def test_the_product_reaches_the_evaluation_library_only_through_a_command() -> None:
     mods = modules("m2hri_edge")
     bad = {

@@ -371,7 +371,8 @@ def scenario_recall(
 
     from m2hri_edge.config import MemoryConfig
     from m2hri_edge.memory.api import open_memory
-    from m2hri_edge.memory.records import MemoryTurn, asks_about_user, render_hits
+    from m2hri_edge.memory.records import MemoryTurn, render_hits
+    from m2hri_edge.perspective import asks_about_user
     from m2hri_edge.types import Observation
 
     doc = yaml.safe_load(Path(path).read_text(encoding="utf-8"))

@@ -28,6 +28,9 @@ _EXPORTS = {
     "MemoryTurn": "records",
     "render_hits": "records",
     "user_statements": "records",
+    # the memory's own words: what the planner's memory check matches a reply's words with
+    "stem": "lexical",
+    "tokenize": "lexical",
 }
 __all__ = [
     "SHARED_SCOPE",
@@ -45,6 +48,8 @@ __all__ = [
     "list_agents",
     "open_memory",
     "render_hits",
+    "stem",
+    "tokenize",
     "user_statements",
 ]
 
@@ -58,6 +63,7 @@ if TYPE_CHECKING:
         list_agents,
         open_memory,
     )
+    from m2hri_edge.memory.lexical import stem, tokenize
     from m2hri_edge.memory.persist import CorruptStoreError, EmbeddingMismatchError, MemoryStoreError
     from m2hri_edge.memory.records import (
         SHARED_SCOPE,

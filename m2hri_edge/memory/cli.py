@@ -150,7 +150,7 @@ def _show(args: argparse.Namespace) -> int:
 def _search(args: argparse.Namespace) -> int:
     with _open(args, embed=args.mode != "lexical") as memory:
         if args.as_recall:
-            from m2hri_edge.memory.records import asks_about_user
+            from m2hri_edge.perspective import asks_about_user
 
             if args.mode != "hybrid":
                 raise SystemExit(

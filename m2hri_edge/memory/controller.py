@@ -26,14 +26,8 @@ import jsonschema
 import numpy as np
 
 from m2hri_edge.backends.base import BackendError, ChatBackend, Message
-from m2hri_edge.memory.records import (
-    Kind,
-    MemoryRecord,
-    MemoryTurn,
-    display_name,
-    stated_sentences,
-    third_person,
-)
+from m2hri_edge.memory.records import Kind, MemoryRecord, MemoryTurn
+from m2hri_edge.perspective import display_name, stated_sentences, third_person
 
 log = logging.getLogger(__name__)
 
@@ -196,7 +190,7 @@ _FRAME_WORDS = frozenset(
 
 
 def statements(text: str) -> str:
-    """The user's words without their questions (:func:`records.stated_sentences`)."""
+    """The user's words without their questions (:func:`perspective.stated_sentences`)."""
     return " ".join(stated_sentences(text))
 
 

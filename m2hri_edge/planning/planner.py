@@ -17,7 +17,6 @@ from typing import Any, NamedTuple
 
 from m2hri_edge.backends.base import BackendError, ChatBackend, Message, PrefillChat, StreamingChat
 from m2hri_edge.config import Personality, PlannerConfig
-from m2hri_edge.memory.records import FIRST_PERSON, asks_about_user, display_name
 from m2hri_edge.personality import (
     VOICED_EXAMPLE_USER,
     Behaviour,
@@ -28,6 +27,7 @@ from m2hri_edge.personality import (
     style_rules,
     voiced_reply,
 )
+from m2hri_edge.perspective import FIRST_PERSON, asks_about_user, display_name
 from m2hri_edge.planning.actions import MOTION_ACTIONS, ActionLibrary
 from m2hri_edge.planning.checks import Dispatch, StreamChecks, cap_motions, limit_speech, without_users_part
 from m2hri_edge.planning.requests import describe, gives_user, place

@@ -11,7 +11,7 @@ from collections.abc import Sequence
 from typing import NamedTuple
 
 from m2hri_edge.backends.base import Message
-from m2hri_edge.memory.records import fact_to_user
+from m2hri_edge.perspective import fact_to_user
 from m2hri_edge.planning.speech import memory_words
 
 _HINTS = {

@@ -10,8 +10,8 @@ from __future__ import annotations
 import re
 from collections.abc import Sequence
 
-from m2hri_edge.memory.lexical import stem, tokenize
-from m2hri_edge.memory.records import FIRST_PERSON, fact_to_user, introduction
+from m2hri_edge.memory import stem, tokenize
+from m2hri_edge.perspective import FIRST_PERSON, fact_to_user, introduction
 from m2hri_edge.planning.stream import without_cut_sentence
 from m2hri_edge.types import Action
 

@@ -6,7 +6,8 @@ import pytest
 
 from m2hri_edge.backends.fakes import HashEmbedder, PrefillReplayChat, ReplayChat
 from m2hri_edge.config import Personality, PlannerConfig, config_from_dict
-from m2hri_edge.memory.records import MemoryHit, asks_about_user, user_statements
+from m2hri_edge.memory.records import MemoryHit, user_statements
+from m2hri_edge.perspective import asks_about_user
 from m2hri_edge.planning.planner import Planner, PlanRequest
 from m2hri_edge.planning.speech import memory_words, respell, uses_memory
 from m2hri_edge.session import Components, build_session

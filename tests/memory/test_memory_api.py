@@ -27,7 +27,8 @@ from m2hri_edge.memory import (
     open_memory,
     render_hits,
 )
-from m2hri_edge.memory.records import MemoryHit, third_person
+from m2hri_edge.memory.records import MemoryHit
+from m2hri_edge.perspective import third_person
 from m2hri_edge.types import Observation
 
 

@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from m2hri_edge.memory.records import MemoryHit, fact_to_user, render_hits, second_person
+from m2hri_edge.memory.records import MemoryHit, render_hits
+from m2hri_edge.perspective import fact_to_user, second_person
 
 FACT = MemoryHit("The user's dog is called Pepper", "semantic", 0.9, {"user_id": "marta"})
 EPISODE = MemoryHit('marta said: "I grew up in Lisbon." Nova replied: "How lovely!"', "episodic", 0.8,
@@ -65,13 +66,13 @@ def test_the_robot_addressed_is_not_part_of_what_the_user_told():
 
 
 def test_the_third_person_agrees_across_the_same_adverbs():
-    from m2hri_edge.memory.records import third_person
+    from m2hri_edge.perspective import third_person
 
     assert third_person("I now live in Lyon", "Ruth") == "Ruth now lives in Lyon"
 
 
 def test_a_past_form_without_ed_is_the_same_after_any_subject():
-    from m2hri_edge.memory.records import third_person
+    from m2hri_edge.perspective import third_person
 
     assert third_person("I grew up in Lisbon and went to school there.", "Marta") == \
         "Marta grew up in Lisbon and went to school there."
