@@ -500,6 +500,8 @@ class Planner:
         words, request = turn.request.observation.text, turn.request
         names = [request.observation.user_id, turn.name, *request.others]
         fact = fact_lead(self._focus(request), turn.user, words, names) if self.cfg.fact_lead else ""
+        if fact and any(fact.casefold() in line.casefold() for line in [*request.context, *request.said_before]):
+            fact = ""  # the other robot has just said it: the same words twice are a copy
         return opening + (json.dumps(fact + " ", ensure_ascii=False)[1:-1] if fact else answer_lead(words))
 
     def speech_opening(self) -> str:

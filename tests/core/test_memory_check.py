@@ -593,6 +593,12 @@ def test_the_planner_begins_the_answer_with_the_fact_nearest_the_question(librar
     even = PlanRequest(request.observation, (), request.memories, ("Orion",), request.stated, (0.5, 0.49))
     make(chat, library, answer_lead=True).plan("Nova", NOVA, even, dispatch=Dispatched())
     assert chat.prefilled == [opening + "You"]
+    # the other robot said the fact a moment ago: not the same words twice
+    chat = PrefillReplayChat([policy(say("You do love ramen."))])
+    said = PlanRequest(request.observation, ("Orion: Your favourite food is ramen. Ramen it is!",), request.memories,
+                       ("Orion",), request.stated, (0.62, 0.31))
+    make(chat, library, answer_lead=True).plan("Nova", NOVA, said, dispatch=Dispatched())
+    assert chat.prefilled == [opening + "You"]
     # planner.fact_lead off: "You" as before
     chat = PrefillReplayChat([policy(say("You love ramen!"))])
     make(chat, library, answer_lead=True, fact_lead=False).plan("Nova", NOVA, near, dispatch=Dispatched())
