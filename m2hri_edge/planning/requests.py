@@ -300,6 +300,19 @@ def describe(action: Action) -> str:
     return action.name
 
 
+def told_doing(requested: Sequence[Action], refused: Sequence[Action], user: str) -> list[str]:
+    """What the model is told it is doing at the user's request, and what it cannot do now."""
+    lines = []
+    if requested:
+        doing = ", then ".join(describe(a) for a in requested)
+        lines.append(f"{user} asked you to do it and you are {doing} now. Say one short sentence about it, "
+                     f"as the one {doing}, in your own words.")
+    if refused:
+        lines.append(f"You cannot do this right now: {', '.join(describe(a) for a in refused)}. "
+                     "Say so briefly.")
+    return lines
+
+
 def _ing(verb: str) -> str:
     if verb.endswith("e") and not verb.endswith("ee"):
         return verb[:-1] + "ing"

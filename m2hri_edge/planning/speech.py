@@ -280,6 +280,17 @@ def fact_lead(focus: Sequence[str], user: str, words: str, names: Sequence[str] 
     return ""
 
 
+def answer_opening(focus: Sequence[str], user: str, words: str, names: Sequence[str],
+                   said: Sequence[str] = ()) -> str:
+    """How an answer from memory to ``words`` begins: the fact (:func:`fact_lead`) and a space, else "You"
+    (:func:`answer_lead`), else "". A fact in one of the lines ``said`` this turn (the other robot's) is
+    not said again: the same words twice are a copy."""
+    fact = fact_lead(focus, user, words, names)
+    if fact and not any(fact.casefold() in line.casefold() for line in said):
+        return fact + " "
+    return answer_lead(words)
+
+
 _TOLD_BY = re.compile(r'^[^"]+ said: "')
 
 

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 from m2hri_edge.backends.fakes import ReplayChat
 from m2hri_edge.config import Personality, PlannerConfig
-from m2hri_edge.planning.planner import MEMORY_RULE, Planner, PlanRequest, system_prompt
+from m2hri_edge.planning.planner import Planner, PlanRequest
+from m2hri_edge.planning.prompt import MEMORY_RULE, system_prompt
 from m2hri_edge.planning.speech import is_echo
 from m2hri_edge.types import Observation
 
@@ -174,7 +175,7 @@ def test_backend_failure_is_a_fallback_not_a_crash(library):
 
 
 def test_copying_the_prompt_example_counts_as_an_echo(library):
-    from m2hri_edge.planning.planner import EXAMPLE_REPLY
+    from m2hri_edge.planning.prompt import EXAMPLE_REPLY
 
     chat = ReplayChat([policy(say(EXAMPLE_REPLY)), policy(say("Jazz is lovely on rainy days."))])
     p = make(chat, library).plan("Nova", NOVA, request("Any plans today?"))

@@ -138,7 +138,7 @@ def test_garbage_coordinator_reply_makes_nobody_answer_unless_named(
 
 
 def test_the_two_agents_prompts_differ_by_exactly_their_personality(behaviour_session):
-    from m2hri_edge.planning.planner import system_prompt
+    from m2hri_edge.planning.prompt import system_prompt
 
     nova, orion = behaviour_session.agents["Nova"], behaviour_session.agents["Orion"]
     a = system_prompt("X", nova.personality, nova.capabilities, ["Y"])
