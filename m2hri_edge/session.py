@@ -8,15 +8,12 @@ memory storage (off the response path).
 
 from __future__ import annotations
 
-import json
 import logging
-import re
 import threading
 import time
-import unicodedata
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -26,11 +23,13 @@ from m2hri_edge.backends.model_lock import background_priority
 from m2hri_edge.config import AppConfig, ConfigError, resolve_path
 from m2hri_edge.coordination.coordinator import Coordinator, LocalDecider
 from m2hri_edge.coordination.scoring import ScoreModel, SimilarityCache
+from m2hri_edge.dispatch import REJECTED, AgentTurn, Dispatcher, rejection
 from m2hri_edge.execution.base import Executor, RecordingExecutor
 from m2hri_edge.execution.queue import ActionQueue
 from m2hri_edge.planning.actions import ActionLibrary
 from m2hri_edge.planning.planner import Planner
 from m2hri_edge.planning.requests import ActionRequest, find_requests, requests_for
+from m2hri_edge.transcript import Transcript
 from m2hri_edge.types import (
     Action,
     Decision,
@@ -41,6 +40,7 @@ from m2hri_edge.types import (
     VisualCues,
     new_id,
 )
+from m2hri_edge.user_input import clean_input
 from m2hri_edge.working_memory import WorkingMemory
 
 log = logging.getLogger(__name__)
@@ -61,25 +61,12 @@ class Perceiver(Protocol):
     """Turns the user's input and each robot's camera into one observation per agent."""
 
     def observe(self, turn: int, user_id: str, text: str | None = None, audio: Any = None,
-                frames: Mapping[str, Any] | None = None, *, interrupted: Sequence[str] = ()) -> dict[str, Observation]:
+                frames: Mapping[str, Any] | None = None, *,
+                interrupted: Sequence[str] = ()) -> dict[str, Observation]:
         ...
 
     def reset(self, user_id: str | None = None) -> None:
         ...
-
-
-@dataclass
-class AgentTurn:
-    """What one selected agent did in one turn."""
-
-    agent: str
-    policy: Policy
-    results: list[ExecutionResult] = field(default_factory=list)
-    plan_s: float = 0.0
-    # seconds from the start of the turn until the first action / first speech was dispatched
-    first_action_s: float | None = None
-    first_speech_s: float | None = None
-    cue: tuple[Action, ...] = ()  # the turn-taking cue given before planning (not part of the policy)
 
 
 @dataclass
@@ -98,84 +85,6 @@ class TurnResult:
     def speakers(self) -> tuple[str, ...]:
         """Agents that actually said or did something, in order."""
         return tuple(a.agent for a in self.answers if a.policy.actions)
-
-
-class Transcript:
-    """Append-only JSONL log of a session; every line is flushed as it is written."""
-
-    def __init__(self, path: Path | None) -> None:
-        self.path = path
-        self._fh = None
-        self._lock = threading.Lock()
-        if path is not None:
-            path.parent.mkdir(parents=True, exist_ok=True)
-            self._fh = path.open("a", encoding="utf-8")
-
-    def write(self, kind: str, turn: int, **payload: Any) -> None:
-        if self._fh is None:
-            return
-        line = json.dumps({"type": kind, "turn": turn, "t": round(time.time(), 3), **payload}, ensure_ascii=False,
-                          default=str)
-        with self._lock:
-            self._fh.write(line + "\n")
-            self._fh.flush()
-
-    def redact(self, user_id: str) -> int:
-        """Rewrites this transcript with ``user_id``'s turns redacted and appends to the new file after.
-
-        Returns the lines changed. A forget request made while the session runs uses this: renaming the
-        file under an open handle would send every later line to the old, unredacted file.
-        """
-        if self.path is None or not self.path.exists():
-            return 0
-        from m2hri_edge.memory.privacy import redact_file
-
-        with self._lock:
-            was_open = self._fh is not None
-            if self._fh is not None:
-                self._fh.close()
-                self._fh = None
-            try:
-                return redact_file(self.path, user_id)
-            finally:
-                if was_open:
-                    self._fh = self.path.open("a", encoding="utf-8")
-
-    def close(self) -> None:
-        if self._fh is not None:
-            self._fh.close()
-            self._fh = None
-
-
-_CONTROL = re.compile(r"[\x00-\x08\x0b-\x1f\x7f]")
-
-
-def clean_input(raw: str | bytes, max_chars: int) -> tuple[str, list[str]]:
-    """Makes user input safe to process; returns the text and what had to be fixed.
-
-    Non-UTF-8 bytes are replaced (never dropped silently: a problem is reported), control
-    characters removed, and the text cut to ``max_chars``.
-    """
-    problems: list[str] = []
-    if isinstance(raw, bytes):
-        try:
-            decoded = raw.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            problems.append(f"input was not valid UTF-8 (byte {exc.start}); invalid bytes replaced")
-            decoded = raw.decode("utf-8", errors="replace")
-    else:
-        decoded = raw
-    text = unicodedata.normalize("NFC", decoded)
-    if _CONTROL.search(text):
-        problems.append("control characters removed from input")
-        text = _CONTROL.sub(" ", text)
-    text = " ".join(text.split())
-    if len(text) > max_chars:
-        problems.append(f"input of {len(text)} characters cut to {max_chars}")
-        text = text[:max_chars]
-    if not text:
-        problems.append("empty input: nobody answers")
-    return text, problems
 
 
 class Session:
@@ -211,9 +120,10 @@ class Session:
         self.working_memory = WorkingMemory(cfg.session.working_memory_turns)
         # actions run on one worker in dispatch order; planning goes on meanwhile
         self.actions = ActionQueue()
-        self._dispatchers: dict[str, _Dispatcher] = {}
+        self._dispatchers: dict[str, Dispatcher] = {}
         self._cues_given: dict[str, int] = {}  # agent -> fillers said so far (they are taken in turn)
-        self._streaming = cfg.planner.stream and all(isinstance(a.planner.chat, StreamingChat) for a in agents)
+        self._streaming = cfg.planner.stream and all(
+            isinstance(a.planner.chat, StreamingChat) for a in agents)
         self._recall_pool = ThreadPoolExecutor(1, thread_name_prefix="m2hri-recall") \
             if cfg.session.concurrent_recall else None
         chats = {id(a.planner.chat): a.planner.chat for a in agents}
@@ -290,7 +200,8 @@ class Session:
             asked = requests_for(name, requests, decision.selected)
             if asked:
                 self._log("request", t, agent=name, actions=[a.to_dict() for a in asked])
-            answers.append(self._answer(self.agents[name], observations[name], recalled[name], t, start, asked))
+            answers.append(self._answer(self.agents[name], observations[name], recalled[name], t, start,
+                                        asked))
         if answers and cue:
             answers[0].cue = cue
         self.actions.join()
@@ -335,7 +246,8 @@ class Session:
         lines = self.working_memory.lines()
         for agent in self.agents.values():
             others = [n for n in self.agents if n != agent.name]
-            prefix = agent.planner.prompt_prefix(agent.name, agent.personality, self._last_user, lines, others)
+            prefix = agent.planner.prompt_prefix(agent.name, agent.personality, self._last_user, lines,
+                                                 others)
             chat = agent.planner.chat
             if isinstance(chat, PrefixCache):
                 self._warm_pool.submit(self._warm, chat.warm, prefix)
@@ -383,9 +295,9 @@ class Session:
             return lambda: done
         return self._recall_pool.submit(recall).result
 
-    def _dispatcher(self, agent: Agent, t: int, turn_start: float) -> _Dispatcher:
+    def _dispatcher(self, agent: Agent, t: int, turn_start: float) -> Dispatcher:
         if agent.name not in self._dispatchers:
-            self._dispatchers[agent.name] = _Dispatcher(self, agent, t, turn_start)
+            self._dispatchers[agent.name] = Dispatcher(self, agent, t, turn_start)
         return self._dispatchers[agent.name]
 
     def _turn_cue(self, decision: Decision, t: int, turn_start: float,
@@ -431,8 +343,8 @@ class Session:
             policy = agent.plan(observation, self.working_memory.lines(), others, memories,
                                 dispatch=dispatcher.offer, hits=hits, requested=requested)
         else:
-            policy = agent.plan(observation, self.working_memory.lines(), others, memories, self._review_fn(agent),
-                                hits=hits, requested=requested)
+            policy = agent.plan(observation, self.working_memory.lines(), others, memories,
+                                self._review_fn(agent), hits=hits, requested=requested)
         plan_s = time.perf_counter() - mark
         self._log("policy", t, agent=agent.name, policy=policy.to_dict(), plan_s=round(plan_s, 4))
         if not self._streaming:
@@ -456,7 +368,7 @@ class Session:
                 self._log("verdict", self.turn_index, agent=agent.name, action=action.to_dict(),
                           accepted=bool(verdict.accepted), reasons=list(verdict.reasons))
                 if not verdict.accepted:
-                    out.append(_rejection(action, verdict))
+                    out.append(rejection(action, verdict))
             return out
 
         return review
@@ -471,10 +383,10 @@ class Session:
             verdicts = reviewed[1]
         else:
             verdicts = self.gate.review(agent.robot_id, policy.actions)
-        return [approval if verdict.accepted else _REJECTED for verdict, approval in verdicts]
+        return [approval if verdict.accepted else REJECTED for verdict, approval in verdicts]
 
     def _execute(self, agent: Agent, action: Action, approval: Any) -> ExecutionResult:
-        if approval is _REJECTED:
+        if approval is REJECTED:
             return ExecutionResult(agent.name, action, ok=False, detail="twin rejected the final policy")
         try:
             if approval is not None:
@@ -495,7 +407,8 @@ class Session:
 
             try:
                 agent.memory.remember(MemoryTurn(user_id=user_id, session_id=self.session_id, turn=t,
-                                                 user_text=text, replies=tuple(replies), timestamp=time.time()))
+                                                 user_text=text, replies=tuple(replies),
+                                                 timestamp=time.time()))
             except Exception as exc:
                 log.error("%s: could not queue the memory write: %s", agent.name, exc)
 
@@ -545,76 +458,6 @@ class Session:
         self.transcript.close()
 
 
-_REJECTED = object()
-
-
-def _rejection(action: Action, verdict: Any) -> str:
-    """The twin's refusal of ``action`` in words the planner can act on."""
-    detail = f": {verdict.detail}" if verdict.detail else ""
-    return f"{action} rejected ({', '.join(verdict.reasons)}{detail})"
-
-
-class _Dispatcher:
-    """One agent's actions in one turn, handed over as the planner writes them.
-
-    Each offered action is validated by the twin from the state the agent's previously accepted
-    action leaves (not the twin's current state, which lags while earlier actions still run), then
-    queued for execution behind everything dispatched before it. Once an action fails on the robot
-    the agent's later actions are refused.
-    """
-
-    def __init__(self, session: Session, agent: Agent, turn: int, turn_start: float) -> None:
-        self.session = session
-        self.agent = agent
-        self.turn = turn
-        self.turn_start = turn_start
-        self.turn_result = AgentTurn(agent.name, Policy(agent.name, ()))
-        self._state: Any = None
-        self._failed = threading.Event()
-
-    def offer(self, action: Action, *, cue: bool = False) -> str | None:
-        """None when ``action`` was accepted and queued, else why it was not."""
-        if self._failed.is_set():
-            return "an earlier action failed on the robot"
-        approval = None
-        gate = self.session.gate
-        if gate is not None:
-            verdict, approval = gate.review(self.agent.robot_id, [action], start=self._state)[0]
-            self.session._log("verdict", self.turn, agent=self.agent.name, action=action.to_dict(),
-                              accepted=bool(verdict.accepted), reasons=list(verdict.reasons), cue=cue)
-            if not verdict.accepted:
-                return _rejection(action, verdict)
-            self._state = verdict.end_state
-        self.submit(action, approval, cue=cue)
-        return None
-
-    def submit(self, action: Action, approval: Any, *, cue: bool = False) -> None:
-        """Queues an action the twin has already approved (``approval`` None when there is no twin)."""
-        if not cue:
-            now = time.perf_counter() - self.turn_start
-            r = self.turn_result
-            r.first_action_s = now if r.first_action_s is None else r.first_action_s
-            if action.name == "speak" and r.first_speech_s is None:
-                r.first_speech_s = now
-        self.session.actions.submit(lambda: self._run(action, approval, cue))
-
-    def _run(self, action: Action, approval: Any, cue: bool) -> None:
-        if self._failed.is_set():
-            return
-        res = self.session._execute(self.agent, action, approval)
-        if not cue:
-            self.turn_result.results.append(res)
-        self.session._log("execution", self.turn, agent=self.agent.name, result=res.to_dict(), cue=cue)
-        if not res.ok:
-            log.warning("%s: %s failed: %s; the rest of the policy is dropped", self.agent.name, action, res.detail)
-            self._failed.set()
-
-    def finish(self, policy: Policy, plan_s: float) -> AgentTurn:
-        """The agent's turn once planning is done (its actions may still be running)."""
-        self.turn_result.policy = policy
-        self.turn_result.plan_s = plan_s
-        return self.turn_result
-
 
 # ------------------------------------------------------------------------------------------------
 
@@ -635,10 +478,11 @@ def _addressee_model(cfg: AppConfig, model: ScoreModel) -> Any:
     from m2hri_edge.coordination.addressee_model import load_addressee_model
 
     if not cfg.coordinator.addressee_model:
-        raise ConfigError(f"{cfg.source}: coordinator.addressee_model is empty but {cfg.coordinator.weights_file} "
-                          f"weighs the addressee model's features; name the model or refit the weights without it")
-    return load_addressee_model(str(resolve_path(cfg, cfg.coordinator.addressee_model))
-                                if Path(cfg.coordinator.addressee_model).suffix else cfg.coordinator.addressee_model)
+        raise ConfigError(f"{cfg.source}: coordinator.addressee_model is empty but "
+                          f"{cfg.coordinator.weights_file} weighs the addressee model's features; "
+                          f"name the model or refit the weights without it")
+    name = cfg.coordinator.addressee_model
+    return load_addressee_model(str(resolve_path(cfg, name)) if Path(name).suffix else name)
 
 
 def load_components(cfg: AppConfig, *, chat: ChatBackend | None = None, embedder: Embedder | None = None,
@@ -682,8 +526,9 @@ def build_session(
             memory.close()
         raise
     agents = [Agent(a, components.library, planner, memories.get(a.name)) for a in cfg.agents]
-    return Session(cfg, agents, coordinator, executor or RecordingExecutor(echo), gate=gate, perception=perception,
-                   transcript=Transcript(transcript_path), session_id=session_id, camera=camera)
+    return Session(cfg, agents, coordinator, executor or RecordingExecutor(echo), gate=gate,
+                   perception=perception, transcript=Transcript(transcript_path), session_id=session_id,
+                   camera=camera)
 
 
 def _coordinator(cfg: AppConfig, components: Components) -> Coordinator | LocalDecider:
@@ -691,5 +536,5 @@ def _coordinator(cfg: AppConfig, components: Components) -> Coordinator | LocalD
         return LocalDecider(components.chat, cfg.coordinator)
     model = ScoreModel.load(resolve_path(cfg, cfg.coordinator.weights_file))
     return Coordinator(cfg.coordinator, model, SimilarityCache(components.embedder), components.chat,
-                       max_robot_turns=cfg.session.max_consecutive_robot_turns, llm_timeout_s=cfg.llm.timeout_s,
-                       addressee=_addressee_model(cfg, model))
+                       max_robot_turns=cfg.session.max_consecutive_robot_turns,
+                       llm_timeout_s=cfg.llm.timeout_s, addressee=_addressee_model(cfg, model))

@@ -11,7 +11,8 @@ import pytest
 from m2hri_edge.backends.fakes import HashEmbedder, ReplayChat
 from m2hri_edge.cli import main
 from m2hri_edge.config import config_from_dict
-from m2hri_edge.session import Components, build_session, clean_input
+from m2hri_edge.session import Components, build_session
+from m2hri_edge.user_input import clean_input
 
 from .conftest import REPO, two_agents
 
