@@ -14,10 +14,10 @@ from typing import TYPE_CHECKING, Any
 _EXPORTS = {
     "AgentMemory": "api",
     "ForgetReport": "api",
-    "MemoryLockedError": "api",
+    "MemoryLockedError": "folders",
     "NullMemory": "api",
     "forget_user": "api",
-    "list_agents": "api",
+    "list_agents": "folders",
     "open_memory": "api",
     "CorruptStoreError": "persist",
     "EmbeddingMismatchError": "persist",
@@ -49,15 +49,8 @@ __all__ = [
 ]
 
 if TYPE_CHECKING:
-    from m2hri_edge.memory.api import (
-        AgentMemory,
-        ForgetReport,
-        MemoryLockedError,
-        NullMemory,
-        forget_user,
-        list_agents,
-        open_memory,
-    )
+    from m2hri_edge.memory.api import AgentMemory, ForgetReport, NullMemory, forget_user, open_memory
+    from m2hri_edge.memory.folders import MemoryLockedError, list_agents
     from m2hri_edge.memory.persist import CorruptStoreError, EmbeddingMismatchError, MemoryStoreError
     from m2hri_edge.memory.records import (
         SHARED_SCOPE,

@@ -10,16 +10,11 @@ a ``semantic`` and an ``episodic`` store, locked against a second process.
 from __future__ import annotations
 
 import dataclasses
-import fcntl
-import json
 import logging
 import os
 import queue
-import re
-import sys
 import threading
 import time
-from collections import OrderedDict
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -30,9 +25,11 @@ from m2hri_edge.backends.base import ChatBackend, Embedder
 from m2hri_edge.backends.model_lock import background_priority
 from m2hri_edge.config import MemoryConfig
 from m2hri_edge.memory.controller import MemoryController, WriteOp
+from m2hri_edge.memory.folders import MemoryLockedError, agent_dir, list_agents, lock_folder
 from m2hri_edge.memory.index import IndexParams
 from m2hri_edge.memory.kinds import affinity_of
-from m2hri_edge.memory.persist import JOURNAL_NAME, SNAPSHOT_NAME, MemoryStoreError, stored_model
+from m2hri_edge.memory.persist import MemoryStoreError, stored_model
+from m2hri_edge.memory.query_cache import QUERY_EMBEDDINGS, STATEMENT_EMBEDDINGS
 from m2hri_edge.memory.records import (
     KINDS,
     SHARED_SCOPE,
@@ -49,128 +46,11 @@ from m2hri_edge.types import Observation, new_id
 
 log = logging.getLogger(__name__)
 
-_SAFE_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 _STOP = object()
 
 # memories open in this process, by resolved directory, so forget_user reaches them without a second lock
 _OPEN: dict[Path, AgentMemory] = {}
 _OPEN_LOCK = threading.Lock()
-
-
-class QueryEmbeddings:
-    """The embeddings of recent query texts, by (embedding model, text).
-
-    Embedding a query (~10 ms for MiniLM on 2 cores) costs several times the searches themselves, and
-    both agents recall for the same utterance, so the second recall of a turn reuses the first's vector.
-    """
-
-    def __init__(self, size: int = 64) -> None:
-        self.size = size
-        self._vectors: OrderedDict[tuple[str, int, str], np.ndarray] = OrderedDict()
-        self._lock = threading.Lock()
-
-    def get(self, embedder: Embedder, text: str) -> np.ndarray:
-        """``text``'s embedding (read-only, shared), computed only when it is not among the recent ones."""
-        return self._vectors_of(embedder, [text])[0]
-
-    def get_many(self, embedder: Embedder, texts: Sequence[str]) -> np.ndarray:
-        """The embeddings of ``texts`` (rows in order), the
-        ones not among the recent computed in one batch."""
-        if not texts:
-            return np.zeros((0, int(embedder.dim)), np.float32)
-        return np.stack(self._vectors_of(embedder, texts))
-
-    def _vectors_of(self, embedder: Embedder, texts: Sequence[str]) -> list[np.ndarray]:
-        keys = [(embedder.model_id, int(embedder.dim), t) for t in texts]
-        found: dict[tuple[str, int, str], np.ndarray] = {}
-        with self._lock:
-            for k in keys:
-                if k in self._vectors:
-                    self._vectors.move_to_end(k)  # recently used: the last to be dropped
-                    found[k] = self._vectors[k]
-        missing = list(dict.fromkeys(k for k in keys if k not in found))
-        if missing:
-            vecs = np.asarray(embedder.embed([k[2] for k in missing]), dtype=np.float32)
-            with self._lock:
-                for k, v in zip(missing, vecs, strict=True):
-                    v.setflags(write=False)  # shared between callers
-                    found[k] = self._vectors[k] = v
-                while len(self._vectors) > self.size:
-                    self._vectors.popitem(last=False)
-        return [found[k] for k in keys]
-
-
-_QUERY_EMBEDDINGS = QueryEmbeddings()
-# what recalled memories say about their user, for the kind
-# affinity: the same memories come back turn after turn
-_STATEMENT_EMBEDDINGS = QueryEmbeddings(size=1024)
-
-
-def agent_dir(data_dir: str | Path, agent_name: str) -> Path:
-    """``<data_dir>/<agent_name>``, refusing names that are not a plain folder name."""
-    if not _SAFE_NAME.match(agent_name) or agent_name in (".", ".."):
-        raise ValueError(
-            f"agent name {agent_name!r} cannot name a memory folder; use letters, digits, '_', '-', '.'"
-        )
-    return Path(data_dir) / agent_name
-
-
-def list_agents(data_dir: str | Path) -> list[str]:
-    """Agents that have a memory folder under ``data_dir``."""
-    root = Path(data_dir)
-    if not root.is_dir():
-        return []
-    return sorted(
-        p.name
-        for p in root.iterdir()
-        if p.is_dir() and any((p / k / f).exists() for k in KINDS for f in (SNAPSHOT_NAME, JOURNAL_NAME))
-    )
-
-
-class MemoryLockedError(MemoryStoreError):
-    """Another process has this agent's memory open.
-
-    Attributes:
-        holder: who holds the lock as recorded in its lock file ({"pid", "argv"}), or {} when unknown.
-    """
-
-    def __init__(self, message: str, holder: dict[str, Any] | None = None) -> None:
-        super().__init__(message)
-        self.holder = holder or {}
-
-
-def _write_holder(fd: int) -> None:
-    # who holds the lock, so a refused `memory forget` can name the session to go through; the command
-    # words only, never its options (`memory forget --user alice` must not leave alice's id behind)
-    words = [os.path.basename(sys.argv[0]) if sys.argv else "python"]
-    for arg in sys.argv[1:4]:
-        if arg.startswith("-"):
-            break
-        words.append(arg)
-    os.ftruncate(fd, 0)
-    os.pwrite(fd, json.dumps({"pid": os.getpid(), "argv": words}).encode(), 0)
-
-
-def lock_holder(directory: Path) -> dict[str, Any]:
-    """The live process recorded in an agent folder's lock file, or {} (none recorded, or it is gone)."""
-    try:
-        info = json.loads((directory / ".lock").read_text(encoding="utf-8") or "{}")
-        pid = int(info["pid"])
-        os.kill(pid, 0)
-    except (OSError, ValueError, KeyError, TypeError):
-        return {}
-    return {"pid": pid, "argv": [str(a) for a in info.get("argv", [])]}
-
-
-def describe_holder(holder: dict[str, Any]) -> str:
-    """' by pid N (m2hri console ...)' for a message, or '' when unknown."""
-    if not holder:
-        return ""
-    return (
-        f" by pid {holder['pid']} ({' '.join(holder['argv'])})"
-        if holder.get("argv")
-        else f" by pid {holder['pid']}"
-    )
 
 
 class AgentMemory:
@@ -200,18 +80,7 @@ class AgentMemory:
         self.session_id = session_id
         self.directory = agent_dir(cfg.data_dir, agent_name)
         self.directory.mkdir(mode=0o700, parents=True, exist_ok=True)
-        self._lock_fd = os.open(self.directory / ".lock", os.O_RDWR | os.O_CREAT, 0o600)
-        try:
-            fcntl.flock(self._lock_fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            os.close(self._lock_fd)
-            holder = lock_holder(self.directory)
-            raise MemoryLockedError(
-                f"{self.directory}: this agent's memory is open in another process{describe_holder(holder)}; "
-                f"close it first",
-                holder,
-            ) from None
-        _write_holder(self._lock_fd)
+        self._lock_fd = lock_folder(self.directory)
         try:
             self.stores = self._open_stores()
         except BaseException:
@@ -319,7 +188,7 @@ class AgentMemory:
             elif self.embedder is None:
                 raise MemoryStoreError("dense search needs an embedder; use mode='lexical'")
             else:
-                qvec = _QUERY_EMBEDDINGS.get(self.embedder, text)
+                qvec = QUERY_EMBEDDINGS.get(self.embedder, text)
         n = max(self.cfg.candidates, k)
         scopes = self.scopes(user_id)
         per_store = []
@@ -342,14 +211,14 @@ class AgentMemory:
         if len(hits) <= 1:
             return hits[:k]
         assert self.embedder is not None
-        query = _QUERY_EMBEDDINGS.get(self.embedder, text)
+        query = QUERY_EMBEDDINGS.get(self.embedder, text)
         # an episode's kind is what its user said (the robots' replies drift to other things); an episode
         # in which the user only asked says nothing about them and gains nothing
         said = [stated_part(h) for h in hits]
         kept = [i for i, t in enumerate(said) if t]
         affinity = np.zeros(len(hits), dtype=np.float32)
         if kept:
-            vecs = _STATEMENT_EMBEDDINGS.get_many(self.embedder, [said[i] for i in kept])
+            vecs = STATEMENT_EMBEDDINGS.get_many(self.embedder, [said[i] for i in kept])
             affinity[kept] = affinity_of(self.embedder, query, vecs)
         ranked = []
         for hit, a in zip(hits, affinity.tolist(), strict=True):
@@ -369,9 +238,9 @@ class AgentMemory:
         """
         if self.embedder is None or not statements or not text.strip():
             return []
-        query = _QUERY_EMBEDDINGS.get(self.embedder, text)
+        query = QUERY_EMBEDDINGS.get(self.embedder, text)
         # the same recalled statements come back turn after turn, for both agents
-        vecs = _STATEMENT_EMBEDDINGS.get_many(self.embedder, list(statements))
+        vecs = STATEMENT_EMBEDDINGS.get_many(self.embedder, list(statements))
         norms = np.linalg.norm(vecs, axis=1) * max(float(np.linalg.norm(query)), 1e-12)
         cosine = (vecs @ query) / np.maximum(norms, 1e-12)
         if self.cfg.kind_weight > 0:

@@ -116,7 +116,8 @@ def _settings(args: argparse.Namespace) -> tuple[Any, Any]:
 
 
 def _open(args: argparse.Namespace, *, embed: bool) -> Any:
-    from m2hri_edge.memory.api import AgentMemory, list_agents
+    from m2hri_edge.memory.api import AgentMemory
+    from m2hri_edge.memory.folders import list_agents
 
     mem, emb = _settings(args)
     if args.agent not in list_agents(mem.data_dir):
@@ -268,7 +269,8 @@ def _reembed(args: argparse.Namespace) -> int:
     import shutil
 
     from m2hri_edge.backends.factory import make_embedder
-    from m2hri_edge.memory.api import AgentMemory, agent_dir
+    from m2hri_edge.memory.api import AgentMemory
+    from m2hri_edge.memory.folders import agent_dir
 
     mem, emb = _settings(args)
     with _open(args, embed=False) as old:

@@ -119,7 +119,7 @@ def test_a_start_that_fails_after_the_bridge_opened_leaves_no_nao_client(tmp_pat
 
 
 def test_a_run_that_cannot_open_memory_exits_2_and_stops_its_nao_client(tmp_path, tag):
-    from m2hri_edge.memory.api import agent_dir
+    from m2hri_edge.memory.folders import agent_dir
 
     data_dir = tmp_path / "memory"
     folder = agent_dir(data_dir, "Nova")

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from m2hri_edge.backends.fakes import HashEmbedder
-from m2hri_edge.memory.api import QueryEmbeddings
 from m2hri_edge.memory.lexical import BM25, tokenize
+from m2hri_edge.memory.query_cache import QueryEmbeddings
 
 
 def _reference(docs: list[str], query: str, k1: float = 1.2, b: float = 0.75) -> np.ndarray:
