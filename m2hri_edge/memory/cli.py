@@ -18,24 +18,35 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "memory", help="inspect, search, export or forget agents' long-term memory"
     )
     sub = parser.add_subparsers(dest="memory_command", metavar="WHAT")
+    for add in (_add_show, _add_search, _add_export, _add_forget, _add_reembed, _add_bench):
+        add(sub)
+    parser.set_defaults(func=help_handler(parser))
 
-    def common(p: argparse.ArgumentParser, *, agent: bool = True) -> None:
-        p.add_argument("--config", default=None, help="config file (its [memory] data_dir and [embed] model)")
-        p.add_argument(
-            "--data-dir", default=None, help="memory folder (overrides the config's memory.data_dir)"
-        )
-        if agent:
-            p.add_argument("--agent", required=True, help="agent name (its folder under the data dir)")
 
+def _common(p: argparse.ArgumentParser, *, agent: bool = True) -> None:
+    """The options every memory command reads its store by."""
+    p.add_argument("--config", default=None, help="config file (its [memory] data_dir and [embed] model)")
+    p.add_argument(
+        "--data-dir", default=None, help="memory folder (overrides the config's memory.data_dir)"
+    )
+    if agent:
+        p.add_argument("--agent", required=True, help="agent name (its folder under the data dir)")
+
+
+def _add_show(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``memory show``."""
     show = sub.add_parser("show", help="list an agent's memories (newest last)")
-    common(show)
+    _common(show)
     show.add_argument("--user", default=None, help="only memories about this user")
     show.add_argument("--history", action="store_true", help="include superseded memories")
     show.add_argument("--limit", type=int, default=50, help="at most this many (newest); 0 = all")
     show.set_defaults(func=_show)
 
+
+def _add_search(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``memory search``."""
     search = sub.add_parser("search", help="what recall would return for a query")
-    common(search)
+    _common(search)
     search.add_argument("--user", required=True, help="the user scope to search")
     search.add_argument("query", help="the query text")
     search.add_argument("-k", type=int, default=None, help="number of hits (default: memory.top_k)")
@@ -48,12 +59,18 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     search.set_defaults(func=_search)
 
+
+def _add_export(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``memory export``."""
     export = sub.add_parser("export", help="write an agent's memories as JSON lines (no vectors)")
-    common(export)
+    _common(export)
     export.add_argument("--user", default=None, help="only memories about this user")
     export.add_argument("--out", type=Path, default=None, help="output file (default: stdout)")
     export.set_defaults(func=_export)
 
+
+def _add_forget(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``memory forget``."""
     forget = sub.add_parser(
         "forget",
         help="remove everything about a user: every agent's memory and their turns in transcripts",
@@ -61,7 +78,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "and study run under the runs folders. Exit 0: done everywhere; 3: forgotten where possible, "
         "the places left are named (a store another process holds open); 2: bad input.",
     )
-    common(forget, agent=False)
+    _common(forget, agent=False)
     forget.add_argument("--user", required=True, help="the user to forget")
     forget.add_argument("--runs-dir", type=Path, action="append", default=None,
                         help="folder of run transcripts and study runs to redact (repeatable; default: the "
@@ -70,10 +87,16 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                         help="only the memory stores: leave transcripts and study runs as they are")
     forget.set_defaults(func=_forget)
 
+
+def _add_reembed(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``memory reembed``."""
     reembed = sub.add_parser("reembed", help="rebuild an agent's stores with the configured embedding model")
-    common(reembed)
+    _common(reembed)
     reembed.set_defaults(func=_reembed)
 
+
+def _add_bench(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    """``memory bench``."""
     bench = sub.add_parser("bench", help="retrieval latency and ingest throughput at growing store sizes")
     bench.add_argument("--sizes", default="1000,10000,100000", help="comma-separated store sizes")
     bench.add_argument("--queries", type=int, default=200, help="queries per size")
@@ -97,7 +120,6 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     bench.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
     bench.set_defaults(func=_bench)
-    parser.set_defaults(func=help_handler(parser))
 
 
 def _settings(args: argparse.Namespace) -> tuple[Any, Any]:
