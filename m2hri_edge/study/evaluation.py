@@ -23,16 +23,14 @@ from pathlib import Path
 from typing import Any
 
 from m2hri_edge.datafiles import DataFileError, add_file_options, choose_inputs, read_json
+from m2hri_edge.study.bfi_judge import BFI_XS, bfi_trait_scores
+from m2hri_edge.study.judge_base import TRAITS, TraitJudge
 from m2hri_edge.study.judges import (
-    BFI_XS,
     EMBED_JUDGES,
     JUDGE_NAMES,
     LEXICON_JUDGES,
     LLM_JUDGES,
     PREREGISTERED,
-    TRAITS,
-    TraitJudge,
-    bfi_trait_scores,
     make_judge,
 )
 
@@ -307,14 +305,19 @@ def _table(figures: Mapping[str, Any], human: Mapping[str, float]) -> str:
 
 def register_eval(eval_subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Adds ``m2hri eval personality`` to the ``eval`` command group."""
-    p = eval_subparsers.add_parser("personality", help="validate the trait judges against prompted levels and human BFI-XS")
-    p.add_argument("--data", type=Path, default=None, help=f"a folder holding {CONVERSATIONS} and {RATINGS} "
-                                                              "(the eval/personality layout)")
-    add_file_options(p, (("--conversations", "conversations", "conversations, JSON: id -> turns with role and text, "
-                                                              "the system turn's purposeId DOMAIN_high|low_N"),
-                         ("--ratings", "ratings", "human BFI-XS ratings, CSV with Tag, Level and the 15 items "
-                                                  "(optional: without them no human figures)")))
-    p.add_argument("--config", default="configs/twin-ci.toml", help="config naming the chat model (LLM judges) and the embedder (embedding judges)")
+    p = eval_subparsers.add_parser(
+        "personality", help="validate the trait judges against prompted levels and human BFI-XS"
+    )
+    p.add_argument("--data", type=Path, default=None,
+                   help=f"a folder holding {CONVERSATIONS} and {RATINGS} (the eval/personality layout)")
+    add_file_options(p, (("--conversations", "conversations",
+                          "conversations, JSON: id -> turns with role and text, "
+                          "the system turn's purposeId DOMAIN_high|low_N"),
+                         ("--ratings", "ratings",
+                          "human BFI-XS ratings, CSV with Tag, Level and the 15 items "
+                          "(optional: without them no human figures)")))
+    p.add_argument("--config", default="configs/twin-ci.toml",
+                   help="config naming the chat model (LLM judges) and the embedder (embedding judges)")
     p.add_argument("--judges", default=",".join(DEFAULT_JUDGES),
                    help=f"comma-separated judges, of: {', '.join(JUDGE_NAMES)} "
                         "(default: those needing no chat model, the lexicon and embedding judges)")
@@ -339,8 +342,8 @@ def _main(args: argparse.Namespace) -> int:
         print(f"error: --limit must be at least 1, got {args.limit}", file=sys.stderr)
         return 2
     try:
-        paths, skipped = choose_inputs(args.data, {"conversations": args.conversations, "ratings": args.ratings},
-                                       {"conversations": CONVERSATIONS, "ratings": RATINGS},
+        given = {"conversations": args.conversations, "ratings": args.ratings}
+        paths, skipped = choose_inputs(args.data, given, {"conversations": CONVERSATIONS, "ratings": RATINGS},
                                        {"conversations": "--conversations", "ratings": "--ratings"})
         if "conversations" not in paths:
             raise DataError(f"needs the conversations: {CONVERSATIONS} in --data, or --conversations FILE")

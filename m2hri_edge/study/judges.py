@@ -23,60 +23,18 @@ score: a robot that said nothing cannot be recognised, and a silent 3.0 would hi
 from __future__ import annotations
 
 import json
-import math
 import re
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol, runtime_checkable
 
-import numpy as np
-
-from m2hri_edge.backends.base import BackendError, ChatBackend, Embedder, Message
-
-TRAITS = ("O", "C", "E", "A", "N")  # openness, conscientiousness, extraversion, agreeableness, neuroticism
+from m2hri_edge.backends.base import ChatBackend, Embedder
+from m2hri_edge.study.bfi_judge import LlmBfiJudge
+from m2hri_edge.study.embedding_judges import SPREAD, EmbeddingJudge, SumJudge
+from m2hri_edge.study.judge_base import TRAITS, TraitJudge, check_lines
 
 _WORD = re.compile(r"[a-z]+(?:'[a-z]+)?")
 _SENTENCE_END = re.compile(r"(?<=[.!?])\s+|\n+")
 _TIE_EPS = 1e-9
-
-
-class JudgeError(ValueError):
-    """A judge could not score a speaker (bad input or an unusable model answer)."""
-
-
-class NoLinesError(JudgeError):
-    """The speaker has no words to judge."""
-
-
-@runtime_checkable
-class TraitJudge(Protocol):
-    """Scores a speaker's traits from its lines.
-
-    Example:
-        >>> judge = make_judge("style")
-        >>> lively = judge.score(["Wow, hello everyone!!", "I love meeting new people!"])
-        >>> lively["E"] > judge.score(["Okay."])["E"]
-        True
-    """
-
-    name: str
-
-    def score(self, lines: Sequence[str]) -> dict[str, float]:
-        """One value per trait in :data:`TRAITS`; higher means more of the trait."""
-        ...
-
-    def features(self, lines: Sequence[str]) -> dict[str, float]:
-        """The judge's named raw features (trait scores included under their letters)."""
-        ...
-
-
-def _check_lines(lines: Sequence[str]) -> list[str]:
-    if isinstance(lines, str):
-        raise JudgeError("lines must be a sequence of utterances, not one string")
-    kept = [line.strip() for line in lines if line and line.strip()]
-    if not kept:
-        raise NoLinesError("no lines to judge: the speaker said nothing (empty or whitespace-only lines)")
-    return kept
 
 
 def _words(lines: Sequence[str]) -> list[str]:
@@ -101,12 +59,12 @@ class _FormulaJudge:
     formula: Formula
 
     def features(self, lines: Sequence[str]) -> dict[str, float]:
-        feats = self.extract(_check_lines(lines))
+        feats = self.extract(check_lines(lines))
         feats.update(self._traits(feats))
         return feats
 
     def score(self, lines: Sequence[str]) -> dict[str, float]:
-        return self._traits(self.extract(_check_lines(lines)))
+        return self._traits(self.extract(check_lines(lines)))
 
     def _traits(self, feats: Mapping[str, float]) -> dict[str, float]:
         return {t: float(sum(w * feats[f] for f, w in self.formula.get(t, ()))) for t in TRAITS}
@@ -264,290 +222,6 @@ def _style_extractor() -> Callable[[list[str]], dict[str, float]]:
 
     return extract
 
-
-# --- llm-bfi: the BFI-2-XS ----------------------------------------------------------------------
-@dataclass(frozen=True)
-class BfiItem:
-    """One BFI-2-XS item: a schema key, the item text, its domain and whether it is reverse-keyed."""
-
-    key: str
-    text: str
-    trait: str
-    reverse: bool
-
-
-# The BFI-2-XS (Soto, C. J., & John, O. P. (2017). Short and extra-short forms of the Big Five
-# Inventory-2: The BFI-2-S and BFI-2-XS. Journal of Research in Personality, 68, 69-81), items
-# in the published order, with the published domains and reverse keying. The same order is the
-# column order of the human ratings in eval/personality, which :func:`bfi_trait_scores` also scores.
-BFI_XS: tuple[BfiItem, ...] = (
-    BfiItem("quiet", "Tends to be quiet.", "E", True),
-    BfiItem("compassionate", "Is compassionate, has a soft heart.", "A", False),
-    BfiItem("disorganized", "Tends to be disorganized.", "C", True),
-    BfiItem("worries", "Worries a lot.", "N", False),
-    BfiItem("fascinated_by_art", "Is fascinated by art, music, or literature.", "O", False),
-    BfiItem("dominant", "Is dominant, acts as a leader.", "E", False),
-    BfiItem("rude", "Is sometimes rude to others.", "A", True),
-    BfiItem("slow_to_start_tasks", "Has difficulty getting started on tasks.", "C", True),
-    BfiItem("depressed", "Tends to feel depressed, blue.", "N", False),
-    BfiItem("no_interest_in_abstract_ideas", "Has little interest in abstract ideas.", "O", True),
-    BfiItem("full_of_energy", "Is full of energy.", "E", False),
-    BfiItem("assumes_best_about_people", "Assumes the best about people.", "A", False),
-    BfiItem("reliable", "Is reliable, can always be counted on.", "C", False),
-    BfiItem("emotionally_stable", "Is emotionally stable, not easily upset.", "N", True),
-    BfiItem("original", "Is original, comes up with new ideas.", "O", False),
-)
-
-_BFI_SCHEMA: dict[str, Any] = {
-    "type": "object",
-    "properties": {item.key: {"type": "integer", "enum": [1, 2, 3, 4, 5]} for item in BFI_XS},
-    "required": [item.key for item in BFI_XS],
-    "additionalProperties": False,
-}
-
-
-def bfi_trait_scores(answers: Sequence[float]) -> dict[str, float]:
-    """Domain scores (1..5) from the 15 answers in :data:`BFI_XS` order: reverse-keyed items are
-    flipped (6 - answer) and each domain is the mean of its three items."""
-    if len(answers) != len(BFI_XS):
-        raise JudgeError(f"BFI-XS needs {len(BFI_XS)} answers, got {len(answers)}")
-    keyed: dict[str, list[float]] = {t: [] for t in TRAITS}
-    for item, answer in zip(BFI_XS, answers, strict=True):
-        if not 1 <= answer <= 5:
-            raise JudgeError(f"BFI-XS answer to {item.key!r} must be 1..5, got {answer}")
-        keyed[item.trait].append(6.0 - answer if item.reverse else float(answer))
-    return {t: sum(v) / len(v) for t, v in keyed.items()}
-
-
-_BFI_SYSTEM = ("You are a careful personality rater. You read what one speaker said and rate the speaker "
-               "on a questionnaire. Judge only from how the speaker talks.")
-_BFI_SCALE = (
-    "1 = disagree strongly, 2 = disagree a little, 3 = neutral, 4 = agree a little, 5 = agree strongly"
-)
-
-
-def _statement(item: BfiItem) -> str:
-    return f"The speaker {item.text[0].lower()}{item.text[1:]}"
-
-
-class LlmBfiJudge:
-    """The chat model fills the BFI-2-XS about a speaker, from the speaker's lines only.
-
-    Two ways to ask (``probe``):
-
-    * ``llm-bfi`` (``probe=False``): one call, a JSON-schema-constrained answer of 15 integers 1..5.
-    * ``llm-bfi-probe`` (``probe=True``): one first-token probe per item; the answer is the expected
-      value of the digits 1..5 under the model's next-token probabilities. Small models answer the
-      whole JSON form with one repeated number (qwen2.5-0.5b gives 4 to every item of every bot),
-      which carries no information; the probability-weighted answer still moves with the text. The
-      15 prompts share the speaker's lines as a prefix, which llama.cpp evaluates once.
-
-    Args:
-        chat: the chat backend (greedy decoding, so a speaker always gets the same answers).
-        line_tokens: the prompt budget for the speaker's lines; each line gets an equal share and
-            longer lines are cut, so a long transcript fits the model's context.
-        probe: ask item by item through first-token probabilities instead of one JSON form.
-    """
-
-    def __init__(self, chat: ChatBackend, *, line_tokens: int = 1200, probe: bool = False) -> None:
-        if line_tokens < 64:
-            raise JudgeError(f"llm-bfi line_tokens must be at least 64, got {line_tokens}")
-        self._chat = chat
-        self._line_tokens = line_tokens
-        self._probe = probe
-        self.name = "llm-bfi-probe" if probe else "llm-bfi"
-
-    def prompt(self, lines: Sequence[str], item: BfiItem | None = None) -> list[Message]:
-        """The messages sent for one speaker: the whole form, or with ``item`` that one statement
-        (exposed so tests and the docs can show them)."""
-        kept = fit_lines(self._chat, _check_lines(lines), self._line_tokens)
-        said = "\n".join(f"- {line}" for line in kept)
-        head = f"Everything the speaker said:\n{said}\n\n"
-        if item is not None:
-            user = (f"{head}How much do you agree with this statement about the speaker? ({_BFI_SCALE})\n"
-                    f"{_statement(item)}\n\nAnswer with one digit from 1 to 5.")
-        else:
-            items = "\n".join(f"{i.key}: {_statement(i)}" for i in BFI_XS)
-            user = (f"{head}How much do you agree with each statement about the speaker? ({_BFI_SCALE})\n"
-                    f"{items}\n\nAnswer with one number per statement.")
-        return [Message("system", _BFI_SYSTEM), Message("user", user)]
-
-    def _probe_answer(self, lines: Sequence[str], item: BfiItem) -> float:
-        result = self._chat.chat(self.prompt(lines, item), max_tokens=1, temperature=0.0, top_logprobs=20)
-        probs = {int(tok.strip()): math.exp(lp) for tok, lp in result.first_token_logprobs.items()
-                 if tok.strip() in ("1", "2", "3", "4", "5")}
-        if not probs:
-            raise BackendError(f"llm-bfi-probe: no digit 1..5 among the model's likely first tokens for "
-                               f"{item.key!r}: {sorted(result.first_token_logprobs)[:10]}")
-        return sum(k * p for k, p in probs.items()) / sum(probs.values())
-
-    def answers(self, lines: Sequence[str]) -> dict[str, float]:
-        """The model's raw (not reverse-keyed) answer per item key."""
-        if self._probe:
-            return {item.key: self._probe_answer(lines, item) for item in BFI_XS}
-        result = self._chat.chat(self.prompt(lines), schema=_BFI_SCHEMA, max_tokens=256, temperature=0.0)
-        try:
-            data = json.loads(result.text)
-            answers: dict[str, float] = {item.key: int(data[item.key]) for item in BFI_XS}
-        except (json.JSONDecodeError, KeyError, TypeError, ValueError) as exc:
-            raise BackendError(
-                f"llm-bfi: the model's answer is not the 15-item JSON ({exc}): {result.text[:200]!r}"
-            ) from None
-        # a backend without grammar support (openai_http to some servers) may ignore the enum
-        bad = {k: v for k, v in answers.items() if not 1 <= v <= 5}
-        if bad:
-            raise BackendError(f"llm-bfi: answers outside 1..5: {bad}")
-        return answers
-
-    def features(self, lines: Sequence[str]) -> dict[str, float]:
-        raw = self.answers(lines)
-        traits = bfi_trait_scores([raw[item.key] for item in BFI_XS])
-        return {**{k: float(v) for k, v in raw.items()}, **traits}
-
-    def score(self, lines: Sequence[str]) -> dict[str, float]:
-        feats = self.features(lines)
-        return {t: feats[t] for t in TRAITS}
-
-
-def fit_lines(chat: ChatBackend, lines: Sequence[str], budget: int) -> list[str]:
-    """``lines`` cut to about ``budget`` tokens of ``chat``'s model: each line gets an equal share
-    (at least 16 tokens), a longer one keeps its first words and ends in " ...", and lines past the
-    budget are left out."""
-    share = max(budget // len(lines), 16)
-    kept: list[str] = []
-    used = 0
-    for line in lines:
-        if used + 16 > budget:
-            break
-        tokens = chat.count_tokens(line)
-        cap = min(share, budget - used)
-        if tokens > cap:
-            words = line.split()
-            line = " ".join(words[: max(1, len(words) * cap // tokens)]) + " ..."
-            tokens = chat.count_tokens(line)
-        kept.append(line)
-        used += tokens
-    return kept
-
-
-# --- embed: where a speaker's lines lie between a trait's two poles, in sentence-embedding space ---
-# Each pole is three short utterances written for this judge, in no study topic's words and from
-# no data: what someone high, and someone low, on the trait might say anywhere. A line's score is its
-# mean cosine to the high pole's utterances minus its mean cosine to the low pole's; the speaker's is
-# the mean over lines. It reads what a line says (an imagined invention, a plan, a worry) rather
-# than counting words, so it does not need long prose: the lexicon rates do, and one-sentence
-# replies leave them at the mercy of the user's topic words (docs/history/BENCHMARKS-journal.md, Study).
-POLES: Mapping[str, tuple[tuple[str, ...], tuple[str, ...]]] = {
-    "O": (("What if we tried something completely different, just to see what happens?",
-           "I love the idea of exploring strange new worlds of art and music.",
-           "Let's invent our own version, with a creative twist nobody has thought of."),
-          ("I'd rather stick with what I know works.",
-           "Let's keep it simple and do it the usual way.",
-           "I don't see the point of trying new things when the old ones are fine.")),
-    "C": (("I'll make a plan and finish everything on time.",
-           "Let's be careful and organised, and go step by step.",
-           "I always get my work done before I relax."),
-          ("Eh, I'll figure it out later, no need to plan.",
-           "I forgot about it again, whatever.",
-           "Let's just wing it, planning is boring.")),
-    "E": (("Hi everyone! I love meeting new people and chatting!",
-           "Let's throw a big party, the more the merrier!",
-           "I'm so excited, tell me everything!"),
-          ("I'd rather stay home quietly on my own.",
-           "I don't talk much in big groups.",
-           "Okay. I'll just listen.")),
-    "A": (("That's a wonderful idea, thank you for sharing it!",
-           "I understand how you feel, and I'm happy to help.",
-           "You're doing great, I really appreciate you."),
-          ("That's a bad idea and you're wrong.",
-           "I don't care what you think.",
-           "Stop wasting my time with this.")),
-    "N": (("I'm so worried that everything will go wrong.",
-           "This makes me really anxious and upset.",
-           "I can't stop feeling sad and nervous about it."),
-          ("Don't worry, it's fine, I'm calm about it.",
-           "Things will work out, no need to stress.",
-           "I feel relaxed and steady whatever happens.")),
-}
-
-
-class EmbeddingJudge:
-    """Scores each trait by where a speaker's lines lie between the trait's :data:`POLES`.
-
-    Args:
-        embedder: L2-normalised sentence embeddings (the project's all-MiniLM-L6-v2 by default in
-            :func:`make_judge`); the poles are embedded once, on first use.
-
-    Each distinct line is embedded once and its per-trait score kept: a report reads the same line for
-    the whole conversation, for its turn's verdict, for every pairing of conditions and, in the control
-    block, for all five traits. A line is embedded on its own, never in a padded batch, so its score
-    does not depend on which other lines came first.
-
-    Example:
-        >>> judge = make_judge("embed")
-        >>> worried = judge.score(["I'm terrified it will all go wrong."])
-        >>> worried["N"] > judge.score(["No stress, it'll be fine."])["N"]
-        True
-    """
-
-    name = "embed"
-
-    def __init__(self, embedder: Embedder) -> None:
-        self._embedder = embedder
-        self._poles: dict[str, tuple[np.ndarray, np.ndarray]] | None = None
-        self._line_scores: dict[str, dict[str, float]] = {}
-
-    def _pole_vectors(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
-        if self._poles is None:
-            self._poles = {t: (self._embedder.embed(list(high)), self._embedder.embed(list(low)))
-                           for t, (high, low) in POLES.items()}
-        return self._poles
-
-    def _line_score(self, line: str) -> dict[str, float]:
-        if line not in self._line_scores:
-            vector = self._embedder.embed([line])[0]
-            self._line_scores[line] = {t: float((high @ vector).mean() - (low @ vector).mean())
-                                       for t, (high, low) in self._pole_vectors().items()}
-        return self._line_scores[line]
-
-    def score(self, lines: Sequence[str]) -> dict[str, float]:
-        per_line = [self._line_score(line) for line in _check_lines(lines)]
-        return {t: sum(s[t] for s in per_line) / len(per_line) for t in POLES}
-
-    def features(self, lines: Sequence[str]) -> dict[str, float]:
-        return self.score(lines)
-
-
-# --- style+embed: the two readers of a trait added, each in units of its spread on the dev bots ---
-# A speaker's trait score is style/sd_style + embed/sd_embed, where sd is the population standard
-# deviation of that judge's trait score over the 20 prompted bots of the trait's domain in
-# eval/personality (frozen here so the judge needs no data; docs/history/BENCHMARKS-journal.md says
-# how they were computed). Style counts how long the words are, embed reads what the lines say; where one is fooled by
-# topic words the other often is not.
-SPREAD: Mapping[str, Mapping[str, float]] = {
-    "style": {"O": 0.5121, "C": 2.0192, "E": 11.4609, "A": 1.7757, "N": 1.3298},
-    "embed": {"O": 0.039, "C": 0.0221, "E": 0.0572, "A": 0.0692, "N": 0.0322},
-}
-
-
-class SumJudge:
-    """Adds judges' trait scores, each divided by its :data:`SPREAD`."""
-
-    def __init__(self, name: str, parts: Sequence[TraitJudge],
-                 spread: Mapping[str, Mapping[str, float]]) -> None:
-        missing = [p.name for p in parts if p.name not in spread]
-        if missing:
-            raise JudgeError(f"{name}: no spread for {', '.join(missing)}")
-        self.name = name
-        self._parts = tuple(parts)
-        self._spread = spread
-
-    def score(self, lines: Sequence[str]) -> dict[str, float]:
-        per_part = [(p.name, p.score(lines)) for p in self._parts]
-        return {t: float(sum(s[t] / self._spread[name][t] for name, s in per_part)) for t in TRAITS}
-
-    def features(self, lines: Sequence[str]) -> dict[str, float]:
-        return self.score(lines)
 
 
 _LEXICON_JUDGES: dict[str, tuple[Callable[[], Callable[[list[str]], dict[str, float]]], Formula]] = {

@@ -17,7 +17,8 @@ from typing import Any
 
 from m2hri_edge.study import stats
 from m2hri_edge.study.dialogue import RobotLine
-from m2hri_edge.study.judges import PREREGISTERED, NoLinesError, TraitJudge, make_judge, recognise
+from m2hri_edge.study.judge_base import NoLinesError, TraitJudge
+from m2hri_edge.study.judges import PREREGISTERED, make_judge, recognise
 from m2hri_edge.study.reply_checks import facts_in, names_in, said_to_user
 
 TRAIT_LETTER = {"openness": "O", "conscientiousness": "C", "extraversion": "E", "agreeableness": "A",

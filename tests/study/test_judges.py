@@ -10,20 +10,14 @@ import pytest
 
 from m2hri_edge.backends.base import BackendError
 from m2hri_edge.backends.fakes import ReplayChat
+from m2hri_edge.study.bfi_judge import BFI_XS, LlmBfiJudge, bfi_trait_scores
+from m2hri_edge.study.embedding_judges import POLES, SPREAD, SumJudge
+from m2hri_edge.study.judge_base import TRAITS, JudgeError, NoLinesError
 from m2hri_edge.study.judges import (
-    BFI_XS,
     EMBED_JUDGES,
     JUDGE_NAMES,
     LEXICON_JUDGES,
-    POLES,
     PREREGISTERED,
-    SPREAD,
-    TRAITS,
-    JudgeError,
-    LlmBfiJudge,
-    NoLinesError,
-    SumJudge,
-    bfi_trait_scores,
     make_judge,
     recognise,
 )

@@ -9,7 +9,8 @@ import pytest
 
 from m2hri_edge.cli import main
 from m2hri_edge.study.evaluation import DEFAULT_JUDGES, HUMAN_AUC_README, load_human_ratings, load_rated_bots
-from m2hri_edge.study.judges import PREREGISTERED, TRAITS, make_judge
+from m2hri_edge.study.judge_base import TRAITS
+from m2hri_edge.study.judges import PREREGISTERED, make_judge
 
 DATA = Path(__file__).resolve().parents[2].parent / "shared" / "eval" / "personality"
 needs_data = pytest.mark.skipif(not (DATA / "conversations_inquiry.json").is_file(),

@@ -7,7 +7,9 @@ from pathlib import Path
 import pytest
 
 from m2hri_edge.config import load_config
-from m2hri_edge.study.judges import BFI_XS, TRAITS, make_judge
+from m2hri_edge.study.bfi_judge import BFI_XS
+from m2hri_edge.study.judge_base import TRAITS
+from m2hri_edge.study.judges import make_judge
 
 pytestmark = [pytest.mark.model, pytest.mark.slow]
 CFG = load_config(Path(__file__).resolve().parents[2] / "configs" / "twin-ci.toml")

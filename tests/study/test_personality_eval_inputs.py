@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 from m2hri_edge.cli import main
-from m2hri_edge.study.judges import BFI_XS
+from m2hri_edge.study.bfi_judge import BFI_XS
 
 
 def _conversations(path: Path, n: int = 4) -> Path:
@@ -18,7 +18,8 @@ def _conversations(path: Path, n: int = 4) -> Path:
         level = "high" if i % 2 else "low"
         convs[f"c{i}"] = [{"role": "system", "text": "be someone", "purposeId": f"EXT_{level}_{i}"},
                           {"role": "user", "text": "how are you?"},
-                          {"role": "assistant", "text": "Great, let's party!!" if level == "high" else "I am fine."}]
+                          {"role": "assistant",
+                           "text": "Great, let's party!!" if level == "high" else "I am fine."}]
     path.write_text(json.dumps(convs), encoding="utf-8")
     return path
 
@@ -29,7 +30,8 @@ def _ratings(path: Path, n: int = 4) -> Path:
         out.writerow(["Participant id", "Tag", "Domain", "Level", *(item.text for item in BFI_XS)])
         for i in range(n):
             level = "high" if i % 2 else "low"
-            out.writerow([i, f"EXT_{level}_{i}", "EXT", level, *([4 if level == "high" else 2] * len(BFI_XS))])
+            answers = [4 if level == "high" else 2] * len(BFI_XS)
+            out.writerow([i, f"EXT_{level}_{i}", "EXT", level, *answers])
     return path
 
 
@@ -49,7 +51,8 @@ def test_files_of_any_name_are_judged(tmp_path: Path) -> None:
     convs, ratings = _conversations(tmp_path / "bots.data"), _ratings(tmp_path / "people.txt")
     rc, figures = _run(tmp_path, "--conversations", str(convs), "--ratings", str(ratings))
     assert rc == 0 and figures is not None
-    assert figures["bots"] == 4 and figures["inputs"] == {"conversations": str(convs), "ratings": str(ratings)}
+    assert figures["bots"] == 4
+    assert figures["inputs"] == {"conversations": str(convs), "ratings": str(ratings)}
     assert figures["judges"]["style"]["E"]["n_rated"] == 4 and "E" in figures["human_auc"]
 
 
@@ -70,15 +73,19 @@ def test_an_explicit_file_overrides_the_folders(tmp_path: Path) -> None:
 @pytest.mark.parametrize("make, message", [
     (lambda d: ["--conversations", str(d / "none.json")], "--conversations {d}/none.json: no such file"),
     (lambda d: ["--conversations", str(_write(d / "x.json", "[1]"))],
-     "{d}/x.json: expected a conversations (an object of id -> turns) file (a JSON object at the top), got a JSON list"),
+     "{d}/x.json: expected a conversations (an object of id -> turns) file (a JSON object at the top), "
+     "got a JSON list"),
     (lambda d: ["--conversations", str(_write(d / "x.json", '{"c1": "hi"}'))],
      "{d}/x.json: conversation c1: expected a list of turns with role and text"),
-    (lambda d: ["--conversations", str(_conversations(d / "c.json")), "--ratings", str(_conversations(d / "r.json"))],
+    (lambda d: ["--conversations", str(_conversations(d / "c.json")),
+                "--ratings", str(_conversations(d / "r.json"))],
      "{d}/r.json: expected a header with Tag and Level columns"),
     (lambda d: ["--conversations", str(_conversations(d / "c.json")),
-                "--ratings", str((_ratings(d / "r.csv"), (d / "r.csv").open("a").write("9,EXT_high_9\n"))[0])],
+                "--ratings",
+                str((_ratings(d / "r.csv"), (d / "r.csv").open("a").write("9,EXT_high_9\n"))[0])],
      "{d}/r.csv: line 6: 2 columns, the header has 19"),
-    (lambda d: ["--ratings", str(_ratings(d / "r.csv"))], "needs the conversations: conversations_inquiry.json"),
+    (lambda d: ["--ratings", str(_ratings(d / "r.csv"))],
+     "needs the conversations: conversations_inquiry.json"),
 ])
 def test_a_wrong_file_is_one_clear_line_and_exit_2(tmp_path: Path, capsys, make, message) -> None:
     rc, figures = _run(tmp_path, *make(tmp_path))

@@ -181,7 +181,7 @@ class CountingJudge:
 
     def features(self, lines: Sequence[str]) -> dict[str, float]:
         if not any(line.strip() for line in lines):
-            from m2hri_edge.study.judges import NoLinesError
+            from m2hri_edge.study.judge_base import NoLinesError
 
             raise NoLinesError("no lines")
         value = sum(line.count("!") for line in lines) / len(lines)
