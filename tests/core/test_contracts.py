@@ -10,7 +10,7 @@ from m2hri_edge.backends.llama_cpp import LlamaCppChat
 from m2hri_edge.backends.openai_http import OpenAIHTTPChat
 from m2hri_edge.bridge.executor import BridgeExecutor
 from m2hri_edge.config import CoordinatorConfig
-from m2hri_edge.console.operator import HaltableExecutor, OperatorOverride
+from m2hri_edge.console.session_wrappers import HaltableExecutor, OperatorOverride
 from m2hri_edge.coordination.base import Decider
 from m2hri_edge.coordination.coordinator import Coordinator, LocalDecider
 from m2hri_edge.execution.base import Executor, RecordingExecutor, RobotCamera
