@@ -22,14 +22,15 @@ from typing import Any, Protocol
 import numpy as np
 
 from twin.contacts import base_in_ground
-from twin.library import DATA_DIR, NAO_JOINTS, Behaviours, load_behaviours
+from twin.library import NAO_JOINTS, Behaviours, load_behaviours
 from twin.limits import Limits, default_limits
 from twin.model import NaoDescription, load_description
+from twin.scene import build_room, build_user, trim_rgba
 from twin.state import RobotState
+from twin.transforms import matrix_to_quat, pose_matrix, quat_to_matrix
 
 # the probe stands this far away so it never meets the scene in a closest-point query or a camera view
 _PROBE_BASE = (500.0, 500.0, 1.0)
-FACE_TEXTURE = DATA_DIR / "user_face.png"
 # NAO V6 top camera: 67.4 deg diagonal field, 56.3 x 43.7 deg (horizontal x vertical)
 CAMERA_VFOV_DEG = 43.7
 
@@ -59,33 +60,6 @@ class ProbeResult:
     soles: np.ndarray
     min_distance: np.ndarray
     pair: tuple[tuple[str, str] | None, ...]
-
-
-def _quat_to_matrix(q: tuple[float, float, float, float]) -> np.ndarray:
-    x, y, z, w = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
-            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
-            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
-def _matrix_to_quat(m: np.ndarray) -> tuple[float, float, float, float]:
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
-    if tr > 0:
-        s = math.sqrt(tr + 1.0) * 2
-        return ((m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s)
-    i = int(np.argmax([m[0, 0], m[1, 1], m[2, 2]]))
-    j, k = (i + 1) % 3, (i + 2) % 3
-    s = math.sqrt(1.0 + m[i, i] - m[j, j] - m[k, k]) * 2
-    q = [0.0, 0.0, 0.0, 0.0]
-    q[i] = 0.25 * s
-    q[j] = (m[j, i] + m[i, j]) / s
-    q[k] = (m[k, i] + m[i, k]) / s
-    q[3] = (m[k, j] - m[j, k]) / s
-    return (q[0], q[1], q[2], q[3])
 
 
 class World:
@@ -289,7 +263,7 @@ class World:
         ux, uy, _ = self.user.pose
         x, y, th = state.pose
         target_w = np.array([ux, uy, self.user.face_height_m, 1.0])
-        t_wg = _pose_matrix((x, y, 0.0), (0.0, 0.0, th))
+        t_wg = pose_matrix((x, y, 0.0), (0.0, 0.0, th))
         q = to_vector(state.joints)
         yi, pi = NAO_JOINTS.index("HeadYaw"), NAO_JOINTS.index("HeadPitch")
         ylo, yhi = self.limits.joint_range["HeadYaw"]
@@ -300,7 +274,7 @@ class World:
                     t_wg
                     @ t_gb
                     @ self._probe_link_frame(q, "Head")
-                    @ _pose_matrix(*self.description.camera_top)
+                    @ pose_matrix(*self.description.camera_top)
                 )
                 rel = np.linalg.inv(cam) @ target_w
                 # NAO's HeadPitch is positive looking down
@@ -318,7 +292,8 @@ class World:
     # -- kinematics on the probe -----------------------------------------------------------------
 
     def probe(self, qs: np.ndarray, check_pairs: bool = True) -> ProbeResult:
-        """Kinematics of each row of ``qs`` (joint vectors in :data:`NAO_JOINTS` order), in the torso frame."""
+        """Kinematics of each row of ``qs`` (joint vectors in :data:`NAO_JOINTS` order), in the torso
+        frame."""
         pb, c, body = self._pb, self._client, self._probe
         if self._closed:
             raise RuntimeError("this World is closed")
@@ -342,7 +317,7 @@ class World:
                 link_com = np.array([s[0] for s in links]) - self._probe_origin
                 com[k] = (self._masses[0] * base_com + self._masses[1:] @ link_com) / self._masses.sum()
                 for side, idx in enumerate((l_ankle, r_ankle)):
-                    rot = _quat_to_matrix(links[idx][5])
+                    rot = quat_to_matrix(links[idx][5])
                     t = np.eye(4)
                     t[:3, :3] = rot
                     t[:3, 3] = np.array(links[idx][4]) - self._probe_origin + rot @ sole_offset
@@ -359,7 +334,8 @@ class World:
         return ProbeResult(com, soles, min_d, tuple(pairs))
 
     def closest_distances(self, q: np.ndarray, max_distance_m: float = 0.05) -> dict[tuple[str, str], float]:
-        """Closest distance of every non-adjacent link pair within ``max_distance_m`` (for tuning and tests)."""
+        """Closest distance of every non-adjacent link pair within ``max_distance_m`` (for tuning and
+        tests)."""
         pb, c, body = self._pb, self._client, self._probe
         out: dict[tuple[str, str], float] = {}
         with self.lock:
@@ -386,7 +362,7 @@ class World:
             self._probe, self._link_index[link], computeForwardKinematics=1, physicsClientId=c
         )
         t = np.eye(4)
-        t[:3, :3] = _quat_to_matrix(s[5])
+        t[:3, :3] = quat_to_matrix(s[5])
         t[:3, 3] = np.array(s[4]) - self._probe_origin
         return t
 
@@ -398,88 +374,12 @@ class World:
             if self._scene is not None:
                 return
             self._scene = {}
-            self._build_room()
+            build_room(self._pb, self._client, self.room_m)
             for state in self._states.values():
                 self._place_scene_robot(state)
             if self.user is not None:
-                self._build_user(self.user)
-
-    def _build_room(self) -> None:
-        pb, c = self._pb, self._client
-        w, d = self.room_m
-        floor = pb.createVisualShape(
-            pb.GEOM_BOX, halfExtents=[w / 2, d / 2, 0.005], rgbaColor=[0.62, 0.56, 0.48, 1], physicsClientId=c
-        )
-        pb.createMultiBody(0, -1, floor, basePosition=[0, 0, -0.005], physicsClientId=c)
-        wall_h = 2.4
-        for (cx, cy, hx, hy), rgba in (
-            ((w / 2, 0, 0.02, d / 2), [0.80, 0.82, 0.85, 1]),
-            ((-w / 2, 0, 0.02, d / 2), [0.80, 0.82, 0.85, 1]),
-            ((0, d / 2, w / 2, 0.02), [0.74, 0.78, 0.82, 1]),
-            ((0, -d / 2, w / 2, 0.02), [0.74, 0.78, 0.82, 1]),
-        ):
-            shape = pb.createVisualShape(
-                pb.GEOM_BOX, halfExtents=[hx, hy, wall_h / 2], rgbaColor=rgba, physicsClientId=c
-            )
-            pb.createMultiBody(0, -1, shape, basePosition=[cx, cy, wall_h / 2], physicsClientId=c)
-
-    def _build_user(self, user: UserSpec) -> None:
-        """A seated-height person: body, head, and a face photo on the front of the head.
-
-        The face is a textured quad (not a textured sphere) so it shows only on the side the user faces:
-        a robot behind the user must not see a face.
-        """
-        pb, c = self._pb, self._client
-        assert self._scene is not None
-        x, y, th = user.pose
-        h = user.face_height_m
-        orn = pb.getQuaternionFromEuler([0, 0, th])
-        body_h = max(h - 0.22, 0.3)
-        torso = pb.createVisualShape(
-            pb.GEOM_CYLINDER, radius=0.16, length=body_h, rgbaColor=[0.2, 0.32, 0.55, 1], physicsClientId=c
-        )
-        self._scene["user_body"] = pb.createMultiBody(
-            0, -1, torso, basePosition=[x, y, body_h / 2], baseOrientation=orn, physicsClientId=c
-        )
-        # a narrow neck: the shoulders stay low enough not to hide the chin from a 58 cm robot's camera
-        neck = pb.createVisualShape(
-            pb.GEOM_CYLINDER, radius=0.05, length=0.16, rgbaColor=[0.45, 0.33, 0.22, 1], physicsClientId=c
-        )
-        back_x, back_y = x - 0.05 * math.cos(th), y - 0.05 * math.sin(th)
-        self._scene["user_neck"] = pb.createMultiBody(
-            0, -1, neck, basePosition=[back_x, back_y, body_h + 0.06], physicsClientId=c
-        )
-        # the back of the head sits behind the face plane, so it never covers the photo
-        back = 0.04
-        head = pb.createVisualShape(
-            pb.GEOM_SPHERE, radius=0.1, rgbaColor=[0.45, 0.33, 0.22, 1], physicsClientId=c
-        )
-        hx, hy = x - back * math.cos(th), y - back * math.sin(th)
-        self._scene["user_head"] = pb.createMultiBody(
-            0, -1, head, basePosition=[hx, hy, h], physicsClientId=c
-        )
-        half = 0.14
-        # a quad in the x=0 plane, wound to face +x of its body frame (the way the user looks); seen from
-        # there +y is the viewer's right, so u grows with y
-        verts = [[0, half, -half], [0, -half, -half], [0, -half, half], [0, half, half]]
-        uvs = [[1, 0], [0, 0], [0, 1], [1, 1]]
-        face = pb.createVisualShape(
-            pb.GEOM_MESH,
-            vertices=verts,
-            indices=[0, 2, 1, 0, 3, 2],
-            uvs=uvs,
-            normals=[[1, 0, 0]] * 4,
-            meshScale=[1, 1, 1],
-            physicsClientId=c,
-        )
-        fx, fy = x + 0.07 * math.cos(th), y + 0.07 * math.sin(th)
-        face_orn = pb.getQuaternionFromEuler([0, user.look_down_rad, th])
-        body = pb.createMultiBody(
-            0, -1, face, basePosition=[fx, fy, h], baseOrientation=face_orn, physicsClientId=c
-        )
-        tex = pb.loadTexture(str(FACE_TEXTURE), physicsClientId=c)
-        pb.changeVisualShape(body, -1, textureUniqueId=tex, rgbaColor=[1, 1, 1, 1], physicsClientId=c)
-        self._scene["user_face"] = body
+                self._scene.update(build_user(self._pb, self._client, self.user.pose,
+                                              self.user.face_height_m, self.user.look_down_rad))
 
     def _place_scene_robot(self, state: RobotState) -> None:
         from twin.trajectory import to_vector
@@ -490,7 +390,7 @@ class World:
         if key not in self._scene:
             body = self._load_nao((0.0, 0.0, 0.3))
             self._scene[key] = body
-            accent = _accent(len([k for k in self._scene if k.startswith("robot:")]) - 1)
+            accent = trim_rgba(len([k for k in self._scene if k.startswith("robot:")]) - 1)
             for link in ("torso", "Head", "l_ankle", "r_ankle"):
                 pb.changeVisualShape(
                     body,
@@ -505,12 +405,12 @@ class World:
             support = self.behaviours.postures[state.posture].support  # type: ignore[index]  # `in` above
         t_gb = self.base_in_ground(q, support)
         x, y, th = state.pose
-        t_wg = _pose_matrix((x, y, 0.0), (0.0, 0.0, th))
+        t_wg = pose_matrix((x, y, 0.0), (0.0, 0.0, th))
         t_wb = t_wg @ t_gb
         base_inertial = np.array(pb.getDynamicsInfo(body, -1, physicsClientId=c)[3])
         com_pos = t_wb[:3, 3] + t_wb[:3, :3] @ base_inertial
         pb.resetBasePositionAndOrientation(
-            body, com_pos.tolist(), _matrix_to_quat(t_wb[:3, :3]), physicsClientId=c
+            body, com_pos.tolist(), matrix_to_quat(t_wb[:3, :3]), physicsClientId=c
         )
         pb.resetJointStatesMultiDof(body, list(range(len(NAO_JOINTS))), [[v] for v in q], physicsClientId=c)
 
@@ -523,12 +423,13 @@ class World:
         body = self._scene[f"robot:{robot_id}"]
         s = pb.getLinkState(body, self._link_index["Head"], computeForwardKinematics=1, physicsClientId=c)
         head = np.eye(4)
-        head[:3, :3] = _quat_to_matrix(s[5])
+        head[:3, :3] = quat_to_matrix(s[5])
         head[:3, 3] = s[4]
-        return head @ _pose_matrix(*self.description.camera_top)
+        return head @ pose_matrix(*self.description.camera_top)
 
     def head_camera(self, robot_id: str, width: int = 320, height: int = 240) -> np.ndarray:
-        """What ``robot_id``'s top head camera sees: (height, width, 3) uint8 RGB, rendered by TinyRenderer."""
+        """What ``robot_id``'s top head camera sees: (height, width, 3) uint8 RGB, rendered by
+        TinyRenderer."""
         from twin.render import render_view
 
         with self.lock:
@@ -546,26 +447,6 @@ class World:
         with self.lock:
             self.ensure_scene()
             return render_scene(self, width, height, view)
-
-
-def _accent(i: int) -> list[float]:
-    # NAO V6 ships with orange or blue trim; a third robot gets grey
-    return [[0.95, 0.45, 0.08, 1], [0.18, 0.45, 0.90, 1], [0.5, 0.5, 0.5, 1]][min(i, 2)]
-
-
-def _pose_matrix(xyz: tuple[float, float, float], rpy: tuple[float, float, float]) -> np.ndarray:
-    r, p, y = rpy
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
-    t = np.eye(4)
-    t[:3, :3] = np.array(
-        [
-            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-            [-sp, cp * sr, cp * cr],
-        ]
-    )
-    t[:3, 3] = xyz
-    return t
 
 
 class TwinSettings(Protocol):
@@ -591,7 +472,8 @@ def world_from_settings(
     Example:
         >>> world = world_from_settings(cfg.twin, {a.robot_id: a.pose for a in cfg.agents})  # doctest: +SKIP
     """
-    kwargs: dict[str, Any] = {"initial_posture": settings.initial_posture, "gaze_at_user": settings.gaze_at_user}
+    kwargs: dict[str, Any] = {"initial_posture": settings.initial_posture,
+                              "gaze_at_user": settings.gaze_at_user}
     kwargs.update(options)
     return World(
         room_m=tuple(settings.room_m),  # type: ignore[arg-type]
