@@ -135,8 +135,8 @@ def qibullet_urdf_path() -> Path:
     spec = importlib.util.find_spec("qibullet")
     if spec is None or not spec.submodule_search_locations:
         raise ModelError(
-            "the NAO model needs qibullet's nao.urdf: install the twin extra (pip install 'm2hri-edge[twin]', "
-            "which pins qibullet==1.4.6)"
+            "the NAO model needs qibullet's nao.urdf: install the twin extra "
+            "(pip install 'm2hri-edge[twin]', which pins qibullet==1.4.6)"
         )
     path = Path(next(iter(spec.submodule_search_locations))) / "robot_data" / "nao.urdf"
     if not path.is_file():
@@ -181,7 +181,8 @@ def _shape_elements(link: str) -> str:
             geom, rpy = _geometry_xml(kind, dims, grow)
             material = '<material name="body"/>' if tag == "visual" else ""
             parts.append(
-                f'<{tag}><origin xyz="{_fmt(xyz)}" rpy="{_fmt(rpy)}"/><geometry>{geom}</geometry>{material}</{tag}>'
+                f'<{tag}><origin xyz="{_fmt(xyz)}" rpy="{_fmt(rpy)}"/>'
+                f'<geometry>{geom}</geometry>{material}</{tag}>'
             )
     return "".join(parts)
 
@@ -204,7 +205,33 @@ def load_description(path: str | None = None) -> NaoDescription:
     if missing:
         raise ModelError(f"{src}: links {missing} are missing; is this NAO's URDF?")
 
-    # fold the mass of every dropped link into its nearest kept ancestor so the total stays right
+    out = [
+        '<?xml version="1.0"?>',
+        "<!-- Derived at run time from qibullet's nao.urdf (Apache-2.0, SoftBank Robotics Europe):",
+        "     kinematic tree, limits and masses kept; meshes replaced by primitive shapes. -->",
+        '<robot name="nao_v6_primitive">',
+        '<material name="body"><color rgba="0.92 0.92 0.90 1"/></material>',
+    ]
+    link_xml, total = _link_elements(links, _folded_masses(links, joints_xml))
+    joints, joint_xml, camera, sole = _joint_elements(joints_xml)
+    out += link_xml + joint_xml
+    out.append("</robot>")
+    if camera is None or sole is None:
+        raise ModelError(f"{src}: the CameraTop or LLeg effector frame is missing")
+    if len(joints) != len(_KEPT_LINKS) - 1:
+        raise ModelError(f"{src}: expected {len(_KEPT_LINKS) - 1} body joints, found {len(joints)}")
+    return NaoDescription(
+        urdf="\n".join(out),
+        joints=tuple(joints),
+        mass_kg=total,
+        camera_top=(camera[0], camera[1]),
+        sole=sole,
+        source=str(src),
+    )
+
+
+def _folded_masses(links: dict[str, ET.Element], joints_xml: list[ET.Element]) -> dict[str, float]:
+    """The mass of every dropped link, added to its nearest kept ancestor so the total stays right."""
     parent_of = {j.find("child").get("link"): j.find("parent").get("link") for j in joints_xml}
     extra_mass: dict[str, float] = {}
     for name, link in links.items():
@@ -217,14 +244,12 @@ def load_description(path: str | None = None) -> NaoDescription:
             ancestor = parent_of.get(ancestor)
         if ancestor is not None:
             extra_mass[ancestor] = extra_mass.get(ancestor, 0.0) + mass
+    return extra_mass
 
-    out = [
-        '<?xml version="1.0"?>',
-        "<!-- Derived at run time from qibullet's nao.urdf (Apache-2.0, SoftBank Robotics Europe):",
-        "     kinematic tree, limits and masses kept; meshes replaced by primitive shapes. -->",
-        '<robot name="nao_v6_primitive">',
-        '<material name="body"><color rgba="0.92 0.92 0.90 1"/></material>',
-    ]
+
+def _link_elements(links: dict[str, ET.Element], extra_mass: dict[str, float]) -> tuple[list[str], float]:
+    """The kept links' URDF elements (inertia with the folded mass, primitive shapes) and their total mass."""
+    out: list[str] = []
     total = 0.0
     for name in _KEPT_LINKS:
         inertial = links[name].find("inertial")
@@ -236,12 +261,25 @@ def load_description(path: str | None = None) -> NaoDescription:
             xyz = origin.get("xyz") if origin is not None else "0 0 0"
             inertia = inertial.find("inertia")
             attrs = " ".join(f'{k}="{inertia.get(k)}"' for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz"))
-            inertial_xml = f'<inertial><origin xyz="{xyz}" rpy="0 0 0"/><mass value="{mass:.8g}"/><inertia {attrs}/></inertial>'
+            inertial_xml = (f'<inertial><origin xyz="{xyz}" rpy="0 0 0"/><mass value="{mass:.8g}"/>'
+                            f'<inertia {attrs}/></inertial>')
         total += mass
         out.append(f'<link name="{name}">{inertial_xml}{_shape_elements(name)}</link>')
+    return out, total
 
+
+_Frame = tuple[tuple[float, ...], tuple[float, ...]]
+
+
+def _joint_elements(
+    joints_xml: list[ET.Element],
+) -> tuple[list[JointInfo], list[str], _Frame | None, tuple[float, ...] | None]:
+    """The body joints (revolute, between kept links) with their URDF elements, the top camera's frame
+    (xyz, rpy) and the left sole's offset, both None when the file lacks them."""
     joints: list[JointInfo] = []
-    camera = sole = None
+    out: list[str] = []
+    camera: _Frame | None = None
+    sole: tuple[float, ...] | None = None
     for j in joints_xml:
         parent, child = j.find("parent").get("link"), j.find("child").get("link")
         origin = j.find("origin")
@@ -270,16 +308,4 @@ def load_description(path: str | None = None) -> NaoDescription:
             f'<limit lower="{info.lower_rad}" upper="{info.upper_rad}" velocity="{info.velocity_rad_s}" '
             f'effort="{info.effort_nm}"/></joint>'
         )
-    out.append("</robot>")
-    if camera is None or sole is None:
-        raise ModelError(f"{src}: the CameraTop or LLeg effector frame is missing")
-    if len(joints) != len(_KEPT_LINKS) - 1:
-        raise ModelError(f"{src}: expected {len(_KEPT_LINKS) - 1} body joints, found {len(joints)}")
-    return NaoDescription(
-        urdf="\n".join(out),
-        joints=tuple(joints),
-        mass_kg=total,
-        camera_top=(camera[0], camera[1]),
-        sole=sole,
-        source=str(src),
-    )
+    return joints, out, camera, sole
