@@ -37,11 +37,12 @@ import zmq
 from m2hri_wire import protocol
 from m2hri_wire.protocol import Message, ProtocolError, ReplyCache
 from m2hri_wire.security import KeySettings, secure_server
-from nao_client.adapters.base import AdapterError, RobotAdapter
+from nao_client.adapters.base import RobotAdapter
 from nao_client.deadlines import refuse_late
-from nao_client.guard import Guard, Refusal
+from nao_client.guard import Guard
 from nao_client.journal import Journal
 from nao_client.watchdog import Watchdog
+from nao_client.worker import Job, RobotWorker
 
 log = logging.getLogger(__name__)
 _WAKE_ENDPOINTS = itertools.count()
@@ -78,129 +79,6 @@ class ServerSettings:
         )
         values.update(overrides)
         return cls(**values)
-
-
-@dataclass
-class _Job:
-    ident: bytes
-    msg: Message
-    stop_epoch: int
-
-
-class _RobotWorker:
-    """Runs one robot's commands in order on its own thread."""
-
-    def __init__(self, server: NaoClientServer, adapter: RobotAdapter) -> None:
-        self.server = server
-        self.adapter = adapter
-        self.robot_id = adapter.robot_id
-        self.jobs: queue.Queue[_Job | None] = queue.Queue(maxsize=server.settings.queue_depth)
-        self.stop_epoch = 0
-        self.camera_lock = threading.Lock()
-        self.thread = threading.Thread(target=self._run, name=f"nao-client-{self.robot_id}", daemon=True)
-
-    def _run(self) -> None:
-        push = self.server.ctx.socket(zmq.PUSH)
-        push.linger = 0
-        push.connect(self.server.wake_endpoint)
-        try:
-            while True:
-                job = self.jobs.get()
-                if job is None:
-                    return
-                try:
-                    self._execute(push, job)
-                except Exception as exc:  # a bug must not kill the robot's worker
-                    log.exception("command %s failed unexpectedly", job.msg.id)
-                    self._final(push, job, "error", reason="adapter_failed", detail=f"internal error: {exc}")
-        finally:
-            push.close(0)
-
-    def _send(self, push: zmq.Socket[bytes], job: _Job, kind: str, final: bool, **fields: Any) -> None:
-        frames = protocol.encode(protocol.message(kind, job.msg.id, **fields))
-        push.send_multipart([job.ident, b"F" if final else b"P", *frames])
-
-    def _final(self, push: zmq.Socket[bytes], job: _Job, kind: str, **fields: Any) -> None:
-        self._send(push, job, kind, True, **fields)
-
-    def _execute(self, push: zmq.Socket[bytes], job: _Job) -> None:
-        body = job.msg.body
-        if job.stop_epoch != self.stop_epoch:
-            # journaled: a retry after a restart must not bring a cancelled command back
-            self.server.journal.ended(job.msg.id, False)
-            self._final(
-                push, job, "rejected", reason="stopped", detail="cancelled by a stop before it started"
-            )
-            return
-        if time.time() > body["deadline"]:
-            late = time.time() - body["deadline"]
-            self._final(
-                push,
-                job,
-                "rejected",
-                reason="expired",
-                detail=f"deadline passed {late:.3f} s before it could start",
-            )
-            return
-        guard = self.server.guard
-        journal = self.server.journal
-        journal.started(job.msg.id)
-        results: list[dict[str, Any]] = []
-        start = time.perf_counter()
-        ok = False
-        try:
-            for index, step in enumerate(body["steps"]):
-                action = step["action"]
-                # the approval again (it may have expired in the queue), then the validator
-                refusal = guard.check_approval(self.robot_id, action, step.get("approval"))
-                if refusal is None and not guard.consume(step["approval"]):
-                    refusal = Refusal(
-                        "approval_invalid", "twin approval refused (reused): already used", ("reused",)
-                    )
-                refusal = refusal or guard.validate(self.robot_id, action)
-                if refusal is not None:
-                    self._final(
-                        push,
-                        job,
-                        "rejected",
-                        reason=refusal.code,
-                        step=index,
-                        reasons=list(refusal.reasons),
-                        detail=f"step {index} {action['name']}: {refusal.detail}",
-                    )
-                    return
-                if job.stop_epoch != self.stop_epoch:
-                    self._final(
-                        push,
-                        job,
-                        "rejected",
-                        reason="stopped",
-                        step=index,
-                        detail=f"stopped before step {index}",
-                    )
-                    return
-                t0 = time.perf_counter()
-                try:
-                    detail = self.adapter.perform(action)
-                except AdapterError as exc:
-                    reason = "stopped" if job.stop_epoch != self.stop_epoch else "adapter_failed"
-                    self._final(
-                        push,
-                        job,
-                        "rejected" if reason == "stopped" else "error",
-                        reason=reason,
-                        detail=f"step {index} {action['name']}: {exc}",
-                    )
-                    return
-                guard.commit(self.robot_id)
-                result = {"ok": True, "detail": str(detail)[:500], "duration_s": time.perf_counter() - t0}
-                results.append(result)
-                if len(body["steps"]) > 1:
-                    self._send(push, job, "progress", False, step=index, **result)
-            ok = True
-            self._final(push, job, "done", ok=True, results=results, duration_s=time.perf_counter() - start)
-        finally:
-            journal.ended(job.msg.id, ok)
 
 
 class NaoClientServer:
@@ -250,7 +128,7 @@ class NaoClientServer:
                 f"bridge.state_dir {settings.state_dir!r}: cannot write the command journal: {exc}"
             ) from None
         self._finish_lock = threading.Lock()
-        self.workers = {rid: _RobotWorker(self, a) for rid, a in self.adapters.items()}
+        self.workers = {rid: RobotWorker(self, a) for rid, a in self.adapters.items()}
         self.peers: dict[bytes, float] = {}
         self.last_controller = 0.0  # monotonic time of the last controller message; 0 = none yet
         self.watchdog = Watchdog(settings.watchdog_ms / 1000)
@@ -367,7 +245,7 @@ class NaoClientServer:
         return chosen
 
     @staticmethod
-    def _stop_one(worker: _RobotWorker) -> None:
+    def _stop_one(worker: RobotWorker) -> None:
         try:
             worker.adapter.stop()
         except Exception:  # a robot that cannot be reached must not stop the others
@@ -458,7 +336,7 @@ class NaoClientServer:
             return
         threading.Thread(target=self._grab_frame, args=(worker, ident, msg.id, camera), daemon=True).start()
 
-    def _grab_frame(self, worker: _RobotWorker, ident: bytes, msg_id: str, camera: str) -> None:
+    def _grab_frame(self, worker: RobotWorker, ident: bytes, msg_id: str, camera: str) -> None:
         # frames are slow on a real robot (tens of ms): grab them off the loop thread
         push = self.ctx.socket(zmq.PUSH)
         push.linger = 0
@@ -530,7 +408,7 @@ class NaoClientServer:
             self.cache.put(msg.id, frames, finished=True)
             return
         worker = self.workers[body["robot"]]
-        job = _Job(ident, msg, worker.stop_epoch)
+        job = Job(ident, msg, worker.stop_epoch)
         try:
             worker.jobs.put_nowait(job)
         except queue.Full:
