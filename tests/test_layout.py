@@ -1,9 +1,9 @@
-"""The import arrows of the layout (docs/ARCHITECTURE.md): the robot side never reaches the controller.
+"""The layout (docs/ARCHITECTURE.md): the robot side never reaches the controller, and no room is overfull.
 
 ``twin/``, ``nao_client/`` and the wire contract ``m2hri_wire/`` import nothing of ``m2hri_edge``; the
 controller's bridge never imports nao_client (it starts it as a process); ``twin/`` has no import cycle.
 Imports are read from the source with ``ast``, function-level (lazy) imports included; an import under
-``if TYPE_CHECKING:`` never runs and is left out.
+``if TYPE_CHECKING:`` never runs and is left out. No product file is over 600 lines and no function over 80.
 """
 
 from __future__ import annotations
@@ -50,7 +50,8 @@ def _runtime_nodes(tree: ast.AST) -> Iterator[ast.AST]:
 
 
 def imports_of(name: str, path: Path) -> set[str]:
-    """Every module ``name`` imports at run time, as absolute dotted names (``from a import b`` gives a.b too)."""
+    """Every module ``name`` imports at run time, as absolute dotted names (``from a import b`` gives a.b
+    too)."""
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     found: set[str] = set()
     for node in _runtime_nodes(ast.parse(path.read_text(encoding="utf-8"), str(path))):
@@ -121,7 +122,9 @@ def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
 
 def twin_graph() -> dict[str, set[str]]:
     mods = modules("twin")
-    return {name: {i for i in imports_of(name, path) if i in mods and i != name} for name, path in mods.items()}
+    return {
+        name: {i for i in imports_of(name, path) if i in mods and i != name} for name, path in mods.items()
+    }
 
 
 def test_find_cycle_finds_a_circle_and_only_a_circle() -> None:
@@ -158,7 +161,8 @@ def _without_controller(code: str) -> subprocess.CompletedProcess[str]:
 def test_nao_client_and_the_twin_import_with_m2hri_edge_forbidden() -> None:
     proc = _without_controller(
         "import nao_client.server, twin.world\n"
-        "import nao_client.app, nao_client.guard, nao_client.adapters.twin_adapter, nao_client.adapters.qi_adapter\n"
+        "import nao_client.app, nao_client.guard\n"
+        "import nao_client.adapters.twin_adapter, nao_client.adapters.qi_adapter\n"
         "import twin.mirror, twin.render, twin.replay, twin.cli\n"
     )
     assert proc.returncode == 0, proc.stderr
@@ -179,3 +183,55 @@ def test_nao_client_reads_a_lab_config_with_m2hri_edge_forbidden(tmp_path: Path)
 def test_the_finder_refuses_m2hri_edge() -> None:
     proc = _without_controller("import m2hri_edge.config\n")
     assert proc.returncode != 0 and "the robot side imported m2hri_edge" in proc.stderr
+
+
+# -- sizes: no product file over 600 lines, no function over 80 (issue 27) -------------------------------
+
+PRODUCT = ("m2hri_edge", "twin", "nao_client", "m2hri_wire")
+MAX_FILE_LINES = 600
+MAX_FUNCTION_LINES = 80
+# being split by other work right now; each leaves this list when its split lands
+SIZE_ALLOWED = {
+    "m2hri_edge/study/reply_checks.py",
+    "m2hri_edge/planning/planner.py",
+    "m2hri_edge/coordination/addressee_train.py",
+    "m2hri_edge/memory/bench.py",
+    "m2hri_edge/memory/evaluation.py",
+    "m2hri_edge/coordination/evaluation.py",
+    "m2hri_edge/eval_cli.py",
+}
+
+
+def oversized(source: str, path: str) -> list[str]:
+    """What in one file's ``source`` is over the limits: the file itself, then each long function."""
+    found = []
+    lines = len(source.splitlines())
+    if lines > MAX_FILE_LINES:
+        found.append(f"{path}: {lines} lines")
+    for node in ast.walk(ast.parse(source, path)):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            length = (node.end_lineno or node.lineno) - node.lineno + 1
+            if length > MAX_FUNCTION_LINES:
+                found.append(f"{path}:{node.lineno} {node.name}: {length} lines")
+    return found
+
+
+def _function(lines: int) -> str:
+    return "def f():\n" + "".join(f"    x{i} = {i}\n" for i in range(lines - 1))
+
+
+def test_oversized_finds_a_long_function_and_a_long_file() -> None:
+    limit = MAX_FUNCTION_LINES
+    assert oversized(_function(limit + 1), "a.py") == [f"a.py:1 f: {limit + 1} lines"]
+    assert oversized(_function(limit), "a.py") == []
+    assert oversized("x = 1\n" * (MAX_FILE_LINES + 1), "b.py") == [f"b.py: {MAX_FILE_LINES + 1} lines"]
+
+
+def test_no_product_file_or_function_is_oversized() -> None:
+    found = []
+    for package in PRODUCT:
+        for path in sorted((REPO / package).rglob("*.py")):
+            rel = path.relative_to(REPO).as_posix()
+            if rel not in SIZE_ALLOWED:
+                found += oversized(path.read_text(encoding="utf-8"), rel)
+    assert not found, "split these (issue 27):\n" + "\n".join(found)
