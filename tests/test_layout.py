@@ -1,14 +1,17 @@
 """The layout (docs/ARCHITECTURE.md): the robot side never reaches the controller, and no room is overfull.
 
 ``twin/``, ``nao_client/`` and the wire contract ``m2hri_wire/`` import nothing of ``m2hri_edge``; the
-controller's bridge never imports nao_client (it starts it as a process); ``twin/`` has no import cycle.
+controller's bridge never imports nao_client (it starts it as a process); ``twin/`` has no import cycle;
+measurement lives in ``m2hri_edge/evaluation/``, which the product reaches only from a command module.
 Imports are read from the source with ``ast``, function-level (lazy) imports included; an import under
-``if TYPE_CHECKING:`` never runs and is left out. No product file is over 600 lines and no function over 80.
+``if TYPE_CHECKING:`` never runs and is left out. No product file is over 600 lines and no function
+over 80.
 """
 
 from __future__ import annotations
 
 import ast
+import re
 import subprocess
 import sys
 from collections.abc import Iterator
@@ -50,8 +53,7 @@ def _runtime_nodes(tree: ast.AST) -> Iterator[ast.AST]:
 
 
 def imports_of(name: str, path: Path) -> set[str]:
-    """Every module ``name`` imports at run time, as absolute dotted names (``from a import b`` gives a.b
-    too)."""
+    """Every module ``name`` imports at run time, as absolute dotted names (``from a import b``: a.b too)."""
     package = name if path.name == "__init__.py" else name.rpartition(".")[0]
     found: set[str] = set()
     for node in _runtime_nodes(ast.parse(path.read_text(encoding="utf-8"), str(path))):
@@ -95,6 +97,32 @@ def test_the_controller_never_imports_nao_client() -> None:
         for name, path in modules("m2hri_edge").items()
     }
     assert not {k: v for k, v in bad.items() if v}
+
+
+_MEASUREMENT_NAME = re.compile(r"(^|_)(eval|evaluation|bench|benchmark|roofline)$")
+
+
+def test_measurement_lives_in_the_evaluation_library_only() -> None:
+    # the stage packages are the product; every evaluation and benchmark module is under m2hri_edge.evaluation
+    strays = [
+        n
+        for n in modules("m2hri_edge")
+        if not _reaches(n, "m2hri_edge.evaluation") and _MEASUREMENT_NAME.search(n.rpartition(".")[2])
+    ]
+    assert not strays
+
+
+def test_the_product_reaches_the_evaluation_library_only_through_a_command() -> None:
+    mods = modules("m2hri_edge")
+    bad = {
+        name: sorted(i for i in imports_of(name, path) if _reaches(i, "m2hri_edge.evaluation"))
+        for name, path in mods.items()
+        if not _reaches(name, "m2hri_edge.evaluation") and name.rpartition(".")[2] != "cli"
+    }
+    assert not {k: v for k, v in bad.items() if v}
+    coordination = "m2hri_edge.evaluation.coordination"
+    # the graph holds the real arrows: the library imports the stage it measures
+    assert "m2hri_edge.coordination.coordinator" in imports_of(coordination, mods[coordination])
 
 
 def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
@@ -161,8 +189,8 @@ def _without_controller(code: str) -> subprocess.CompletedProcess[str]:
 def test_nao_client_and_the_twin_import_with_m2hri_edge_forbidden() -> None:
     proc = _without_controller(
         "import nao_client.server, twin.world\n"
-        "import nao_client.app, nao_client.guard\n"
-        "import nao_client.adapters.twin_adapter, nao_client.adapters.qi_adapter\n"
+        "import nao_client.app, nao_client.guard, nao_client.adapters.twin_adapter\n"
+        "import nao_client.adapters.qi_adapter\n"
         "import twin.mirror, twin.render, twin.replay, twin.cli\n"
     )
     assert proc.returncode == 0, proc.stderr
@@ -195,10 +223,10 @@ SIZE_ALLOWED = {
     "m2hri_edge/study/reply_checks.py",
     "m2hri_edge/planning/planner.py",
     "m2hri_edge/coordination/addressee_train.py",
-    "m2hri_edge/memory/bench.py",
-    "m2hri_edge/memory/evaluation.py",
-    "m2hri_edge/coordination/evaluation.py",
-    "m2hri_edge/eval_cli.py",
+    "m2hri_edge/evaluation/memory_bench.py",
+    "m2hri_edge/evaluation/memory.py",
+    "m2hri_edge/evaluation/coordination.py",
+    "m2hri_edge/evaluation/cli.py",
 }
 
 
@@ -225,6 +253,10 @@ def test_oversized_finds_a_long_function_and_a_long_file() -> None:
     assert oversized(_function(limit + 1), "a.py") == [f"a.py:1 f: {limit + 1} lines"]
     assert oversized(_function(limit), "a.py") == []
     assert oversized("x = 1\n" * (MAX_FILE_LINES + 1), "b.py") == [f"b.py: {MAX_FILE_LINES + 1} lines"]
+
+
+def test_the_size_allow_list_names_files_that_exist() -> None:
+    assert sorted(p for p in SIZE_ALLOWED if not (REPO / p).is_file()) == []
 
 
 def test_no_product_file_or_function_is_oversized() -> None:
