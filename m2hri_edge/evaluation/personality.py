@@ -23,16 +23,14 @@ from pathlib import Path
 from typing import Any
 
 from m2hri_edge.datafiles import DataFileError, add_file_options, choose_inputs, read_json
+from m2hri_edge.study.bfi_judge import BFI_XS, bfi_trait_scores
+from m2hri_edge.study.judge_base import TRAITS, TraitJudge
 from m2hri_edge.study.judges import (
-    BFI_XS,
     EMBED_JUDGES,
     JUDGE_NAMES,
     LEXICON_JUDGES,
     LLM_JUDGES,
     PREREGISTERED,
-    TRAITS,
-    TraitJudge,
-    bfi_trait_scores,
     make_judge,
 )
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from m2hri_edge.study.judges import BFI_XS
+from m2hri_edge.study.bfi_judge import BFI_XS
 
 from .eval_runs import run_eval, write
 
