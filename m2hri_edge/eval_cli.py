@@ -12,6 +12,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from m2hri_edge.coordination.evaluation import PRIORS as _PRIORS
 from m2hri_edge.datafiles import DataFileError, add_file_options, choose_inputs
 
 if TYPE_CHECKING:
@@ -21,11 +22,6 @@ if TYPE_CHECKING:
     from m2hri_edge.coordination.scoring import ScoreModel
 
 from m2hri_edge.cli import help_handler
-
-# priors for cues the dev data does not contain (nobody in it faces a robot or has a personality),
-# and for names, whose dev-data signal is an artefact (see coordination.evaluation.NOT_FITTED)
-_PRIORS = {"facing": 1.0, "volunteer": 0.5, "named": 2.0, "other_named": -2.0}
-
 
 _COORDINATION_FILES = (
     ("--two-way", "two_way", "two-way addressee items, JSONL with context, speaker, text, candidates (two), addressee"),
@@ -130,6 +126,8 @@ def _coordination(args: argparse.Namespace) -> int:
         figures |= _refit(args, cfg, items, coordinator, embedder, addressee, cases, paths)
     if weights is not None:
         figures["given_weights"] = _score_weights(items, coordinator, *weights)
+        if args.no_refit:
+            figures["side_by_side"] = _side_by_side_fixed(cfg, items, coordinator, figures["given_weights"])
     figures["seconds"] = round(time.perf_counter() - start, 1)
     text = json.dumps(figures, indent=2)
     print(text)
@@ -158,17 +156,52 @@ def _weights_to_score(args: argparse.Namespace, cfg: AppConfig) -> tuple[str, Sc
 
 
 def _score_weights(items: list[Item], coordinator: Coordinator, file: str, model: ScoreModel) -> dict:
-    """The weights decide every turn as they are (nothing fitted): the full report and its headline."""
+    """The weights decide every turn as they are (nothing fitted): the full report, its headline and the
+    check that the combination is not worse than its best single feature on each set."""
+    from m2hri_edge.coordination.addressee_eval import single_feature_check
     from m2hri_edge.coordination.evaluation import cross_validate, report
 
-    figures = report(items, cross_validate(items, coordinator, fixed=model))
+    pred = cross_validate(items, coordinator, fixed=model)
+    figures = report(items, pred)
     section = {"file": file, "refit": False, "tau": model.tau, "uses_addressee_model": model.uses_addressee,
-               "headline": _headline(figures), **figures}
+               "headline": _headline(figures), "single_feature_check": single_feature_check(items, pred),
+               **figures}
     if model.uses_addressee and coordinator.addressee is None:
         print(f"warning: {file} weighs the addressee model's features, but none is loaded "
               "(--addressee-model ''): they read 0", file=sys.stderr)
     print(f"  given weights {file} (as they are, no refit): {section['headline']}", file=sys.stderr)
     return section
+
+
+def _side_by_side_fixed(cfg: AppConfig, items: list[Item], coordinator: Coordinator, given: dict) -> dict:
+    """--no-refit: the trained model alone, the given weights and the config's weights file, nothing fitted."""
+    from m2hri_edge.config import resolve_path
+    from m2hri_edge.coordination.addressee_eval import model_alone
+    from m2hri_edge.coordination.scoring import ScoreModel
+
+    shipped_file = resolve_path(cfg, str(cfg.coordinator.weights_file))
+    out: dict = {"model_alone": model_alone(items) if coordinator.addressee is not None else {},
+                 "given": {"file": given["file"], **given["headline"]}}
+    if Path(given["file"]).resolve() != shipped_file.resolve():
+        shipped = ScoreModel.load(shipped_file)
+        print(f"  also scoring the config's weights file {shipped_file}", file=sys.stderr)
+        out["shipped"] = {"file": str(shipped_file),
+                          **_score_weights(items, coordinator, str(shipped_file), shipped)["headline"]}
+    check = given["single_feature_check"]
+    out["check"] = {task: check[task] for task in ("two_way", "irc", "hospital") if task in check}
+    for name in ("model_alone", "given", "shipped"):
+        if name in out:
+            print(f"  {name}: {out[name]}", file=sys.stderr)
+    for task, c in out["check"].items():
+        if task == "hospital":
+            line = (f"silence F1 {c['combination_silence_f1']:.4f} vs {c['best_single_silence_f1']:.4f} "
+                    f"({c['best_single_feature']})")
+        else:
+            line = (f"top score {c['combination_top_score']:.4f} vs {c['best_single']:.4f} "
+                    f"({c['best_single_feature']})")
+        verdict = "ok" if c["ok"] else "WORSE than its best single feature"
+        print(f"  check combination >= best single feature, {task}: {line}: {verdict}", file=sys.stderr)
+    return out
 
 
 def _refit(args, cfg, items, coordinator, embedder, addressee, cases, paths) -> dict:

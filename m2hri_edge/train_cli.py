@@ -38,6 +38,25 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                       help="end at this step of the planned schedule and export (rerun with more to go on)")
     addr.add_argument("--threads", type=int, default=1, help="torch threads (the machine is shared)")
     addr.set_defaults(func=_addressee)
+    coord = sub.add_parser(
+        "coordinator", help="fit the coordinator's address weights on the training data's validation days",
+        description="Featurizes the validation days of the training folder (days the addressee model was "
+                    "not trained on) through Coordinator.features and refits the address part (which robot) "
+                    "there; the respond part, tau and the priors are kept from --base-weights. Writes a "
+                    "weights TOML for coordinator.weights_file; score it with `m2hri eval coordination "
+                    "--weights FILE --no-refit`.")
+    coord.add_argument("--data", required=True, type=Path,
+                       help="training folder with addressee_irc_train / 2way_train .jsonl.gz")
+    coord.add_argument("--out", required=True, type=Path, help="weights TOML to write")
+    coord.add_argument("--base-weights", type=Path, default=None,
+                       help="weights whose respond part and tau are kept (default: config's weights_file)")
+    coord.add_argument("--config", default="configs/twin-ci.toml", help="config naming the embedder")
+    coord.add_argument("--addressee-model", default=None,
+                       help="trained addressee model (manifest name or file; default: config's; '' = none)")
+    coord.add_argument("--limit", type=int, default=None, help="validation items per file (quick run)")
+    coord.add_argument("--l2", type=float, default=1.0, help="L2 penalty of the address fit")
+    coord.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
+    coord.set_defaults(func=_coordinator)
     parser.set_defaults(func=help_handler(parser))
 
 
@@ -103,9 +122,36 @@ def _addressee(args: argparse.Namespace) -> int:
         return 2
     report["wall_seconds"] = round(time.perf_counter() - start, 1)
     report["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
-    report["command"] = (
-        "m2hri " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("m2hri") else " ".join(sys.argv)
-    )
+    report["command"] = _command()
     (args.out / "training.json").write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
     print(json.dumps(report["validation"][-1] if report["validation"] else {}, indent=2))
     return 0
+
+
+def _coordinator(args: argparse.Namespace) -> int:
+    from m2hri_edge.coordination import coordinator_fit
+
+    if args.limit is not None and args.limit < 1:
+        print(f"error: --limit must be at least 1, got {args.limit}", file=sys.stderr)
+        return 2
+    if not args.l2 > 0:
+        print(f"error: --l2 must be positive, got {args.l2}", file=sys.stderr)
+        return 2
+    try:
+        setup = coordinator_fit.prepare(args.config, args.base_weights, args.addressee_model)
+        cases = coordinator_fit.load_validation_cases(args.data, limit=args.limit)
+    except ValueError as exc:  # a bad config, data or weights file, or model: the message names it
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    start = time.perf_counter()
+    figures = coordinator_fit.run(setup, cases, args.out, l2=args.l2, command=_command())
+    figures["seconds"] = round(time.perf_counter() - start, 1)
+    text = json.dumps(figures, indent=2)
+    print(text)
+    if args.json:
+        args.json.write_text(text + "\n", encoding="utf-8")
+    return 0
+
+
+def _command() -> str:
+    return "m2hri " + " ".join(sys.argv[1:]) if sys.argv[0].endswith("m2hri") else " ".join(sys.argv)

@@ -194,3 +194,21 @@ def test_the_real_files_read_under_explicit_options(config, tmp_path) -> None:
     assert rc == 0 and figures is not None and figures["turns"] == 15
     assert {t: figures["given_weights"][t]["coordinator"]["n"] for t in ("two_way", "hospital")} == {
         "two_way": 5, "hospital": 5}
+
+
+def test_no_refit_puts_the_given_weights_beside_the_shipped_ones_and_checks_single_features(
+        config, files, tmp_path, capsys) -> None:
+    sets = ["--two-way", str(files["two_way"]), "--irc", str(files["irc"]), "--hospital", str(files["hospital"])]
+    other = _weights(tmp_path, "sim = 2.108770", "sim = -3.0")
+    rc, figures = _run(config, tmp_path, *sets, "--weights", str(other), "--no-refit")
+    assert rc == 0 and figures is not None
+    side = figures["side_by_side"]
+    assert side["given"]["file"] == str(other) and Path(side["shipped"]["file"]).name == "coordinator_weights.toml"
+    assert {k: v for k, v in side["given"].items() if k != "file"} != {
+        k: v for k, v in side["shipped"].items() if k != "file"}  # each file decided its own turns
+    assert set(side["check"]) == {"two_way", "irc", "hospital"}
+    for task, check in side["check"].items():
+        assert isinstance(check["ok"], bool) and check["best_single_feature"], task
+    err = capsys.readouterr().err
+    for task in ("two_way", "irc", "hospital"):
+        assert f"check combination >= best single feature, {task}: " in err

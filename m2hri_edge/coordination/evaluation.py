@@ -47,6 +47,9 @@ from m2hri_edge.working_memory import WorkingMemory
 # mentions removed (a few replies even start with the *other* candidate's name), so a fitted weight
 # for names would be negative. At run time the rule layer decides named turns; these get priors.
 NOT_FITTED = ("named", "other_named")
+# priors for cues the dev data does not contain (nobody in it faces a robot or has a personality),
+# and for names (NOT_FITTED)
+PRIORS = {"facing": 1.0, "volunteer": 0.5, "named": 2.0, "other_named": -2.0}
 FOLDS = 5
 TASKS = ("two_way", "irc", "hospital")
 TAU_GRID = tuple(round(t, 2) for t in np.arange(0.30, 0.96, 0.05))

@@ -1,0 +1,124 @@
+"""`m2hri train coordinator`: the address weights fitted on the training data's validation days only.
+
+A synthetic training folder (the reply repeats the addressee's words) and the hash embedder: seconds.
+"""
+
+from __future__ import annotations
+
+import gzip
+import json
+import random
+from pathlib import Path
+
+import pytest
+
+from m2hri_edge.cli import main
+from m2hri_edge.coordination.addressee_data import is_validation
+from m2hri_edge.coordination.coordinator_fit import load_validation_cases
+from m2hri_edge.coordination.scoring import ScoreModel
+
+from .conftest import REPO
+
+SHIPPED = REPO / "configs" / "coordinator_weights.toml"
+VALIDATION_DAYS = ["day7", "day11", "day29", "day50", "day66", "day76"]
+TRAINING_DAYS = ["day0", "day1", "day2"]
+WORDS = ["kernel", "driver", "grub", "wifi", "sound", "mount", "proxy", "ssh", "cron", "swap", "xorg", "dpkg"]
+
+
+def _item(day: str, i: int, n_candidates: int) -> dict:
+    rng = random.Random(f"{day}{i}{n_candidates}")
+    cands = rng.sample(["alice", "bob", "carol", "dave"], n_candidates)
+    target = cands[i % n_candidates]
+    topic = {c: rng.sample(WORDS, 2) for c in cands}
+    context = [{"speaker": c, "text": f"my {topic[c][0]} and {topic[c][1]} broke"} for c in cands]
+    rng.shuffle(context)
+    return {
+        "id": f"{day}:{i}",
+        "context": context,
+        "speaker": "user",
+        "text": f"try reinstalling the {topic[target][0]} {topic[target][1]}",
+        "candidates": cands,
+        "addressee": target,
+        "explicit": False,
+    }
+
+
+def _folder(root: Path) -> Path:
+    root.mkdir()
+    for name, n in (("addressee_irc_train.jsonl.gz", 3), ("addressee_2way_train.jsonl.gz", 2)):
+        rows = [_item(d, i, n) for d in VALIDATION_DAYS + TRAINING_DAYS for i in range(8)]
+        with gzip.open(root / name, "wt", encoding="utf-8") as fh:
+            fh.writelines(json.dumps(r) + "\n" for r in rows)
+    return root
+
+
+@pytest.fixture
+def config(tmp_path: Path) -> Path:
+    text = (REPO / "configs" / "twin-ci.toml").read_text(encoding="utf-8")
+    text = text.replace('backend = "numpy"', 'backend = "hash"').replace(
+        'addressee_model = "addressee-minilm"', 'addressee_model = ""'
+    )
+    assert 'backend = "hash"' in text and 'addressee_model = ""' in text
+    path = tmp_path / "hash.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def test_only_validation_days_are_read(tmp_path: Path) -> None:
+    assert all(is_validation(d) for d in VALIDATION_DAYS) and not any(is_validation(d) for d in TRAINING_DAYS)
+    cases = load_validation_cases(_folder(tmp_path / "train"))
+    assert {c.group for c in cases} == set(VALIDATION_DAYS)
+    assert len(cases) == 2 * 8 * len(VALIDATION_DAYS) and {c.task for c in cases} == {"irc", "two_way"}
+
+
+def test_the_fit_keeps_the_respond_part_and_learns_the_address_part(
+    tmp_path: Path, config: Path, capsys
+) -> None:
+    out, figures = tmp_path / "w.toml", tmp_path / "fit.json"
+    rc = main(
+        [
+            "train",
+            "coordinator",
+            "--data",
+            str(_folder(tmp_path / "train")),
+            "--out",
+            str(out),
+            "--config",
+            str(config),
+            "--base-weights",
+            str(SHIPPED),
+            "--json",
+            str(figures),
+        ]
+    )
+    assert rc == 0
+    base, fitted = ScoreModel.load(SHIPPED), ScoreModel.load(out)
+    assert (
+        fitted.respond == base.respond and fitted.tau == base.tau and fitted.respond_bias == base.respond_bias
+    )
+    assert fitted.address["overlap"] > 1.0 and fitted.address["named"] == 2.0  # the prior, not fitted
+    report = json.loads(figures.read_text())["with_model"]
+    assert report["items"] == 96 and report["days"] == len(VALIDATION_DAYS)
+    assert report["check"]["two_way"]["combination_out_of_fold"] > 0.9 and report["all_ok"]
+    assert fitted.provenance["respond_and_tau_from"] == str(SHIPPED)
+    assert "two_way combination" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    "args, message",
+    [
+        (["--data", "NOWHERE"], "is not a folder"),
+        (["--limit", "0"], "--limit must be at least 1"),
+        (
+            ["--base-weights", "NOWHERE.toml"],
+            "--base-weights: NOWHERE.toml: no such coordinator weights file",
+        ),
+    ],
+)
+def test_bad_arguments_are_one_clear_line_and_exit_2(tmp_path, config, capsys, args, message) -> None:
+    folder = str(_folder(tmp_path / "train"))
+    base = ["--data", folder, "--out", str(tmp_path / "w.toml"), "--config", str(config)]
+    assert main(["train", "coordinator", *base, *args]) == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err
+    assert not (tmp_path / "w.toml").exists()
