@@ -24,6 +24,7 @@ from m2hri_edge.agent import Agent
 from m2hri_edge.backends.base import ChatBackend, ContrastCache, Embedder, PrefixCache, StreamingChat
 from m2hri_edge.backends.model_lock import background_priority
 from m2hri_edge.config import AppConfig, ConfigError, resolve_path
+from m2hri_edge.coordination import outcomes
 from m2hri_edge.coordination.coordinator import Coordinator, LocalDecider
 from m2hri_edge.coordination.scoring import ScoreModel, SimilarityCache
 from m2hri_edge.execution.base import Executor, RecordingExecutor
@@ -279,6 +280,7 @@ class Session:
         decision = self.coordinator.decide(t, text, candidates, self.working_memory)
         timings["coordinator"] = time.perf_counter() - mark
         self._log("decision", t, decision=decision.to_dict())
+        self._outcome_step(outcomes.before_answers(decision, self.cfg.coordinator.outcomes), t, start)
         cue = self._turn_cue(decision, t, start, timings)
         recalled = recall()
         if text:
@@ -291,6 +293,11 @@ class Session:
             if asked:
                 self._log("request", t, agent=name, actions=[a.to_dict() for a in asked])
             answers.append(self._answer(self.agents[name], observations[name], recalled[name], t, start, asked))
+        step = outcomes.after_answers(decision, self.cfg.coordinator.outcomes,
+                                      {a.agent: bool(a.policy.actions) for a in answers})
+        if step is not None and self._outcome_step(step, t, start):
+            answers.append(self._answer(self.agents[step.agent], observations[step.agent], recalled[step.agent],
+                                        t, start, requests_for(step.agent, requests, (step.agent,))))
         if answers and cue:
             answers[0].cue = cue
         self.actions.join()
@@ -412,6 +419,17 @@ class Session:
         timings["cue"] = time.perf_counter() - turn_start
         self._log("cue", t, agent=agent.name, action=cue.to_dict(), at_s=round(timings["cue"], 4))
         return (cue,)
+
+    def _outcome_step(self, step: outcomes.OutcomeStep | None, t: int, turn_start: float) -> bool:
+        """Logs an outcome's step and carries out its action; True when a waiting robot must answer now."""
+        if step is None:
+            return False
+        self._log("outcome", t, **step.to_dict())
+        if step.action is not None:
+            rejected = self._dispatcher(self.agents[step.agent], t, turn_start).offer(step.action, cue=True)
+            if rejected:
+                log.info("%s: no %s for the %s turn: %s", step.agent, step.action.name, step.outcome, rejected)
+        return step.kind == "answer_instead"
 
     def _requests(self, text: str) -> list[ActionRequest]:
         """The library actions the user's words ask of the robots (planning.requests)."""
