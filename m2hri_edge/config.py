@@ -145,6 +145,7 @@ class CoordinatorConfig:
     addressee_model: str = "addressee-minilm"
     # outcomes beyond answer / silent: "wait" when the runner-up's score is at least wait_ratio of the best
     # one's, "unclear" when the best score is within unclear_margin below tau, "to_group" for several robots
+    # (the session acts on them: coordination/outcomes.py)
     outcomes: bool = False
     wait_ratio: float = field(default=0.6, metadata=bounds(0.0, 1.0))
     unclear_margin: float = field(default=0.1, metadata=bounds(0.0, 1.0))
