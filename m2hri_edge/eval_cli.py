@@ -128,6 +128,10 @@ def _coordination(args: argparse.Namespace) -> int:
         figures["given_weights"] = _score_weights(items, coordinator, *weights)
         if args.no_refit:
             figures["side_by_side"] = _side_by_side_fixed(cfg, items, coordinator, figures["given_weights"])
+            latency = _latency(embedder, addressee, weights[1], cases, args.latency_turns)
+            if latency:
+                figures["given_weights"]["decide_latency_two_robots"] = latency
+                print(f"  decide latency, two robots, {weights[0]}: {latency}", file=sys.stderr)
     figures["seconds"] = round(time.perf_counter() - start, 1)
     text = json.dumps(figures, indent=2)
     print(text)
@@ -270,13 +274,8 @@ def _headline(rep: dict) -> dict[str, float]:
 def _side_by_side(args, cfg, items, coordinator, pred, embedder, addressee, cases, grid) -> dict:
     """The trained model alone, the coordinator with it and without it (both refitted out of fold), and
     the shipped weights file as it is; the single-feature check; outcome counts; decide() latency."""
-    from m2hri_edge.coordination.addressee_eval import (
-        decide_latency,
-        model_alone,
-        outcome_counts,
-        single_feature_check,
-    )
-    from m2hri_edge.coordination.evaluation import cross_validate, make_coordinator, report
+    from m2hri_edge.coordination.addressee_eval import model_alone, outcome_counts, single_feature_check
+    from m2hri_edge.coordination.evaluation import cross_validate, report
     from m2hri_edge.coordination.scoring import ScoreModel
     from m2hri_edge.session import resolve_path
 
@@ -293,18 +292,30 @@ def _side_by_side(args, cfg, items, coordinator, pred, embedder, addressee, case
         out["model_alone"] = model_alone(items)
     out["single_feature_check"] = single_feature_check(items, pred)
     out["outcomes"] = outcome_counts(items, pred)
-    two_way = [c for c in cases if c.task == "two_way"]
-    if two_way and args.latency_turns > 0:
-        from m2hri_edge.coordination.addressee_model import AddresseeModel
-        from m2hri_edge.coordination.scoring import SimilarityCache
-
-        def fresh():
-            model = AddresseeModel(addressee.base, addressee.adapter) if addressee is not None else None
-            if model is not None:
-                model.scores("warm up", {"a": ["load the encoder"]})
-            return make_coordinator(SimilarityCache(embedder), model=shipped, addressee=model)
-
-        out["decide_latency_two_robots"] = decide_latency(fresh, two_way, args.latency_turns)
+    latency = _latency(embedder, addressee, shipped, cases, args.latency_turns)
+    if latency:
+        out["decide_latency_two_robots"] = latency
     for name, section in out.items():
         print(f"  {name}: {section}", file=sys.stderr)
     return out
+
+
+def _latency(embedder, addressee, model: ScoreModel, cases, turns: int) -> dict:
+    """decide() on the first ``turns`` two-way turns with ``model``, each encoder fresh (see decide_latency);
+    {} when there are none to time."""
+    from m2hri_edge.coordination.addressee_eval import decide_latency
+    from m2hri_edge.coordination.addressee_model import AddresseeModel
+    from m2hri_edge.coordination.evaluation import make_coordinator
+    from m2hri_edge.coordination.scoring import SimilarityCache
+
+    two_way = [c for c in cases if c.task == "two_way"]
+    if not two_way or turns <= 0:
+        return {}
+
+    def fresh():
+        trained = AddresseeModel(addressee.base, addressee.adapter) if addressee is not None else None
+        if trained is not None:
+            trained.scores("warm up", {"a": ["load the encoder"]})
+        return make_coordinator(SimilarityCache(embedder), model=model, addressee=trained)
+
+    return decide_latency(fresh, two_way, turns)
