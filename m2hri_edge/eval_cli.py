@@ -162,14 +162,14 @@ def _weights_to_score(args: argparse.Namespace, cfg: AppConfig) -> tuple[str, Sc
 def _score_weights(items: list[Item], coordinator: Coordinator, file: str, model: ScoreModel) -> dict:
     """The weights decide every turn as they are (nothing fitted): the full report, its headline and the
     check that the combination is not worse than its best single feature on each set."""
-    from m2hri_edge.coordination.addressee_eval import single_feature_check
+    from m2hri_edge.coordination.addressee_eval import outcome_counts, single_feature_check
     from m2hri_edge.coordination.evaluation import cross_validate, report
 
     pred = cross_validate(items, coordinator, fixed=model)
     figures = report(items, pred)
     section = {"file": file, "refit": False, "tau": model.tau, "uses_addressee_model": model.uses_addressee,
                "headline": _headline(figures), "single_feature_check": single_feature_check(items, pred),
-               **figures}
+               "outcomes": outcome_counts(items, pred), **figures}
     if model.uses_addressee and coordinator.addressee is None:
         print(f"warning: {file} weighs the addressee model's features, but none is loaded "
               "(--addressee-model ''): they read 0", file=sys.stderr)

@@ -208,6 +208,9 @@ def test_no_refit_puts_the_given_weights_beside_the_shipped_ones_and_checks_sing
         k: v for k, v in side["shipped"].items() if k != "file"}  # each file decided its own turns
     assert set(side["check"]) == {"two_way", "irc", "hospital"}
     assert figures["given_weights"]["decide_latency_two_robots"]["turns"] == 3  # --latency-turns 3
+    shares = figures["given_weights"]["outcomes"]["two_way"]
+    assert shares["n"] == 12 and sum(v for k, v in shares.items() if k in ("answer", "wait", "unclear", "to_group",
+                                                                          "silent")) == pytest.approx(1.0)
     for task, check in side["check"].items():
         assert isinstance(check["ok"], bool) and check["best_single_feature"], task
     err = capsys.readouterr().err
