@@ -55,6 +55,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
                        help="trained addressee model (manifest name or file; default: config's; '' = none)")
     coord.add_argument("--limit", type=int, default=None, help="validation items per file (quick run)")
     coord.add_argument("--l2", type=float, default=1.0, help="L2 penalty of the address fit")
+    coord.add_argument("--two-way-vocatives", choices=("keep", "strip"), default="keep",
+                       help="strip: remove each two-way line's opening 'name:', as in the two-way eval set")
     coord.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
     coord.set_defaults(func=_coordinator)
     parser.set_defaults(func=help_handler(parser))
@@ -139,7 +141,8 @@ def _coordinator(args: argparse.Namespace) -> int:
         return 2
     try:
         setup = coordinator_fit.prepare(args.config, args.base_weights, args.addressee_model)
-        cases = coordinator_fit.load_validation_cases(args.data, limit=args.limit)
+        cases = coordinator_fit.load_validation_cases(args.data, limit=args.limit,
+                                                      two_way_vocatives=args.two_way_vocatives == "keep")
     except ValueError as exc:  # a bad config, data or weights file, or model: the message names it
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -12,7 +12,8 @@ figure is in sample and in its better direction, so the check errs against the c
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import re
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -41,10 +42,34 @@ FOLDS = 5
 CHECK_SETS = ("two_way", "irc_implicit")
 
 
-def load_validation_cases(folder: Path, *, share: float = 0.1, limit: int | None = None) -> list[Case]:
+def strip_leading_names(text: str, names: Iterable[str]) -> str:
+    """``text`` without the ``name:`` / ``name,`` vocatives it opens with (names of the window's speakers)."""
+    alternatives = "|".join(re.escape(n) for n in sorted({n for n in names if n}, key=len, reverse=True))
+    if not alternatives:
+        return text
+    out = re.sub(rf"^\s*(?:(?:{alternatives})\s*[:,]\s*)+", "", text, flags=re.I)
+    return out or text
+
+
+def _without_vocatives(row: dict[str, Any]) -> dict[str, Any]:
+    """The item with every line's opening vocative removed, as the two-way evaluation set was built."""
+    names = (
+        {str(c.get("speaker", "")) for c in row["context"]}
+        | {str(row["speaker"])}
+        | set(map(str, row["candidates"]))
+    )
+    context = [{**c, "text": strip_leading_names(str(c["text"]), names)} for c in row["context"]]
+    return {**row, "context": context, "text": strip_leading_names(str(row["text"]), names)}
+
+
+def load_validation_cases(
+    folder: Path, *, share: float = 0.1, limit: int | None = None, two_way_vocatives: bool = True
+) -> list[Case]:
     """The items of the training folder's validation days (both files), as the coordinator sees them.
 
-    ``limit`` caps each file, taken from the start of its validation items.
+    ``limit`` caps each file, taken from the start of its validation items. ``two_way_vocatives`` False
+    removes the opening ``name:`` of every line of the two-way items: the two-way evaluation set (Ouchi &
+    Tsuboi's Ubuntu corpus) has them removed, so a fit on lines that keep them leans on names it never sees.
 
     Raises:
         DataError: the folder or a file is missing, or an item is malformed (named with its file and line).
@@ -61,9 +86,11 @@ def load_validation_cases(folder: Path, *, share: float = 0.1, limit: int | None
         ][:limit]
         for n, row in rows:
             try:
+                if task == "two_way" and not two_way_vocatives:
+                    row = _without_vocatives(row)
                 case = _addressee_case(task, row, f"{path}: line {n}")
-            except DataFileError as exc:
-                raise DataError(str(exc)) from None
+            except (DataFileError, KeyError, TypeError, AttributeError) as exc:
+                raise DataError(f"{path}: line {n}: not an addressee item ({exc})") from None
             cases.append(replace(case, group=str(row.get("id", "")).split(":")[0]))
     if not cases:
         raise DataError(f"{folder}: no validation-day items in {', '.join(TRAIN_FILES)}")

@@ -14,7 +14,7 @@ import pytest
 
 from m2hri_edge.cli import main
 from m2hri_edge.coordination.addressee_data import is_validation
-from m2hri_edge.coordination.coordinator_fit import load_validation_cases
+from m2hri_edge.coordination.coordinator_fit import load_validation_cases, strip_leading_names
 from m2hri_edge.coordination.scoring import ScoreModel
 
 from .conftest import REPO
@@ -122,3 +122,32 @@ def test_bad_arguments_are_one_clear_line_and_exit_2(tmp_path, config, capsys, a
     err = capsys.readouterr().err
     assert message in err and "Traceback" not in err
     assert not (tmp_path / "w.toml").exists()
+
+
+def test_two_way_lines_can_lose_their_opening_vocatives_as_in_the_two_way_eval_set(tmp_path: Path) -> None:
+    folder = _folder(tmp_path / "train")
+    kept = load_validation_cases(folder)
+    stripped = load_validation_cases(folder, two_way_vocatives=False)
+    assert [c.context for c in kept if c.task == "irc"] == [c.context for c in stripped if c.task == "irc"]
+    assert strip_leading_names("Bob, alice: try the kernel", ["alice", "bob"]) == "try the kernel"
+    assert strip_leading_names("ask alice: she knows", ["alice"]) == "ask alice: she knows"  # not opening
+    assert strip_leading_names("alice:", ["alice"]) == "alice:"  # nothing else left: kept
+
+
+def test_vocatives_in_two_way_lines_are_removed_from_the_context_and_the_reply(tmp_path: Path) -> None:
+    root = tmp_path / "train"
+    root.mkdir()
+    row = {
+        "id": "day7:1",
+        "context": [{"speaker": "alice", "text": "bob: my wifi broke"}],
+        "speaker": "bob",
+        "text": "alice, reload the driver",
+        "candidates": ["alice", "carol"],
+        "addressee": "alice",
+    }
+    for name in ("addressee_irc_train.jsonl.gz", "addressee_2way_train.jsonl.gz"):
+        with gzip.open(root / name, "wt", encoding="utf-8") as fh:
+            fh.write(json.dumps(row) + "\n")
+    irc, two_way = load_validation_cases(root, two_way_vocatives=False)
+    assert irc.context == (("alice", "bob: my wifi broke"),) and irc.text == "alice, reload the driver"
+    assert two_way.context == (("alice", "my wifi broke"),) and two_way.text == "reload the driver"
