@@ -84,7 +84,10 @@ class OperatorOverride:
             return decision
         chosen = ", ".join(decision.selected) or "nobody"
         note = f"operator override; the coordinator chose {chosen} ({decision.rule})"
-        return dataclasses.replace(decision, selected=choice, rule="operator", error=note)
+        # the operator's pick is the whole outcome: no robot waits or checks beside it
+        return dataclasses.replace(decision, selected=choice, rule="operator", error=note,
+                                   outcome="answer" if choice else "silent", standby=(),
+                                   outcome_reason="operator override")
 
     def close(self) -> None:
         self.inner.close()

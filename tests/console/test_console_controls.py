@@ -158,3 +158,28 @@ def test_forget_through_the_console_redacts_its_own_live_transcript_and_the_fini
     record = rt.records("operator")[-1]
     assert record["control"] == "forget_participant" and record["user"] == "[forgotten]"
     assert record["transcripts_redacted"] == 1 and record["transcript_lines"] > 0 and record["left"] == []
+
+
+def test_the_operators_pick_replaces_the_outcome_so_no_robot_waits_or_looks_beside_it():
+    from m2hri_edge.console.operator import OperatorOverride
+    from m2hri_edge.coordination import outcomes
+    from m2hri_edge.types import Decision
+
+    class Waiting:
+        tau = 0.5
+
+        def decide(self, turn, text, candidates, memory):
+            return Decision(turn, ("Nova",), (), "model", 0.5, 0.0, outcome="wait", standby=("Orion",),
+                            outcome_reason="Orion r=0.70 >= 0.60 x 0.90: it waits")
+
+        def close(self):
+            pass
+
+    override = OperatorOverride(Waiting())
+    override.set(("Orion",))
+    picked = override.decide(1, "what now?", [], None)
+    assert (picked.selected, picked.outcome, picked.standby) == (("Orion",), "answer", ())
+    assert outcomes.after_answers(picked, True, {"Orion": False}) is None  # nobody stands in for the pick
+    override.set(())
+    assert override.decide(2, "what now?", [], None).outcome == "silent"
+    assert override.decide(3, "what now?", [], None).outcome == "wait"  # the pick was for one turn

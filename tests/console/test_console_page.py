@@ -105,6 +105,30 @@ def test_turns_and_coordinator_scores_appear_as_the_session_runs(make_runtime, b
     assert rt.operator.override.choice is None  # the override was for that one turn
 
 
+def test_an_unclear_turn_shows_the_look_and_its_reason(make_runtime, browser):
+    from m2hri_edge.coordination.scoring import ScoreModel
+
+    rt = make_runtime()
+    rt.session.cfg = rt.session.cfg.with_overrides(coordinator={"outcomes": True})
+    coordinator = rt.session.coordinator.inner  # the real Coordinator behind the operator's override
+    coordinator.cfg = rt.session.cfg.coordinator
+    # a respond probability of 0.45 against tau 0.5: within unclear_margin
+    coordinator.model = ScoreModel({}, -0.2, {"volunteer": 0.15}, 0.5)
+    _open(browser, rt)
+    _type(browser, "user-text", "hm, I wonder")
+    _click(browser, "user-send")
+    shown = wait_until(lambda: _by_css(browser, '.turn[data-turn="1"] .scores .outcome'), what="the outcome")
+    [step] = wait_until(lambda: rt.records("outcome"), what="the outcome record")
+    assert step["step"] == "look" and step["reason"] in shown[0].text and "looks at the user" in shown[0].text
+    wait_until(lambda: any("looks at the user" in e.text for e in _by_css(browser, "#transcript .line")),
+               what="the outcome in the transcript")
+    looked = wait_until(
+        lambda: [r for r in rt.records("execution") if r["result"]["action"]["name"] == "head"],
+        what="the look to run on the twin",
+    )
+    assert looked[0]["agent"] == step["agent"] and not rt.records("policy")  # nobody spoke
+
+
 def test_emergency_stop_halts_the_twin_robots(make_runtime, browser):
     rt = make_runtime(twin_time_scale=1.0)  # nao_client's twins move in real time, so a stop lands mid-motion
     world = rt.nao_world()
