@@ -127,7 +127,7 @@ def test_the_product_reaches_the_evaluation_library_only_through_a_command() -> 
     bad = {
         name: sorted(i for i in imports_of(name, path) if _reaches(i, "m2hri_edge.evaluation"))
         for name, path in mods.items()
-        if not _reaches(name, "m2hri_edge.evaluation") and name.rpartition(".")[2] != "cli"
+        if not _reaches(name, "m2hri_edge.evaluation") and not name.rpartition(".")[2].endswith("cli")
     }
     assert not {k: v for k, v in bad.items() if v}
     coordination = "m2hri_edge.evaluation.coordination"

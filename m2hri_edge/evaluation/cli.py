@@ -1,4 +1,4 @@
-"""``m2hri eval ...``: measurements on external data; each area module of the library adds its subcommand."""
+"""``m2hri eval ...``: measurements on external data. Each stage adds its own subcommand."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from m2hri_edge.datafiles import DataFileError, add_file_options, choose_inputs
+from m2hri_edge.evaluation.coordination import PRIORS as _PRIORS
 
 if TYPE_CHECKING:
     from m2hri_edge.config import AppConfig
@@ -21,11 +22,6 @@ if TYPE_CHECKING:
     from m2hri_edge.evaluation.coordination import Item
 
 from m2hri_edge.cli import help_handler
-
-# priors for cues the dev data does not contain (nobody in it faces a robot or has a personality),
-# and for names, whose dev-data signal is an artefact (see evaluation.coordination.NOT_FITTED)
-_PRIORS = {"facing": 1.0, "volunteer": 0.5, "named": 2.0, "other_named": -2.0}
-
 
 _COORDINATION_FILES = (
     (
@@ -55,8 +51,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "coordination",
         help="fit and measure the coordinator on addressee / hospital data",
         description="Scores the coordinator on up to three sets: two-way addressee items, IRC reply links "
-        "and "
-        "hospital dialogues. Give the folder with the standard names (--data), files of any name "
+        "and hospital dialogues. Give the folder with the standard names (--data), files of any name "
         "(--two-way, --irc, --hospital; each overrides --data's), or both; a set not given is "
         "skipped. By default the weights are refitted out of fold (5 folds by dialogue); --weights "
         "FILE also scores that weights file as it is, and --no-refit scores only the weights "
@@ -186,6 +181,12 @@ def _coordination(args: argparse.Namespace) -> int:
         figures |= _refit(args, cfg, items, coordinator, embedder, addressee, cases, paths)
     if weights is not None:
         figures["given_weights"] = _score_weights(items, coordinator, *weights)
+        if args.no_refit:
+            figures["side_by_side"] = _side_by_side_fixed(cfg, items, coordinator, figures["given_weights"])
+            latency = _latency(embedder, addressee, weights[1], cases, args.latency_turns)
+            if latency:
+                figures["given_weights"]["decide_latency_two_robots"] = latency
+                print(f"  decide latency, two robots, {weights[0]}: {latency}", file=sys.stderr)
     figures["seconds"] = round(time.perf_counter() - start, 1)
     text = json.dumps(figures, indent=2)
     print(text)
@@ -216,16 +217,21 @@ def _weights_to_score(args: argparse.Namespace, cfg: AppConfig) -> tuple[str, Sc
 
 
 def _score_weights(items: list[Item], coordinator: Coordinator, file: str, model: ScoreModel) -> dict:
-    """The weights decide every turn as they are (nothing fitted): the full report and its headline."""
+    """The weights decide every turn as they are (nothing fitted): the full report, its headline and the
+    check that the combination is not worse than its best single feature on each set."""
+    from m2hri_edge.evaluation.addressee import outcome_counts, single_feature_check
     from m2hri_edge.evaluation.coordination import cross_validate, report
 
-    figures = report(items, cross_validate(items, coordinator, fixed=model))
+    pred = cross_validate(items, coordinator, fixed=model)
+    figures = report(items, pred)
     section = {
         "file": file,
         "refit": False,
         "tau": model.tau,
         "uses_addressee_model": model.uses_addressee,
         "headline": _headline(figures),
+        "single_feature_check": single_feature_check(items, pred),
+        "outcomes": outcome_counts(items, pred),
         **figures,
     }
     if model.uses_addressee and coordinator.addressee is None:
@@ -236,6 +242,46 @@ def _score_weights(items: list[Item], coordinator: Coordinator, file: str, model
         )
     print(f"  given weights {file} (as they are, no refit): {section['headline']}", file=sys.stderr)
     return section
+
+
+def _side_by_side_fixed(cfg: AppConfig, items: list[Item], coordinator: Coordinator, given: dict) -> dict:
+    """--no-refit: the trained model alone, the given weights and the config's weights file, nothing
+    fitted."""
+    from m2hri_edge.config import resolve_path
+    from m2hri_edge.coordination.scoring import ScoreModel
+    from m2hri_edge.evaluation.addressee import model_alone
+
+    shipped_file = resolve_path(cfg, str(cfg.coordinator.weights_file))
+    out: dict = {
+        "model_alone": model_alone(items) if coordinator.addressee is not None else {},
+        "given": {"file": given["file"], **given["headline"]},
+    }
+    if Path(given["file"]).resolve() != shipped_file.resolve():
+        shipped = ScoreModel.load(shipped_file)
+        print(f"  also scoring the config's weights file {shipped_file}", file=sys.stderr)
+        out["shipped"] = {
+            "file": str(shipped_file),
+            **_score_weights(items, coordinator, str(shipped_file), shipped)["headline"],
+        }
+    check = given["single_feature_check"]
+    out["check"] = {task: check[task] for task in ("two_way", "irc", "hospital") if task in check}
+    for name in ("model_alone", "given", "shipped"):
+        if name in out:
+            print(f"  {name}: {out[name]}", file=sys.stderr)
+    for task, c in out["check"].items():
+        if task == "hospital":
+            line = (
+                f"silence F1 {c['combination_silence_f1']:.4f} vs {c['best_single_silence_f1']:.4f} "
+                f"({c['best_single_feature']})"
+            )
+        else:
+            line = (
+                f"top score {c['combination_top_score']:.4f} vs {c['best_single']:.4f} "
+                f"({c['best_single_feature']})"
+            )
+        verdict = "ok" if c["ok"] else "WORSE than its best single feature"
+        print(f"  check combination >= best single feature, {task}: {line}: {verdict}", file=sys.stderr)
+    return out
 
 
 def _refit(args, cfg, items, coordinator, embedder, addressee, cases, paths) -> dict:
@@ -322,13 +368,8 @@ def _side_by_side(args, cfg, items, coordinator, pred, embedder, addressee, case
     """The trained model alone, the coordinator with it and without it (both refitted out of fold), and
     the shipped weights file as it is; the single-feature check; outcome counts; decide() latency."""
     from m2hri_edge.coordination.scoring import ScoreModel
-    from m2hri_edge.evaluation.addressee import (
-        decide_latency,
-        model_alone,
-        outcome_counts,
-        single_feature_check,
-    )
-    from m2hri_edge.evaluation.coordination import cross_validate, make_coordinator, report
+    from m2hri_edge.evaluation.addressee import model_alone, outcome_counts, single_feature_check
+    from m2hri_edge.evaluation.coordination import cross_validate, report
     from m2hri_edge.session import resolve_path
 
     out: dict = {"with_model_out_of_fold": _headline(report(items, pred))}
@@ -347,18 +388,30 @@ def _side_by_side(args, cfg, items, coordinator, pred, embedder, addressee, case
         out["model_alone"] = model_alone(items)
     out["single_feature_check"] = single_feature_check(items, pred)
     out["outcomes"] = outcome_counts(items, pred)
-    two_way = [c for c in cases if c.task == "two_way"]
-    if two_way and args.latency_turns > 0:
-        from m2hri_edge.coordination.addressee_model import AddresseeModel
-        from m2hri_edge.coordination.scoring import SimilarityCache
-
-        def fresh():
-            model = AddresseeModel(addressee.base, addressee.adapter) if addressee is not None else None
-            if model is not None:
-                model.scores("warm up", {"a": ["load the encoder"]})
-            return make_coordinator(SimilarityCache(embedder), model=shipped, addressee=model)
-
-        out["decide_latency_two_robots"] = decide_latency(fresh, two_way, args.latency_turns)
+    latency = _latency(embedder, addressee, shipped, cases, args.latency_turns)
+    if latency:
+        out["decide_latency_two_robots"] = latency
     for name, section in out.items():
         print(f"  {name}: {section}", file=sys.stderr)
     return out
+
+
+def _latency(embedder, addressee, model: ScoreModel, cases, turns: int) -> dict:
+    """decide() on the first ``turns`` two-way turns with ``model``, each encoder fresh (see decide_latency);
+    {} when there are none to time."""
+    from m2hri_edge.coordination.addressee_model import AddresseeModel
+    from m2hri_edge.coordination.scoring import SimilarityCache
+    from m2hri_edge.evaluation.addressee import decide_latency
+    from m2hri_edge.evaluation.coordination import make_coordinator
+
+    two_way = [c for c in cases if c.task == "two_way"]
+    if not two_way or turns <= 0:
+        return {}
+
+    def fresh():
+        trained = AddresseeModel(addressee.base, addressee.adapter) if addressee is not None else None
+        if trained is not None:
+            trained.scores("warm up", {"a": ["load the encoder"]})
+        return make_coordinator(SimilarityCache(embedder), model=model, addressee=trained)
+
+    return decide_latency(fresh, two_way, turns)
