@@ -13,7 +13,7 @@ from m2hri_edge.personality import Behaviour, character_violations, scrub
 from m2hri_edge.planning.actions import MOTION_ACTIONS, ActionLibrary
 from m2hri_edge.planning.requests import gives_user, without_user_part
 from m2hri_edge.planning.retries import Retry, describe_retry
-from m2hri_edge.planning.speech import drop_echoed_sentences, is_echo, repaired, uses_memory
+from m2hri_edge.planning.speech import drop_echoed_sentences, is_echo, repaired, speaks_of_itself, uses_memory
 from m2hri_edge.planning.stream import Piece
 from m2hri_edge.types import Action
 
@@ -31,8 +31,9 @@ class StreamChecks:
     def __init__(self, library: ActionLibrary, behaviour: Behaviour, max_chars: int, previous: Sequence[str],
                  dispatch: Dispatch, allows: Callable[[Retry], bool], user: str = "",
                  memory_keys: frozenset[str] = frozenset(), stated: Sequence[str] = (),
-                 said_before: Sequence[str] = (), placed: tuple[Action, ...] = ()) -> None:
+                 said_before: Sequence[str] = (), placed: tuple[Action, ...] = (), name: str = "") -> None:
         self.library = library
+        self.name = name  # the robot's own name, which it must not speak of itself by
         self.placed = placed  # the requested actions, dispatched before the model wrote anything
         self.said_before = said_before  # PlanRequest.said_before
         self.stated = stated  # the user's recalled statements: how their memory words are spelt
@@ -81,11 +82,11 @@ class StreamChecks:
                 # retried at once: left to the end of the reply, a later gesture would go out alone
                 return self._fail("character", ["echo"]) if not self._said else None
             said = str(kept.params["text"])
-            broken = character_violations(said) + gives_user(said, self.placed)
+            broken = character_violations(said) + gives_user(said, self.placed) + speaks_of_itself(said, self.name)
             if broken and (retry := self._fail("character", broken)) is not None:
                 return retry
             # scrub removes the sentences that break character and holds the word budget
-            text = scrub(without_user_part(said, self.placed), self._words_left,
+            text = scrub(without_user_part(said, self.placed, self.name), self._words_left,
                          cut_long=not self._said) if self._words_left > 0 else ""
             text = repaired(text, self.stated, self.memory_keys, self.previous[0])
             if not text or is_echo(text, self._said):
@@ -122,12 +123,12 @@ def cap_motions(actions: tuple[Action, ...], limit: int) -> tuple[tuple[Action, 
     return tuple(kept), max(0, motions - limit)
 
 
-def without_users_part(action: Action, requested: Sequence[Action]) -> Action | None:
-    """A speak action without its sentences that give the user the requested actions (None when nothing is
-    left); any other action as it is."""
+def without_users_part(action: Action, requested: Sequence[Action], name: str = "") -> Action | None:
+    """A speak action without its sentences that give the user the requested actions or speak of the robot
+    ``name`` by its name (None when nothing is left); any other action as it is."""
     if action.name != "speak":
         return action
-    text = without_user_part(str(action.params["text"]), requested)
+    text = without_user_part(str(action.params["text"]), requested, name)
     return Action("speak", {"text": text}) if text else None
 
 

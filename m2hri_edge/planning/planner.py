@@ -41,6 +41,7 @@ from m2hri_edge.planning.speech import (
     memory_focus,
     memory_words,
     respelt,
+    speaks_of_itself,
     spoken_lines,
     uses_memory,
 )
@@ -418,13 +419,13 @@ class Planner:
                                       request.said_before) for a in cut if a is not None)
         parsed = tuple(respelt(a, request.stated, turn.keys, request.observation.text) for a in kept if a is not None)
         speech = " ".join(str(a.params["text"]) for a in parsed if a.name == "speak")
-        broken = character_violations(speech) + gives_user(speech, placed)
+        broken = character_violations(speech) + gives_user(speech, placed) + speaks_of_itself(speech, turn.name)
         if not speech and echoed(text):
             broken.append("echo")
         if broken and allows(Retry("character", broken)):
             return _Attempt(placed, text, notes, Retry("character", broken))
-        if "user_part" in broken:
-            parsed = tuple(mended for a in parsed if (mended := without_users_part(a, placed)) is not None)
+        if {"user_part", "own_name"} & set(broken):
+            parsed = tuple(m for a in parsed if (m := without_users_part(a, placed, turn.name)) is not None)
         actions = (*placed, *limit_speech(parsed, turn.behaviour.max_words))
         if broken:
             notes.append("out of character after regeneration, sentences removed: " + ", ".join(broken))
@@ -482,7 +483,7 @@ class Planner:
         request = turn.request
         checks = StreamChecks(self.library, turn.behaviour, turn.max_chars, turn.previous, dispatch, allows,
                               user=turn.user, memory_keys=turn.keys, stated=request.stated,
-                              said_before=request.said_before, placed=request.requested)
+                              said_before=request.said_before, placed=request.requested, name=turn.name)
         # with the memory check on, the first speech is held until it is whole: it is what gets checked
         parser = PolicyStream(split_speech=not turn.keys, max_chars=turn.max_chars)
         retry: Retry | None = None

@@ -24,6 +24,7 @@ _HINTS = {
     "garbled": "letters from other alphabets",
     "echo": "repeating what was just said (answer it instead)",
     "user_part": "speaking as if the user were doing what you are doing (you are the one doing it)",
+    "own_name": "speaking of yourself by name (say I)",
 }
 _REMIND_AT_MOST = 4  # statements named when the planner asks again (worth_naming)
 

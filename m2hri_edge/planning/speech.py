@@ -28,6 +28,14 @@ def action_without_cut_sentence(action: Action, max_chars: int) -> Action | None
     return Action("speak", {"text": text}) if text else None
 
 
+def speaks_of_itself(speech: str, name: str) -> list[str]:
+    """["own_name"] when a sentence of ``speech`` has the robot's own ``name`` as its subject ("Orion cheers
+    for our team!"): a robot speaks of itself as "I"."""
+    if name and re.search(rf"(?:^|[.!?]\s+)\W*{re.escape(name)}\s+(?:is|was|has|can|will|[a-z]+s)\b", speech):
+        return ["own_name"]
+    return []
+
+
 def claims_name(sentence: str, name: str) -> bool:
     """True when ``sentence`` introduces the speaker as ``name`` ("I'm Priya.")."""
     return bool(name) and introduction(name).search(sentence) is not None

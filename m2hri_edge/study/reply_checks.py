@@ -323,7 +323,7 @@ def _calls_itself(line: RobotLine) -> bool:
     if re.search(
         rf"^\W*{me}\s*[,:!]|\b(?:hello|hi|hey|thanks|thank "
         rf"you|bye|morning|evening|well|oh|yes|no),?\s+{me}\b|"
-        rf",\s*{me}\s*[.!?]|^\W*{me}\s+{_SELF_VERBS}\b",
+        rf",\s*{me}\s*[.!?]|(?:^|[.!?]\s+)\W*{me}\s+(?:{_SELF_VERBS}|[a-z]+s)\b",
         line.speech,
         re.IGNORECASE,
     ):

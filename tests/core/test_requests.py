@@ -236,3 +236,27 @@ def test_a_session_performs_what_the_named_robot_was_asked(library):
         assert not any(agent == "Nova" for agent, _, _ in done)
     finally:
         s.close()
+
+
+@pytest.mark.parametrize(("speech", "found"), [
+    ("Orion cheers for our teams!", ["own_name"]),
+    ("Yes! Orion is ready.", ["own_name"]),
+    ("I cheer for our team!", []),
+    ("Orion, you cheer too!", []),  # a vocative to the other robot is not the speaker's name here
+    ("Nova cheers with me.", []),  # the other robot
+])
+def test_a_robot_speaking_of_itself_by_name_is_found(speech, found):
+    from m2hri_edge.planning.speech import speaks_of_itself
+
+    assert speaks_of_itself(speech, "Orion") == found
+
+
+@pytest.mark.parametrize("streamed", [False, True])
+def test_a_reply_that_speaks_of_the_robot_by_its_name_is_planned_again(library, streamed):
+    cheer = Action("gesture", {"name": "cheer"})
+    chat = ReplayChat([policy(say("Orion cheers for our teams!")), policy(say("Go, team!"))])
+    planner = Planner(chat, library, PlannerConfig(), n_ctx=2048, max_tokens=200)
+    kwargs = {"dispatch": lambda action: None} if streamed else {}
+    p = planner.plan("Orion", ORION, plan_request("Orion, cheer for our team!", [cheer]), **kwargs)
+    assert p.actions[0] == cheer and p.speech == "Go, team!"
+    assert "speaking of yourself by name" in chat.calls[1]["messages"][-1].content

@@ -255,3 +255,13 @@ def test_a_robot_that_gives_the_user_the_requested_action_is_found(speech, asked
     from m2hri_edge.study.reply_requests import _requested_keys, gives_user_the_action
 
     assert gives_user_the_action(speech, _requested_keys(asked), ["greta"]) == gives
+
+
+def test_a_robot_naming_itself_as_the_subject_is_a_non_sequitur():
+    from m2hri_edge.study.dialogue import RobotLine
+    from m2hri_edge.study.reply_checks import _calls_itself
+
+    assert _calls_itself(RobotLine("f", 1, 3, "Orion", "Orion cheers for our teams!"))
+    assert _calls_itself(RobotLine("f", 1, 3, "Orion", "Well. Orion thinks so."))
+    assert not _calls_itself(RobotLine("f", 1, 3, "Orion", "Nova cheers for our team!"))
+    assert not _calls_itself(RobotLine("f", 1, 3, "Orion", "I'm Orion's friend's friend."))
