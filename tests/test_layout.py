@@ -228,12 +228,8 @@ def test_the_finder_refuses_m2hri_edge() -> None:
 PRODUCT = ("m2hri_edge", "twin", "nao_client", "m2hri_wire")
 MAX_FILE_LINES = 600
 MAX_FUNCTION_LINES = 80
-# being split by other work right now; each leaves this list when its split lands
-SIZE_ALLOWED = {
-    "m2hri_edge/coordination/addressee_train.py",
-    "m2hri_edge/evaluation/coordination.py",
-    "m2hri_edge/evaluation/cli.py",
-}
+# a file over the limits may stand here only while its split is under way (none now)
+SIZE_ALLOWED: set[str] = set()
 
 
 def oversized(source: str, path: str) -> list[str]:

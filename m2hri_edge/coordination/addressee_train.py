@@ -267,26 +267,7 @@ def train(train_set: Sequence[Example], val_set: Sequence[Example], base: Path, 
     ckpt = out / "checkpoint.pt"
     plan = [batches(train_set, cfg, e) for e in range(cfg.epochs)]
     total = sum(len(p) for p in plan)
-    state: dict[str, Any] = {
-        "step": 0,
-        "config": asdict(cfg),
-        "validation": [],
-        "seconds": 0.0,
-        "losses": [],
-        "planned": total,
-    }
-    if ckpt.is_file():
-        saved = torch.load(ckpt, weights_only=False)
-        if saved["state"]["config"] != asdict(cfg):
-            raise ValueError(f"{ckpt} was written with other settings {saved['state']['config']}; "
-                             f"use another --out or the same settings")
-        encoder.load_state_dict(saved["params"], strict=False)
-        opt.load_state_dict(saved["optimizer"])
-        state = saved["state"]
-        print(f"resuming at step {state['step']}/{total}", file=sys.stderr)
-    else:
-        state["validation"].append({"step": 0, **evaluate(encoder, val_set)})
-        print(f"validation before training: {state['validation'][-1]}", file=sys.stderr)
+    state = _resumed(ckpt, encoder, opt, cfg, total, val_set)
     started, first, last_save = time.perf_counter(), state["step"], time.perf_counter()
     encoder.train()
     step = 0
@@ -297,19 +278,9 @@ def train(train_set: Sequence[Example], val_set: Sequence[Example], base: Path, 
                 continue
             if end_at is not None and step > end_at:
                 break
-            batch = [train_set[i] for i in idx]
-            texts = _texts(batch)
-            vec = dict(zip(texts, encoder.embed(texts), strict=True))
-            loss = torch.stack([F.cross_entropy(example_logits(vec, ex)[None], torch.tensor([ex.target]))
-                                for ex in batch]).mean()
-            for group in opt.param_groups:
-                group["lr"] = _lr(cfg, step - 1, total)
-            opt.zero_grad()
-            loss.backward()  # type: ignore[no-untyped-call]  # untyped in torch's stubs
-            torch.nn.utils.clip_grad_norm_(encoder.trainable(), 1.0)
-            opt.step()
+            loss = _step(encoder, opt, [train_set[i] for i in idx], _lr(cfg, step - 1, total))
             state["step"] = step
-            state["losses"].append(round(loss.item(), 4))
+            state["losses"].append(round(loss, 4))
             if step % log_every == 0 or step == total:
                 _progress(step, total, float(np.mean(state["losses"][-log_every:])), started, first)
             if stop_after is not None and step >= stop_after:
@@ -334,6 +305,42 @@ def train(train_set: Sequence[Example], val_set: Sequence[Example], base: Path, 
     state["seconds"] += time.perf_counter() - last_save
     _save_checkpoint(ckpt, encoder, opt, state)
     return _export(encoder, out, cfg, state, base)
+
+
+def _resumed(ckpt: Path, encoder: Encoder, opt: torch.optim.Optimizer, cfg: TrainConfig, total: int,
+             val_set: Sequence[Example]) -> dict[str, Any]:
+    """The run's state: from ``ckpt`` (its parameters and optimizer loaded) when one was written with the
+    same settings, else a new one with the validation before training."""
+    state: dict[str, Any] = {"step": 0, "config": asdict(cfg), "validation": [], "seconds": 0.0, "losses": [],
+                             "planned": total}
+    if ckpt.is_file():
+        saved = torch.load(ckpt, weights_only=False)
+        if saved["state"]["config"] != asdict(cfg):
+            raise ValueError(f"{ckpt} was written with other settings {saved['state']['config']}; "
+                             f"use another --out or the same settings")
+        encoder.load_state_dict(saved["params"], strict=False)
+        opt.load_state_dict(saved["optimizer"])
+        state = saved["state"]
+        print(f"resuming at step {state['step']}/{total}", file=sys.stderr)
+    else:
+        state["validation"].append({"step": 0, **evaluate(encoder, val_set)})
+        print(f"validation before training: {state['validation'][-1]}", file=sys.stderr)
+    return state
+
+
+def _step(encoder: Encoder, opt: torch.optim.Optimizer, batch: Sequence[Example], lr: float) -> float:
+    """One optimizer step on ``batch`` at learning rate ``lr``; its mean loss."""
+    texts = _texts(batch)
+    vec = dict(zip(texts, encoder.embed(texts), strict=True))
+    loss = torch.stack([F.cross_entropy(example_logits(vec, ex)[None], torch.tensor([ex.target]))
+                        for ex in batch]).mean()
+    for group in opt.param_groups:
+        group["lr"] = lr
+    opt.zero_grad()
+    loss.backward()  # type: ignore[no-untyped-call]  # untyped in torch's stubs
+    torch.nn.utils.clip_grad_norm_(encoder.trainable(), 1.0)
+    opt.step()
+    return float(loss.item())
 
 
 def _export(
