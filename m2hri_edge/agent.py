@@ -17,7 +17,8 @@ from m2hri_edge.memory.records import MemoryHit, recalled_replies, user_statemen
 from m2hri_edge.personality import Behaviour, behaviour_of
 from m2hri_edge.perspective import asks_about_user
 from m2hri_edge.planning.actions import ActionLibrary
-from m2hri_edge.planning.planner import Dispatch, Planner, PlanRequest, Review
+from m2hri_edge.planning.checks import Dispatch
+from m2hri_edge.planning.planner import Planner, PlanRequest, Review
 from m2hri_edge.types import Action, Observation, Policy
 
 log = logging.getLogger(__name__)

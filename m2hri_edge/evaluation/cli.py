@@ -367,10 +367,10 @@ def _headline(rep: dict) -> dict[str, float]:
 def _side_by_side(args, cfg, items, coordinator, pred, embedder, addressee, cases, grid) -> dict:
     """The trained model alone, the coordinator with it and without it (both refitted out of fold), and
     the shipped weights file as it is; the single-feature check; outcome counts; decide() latency."""
+    from m2hri_edge.config import resolve_path
     from m2hri_edge.coordination.scoring import ScoreModel
     from m2hri_edge.evaluation.addressee import model_alone, outcome_counts, single_feature_check
     from m2hri_edge.evaluation.coordination import cross_validate, report
-    from m2hri_edge.session import resolve_path
 
     out: dict = {"with_model_out_of_fold": _headline(report(items, pred))}
     old = cross_validate(items, coordinator, priors=_PRIORS, drop=_DROP, grid=grid)

@@ -97,7 +97,7 @@ class _Turn:
     max_tokens: int
     max_chars: int
     max_actions: int
-    schema: dict
+    schema: dict[str, Any]
     recalled: Sequence[str]  # the statements a reply must use (Planner._recalled)
     keys: frozenset[str]  # their memory words (Planner.memory_keys)
     previous: list[str]  # what the reply may not echo: the user's words, the example reply, the context, the gloss
@@ -295,7 +295,7 @@ class Planner:
                             self.cfg.memory_focus_floor)
 
     def _prepare(self, name: str, personality: Personality, request: PlanRequest
-                 ) -> tuple[Behaviour, tuple[int, int, int], dict, list[Message]]:
+                 ) -> tuple[Behaviour, tuple[int, int, int], dict[str, Any], list[Message]]:
         """The personality's limits (max tokens, speech characters, actions), the schema and the prompt."""
         behaviour = behaviour_of(personality)
         max_tokens = self.token_budget(behaviour)
