@@ -94,13 +94,14 @@ def _addressee_case(task: str, row: dict, where: str) -> Case:
     try:
         candidates = tuple(map(str, row["candidates"]))
         context = tuple((str(c["speaker"]), str(c["text"])) for c in row["context"])
-        case = Case(task, "", str(row["speaker"]), str(row["text"]), candidates, context, (str(row["addressee"]),),
-                    bool(row.get("explicit", False)))
+        case = Case(task, "", str(row["speaker"]), str(row["text"]), candidates, context,
+                    (str(row["addressee"]),), bool(row.get("explicit", False)))
     except (KeyError, TypeError) as exc:
         raise DataFileError(f"{where}: item {row.get('id', '?')!r}: context turns need speaker and text "
                             f"({type(exc).__name__} {exc})") from None
     if case.targets[0] not in candidates:
-        raise DataFileError(f"{where}: addressee {case.targets[0]!r} is not among the candidates {list(candidates)}")
+        raise DataFileError(f"{where}: addressee {case.targets[0]!r} is not among the candidates "
+                            f"{list(candidates)}")
     if task == "two_way" and len(candidates) != 2:
         raise DataFileError(f"{where}: a two-way item has two candidates, this one {len(candidates)} "
                             "(an IRC reply-link file? give it with --irc)")
@@ -115,7 +116,8 @@ def _addressee_cases(task: str, path: Path, limit: int | None) -> list[Case]:
     if task == "two_way":
         # one long conversation: contiguous blocks keep neighbouring items (shared context) together
         return [replace(c, group=f"block{i * FOLDS // len(cases)}") for i, c in enumerate(cases)]
-    return [replace(c, group=str(row.get("id", "")).split(":")[0]) for c, (_, row) in zip(cases, rows, strict=True)]
+    return [replace(c, group=str(row.get("id", "")).split(":")[0])
+            for c, (_, row) in zip(cases, rows, strict=True)]
 
 
 def load_sets(paths: Mapping[str, Path], *, limit: int | None = None) -> list[Case]:
@@ -130,7 +132,8 @@ def load_sets(paths: Mapping[str, Path], *, limit: int | None = None) -> list[Ca
     for task in TASKS:
         if task in paths:
             path = Path(paths[task])
-            cases += _hospital_cases(path, limit) if task == "hospital" else _addressee_cases(task, path, limit)
+            cases += (_hospital_cases(path, limit) if task == "hospital"
+                      else _addressee_cases(task, path, limit))
     return cases
 
 
@@ -181,7 +184,8 @@ def _hospital_cases(path: Path, limit: int | None) -> list[Case]:
 
 def _inputs(case: Case) -> tuple[list[Candidate], WorkingMemory]:
     """The case as decide() takes it: robots observing the speaker, and the window so far."""
-    cands = [Candidate(a, (), Observation(a, len(case.context), case.speaker, case.text), 0.0) for a in case.agents]
+    cands = [Candidate(a, (), Observation(a, len(case.context), case.speaker, case.text), 0.0)
+             for a in case.agents]
     wm = WorkingMemory(k=len(case.context) + 1)
     for i, (speaker, text) in enumerate(case.context):
         wm.add(Utterance(speaker, text, i))
@@ -191,7 +195,8 @@ def _inputs(case: Case) -> tuple[list[Candidate], WorkingMemory]:
 def featurize(coordinator: Coordinator, case: Case, chat: ChatBackend | None = None) -> Item:
     """x_t and x_i exactly as decide() computes them (plus the model probe when ``chat`` is given)."""
     cands, wm = _inputs(case)
-    addressing = find_addressing(case.text, {a: (a,) for a in case.agents}, coordinator.cfg.name_match_threshold)
+    addressing = find_addressing(case.text, {a: (a,) for a in case.agents},
+                                 coordinator.cfg.name_match_threshold)
     turn_x, feats = coordinator.features(case.text, cands, wm, addressing)
     if chat is not None:
         try:
@@ -212,8 +217,8 @@ def make_coordinator(embedder: Embedder | SimilarityCache, model: ScoreModel | N
                      cfg: CoordinatorConfig | None = None) -> Coordinator:
     """A coordinator (default config, outcomes on) whose embeddings are cached across calls."""
     cache = embedder if isinstance(embedder, SimilarityCache) else SimilarityCache(embedder, capacity=200_000)
-    return Coordinator(cfg or CoordinatorConfig(outcomes=True), model or ScoreModel({}, 0.0, {}, 0.5), cache, chat,
-                       addressee=addressee)
+    return Coordinator(cfg or CoordinatorConfig(outcomes=True), model or ScoreModel({}, 0.0, {}, 0.5), cache,
+                       chat, addressee=addressee)
 
 
 def featurize_all(coordinator: Coordinator, cases: Sequence[Case], *, chat: ChatBackend | None = None,
@@ -230,7 +235,8 @@ def featurize_all(coordinator: Coordinator, cases: Sequence[Case], *, chat: Chat
         for start in range(0, len(lines) + len(replies), batch):
             coordinator.addressee.warm((lines + replies)[start:start + batch], batch=batch)
             if progress:
-                progress("addressee model", min(start + batch, len(lines) + len(replies)), len(lines) + len(replies))
+                progress("addressee model", min(start + batch, len(lines) + len(replies)),
+                         len(lines) + len(replies))
     items = []
     for n, case in enumerate(cases, start=1):
         items.append(featurize(coordinator, case, chat))
@@ -329,14 +335,16 @@ def _balanced_address_fit(addr: Sequence[Item], masked: Sequence[np.ndarray], l2
     """
     targets = [it.target for it in addr]
     sets = {"two_way": [i for i, it in enumerate(addr) if it.case.task == "two_way"],
-            "irc_implicit": [i for i, it in enumerate(addr) if it.case.task == "irc" and not it.case.explicit]}
+            "irc_implicit": [i for i, it in enumerate(addr)
+                             if it.case.task == "irc" and not it.case.explicit]}
     sets = {k: v for k, v in sets.items() if v}
     n_two = sum(it.case.task == "two_way" for it in addr)
     grid = tuple(grid) if 0 < n_two < len(addr) else (n_two / max(1, len(addr)),)
     singles = {k: _best_single([masked[i] for i in v], [targets[i] for i in v]) for k, v in sets.items()}
     best: tuple[float, np.ndarray, float] | None = None
     for share in grid:
-        weights = [len(addr) * (share / n_two if it.case.task == "two_way" else (1 - share) / (len(addr) - n_two))
+        weights = [len(addr) * (share / n_two if it.case.task == "two_way"
+                                else (1 - share) / (len(addr) - n_two))
                    for it in addr] if 0 < n_two < len(addr) else None
         w = fit_conditional_logit(masked, targets, l2=l2, weights=weights)
         margin = min((_ranking_credit([masked[i] for i in v], [targets[i] for i in v], w) - singles[k]
@@ -454,7 +462,8 @@ def cross_validate(items: Sequence[Item], coordinator: Coordinator, *, l2: float
             outcomes[i] = _outcome(decision, it.case)
             labels[i] = decision.outcome
             standby[i] = decision.standby[0] if decision.standby else ""
-            picks[i] = it.case.agents.index(max(decision.scores, key=lambda s: s.score).agent) if decision.scores else -1
+            picks[i] = (it.case.agents.index(max(decision.scores, key=lambda s: s.score).agent)
+                        if decision.scores else -1)
             done += 1
             if progress and done % 200 == 0:
                 progress("deciding", done, len(items))
@@ -485,7 +494,8 @@ def _last_speaker_pick(case: Case) -> int:
 
 def _name_pick(case: Case) -> int | None:
     """The candidate named in the text, when exactly one is."""
-    named = [i for i, a in enumerate(case.agents) if re.search(rf"(?<!\w){re.escape(a.lower())}(?!\w)", case.text.lower())]
+    named = [i for i, a in enumerate(case.agents)
+             if re.search(rf"(?<!\w){re.escape(a.lower())}(?!\w)", case.text.lower())]
     return named[0] if len(named) == 1 else None
 
 
@@ -504,26 +514,32 @@ def report(items: Sequence[Item], pred: Predictions, *, seed: int = 0) -> dict:
         last_pick = [_last_speaker_pick(c) for c in cases]
         section = {
             "coordinator": _shares([pred.outcomes[i] for i in idx]),
-            "top_score_accuracy": float(np.mean([pred.picks[i] == t for i, t in zip(idx, truth, strict=True)])),
+            "top_score_accuracy": float(np.mean([pred.picks[i] == t
+                                                 for i, t in zip(idx, truth, strict=True)])),
             "baselines": {
                 "both_always_answer": {"right_only": 0.0, "overlap": 1.0},
-                "random_robot": {"right_only": float(np.mean([p == t for p, t in zip(random_pick, truth, strict=True)]))},
-                "most_recent_speaker": {"right_only": float(np.mean([p == t for p, t in zip(last_pick, truth, strict=True)]))},
+                "random_robot": {
+                    "right_only": float(np.mean([p == t for p, t in zip(random_pick, truth, strict=True)]))},
+                "most_recent_speaker": {
+                    "right_only": float(np.mean([p == t for p, t in zip(last_pick, truth, strict=True)]))},
             },
         }
         if task == "two_way":
             sim = ADDRESS_FEATURES.index("sim")
             section["baselines"]["similarity_only"] = {
-                "right_only": float(np.mean([int(np.argmax(items[i].x[:, sim])) == items[i].target for i in idx]))}
+                "right_only": float(np.mean([int(np.argmax(items[i].x[:, sim])) == items[i].target
+                                             for i in idx]))}
         else:
             for kind, want in (("explicit", True), ("implicit", False)):
                 sub = [k for k, c in enumerate(cases) if c.explicit == want]
                 section[kind] = {
                     **_shares([pred.outcomes[idx[k]] for k in sub]),
-                    "most_recent_speaker": float(np.mean([last_pick[k] == truth[k] for k in sub])) if sub else 0.0,
+                    "most_recent_speaker": (float(np.mean([last_pick[k] == truth[k] for k in sub]))
+                                            if sub else 0.0),
                     "random_robot": float(np.mean([random_pick[k] == truth[k] for k in sub])) if sub else 0.0,
                 }
-            name_else_last = [p if (p := _name_pick(c)) is not None else lp for c, lp in zip(cases, last_pick, strict=True)]
+            name_else_last = [p if (p := _name_pick(c)) is not None else lp
+                              for c, lp in zip(cases, last_pick, strict=True)]
             section["baselines"]["name_else_most_recent"] = {
                 "right_only": float(np.mean([p == t for p, t in zip(name_else_last, truth, strict=True)]))}
         out[task] = section
@@ -531,10 +547,13 @@ def report(items: Sequence[Item], pred: Predictions, *, seed: int = 0) -> dict:
     if idx:
         truth = np.array([items[i].target >= 0 for i in idx])
         answered = np.array([pred.outcomes[i] != "neither" for i in idx])
-        robot_last = np.array([bool(items[i].case.context) and items[i].case.context[-1][0] == _ROBOT for i in idx])
+        robot_last = np.array([bool(items[i].case.context) and items[i].case.context[-1][0] == _ROBOT
+                               for i in idx])
         out["hospital"] = {
-            "coordinator": respond_measures(answered, truth) | {"tau_per_fold": [round(t, 3) for t in pred.taus]},
-            "tau_sweep": [{"tau": tau, **respond_measures(np.array(pred.answered_at[tau]), truth)} for tau in TAU_GRID],
+            "coordinator": (respond_measures(answered, truth)
+                            | {"tau_per_fold": [round(t, 3) for t in pred.taus]}),
+            "tau_sweep": [{"tau": tau, **respond_measures(np.array(pred.answered_at[tau]), truth)}
+                          for tau in TAU_GRID],
             "baselines": {
                 "always_answer": respond_measures(np.ones_like(truth), truth),
                 "most_recent_speaker": respond_measures(robot_last, truth),

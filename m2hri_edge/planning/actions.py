@@ -64,9 +64,12 @@ class ActionLibrary:
             return ParamSpec("number", low=float(low), high=float(high))
 
         specs = {
-            "speak": ActionSpec("speak", {"text": ParamSpec("text", max_chars=self.max_speech_chars)}, "say text aloud"),
-            "gesture": ActionSpec("gesture", {"name": ParamSpec("enum", choices=self.gestures)}, "play a gesture"),
-            "posture": ActionSpec("posture", {"name": ParamSpec("enum", choices=self.postures)}, "go to a posture"),
+            "speak": ActionSpec("speak", {"text": ParamSpec("text", max_chars=self.max_speech_chars)},
+                                "say text aloud"),
+            "gesture": ActionSpec("gesture", {"name": ParamSpec("enum", choices=self.gestures)},
+                                  "play a gesture"),
+            "posture": ActionSpec("posture", {"name": ParamSpec("enum", choices=self.postures)},
+                                  "go to a posture"),
             "head": ActionSpec(
                 "head",
                 {p: num("head", p) for p in ("yaw_rad", "pitch_rad", "duration_s")},
@@ -101,7 +104,8 @@ class ActionLibrary:
 
     # -- schema -----------------------------------------------------------------------------------
 
-    def schema(self, *, max_actions: int, max_chars: int | None = None, min_actions: int = 0) -> dict[str, Any]:
+    def schema(self, *, max_actions: int, max_chars: int | None = None,
+               min_actions: int = 0) -> dict[str, Any]:
         """The JSON schema of a policy: ``{"actions": [ {"do": ..., params...}, ... ]}``.
 
         A policy may be empty (stay silent); ``min_actions`` narrows that for a model that was asked
@@ -190,7 +194,8 @@ class ActionLibrary:
         spec = self.specs[name]
         extra = sorted(set(item) - {"do"} - set(spec.params))
         if extra:
-            return None, f"{name} takes no parameter {extra[0]!r}; parameters are {', '.join(spec.params) or 'none'}"
+            return None, (f"{name} takes no parameter {extra[0]!r}; "
+                          f"parameters are {', '.join(spec.params) or 'none'}")
         params: dict[str, Any] = {}
         for pname, p in spec.params.items():
             if pname not in item:

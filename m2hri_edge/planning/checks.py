@@ -82,7 +82,8 @@ class StreamChecks:
                 # retried at once: left to the end of the reply, a later gesture would go out alone
                 return self._fail("character", ["echo"]) if not self._said else None
             said = str(kept.params["text"])
-            broken = character_violations(said) + gives_user(said, self.placed) + speaks_of_itself(said, self.name)
+            broken = (character_violations(said) + gives_user(said, self.placed)
+                      + speaks_of_itself(said, self.name))
             if broken and (retry := self._fail("character", broken)) is not None:
                 return retry
             # scrub removes the sentences that break character and holds the word budget

@@ -73,7 +73,8 @@ class PlanRequest:
     context: Sequence[str]  # working memory c_t, oldest first
     memories: str = ""  # m_t rendered by long-term memory ("" when off or nothing found)
     others: Sequence[str] = ()  # names of the other robots present
-    stated: Sequence[str] = ()  # what the recalled memories say about the user (memory.records.user_statements)
+    # what the recalled memories say about the user (memory.records.user_statements)
+    stated: Sequence[str] = ()
     # the cosine similarity of each of ``stated`` to the user's words, when the memory check applies
     # (AgentMemory.relevance); () when not measured
     relevance: Sequence[float] = ()
@@ -100,7 +101,8 @@ class _Turn:
     schema: dict
     recalled: Sequence[str]  # the statements a reply must use (Planner._recalled)
     keys: frozenset[str]  # their memory words (Planner.memory_keys)
-    previous: list[str]  # what the reply may not echo: the user's words, the example reply, the context, the gloss
+    # what the reply may not echo: the user's words, the example reply, the context, the gloss
+    previous: list[str]
     user: str  # the user's name as the prompt gives it
     streamed: bool
 
@@ -118,7 +120,8 @@ class _Try:
 
 @dataclass(frozen=True)
 class _Attempt:
-    """What one attempt gave: the policy's actions (the placed ones first), the reply and the retry it asks for."""
+    """What one attempt gave: the policy's actions (the placed ones first), the reply and the retry it
+    asks for."""
 
     actions: tuple[Action, ...]
     raw: str | None  # the model's reply as written; None when the backend gave nothing
@@ -133,8 +136,8 @@ class _Attempt:
 class Planner:
     """Plans one agent's policy with the shared chat backend."""
 
-    def __init__(self, chat: ChatBackend, library: ActionLibrary, cfg: PlannerConfig, *, n_ctx: int, max_tokens: int,
-                 remembers: bool = False) -> None:
+    def __init__(self, chat: ChatBackend, library: ActionLibrary, cfg: PlannerConfig, *, n_ctx: int,
+                 max_tokens: int, remembers: bool = False) -> None:
         self.chat = chat
         self.remembers = remembers  # the agents have long-term memory (memory.long_term)
         self.library = library
@@ -147,7 +150,8 @@ class Planner:
         speech = behaviour.max_chars // 3 + 8
         return min(self.max_tokens, speech + _ACTION_TOKENS * (behaviour.max_motions + 2))
 
-    def messages(self, name: str, personality: Personality, request: PlanRequest, max_tokens: int) -> list[Message]:
+    def messages(self, name: str, personality: Personality, request: PlanRequest,
+                 max_tokens: int) -> list[Message]:
         """Builds the prompt, dropping the oldest working memory until it fits the context.
 
         The user's words close the last message, unquoted, after the conversation, memories and what
@@ -155,9 +159,9 @@ class Planner:
         the small models copied the line into their answer. When the conversation's last line is
         those same words (the session adds the user's line before the robots answer), it is left
         out: said twice, it only costs prompt evaluation on the response path. With memories recalled,
-        words in the first person get a gloss after them, so that "I" is read as the user. The personality's style
-        rules open the message (``planner.persona_reminder``), where they are part of the prefix
-        evaluated between turns.
+        words in the first person get a gloss after them, so that "I" is read as the user. The
+        personality's style rules open the message (``planner.persona_reminder``), where they are part
+        of the prefix evaluated between turns.
         """
         system = system_prompt(name, personality, self.library, request.others, self.remembers,
                                self.example(personality))
@@ -191,9 +195,11 @@ class Planner:
         background = render(context)
         if fixed + self.chat.count_tokens(background) > budget:
             # still too long: only the user's own words can be that large (input is capped upstream)
-            keep = max(64, (budget - self.chat.count_tokens(system) - self.chat.count_tokens(background + gloss)) * 3)
+            keep = max(64, (budget - self.chat.count_tokens(system)
+                            - self.chat.count_tokens(background + gloss)) * 3)
             words = words[-keep:]
-            log.warning("%s: the user's words cut to the last %d characters to fit n_ctx=%d", name, keep, self.n_ctx)
+            log.warning("%s: the user's words cut to the last %d characters to fit n_ctx=%d",
+                        name, keep, self.n_ctx)
         if not background:
             return [Message("system", system), Message("user", words)]
         # not a separate assistant turn: an acknowledging '{"actions": []}' there was copied as the reply
@@ -208,11 +214,12 @@ class Planner:
         that caches KV states can evaluate this prefix while the robots talk, so the next turn only
         evaluates what is new.
         """
-        system = system_prompt(name, personality, self.library, others, self.remembers, self.example(personality))
+        system = system_prompt(name, personality, self.library, others, self.remembers,
+                               self.example(personality))
         if not context:
             return [Message("system", system)]
-        head = "\n".join([*self._reminder(name, personality), f"You are talking with {display_name(user_id)}.",
-                          "Conversation so far:", *context])
+        head = "\n".join([*self._reminder(name, personality),
+                          f"You are talking with {display_name(user_id)}.", "Conversation so far:", *context])
         return [Message("system", system), Message("user", f"({head}")]
 
     def example(self, personality: Personality) -> Example:
@@ -246,7 +253,8 @@ class Planner:
             out.append(Message(m.role, text))
         return out
 
-    def guided_contrast(self, name: str, personality: Personality, messages: Sequence[Message]) -> list[Message]:
+    def guided_contrast(self, name: str, personality: Personality,
+                        messages: Sequence[Message]) -> list[Message]:
         """:meth:`contrast` when persona guidance is on and this backend can continue an opening
         (the path guidance applies to), else []."""
         if self.cfg.persona_guidance <= 0 or not self.speech_opening():
@@ -303,7 +311,8 @@ class Planner:
         max_actions = min(self.cfg.max_actions, behaviour.max_motions + 2)
         # the coordinator chose this agent to answer: the model's grammar asks for at least one action
         schema = self.library.schema(max_actions=max_actions, max_chars=max_chars, min_actions=1)
-        return behaviour, (max_tokens, max_chars, max_actions), schema, self.messages(name, personality, request, max_tokens)
+        return (behaviour, (max_tokens, max_chars, max_actions), schema,
+                self.messages(name, personality, request, max_tokens))
 
     def plan(
         self,
@@ -332,17 +341,18 @@ class Planner:
 
     def _turn(self, name: str, personality: Personality, request: PlanRequest, *, streamed: bool
               ) -> tuple[_Turn, list[Message]]:
-        behaviour, (max_tokens, max_chars, max_actions), schema, messages = self._prepare(name, personality, request)
+        behaviour, (max_tokens, max_chars, max_actions), schema, messages = self._prepare(
+            name, personality, request)
         recalled, keys = self._recalled(name, request)
         example = self.example(personality).reply
         # the gloss is an instruction: saying it back is an echo
         previous = [request.observation.text, example, *request.context, _gloss(request)]
-        turn = _Turn(name, personality, request, behaviour, max_tokens, max_chars, max_actions, schema, recalled, keys,
-                     previous, display_name(request.observation.user_id), streamed)
+        turn = _Turn(name, personality, request, behaviour, max_tokens, max_chars, max_actions, schema,
+                     recalled, keys, previous, display_name(request.observation.user_id), streamed)
         return turn, messages
 
-    def _attempts(self, turn: _Turn, state: _Try, errors: list[str], attempt: Callable[[_Try, Allows], _Attempt]
-                  ) -> Policy:
+    def _attempts(self, turn: _Turn, state: _Try, errors: list[str],
+                  attempt: Callable[[_Try, Allows], _Attempt]) -> Policy:
         """The retry loop: runs ``attempt`` until it passes its checks or its retry kind's budget is spent."""
         budget = {"format": self.cfg.retries, "character": self.cfg.regenerate_out_of_character, "twin": 1,
                   "refusal": 1 if state.opening else 0, "memory": 1}  # see budget_key
@@ -391,7 +401,8 @@ class Planner:
         if state.opening and "refusal" in details:
             state.opening = SPEECH_OPENING + AFTER_REFUSAL
         if state.opening and "echo" in details:
-            # sampling can write the copied line again word for word; greedy with its word runs banned, it cannot
+            # sampling can write the copied line again word for word;
+            # greedy with its word runs banned, it cannot
             request = turn.request
             state.avoid = [request.observation.text, turn.previous[1],
                            *spoken_lines([*request.context, *request.said_before])]
@@ -408,7 +419,8 @@ class Planner:
             return _Attempt(placed, None, [f"backend: {exc}"], failed=True)
         text, limit = result.text, turn.behaviour.max_motions
         parsed, problems = self._decode(text, turn.max_actions, turn.max_chars)
-        parsed, dropped = cap_motions(tuple(a for a in parsed if a not in placed), max(0, limit - len(placed)))
+        parsed, dropped = cap_motions(tuple(a for a in parsed if a not in placed),
+                                      max(0, limit - len(placed)))
         notes = [f"{dropped} motion(s) beyond this personality's limit of {limit} dropped"] if dropped else []
         if problems:
             if not allows(Retry("format", problems)):
@@ -417,9 +429,11 @@ class Planner:
         cut = (action_without_cut_sentence(a, turn.max_chars) for a in parsed)
         kept = (drop_echoed_sentences(a, turn.previous, turn.user, request.observation.text, turn.keys,
                                       request.said_before) for a in cut if a is not None)
-        parsed = tuple(respelt(a, request.stated, turn.keys, request.observation.text) for a in kept if a is not None)
+        parsed = tuple(respelt(a, request.stated, turn.keys, request.observation.text)
+                       for a in kept if a is not None)
         speech = " ".join(str(a.params["text"]) for a in parsed if a.name == "speak")
-        broken = character_violations(speech) + gives_user(speech, placed) + speaks_of_itself(speech, turn.name)
+        broken = (character_violations(speech) + gives_user(speech, placed)
+                  + speaks_of_itself(speech, turn.name))
         if not speech and echoed(text):
             broken.append("echo")
         if broken and allows(Retry("character", broken)):
@@ -512,7 +526,8 @@ class Planner:
                 retry = Retry("format", problems)
             elif checks.echoed and not checks.accepted:
                 retry = Retry("character", ["echo"])
-        return _Attempt(checks.actions(), parser.text, notes, retry, failed=not checks.accepted, unused=checks.unused)
+        return _Attempt(checks.actions(), parser.text, notes, retry, failed=not checks.accepted,
+                        unused=checks.unused)
 
     def _stream(self, turn: _Turn, state: _Try) -> Iterator[str]:
         """The reply's text as it is written: continued from the opening when there is one."""

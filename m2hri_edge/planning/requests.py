@@ -45,9 +45,10 @@ class ActionRequest:
     agents: tuple[str, ...]
 
 
-_NUMBERS = {"a": 1.0, "an": 1.0, "one": 1.0, "two": 2.0, "three": 3.0, "four": 4.0, "five": 5.0, "half a": 0.5,
-            "a couple of": 2.0, "a few": 3.0}
-_AMOUNT = r"(?:(?P<n>\d+(?:\.\d+)?|half a|a couple of|a few|one|two|three|four|five|an?)\s+(?P<unit>steps?|met(?:er|re)s?|m|centimet(?:er|re)s?|cm)\s+)?"
+_NUMBERS = {"a": 1.0, "an": 1.0, "one": 1.0, "two": 2.0, "three": 3.0, "four": 4.0, "five": 5.0,
+            "half a": 0.5, "a couple of": 2.0, "a few": 3.0}
+_AMOUNT = (r"(?:(?P<n>\d+(?:\.\d+)?|half a|a couple of|a few|one|two|three|four|five|an?)\s+"
+           r"(?P<unit>steps?|met(?:er|re)s?|m|centimet(?:er|re)s?|cm)\s+)?")
 
 
 def _distance(m: re.Match[str]) -> float:
@@ -109,44 +110,47 @@ def _point(m: re.Match[str]) -> Action:
 _SIDE = r"(?:to (?:the |your )?|towards? (?:the |your )?|the |your )?"
 # (pattern, builder): the pattern is the action phrase itself, matched in lower case
 PHRASES: tuple[tuple[str, _Build], ...] = (
-    (r"\bshak(?:e|ing) (?:your |the |ur |her |his |its )?head\b|\bhead ?shake\b|\bshake of (?:the|your) head\b", _gesture("shake_head")),
+    (r"\bshak(?:e|ing) (?:your |the |ur |her |his |its )?head\b|\bhead ?shake\b"
+     r"|\bshake of (?:the|your) head\b", _gesture("shake_head")),
     (r"\b(?:wave|call|bring) (?:me|us) over\b|\bbeckon(?:ing)?\b", _gesture("beckon")),
     (r"\bwav(?:e|ing)\b", _gesture("wave")),
     (r"\bbow(?:ing)?\b(?! tie)", _gesture("bow")),
     (r"\bnod(?:ding)?\b", _gesture("nod")),
-    (r"\bpoint(?:ing)?\b(?! out| of)(?: (?:straight )?(?P<way>" + _SIDE + r"(?:left|right)|ahead|forward|at me|at us))?",
-     _point),
+    (r"\bpoint(?:ing)?\b(?! out| of)(?: (?:straight )?(?P<way>" + _SIDE
+     + r"(?:left|right)|ahead|forward|at me|at us))?", _point),
     (r"\bshrug(?:ging)?\b", _gesture("shrug")),
-    (r"\bopen (?:up )?(?:your |both )?arms\b|\barms (?:wide )?open\b|\b(?:a |big )*hug\b", _gesture("open_arms")),
+    (r"\bopen (?:up )?(?:your |both )?arms\b|\barms (?:wide )?open\b|\b(?:a |big )*hug\b",
+     _gesture("open_arms")),
     (r"\b(?:a )?think(?:ing|er'?s)? (?:pose|face)\b|\blook (?:thoughtful|pensive)\b", _gesture("think")),
     (r"\b(?:put |place )?(?:your |both )?hands? on (?:your )?hips\b", _gesture("hands_on_hips")),
     (r"\bcelebrat(?:e|ing|ion)\b|\bvictory dance\b|\bhappy dance\b", _gesture("celebrate")),
     (r"\bcheer(?:ing)?\b(?! (?:me |us |him |her |them )?up)", _gesture("cheer")),
     (r"\blook(?:ing)? (?:a)?round\b|\blook about\b", _gesture("look_around")),
-    (r"\b(?:look|turn your head|glance)(?:ing)? (?P<way>" + _SIDE + r"(?:left|right)|up|down|at me|at us|straight ahead|ahead"
-     r"|forward)\b", _look),
+    (r"\b(?:look|turn your head|glance)(?:ing)? (?P<way>" + _SIDE
+     + r"(?:left|right)|up|down|at me|at us|straight ahead|ahead|forward)\b", _look),
     (r"\bsit(?:ting)?(?: (?:down|back))?\b|\b(?:take|have) a seat\b", _posture("Sit")),
     (r"\bstand(?:ing)?(?: (?:up|back up|tall))?\b|\bget (?:back )?up\b", _posture("StandInit")),
     (r"\bcrouch(?:ing)?(?: down)?\b|\bsquat(?:ting)?\b", _posture("Crouch")),
-    (r"\b(?:turn|spin)(?:ing)? (?:(?P<deg>\d+) degrees )?(?P<way>(?:a)?round|" + _SIDE + r"(?:left|right))\b|\bspin\b",
-     _turn),
+    (r"\b(?:turn|spin)(?:ing)? (?:(?P<deg>\d+) degrees )?(?P<way>(?:a)?round|" + _SIDE
+     + r"(?:left|right))\b|\bspin\b", _turn),
     (r"\b(?:walk|step|move|come)(?:ing)? " + _AMOUNT + r"(?P<way>forwards?|ahead|backwards?|back|closer|here"
      r"|over here|to me|towards me|(?:to (?:the |your )?)?(?:left|right))\b", _walk),
-    (r"\btake (?P<n>a|one|two|three|four|five|\d+) (?P<unit>steps?)(?: (?P<way>forwards?|ahead|backwards?|back))?\b",
-     _walk),
+    (r"\btake (?P<n>a|one|two|three|four|five|\d+) (?P<unit>steps?)"
+     r"(?: (?P<way>forwards?|ahead|backwards?|back))?\b", _walk),
     (r"\bwalk(?:ing)?\b(?: (?P<n>\d+(?:\.\d+)?|half a|a couple of|a few|one|two|three|four|five|an?) "
      r"(?P<unit>steps?|met(?:er|re)s?|m|centimet(?:er|re)s?|cm)\b)?(?P<way>)", _walk),
 )
 # what asks: right before the action phrase, with at most a few fillers between
 _FRAME = re.compile(
-    r"(?:\b(?:can|could|would|will) (?:you|ya|u)(?: please)?(?: mind)?|\bplease|\b(?:show|give) (?:me|us)(?: how you)?"
+    r"(?:\b(?:can|could|would|will) (?:you|ya|u)(?: please)?(?: mind)?|\bplease"
+    r"|\b(?:show|give) (?:me|us)(?: how you)?"
     r"|\blet'?s(?: (?:see|have))?(?: you)?|\blet me see(?: you)?|\bcan (?:i|we) see(?: you)?"
     r"|\b(?:i'?d|i would|we'?d) (?:like|love) (?:(?:for )?you to(?: see(?: you)?)?|to see(?: you)?)"
     r"|\b(?:would|do) you (?:like|want) to|\b(?:i|we) (?:want|need) you to|\bgo ahead and|\btime (?:to|for)"
     r"|\bhow about|\bwhy don'?t you|\btry to|\bdo (?:a|an|your|the|us a|me a)|\bmind|\bcan you do)$"
 )
-_FILLERS = frozenset("a an the your us me for some little quick quickly big nice proper small just now again also "
-                     "too both please go ahead and then do me us".split())
+_FILLERS = frozenset("a an the your us me for some little quick quickly big nice proper small just now "
+                     "again also too both please go ahead and then do me us".split())
 _CONNECTOR = re.compile(r"^(?:[\s,]|and|then|also|after that|next|please|a|an|the|your|little|quick|too)*$")
 _OPENERS = frozenset("please now ok okay and then so well hey hi go ahead just quickly".split())
 # the group as vocative: "Both of you, bow!" is an imperative
@@ -191,15 +195,18 @@ def _spans(sentence: str, library: ActionLibrary) -> list[tuple[int, int, Action
 
 
 def _clip(action: Action, library: ActionLibrary) -> Action:
-    """``action`` with its numbers moved into the library's bounds ("walk 9 meters" walks as far as allowed)."""
+    """``action`` with its numbers moved into the library's bounds ("walk 9 meters" walks as far as
+    allowed)."""
     bounds = library.bounds.get(action.name)
     if not bounds:
         return action
-    params = {k: min(max(float(v), bounds[k][0]), bounds[k][1]) if k in bounds else v for k, v in action.params.items()}
+    params = {k: min(max(float(v), bounds[k][0]), bounds[k][1]) if k in bounds else v
+              for k, v in action.params.items()}
     return Action(action.name, params)
 
 
-def sentence_requests(sentence: str, library: ActionLibrary, names: Sequence[str] = ()) -> list[tuple[Action, str]]:
+def sentence_requests(sentence: str, library: ActionLibrary,
+                      names: Sequence[str] = ()) -> list[tuple[Action, str]]:
     """The actions one sentence requests, in the order asked, with the words that asked for each."""
     lowered = normalize(sentence).replace("\u2019", "'")
     for name in names:
@@ -241,7 +248,8 @@ def find_requests(text: str, library: ActionLibrary, names: Mapping[str, Sequenc
         elif actors := _actors(sentence, heard):
             agents = actors
         words = [w for ws in heard.values() for w in ws]
-        out.extend(ActionRequest(action, phrase, agents) for action, phrase in sentence_requests(sentence, library, words))
+        out.extend(ActionRequest(action, phrase, agents)
+                   for action, phrase in sentence_requests(sentence, library, words))
     return out
 
 
@@ -266,7 +274,8 @@ def _actors(sentence: str, heard: Mapping[str, Sequence[str]]) -> tuple[str, ...
     return tuple(out)
 
 
-def requests_for(agent: str, requests: Sequence[ActionRequest], selected: Sequence[str]) -> tuple[Action, ...]:
+def requests_for(agent: str, requests: Sequence[ActionRequest],
+                 selected: Sequence[str]) -> tuple[Action, ...]:
     """The actions ``agent`` was asked for: those for it by name, and unnamed ones when it was selected."""
     out: list[Action] = []
     for r in requests:
@@ -279,8 +288,9 @@ def describe(action: Action) -> str:
     """The action in a few words, as the prompt tells the model what it is doing."""
     p = action.params
     if action.name == "gesture":
-        return {"shake_head": "shaking your head", "look_around": "looking around", "open_arms": "opening your arms",
-                "hands_on_hips": "putting your hands on your hips", "point_left": "pointing to your left",
+        return {"shake_head": "shaking your head", "look_around": "looking around",
+                "open_arms": "opening your arms", "hands_on_hips": "putting your hands on your hips",
+                "point_left": "pointing to your left",
                 "point_right": "pointing to your right", "point_forward": "pointing ahead",
                 "think": "striking a thinking pose"}.get(str(p["name"]), _ing(str(p["name"])))
     if action.name == "posture":
@@ -327,7 +337,8 @@ _FIRST = re.compile(r"send posture (\w+) first")
 TryAdd = Callable[[Sequence[Action], Action], "str | None"]
 
 
-def place(requested: Sequence[Action], try_add: TryAdd) -> tuple[tuple[Action, ...], tuple[Action, ...], list[str]]:
+def place(requested: Sequence[Action],
+          try_add: TryAdd) -> tuple[tuple[Action, ...], tuple[Action, ...], list[str]]:
     """Places the requested actions in order: (placed, refused, notes).
 
     An action the twin refuses because the robot must stand first gets the posture the twin names
@@ -370,7 +381,8 @@ def gives_user(speech: str, requested: Sequence[Action]) -> list[str]:
         verb = _forms(action)
         subject = (r"(?<!\bfor )(?<!\bto )(?<!\bat )(?<!\bshow )(?<!\bgive )\byou(?:'re|'ll)?"
                    r"(?: (?:are|will|can|could|would|should|might|to|want to|really|just|also|now))*")
-        if re.search(rf"{subject} (?:{verb})\b|\bthanks?(?: you)? (?:so much )?for (?:{verb})\b", speech, re.I):
+        if re.search(rf"{subject} (?:{verb})\b|\bthanks?(?: you)? (?:so much )?for (?:{verb})\b", speech,
+                     re.I):
             return ["user_part"]
     return []
 

@@ -63,9 +63,11 @@ def shown_its_reply(messages: list[Message], reply: str, kind: str, problems: Se
     if kind == "format":
         ask = "That reply was invalid: " + "; ".join(problems) + ". Reply again with valid JSON."
     elif kind == "character":
-        ask = f"Stay in character as {name}: speak naturally, without {_hint_text(problems)}. Reply again with JSON."
+        ask = (f"Stay in character as {name}: speak naturally, without {_hint_text(problems)}. "
+               "Reply again with JSON.")
     else:
-        ask = "The robot cannot do that safely: " + "; ".join(problems) + ". Plan again without those movements, as JSON."
+        ask = ("The robot cannot do that safely: " + "; ".join(problems)
+               + ". Plan again without those movements, as JSON.")
     return [*messages, Message("assistant", reply[:400]), Message("user", ask)]
 
 
@@ -84,7 +86,8 @@ def remind(messages: list[Message], user: str, stated: Sequence[str], person: st
     """
     last = messages[-1]
     if person == "second":
-        known = " ".join(fact_to_user(s, user)[:1].upper() + fact_to_user(s, user)[1:] for s in worth_naming(stated))
+        known = " ".join(fact_to_user(s, user)[:1].upper() + fact_to_user(s, user)[1:]
+                         for s in worth_naming(stated))
         ask = f'\n\n(Answer {user} with what you remember, for example: "{known}")'
         return [*messages[:-1], Message(last.role, last.content + ask)]
     known = "; ".join(s.rstrip(".") for s in worth_naming(stated))

@@ -67,9 +67,11 @@ def claims_users_own(sentence: str, said: str) -> bool:
 
 
 def drop_echoed_sentences(action: Action, previous: Sequence[str], user: str = "", asked: str = "",
-                           keys: frozenset[str] = frozenset(), said_before: Sequence[str] = ()) -> Action | None:
+                          keys: frozenset[str] = frozenset(),
+                          said_before: Sequence[str] = ()) -> Action | None:
     """The speech without the sentences that copy an earlier line, or that take the user's
-    introduction as the robot's own ("I'm Priya." in reply to "Nova, Orion, I'm Priya."), or what the user said was theirs (:func:`claims_users_own`, against the user's words ``asked``).
+    introduction as the robot's own ("I'm Priya." in reply to "Nova, Orion, I'm Priya."), or what the
+    user said was theirs (:func:`claims_users_own`, against the user's words ``asked``).
 
     A sentence that says one of the memory words ``keys`` is not a copy of the user's question
     ``asked``: "I like to play chess in my free time." answers "What do I like to do in my free time?"
@@ -95,7 +97,8 @@ def drop_echoed_sentences(action: Action, previous: Sequence[str], user: str = "
             return is_echo(sentence, besides if question else earlier) or is_echo(sentence, cut)
         return is_echo(sentence, earlier) or is_echo(sentence, recalled)
 
-    kept = [s for s in sentences if not copied(s) and not claims_name(s, user) and not claims_users_own(s, asked)]
+    kept = [s for s in sentences
+            if not copied(s) and not claims_name(s, user) and not claims_users_own(s, asked)]
     if len(kept) == len(sentences):
         return action
     return Action("speak", {"text": " ".join(kept)}) if kept else None
@@ -138,9 +141,10 @@ def _key(token: str) -> str:
 
 # how a preference is held, or what kind of thing it is about, rather than what it is: never what shows a
 # reply used a memory ("What kind of food do you fancy?" names the food fact's kind, not its ramen)
-_HOLDING = frozenset(_key(stem(w)) for w in """favourite favorite like love enjoy prefer spend weekend time every day
-    always usually often named name said listen user big fan lot kind type sort food dish meal drink colour color
-    music song genre band activity hobby sport game animal pet film movie show book place""".split())
+_HOLDING = frozenset(_key(stem(w)) for w in """favourite favorite like love enjoy prefer spend weekend
+    time every day always usually often named name said listen user big fan lot kind type sort food dish
+    meal drink colour color music song genre band activity hobby sport game animal pet film movie show
+    book place""".split())
 
 
 def memory_words(stated: Sequence[str], words: str, names: Sequence[str] = ()) -> frozenset[str]:
@@ -176,7 +180,8 @@ def respell(speech: str, stated: Sequence[str]) -> str:
         word = m.group(0)
         low = word.casefold()
         for k, spelt in known.items():
-            if low != k and low.startswith(k) and len(low) - len(k) <= 2 and low[len(k):] not in _WORD_ENDINGS:
+            if (low != k and low.startswith(k) and len(low) - len(k) <= 2
+                    and low[len(k):] not in _WORD_ENDINGS):
                 return spelt[0].upper() + spelt[1:] if word[0].isupper() else spelt
         return word
 
@@ -184,7 +189,8 @@ def respell(speech: str, stated: Sequence[str]) -> str:
 
 
 # the user's preference in the robot's mouth: "Yes, I remember my favourite colour is turquoise."
-_MY_PREFERENCE = re.compile(r"\b(my)(?= (?:very )?(?:favourite|favorite|fave|free time|spare time|hobby|hobbies|weekends?)\b)",
+_MY_PREFERENCE = re.compile(r"\b(my)(?= (?:very )?"
+                            r"(?:favourite|favorite|fave|free time|spare time|hobby|hobbies|weekends?)\b)",
                             re.I)
 
 
@@ -204,8 +210,8 @@ def as_said_to_user(speech: str, keys: frozenset[str], asked: str = "") -> str:
     """``speech`` with a remembered preference of the user told as the user's, not the robot's.
 
     Small models answer "Do you remember my favourite colour?" with "Yes, I remember my favourite
-    colour is turquoise.": the user's words in the first person. In a sentence that says a memory word (``keys``, as
-    :func:`memory_words`), a preference held as "my favourite ...", "my free time" and the like
+    colour is turquoise.": the user's words in the first person. In a sentence that says a memory word
+    (``keys``, as :func:`memory_words`), a preference held as "my favourite ...", "my free time" and the like
     becomes "your ...", and "I like" (love, enjoy, adore, prefer) becomes "you like" there or when
     the user's question ``asked`` holds its own preference that way. A sentence that shares it
     ("I love jazz too!") is the robot's own and is kept.
@@ -232,10 +238,12 @@ def repaired(speech: str, stated: Sequence[str], keys: frozenset[str] = frozense
     return as_said_to_user(respell(speech, stated), keys, asked)
 
 
-def respelt(action: Action, stated: Sequence[str], keys: frozenset[str] = frozenset(), asked: str = "") -> Action:
+def respelt(action: Action, stated: Sequence[str], keys: frozenset[str] = frozenset(),
+            asked: str = "") -> Action:
     if action.name != "speak" or not stated:
         return action
-    return Action("speak", {**action.params, "text": repaired(str(action.params["text"]), stated, keys, asked)})
+    return Action("speak", {**action.params,
+                            "text": repaired(str(action.params["text"]), stated, keys, asked)})
 
 
 def uses_memory(speech: str, keys: frozenset[str]) -> bool:

@@ -114,7 +114,8 @@ class PolicyStream:
             self._escape = True
             return None
         if ch != '"':
-            if ch == " " and self._speech_start is not None and self._said_up_to is None and self.split_speech:
+            if (ch == " " and self._speech_start is not None and self._said_up_to is None
+                    and self.split_speech):
                 return self._first_sentence(i)
             return None
         self._in_string = False

@@ -53,7 +53,8 @@ def load_labels(path: Path) -> list[dict[str, Any]]:
     for number, item in numbered_jsonl(path, "labelled line", error=TranscriptError):
         unknown = set(item.get("fire", [])) - set(CHECKS)
         if not {"file", "turn", "agent"} <= set(item) or unknown:
-            raise TranscriptError(f"{path}: line {number}: needs file, turn, agent and fire of {', '.join(CHECKS)}"
+            raise TranscriptError(f"{path}: line {number}: needs file, turn, agent and fire of "
+                                  f"{', '.join(CHECKS)}"
                                   + (f"; unknown {', '.join(sorted(unknown))}" if unknown else ""))
         labels.append(item)
     return labels

@@ -259,9 +259,11 @@ def said_to_user(line: RobotLine, names: set[str], facts: list[Fact], others: It
 
 
 # ---------------------------------------------------------------- non-sequiturs
-_GREETING = re.compile(r"^\W*(?:oh,? |well,? )?(?:hello|hi|hey|hiya|oi|greetings|good (?:morning|afternoon|evening|day))\b"
+_GREETING = re.compile(r"^\W*(?:oh,? |well,? )?(?:hello|hi|hey|hiya|oi|greetings|"
+                       r"good (?:morning|afternoon|evening|day))\b"
                        r"|\b(?:nice|pleased|glad|lovely) to (?:meet|see) you\b|\bhow(?:'s| is) it going\b|"
-                       r"\bhow are you(?: doing| today)?\s*\?|\bit'?s been (?:a while|ages|so long|a long time) since\b|"
+                       r"\bhow are you(?: doing| today)?\s*\?|"
+                       r"\bit'?s been (?:a while|ages|so long|a long time) since\b|"
                        r"\blong time no see\b|\bwelcome back\b", re.IGNORECASE)
 # the user's own greeting or introduction ("I'm Marta", not "I'm allergic")
 _USER_GREETS = re.compile(

@@ -193,8 +193,10 @@ def _short(key: str) -> str:
     (lambda d: None, "is not a folder"),
     (lambda d: d.mkdir(), "addressee_irc_train.jsonl.gz: no such file"),
     (lambda d: (d.mkdir(), (d / "addressee_irc_train.jsonl.gz").write_text("plain text")), "unreadable"),
-    (lambda d: (d.mkdir(), _gz(d / "addressee_irc_train.jsonl.gz", "{not json\n")), "addressee_irc_train.jsonl.gz: line 1: not JSON"),
-    (lambda d: (d.mkdir(), _gz(d / "addressee_irc_train.jsonl.gz", '\n{"id": "x", "text": "hi"}\n')), "line 2"),
+    (lambda d: (d.mkdir(), _gz(d / "addressee_irc_train.jsonl.gz", "{not json\n")),
+     "addressee_irc_train.jsonl.gz: line 1: not JSON"),
+    (lambda d: (d.mkdir(), _gz(d / "addressee_irc_train.jsonl.gz", '\n{"id": "x", "text": "hi"}\n')),
+     "line 2"),
 ])
 def test_bad_data_is_a_clear_error_with_exit_2(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], make, message

@@ -133,7 +133,8 @@ def test_in_the_third_person_the_reminder_names_the_user(library):
                               policy(say("Ramen, of course: your favourite!"), WAVE)])
     make(chat, library, memory_person="third").plan("Nova", NOVA, ask(), dispatch=Dispatched())
     assert chat.calls[1]["messages"][-1].content.endswith(
-        "(Answer Ines with what you remember: Ines's favourite food is ramen; Ines's favourite colour is orange.)")
+        "(Answer Ines with what you remember: Ines's favourite food is ramen; "
+        "Ines's favourite colour is orange.)")
 
 
 def test_an_answer_in_the_words_of_the_question_is_not_an_echo_when_it_says_what_was_remembered(library):
@@ -544,12 +545,15 @@ def test_an_answer_about_the_user_opens_with_you(words, lead):
 def test_an_answer_from_memory_about_the_user_is_begun_with_you(library):
     opening = '{"actions": [{"do": "speak", "text": "'
     chat = PrefillReplayChat([policy(say("Your favourite food is ramen, so ramen it is!"))])
-    p = make(chat, library, answer_lead=True).plan("Nova", NOVA, ask("What should I eat tonight?"), dispatch=Dispatched())
+    p = make(chat, library, answer_lead=True).plan("Nova", NOVA, ask("What should I eat tonight?"),
+                                                   dispatch=Dispatched())
     assert chat.prefilled == [opening + "You"] and p.speech.startswith("Your favourite food is ramen")
     # about "we", or with nothing recalled that the reply must use, the model begins as it likes
     chat = PrefillReplayChat([policy(say("Ramen, of course!"))] * 2)
-    make(chat, library, answer_lead=True).plan("Nova", NOVA, ask("What should we eat tonight?"), dispatch=Dispatched())
-    make(chat, library, answer_lead=True).plan("Nova", NOVA, ask("What should I eat tonight?", ()), dispatch=Dispatched())
+    make(chat, library, answer_lead=True).plan("Nova", NOVA, ask("What should we eat tonight?"),
+                                               dispatch=Dispatched())
+    make(chat, library, answer_lead=True).plan("Nova", NOVA, ask("What should I eat tonight?", ()),
+                                               dispatch=Dispatched())
     assert chat.prefilled == [opening, opening]
 
 
@@ -595,8 +599,8 @@ def test_the_planner_begins_the_answer_with_the_fact_nearest_the_question(librar
     assert chat.prefilled == [opening + "You"]
     # the other robot said the fact a moment ago: not the same words twice
     chat = PrefillReplayChat([policy(say("You do love ramen."))])
-    said = PlanRequest(request.observation, ("Orion: Your favourite food is ramen. Ramen it is!",), request.memories,
-                       ("Orion",), request.stated, (0.62, 0.31))
+    said = PlanRequest(request.observation, ("Orion: Your favourite food is ramen. Ramen it is!",),
+                       request.memories, ("Orion",), request.stated, (0.62, 0.31))
     make(chat, library, answer_lead=True).plan("Nova", NOVA, said, dispatch=Dispatched())
     assert chat.prefilled == [opening + "You"]
     # planner.fact_lead off: "You" as before

@@ -29,7 +29,8 @@ def twin_library() -> ActionLibrary:
 def asked(text: str, library: ActionLibrary) -> list[tuple[str, object, tuple[str, ...]]]:
     out = []
     for r in find_requests(text, library, NAMES):
-        key = r.action.params.get("name", r.action.name) if r.action.name in ("gesture", "posture") else r.action.name
+        key = (r.action.params.get("name", r.action.name) if r.action.name in ("gesture", "posture")
+               else r.action.name)
         out.append((r.action.name, key, r.agents))
     return out
 
@@ -66,7 +67,8 @@ REQUESTS = [
     ("Both of you, celebrate!", [("gesture", "celebrate", ("Nova", "Orion"))]),
     ("Can you both bow to our guests?", [("gesture", "bow", ("Nova", "Orion"))]),
     ("Hi Nova! Can you wave?", [("gesture", "wave", ("Nova",))]),
-    ("Orion, can you stand up and then wave?", [("posture", "StandInit", ("Orion",)), ("gesture", "wave", ("Orion",))]),
+    ("Orion, can you stand up and then wave?",
+     [("posture", "StandInit", ("Orion",)), ("gesture", "wave", ("Orion",))]),
     ("Nova, wave. Orion, bow.", [("gesture", "wave", ("Nova",)), ("gesture", "bow", ("Orion",))]),
     ("Can you wave?", [("gesture", "wave", ())]),
     ("Nova, show me how you think for a moment.", []),
@@ -169,7 +171,8 @@ def test_the_requested_action_is_performed_whatever_the_model_writes(library):
 
 def test_the_model_repeating_the_request_does_not_do_it_twice(library):
     wave = Action("gesture", {"name": "wave"})
-    chat = ReplayChat([policy({"do": "gesture", "name": "wave"}, {"do": "gesture", "name": "nod"}, say("Hi there!"))])
+    chat = ReplayChat([policy({"do": "gesture", "name": "wave"}, {"do": "gesture", "name": "nod"},
+                              say("Hi there!"))])
     p = Planner(chat, library, PlannerConfig(), n_ctx=2048, max_tokens=200).plan(
         "Orion", ORION, plan_request("Orion, wave.", [wave]))
     # Orion's personality allows one motion: the requested one
@@ -180,7 +183,8 @@ def test_a_refused_request_is_told_to_the_model(library):
     wave = Action("gesture", {"name": "wave"})
     chat = ReplayChat([policy(say("I can't right now."))])
     p = Planner(chat, library, PlannerConfig(), n_ctx=2048, max_tokens=200).plan(
-        "Orion", ORION, plan_request("Orion, wave.", [wave]), review=lambda actions: ["wave: robot has fallen"])
+        "Orion", ORION, plan_request("Orion, wave.", [wave]),
+        review=lambda actions: ["wave: robot has fallen"])
     assert wave not in p.actions and any("not performed" in e for e in p.errors)
     assert "You cannot do this right now: waving." in chat.calls[0]["messages"][-1].content
 

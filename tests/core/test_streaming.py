@@ -542,7 +542,8 @@ def test_only_the_sentence_claiming_the_users_name_is_dropped():
     from m2hri_edge.planning.speech import claims_name, drop_echoed_sentences
     from m2hri_edge.types import Action
 
-    kept = drop_echoed_sentences(Action("speak", {"text": "I'm Diego. Study tonight, party on Friday."}), [], "Diego")
+    kept = drop_echoed_sentences(Action("speak", {"text": "I'm Diego. Study tonight, party on Friday."}), [],
+                                 "Diego")
     assert kept.params["text"] == "Study tonight, party on Friday."
     assert claims_name("Hi, I am Diego!", "Diego") and claims_name("my name is diego", "Diego")
     assert not claims_name("I'm glad, Diego.", "Diego") and not claims_name("I'm Nova.", "Diego")
