@@ -307,6 +307,9 @@ def answer_opening(focus: Sequence[str], user: str, words: str, names: Sequence[
     return answer_lead(words)
 
 
+# a sentence that only greets or says who is speaking: "Hi, this is you.", "Hello!"
+_GREETING = re.compile(
+    r"^\W*(?:(?:hi|hello|hey|good (?:morning|afternoon|evening))\b[^.!?]*|this is you)[.!?]*$", re.I)
 _TOLD_BY = re.compile(r'^[^"]+ said: "')
 
 
@@ -315,8 +318,10 @@ def _said_to(statement: str, user: str, names: Sequence[str]) -> str:
     said = fact_to_user(statement, user)
     told = _TOLD.match(said)
     inner = said[told.end():] if told else said
+    if told:  # the user's greeting ("Hi, this is Lena.") is no part of the fact
+        inner = " ".join(s for s in _sentences(inner) if not _GREETING.match(s))
     named = {n.casefold() for n in (user, *names) if n}
-    if (len(said.split()) > FACT_LEAD_MAX_WORDS or _OWN_WORDS.search(inner) or len(_sentences(inner)) != 1
+    if (len(inner.split()) > FACT_LEAD_MAX_WORDS or _OWN_WORDS.search(inner) or len(_sentences(inner)) != 1
             or named & {w.casefold() for w in re.findall(r"[A-Za-z]+", inner)}):
         return ""
     said = f"You told me {inner}" if told else inner

@@ -563,6 +563,9 @@ def test_an_answer_from_memory_about_the_user_is_begun_with_you(library):
     (['Ines said: "Ines grew up in Lisbon."', "Ines grew up in Lisbon."], "Where did I grow up?",
      "You grew up in Lisbon."),
     (['Ines said: "Ines grew up in Lisbon."'], "Where did I grow up?", "You told me you grew up in Lisbon."),
+    # the user's greeting is left out of the words the answer begins with
+    (['Ines said: "Hi, this is Ines. Osaka is where Ines was born and raised."'], "Where am I from?",
+     "You told me Osaka is where you were born and raised."),
     (['Ines said: "Hi, this is Ines. Our rabbit is called Ziggy."', "Ines's rabbit is called Ziggy."],
      "What's my pet called?", "Your rabbit is called Ziggy."),
     (["Nairobi is where Ines was born and raised."], "Do you remember where I'm from?",
