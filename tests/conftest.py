@@ -1,4 +1,4 @@
-"""Settings for the whole suite."""
+"""Settings for the whole suite, and the controller unit tests' shared fixtures."""
 
 import importlib.util
 from pathlib import Path
@@ -33,3 +33,35 @@ def real_embedder() -> Any:
         return make_embedder(EmbedConfig())
     except Exception as exc:  # noqa: BLE001 - any failure to load means "not installed here"
         pytest.skip(f"all-MiniLM-L6-v2 not available ({exc}); run `m2hri models install all-minilm-l6-v2`")
+
+
+# the controller unit tests' fixtures (tests/core, tests/planning, tests/coordination); imports are lazy so
+# the robot-side folders never load m2hri_edge
+@pytest.fixture
+def cfg() -> Any:
+    from m2hri_edge.config import config_from_dict
+    from tests.helpers import two_agents
+
+    return config_from_dict(two_agents(), "test")
+
+
+@pytest.fixture
+def library() -> Any:
+    from m2hri_edge.planning.actions import ActionLibrary
+    from tests.helpers import BOUNDS
+
+    return ActionLibrary(gestures=("nod", "wave", "shrug"), postures=("Stand", "Sit"), bounds=BOUNDS)
+
+
+@pytest.fixture
+def embedder() -> Any:
+    from m2hri_edge.backends.fakes import HashEmbedder
+
+    return HashEmbedder()
+
+
+@pytest.fixture
+def replay() -> Any:
+    from m2hri_edge.backends.fakes import ReplayChat
+
+    return ReplayChat

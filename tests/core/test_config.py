@@ -6,8 +6,7 @@ import pytest
 
 from m2hri_edge.config import ConfigError, config_from_dict, load_config
 from m2hri_edge.personality import validate_personality
-
-from .conftest import REPO, two_agents
+from tests.helpers import REPO, two_agents
 
 PRESETS = sorted((REPO / "configs").glob("*.toml"))
 PRESETS = [p for p in PRESETS if p.name != "coordinator_weights.toml"]

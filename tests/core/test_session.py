@@ -13,8 +13,7 @@ from m2hri_edge.cli import main
 from m2hri_edge.config import config_from_dict
 from m2hri_edge.session import Components, build_session
 from m2hri_edge.user_input import clean_input
-
-from .conftest import REPO, two_agents
+from tests.helpers import REPO, two_agents
 
 
 def responder(messages, schema):

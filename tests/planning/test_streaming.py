@@ -17,8 +17,7 @@ from m2hri_edge.planning.planner import Planner, PlanRequest
 from m2hri_edge.planning.stream import Piece, PolicyStream
 from m2hri_edge.session import Components, build_session
 from m2hri_edge.types import Observation
-
-from .conftest import policy, say, two_agents
+from tests.helpers import policy, say, two_agents
 
 NOVA = Personality(openness=4, conscientiousness=3, extraversion=5, agreeableness=4, neuroticism=2)
 ORION = Personality(openness=2, conscientiousness=4, extraversion=1, agreeableness=2, neuroticism=3)

@@ -12,8 +12,7 @@ from m2hri_edge.coordination.coordinator import Candidate, Coordinator, LocalDec
 from m2hri_edge.coordination.scoring import ScoreModel, SimilarityCache
 from m2hri_edge.types import Observation, Utterance, VisualCues
 from m2hri_edge.working_memory import WorkingMemory
-
-from .conftest import REPO
+from tests.helpers import REPO
 
 NAMES = {"Nova": ("Nova",), "Orion": ("Orion",)}
 

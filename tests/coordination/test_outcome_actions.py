@@ -12,8 +12,7 @@ from m2hri_edge.coordination import outcomes
 from m2hri_edge.coordination.scoring import ScoreModel
 from m2hri_edge.session import Components, build_session
 from m2hri_edge.types import AgentScore, Decision
-
-from .conftest import two_agents
+from tests.helpers import two_agents
 
 
 def _decision(outcome: str, selected: tuple[str, ...], standby: tuple[str, ...] = ()) -> Decision:

@@ -13,8 +13,7 @@ from m2hri_edge.planning.planner import Planner, PlanRequest
 from m2hri_edge.planning.requests import describe, find_requests, place, requests_for
 from m2hri_edge.session import Components, build_session
 from m2hri_edge.types import Action, Observation
-
-from .conftest import policy, say, two_agents
+from tests.helpers import policy, say, two_agents
 
 NAMES = {"Nova": ("Nova",), "Orion": ("Orion",)}
 NOVA = Personality(openness=4, conscientiousness=3, extraversion=5, agreeableness=4, neuroticism=2)

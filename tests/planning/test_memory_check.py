@@ -12,8 +12,7 @@ from m2hri_edge.planning.planner import Planner, PlanRequest
 from m2hri_edge.planning.speech import memory_words, respell, uses_memory
 from m2hri_edge.session import Components, build_session
 from m2hri_edge.types import Observation
-
-from .conftest import policy, say, two_agents
+from tests.helpers import policy, say, two_agents
 
 NOVA = Personality(openness=4, conscientiousness=3, extraversion=5, agreeableness=4, neuroticism=2)
 WAVE = {"do": "gesture", "name": "wave"}

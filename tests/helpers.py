@@ -1,17 +1,11 @@
-"""Shared fixtures for the core-loop unit tests: a small action library and a two-agent config."""
+"""Builders for the controller unit tests: a two-agent config, action bounds, and replayed policies."""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
 
-import pytest
-
-from m2hri_edge.backends.fakes import HashEmbedder, ReplayChat
-from m2hri_edge.config import config_from_dict
-from m2hri_edge.planning.actions import ActionLibrary
-
-REPO = Path(__file__).resolve().parents[2]
+REPO = Path(__file__).resolve().parents[1]
 
 BOUNDS = {
     "head": {"yaw_rad": (-2.0857, 2.0857), "pitch_rad": (-0.672, 0.5149), "duration_s": (0.2, 5.0)},
@@ -58,29 +52,9 @@ def two_agents(**sections) -> dict:
     return data
 
 
-@pytest.fixture
-def cfg():
-    return config_from_dict(two_agents(), "test")
-
-
-@pytest.fixture
-def library() -> ActionLibrary:
-    return ActionLibrary(gestures=("nod", "wave", "shrug"), postures=("Stand", "Sit"), bounds=BOUNDS)
-
-
-@pytest.fixture
-def embedder() -> HashEmbedder:
-    return HashEmbedder()
-
-
 def policy(*actions: dict) -> str:
     return json.dumps({"actions": list(actions)})
 
 
 def say(text: str) -> dict:
     return {"do": "speak", "text": text}
-
-
-@pytest.fixture
-def replay():
-    return ReplayChat

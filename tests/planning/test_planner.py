@@ -9,8 +9,7 @@ from m2hri_edge.planning.planner import Planner, PlanRequest
 from m2hri_edge.planning.prompt import MEMORY_RULE, system_prompt
 from m2hri_edge.planning.speech import is_echo
 from m2hri_edge.types import Observation
-
-from .conftest import policy, say
+from tests.helpers import policy, say
 
 NOVA = Personality(openness=4, conscientiousness=3, extraversion=5, agreeableness=4, neuroticism=2)
 ORION = Personality(openness=2, conscientiousness=4, extraversion=1, agreeableness=2, neuroticism=3)

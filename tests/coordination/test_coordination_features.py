@@ -22,8 +22,7 @@ from m2hri_edge.coordination.scoring import (
 )
 from m2hri_edge.types import Observation, Utterance
 from m2hri_edge.working_memory import WorkingMemory
-
-from .conftest import REPO
+from tests.helpers import REPO
 
 ROBOTS = ("Nova", "Orion")
 

@@ -11,8 +11,7 @@ from hypothesis import strategies as st
 
 from m2hri_edge.planning.actions import ActionLibrary
 from m2hri_edge.types import Action
-
-from .conftest import BOUNDS
+from tests.helpers import BOUNDS
 
 
 def test_schema_lists_library_names_and_bounds(library):

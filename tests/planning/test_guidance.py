@@ -116,8 +116,7 @@ def test_the_session_pre_evaluates_each_robots_contrast_between_turns(library):
     from m2hri_edge.backends.fakes import HashEmbedder, WarmingPrefillChat
     from m2hri_edge.config import config_from_dict
     from m2hri_edge.session import Components, build_session
-
-    from .conftest import policy, say, two_agents
+    from tests.helpers import policy, say, two_agents
 
     for guidance, expected in ((0.0, 0), (1.0, 2)):
         chat = WarmingPrefillChat(default=policy(say("Hello there.")))
