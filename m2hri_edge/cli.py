@@ -9,8 +9,11 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import json
 import sys
 from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any
 
 from m2hri_edge.cpu_features import CpuMismatchError
 
@@ -64,6 +67,15 @@ _EXTRA_OF = {
     "fastapi": "server",
 }
 _OWN_PACKAGES = ("m2hri_edge", "twin", "nao_client")
+
+
+def print_json(report: Any, path: Path | None) -> None:
+    """A command's figures: as JSON on stdout, and into ``path`` (its folder made) when one is given."""
+    text = json.dumps(report, indent=2)
+    print(text)
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text + "\n", encoding="utf-8")
 
 
 def help_handler(parser: argparse.ArgumentParser) -> Callable[[argparse.Namespace], int]:

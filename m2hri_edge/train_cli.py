@@ -10,7 +10,7 @@ import sys
 import time
 from pathlib import Path
 
-from m2hri_edge.cli import help_handler
+from m2hri_edge.cli import help_handler, print_json
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -149,10 +149,7 @@ def _coordinator(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     figures = coordinator_fit.run(setup, cases, args.out, l2=args.l2, command=_command())
     figures["seconds"] = round(time.perf_counter() - start, 1)
-    text = json.dumps(figures, indent=2)
-    print(text)
-    if args.json:
-        args.json.write_text(text + "\n", encoding="utf-8")
+    print_json(figures, args.json)
     return 0
 
 

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from m2hri_edge.backends.base import ChatResult, Message, PrefillChat, PrefixCache
-from m2hri_edge.cli import help_handler
+from m2hri_edge.cli import help_handler, print_json
 from m2hri_edge.evaluation import roofline
 
 
@@ -273,11 +273,7 @@ def _loop(args: argparse.Namespace) -> int:
         print("ablation: everything on, again", file=sys.stderr)
         report["ablations"]["everything on, again (order check)"] = _run_rounds(
             cfg, Components(metered(make_chat_backend(cfg.llm)), embedder, library), scenario, args)
-    text = json.dumps(report, indent=2)
-    print(text)
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(text + "\n", encoding="utf-8")
+    print_json(report, args.json)
     print(markdown_row(report), file=sys.stderr)
     if args.ablate:
         print(ablation_table(report), file=sys.stderr)

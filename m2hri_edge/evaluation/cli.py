@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import hashlib
 import importlib
-import json
 import sys
 import time
 from dataclasses import replace
@@ -21,7 +20,7 @@ if TYPE_CHECKING:
     from m2hri_edge.coordination.scoring import ScoreModel
     from m2hri_edge.evaluation.coordination import Item
 
-from m2hri_edge.cli import help_handler
+from m2hri_edge.cli import help_handler, print_json
 
 _COORDINATION_FILES = (
     (
@@ -188,10 +187,7 @@ def _coordination(args: argparse.Namespace) -> int:
                 figures["given_weights"]["decide_latency_two_robots"] = latency
                 print(f"  decide latency, two robots, {weights[0]}: {latency}", file=sys.stderr)
     figures["seconds"] = round(time.perf_counter() - start, 1)
-    text = json.dumps(figures, indent=2)
-    print(text)
-    if args.json:
-        args.json.write_text(text + "\n", encoding="utf-8")
+    print_json(figures, args.json)
     return 0
 
 

@@ -11,7 +11,6 @@ variants (threads, flash attention, mlock) show where the time goes when the rat
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import struct
@@ -413,12 +412,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.set_defaults(func=_main)
 
 
+
 def _main(args: argparse.Namespace) -> int:
+    from m2hri_edge.cli import print_json
+
     report = run_roofline(args)
-    text = json.dumps(report, indent=2)
-    print(text)
-    if args.json:
-        args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(text + "\n", encoding="utf-8")
+    print_json(report, args.json)
     print(markdown(report), file=sys.stderr)
     return 0
