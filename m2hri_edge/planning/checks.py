@@ -11,9 +11,16 @@ from collections.abc import Callable, Sequence
 
 from m2hri_edge.personality import Behaviour, character_violations, scrub
 from m2hri_edge.planning.actions import MOTION_ACTIONS, ActionLibrary
-from m2hri_edge.planning.requests import gives_user, without_user_part
+from m2hri_edge.planning.requests import gives_user
 from m2hri_edge.planning.retries import Retry, describe_retry
-from m2hri_edge.planning.speech import drop_echoed_sentences, is_echo, repaired, speaks_of_itself, uses_memory
+from m2hri_edge.planning.speech import (
+    drop_echoed_sentences,
+    is_echo,
+    repaired,
+    speaks_of_itself,
+    split_sentences,
+    uses_memory,
+)
 from m2hri_edge.planning.stream import Piece
 from m2hri_edge.types import Action
 
@@ -82,12 +89,11 @@ class StreamChecks:
                 # retried at once: left to the end of the reply, a later gesture would go out alone
                 return self._fail("character", ["echo"]) if not self._said else None
             said = str(kept.params["text"])
-            broken = (character_violations(said) + gives_user(said, self.placed)
-                      + speaks_of_itself(said, self.name))
+            broken = character_violations(said) + role_violations(said, self.placed, self.name)
             if broken and (retry := self._fail("character", broken)) is not None:
                 return retry
             # scrub removes the sentences that break character and holds the word budget
-            text = scrub(without_user_part(said, self.placed, self.name), self._words_left,
+            text = scrub(in_role(said, self.placed, self.name), self._words_left,
                          cut_long=not self._said) if self._words_left > 0 else ""
             text = repaired(text, self.stated, self.memory_keys, self.previous[0])
             if not text or is_echo(text, self._said):
@@ -124,12 +130,22 @@ def cap_motions(actions: tuple[Action, ...], limit: int) -> tuple[tuple[Action, 
     return tuple(kept), max(0, motions - limit)
 
 
-def without_users_part(action: Action, requested: Sequence[Action], name: str = "") -> Action | None:
-    """A speak action without its sentences that give the user the requested actions or speak of the robot
-    ``name`` by its name (None when nothing is left); any other action as it is."""
+def role_violations(speech: str, requested: Sequence[Action], name: str) -> list[str]:
+    """How ``speech`` leaves the robot's part in this turn: it gives the user an action asked of the robot
+    (``user_part``, requests.gives_user) or speaks of the robot by its own ``name`` (``own_name``)."""
+    return gives_user(speech, requested) + speaks_of_itself(speech, name)
+
+
+def in_role(text: str, requested: Sequence[Action], name: str) -> str:
+    """``text`` without its sentences that leave the robot's part (:func:`role_violations`)."""
+    return " ".join(s for s in split_sentences(text) if not role_violations(s, requested, name))
+
+
+def speech_in_role(action: Action, requested: Sequence[Action], name: str) -> Action | None:
+    """A speak action as :func:`in_role` leaves it (None when nothing is left); any other action as it is."""
     if action.name != "speak":
         return action
-    text = without_user_part(str(action.params["text"]), requested, name)
+    text = in_role(str(action.params["text"]), requested, name)
     return Action("speak", {"text": text}) if text else None
 
 

@@ -29,9 +29,16 @@ from m2hri_edge.personality import (
 )
 from m2hri_edge.perspective import FIRST_PERSON, asks_about_user, display_name
 from m2hri_edge.planning.actions import MOTION_ACTIONS, ActionLibrary
-from m2hri_edge.planning.checks import Dispatch, StreamChecks, cap_motions, limit_speech, without_users_part
+from m2hri_edge.planning.checks import (
+    Dispatch,
+    StreamChecks,
+    cap_motions,
+    limit_speech,
+    role_violations,
+    speech_in_role,
+)
 from m2hri_edge.planning.prompt import DEFAULT_EXAMPLE, Example, system_prompt
-from m2hri_edge.planning.requests import gives_user, place, told_doing
+from m2hri_edge.planning.requests import place, told_doing
 from m2hri_edge.planning.retries import Retry, ask_again, budget_key, describe_retry, remind, shown_its_reply
 from m2hri_edge.planning.speech import (
     action_without_cut_sentence,
@@ -41,7 +48,6 @@ from m2hri_edge.planning.speech import (
     memory_focus,
     memory_words,
     respelt,
-    speaks_of_itself,
     spoken_lines,
     uses_memory,
 )
@@ -432,14 +438,14 @@ class Planner:
         parsed = tuple(respelt(a, request.stated, turn.keys, request.observation.text)
                        for a in kept if a is not None)
         speech = " ".join(str(a.params["text"]) for a in parsed if a.name == "speak")
-        broken = (character_violations(speech) + gives_user(speech, placed)
-                  + speaks_of_itself(speech, turn.name))
+        out_of_role = role_violations(speech, placed, turn.name)
+        broken = character_violations(speech) + out_of_role
         if not speech and echoed(text):
             broken.append("echo")
         if broken and allows(Retry("character", broken)):
             return _Attempt(placed, text, notes, Retry("character", broken))
-        if {"user_part", "own_name"} & set(broken):
-            parsed = tuple(m for a in parsed if (m := without_users_part(a, placed, turn.name)) is not None)
+        if out_of_role:
+            parsed = tuple(m for a in parsed if (m := speech_in_role(a, placed, turn.name)) is not None)
         actions = (*placed, *limit_speech(parsed, turn.behaviour.max_words))
         if broken:
             notes.append("out of character after regeneration, sentences removed: " + ", ".join(broken))

@@ -21,7 +21,6 @@ from dataclasses import dataclass
 
 from m2hri_edge.coordination.addressing import find_addressing, name_similarity, normalize
 from m2hri_edge.planning.actions import ActionLibrary
-from m2hri_edge.planning.speech import speaks_of_itself
 from m2hri_edge.types import Action
 
 STEP_M = 0.1  # how far one NAO step goes, roughly
@@ -386,10 +385,3 @@ def gives_user(speech: str, requested: Sequence[Action]) -> list[str]:
             return ["user_part"]
     return []
 
-
-def without_user_part(text: str, requested: Sequence[Action], name: str = "") -> str:
-    """``text`` without the sentences that make the user the one doing the requested actions, or that speak
-    of the robot ``name`` by its name."""
-    sentences = re.findall(r"[^.!?]+[.!?]*", text)
-    return " ".join(s.strip() for s in sentences
-                    if s.strip() and not gives_user(s, requested) and not speaks_of_itself(s.strip(), name))

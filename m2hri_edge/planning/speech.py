@@ -61,7 +61,7 @@ def claims_users_own(sentence: str, said: str) -> bool:
     answers "I like chess in my free time." is answering with the question's words (then told as the
     user's, :func:`as_said_to_user`), not claiming it.
     """
-    statements = " ".join(x for x in _sentences(said) if not x.rstrip().endswith("?"))
+    statements = " ".join(x for x in split_sentences(said) if not x.rstrip().endswith("?"))
     theirs = {w.lower() for w in _MY_WORD.findall(statements)} - _OWN_ANYWAY
     return bool(theirs) and any(w.lower() in theirs for w in _MY_WORD.findall(sentence))
 
@@ -82,14 +82,14 @@ def drop_echoed_sentences(action: Action, previous: Sequence[str], user: str = "
     """
     if action.name != "speak":
         return action
-    sentences = _sentences(str(action.params["text"]))
+    sentences = split_sentences(str(action.params["text"]))
     # sentence against sentence: a copied question inside a longer line is still a copy
-    earlier = [s for line in previous for s in _sentences(line.split(":", 1)[-1])] + list(previous)
-    question = {asked.strip(), *_sentences(asked)} if asked and keys else set()
+    earlier = [s for line in previous for s in split_sentences(line.split(":", 1)[-1])] + list(previous)
+    question = {asked.strip(), *split_sentences(asked)} if asked and keys else set()
     besides = [e for e in earlier if e.split(":", 1)[-1].strip() not in question] if question else earlier
 
     # labelled, as is_echo reads every line: a sentence's own colon ("the most: the views") is not a label
-    recalled = [f"said: {s}" for line in said_before for s in _sentences(line.split(":", 1)[-1])]
+    recalled = [f"said: {s}" for line in said_before for s in split_sentences(line.split(":", 1)[-1])]
     cut = [s for s in recalled if s.endswith("…")]  # where the episode's reply was cut: half a sentence
 
     def copied(sentence: str) -> bool:
@@ -109,7 +109,8 @@ def spoken_lines(lines: Sequence[str]) -> list[str]:
     return [t for line in lines if (t := line.split(": ", 1)[-1].strip())]
 
 
-def _sentences(text: str) -> list[str]:
+def split_sentences(text: str) -> list[str]:
+    """The sentences of ``text``, each with its end mark, stripped."""
     return [s.strip() for s in re.findall(r"[^.!?]+[.!?]*", text) if s.strip()]
 
 
@@ -319,9 +320,10 @@ def _said_to(statement: str, user: str, names: Sequence[str]) -> str:
     told = _TOLD.match(said)
     inner = said[told.end():] if told else said
     if told:  # the user's greeting ("Hi, this is Lena.") is no part of the fact
-        inner = " ".join(s for s in _sentences(inner) if not _GREETING.match(s))
+        inner = " ".join(s for s in split_sentences(inner) if not _GREETING.match(s))
     named = {n.casefold() for n in (user, *names) if n}
-    if (len(inner.split()) > FACT_LEAD_MAX_WORDS or _OWN_WORDS.search(inner) or len(_sentences(inner)) != 1
+    if (len(inner.split()) > FACT_LEAD_MAX_WORDS or _OWN_WORDS.search(inner)
+            or len(split_sentences(inner)) != 1
             or named & {w.casefold() for w in re.findall(r"[A-Za-z]+", inner)}):
         return ""
     said = f"You told me {inner}" if told else inner
