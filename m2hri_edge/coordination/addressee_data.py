@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import re
 import zlib
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -65,7 +65,7 @@ def example_from_row(row: dict[str, Any], kind: str, *, strip: bool = True) -> E
         target = candidates.index(str(row["addressee"]))
         reply = str(row["text"])
         explicit = bool(row.get("explicit", False))
-        group = str(row.get("id", "")).split(":")[0]
+        group = day_of(row)
     except (KeyError, TypeError, AttributeError) as exc:
         raise DataError(
             f"item {row.get('id', '?') if isinstance(row, dict) else '?'!r} lacks {exc}"
@@ -80,17 +80,31 @@ def example_from_row(row: dict[str, Any], kind: str, *, strip: bool = True) -> E
     return Example(reply, lines, target, kind, group, explicit)
 
 
+def training_files(folder: Path) -> list[tuple[str, Path]]:
+    """The training folder's files, each with its kind ("irc", "two_way").
+
+    Raises:
+        DataError: ``folder`` is not a folder.
+    """
+    if not folder.is_dir():
+        raise DataError(f"--data {folder} is not a folder")
+    return [(kind, folder / name) for name, kind in zip(TRAIN_FILES, ("irc", "two_way"), strict=True)]
+
+
+def day_of(row: Mapping[str, Any]) -> str:
+    """The day an addressee item comes from: its id's part before the first colon (items of one day share
+    context lines, so days are what the training and validation parts are split by)."""
+    return str(row.get("id", "")).split(":")[0]
+
+
 def load_training_examples(folder: Path) -> list[Example]:
     """Every usable example of the training folder (both files), in file order.
 
     Raises:
         DataError: the folder or a file is missing, or an item is malformed (named with its file and line).
     """
-    if not folder.is_dir():
-        raise DataError(f"--data {folder} is not a folder")
     examples: list[Example] = []
-    for name, kind in zip(TRAIN_FILES, ("irc", "two_way"), strict=True):
-        path = folder / name
+    for kind, path in training_files(folder):
         for n, row in numbered_jsonl(path, "addressee item", error=DataError):
             try:
                 ex = example_from_row(row, kind)

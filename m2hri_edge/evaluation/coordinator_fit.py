@@ -20,7 +20,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from m2hri_edge.coordination.addressee_data import TRAIN_FILES, DataError, is_validation
+from m2hri_edge.coordination.addressee_data import (
+    TRAIN_FILES,
+    DataError,
+    day_of,
+    is_validation,
+    training_files,
+)
 from m2hri_edge.coordination.scoring import ADDRESS_FEATURES, ScoreModel
 from m2hri_edge.datafiles import DataFileError, numbered_jsonl
 from m2hri_edge.evaluation.coordination import (
@@ -74,15 +80,12 @@ def load_validation_cases(
     Raises:
         DataError: the folder or a file is missing, or an item is malformed (named with its file and line).
     """
-    if not folder.is_dir():
-        raise DataError(f"--data {folder} is not a folder")
     cases: list[Case] = []
-    for name, task in zip(TRAIN_FILES, ("irc", "two_way"), strict=True):
-        path = folder / name
+    for task, path in training_files(folder):
         rows = [
             (n, r)
             for n, r in numbered_jsonl(path, "addressee item", error=DataError)
-            if is_validation(str(r.get("id", "")).split(":")[0], share)
+            if is_validation(day_of(r), share)
         ][:limit]
         for n, row in rows:
             try:
@@ -91,7 +94,7 @@ def load_validation_cases(
                 case = _addressee_case(task, row, f"{path}: line {n}")
             except (DataFileError, KeyError, TypeError, AttributeError) as exc:
                 raise DataError(f"{path}: line {n}: not an addressee item ({exc})") from None
-            cases.append(replace(case, group=str(row.get("id", "")).split(":")[0]))
+            cases.append(replace(case, group=day_of(row)))
     if not cases:
         raise DataError(f"{folder}: no validation-day items in {', '.join(TRAIN_FILES)}")
     return cases
