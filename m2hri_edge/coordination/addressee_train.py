@@ -3,10 +3,11 @@
 Design: a bi-encoder, each line embedded on its own, so at run time every line is embedded once
 and cached and a turn costs one short forward pass (the reply). A candidate is the mean of its last lines'
 embeddings; the score is the cosine of the reply to it. Loss: cross-entropy over the item's candidates (the
-other speakers of the window are the hard negatives). The embeddings and the lower layers stay frozen, so
-only the top layers are shipped (an overlay over the PyPI-carried base, fp16). The forward pass is written
-here in torch to mirror :mod:`m2hri_edge.backends.minilm_numpy` operation by operation: the shipped layers
-run in that numpy encoder, never through transformers.
+other speakers of the window are the hard negatives), and with ``in_batch`` also over the other examples'
+candidates that share no line with the addressee's (more negatives at no extra encoding). The embeddings
+and the lower layers stay frozen, so only the top layers are shipped (an overlay over the PyPI-carried
+base, fp16). The forward pass is written here in torch to mirror :mod:`m2hri_edge.backends.minilm_numpy`
+operation by operation: the shipped layers run in that numpy encoder, never through transformers.
 
 Imports torch: load this module only in the training command.
 """
@@ -46,6 +47,7 @@ class TrainConfig:
     block: int = 4  # contiguous examples kept together: neighbours share context lines, embedded once
     checkpoint_every_s: float = 120.0
     warmup_steps: int = 30
+    in_batch: bool = True  # the other examples' candidates are negatives too (those sharing no line)
 
 
 class _Layer(torch.nn.Module):
@@ -278,7 +280,8 @@ def train(train_set: Sequence[Example], val_set: Sequence[Example], base: Path, 
                 continue
             if end_at is not None and step > end_at:
                 break
-            loss = _step(encoder, opt, [train_set[i] for i in idx], _lr(cfg, step - 1, total))
+            batch = [train_set[i] for i in idx]
+            loss = _step(encoder, opt, batch, _lr(cfg, step - 1, total), cfg.in_batch)
             state["step"] = step
             state["losses"].append(round(loss, 4))
             if step % log_every == 0 or step == total:
@@ -328,12 +331,34 @@ def _resumed(ckpt: Path, encoder: Encoder, opt: torch.optim.Optimizer, cfg: Trai
     return state
 
 
-def _step(encoder: Encoder, opt: torch.optim.Optimizer, batch: Sequence[Example], lr: float) -> float:
+def batch_loss(vec: dict[str, torch.Tensor], batch: Sequence[Example], in_batch: bool) -> torch.Tensor:
+    """Mean cross-entropy of each reply over its own candidates and, with ``in_batch``, the other examples'
+    candidates that share no line with its addressee's (one sharing a line may be its addressee)."""
+    owner, lines, means = [], [], []
+    for i, ex in enumerate(batch):
+        for j, cand in enumerate(ex.lines):
+            if cand:
+                owner.append((i, j))
+                lines.append(frozenset(cand))
+                means.append(F.normalize(torch.stack([vec[t] for t in cand]).mean(0), dim=0))
+    table = torch.stack(means)
+    losses = []
+    for i, ex in enumerate(batch):
+        target = owner.index((i, ex.target))
+        cols = [k for k, (o, _) in enumerate(owner)
+                if o == i or (in_batch and not lines[k] & lines[target])]
+        logits = SCALE * (table[cols] @ vec[ex.reply])
+        losses.append(F.cross_entropy(logits[None], torch.tensor([cols.index(target)])))
+    return torch.stack(losses).mean()
+
+
+def _step(
+    encoder: Encoder, opt: torch.optim.Optimizer, batch: Sequence[Example], lr: float, in_batch: bool
+) -> float:
     """One optimizer step on ``batch`` at learning rate ``lr``; its mean loss."""
     texts = _texts(batch)
     vec = dict(zip(texts, encoder.embed(texts), strict=True))
-    loss = torch.stack([F.cross_entropy(example_logits(vec, ex)[None], torch.tensor([ex.target]))
-                        for ex in batch]).mean()
+    loss = batch_loss(vec, batch, in_batch)
     for group in opt.param_groups:
         group["lr"] = lr
     opt.zero_grad()

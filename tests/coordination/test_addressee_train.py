@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 torch = pytest.importorskip("torch")
+F = torch.nn.functional
 pytest.importorskip("tokenizers")
 pytest.importorskip("safetensors")
 
@@ -177,6 +178,32 @@ def test_the_numpy_runtime_scores_as_the_training_encoder(toy: tuple[Path, Path]
     model = AddresseeModel(toy[0], tmp_path / "run" / T.ADAPTER_FILE)
     got = model.scores(ex.reply, dict(zip(["a", "b"], ex.lines, strict=True)))
     assert np.allclose([got["a"], got["b"]], want, atol=1e-4)
+
+
+def test_in_batch_negatives_add_the_other_items_candidates_that_share_no_line() -> None:
+    from m2hri_edge.coordination.addressee_data import Example
+
+    v = {t: F.normalize(torch.tensor(x, dtype=torch.float32), dim=0) for t, x in {
+        "r1": [1, 0.9, 0.9], "a": [1, 0.8, 0.9], "b": [0.8, 1, 0.9],
+        "r2": [0.9, 0.9, 1], "c": [0.8, 0.9, 1], "shared": [1, 0.9, 0.8]}.items()}
+    one = Example("r1", (("a",), ("b",)), 0, "irc", "d1")
+    # the second item's other candidate said what the first's addressee said: never the first's negative
+    two = Example("r2", (("c",), ("a", "shared")), 0, "irc", "d1")
+    own = [F.cross_entropy(T.example_logits(v, ex)[None], torch.tensor([ex.target])) for ex in (one, two)]
+    assert torch.isclose(T.batch_loss(v, [one, two], in_batch=False), (own[0] + own[1]) / 2)
+
+    def mean(*lines: str) -> torch.Tensor:
+        return F.normalize(torch.stack([v[t] for t in lines]).mean(0), dim=0)
+
+    def ce(reply: str, cands: list[torch.Tensor], target: int) -> torch.Tensor:
+        logits = T.SCALE * torch.stack([v[reply] @ c for c in cands])
+        return F.cross_entropy(logits[None], torch.tensor([target]))
+
+    # one meets two's "c" (no shared line) but not ("a", "shared"); two meets both of one's candidates
+    want = (ce("r1", [mean("a"), mean("b"), mean("c")], 0)
+            + ce("r2", [mean("a"), mean("b"), mean("c"), mean("a", "shared")], 2)) / 2
+    got = T.batch_loss(v, [one, two], in_batch=True)
+    assert torch.isclose(got, want) and got > T.batch_loss(v, [one, two], in_batch=False)
 
 
 _SHORT = {"attention.self.query": "q", "attention.self.key": "k", "attention.self.value": "v",
