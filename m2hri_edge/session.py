@@ -373,6 +373,7 @@ class Session:
                 dispatcher.submit(action, approval)
         if policy.speech:
             self.working_memory.add(Utterance(agent.name, policy.speech, t))
+            self.coordinator.heard(policy.speech)
         return dispatcher.finish(policy, plan_s)
 
     def _review_fn(self, agent: Agent) -> Callable[[tuple[Action, ...]], list[str]] | None:

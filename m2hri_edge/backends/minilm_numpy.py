@@ -47,13 +47,21 @@ _MASKED = np.float32(-1e9)
 
 @dataclass(frozen=True)
 class _Linear:
-    """A dense layer as stored by torch: ``weight`` is (out, in), so it is applied as ``x @ weight.T``."""
+    """A dense layer, its torch (out, in) weight kept transposed: ``weight_t`` is a contiguous (in, out).
 
-    weight: np.ndarray
+    For the few tokens of a live query (16-60 rows) OpenBLAS multiplies by a contiguous (in, out) matrix
+    about twice as fast as by the transposed view ``weight.T``; for long batches the two are equal.
+    """
+
+    weight_t: np.ndarray
     bias: np.ndarray
 
+    @classmethod
+    def from_torch(cls, weight: np.ndarray, bias: np.ndarray) -> _Linear:
+        return cls(np.ascontiguousarray(weight.T), bias)
+
     def __call__(self, x: np.ndarray) -> np.ndarray:
-        return x @ self.weight.T + self.bias
+        return x @ self.weight_t + self.bias
 
 
 @dataclass(frozen=True)
@@ -249,7 +257,7 @@ def _load_bert(file: Path, config: dict[str, Any], overrides: Mapping[str, np.nd
         raise BackendError(f"{file}: no tensor {name!r}; is this a BERT model?")
 
     def linear(prefix: str) -> _Linear:
-        return _Linear(get(f"{prefix}.weight"), get(f"{prefix}.bias"))
+        return _Linear.from_torch(get(f"{prefix}.weight"), get(f"{prefix}.bias"))
 
     def norm(prefix: str) -> _Norm:
         return _Norm(get(f"{prefix}.weight"), get(f"{prefix}.bias"))
@@ -261,7 +269,8 @@ def _load_bert(file: Path, config: dict[str, Any], overrides: Mapping[str, np.nd
         layers.append(
             _Layer(
                 qkv=_Linear(
-                    np.concatenate([q.weight, k.weight, v.weight]), np.concatenate([q.bias, k.bias, v.bias])
+                    np.concatenate([q.weight_t, k.weight_t, v.weight_t], axis=1),
+                    np.concatenate([q.bias, k.bias, v.bias]),
                 ),
                 attn_out=linear(f"{p}.attention.output.dense"),
                 attn_norm=norm(f"{p}.attention.output.LayerNorm"),

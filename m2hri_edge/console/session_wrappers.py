@@ -69,6 +69,9 @@ class OperatorOverride:
                                    outcome="answer" if choice else "silent", standby=(),
                                    outcome_reason="operator override")
 
+    def heard(self, text: str) -> object:
+        return self.inner.heard(text)
+
     def close(self) -> None:
         self.inner.close()
 

@@ -40,6 +40,11 @@ class Decider(Protocol):
         """The decision for turn ``turn``, where the user said ``text``."""
         ...
 
+    def heard(self, text: str) -> object:
+        """A line just said in the conversation (a robot's reply as it goes out): the decider may prepare
+        for the next turn with it while it is spoken (the coordinator embeds it in the background)."""
+        ...
+
     def close(self) -> None:
         """Releases what the decider holds (threads, model handles); it is not used again."""
         ...

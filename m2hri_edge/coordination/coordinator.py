@@ -164,10 +164,26 @@ class Coordinator:
         self.max_robot_turns = max_robot_turns
         self.llm_timeout_s = llm_timeout_s
         self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="coord-llm")
+        self._embed_pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="coord-embed")
 
     @property
     def tau(self) -> float:
         return self.model.tau
+
+    def heard(self, text: str) -> concurrent.futures.Future[None] | None:
+        """Embeds a line just said (a robot's reply as it goes out) in the background, by both encoders,
+        while the robot speaks it: the next decide() then embeds only the user's words."""
+        if not text.strip():
+            return None
+        return self._embed_pool.submit(self._embed_heard, text)
+
+    def _embed_heard(self, text: str) -> None:
+        try:
+            self.similarity.vectors([text])
+            if self.addressee is not None:
+                self.addressee.warm([text])
+        except Exception as exc:  # noqa: BLE001 - a head start only: decide() embeds what is missing
+            log.warning("could not embed a heard line ahead: %s", exc)
 
     def features(
         self, text: str, candidates: Sequence[Candidate], memory: WorkingMemory, addressing: Addressing
@@ -184,14 +200,16 @@ class Coordinator:
         speaker = _current_speaker(user_id, lines)
         last = memory.last_robot_speaker(names)
         recent = {c.name: memory.said_by(c.name)[-4:] for c in candidates}
+        human_last = next(
+            (u.text for u in reversed(lines) if u.speaker not in names and u.speaker != speaker), None
+        )
+        # whatever is not cached yet is embedded in one batch, not one call per candidate
+        self.similarity.vectors([text, *(t for r in recent.values() for t in r), *filter(None, [human_last])])
         sims = {c.name: self.similarity.max_similarity(text, recent[c.name]) for c in candidates}
         sims_last = {c.name: self.similarity.max_similarity(text, recent[c.name][-1:]) for c in candidates}
         anyone_named = bool(addressing.named)
         prev = lines[-1] if lines else None
         other_human_last = prev is not None and prev.speaker not in names and prev.speaker != speaker
-        human_last = next(
-            (u.text for u in reversed(lines) if u.speaker not in names and u.speaker != speaker), None
-        )
         robot_last = [recent[c.name][-1] for c in candidates if recent[c.name]]
         human_sim = self.similarity.max_similarity(text, [human_last]) if human_last else 0.0
         robot_sim = max((sims_last[c.name] for c in candidates if recent[c.name]), default=0.0)
@@ -352,6 +370,7 @@ class Coordinator:
 
     def close(self) -> None:
         self._pool.shutdown(wait=False, cancel_futures=True)
+        self._embed_pool.shutdown(wait=False, cancel_futures=True)
 
 
 def _reason(
@@ -401,6 +420,9 @@ class LocalDecider:
 
     def close(self) -> None:
         """Nothing to release: the chat backend belongs to the session."""
+
+    def heard(self, text: str) -> None:
+        """Nothing to prepare: each agent's question to the model is asked at decide time."""
 
     def decide(
         self, turn: int, text: str, candidates: Sequence[Candidate], memory: WorkingMemory

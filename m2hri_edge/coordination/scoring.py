@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import re
+import threading
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
@@ -146,17 +147,24 @@ class SimilarityCache:
         self.embedder = embedder
         self.capacity = capacity
         self._cache: dict[str, np.ndarray] = {}
+        # the session embeds lines in the background as they are said (Coordinator.heard) while decide reads
+        self._lock = threading.Lock()
 
     def vectors(self, texts: Sequence[str]) -> np.ndarray:
-        missing = [t for t in dict.fromkeys(texts) if t not in self._cache]
-        if missing:
-            for t, v in zip(missing, self.embedder.embed(missing), strict=True):
-                if len(self._cache) >= self.capacity:
-                    self._cache.pop(next(iter(self._cache)))
-                self._cache[t] = v
+        """(len(texts), dim) unit vectors; the ones not cached are embedded in one batch."""
         if not texts:
             return np.zeros((0, self.embedder.dim), dtype=np.float32)
-        return np.stack([self._cache[t] for t in texts])
+        with self._lock:
+            found = {t: self._cache[t] for t in texts if t in self._cache}
+            missing = [t for t in dict.fromkeys(texts) if t not in found]
+            if missing:
+                for t, v in zip(missing, self.embedder.embed(missing), strict=True):
+                    found[t] = v
+                    if len(self._cache) >= self.capacity:
+                        self._cache.pop(next(iter(self._cache)))
+                    self._cache[t] = v
+            # read from ``found``: a batch larger than the capacity evicts some of its own texts
+            return np.stack([found[t] for t in texts])
 
     def max_similarity(self, text: str, lines: Sequence[str]) -> float:
         """Max cosine between ``text`` and any of ``lines`` (0 when there are none)."""

@@ -153,25 +153,31 @@ def outcome_counts(items: Sequence[Item], pred: Predictions) -> dict[str, dict[s
 def decide_latency(make: Callable[[], Coordinator], cases: Sequence[Case], n: int = 200,
                    new_lines: int = 2) -> dict[str, float]:
     """decide() on ``n`` turns, as a live session meets them: the context was embedded in earlier turns
-    except its last ``new_lines`` lines (what was said since the last decision), which are embedded in the
-    timed call with the user's words, by both encoders. Caches start empty."""
-    coordinator = make()
-    times = []
-    for case in list(cases)[:n]:
-        cands, wm = _inputs(case)
-        seen = [t for _, t in case.context[: max(0, len(case.context) - new_lines)]]
-        coordinator.similarity.vectors(seen)
-        if coordinator.addressee is not None:
-            coordinator.addressee.warm(seen)
-        start = time.perf_counter()
-        coordinator.decide(len(case.context), case.text, cands, wm)
-        times.append(time.perf_counter() - start)
-    coordinator.close()
-    ms = np.array(times) * 1000
-    return {
-        "turns": len(ms),
-        "new_lines_per_turn": new_lines,
-        "p50_ms": round(float(np.percentile(ms, 50)), 1),
-        "p95_ms": round(float(np.percentile(ms, 95)), 1),
-        "max_ms": round(float(ms.max()), 1),
-    }
+    except its last ``new_lines`` lines (what was said since the last decision). The live figures
+    (``p50_ms``, ``p95_ms``) give those lines to ``heard()`` first, as the session does while a robot speaks,
+    so the timed call embeds the user's words; the ``unheard_`` figures embed them in the timed call too
+    (a user who speaks before the background embedding is done). Caches start empty for each."""
+    out: dict[str, float] = {"turns": 0, "new_lines_per_turn": new_lines}
+    for label, heard in (("", True), ("unheard_", False)):
+        coordinator = make()
+        times = []
+        for case in list(cases)[:n]:
+            cands, wm = _inputs(case)
+            cut = max(0, len(case.context) - new_lines)
+            seen = [t for _, t in case.context[:cut]]
+            coordinator.similarity.vectors(seen)
+            if coordinator.addressee is not None:
+                coordinator.addressee.warm(seen)
+            if heard:
+                for future in [coordinator.heard(t) for _, t in case.context[cut:]]:
+                    if future is not None:
+                        future.result()
+            start = time.perf_counter()
+            coordinator.decide(len(case.context), case.text, cands, wm)
+            times.append(time.perf_counter() - start)
+        coordinator.close()
+        ms = np.array(times) * 1000
+        out |= {"turns": len(ms), f"{label}p50_ms": round(float(np.percentile(ms, 50)), 1),
+                f"{label}p95_ms": round(float(np.percentile(ms, 95)), 1),
+                f"{label}max_ms": round(float(ms.max()), 1)}
+    return out

@@ -151,3 +151,67 @@ def test_pair_ratio_round_trips_and_is_checked(tmp_path):
     path.write_text(path.read_text().replace("pair_ratio = 0.8000", "pair_ratio = 1.5"))
     with pytest.raises(ValueError, match="pair_ratio must be in 0..1"):
         ScoreModel.load(path)
+
+
+class _CountingEmbedder(HashEmbedder):
+    def __init__(self) -> None:
+        super().__init__()
+        self.batches: list[list[str]] = []
+
+    def embed(self, texts):
+        self.batches.append(list(texts))
+        return super().embed(texts)
+
+
+def _cands() -> list[Candidate]:
+    return [Candidate(r, (), Observation(r, 1, "user", ""), 0.0) for r in ROBOTS]
+
+
+def _said(*lines: tuple[str, str]) -> WorkingMemory:
+    wm = WorkingMemory(8)
+    for i, (who, text) in enumerate(lines):
+        wm.add(Utterance(who, text, i))
+    return wm
+
+
+def test_decide_embeds_what_it_lacks_in_one_batch_and_heard_lines_ahead() -> None:
+    emb = _CountingEmbedder()
+    coord = Coordinator(CoordinatorConfig(), ScoreModel.load(REPO / "configs" / "coordinator_weights.toml"),
+                        SimilarityCache(emb))
+    wm = _said(("user", "hello there"), ("Nova", "I like rain."), ("Orion", "I like snow."), ("user", "why?"),
+               ("Nova", "It smells nice."))
+    coord.decide(1, "and you?", _cands(), wm)
+    assert len(emb.batches) == 1 and "and you?" in emb.batches[0]  # every line of both robots at once
+    future = coord.heard("Snow is quiet.")
+    assert future is not None and future.result(timeout=10) is None
+    wm.add(Utterance("Orion", "Snow is quiet.", 6))
+    emb.batches.clear()
+    coord.decide(2, "which is better?", _cands(), wm)
+    assert emb.batches == [["which is better?"]]  # the robot's line was embedded while it was said
+    assert coord.heard("  ") is None
+    coord.close()
+
+
+def test_the_cache_serves_a_batch_larger_than_it_holds_and_threads_at_once() -> None:
+    import threading
+
+    cache = SimilarityCache(HashEmbedder(), capacity=3)
+    texts = [f"line {i} words" for i in range(7)]
+    want = HashEmbedder().embed(texts)
+    assert np.allclose(cache.vectors(texts), want)  # texts evicted by their own batch still come back
+    errors: list[BaseException] = []
+
+    def hammer(offset: int) -> None:
+        try:
+            for i in range(200):
+                t = [f"t{(i + offset + k) % 11}" for k in range(4)]
+                assert np.allclose(cache.vectors(t), HashEmbedder().embed(t))
+        except BaseException as exc:  # noqa: BLE001 - reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=hammer, args=(k,)) for k in range(3)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    assert errors == []

@@ -64,6 +64,17 @@ def test_selected_agents_answer_in_turn_and_see_each_other(session):
     assert f"{r.speakers[0]} here" in second_prompt
 
 
+def test_the_coordinator_hears_each_reply_as_it_goes_out(session):
+    heard = []
+    real = session.coordinator.heard
+    session.coordinator.heard = lambda text: heard.append(text) or real(text)
+    r = session.turn("What do you both think about rain?")
+    assert heard == [a.policy.speech for a in r.answers] and len(heard) == 2
+    # embedded in the background: the next turn's decision finds both lines cached
+    session.coordinator._embed_pool.submit(lambda: None).result(timeout=10)
+    assert all(line in session.coordinator.similarity._cache for line in heard)
+
+
 def test_garbage_coordinator_reply_means_nobody_unless_named(tmp_path, library):
     cfg = config_from_dict(two_agents(), "test")
     from m2hri_edge.coordination.scoring import ScoreModel
