@@ -224,8 +224,8 @@ class MemoryConfig:
     candidates: int = field(default=50, metadata=bounds(1, 10_000))
     # weight of the kind affinity (memory.kinds) when the user asks about themselves: recall ranks
     # 3 x top_k candidates again with it, and the planner's memory check measures relevance with it;
-    # 0 turns both off; 0.3 keeps the wanted statement while the focus keeps about one (docs/history/BENCHMARKS-journal.md,
-    # "Removed experiments")
+    # 0 turns both off; 0.3 keeps the wanted statement while the focus keeps about one
+    # (docs/history/BENCHMARKS-journal.md, "Removed experiments")
     kind_weight: float = field(default=0.3, metadata=bounds(0.0, 10.0))
     # controller: below this similarity a candidate fact is added without asking the model
     related_similarity: float = field(default=0.6, metadata=bounds(0.0, 1.0))
