@@ -46,6 +46,7 @@ class TurnRecord:
     selected: tuple[str, ...]
     acted: tuple[str, ...]  # robots that executed at least one action (a cue included), in order
     lines: Mapping[str, tuple[str, ...]]  # robot -> its spoken lines (cues left out)
+    outcome: str = ""  # Decision.outcome (answer / silent / wait / unclear / to_group; "" when not logged)
 
     @property
     def answer(self) -> str:
@@ -63,9 +64,11 @@ def read_transcript(path: Path) -> list[TurnRecord]:
             raise ValueError(f"{path}:{n}: not a JSON line") from None
         kind, t = rec.get("type"), rec.get("turn", 0)
         if kind == "user":
-            turns[t] = {"text": rec.get("text", ""), "selected": (), "acted": [], "lines": defaultdict(list)}
+            turns[t] = {"text": rec.get("text", ""), "selected": (), "acted": [], "lines": defaultdict(list),
+                        "outcome": ""}
         elif t in turns and kind == "decision":
             turns[t]["selected"] = tuple(rec["decision"].get("selected", ()))
+            turns[t]["outcome"] = str(rec["decision"].get("outcome", ""))
         elif t in turns and kind == "execution":
             agent, result = rec["agent"], rec["result"]
             if agent not in turns[t]["acted"]:
@@ -77,9 +80,8 @@ def read_transcript(path: Path) -> list[TurnRecord]:
                     and not rec.get("cue")):
                 turns[t]["lines"][agent].append(action["params"]["text"])
     return [
-        TurnRecord(
-            t, d["text"], d["selected"], tuple(d["acted"]), {k: tuple(v) for k, v in d["lines"].items()}
-        )
+        TurnRecord(t, d["text"], d["selected"], tuple(d["acted"]),
+                   {k: tuple(v) for k, v in d["lines"].items()}, d["outcome"])
         for t, d in sorted(turns.items())
     ]
 
@@ -394,6 +396,20 @@ class CoordinationCounts:
     )
     lines: float = 0
     repeated: float = 0
+    # the coordinator's outcome of each turn (coordinator.outcomes), the system's only
+    outcome_answer: float = 0
+    outcome_silent: float = 0
+    outcome_wait: float = 0
+    outcome_unclear: float = 0
+    outcome_to_group: float = 0
+    outcome_implicit_wait: float = 0  # of the implicit turns: the outcomes that exist for them
+    outcome_implicit_unclear: float = 0
+
+    def add_outcome(self, outcome: str, implicit: bool) -> None:
+        if outcome in OUTCOMES:
+            setattr(self, f"outcome_{outcome}", getattr(self, f"outcome_{outcome}") + 1)
+            if implicit and outcome in ("wait", "unclear"):
+                setattr(self, f"outcome_implicit_{outcome}", getattr(self, f"outcome_implicit_{outcome}") + 1)
 
     def add(self, addressed: Sequence[str] | None, answered: set[str]) -> None:
         self.turns += 1
@@ -415,10 +431,14 @@ class CoordinationCounts:
                 "right_only": rate(self.right_only, self.named),
                 "implicit_multiple": rate(self.implicit_multiple, self.implicit),
                 "no_reply": rate(self.no_reply, self.turns), "no_speech": rate(self.no_speech, self.turns),
-                "repeated": rate(self.repeated, self.lines)}
+                "repeated": rate(self.repeated, self.lines),
+                **{f"outcome_{k}": rate(getattr(self, f"outcome_{k}"), self.turns) for k in OUTCOMES},
+                **{f"outcome_implicit_{k}": rate(getattr(self, f"outcome_implicit_{k}"), self.implicit)
+                   for k in ("wait", "unclear")}}
 
 
 BASELINES = ("both_answer", "random_robot", "most_recent")
+OUTCOMES = ("answer", "silent", "wait", "unclear", "to_group")
 
 
 def coordination_counts(run: Mapping[str, Any]) -> dict[str, CoordinationCounts]:
@@ -438,6 +458,7 @@ def coordination_counts(run: Mapping[str, Any]) -> dict[str, CoordinationCounts]
     for scripted, turn in zip(script, turns, strict=True):
         addressed = scripted["addressed"]
         out["system"].add(addressed, set(turn.acted))
+        out["system"].add_outcome(turn.outcome, implicit=not addressed)
         out["both_answer"].add(addressed, set(agents))
         out["most_recent"].add(addressed, {last or agents[0]})
         _add_random(out["random_robot"], addressed, agents)

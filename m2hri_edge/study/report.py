@@ -17,6 +17,7 @@ from m2hri_edge.study.dialogue import load_dialogue
 from m2hri_edge.study.judges import JUDGE_NAMES, LLM_JUDGES, PREREGISTERED
 from m2hri_edge.study.measures import (
     BASELINES,
+    OUTCOMES,
     PAPER_RECOGNITION,
     TRAIT_LETTER,
     CoordinationCounts,
@@ -254,9 +255,27 @@ def _coordination_md(totals: Mapping[str, Mapping[str, CoordinationCounts]],
                         f"{_pct(r['implicit_multiple'])} | {_pct(r['no_reply'])} | "
                         f"{_pct(r['no_speech']) if policy == 'system' else '-'} | "
                         f"{_pct(r['repeated']) if policy == 'system' else '-'} |")
-    return "\n".join(rows + ["", "Per variation, paired:", "",
+    return "\n".join(rows + ["", *_outcomes_md(totals), "Per variation, paired:", "",
                              *_paired_rows(paired, ("with coordinator", "without")), "",
                              "![coordination](coordination.png)"])
+
+
+def _outcomes_md(totals: Mapping[str, Mapping[str, CoordinationCounts]]) -> list[str]:
+    """The coordinator's outcome shares per condition; nothing when no transcript logged any."""
+    logged = {c: counts["system"] for c, counts in sorted(totals.items())
+              if any(getattr(counts["system"], f"outcome_{k}") for k in OUTCOMES)}
+    if not logged:
+        return []
+    rows = ["Outcomes of the coordinator's decisions (`coordinator.outcomes`), share of all turns; "
+            "wait and unclear also as a share of the implicit turns:", "",
+            f"| condition | {' | '.join(OUTCOMES)} | implicit: wait | implicit: unclear |",
+            "|---|" + "---|" * (len(OUTCOMES) + 2)]
+    for cond, c in logged.items():
+        r = c.rates()
+        cells = [_pct(r[f"outcome_{k}"]) for k in OUTCOMES] + [_pct(r[f"outcome_implicit_{k}"])
+                                                            for k in ("wait", "unclear")]
+        rows.append(f"| {cond} | {' | '.join(cells)} |")
+    return [*rows, ""]
 
 
 _SHOWN_CHECKS = ("non_sequitur", "persona_leak", "repetition", "perspective", "request_compliance",

@@ -305,6 +305,30 @@ def test_coordination_measures_and_baselines_on_known_turns(tmp_path: Path) -> N
     assert overlap.with_ == [0.0] and overlap.without == pytest.approx([1 / 3])
 
 
+def test_the_coordinators_outcomes_are_counted_and_reported(tmp_path: Path) -> None:
+    said = [{"Nova": ["Hello there."]}, {"Orion": ["Me?"]}, {}, {"Nova": ["Yes."]}]
+    _coordination_run(tmp_path, "coordinated", "v0", said)
+    _coordination_run(tmp_path, "uncoordinated", "v0", said)  # the baseline logs no outcome
+    run = next(r for r in load_runs(tmp_path) if r["condition"] == "coordinated")
+    transcript = Path(run["folder"]) / run["sessions"][0]["transcript"]
+    outcomes = iter(["answer", "wait", "unclear", "answer"])
+    records = [json.loads(line) for line in transcript.read_text().splitlines()]
+    for rec in records:
+        if rec["type"] == "decision":
+            rec["decision"]["outcome"] = next(outcomes)
+    transcript.write_text("".join(json.dumps(r) + "\n" for r in records))
+    totals, _ = coordination_summary(load_runs(tmp_path))
+    r = totals["coordinated"]["system"].rates()
+    assert (r["outcome_answer"], r["outcome_wait"], r["outcome_unclear"], r["outcome_silent"]) == (
+        0.5, 0.25, 0.25, 0.0)
+    assert r["outcome_implicit_unclear"] == 1.0 and r["outcome_implicit_wait"] == 0.0  # turn 3 names nobody
+    assert totals["uncoordinated"]["system"].rates()["outcome_answer"] == 0.0
+    md = write_report(tmp_path, tmp_path / "report", judges={}).read_text(encoding="utf-8")
+    row = next(line for line in md.splitlines() if line.startswith("| coordinated | 50.0%"))
+    assert row == "| coordinated | 50.0% | 0.0% | 25.0% | 25.0% | 0.0% | 0.0% | 100.0% |"
+    assert "| uncoordinated | 0.0%" not in md  # no outcome logged: no row
+
+
 def test_transcript_reader_keeps_gestures_and_cues_out_of_the_spoken_lines(tmp_path: Path) -> None:
     write_session(
         tmp_path / "s.jsonl", [("hi", {"Nova": ["cue:Ooh!", "*wave*", "Hello!"], "Orion": ["cue:Hmm."]})]
