@@ -173,7 +173,7 @@ class NumpyMiniLMEmbedder:
         instead of ~13 ms single-threaded, and a 256-sentence batch ran 2-8x slower. The session always
         shares its cores with the chat model. threadpoolctl is optional; without it numpy's setting stays.
         """
-        return self._blas.limit(limits=1, user_api="blas") if self._blas else contextlib.nullcontext()
+        return _ONE_BLAS_THREAD if self._blas else contextlib.nullcontext()
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -186,6 +186,38 @@ def _blas_controller() -> Any:
     except ImportError:
         return None
     return ThreadpoolController()
+
+
+class _OneBlasThread:
+    """BLAS at one thread while any embedder of the process computes, restored when the last one is done.
+
+    The BLAS thread count is one setting for the whole process: two embedders running at once (the
+    coordinator's two encoders) that each set and restored it would leave it at whatever the later one
+    found on entry, the other's limit.
+    """
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._users = 0
+        self._limiter: Any = None
+        self._controller: Any = None  # read once: it lists the process's BLAS libraries
+
+    def __enter__(self) -> None:
+        with self._lock:
+            if self._users == 0:
+                self._controller = controller = self._controller or _blas_controller()
+                self._limiter = controller.limit(limits=1, user_api="blas") if controller else None
+            self._users += 1
+
+    def __exit__(self, *exc: object) -> None:
+        with self._lock:
+            self._users -= 1
+            if self._users == 0 and self._limiter is not None:
+                self._limiter.restore_original_limits()
+                self._limiter = None
+
+
+_ONE_BLAS_THREAD = _OneBlasThread()
 
 
 def _read_json(file: Path) -> Any:

@@ -165,6 +165,8 @@ class Coordinator:
         self.llm_timeout_s = llm_timeout_s
         self._pool = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="coord-llm")
         self._embed_pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="coord-embed")
+        # the trained model's forward pass runs beside the embedder's, on the other core
+        self._addressee_pool = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="coord-addressee")
 
     @property
     def tau(self) -> float:
@@ -196,6 +198,9 @@ class Coordinator:
         """
         names = {c.name for c in candidates}
         lines = list(memory)
+        trained_scores = self._addressee_pool.submit(
+            self.addressee.scores, text, {c.name: memory.said_by(c.name) for c in candidates}
+        ) if self.addressee is not None else None
         user_id = candidates[0].observation.user_id if candidates else ""
         speaker = _current_speaker(user_id, lines)
         last = memory.last_robot_speaker(names)
@@ -227,8 +232,7 @@ class Coordinator:
             "robot_mentioned": float(any(n not in addressing.vocative for n in addressing.named)),
             "human_sim_margin": human_sim - robot_sim if human_last and robot_last else 0.0,
         }
-        trained = self.addressee.scores(text, {c.name: memory.said_by(c.name) for c in candidates}) if (
-            self.addressee is not None) else {}
+        trained = trained_scores.result() if trained_scores is not None else {}
         own = [u.text for u in lines if u.speaker == speaker][-4:]
         since_user = _lines_since(lines, {speaker})
         words = content_words(text)
@@ -371,6 +375,7 @@ class Coordinator:
     def close(self) -> None:
         self._pool.shutdown(wait=False, cancel_futures=True)
         self._embed_pool.shutdown(wait=False, cancel_futures=True)
+        self._addressee_pool.shutdown(wait=False, cancel_futures=True)
 
 
 def _reason(

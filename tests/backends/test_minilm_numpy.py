@@ -338,3 +338,26 @@ def test_install_for_config_fetches_the_model_the_numpy_backend_reads(
         encoding="utf-8",
     )
     assert (MODEL in models_for_config(config, default_store().manifest)) is needed
+
+
+def test_overlapping_embeds_keep_one_blas_thread_until_the_last_is_done_then_restore_it() -> None:
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    from m2hri_edge.backends import minilm_numpy
+
+    controller = threadpoolctl.ThreadpoolController()
+    if not controller.select(user_api="blas").lib_controllers:
+        pytest.skip("numpy has no BLAS library threadpoolctl can set")
+
+    def threads() -> set[int]:
+        return {lib.num_threads for lib in threadpoolctl.ThreadpoolController().select(user_api="blas")
+                .lib_controllers}
+
+    with controller.limit(limits=2, user_api="blas"):
+        shared = minilm_numpy._OneBlasThread()
+        shared.__enter__()  # the embedder's encoder starts
+        shared.__enter__()  # the addressee model's starts while it computes
+        assert threads() == {1}
+        shared.__exit__(None, None, None)
+        assert threads() == {1}  # the first is done, the second still computes on one thread
+        shared.__exit__(None, None, None)
+        assert threads() == {2}  # the process's own setting is back
