@@ -37,8 +37,8 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     addr.add_argument("--steps", type=int, default=None,
                       help="end at this step of the planned schedule and export (rerun with more to go on)")
     addr.add_argument("--threads", type=int, default=1, help="torch threads (the machine is shared)")
-    addr.add_argument("--no-in-batch", action="store_true",
-                      help="negatives: only the item's own other candidates, not the batch's")
+    addr.add_argument("--in-batch", action="store_true",
+                      help="negatives: also the other items' candidates in the batch, not only its own")
     addr.set_defaults(func=_addressee)
     coord = sub.add_parser(
         "coordinator", help="fit the coordinator's address weights on the training data's validation days",
@@ -113,7 +113,7 @@ def _addressee(args: argparse.Namespace) -> int:
     torch.set_num_threads(args.threads)
     cfg = TrainConfig(epochs=args.epochs, batch=args.batch, lr=args.lr, seed=args.seed, limit=args.limit,
                       val_limit=args.val_limit, trainable_layers=args.layers, block=args.block,
-                      in_batch=not args.no_in_batch)
+                      in_batch=args.in_batch)
     train_set, val_set = split(examples)
     train_set = sample(train_set, args.limit, args.seed, args.block)
     val_set = sample(val_set, args.val_limit, args.seed, 1)

@@ -47,7 +47,7 @@ class TrainConfig:
     block: int = 4  # contiguous examples kept together: neighbours share context lines, embedded once
     checkpoint_every_s: float = 120.0
     warmup_steps: int = 30
-    in_batch: bool = True  # the other examples' candidates are negatives too (those sharing no line)
+    in_batch: bool = False  # the other examples' candidates are negatives too (those sharing no line)
 
 
 class _Layer(torch.nn.Module):
