@@ -177,7 +177,10 @@ class Coordinator:
         while the robot speaks it: the next decide() then embeds only the user's words."""
         if not text.strip():
             return None
-        return self._embed_pool.submit(self._embed_heard, text)
+        try:
+            return self._embed_pool.submit(self._embed_heard, text)
+        except RuntimeError:  # closed: nothing to prepare for
+            return None
 
     def _embed_heard(self, text: str) -> None:
         try:
@@ -186,6 +189,20 @@ class Coordinator:
                 self.addressee.warm([text])
         except Exception as exc:  # noqa: BLE001 - a head start only: decide() embeds what is missing
             log.warning("could not embed a heard line ahead: %s", exc)
+
+    def _addressee_scores(
+        self, text: str, candidates: Sequence[Candidate], memory: WorkingMemory
+    ) -> concurrent.futures.Future[dict[str, float]] | None:
+        """The trained model's scores, computing on their own thread while the caller embeds."""
+        if self.addressee is None:
+            return None
+        lines = {c.name: memory.said_by(c.name) for c in candidates}
+        try:
+            return self._addressee_pool.submit(self.addressee.scores, text, lines)
+        except RuntimeError:  # closed: score here, as before the thread existed
+            done: concurrent.futures.Future[dict[str, float]] = concurrent.futures.Future()
+            done.set_result(self.addressee.scores(text, lines))
+            return done
 
     def features(
         self, text: str, candidates: Sequence[Candidate], memory: WorkingMemory, addressing: Addressing
@@ -198,9 +215,7 @@ class Coordinator:
         """
         names = {c.name for c in candidates}
         lines = list(memory)
-        trained_scores = self._addressee_pool.submit(
-            self.addressee.scores, text, {c.name: memory.said_by(c.name) for c in candidates}
-        ) if self.addressee is not None else None
+        trained_scores = self._addressee_scores(text, candidates, memory)
         user_id = candidates[0].observation.user_id if candidates else ""
         speaker = _current_speaker(user_id, lines)
         last = memory.last_robot_speaker(names)

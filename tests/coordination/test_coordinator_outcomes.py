@@ -80,3 +80,16 @@ def test_the_addressee_model_reads_each_robots_lines_and_its_margin_decides() ->
     assert feats["Nova"]["addressee"] == 0.2 and feats["Nova"]["addressee_margin"] == 0.2
     assert feats["Orion"]["addressee_margin"] == -0.2
     assert d.selected == ("Nova",)
+
+
+def test_a_closed_coordinator_still_scores_with_the_model_and_prepares_nothing() -> None:
+    fake = _FakeAddressee()
+    coord = Coordinator(CoordinatorConfig(), ScoreModel({}, 3.0, {"addressee": 20.0}, 0.5),
+                        SimilarityCache(HashEmbedder()), addressee=fake)
+    coord.close()
+    wm = WorkingMemory(6)
+    wm.add(Utterance("Nova", "rain again", 0))
+    wm.add(Utterance("Orion", "sunny", 1))
+    assert coord.heard("more rain") is None
+    assert coord.decide(2, "is it wet out?", _cands(None), wm).selected == ("Nova",)
+    assert fake.calls == [{"Nova": ["rain again"], "Orion": ["sunny"]}]
