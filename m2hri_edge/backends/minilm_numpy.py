@@ -147,7 +147,6 @@ class NumpyMiniLMEmbedder:
         # the forward pass is thread-safe, but concurrent calls would each hold a chunk's activations and
         # compete for the same BLAS threads; one at a time keeps peak memory at one chunk
         self._lock = threading.Lock()
-        self._blas = _blas_controller()
 
     def embed(self, texts: Sequence[str]) -> np.ndarray:
         if not texts:
@@ -173,7 +172,7 @@ class NumpyMiniLMEmbedder:
         instead of ~13 ms single-threaded, and a 256-sentence batch ran 2-8x slower. The session always
         shares its cores with the chat model. threadpoolctl is optional; without it numpy's setting stays.
         """
-        return _ONE_BLAS_THREAD if self._blas else contextlib.nullcontext()
+        return _ONE_BLAS_THREAD
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -200,12 +199,15 @@ class _OneBlasThread:
         self._lock = threading.Lock()
         self._users = 0
         self._limiter: Any = None
-        self._controller: Any = None  # read once: it lists the process's BLAS libraries
+        self._controller: Any = None  # listing the process's BLAS libraries is done once
+        self._looked = False
 
     def __enter__(self) -> None:
         with self._lock:
             if self._users == 0:
-                self._controller = controller = self._controller or _blas_controller()
+                if not self._looked:
+                    self._controller, self._looked = _blas_controller(), True
+                controller = self._controller
                 self._limiter = controller.limit(limits=1, user_api="blas") if controller else None
             self._users += 1
 

@@ -191,12 +191,11 @@ class Coordinator:
             log.warning("could not embed a heard line ahead: %s", exc)
 
     def _addressee_scores(
-        self, text: str, candidates: Sequence[Candidate], memory: WorkingMemory
+        self, text: str, lines: Mapping[str, Sequence[str]]
     ) -> concurrent.futures.Future[dict[str, float]] | None:
         """The trained model's scores, computing on their own thread while the caller embeds."""
         if self.addressee is None:
             return None
-        lines = {c.name: memory.said_by(c.name) for c in candidates}
         try:
             return self._addressee_pool.submit(self.addressee.scores, text, lines)
         except RuntimeError:  # closed: score here, as before the thread existed
@@ -215,11 +214,12 @@ class Coordinator:
         """
         names = {c.name for c in candidates}
         lines = list(memory)
-        trained_scores = self._addressee_scores(text, candidates, memory)
+        said = {c.name: memory.said_by(c.name) for c in candidates}
+        trained_scores = self._addressee_scores(text, said)
         user_id = candidates[0].observation.user_id if candidates else ""
         speaker = _current_speaker(user_id, lines)
         last = memory.last_robot_speaker(names)
-        recent = {c.name: memory.said_by(c.name)[-4:] for c in candidates}
+        recent = {name: lines_of[-4:] for name, lines_of in said.items()}
         human_last = next(
             (u.text for u in reversed(lines) if u.speaker not in names and u.speaker != speaker), None
         )

@@ -412,7 +412,6 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.set_defaults(func=_main)
 
 
-
 def _main(args: argparse.Namespace) -> int:
     from m2hri_edge.cli import print_json
 
