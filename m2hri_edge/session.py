@@ -492,7 +492,7 @@ class Components:
     library: ActionLibrary
 
 
-def _addressee_model(cfg: AppConfig, model: ScoreModel) -> Any:
+def _addressee_model(cfg: AppConfig, model: ScoreModel, embedder: Embedder) -> Any:
     """The trained addressee model when the weights file weighs its features (loaded on first use)."""
     if not model.uses_addressee:
         return None
@@ -503,7 +503,8 @@ def _addressee_model(cfg: AppConfig, model: ScoreModel) -> Any:
                           f"{cfg.coordinator.weights_file} weighs the addressee model's features; "
                           f"name the model or refit the weights without it")
     name = cfg.coordinator.addressee_model
-    return load_addressee_model(str(resolve_path(cfg, name)) if Path(name).suffix else name)
+    setting = str(resolve_path(cfg, name)) if Path(name).suffix else name
+    return load_addressee_model(setting, trunk_of=embedder)
 
 
 def load_components(cfg: AppConfig, *, chat: ChatBackend | None = None, embedder: Embedder | None = None,
@@ -558,4 +559,5 @@ def _coordinator(cfg: AppConfig, components: Components) -> Coordinator | LocalD
     model = ScoreModel.load(resolve_path(cfg, cfg.coordinator.weights_file))
     return Coordinator(cfg.coordinator, model, SimilarityCache(components.embedder), components.chat,
                        max_robot_turns=cfg.session.max_consecutive_robot_turns,
-                       llm_timeout_s=cfg.llm.timeout_s, addressee=_addressee_model(cfg, model))
+                       llm_timeout_s=cfg.llm.timeout_s,
+                       addressee=_addressee_model(cfg, model, components.embedder))

@@ -16,11 +16,14 @@ pooling, another architecture) is refused at load time rather than embedded diff
 
 from __future__ import annotations
 
+import concurrent.futures
 import contextlib
 import json
 import math
+import re
 import threading
-from collections.abc import Iterator, Mapping, Sequence
+from collections import OrderedDict
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -115,9 +118,12 @@ class NumpyMiniLMEmbedder:
         overrides: Mapping[str, np.ndarray] | None = None,
         max_tokens: int | None = None,
         model_id: str | None = None,
+        shares: NumpyMiniLMEmbedder | None = None,
     ) -> None:
         """``overrides`` replaces tensors of the folder's model by name (a fine-tuned overlay such as the
-        addressee model's top layers); ``max_tokens`` truncates texts shorter than the folder's limit."""
+        addressee model's top layers); ``max_tokens`` truncates texts shorter than the folder's limit;
+        ``shares``: an encoder of the same folder whose layers below the overrides this one reuses
+        (:meth:`branch`)."""
         path = Path(model_path)
         if not path.is_dir():
             raise BackendError(f"embedding model folder not found: {path}")
@@ -134,7 +140,20 @@ class NumpyMiniLMEmbedder:
         _check_pooling(path / pooling_dir / "config.json", int(config["hidden_size"]))
         _check_architecture(path / "config.json", config)
 
-        self._bert = _load_bert(path / "model.safetensors", config, overrides or {})
+        self.path = path
+        self._overlaid = bool(overrides)
+        # the lower layers this encoder shares with another, and their outputs (branch())
+        self._trunk: _Trunk | None = None
+        depth = 0
+        if shares is not None and not shares._overlaid and shares.path.resolve() == path.resolve():
+            depth = _lowest_overridden(overrides or {}, int(config["num_hidden_layers"]))
+        if depth and shares is not None:
+            if shares._trunk is None:
+                shares._trunk = _Trunk(depth)
+            if shares._trunk.depth == depth:  # one set of shared outputs per encoder; else computed alone
+                self._trunk = shares._trunk
+        reuse: _Bert | None = shares._bert if self._trunk is not None and shares is not None else None
+        self._bert: _Bert = _load_bert(path / "model.safetensors", config, overrides or {}, reuse, depth)
         self.max_seq_length = min(int(st_config["max_seq_length"]), int(config["max_position_embeddings"]))
         if max_tokens is not None:
             self.max_seq_length = min(self.max_seq_length, int(max_tokens))
@@ -161,8 +180,22 @@ class NumpyMiniLMEmbedder:
                 for i, row in enumerate(rows):
                     ids[i, : lengths[row]] = encodings[row].ids
                 mask = np.arange(ids.shape[1]) < lengths[rows][:, None]
-                out[rows] = _encode(self._bert, ids, mask)
+                out[rows] = _encode(self._bert, ids, mask, self._trunk)
         return out
+
+    def branch(self, overrides: Mapping[str, np.ndarray], *, max_tokens: int | None = None,
+               model_id: str | None = None) -> NumpyMiniLMEmbedder:
+        """This model with ``overrides`` laid over it, sharing the layers below the lowest one they change.
+
+        A text embedded alone by both (a user's words, by the coordinator's embedder and the addressee
+        model beside it) passes through the shared layers once: whichever encoder gets there first
+        computes them, the other waits for that result instead of computing it again, and each runs only
+        its own upper layers. The shared weights are held once and not read from the file again. Nothing
+        is shared when the overrides change the embeddings or the lowest layer, or when this encoder is
+        itself an overlay.
+        """
+        return NumpyMiniLMEmbedder(self.path, max_batch_tokens=self.max_batch_tokens, overrides=overrides,
+                                   max_tokens=max_tokens, model_id=model_id, shares=self)
 
     def _single_thread_blas(self) -> contextlib.AbstractContextManager[Any]:
         """OpenBLAS limited to one thread while embedding.
@@ -173,6 +206,60 @@ class NumpyMiniLMEmbedder:
         shares its cores with the chat model. threadpoolctl is optional; without it numpy's setting stays.
         """
         return _ONE_BLAS_THREAD
+
+
+class _Trunk:
+    """The output of the lower ``depth`` layers for the last few texts embedded alone, shared by an encoder
+    and its branch; a text that one of them is computing is waited for, not computed twice."""
+
+    def __init__(self, depth: int, size: int = 32) -> None:
+        self.depth = depth
+        self.size = size
+        self._outputs: OrderedDict[bytes, concurrent.futures.Future[np.ndarray]] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def hidden(self, ids: np.ndarray, compute: Callable[[], np.ndarray]) -> np.ndarray:
+        """The shared layers' output for one text's (1, length) ``ids``: ``compute()``'s, computed once."""
+        key = ids.tobytes()
+        mine: concurrent.futures.Future[np.ndarray] = concurrent.futures.Future()
+        with self._lock:
+            found = self._outputs.get(key)
+            if found is not None:
+                self._outputs.move_to_end(key)
+            else:
+                self._outputs[key] = mine
+                while len(self._outputs) > self.size:
+                    self._outputs.popitem(last=False)
+        if found is not None:
+            try:
+                return found.result()
+            except Exception:  # noqa: BLE001 - the other encoder's pass failed: this one computes its own
+                return compute()
+        try:
+            x = compute()
+        except BaseException as exc:
+            with self._lock:
+                self._outputs.pop(key, None)
+            mine.set_exception(exc)
+            raise
+        x.setflags(write=False)  # read by both encoders
+        mine.set_result(x)
+        return x
+
+
+_LAYER_NAME = re.compile(r"(?:bert\.)?encoder\.layer\.(\d+)\.")
+
+
+def _lowest_overridden(overrides: Mapping[str, np.ndarray], n_layers: int) -> int:
+    """The index of the lowest layer ``overrides`` changes (0 when they change the embeddings): the layers
+    below it are the folder's own."""
+    lowest = n_layers
+    for name in overrides:
+        found = _LAYER_NAME.match(name)
+        if found is None:
+            return 0
+        lowest = min(lowest, int(found.group(1)))
+    return lowest
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -266,28 +353,40 @@ def _check_architecture(file: Path, config: dict[str, Any]) -> None:
             )
 
 
-def _load_bert(file: Path, config: dict[str, Any], overrides: Mapping[str, np.ndarray]) -> _Bert:
+def _load_bert(file: Path, config: dict[str, Any], overrides: Mapping[str, np.ndarray],
+               reuse: _Bert | None = None, depth: int = 0) -> _Bert:
+    """The model in ``file`` with ``overrides``; with ``reuse``, its embeddings and ``depth`` lowest layers
+    are that model's (equal to the file's), and only the rest is read."""
     try:
-        from safetensors.numpy import load_file
+        from safetensors import safe_open
     except ImportError as exc:  # pragma: no cover - depends on the environment
         raise BackendError(
             "the numpy embedder needs the safetensors package: pip install safetensors"
         ) from exc
     try:
-        tensors = load_file(str(file))
+        with safe_open(str(file), framework="numpy") as fh:
+            return _read_bert(fh, file, config, overrides, reuse, depth)
+    except BackendError:
+        raise
     except Exception as exc:  # noqa: BLE001 - safetensors raises its own error types for bad files
         raise BackendError(f"{file}: not a readable safetensors file ({exc})") from exc
+
+
+def _read_bert(fh: Any, file: Path, config: dict[str, Any], overrides: Mapping[str, np.ndarray],
+               reuse: _Bert | None, depth: int) -> _Bert:
+    names = set(fh.keys())
     for name, value in overrides.items():
-        key = name if name in tensors else f"bert.{name}"
-        if key not in tensors or tensors[key].shape != value.shape:
+        key = name if name in names else f"bert.{name}"
+        if key not in names or tuple(fh.get_slice(key).get_shape()) != value.shape:
             raise BackendError(f"override {name!r} {value.shape} matches no tensor of {file}")
-        tensors[key] = value
+    own = {(k if k in names else f"bert.{k}"): v for k, v in overrides.items()}
 
     def get(name: str) -> np.ndarray:
         # some exports prefix every name with the architecture ("bert.embeddings...")
         for key in (name, f"bert.{name}"):
-            if key in tensors:
-                return np.ascontiguousarray(tensors[key], dtype=np.float32)
+            if key in names:
+                value = own[key] if key in own else fh.get_tensor(key)
+                return np.ascontiguousarray(value, dtype=np.float32)
         raise BackendError(f"{file}: no tensor {name!r}; is this a BERT model?")
 
     def linear(prefix: str) -> _Linear:
@@ -296,8 +395,8 @@ def _load_bert(file: Path, config: dict[str, Any], overrides: Mapping[str, np.nd
     def norm(prefix: str) -> _Norm:
         return _Norm(get(f"{prefix}.weight"), get(f"{prefix}.bias"))
 
-    layers = []
-    for i in range(int(config["num_hidden_layers"])):
+    layers = list(reuse.layers[:depth]) if reuse is not None else []
+    for i in range(len(layers), int(config["num_hidden_layers"])):
         p = f"encoder.layer.{i}"
         q, k, v = (linear(f"{p}.attention.self.{name}") for name in ("query", "key", "value"))
         layers.append(
@@ -313,6 +412,9 @@ def _load_bert(file: Path, config: dict[str, Any], overrides: Mapping[str, np.nd
                 ff_norm=norm(f"{p}.output.LayerNorm"),
             )
         )
+    if reuse is not None:
+        return _Bert(reuse.word, reuse.position, reuse.token_type, reuse.emb_norm, tuple(layers),
+                     reuse.n_heads, reuse.eps)
     return _Bert(
         word=get("embeddings.word_embeddings.weight"),
         position=get("embeddings.position_embeddings.weight"),
@@ -356,12 +458,22 @@ def _chunks(lengths: np.ndarray, max_tokens: int) -> Iterator[np.ndarray]:
 # the forward pass: activations are kept as (tokens, hidden) 2-D arrays, so every dense layer is one GEMM
 
 
-def _encode(bert: _Bert, ids: np.ndarray, mask: np.ndarray) -> np.ndarray:
+def _encode(bert: _Bert, ids: np.ndarray, mask: np.ndarray, trunk: _Trunk | None = None) -> np.ndarray:
     """L2-normalized mean-pooled embeddings of a padded (rows, length) batch of token ids."""
     rows, length = ids.shape
     bias = np.where(mask, np.float32(0.0), _MASKED).astype(np.float32)
-    x = _embeddings(bert, ids)
-    for layer in bert.layers:
+
+    def lower(depth: int) -> np.ndarray:
+        x = _embeddings(bert, ids)
+        for layer in bert.layers[:depth]:
+            x = _layer(x, layer, bias, bert.n_heads, bert.eps)
+        return x
+
+    if trunk is not None and rows == 1:
+        x, start = trunk.hidden(ids, lambda: lower(trunk.depth)), trunk.depth
+    else:
+        x, start = lower(0), 0
+    for layer in bert.layers[start:]:
         x = _layer(x, layer, bias, bert.n_heads, bert.eps)
     weights = mask.astype(np.float32)[:, :, None]
     summed = (x.reshape(rows, length, -1) * weights).sum(axis=1)

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from m2hri_edge.backends.base import BackendError
+from m2hri_edge.backends.base import BackendError, Embedder
 from m2hri_edge.coordination.addressee_data import LINES_PER_CANDIDATE, strip_names
 from m2hri_edge.coordination.scoring import SimilarityCache
 
@@ -50,12 +50,18 @@ class AddresseeModel:
 
     Loads on first use (the encoder takes a second to load; a session that never has an unnamed turn
     never pays it). Thread-safe loading; scoring itself goes through the encoder's own lock.
+
+    ``trunk_of``: the coordinator's embedder. When it is the numpy encoder of the same base model, the
+    model is laid over it as a branch (:meth:`NumpyMiniLMEmbedder.branch`): the layers the adapter does
+    not change are held once and a user's words pass through them once for both encoders.
     """
 
-    def __init__(self, base: str | Path, adapter: str | Path, *, capacity: int = 4096) -> None:
+    def __init__(self, base: str | Path, adapter: str | Path, *, capacity: int = 4096,
+                 trunk_of: Embedder | None = None) -> None:
         self.base = Path(base)
         self.adapter = Path(adapter)
         self.capacity = capacity
+        self.trunk_of = trunk_of
         self._cache: SimilarityCache | None = None
         self._lock = threading.Lock()
         self.metadata: dict[str, str] = {}
@@ -66,12 +72,13 @@ class AddresseeModel:
                 from m2hri_edge.backends.minilm_numpy import NumpyMiniLMEmbedder
 
                 tensors, self.metadata = read_adapter(self.adapter)
-                encoder = NumpyMiniLMEmbedder(
-                    self.base,
-                    overrides=tensors,
-                    max_tokens=int(self.metadata["max_tokens"]),
-                    model_id=self.adapter.stem,
-                )
+                max_tokens, model_id = int(self.metadata["max_tokens"]), self.adapter.stem
+                trunk = self.trunk_of
+                if isinstance(trunk, NumpyMiniLMEmbedder) and _same_folder(trunk.path, self.base):
+                    encoder = trunk.branch(tensors, max_tokens=max_tokens, model_id=model_id)
+                else:
+                    encoder = NumpyMiniLMEmbedder(self.base, overrides=tensors, max_tokens=max_tokens,
+                                                  model_id=model_id)
                 self._cache = SimilarityCache(encoder, capacity=self.capacity)
             return self._cache
 
@@ -103,9 +110,18 @@ class AddresseeModel:
         return out
 
 
-def load_addressee_model(setting: str) -> AddresseeModel | None:
+def _same_folder(a: Path, b: Path) -> bool:
+    try:
+        return a.resolve() == b.resolve()
+    except OSError:
+        return False
+
+
+def load_addressee_model(setting: str, *, trunk_of: Embedder | None = None) -> AddresseeModel | None:
     """The model a config's ``coordinator.addressee_model`` names: "" = none, a path to an adapter
     file, or a manifest name (installed by ``m2hri models install``). The base model must be installed.
+    ``trunk_of``: the coordinator's embedder, whose lower layers the model may share
+    (:class:`AddresseeModel`).
 
     Raises:
         BackendError: the named model or the base model is not installed or fails its checksum.
@@ -127,4 +143,4 @@ def load_addressee_model(setting: str) -> AddresseeModel | None:
     except Exception as exc:  # noqa: BLE001
         # the model manager's errors say which model and how to install it
         raise BackendError(f"coordinator.addressee_model = {setting!r}: {exc}") from exc
-    return AddresseeModel(base, adapter)
+    return AddresseeModel(base, adapter, trunk_of=trunk_of)

@@ -154,13 +154,13 @@ def _coordination(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     chat = make_chat_backend(cfg.llm) if args.llm else None
     setting = cfg.coordinator.addressee_model if args.addressee_model is None else args.addressee_model
+    embedder = make_embedder(cfg.embed)
     try:
-        addressee = load_addressee_model(setting)
+        addressee = load_addressee_model(setting, trunk_of=embedder)
         if addressee is not None:
             addressee.capacity = 200_000  # every line of the dev sets stays cached
     except BackendError as exc:
         return _fail(str(exc))
-    embedder = make_embedder(cfg.embed)
     coordinator = make_coordinator(embedder, chat=chat, addressee=addressee)
     print(
         f"{len(cases)} turns from {', '.join(map(str, paths.values()))} (limit {args.limit or 'none'}"
@@ -405,7 +405,8 @@ def _latency(embedder, addressee, model: ScoreModel, cases, turns: int) -> dict:
         return {}
 
     def fresh():
-        trained = AddresseeModel(addressee.base, addressee.adapter) if addressee is not None else None
+        trained = (AddresseeModel(addressee.base, addressee.adapter, trunk_of=embedder)
+                   if addressee is not None else None)
         if trained is not None:
             trained.scores("warm up", {"a": ["load the encoder"]})
         return make_coordinator(SimilarityCache(embedder), model=model, addressee=trained)

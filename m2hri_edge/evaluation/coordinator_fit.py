@@ -268,15 +268,14 @@ def prepare(config: str, base_weights: Path | None, addressee_model: str | None)
     except ValueError as exc:
         raise ValueError(f"--base-weights: {exc}") from None
     setting = cfg.coordinator.addressee_model if addressee_model is None else addressee_model
+    embedder = make_embedder(cfg.embed)
     try:
-        addressee = load_addressee_model(setting)
+        addressee = load_addressee_model(setting, trunk_of=embedder)
     except BackendError as exc:
         raise ValueError(str(exc)) from None
     if addressee is not None:
         addressee.capacity = 200_000  # every line of the validation days stays cached
-    return Setup(
-        cfg, Path(base_file), base, setting, make_coordinator(make_embedder(cfg.embed), addressee=addressee)
-    )
+    return Setup(cfg, Path(base_file), base, setting, make_coordinator(embedder, addressee=addressee))
 
 
 def run(setup: Setup, cases: Sequence[Case], out: Path, *, l2: float, command: str) -> dict[str, Any]:

@@ -66,16 +66,6 @@ SENTENCES = [
 
 
 @pytest.fixture(scope="module")
-def model_path() -> Path:
-    from m2hri_edge.models import ModelNotInstalledError, resolve
-
-    try:
-        return resolve(MODEL)
-    except ModelNotInstalledError:
-        pytest.skip(f"model {MODEL} is not installed: run `m2hri models install {MODEL}`")
-
-
-@pytest.fixture(scope="module")
 def numpy_embedder(model_path: Path) -> NumpyMiniLMEmbedder:
     return NumpyMiniLMEmbedder(model_path)
 

@@ -180,6 +180,21 @@ def test_the_numpy_runtime_scores_as_the_training_encoder(toy: tuple[Path, Path]
     assert np.allclose([got["a"], got["b"]], want, atol=1e-4)
 
 
+def test_laid_over_the_coordinators_embedder_the_model_scores_the_same(toy: tuple[Path, Path],
+                                                                        tmp_path: Path) -> None:
+    from m2hri_edge.backends.minilm_numpy import NumpyMiniLMEmbedder
+
+    _run(toy, tmp_path / "run")
+    ex = load_training_examples(toy[1])[0]
+    lines = dict(zip(["a", "b"], ex.lines, strict=True))
+    alone = AddresseeModel(toy[0], tmp_path / "run" / T.ADAPTER_FILE).scores(ex.reply, lines)
+    embedder = NumpyMiniLMEmbedder(toy[0])
+    over = AddresseeModel(toy[0], tmp_path / "run" / T.ADAPTER_FILE, trunk_of=embedder)
+    embedder.embed([ex.reply])  # the coordinator's embedder first: the model reuses its lower layer's pass
+    assert over.scores(ex.reply, lines) == pytest.approx(alone, abs=1e-6)
+    assert over._vectors().embedder._trunk is embedder._trunk is not None  # only the top layer is its own
+
+
 def test_in_batch_negatives_add_the_other_items_candidates_that_share_no_line() -> None:
     from m2hri_edge.coordination.addressee_data import Example
 
