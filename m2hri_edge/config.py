@@ -124,6 +124,9 @@ class EmbedConfig:
 
     backend: Literal["sentence_transformers", "numpy", "hash"] = "numpy"
     model: str = "all-minilm-l6-v2"
+    # what runs the numpy backend's layers: onnxruntime gives the same vectors, about 1.7x faster for a
+    # live query's few tokens (the [onnx] extra; docs/BENCHMARKS.md, Embeddings)
+    runtime: Literal["numpy", "onnxruntime"] = "numpy"
 
 
 @dataclass(frozen=True)

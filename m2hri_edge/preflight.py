@@ -25,6 +25,8 @@ def _problems(cfg: AppConfig, runs_dir: str | Path | None, audio: bool) -> Itera
         yield from _model("llm.model", cfg.llm.model)
     if cfg.embed.backend in ("numpy", "sentence_transformers"):
         yield from _model("embed.model", cfg.embed.model)
+    if cfg.embed.backend == "numpy" and cfg.embed.runtime == "onnxruntime":
+        yield from _packages("embed.runtime = 'onnxruntime'", ("onnxruntime", "onnx"), "onnx")
     if audio:
         yield from _model("perception.asr_model", cfg.perception.asr_model)
     if cfg.llm.backend == "replay" and cfg.llm.replay_file:
@@ -44,6 +46,14 @@ def _problems(cfg: AppConfig, runs_dir: str | Path | None, audio: bool) -> Itera
         problem = usable_dir(folder)
         if problem:
             yield f"{key}: {str(folder)!r} {problem}"
+
+
+def _packages(what: str, modules: tuple[str, ...], extra: str) -> Iterator[str]:
+    import importlib.util
+
+    missing = [m for m in modules if importlib.util.find_spec(m) is None]
+    if missing:
+        yield f"{what} needs {', '.join(missing)}, not installed; run: pip install 'm2hri-edge[{extra}]'"
 
 
 def _model(key: str, value: str) -> Iterator[str]:

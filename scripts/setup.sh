@@ -27,7 +27,7 @@ step "llama-cpp-python $LLAMA_VERSION for this CPU"
 install_llama
 
 step "m2hri-edge and its extras"
-"$PY" -m pip install -q -e ".[llm,embed,memory,twin,bridge,nao,asr,vision,vlm,study,server,console,test]"
+"$PY" -m pip install -q -e ".[llm,embed,memory,onnx,twin,bridge,nao,asr,vision,vlm,study,server,console,test]"
 
 step "Debian tools the tests use: chromium + chromedriver (console), espeak-ng + sox (speech made at run time), qemu-user (an emulated AVX2-only CPU); root only"
 DEBS="chromium chromium-driver espeak-ng sox qemu-user"

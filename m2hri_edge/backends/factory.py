@@ -56,7 +56,7 @@ def make_embedder(cfg: EmbedConfig) -> Embedder:
         from m2hri_edge.backends.minilm_numpy import NumpyMiniLMEmbedder
         from m2hri_edge.models import resolve
 
-        return NumpyMiniLMEmbedder(resolve(cfg.model))
+        return NumpyMiniLMEmbedder(resolve(cfg.model), runtime=cfg.runtime)
     if cfg.backend == "hash":
         from m2hri_edge.backends.fakes import HashEmbedder
 

@@ -119,11 +119,19 @@ class NumpyMiniLMEmbedder:
         max_tokens: int | None = None,
         model_id: str | None = None,
         shares: NumpyMiniLMEmbedder | None = None,
+        runtime: str = "numpy",
     ) -> None:
         """``overrides`` replaces tensors of the folder's model by name (a fine-tuned overlay such as the
         addressee model's top layers); ``max_tokens`` truncates texts shorter than the folder's limit;
         ``shares``: an encoder of the same folder whose layers below the overrides this one reuses
-        (:meth:`branch`)."""
+        (:meth:`branch`); ``runtime``: what runs the layers, ``"numpy"`` or ``"onnxruntime"``
+        (:mod:`m2hri_edge.backends.minilm_onnx`; the same vectors, faster for short texts)."""
+        if runtime not in RUNTIMES:
+            raise BackendError(f"unknown embedding runtime {runtime!r}; use one of {', '.join(RUNTIMES)}")
+        if runtime == "onnxruntime":
+            from m2hri_edge.backends.minilm_onnx import check_installed
+
+            check_installed()
         path = Path(model_path)
         if not path.is_dir():
             raise BackendError(f"embedding model folder not found: {path}")
@@ -154,6 +162,11 @@ class NumpyMiniLMEmbedder:
                 self._trunk = shares._trunk
         reuse: _Bert | None = shares._bert if self._trunk is not None and shares is not None else None
         self._bert: _Bert = _load_bert(path / "model.safetensors", config, overrides or {}, reuse, depth)
+        self.runtime = runtime
+        # onnxruntime: one session per run of layers between the split points (0, the shared depth, all)
+        self._sessions: dict[tuple[int, int], Callable[[np.ndarray, np.ndarray], np.ndarray]] = {}
+        self._sessions_lock = threading.Lock()
+        self._shared_from = shares if self._trunk is not None else None
         self.max_seq_length = min(int(st_config["max_seq_length"]), int(config["max_position_embeddings"]))
         if max_tokens is not None:
             self.max_seq_length = min(self.max_seq_length, int(max_tokens))
@@ -180,8 +193,32 @@ class NumpyMiniLMEmbedder:
                 for i, row in enumerate(rows):
                     ids[i, : lengths[row]] = encodings[row].ids
                 mask = np.arange(ids.shape[1]) < lengths[rows][:, None]
-                out[rows] = _encode(self._bert, ids, mask, self._trunk)
+                out[rows] = _encode(self._bert, ids, mask, self._trunk, self._layers)
         return out
+
+    def _layers(self, x: np.ndarray, bias: np.ndarray, start: int, stop: int) -> np.ndarray:
+        """Layers ``start`` to ``stop`` applied to ``x``; shared ones run by the encoder they belong to."""
+        bert = self._bert
+        depth = self._trunk.depth if self._trunk is not None else 0
+        if start < depth < stop:
+            return self._layers(self._layers(x, bias, start, depth), bias, depth, stop)
+        if self._shared_from is not None and stop <= depth:
+            return self._shared_from._layers(x, bias, start, stop)
+        if self.runtime == "numpy":
+            for layer in bert.layers[start:stop]:
+                x = _layer(x, layer, bias, bert.n_heads, bert.eps)
+            return x
+        with self._sessions_lock:
+            run = self._sessions.get((start, stop))
+            if run is None:
+                from m2hri_edge.backends.minilm_onnx import layers_runner
+
+                run = layers_runner(bert.layers[start:stop], bert.n_heads, bert.eps)
+                self._sessions[(start, stop)] = run
+                # a session over both sides of a split point made before the split is not used again
+                self._sessions = {k: v for k, v in self._sessions.items() if k[0] >= stop or k[1] <= start
+                                  or k == (start, stop)}
+        return run(x, bias)
 
     def branch(self, overrides: Mapping[str, np.ndarray], *, max_tokens: int | None = None,
                model_id: str | None = None) -> NumpyMiniLMEmbedder:
@@ -195,7 +232,8 @@ class NumpyMiniLMEmbedder:
         itself an overlay.
         """
         return NumpyMiniLMEmbedder(self.path, max_batch_tokens=self.max_batch_tokens, overrides=overrides,
-                                   max_tokens=max_tokens, model_id=model_id, shares=self)
+                                   max_tokens=max_tokens, model_id=model_id, shares=self,
+                                   runtime=self.runtime)
 
     def _single_thread_blas(self) -> contextlib.AbstractContextManager[Any]:
         """OpenBLAS limited to one thread while embedding.
@@ -307,6 +345,7 @@ class _OneBlasThread:
 
 
 _ONE_BLAS_THREAD = _OneBlasThread()
+RUNTIMES = ("numpy", "onnxruntime")
 
 
 def _read_json(file: Path) -> Any:
@@ -458,23 +497,18 @@ def _chunks(lengths: np.ndarray, max_tokens: int) -> Iterator[np.ndarray]:
 # the forward pass: activations are kept as (tokens, hidden) 2-D arrays, so every dense layer is one GEMM
 
 
-def _encode(bert: _Bert, ids: np.ndarray, mask: np.ndarray, trunk: _Trunk | None = None) -> np.ndarray:
-    """L2-normalized mean-pooled embeddings of a padded (rows, length) batch of token ids."""
+def _encode(bert: _Bert, ids: np.ndarray, mask: np.ndarray, trunk: _Trunk | None,
+            layers: Callable[[np.ndarray, np.ndarray, int, int], np.ndarray]) -> np.ndarray:
+    """L2-normalized mean-pooled embeddings of a padded (rows, length) batch of token ids; ``layers(x, bias,
+    start, stop)`` runs the encoder layers."""
     rows, length = ids.shape
     bias = np.where(mask, np.float32(0.0), _MASKED).astype(np.float32)
-
-    def lower(depth: int) -> np.ndarray:
-        x = _embeddings(bert, ids)
-        for layer in bert.layers[:depth]:
-            x = _layer(x, layer, bias, bert.n_heads, bert.eps)
-        return x
-
+    n = len(bert.layers)
     if trunk is not None and rows == 1:
-        x, start = trunk.hidden(ids, lambda: lower(trunk.depth)), trunk.depth
+        x = trunk.hidden(ids, lambda: layers(_embeddings(bert, ids), bias, 0, trunk.depth))
+        x = layers(x, bias, trunk.depth, n)
     else:
-        x, start = lower(0), 0
-    for layer in bert.layers[start:]:
-        x = _layer(x, layer, bias, bert.n_heads, bert.eps)
+        x = layers(_embeddings(bert, ids), bias, 0, n)
     weights = mask.astype(np.float32)[:, :, None]
     summed = (x.reshape(rows, length, -1) * weights).sum(axis=1)
     pooled = summed / np.maximum(weights.sum(axis=1), 1e-9)

@@ -1,4 +1,5 @@
-"""On an emulated AVX2-only CPU (qemu-user, -cpu Haswell): an AVX2 build runs, an AVX-512 build is refused.
+"""On an emulated AVX2-only CPU (qemu-user, -cpu Haswell): an AVX2 build runs, an AVX-512 build is refused,
+and the onnxruntime embedder (which picks its kernels at run time) gives the host's vectors.
 
 TCG has no AVX-512, so this is the CPU of most laptops and pre-Zen-4 AMD machines. Under qemu-user
 /proc/cpuinfo is still the host's; the guard believes CPUID (numpy's table), which sees the emulated CPU.
@@ -8,6 +9,7 @@ M2HRI_CPU_FEATURES=avx2; .ci/run builds it), put first on the path of this check
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
@@ -15,6 +17,7 @@ import sys
 import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from m2hri_edge import cpu_features as cf
@@ -100,3 +103,23 @@ def test_an_avx512_build_on_an_avx2_only_cpu_is_a_clear_error_not_sigill(tmp_pat
     doctor = _emulated("import sys; from m2hri_edge.cli import main; sys.exit(main(['doctor']))", env)
     assert doctor.returncode == 2, doctor.stdout + doctor.stderr
     assert "AVX512" in doctor.stdout and "lacks" in doctor.stdout
+
+
+def test_the_onnxruntime_embedder_gives_the_host_vectors_on_an_avx2_only_cpu(tmp_path):
+    pytest.importorskip("onnxruntime")
+    pytest.importorskip("onnx")
+    from m2hri_edge.backends.minilm_numpy import NumpyMiniLMEmbedder
+    from m2hri_edge.models import ModelNotInstalledError, resolve
+
+    try:
+        path = resolve("all-minilm-l6-v2")
+    except ModelNotInstalledError:
+        pytest.skip("m2hri models install all-minilm-l6-v2")
+    texts = ["Which of you knows the way to the station?", "hello"]
+    code = ("import sys, json; from m2hri_edge.backends.minilm_numpy import NumpyMiniLMEmbedder\n"
+            f"e = NumpyMiniLMEmbedder({str(path)!r}, runtime='onnxruntime')\n"
+            f"print('VEC', json.dumps(e.embed({texts!r}).tolist()))\n")
+    done = _emulated(code, dict(os.environ, PYTHONPATH=str(REPO), XDG_CACHE_HOME=str(tmp_path)))
+    assert done.returncode == 0, f"rc {done.returncode}: {done.stderr[-3000:]}"
+    got = np.array(json.loads(done.stdout.split("VEC", 1)[1]))
+    assert np.allclose(got, NumpyMiniLMEmbedder(path).embed(texts), atol=1e-4)
