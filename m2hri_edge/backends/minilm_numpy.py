@@ -179,6 +179,7 @@ class NumpyMiniLMEmbedder:
         # the forward pass is thread-safe, but concurrent calls would each hold a chunk's activations and
         # compete for the same BLAS threads; one at a time keeps peak memory at one chunk
         self._lock = threading.Lock()
+        self._prepare()
 
     def embed(self, texts: Sequence[str]) -> np.ndarray:
         if not texts:
@@ -208,17 +209,34 @@ class NumpyMiniLMEmbedder:
             for layer in bert.layers[start:stop]:
                 x = _layer(x, layer, bias, bert.n_heads, bert.eps)
             return x
+        return self._session(start, stop)(x, bias)
+
+    def _session(self, start: int, stop: int) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        """onnxruntime's session for layers ``start`` to ``stop``, made on first use."""
         with self._sessions_lock:
             run = self._sessions.get((start, stop))
             if run is None:
                 from m2hri_edge.backends.minilm_onnx import layers_runner
 
+                bert = self._bert
                 run = layers_runner(bert.layers[start:stop], bert.n_heads, bert.eps)
-                self._sessions[(start, stop)] = run
                 # a session over both sides of a split point made before the split is not used again
-                self._sessions = {k: v for k, v in self._sessions.items() if k[0] >= stop or k[1] <= start
-                                  or k == (start, stop)}
-        return run(x, bias)
+                self._sessions = {k: v for k, v in self._sessions.items() if k[0] >= stop or k[1] <= start}
+                self._sessions[(start, stop)] = run
+            return run
+
+    def _prepare(self) -> None:
+        """onnxruntime: the sessions made now, at load time (about a second), not in a user's first turn."""
+        if self.runtime != "onnxruntime":
+            return
+        n = len(self._bert.layers)
+        depth = self._trunk.depth if self._trunk is not None else 0
+        if self._shared_from is not None:
+            self._shared_from._prepare()
+            self._session(depth, n)
+        else:
+            for start, stop in ((0, depth), (depth, n)) if depth else ((0, n),):
+                self._session(start, stop)
 
     def branch(self, overrides: Mapping[str, np.ndarray], *, max_tokens: int | None = None,
                model_id: str | None = None) -> NumpyMiniLMEmbedder:

@@ -38,6 +38,7 @@ def both(model_path: Path) -> tuple[NumpyMiniLMEmbedder, NumpyMiniLMEmbedder]:
 @needs_ort
 def test_onnxruntime_gives_the_numpy_vectors_alone_and_in_padded_batches(both) -> None:
     numpy_runtime, ort_runtime = both
+    assert set(ort_runtime._sessions) == {(0, 6)}  # made at load time, not in the first turn
     want = numpy_runtime.embed(TEXTS)
     np.testing.assert_allclose(ort_runtime.embed(TEXTS), want, atol=1e-5)
     np.testing.assert_allclose(np.stack([ort_runtime.embed([t])[0] for t in TEXTS]), want, atol=1e-5)
@@ -57,14 +58,13 @@ def test_a_branch_on_onnxruntime_shares_the_lower_layers_and_gives_the_numpy_bra
     ort_branch = ort_base.branch(overlay, max_tokens=64)
     numpy_branch = NumpyMiniLMEmbedder(model_path).branch(overlay, max_tokens=64)
     assert ort_branch.runtime == "onnxruntime" and ort_branch._trunk is ort_base._trunk is not None
+    assert set(ort_base._sessions) == {(0, 5), (5, 6)}  # split when the branch was made
     for text in TEXTS:
         ort_base.embed([text])
         np.testing.assert_allclose(ort_branch.embed([text]), numpy_branch.embed([text]), atol=1e-5)
     np.testing.assert_allclose(ort_branch.embed(TEXTS), numpy_branch.embed(TEXTS), atol=1e-5)
     np.testing.assert_allclose(ort_base.embed(TEXTS), NumpyMiniLMEmbedder(model_path).embed(TEXTS), atol=1e-5)
-    # the branch runs only its own top layer; the base's sessions are cut at the split point
-    assert set(ort_branch._sessions) == {(5, 6)}
-    assert set(ort_base._sessions) <= {(0, 5), (5, 6)}
+    assert set(ort_branch._sessions) == {(5, 6)}  # the branch runs only its own top layer
 
 
 def test_an_unknown_runtime_is_named(model_path: Path) -> None:
