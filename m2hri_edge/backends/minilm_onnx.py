@@ -48,27 +48,50 @@ def layers_runner(layers: Sequence[_Layer], n_heads: int, eps: float) -> Run:
     options.execution_mode = ort.ExecutionMode.ORT_SEQUENTIAL
     options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
     options.enable_cpu_mem_arena = False
-    session = ort.InferenceSession(_graph(layers, n_heads, eps), options, providers=["CPUExecutionProvider"])
-    hidden = layers[0].qkv.weight_t.shape[0]
+    graph, weights = _graph(layers, n_heads, eps)
+    # the weights are the loaded numpy arrays themselves, handed over without copying them into the graph
+    values = [ort.OrtValue.ortvalue_from_numpy(w) for w in weights.values()]
+    options.add_external_initializers(list(weights), values)
+    return _Session(ort.InferenceSession(graph, options, providers=["CPUExecutionProvider"]), values,
+                    layers[0].qkv.weight_t.shape[0])
 
-    def run(x: np.ndarray, bias: np.ndarray) -> np.ndarray:
+
+class _Session:
+    """One onnxruntime session over a run of layers, called as ``run(x, bias)``."""
+
+    def __init__(self, session: Any, values: list[Any], hidden: int) -> None:
+        self.session = session
+        self.values = values  # the weights' OrtValues: onnxruntime reads them for the session's life
+        self.hidden = hidden
+
+    def __call__(self, x: np.ndarray, bias: np.ndarray) -> np.ndarray:
         rows, length = bias.shape
-        out = session.run(None, {"x": x.reshape(rows, length, hidden),
-                                 "bias": bias.reshape(rows, 1, 1, length)})[0]
-        return np.asarray(out).reshape(rows * length, hidden)
-
-    return run
+        out = self.session.run(None, {"x": x.reshape(rows, length, self.hidden),
+                                      "bias": bias.reshape(rows, 1, 1, length)})[0]
+        return np.asarray(out).reshape(rows * length, self.hidden)
 
 
-def _graph(layers: Sequence[_Layer], n_heads: int, eps: float) -> bytes:
+def _graph(layers: Sequence[_Layer], n_heads: int, eps: float) -> tuple[bytes, dict[str, np.ndarray]]:
+    """The serialized graph, and the arrays of the initializers it declares as external (the weights)."""
     from onnx import TensorProto, helper, numpy_helper
     hidden = layers[0].qkv.weight_t.shape[0]
     head = hidden // n_heads
     nodes: list[Any] = []
-    weights: list[Any] = []
+    inline: list[Any] = []
+    external: dict[str, np.ndarray] = {}
 
     def const(name: str, value: np.ndarray) -> str:
-        weights.append(numpy_helper.from_array(np.ascontiguousarray(value), name))
+        if value.size <= 16:  # shapes and scalars stay in the graph
+            inline.append(numpy_helper.from_array(np.ascontiguousarray(value), name))
+            return name
+        array = np.ascontiguousarray(value, dtype=np.float32)
+        tensor = TensorProto(name=name, data_type=TensorProto.FLOAT, dims=list(array.shape),
+                             data_location=TensorProto.EXTERNAL)
+        for key, text in (("location", "in-memory"), ("offset", "0"), ("length", str(array.nbytes))):
+            entry = tensor.external_data.add()
+            entry.key, entry.value = key, text
+        inline.append(tensor)
+        external[name] = array
         return name
 
     def op(kind: str, inputs: list[str], output: str, **attrs: Any) -> str:
@@ -118,8 +141,8 @@ def _graph(layers: Sequence[_Layer], n_heads: int, eps: float) -> bytes:
         [helper.make_tensor_value_info("x", TensorProto.FLOAT, ["rows", "length", hidden]),
          helper.make_tensor_value_info("bias", TensorProto.FLOAT, ["rows", 1, 1, "length"])],
         [helper.make_tensor_value_info("y", TensorProto.FLOAT, ["rows", "length", hidden])],
-        weights,
+        inline,
     )
     model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)])
     model.ir_version = 8
-    return bytes(model.SerializeToString())
+    return bytes(model.SerializeToString()), external
