@@ -16,13 +16,10 @@ pooling, another architecture) is refused at load time rather than embedded diff
 
 from __future__ import annotations
 
-import concurrent.futures
 import contextlib
 import json
 import math
-import re
 import threading
-from collections import OrderedDict
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from m2hri_edge.backends.base import BackendError
+from m2hri_edge.backends.minilm_trunk import Trunk, lowest_overridden
 
 # every file the folder must have; modules.json names the pooling config's folder
 _REQUIRED = (
@@ -151,13 +149,13 @@ class NumpyMiniLMEmbedder:
         self.path = path
         self._overlaid = bool(overrides)
         # the lower layers this encoder shares with another, and their outputs (branch())
-        self._trunk: _Trunk | None = None
+        self._trunk: Trunk | None = None
         depth = 0
         if shares is not None and not shares._overlaid and shares.path.resolve() == path.resolve():
-            depth = _lowest_overridden(overrides or {}, int(config["num_hidden_layers"]))
+            depth = lowest_overridden(overrides or {}, int(config["num_hidden_layers"]))
         if depth and shares is not None:
             if shares._trunk is None:
-                shares._trunk = _Trunk(depth)
+                shares._trunk = Trunk(depth)
             if shares._trunk.depth == depth:  # one set of shared outputs per encoder; else computed alone
                 self._trunk = shares._trunk
         reuse: _Bert | None = shares._bert if self._trunk is not None and shares is not None else None
@@ -262,60 +260,6 @@ class NumpyMiniLMEmbedder:
         shares its cores with the chat model. threadpoolctl is optional; without it numpy's setting stays.
         """
         return _ONE_BLAS_THREAD
-
-
-class _Trunk:
-    """The output of the lower ``depth`` layers for the last few texts embedded alone, shared by an encoder
-    and its branch; a text that one of them is computing is waited for, not computed twice."""
-
-    def __init__(self, depth: int, size: int = 32) -> None:
-        self.depth = depth
-        self.size = size
-        self._outputs: OrderedDict[bytes, concurrent.futures.Future[np.ndarray]] = OrderedDict()
-        self._lock = threading.Lock()
-
-    def hidden(self, ids: np.ndarray, compute: Callable[[], np.ndarray]) -> np.ndarray:
-        """The shared layers' output for one text's (1, length) ``ids``: ``compute()``'s, computed once."""
-        key = ids.tobytes()
-        mine: concurrent.futures.Future[np.ndarray] = concurrent.futures.Future()
-        with self._lock:
-            found = self._outputs.get(key)
-            if found is not None:
-                self._outputs.move_to_end(key)
-            else:
-                self._outputs[key] = mine
-                while len(self._outputs) > self.size:
-                    self._outputs.popitem(last=False)
-        if found is not None:
-            try:
-                return found.result()
-            except Exception:  # noqa: BLE001 - the other encoder's pass failed: this one computes its own
-                return compute()
-        try:
-            x = compute()
-        except BaseException as exc:
-            with self._lock:
-                self._outputs.pop(key, None)
-            mine.set_exception(exc)
-            raise
-        x.setflags(write=False)  # read by both encoders
-        mine.set_result(x)
-        return x
-
-
-_LAYER_NAME = re.compile(r"(?:bert\.)?encoder\.layer\.(\d+)\.")
-
-
-def _lowest_overridden(overrides: Mapping[str, np.ndarray], n_layers: int) -> int:
-    """The index of the lowest layer ``overrides`` changes (0 when they change the embeddings): the layers
-    below it are the folder's own."""
-    lowest = n_layers
-    for name in overrides:
-        found = _LAYER_NAME.match(name)
-        if found is None:
-            return 0
-        lowest = min(lowest, int(found.group(1)))
-    return lowest
 
 
 # ----------------------------------------------------------------------------------------------------------
@@ -515,7 +459,7 @@ def _chunks(lengths: np.ndarray, max_tokens: int) -> Iterator[np.ndarray]:
 # the forward pass: activations are kept as (tokens, hidden) 2-D arrays, so every dense layer is one GEMM
 
 
-def _encode(bert: _Bert, ids: np.ndarray, mask: np.ndarray, trunk: _Trunk | None,
+def _encode(bert: _Bert, ids: np.ndarray, mask: np.ndarray, trunk: Trunk | None,
             layers: Callable[[np.ndarray, np.ndarray, int, int], np.ndarray]) -> np.ndarray:
     """L2-normalized mean-pooled embeddings of a padded (rows, length) batch of token ids; ``layers(x, bias,
     start, stop)`` runs the encoder layers."""

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from m2hri_edge.backends import minilm_numpy
-from m2hri_edge.backends.minilm_numpy import NumpyMiniLMEmbedder, _Trunk
+from m2hri_edge.backends.minilm_numpy import NumpyMiniLMEmbedder
+from m2hri_edge.backends.minilm_trunk import Trunk
 
 TEXTS = ["hello", "Which of you knows the way to the station?", "ok " * 80, "Ça va? Très bien, merci."]
 
@@ -93,7 +94,7 @@ def test_a_text_both_embed_at_once_goes_through_the_shared_layers_once(model_pat
 
 
 def test_a_text_being_computed_is_waited_for_and_a_failed_pass_is_not_kept() -> None:
-    trunk = _Trunk(depth=2)
+    trunk = Trunk(depth=2)
     ids = np.array([[101, 7592, 102]])
     computed = []
 
@@ -122,14 +123,14 @@ def test_a_text_being_computed_is_waited_for_and_a_failed_pass_is_not_kept() -> 
 
 
 def test_only_the_most_recent_texts_are_kept() -> None:
-    trunk = _Trunk(depth=1, size=2)
+    trunk = Trunk(depth=1, size=2)
     for token in (1, 2, 3):
         trunk.hidden(np.array([[token]]), lambda: np.zeros((1, 2), np.float32))
     assert len(trunk._outputs) == 2
 
 
 def test_a_pass_waited_for_that_fails_is_computed_by_the_waiter() -> None:
-    trunk = _Trunk(depth=1)
+    trunk = Trunk(depth=1)
     ids = np.array([[5, 6]])
 
     def failing() -> np.ndarray:
