@@ -227,3 +227,30 @@ def test_every_action_is_validated_exactly_once(library, stream):
     assert gate.reviewed == [*r.answers[0].cue, *r.answers[0].policy.actions]
     assert all(res.ok for res in r.answers[0].results)
     s.close()
+
+
+def test_a_session_lays_the_trained_addressee_model_over_its_embedder(tmp_path, library):
+    """Weights that weigh the model: the session loads it over the embedder, and a turn shares the trunk."""
+    from m2hri_edge.backends.minilm_numpy import NumpyMiniLMEmbedder
+    from m2hri_edge.models import ModelNotInstalledError, resolve
+
+    try:
+        embedder = NumpyMiniLMEmbedder(resolve("all-minilm-l6-v2"))
+        resolve("addressee-minilm")
+    except ModelNotInstalledError as exc:
+        pytest.skip(str(exc))
+    weights = tmp_path / "w.toml"
+    weights.write_text((REPO / "configs" / "coordinator_weights.toml").read_text().replace(
+        "[model.address]\n", "[model.address]\naddressee = 1.5\n", 1))
+    cfg = config_from_dict(two_agents(coordinator={"weights_file": str(weights),
+                                                   "addressee_model": "addressee-minilm"}), "test")
+    s = build_session(cfg, Components(ReplayChat(responder=responder), embedder, library))
+    try:
+        assert s.coordinator.addressee is not None and s.coordinator.addressee.trunk_of is embedder
+        s.turn("What do you both think about rain?")
+        r = s.turn("and what about snow in the mountains?")
+        assert any(abs(sc.features.get("addressee", 0.0)) > 0.05 for sc in r.decision.scores)  # it scored
+        encoder = s.coordinator.addressee._vectors().embedder
+        assert encoder._trunk is embedder._trunk is not None  # the user's words went through layers 0-2 once
+    finally:
+        s.close()
