@@ -26,7 +26,11 @@ def _problems(cfg: AppConfig, runs_dir: str | Path | None, audio: bool) -> Itera
     if cfg.embed.backend in ("numpy", "sentence_transformers"):
         yield from _model("embed.model", cfg.embed.model)
     if cfg.embed.backend == "numpy" and cfg.embed.runtime == "onnxruntime":
-        yield from _packages("embed.runtime = 'onnxruntime'", ("onnxruntime", "onnx"), "onnx")
+        from m2hri_edge.backends.minilm_onnx import missing_packages
+
+        if missing := missing_packages():
+            yield (f"embed.runtime = 'onnxruntime' needs {', '.join(missing)}, not installed; "
+                   f"run: pip install 'm2hri-edge[onnx]'")
     if audio:
         yield from _model("perception.asr_model", cfg.perception.asr_model)
     if cfg.llm.backend == "replay" and cfg.llm.replay_file:
@@ -46,14 +50,6 @@ def _problems(cfg: AppConfig, runs_dir: str | Path | None, audio: bool) -> Itera
         problem = usable_dir(folder)
         if problem:
             yield f"{key}: {str(folder)!r} {problem}"
-
-
-def _packages(what: str, modules: tuple[str, ...], extra: str) -> Iterator[str]:
-    import importlib.util
-
-    missing = [m for m in modules if importlib.util.find_spec(m) is None]
-    if missing:
-        yield f"{what} needs {', '.join(missing)}, not installed; run: pip install 'm2hri-edge[{extra}]'"
 
 
 def _model(key: str, value: str) -> Iterator[str]:

@@ -24,11 +24,16 @@ if TYPE_CHECKING:
 Run = Callable[[np.ndarray, np.ndarray], np.ndarray]
 
 
-def check_installed() -> None:
-    """Raises BackendError naming the missing package and the extra that installs it."""
+def missing_packages() -> list[str]:
+    """The packages of the ``[onnx]`` extra that are not installed."""
     import importlib.util
 
-    missing = [m for m in ("onnxruntime", "onnx") if importlib.util.find_spec(m) is None]
+    return [m for m in ("onnxruntime", "onnx") if importlib.util.find_spec(m) is None]
+
+
+def check_installed() -> None:
+    """Raises BackendError naming the missing package and the extra that installs it."""
+    missing = missing_packages()
     if missing:
         raise BackendError(f"embed.runtime = 'onnxruntime' needs {' and '.join(missing)}, not installed: "
                            f"pip install 'm2hri-edge[onnx]'")
