@@ -39,6 +39,11 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     addr.add_argument("--threads", type=int, default=1, help="torch threads (the machine is shared)")
     addr.add_argument("--in-batch", action="store_true",
                       help="negatives: also the other items' candidates in the batch, not only its own")
+    addr.add_argument("--named-two-way", action="store_true",
+                      help="also the IRC replies that named their addressee, as two-candidate items with "
+                           "the names removed (how the two-way evaluation set was made)")
+    addr.add_argument("--context-names", choices=("keep", "strip"), default="keep",
+                      help="strip: remove the 'name:' each context line opens with")
     addr.set_defaults(func=_addressee)
     coord = sub.add_parser(
         "coordinator", help="fit the coordinator's address weights on the training data's validation days",
@@ -59,6 +64,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     coord.add_argument("--l2", type=float, default=1.0, help="L2 penalty of the address fit")
     coord.add_argument("--two-way-vocatives", choices=("keep", "strip"), default="keep",
                        help="strip: remove each two-way line's opening 'name:', as in the two-way eval set")
+    coord.add_argument("--two-way", choices=("implicit", "named", "both"), default="implicit",
+                       help="the two-candidate items fitted on: the two-way file's (implicit), the IRC "
+                            "replies that named their addressee with the names removed (named), or both")
     coord.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
     coord.set_defaults(func=_coordinator)
     parser.set_defaults(func=help_handler(parser))
@@ -93,7 +101,8 @@ def _addressee(args: argparse.Namespace) -> int:
         print(f"error: {problem}", file=sys.stderr)
         return 2
     try:
-        examples = load_training_examples(args.data)
+        examples = load_training_examples(args.data, named_two_way=args.named_two_way,
+                                          context_vocatives=args.context_names == "keep")
     except DataError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -145,6 +154,7 @@ def _coordinator(args: argparse.Namespace) -> int:
     try:
         setup = coordinator_fit.prepare(args.config, args.base_weights, args.addressee_model)
         cases = coordinator_fit.load_validation_cases(args.data, limit=args.limit,
+                                                      two_way=args.two_way,
                                                       two_way_vocatives=args.two_way_vocatives == "keep")
     except ValueError as exc:  # a bad config, data or weights file, or model: the message names it
         print(f"error: {exc}", file=sys.stderr)

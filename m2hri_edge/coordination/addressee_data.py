@@ -32,7 +32,7 @@ class Example:
     reply: str
     lines: tuple[tuple[str, ...], ...]  # per candidate, oldest first
     target: int
-    kind: str  # "irc" or "two_way"
+    kind: str  # "irc", "two_way" or "named_two_way"
     group: str  # the day (conversation) it comes from: validation holds out whole days
     explicit: bool = False
 
@@ -53,8 +53,77 @@ def strip_names(text: str, names: Iterable[str]) -> str:
     return re.sub(r"\s+", " ", out).strip()
 
 
-def example_from_row(row: dict[str, Any], kind: str, *, strip: bool = True) -> Example | None:
+def strip_leading_names(text: str, names: Iterable[str]) -> str:
+    """``text`` without the ``name:`` / ``name,`` vocatives it opens with (names of the window's speakers)."""
+    alternatives = "|".join(re.escape(n) for n in sorted({n for n in names if n}, key=len, reverse=True))
+    if not alternatives:
+        return text
+    out = re.sub(rf"^\s*(?:(?:{alternatives})\s*[:,]\s*)+", "", text, flags=re.I)
+    return out or text
+
+
+def _opens_with(text: str, name: str) -> bool:
+    return re.match(rf"^\s*{re.escape(name)}\s*[:,]", text, flags=re.I) is not None
+
+
+def _named_two_way(row: Mapping[str, Any]) -> tuple[dict[str, Any], bool] | None:
+    """One reply that opens by naming its addressee, as a two-candidate item, and whether the addressee is
+    the most recent speaker; None when the item does not qualify."""
+    speaker, addressee, text = str(row["speaker"]), str(row["addressee"]), str(row["text"])
+    context = [(str(c["speaker"]), str(c["text"])) for c in row["context"]]
+    if not _opens_with(text, addressee) or all(s != addressee for s, _ in context):
+        return None
+    recent = [s for s, _ in reversed(context) if s != speaker]
+    others = [s for s in dict.fromkeys(recent) if s != addressee]
+    if not others:
+        return None
+    kept = {speaker, addressee, others[0]}
+    names = {s for s, _ in context} | {speaker}
+    lines = [(s, strip_leading_names(t, names)) for s, t in context if s in kept]
+    reply = strip_leading_names(text, names)
+    if reply == text or not reply.strip():
+        return None
+    item = {
+        "id": f"{row.get('id', '')}:named",
+        "context": [{"speaker": s, "text": t} for s, t in lines if t.strip()],
+        "speaker": speaker,
+        "text": reply,
+        "candidates": sorted((addressee, others[0])),
+        "addressee": addressee,
+    }
+    return item, recent[0] == addressee
+
+
+def named_two_way_rows(rows: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Two-candidate items made the way the two-way evaluation set was (Ouchi & Tsuboi 2016, Ubuntu IRC):
+    from the replies that open by naming their addressee, with that name and every line's opening vocative
+    removed.
+
+    The candidates are the addressee and the most recent other speaker of the window; the context keeps the
+    three speakers' lines. Items are kept so that the most recent speaker is the addressee in about half of
+    them (a stable hash of the id picks which of the larger side stay), as in that set: the reply's content,
+    not recency, must tell them apart. The implicit items' two-way file differs in kind: nobody was named
+    there, so what the addressee said last is more often the only thing the reply answers.
+    """
+    made = [m for m in (_named_two_way(r) for r in rows) if m is not None]
+    recent = sum(1 for _, is_recent in made if is_recent)
+    larger = recent >= len(made) - recent
+    small, large = (len(made) - recent, recent) if larger else (recent, len(made) - recent)
+    keep = small / large if large else 1.0
+    return [
+        item
+        for item, is_recent in made
+        if is_recent != larger or zlib.crc32(item["id"].encode("utf-8")) < keep * 2**32
+    ]
+
+
+def example_from_row(
+    row: Mapping[str, Any], kind: str, *, strip: bool = True, context_vocatives: bool = True
+) -> Example | None:
     """An example from one item of the addressee format; None when no usable text is left.
+
+    ``context_vocatives`` False removes the ``name:`` each context line opens with, so the model cannot lean
+    on a candidate having named the replier (the rule layer's cue; absent from the two-way evaluation set).
 
     Raises:
         DataError: the row lacks a field or a field has the wrong type.
@@ -74,6 +143,9 @@ def example_from_row(row: dict[str, Any], kind: str, *, strip: bool = True) -> E
         raise DataError(f"item {row.get('id', '?')!r}: its addressee is not among its candidates") from None
     if strip:
         reply = strip_names(reply, candidates)
+    if not context_vocatives:
+        names = {s for s, _ in context} | {str(row["speaker"])}
+        context = [(s, strip_leading_names(t, names)) for s, t in context]
     lines = tuple(candidate_lines(context, c) for c in candidates)
     if not reply or not lines[target]:
         return None
@@ -97,21 +169,34 @@ def day_of(row: Mapping[str, Any]) -> str:
     return str(row.get("id", "")).split(":")[0]
 
 
-def load_training_examples(folder: Path) -> list[Example]:
+def load_training_examples(
+    folder: Path, *, named_two_way: bool = False, context_vocatives: bool = True
+) -> list[Example]:
     """Every usable example of the training folder (both files), in file order.
+
+    ``named_two_way`` adds the IRC file's replies that named their addressee as two-candidate examples
+    (:func:`named_two_way_rows`, kind "named_two_way") after the files' own; ``context_vocatives`` is
+    :func:`example_from_row`'s.
 
     Raises:
         DataError: the folder or a file is missing, or an item is malformed (named with its file and line).
     """
     examples: list[Example] = []
+    irc_rows: list[dict[str, Any]] = []
     for kind, path in training_files(folder):
         for n, row in numbered_jsonl(path, "addressee item", error=DataError):
             try:
-                ex = example_from_row(row, kind)
+                ex = example_from_row(row, kind, context_vocatives=context_vocatives)
             except DataError as exc:
                 raise DataError(f"{path}: line {n}: {exc}") from None
             if ex is not None:
                 examples.append(ex)
+            if named_two_way and kind == "irc":
+                irc_rows.append(row)
+    for row in named_two_way_rows(irc_rows):
+        ex = example_from_row(row, "named_two_way", context_vocatives=context_vocatives)
+        if ex is not None:
+            examples.append(ex)
     if not examples:
         raise DataError(f"{folder}: no usable items in {', '.join(TRAIN_FILES)}")
     return examples

@@ -220,7 +220,7 @@ def evaluate(encoder: Encoder, examples: Sequence[Example]) -> dict[str, float]:
     hits: dict[str, list[bool]] = {}
     for ex in examples:
         right = int(torch.argmax(example_logits(vec, ex))) == ex.target
-        key = ex.kind if ex.kind == "two_way" else f"irc_{'explicit' if ex.explicit else 'implicit'}"
+        key = ex.kind if ex.kind != "irc" else f"irc_{'explicit' if ex.explicit else 'implicit'}"
         hits.setdefault(key, []).append(right)
     encoder.train()
     return {k: round(float(np.mean(v)), 4) for k, v in sorted(hits.items())} | {

@@ -12,8 +12,7 @@ figure is in sample and in its better direction, so the check errs against the c
 
 from __future__ import annotations
 
-import re
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -25,6 +24,8 @@ from m2hri_edge.coordination.addressee_data import (
     DataError,
     day_of,
     is_validation,
+    named_two_way_rows,
+    strip_leading_names,
     training_files,
 )
 from m2hri_edge.coordination.scoring import ADDRESS_FEATURES, ScoreModel
@@ -48,15 +49,6 @@ FOLDS = 5
 CHECK_SETS = ("two_way", "irc_implicit")
 
 
-def strip_leading_names(text: str, names: Iterable[str]) -> str:
-    """``text`` without the ``name:`` / ``name,`` vocatives it opens with (names of the window's speakers)."""
-    alternatives = "|".join(re.escape(n) for n in sorted({n for n in names if n}, key=len, reverse=True))
-    if not alternatives:
-        return text
-    out = re.sub(rf"^\s*(?:(?:{alternatives})\s*[:,]\s*)+", "", text, flags=re.I)
-    return out or text
-
-
 def _without_vocatives(row: dict[str, Any]) -> dict[str, Any]:
     """The item with every line's opening vocative removed, as the two-way evaluation set was built."""
     names = (
@@ -68,36 +60,61 @@ def _without_vocatives(row: dict[str, Any]) -> dict[str, Any]:
     return {**row, "context": context, "text": strip_leading_names(str(row["text"]), names)}
 
 
-def load_validation_cases(
-    folder: Path, *, share: float = 0.1, limit: int | None = None, two_way_vocatives: bool = True
-) -> list[Case]:
-    """The items of the training folder's validation days (both files), as the coordinator sees them.
+TWO_WAY_SOURCES = ("implicit", "named", "both")
 
-    ``limit`` caps each file, taken from the start of its validation items. ``two_way_vocatives`` False
-    removes the opening ``name:`` of every line of the two-way items: the two-way evaluation set (Ouchi &
-    Tsuboi's Ubuntu corpus) has them removed, so a fit on lines that keep them leans on names it never sees.
+
+def load_validation_cases(
+    folder: Path,
+    *,
+    share: float = 0.1,
+    limit: int | None = None,
+    two_way: str = "implicit",
+    two_way_vocatives: bool = True,
+) -> list[Case]:
+    """The items of the training folder's validation days, as the coordinator sees them.
+
+    ``two_way`` picks the two-candidate items: "implicit" the two-way file's (made from replies that named
+    nobody), "named" the IRC file's replies that opened by naming their addressee, made the way the two-way
+    evaluation set was (:func:`addressee_data.named_two_way_rows`: names removed, recency at chance), or
+    "both". ``limit`` caps each source, taken from the start of its validation items. ``two_way_vocatives``
+    False removes the opening ``name:`` of every line of the implicit two-way items.
 
     Raises:
         DataError: the folder or a file is missing, or an item is malformed (named with its file and line).
+        ValueError: ``two_way`` is not one of TWO_WAY_SOURCES.
     """
+    if two_way not in TWO_WAY_SOURCES:
+        raise ValueError(f"two_way must be one of {', '.join(TWO_WAY_SOURCES)}, got {two_way!r}")
     cases: list[Case] = []
+    irc_rows: list[dict[str, Any]] = []
     for task, path in training_files(folder):
+        if task == "two_way" and two_way == "named":
+            continue
         rows = [
             (n, r)
             for n, r in numbered_jsonl(path, "addressee item", error=DataError)
             if is_validation(day_of(r), share)
-        ][:limit]
-        for n, row in rows:
-            try:
-                if task == "two_way" and not two_way_vocatives:
-                    row = _without_vocatives(row)
-                case = _addressee_case(task, row, f"{path}: line {n}")
-            except (DataFileError, KeyError, TypeError, AttributeError) as exc:
-                raise DataError(f"{path}: line {n}: not an addressee item ({exc})") from None
-            cases.append(replace(case, group=day_of(row)))
+        ]
+        if task == "irc":
+            irc_rows = [r for _, r in rows]
+        for n, row in rows[:limit]:
+            if task == "two_way" and not two_way_vocatives:
+                row = _without_vocatives(row)
+            cases.append(_validation_case(task, row, f"{path}: line {n}"))
+    if two_way != "implicit":
+        named = named_two_way_rows(irc_rows)[:limit]
+        cases += [_validation_case("two_way", row, f"{row['id']} (named two-way)") for row in named]
     if not cases:
         raise DataError(f"{folder}: no validation-day items in {', '.join(TRAIN_FILES)}")
     return cases
+
+
+def _validation_case(task: str, row: dict[str, Any], where: str) -> Case:
+    try:
+        case = _addressee_case(task, row, where)
+    except (DataFileError, KeyError, TypeError, AttributeError) as exc:
+        raise DataError(f"{where}: not an addressee item ({exc})") from None
+    return replace(case, group=day_of(row))
 
 
 def _set_of(case: Case) -> str:

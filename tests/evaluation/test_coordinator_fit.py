@@ -151,3 +151,28 @@ def test_vocatives_in_two_way_lines_are_removed_from_the_context_and_the_reply(t
     irc, two_way = load_validation_cases(root, two_way_vocatives=False)
     assert irc.context == (("alice", "bob: my wifi broke"),) and irc.text == "alice, reload the driver"
     assert two_way.context == (("alice", "my wifi broke"),) and two_way.text == "reload the driver"
+
+
+def test_the_two_way_items_can_be_the_irc_replies_that_named_their_addressee(tmp_path: Path) -> None:
+    root = tmp_path / "train"
+    root.mkdir()
+    window = [{"speaker": "alice", "text": "bob: my wifi broke"}, {"speaker": "carol", "text": "hi all"}]
+    rows = [
+        {"id": "day7:1", "context": window, "speaker": "bob", "text": "alice: reload the driver",
+         "candidates": ["alice", "carol"], "addressee": "alice", "explicit": True},
+        {"id": "day7:2", "context": window, "speaker": "bob", "text": "carol: hello",
+         "candidates": ["alice", "carol"], "addressee": "carol", "explicit": True},
+        {"id": "day0:3", "context": window, "speaker": "bob", "text": "carol: hey",  # a training day
+         "candidates": ["alice", "carol"], "addressee": "carol", "explicit": True},
+    ]
+    with gzip.open(root / "addressee_irc_train.jsonl.gz", "wt", encoding="utf-8") as fh:
+        fh.writelines(json.dumps(r) + "\n" for r in rows)
+    with gzip.open(root / "addressee_2way_train.jsonl.gz", "wt", encoding="utf-8") as fh:
+        fh.write(json.dumps({**rows[0], "id": "day7:9", "explicit": False}) + "\n")
+    named = load_validation_cases(root, two_way="named")
+    assert [c.task for c in named] == ["irc", "irc", "two_way", "two_way"]
+    assert [c.text for c in named if c.task == "two_way"] == ["reload the driver", "hello"]
+    assert named[2].context == (("alice", "my wifi broke"), ("carol", "hi all")) and named[2].group == "day7"
+    assert [c.task for c in load_validation_cases(root, two_way="both")].count("two_way") == 3
+    with pytest.raises(ValueError, match="two_way must be one of"):
+        load_validation_cases(root, two_way="all")
