@@ -66,26 +66,58 @@ def _opens_with(text: str, name: str) -> bool:
     return re.match(rf"^\s*{re.escape(name)}\s*[:,]", text, flags=re.I) is not None
 
 
-def _named_two_way(row: Mapping[str, Any]) -> tuple[dict[str, Any], bool] | None:
+# lines of the three speakers a named two-way item keeps (the two-way evaluation items have 15), and how far
+# back in the day's log they are looked for
+NAMED_WINDOW = 15
+NAMED_LOOKBACK = 100
+Logs = Mapping[str, Mapping[int, tuple[str, str]]]  # day -> line number -> (speaker, text)
+
+
+def day_logs(rows: Iterable[Mapping[str, Any]]) -> dict[str, dict[int, tuple[str, str]]]:
+    """Each day's lines by number, rebuilt from its items: an item ``day:N`` is line N, and its context is
+    the lines just before it. Items whose id has no line number add nothing."""
+    logs: dict[str, dict[int, tuple[str, str]]] = {}
+    for row in rows:
+        day, _, number = str(row.get("id", "")).partition(":")
+        if not number.isdigit():
+            continue
+        n, log = int(number), logs.setdefault(day, {})
+        log[n] = (str(row["speaker"]), str(row["text"]))
+        for k, c in enumerate(reversed(row["context"]), start=1):
+            log.setdefault(n - k, (str(c["speaker"]), str(c["text"])))
+    return logs
+
+
+def _history(row: Mapping[str, Any], logs: Logs) -> list[tuple[str, str]]:
+    """The lines before the reply: from the day's log as far as NAMED_LOOKBACK, else the item's context."""
+    day, _, number = str(row.get("id", "")).partition(":")
+    log = logs.get(day)
+    if log is None or not number.isdigit():
+        return [(str(c["speaker"]), str(c["text"])) for c in row["context"]]
+    n = int(number)
+    return [log[m] for m in range(n - NAMED_LOOKBACK, n) if m in log]
+
+
+def _named_two_way(row: Mapping[str, Any], logs: Logs) -> tuple[dict[str, Any], bool] | None:
     """One reply that opens by naming its addressee, as a two-candidate item, and whether the addressee is
     the most recent speaker; None when the item does not qualify."""
     speaker, addressee, text = str(row["speaker"]), str(row["addressee"]), str(row["text"])
-    context = [(str(c["speaker"]), str(c["text"])) for c in row["context"]]
-    if not _opens_with(text, addressee) or all(s != addressee for s, _ in context):
+    history = _history(row, logs)
+    if not _opens_with(text, addressee) or all(s != addressee for s, _ in history):
         return None
-    recent = [s for s, _ in reversed(context) if s != speaker]
+    recent = [str(c["speaker"]) for c in reversed(row["context"]) if str(c["speaker"]) != speaker]
     others = [s for s in dict.fromkeys(recent) if s != addressee]
     if not others:
         return None
     kept = {speaker, addressee, others[0]}
-    names = {s for s, _ in context} | {speaker}
-    lines = [(s, strip_leading_names(t, names)) for s, t in context if s in kept]
+    names = {s for s, _ in history} | {speaker}
+    lines = [(s, strip_leading_names(t, names)) for s, t in history if s in kept]
     reply = strip_leading_names(text, names)
     if reply == text or not reply.strip():
         return None
     item = {
         "id": f"{row.get('id', '')}:named",
-        "context": [{"speaker": s, "text": t} for s, t in lines if t.strip()],
+        "context": [{"speaker": s, "text": t} for s, t in lines if t.strip()][-NAMED_WINDOW:],
         "speaker": speaker,
         "text": reply,
         "candidates": sorted((addressee, others[0])),
@@ -99,13 +131,16 @@ def named_two_way_rows(rows: Iterable[Mapping[str, Any]]) -> list[dict[str, Any]
     from the replies that open by naming their addressee, with that name and every line's opening vocative
     removed.
 
-    The candidates are the addressee and the most recent other speaker of the window; the context keeps the
-    three speakers' lines. Items are kept so that the most recent speaker is the addressee in about half of
+    The candidates are the addressee and the most recent other speaker of the window; the context is the
+    three speakers' last NAMED_WINDOW lines, looked for in the day's log rebuilt from all ``rows``
+    (:func:`day_logs`). Items are kept so that the most recent speaker is the addressee in about half of
     them (a stable hash of the id picks which of the larger side stay), as in that set: the reply's content,
     not recency, must tell them apart. The implicit items' two-way file differs in kind: nobody was named
     there, so what the addressee said last is more often the only thing the reply answers.
     """
-    made = [m for m in (_named_two_way(r) for r in rows) if m is not None]
+    rows = list(rows)
+    logs = day_logs(rows)
+    made = [m for m in (_named_two_way(r, logs) for r in rows) if m is not None]
     recent = sum(1 for _, is_recent in made if is_recent)
     larger = recent >= len(made) - recent
     small, large = (len(made) - recent, recent) if larger else (recent, len(made) - recent)

@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 
 from m2hri_edge.coordination.addressee_data import (
+    day_logs,
     example_from_row,
     load_training_examples,
     named_two_way_rows,
@@ -16,7 +17,7 @@ from m2hri_edge.coordination.addressee_data import (
 def _row(i: int, text: str, addressee: str, context: list[tuple[str, str]], explicit: bool = True) -> dict:
     others = list(dict.fromkeys(s for s, _ in context if s != "ann"))
     return {
-        "id": f"day1:{i}",
+        "id": f"day{i}:50",  # a day each: no item sees another's lines
         "context": [{"speaker": s, "text": t} for s, t in context],
         "speaker": "ann",
         "text": text,
@@ -95,3 +96,18 @@ def test_the_training_examples_can_include_the_named_two_way_items(tmp_path: Pat
     examples = load_training_examples(tmp_path, named_two_way=True)
     assert [e.kind for e in examples] == ["irc", "irc", "named_two_way", "named_two_way"]
     assert [len(e.lines) for e in examples[2:]] == [2, 2] and [e.target for e in examples[2:]] == [0, 0]
+
+
+def test_the_context_is_the_three_speakers_lines_from_the_days_log_not_only_the_items_window() -> None:
+    early = {"id": "d:10", "context": [{"speaker": "bob", "text": "ann: my grub is broken"}],
+             "speaker": "ann", "text": "bob: which version?", "candidates": ["bob"], "addressee": "bob"}
+    window = [{"speaker": "eve", "text": f"chatter {k}"} for k in range(12)] + [
+        {"speaker": "cat", "text": "try the live cd"}]
+    late = {"id": "d:24", "context": window, "speaker": "ann", "text": "bob: reinstall grub then",
+            "candidates": ["bob", "cat", "eve"], "addressee": "bob", "explicit": True}
+    other = {**late, "id": "d:25", "text": "cat: ok", "addressee": "cat"}  # the recent side of the balance
+    assert day_logs([early, late])["d"][9] == ("bob", "ann: my grub is broken")
+    item = next(r for r in named_two_way_rows([early, late, other]) if r["id"] == "d:24:named")
+    assert item["candidates"] == ["bob", "cat"]
+    assert [(c["speaker"], c["text"]) for c in item["context"]] == [
+        ("bob", "my grub is broken"), ("ann", "which version?"), ("cat", "try the live cd")]
