@@ -64,7 +64,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     coord.add_argument("--l2", type=float, default=1.0, help="L2 penalty of the address fit")
     coord.add_argument("--two-way-vocatives", choices=("keep", "strip"), default="keep",
                        help="strip: remove each two-way line's opening 'name:', as in the two-way eval set")
-    coord.add_argument("--two-way", choices=("implicit", "named", "both"), default="implicit",
+    coord.add_argument("--two-way", choices=("implicit", "named", "both"), default="named",
                        help="the two-candidate items fitted on: the two-way file's (implicit), the IRC "
                             "replies that named their addressee with the names removed (named), or both")
     coord.add_argument("--json", type=Path, default=None, help="write the figures as JSON here")
@@ -160,7 +160,8 @@ def _coordinator(args: argparse.Namespace) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     start = time.perf_counter()
-    figures = coordinator_fit.run(setup, cases, args.out, l2=args.l2, command=_command())
+    figures = coordinator_fit.run(setup, cases, args.out, l2=args.l2, command=_command(),
+                                  two_way=args.two_way)
     figures["seconds"] = round(time.perf_counter() - start, 1)
     print_json(figures, args.json)
     return 0

@@ -68,7 +68,7 @@ def load_validation_cases(
     *,
     share: float = 0.1,
     limit: int | None = None,
-    two_way: str = "implicit",
+    two_way: str = "named",
     two_way_vocatives: bool = True,
 ) -> list[Case]:
     """The items of the training folder's validation days, as the coordinator sees them.
@@ -295,7 +295,17 @@ def prepare(config: str, base_weights: Path | None, addressee_model: str | None)
     return Setup(cfg, Path(base_file), base, setting, make_coordinator(embedder, addressee=addressee))
 
 
-def run(setup: Setup, cases: Sequence[Case], out: Path, *, l2: float, command: str) -> dict[str, Any]:
+def respond_origin(base: Mapping[str, Any]) -> dict[str, Any]:
+    """Where the kept respond part and tau were fitted: the base's own record of it, else the base's fit."""
+    return {
+        "respond_and_tau_fitted_by": base.get("respond_and_tau_fitted_by", base.get("fitted_by", "")),
+        "respond_and_tau_data": base.get("respond_and_tau_data", base.get("data", "")),
+    }
+
+
+def run(
+    setup: Setup, cases: Sequence[Case], out: Path, *, l2: float, command: str, two_way: str = "named"
+) -> dict[str, Any]:
     """Featurizes ``cases``, fits with and without the trained model's features, writes ``out``."""
     import hashlib
     import sys
@@ -310,7 +320,7 @@ def run(setup: Setup, cases: Sequence[Case], out: Path, *, l2: float, command: s
         model,
         provenance={
             "fitted_by": command,
-            "data": "training validation days: " + ", ".join(TRAIN_FILES),
+            "data": f"training validation days: {', '.join(TRAIN_FILES)} (two-way items: {two_way})",
             "turns": figures["items"],
             "days": figures["days"],
             "embedder": setup.cfg.embed.model,
@@ -319,6 +329,7 @@ def run(setup: Setup, cases: Sequence[Case], out: Path, *, l2: float, command: s
             if addressee
             else "",
             "respond_and_tau_from": str(setup.base_file),
+            **respond_origin(setup.base.provenance),
             "two_way_share": figures["two_way_share"],
             **{f"oof_{s}_top_score": c["combination_out_of_fold"] for s, c in figures["check"].items()},
             "priors": ", ".join(f"{k}={v}" for k, v in PRIORS.items()) + " (not in the data; set by hand)",

@@ -239,9 +239,13 @@ def test_a_session_lays_the_trained_addressee_model_over_its_embedder(tmp_path, 
         resolve("addressee-minilm")
     except ModelNotInstalledError as exc:
         pytest.skip(str(exc))
+    from dataclasses import replace
+
+    from m2hri_edge.coordination.scoring import ScoreModel
+
     weights = tmp_path / "w.toml"
-    weights.write_text((REPO / "configs" / "coordinator_weights.toml").read_text().replace(
-        "[model.address]\n", "[model.address]\naddressee = 1.5\n", 1))
+    shipped = ScoreModel.load(REPO / "configs" / "coordinator_weights.toml")
+    replace(shipped, address={**shipped.address, "addressee": 1.5}).save(weights)
     cfg = config_from_dict(two_agents(coordinator={"weights_file": str(weights),
                                                    "addressee_model": "addressee-minilm"}), "test")
     s = build_session(cfg, Components(ReplayChat(responder=responder), embedder, library))

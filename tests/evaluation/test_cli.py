@@ -165,12 +165,24 @@ def test_nothing_given_names_the_options(hash_config, tmp_path, capsys) -> None:
     assert "give --data DIR or a file with --two-way, --irc, --hospital" in capsys.readouterr().err
 
 
-def _weights(tmp_path: Path, old: str, new: str) -> Path:
+def _weights(tmp_path: Path, *, tau: float | None = None, **address: float) -> Path:
+    """The shipped weights with ``tau`` and the given address weights changed."""
+    from dataclasses import replace
+
+    from m2hri_edge.coordination.scoring import ScoreModel
+
+    shipped = ScoreModel.load(SHIPPED)
+    path = tmp_path / "w.toml"
+    tau = shipped.tau if tau is None else tau
+    replace(shipped, tau=tau, address={**shipped.address, **address}).save(path)
+    return path
+
+
+def _edited(tmp_path: Path, old: str, new: str) -> Path:
+    """The shipped weights file with one piece of its text replaced."""
     text = SHIPPED.read_text(encoding="utf-8")
     assert old in text
-    path = tmp_path / "w.toml"
-    path.write_text(text.replace(old, new, 1), encoding="utf-8")
-    return path
+    return write(tmp_path / "w.toml", text.replace(old, new, 1))
 
 
 def test_given_weights_score_as_the_configs_weights_file_does(hash_config, files, tmp_path) -> None:
@@ -184,7 +196,7 @@ def test_given_weights_score_as_the_configs_weights_file_does(hash_config, files
     }
     assert "two_way" in figures and "issue28" in figures  # the out-of-fold refit ran beside them
     # the file is what decides: a tau no turn reaches silences the robot on every turn
-    unreachable = _weights(tmp_path, "tau = 0.6580", "tau = 1.0")
+    unreachable = _weights(tmp_path, tau=1.0)
     rc, strict = _run(hash_config, tmp_path, *sets, "--weights", str(unreachable), "--no-refit")
     assert rc == 0 and strict is not None
     assert strict["given_weights"]["hospital"]["coordinator"]["answer_recall"] == 0.0
@@ -209,8 +221,8 @@ def test_no_refit_scores_only_the_weights(hash_config, files, tmp_path, capsys) 
     [
         (lambda d: d / "none.toml", "no such coordinator weights file"),
         (lambda d: write(d / "w.toml", "[model\ntau = 1"), "not TOML"),
-        (lambda d: _weights(d, "respond_bias = 0.260469\n", ""), "no key 'respond_bias'"),
-        (lambda d: _weights(d, "\nsim_margin =", "\nsim_marginal ="), "unknown feature 'sim_marginal'"),
+        (lambda d: _edited(d, "respond_bias = 0.260469\n", ""), "no key 'respond_bias'"),
+        (lambda d: _edited(d, "\nsim_margin =", "\nsim_marginal ="), "unknown feature 'sim_marginal'"),
     ],
 )
 def test_a_bad_weights_file_is_a_clear_error(hash_config, files, tmp_path, capsys, make, message) -> None:
@@ -249,7 +261,7 @@ def test_no_refit_puts_the_given_weights_beside_the_shipped_ones_and_checks_sing
         hash_config, files, tmp_path, capsys) -> None:
     sets = ["--two-way", str(files["two_way"]), "--irc", str(files["irc"]),
             "--hospital", str(files["hospital"])]
-    other = _weights(tmp_path, "sim = 2.108770", "sim = -3.0")
+    other = _weights(tmp_path, sim=-3.0)
     rc, figures = _run(hash_config, tmp_path, *sets, "--weights", str(other), "--no-refit")
     assert rc == 0 and figures is not None
     side = figures["side_by_side"]

@@ -66,7 +66,7 @@ def config(tmp_path: Path) -> Path:
 
 def test_only_validation_days_are_read(tmp_path: Path) -> None:
     assert all(is_validation(d) for d in VALIDATION_DAYS) and not any(is_validation(d) for d in TRAINING_DAYS)
-    cases = load_validation_cases(_folder(tmp_path / "train"))
+    cases = load_validation_cases(_folder(tmp_path / "train"), two_way="implicit")
     assert {c.group for c in cases} == set(VALIDATION_DAYS)
     assert len(cases) == 2 * 8 * len(VALIDATION_DAYS) and {c.task for c in cases} == {"irc", "two_way"}
 
@@ -89,6 +89,8 @@ def test_the_fit_keeps_the_respond_part_and_learns_the_address_part(
             str(SHIPPED),
             "--json",
             str(figures),
+            "--two-way",
+            "implicit",
         ]
     )
     assert rc == 0
@@ -101,6 +103,10 @@ def test_the_fit_keeps_the_respond_part_and_learns_the_address_part(
     assert report["items"] == 96 and report["days"] == len(VALIDATION_DAYS)
     assert report["check"]["two_way"]["combination_out_of_fold"] > 0.9 and report["all_ok"]
     assert fitted.provenance["respond_and_tau_from"] == str(SHIPPED)
+    # where the kept respond part was fitted travels with it
+    base_origin = base.provenance.get("respond_and_tau_fitted_by", base.provenance["fitted_by"])
+    assert fitted.provenance["respond_and_tau_fitted_by"] == base_origin
+    assert "(two-way items: implicit)" in fitted.provenance["data"]
     assert "two_way combination" in capsys.readouterr().err
 
 
@@ -126,8 +132,8 @@ def test_bad_arguments_are_one_clear_line_and_exit_2(tmp_path, config, capsys, a
 
 def test_two_way_lines_can_lose_their_opening_vocatives_as_in_the_two_way_eval_set(tmp_path: Path) -> None:
     folder = _folder(tmp_path / "train")
-    kept = load_validation_cases(folder)
-    stripped = load_validation_cases(folder, two_way_vocatives=False)
+    kept = load_validation_cases(folder, two_way="implicit")
+    stripped = load_validation_cases(folder, two_way="implicit", two_way_vocatives=False)
     assert [c.context for c in kept if c.task == "irc"] == [c.context for c in stripped if c.task == "irc"]
     assert strip_leading_names("Bob, alice: try the kernel", ["alice", "bob"]) == "try the kernel"
     assert strip_leading_names("ask alice: she knows", ["alice"]) == "ask alice: she knows"  # not opening
@@ -148,7 +154,7 @@ def test_vocatives_in_two_way_lines_are_removed_from_the_context_and_the_reply(t
     for name in ("addressee_irc_train.jsonl.gz", "addressee_2way_train.jsonl.gz"):
         with gzip.open(root / name, "wt", encoding="utf-8") as fh:
             fh.write(json.dumps(row) + "\n")
-    irc, two_way = load_validation_cases(root, two_way_vocatives=False)
+    irc, two_way = load_validation_cases(root, two_way="implicit", two_way_vocatives=False)
     assert irc.context == (("alice", "bob: my wifi broke"),) and irc.text == "alice, reload the driver"
     assert two_way.context == (("alice", "my wifi broke"),) and two_way.text == "reload the driver"
 
@@ -169,7 +175,7 @@ def test_the_two_way_items_can_be_the_irc_replies_that_named_their_addressee(tmp
         fh.writelines(json.dumps(r) + "\n" for r in rows)
     with gzip.open(root / "addressee_2way_train.jsonl.gz", "wt", encoding="utf-8") as fh:
         fh.write(json.dumps({**rows[0], "id": "day7:9", "explicit": False}) + "\n")
-    named = load_validation_cases(root, two_way="named")
+    named = load_validation_cases(root)  # the default
     assert [c.task for c in named] == ["irc", "irc", "two_way", "two_way"]
     assert [c.text for c in named if c.task == "two_way"] == ["reload the driver", "hello"]
     assert named[2].context == (("alice", "my wifi broke"), ("carol", "hi all")) and named[2].group == "day7"
