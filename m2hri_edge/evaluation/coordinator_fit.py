@@ -295,6 +295,11 @@ def prepare(config: str, base_weights: Path | None, addressee_model: str | None)
     return Setup(cfg, Path(base_file), base, setting, make_coordinator(embedder, addressee=addressee))
 
 
+def _files_read(two_way: str) -> tuple[str, ...]:
+    """The training files a fit with these two-way items reads (the named ones come from the IRC file)."""
+    return TRAIN_FILES[:1] if two_way == "named" else TRAIN_FILES
+
+
 def respond_origin(base: Mapping[str, Any]) -> dict[str, Any]:
     """Where the kept respond part and tau were fitted: the base's own record of it, else the base's fit."""
     return {
@@ -320,7 +325,7 @@ def run(
         model,
         provenance={
             "fitted_by": command,
-            "data": f"training validation days: {', '.join(TRAIN_FILES)} (two-way items: {two_way})",
+            "data": f"training validation days: {', '.join(_files_read(two_way))} (two-way items: {two_way})",
             "turns": figures["items"],
             "days": figures["days"],
             "embedder": setup.cfg.embed.model,

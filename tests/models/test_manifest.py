@@ -140,3 +140,17 @@ def test_manifest_lists_the_offline_stack() -> None:
         CoordinatorConfig().addressee_model,
     ):
         assert REAL.get(default) is not None
+
+
+def test_the_shipped_coordinator_weights_were_fitted_with_the_shipped_addressee_model() -> None:
+    """Weights that weigh the trained model name the file they were fitted with: the one shipped."""
+    from m2hri_edge.config import CoordinatorConfig
+    from m2hri_edge.coordination.scoring import ScoreModel
+
+    cfg = CoordinatorConfig()
+    weights = ScoreModel.load(Path(__file__).resolve().parents[2] / cfg.weights_file)
+    assert weights.uses_addressee  # the shipped address part has the model among its cues
+    entry = REAL.get(cfg.addressee_model)
+    assert entry is not None
+    assert weights.provenance["addressee_model"] == cfg.addressee_model
+    assert weights.provenance["addressee_model_sha256"] == entry.sha256
