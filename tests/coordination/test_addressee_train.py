@@ -260,3 +260,31 @@ def test_bad_numbers_are_refused(tmp_path: Path, capsys: pytest.CaptureFixture[s
 def _gz(path: Path, text: str) -> None:
     with gzip.open(path, "wt", encoding="utf-8") as fh:
         fh.write(text)
+
+
+def test_the_command_can_add_the_named_two_way_items_and_strip_context_names(
+    toy: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """The replies that named their addressee join as two-candidate items; the run trains on them."""
+    data = tmp_path / "data"
+    data.mkdir()
+    rows = []
+    for day in range(24):
+        context = [{"speaker": "alice", "text": "carol: grub fails"},
+                   {"speaker": "bob", "text": "wifi is down"}]
+        for i, (addressee, word) in enumerate((("alice", "grub"), ("bob", "wifi"))):
+            rows.append({"id": f"d{day}:{10 + i}", "context": context, "speaker": "carol",
+                         "text": f"{addressee}: try the {word} fix", "candidates": ["alice", "bob"],
+                         "addressee": addressee, "explicit": True})
+    _gz(data / "addressee_irc_train.jsonl.gz", "".join(json.dumps(r) + "\n" for r in rows))
+    _gz(data / "addressee_2way_train.jsonl.gz", "")
+    plain = len(load_training_examples(data))
+    named = load_training_examples(data, named_two_way=True, context_vocatives=False)
+    assert len(named) > plain and {e.kind for e in named} == {"irc", "named_two_way"}
+    assert all(not line.startswith("carol") for e in named for lines in e.lines for line in lines)
+    argv = ["train", "addressee", "--data", str(data), "--out", str(tmp_path / "out"), "--base", str(toy[0]),
+            "--batch", "8", "--steps", "2", "--named-two-way", "--context-names", "strip"]
+    assert main(argv) == 0
+    counts = capsys.readouterr().err.split(" examples from ")[0].split()
+    assert int(counts[0]) + int(counts[3]) == len(named)  # "N training / M validation"
+    assert (tmp_path / "out" / T.ADAPTER_FILE).is_file()
