@@ -102,7 +102,10 @@ def load_validation_cases(
                 row = _without_vocatives(row)
             cases.append(_validation_case(task, row, f"{path}: line {n}"))
     if two_way != "implicit":
-        named = named_two_way_rows(irc_rows)[:limit]
+        try:
+            named = named_two_way_rows(irc_rows)[:limit]
+        except (KeyError, TypeError, AttributeError) as exc:
+            raise DataError(f"{folder / TRAIN_FILES[0]}: an item lacks {exc} or has the wrong type") from None
         cases += [_validation_case("two_way", row, f"{row['id']} (named two-way)") for row in named]
     if not cases:
         raise DataError(f"{folder}: no validation-day items in {', '.join(TRAIN_FILES)}")

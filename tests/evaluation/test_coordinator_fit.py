@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from m2hri_edge.cli import main
-from m2hri_edge.coordination.addressee_data import is_validation
+from m2hri_edge.coordination.addressee_data import DataError, is_validation
 from m2hri_edge.coordination.scoring import ScoreModel
 from m2hri_edge.evaluation.coordinator_fit import load_validation_cases, strip_leading_names
 
@@ -182,3 +182,12 @@ def test_the_two_way_items_can_be_the_irc_replies_that_named_their_addressee(tmp
     assert [c.task for c in load_validation_cases(root, two_way="both")].count("two_way") == 3
     with pytest.raises(ValueError, match="two_way must be one of"):
         load_validation_cases(root, two_way="all")
+
+
+def test_a_malformed_item_beyond_the_limit_is_still_a_clear_error(tmp_path: Path) -> None:
+    """The named items are made from every validation-day item, not only the first --limit ones."""
+    root = _folder(tmp_path / "train")
+    with gzip.open(root / "addressee_irc_train.jsonl.gz", "at", encoding="utf-8") as fh:
+        fh.write(json.dumps({"id": "day7:99", "text": "alice: hi", "addressee": "alice"}) + "\n")
+    with pytest.raises(DataError, match="addressee_irc_train.jsonl.gz: an item lacks 'speaker'"):
+        load_validation_cases(root, limit=1)
