@@ -73,15 +73,21 @@ NAMED_LOOKBACK = 100
 Logs = Mapping[str, Mapping[int, tuple[str, str]]]  # day -> line number -> (speaker, text)
 
 
+def _day_and_line(row: Mapping[str, Any]) -> tuple[str, int | None]:
+    """An item ``day:N``'s day and line number (None when its id has no number)."""
+    day, _, number = str(row.get("id", "")).partition(":")
+    return day, int(number) if number.isdigit() else None
+
+
 def day_logs(rows: Iterable[Mapping[str, Any]]) -> dict[str, dict[int, tuple[str, str]]]:
     """Each day's lines by number, rebuilt from its items: an item ``day:N`` is line N, and its context is
     the lines just before it. Items whose id has no line number add nothing."""
     logs: dict[str, dict[int, tuple[str, str]]] = {}
     for row in rows:
-        day, _, number = str(row.get("id", "")).partition(":")
-        if not number.isdigit():
+        day, n = _day_and_line(row)
+        if n is None:
             continue
-        n, log = int(number), logs.setdefault(day, {})
+        log = logs.setdefault(day, {})
         log[n] = (str(row["speaker"]), str(row["text"]))
         for k, c in enumerate(reversed(row["context"]), start=1):
             log.setdefault(n - k, (str(c["speaker"]), str(c["text"])))
@@ -90,11 +96,10 @@ def day_logs(rows: Iterable[Mapping[str, Any]]) -> dict[str, dict[int, tuple[str
 
 def _history(row: Mapping[str, Any], logs: Logs) -> list[tuple[str, str]]:
     """The lines before the reply: from the day's log as far as NAMED_LOOKBACK, else the item's context."""
-    day, _, number = str(row.get("id", "")).partition(":")
+    day, n = _day_and_line(row)
     log = logs.get(day)
-    if log is None or not number.isdigit():
+    if log is None or n is None:
         return [(str(c["speaker"]), str(c["text"])) for c in row["context"]]
-    n = int(number)
     return [log[m] for m in range(n - NAMED_LOOKBACK, n) if m in log]
 
 
@@ -201,7 +206,7 @@ def training_files(folder: Path) -> list[tuple[str, Path]]:
 def day_of(row: Mapping[str, Any]) -> str:
     """The day an addressee item comes from: its id's part before the first colon (items of one day share
     context lines, so days are what the training and validation parts are split by)."""
-    return str(row.get("id", "")).split(":")[0]
+    return _day_and_line(row)[0]
 
 
 def load_training_examples(

@@ -63,6 +63,11 @@ def _without_vocatives(row: dict[str, Any]) -> dict[str, Any]:
 TWO_WAY_SOURCES = ("implicit", "named", "both")
 
 
+def _files_read(two_way: str) -> tuple[str, ...]:
+    """The training files a fit with these two-way items reads (the named ones come from the IRC file)."""
+    return TRAIN_FILES[:1] if two_way == "named" else TRAIN_FILES
+
+
 def load_validation_cases(
     folder: Path,
     *,
@@ -88,7 +93,7 @@ def load_validation_cases(
     cases: list[Case] = []
     irc_rows: list[dict[str, Any]] = []
     for task, path in training_files(folder):
-        if task == "two_way" and two_way == "named":
+        if path.name not in _files_read(two_way):
             continue
         rows = [
             (n, r)
@@ -296,11 +301,6 @@ def prepare(config: str, base_weights: Path | None, addressee_model: str | None)
     if addressee is not None:
         addressee.capacity = 200_000  # every line of the validation days stays cached
     return Setup(cfg, Path(base_file), base, setting, make_coordinator(embedder, addressee=addressee))
-
-
-def _files_read(two_way: str) -> tuple[str, ...]:
-    """The training files a fit with these two-way items reads (the named ones come from the IRC file)."""
-    return TRAIN_FILES[:1] if two_way == "named" else TRAIN_FILES
 
 
 def respond_origin(base: Mapping[str, Any]) -> dict[str, Any]:
