@@ -63,8 +63,12 @@ ADDRESS_FEATURES = (
     "overlap",  # share of the utterance's content words found in this agent's recent lines
     "addressee",  # the trained addressee model's cosine of the utterance to this agent's last lines
     "addressee_margin",  # addressee minus the best other agent's
+    "thread",  # the trained model's cosine of the speaker's own last lines to this agent's (who they talk to)
+    "thread_margin",  # thread minus the best other agent's
 )
 FEATURES = RESPOND_FEATURES + ADDRESS_FEATURES
+# the address features the trained addressee model computes (0 without it)
+MODEL_FEATURES = ("addressee", "addressee_margin", "thread", "thread_margin")
 
 _QUESTION = re.compile(
     r"\?|^(what|why|how|who|where|when|which|can|could|would|will|do|does|did|is|are|should|tell)\b", re.I
@@ -251,7 +255,7 @@ class ScoreModel:
     @property
     def uses_addressee(self) -> bool:
         """Whether the trained addressee model's features carry weight (the coordinator must load it)."""
-        return any(abs(self.address.get(k, 0.0)) > 1e-9 for k in ("addressee", "addressee_margin"))
+        return any(abs(self.address.get(k, 0.0)) > 1e-9 for k in MODEL_FEATURES)
 
     @property
     def uses_llm(self) -> bool:

@@ -11,6 +11,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from m2hri_edge.coordination.scoring import MODEL_FEATURES
 from m2hri_edge.datafiles import DataFileError, add_file_options, choose_inputs
 from m2hri_edge.evaluation.coordination import PRIORS as _PRIORS
 
@@ -341,7 +342,7 @@ def _fit_and_save(args, cfg, items, figures, grid, addressee, paths) -> dict:
     }
 
 
-_DROP = ("addressee", "addressee_margin")
+_DROP = MODEL_FEATURES  # the coordinator without the trained model
 
 
 def _headline(rep: dict) -> dict[str, float]:

@@ -28,7 +28,7 @@ from m2hri_edge.coordination.addressee_data import (
     strip_leading_names,
     training_files,
 )
-from m2hri_edge.coordination.scoring import ADDRESS_FEATURES, ScoreModel
+from m2hri_edge.coordination.scoring import ADDRESS_FEATURES, MODEL_FEATURES, ScoreModel
 from m2hri_edge.datafiles import DataFileError, numbered_jsonl
 from m2hri_edge.evaluation.coordination import (
     BALANCE_GRID,
@@ -322,7 +322,7 @@ def run(
 
     items = featurize_all(setup.coordinator, cases, progress=stderr_progress)
     model, figures = fit_address(items, setup.base, priors=PRIORS, l2=l2)
-    _, without = fit_address(items, setup.base, priors=PRIORS, l2=l2, drop=("addressee", "addressee_margin"))
+    _, without = fit_address(items, setup.base, priors=PRIORS, l2=l2, drop=MODEL_FEATURES)
     addressee = setup.coordinator.addressee
     model = replace(
         model,
