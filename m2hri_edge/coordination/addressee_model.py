@@ -46,8 +46,7 @@ def read_adapter(path: Path) -> tuple[dict[str, np.ndarray], dict[str, str]]:
 
 
 class AddresseeModel:
-    """Per-candidate scores: cosine of the user's words (:meth:`scores`), or of the user's own last lines
-    (:meth:`thread`), to the mean of the candidate's last lines.
+    """Per-candidate scores: cosine of the user's words to the mean of the candidate's last lines.
 
     Loads on first use (the encoder takes a second to load; a session that never has an unnamed turn
     never pays it). Thread-safe loading; scoring itself goes through the encoder's own lock.
@@ -93,31 +92,23 @@ class AddresseeModel:
     def scores(self, text: str, lines: Mapping[str, Sequence[str]]) -> dict[str, float]:
         """Candidate -> cosine in -1..1 (0 for a candidate with no lines); names are removed from ``text``."""
         reply = strip_names(text, lines.keys()) or text
-        return self._cosines([reply], lines)
-
-    def thread(self, own: Sequence[str], lines: Mapping[str, Sequence[str]]) -> dict[str, float]:
-        """Candidate -> cosine of the speaker's own last lines (mean) to the candidate's (0 when either has
-        none): who the speaker was already talking with, whatever the words of this turn."""
-        own = [t.strip() for t in own if t.strip()][-LINES_PER_CANDIDATE:]
-        return self._cosines(own, lines) if own else dict.fromkeys(lines, 0.0)
-
-    def _cosines(self, query: Sequence[str], lines: Mapping[str, Sequence[str]]) -> dict[str, float]:
-        """Cosine of the mean of ``query``'s vectors to each candidate's last lines' mean."""
+        cache = self._vectors()
         recent = {
             name: [t.strip() for t in ls if t.strip()][-LINES_PER_CANDIDATE:] for name, ls in lines.items()
         }
-        vecs = self._vectors().vectors([*query, *(t for ls in recent.values() for t in ls)])
-        q, rest = _unit(vecs[:len(query)].mean(axis=0)), vecs[len(query):]
+        vecs = cache.vectors([reply, *(t for ls in recent.values() for t in ls)])
+        r, rest = vecs[0], vecs[1:]
         out: dict[str, float] = {}
         start = 0
         for name, ls in recent.items():
-            out[name] = float(q @ _unit(rest[start:start + len(ls)].mean(axis=0))) if ls else 0.0
+            if not ls:
+                out[name] = 0.0
+                continue
+            mean = rest[start:start + len(ls)].mean(axis=0)
             start += len(ls)
+            out[name] = float(r @ mean / max(float(np.linalg.norm(mean)), 1e-12))
         return out
 
-
-def _unit(v: np.ndarray) -> np.ndarray:
-    return v / max(float(np.linalg.norm(v)), 1e-12)
 
 def _same_folder(a: Path, b: Path) -> bool:
     try:

@@ -86,15 +86,6 @@ class LLMProbeError(RuntimeError):
     """The chat model gave no usable answer to the coordination probe."""
 
 
-# the trained model's reading of a turn: per candidate, its scores of the words and of the speaker's thread
-_Read = tuple[dict[str, float], dict[str, float]]
-
-
-def _margin(scores: Mapping[str, float], name: str) -> float:
-    """``name``'s score minus the best other candidate's (its own score when it is the only one)."""
-    return scores.get(name, 0.0) - max((v for n, v in scores.items() if n != name), default=0.0)
-
-
 def llm_probe(
     chat: ChatBackend, text: str, names: Sequence[str], context: Sequence[str], *, max_tokens: int = 2
 ) -> dict[str, float]:
@@ -200,22 +191,16 @@ class Coordinator:
             log.warning("could not embed a heard line ahead: %s", exc)
 
     def _addressee_scores(
-        self, text: str, lines: Mapping[str, Sequence[str]], own: Sequence[str]
-    ) -> concurrent.futures.Future[_Read] | None:
-        """The trained model's scores of the words and of the speaker's thread
-        (:meth:`AddresseeModel.thread`), computing on their own thread while the caller embeds."""
+        self, text: str, lines: Mapping[str, Sequence[str]]
+    ) -> concurrent.futures.Future[dict[str, float]] | None:
+        """The trained model's scores, computing on their own thread while the caller embeds."""
         if self.addressee is None:
             return None
-        model = self.addressee
-
-        def read() -> _Read:
-            return model.scores(text, lines), model.thread(own, lines)
-
         try:
-            return self._addressee_pool.submit(read)
+            return self._addressee_pool.submit(self.addressee.scores, text, lines)
         except RuntimeError:  # closed: score here, as before the thread existed
-            done: concurrent.futures.Future[_Read] = concurrent.futures.Future()
-            done.set_result(read())
+            done: concurrent.futures.Future[dict[str, float]] = concurrent.futures.Future()
+            done.set_result(self.addressee.scores(text, lines))
             return done
 
     def features(
@@ -230,9 +215,9 @@ class Coordinator:
         names = {c.name for c in candidates}
         lines = list(memory)
         said = {c.name: memory.said_by(c.name) for c in candidates}
+        trained_scores = self._addressee_scores(text, said)
         user_id = candidates[0].observation.user_id if candidates else ""
         speaker = _current_speaker(user_id, lines)
-        trained_scores = self._addressee_scores(text, said, memory.said_by(speaker))
         last = memory.last_robot_speaker(names)
         recent = {name: lines_of[-4:] for name, lines_of in said.items()}
         human_last = next(
@@ -262,7 +247,7 @@ class Coordinator:
             "robot_mentioned": float(any(n not in addressing.vocative for n in addressing.named)),
             "human_sim_margin": human_sim - robot_sim if human_last and robot_last else 0.0,
         }
-        trained, thread = trained_scores.result() if trained_scores is not None else ({}, {})
+        trained = trained_scores.result() if trained_scores is not None else {}
         own = [u.text for u in lines if u.speaker == speaker][-4:]
         since_user = _lines_since(lines, {speaker})
         words = content_words(text)
@@ -291,9 +276,8 @@ class Coordinator:
                 "user_mentioned": float(any(mentions(t, a) for t in own for a in aliases)),
                 "overlap": len(words & heard) / len(words) if words else 0.0,
                 "addressee": trained.get(c.name, 0.0),
-                "addressee_margin": _margin(trained, c.name),
-                "thread": thread.get(c.name, 0.0),
-                "thread_margin": _margin(thread, c.name),
+                "addressee_margin": trained.get(c.name, 0.0) - max(
+                    (v for n, v in trained.items() if n != c.name), default=0.0),
             }
         return turn, per_agent
 

@@ -63,12 +63,10 @@ ADDRESS_FEATURES = (
     "overlap",  # share of the utterance's content words found in this agent's recent lines
     "addressee",  # the trained addressee model's cosine of the utterance to this agent's last lines
     "addressee_margin",  # addressee minus the best other agent's
-    "thread",  # the trained model's cosine of the speaker's own last lines to this agent's (who they talk to)
-    "thread_margin",  # thread minus the best other agent's
 )
 FEATURES = RESPOND_FEATURES + ADDRESS_FEATURES
 # the address features the trained addressee model computes (0 without it)
-MODEL_FEATURES = ("addressee", "addressee_margin", "thread", "thread_margin")
+MODEL_FEATURES = ("addressee", "addressee_margin")
 
 _QUESTION = re.compile(
     r"\?|^(what|why|how|who|where|when|which|can|could|would|will|do|does|did|is|are|should|tell)\b", re.I

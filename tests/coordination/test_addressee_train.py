@@ -180,19 +180,6 @@ def test_the_numpy_runtime_scores_as_the_training_encoder(toy: tuple[Path, Path]
     assert np.allclose([got["a"], got["b"]], want, atol=1e-4)
 
 
-def test_the_thread_is_the_cosine_of_the_speakers_mean_line_to_each_candidates(toy: tuple[Path, Path],
-                                                                              tmp_path: Path) -> None:
-    _run(toy, tmp_path / "run")
-    model = AddresseeModel(toy[0], tmp_path / "run" / T.ADAPTER_FILE)
-    ex = load_training_examples(toy[1])[0]
-    lines = dict(zip(["a", "b"], ex.lines, strict=True))
-    assert ex.lines[0] != ex.lines[1]
-    got = model.thread(ex.lines[0], lines)  # the speaker's lines are a's own
-    assert got["a"] == pytest.approx(1.0, abs=1e-5) and got["b"] < got["a"]
-    assert model.thread([], lines) == model.thread([" "], lines) == {"a": 0.0, "b": 0.0}
-    assert model.thread(ex.lines[0], {"a": ex.lines[0], "c": []})["c"] == 0.0
-
-
 def test_laid_over_the_coordinators_embedder_the_model_scores_the_same(toy: tuple[Path, Path],
                                                                         tmp_path: Path) -> None:
     from m2hri_edge.backends.minilm_numpy import NumpyMiniLMEmbedder

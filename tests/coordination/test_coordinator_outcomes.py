@@ -57,21 +57,14 @@ def test_the_outcome_is_logged_with_its_reason(caplog) -> None:
 
 
 class _FakeAddressee:
-    """Scores each agent by how many of its lines mention rain; its thread with the speaker by how many of
-    its lines share a word with the speaker's own."""
+    """Scores each agent by how many of its lines mention rain."""
 
     def __init__(self) -> None:
         self.calls: list[dict] = []
-        self.own: list[list[str]] = []
 
     def scores(self, text, lines):
         self.calls.append({k: list(v) for k, v in lines.items()})
         return {k: 0.1 * sum("rain" in t for t in v) for k, v in lines.items()}
-
-    def thread(self, own, lines):
-        self.own.append(list(own))
-        words = {w for t in own for w in t.split()}
-        return {k: 0.1 * sum(bool(words & set(t.split())) for t in v) for k, v in lines.items()}
 
 
 def test_the_addressee_model_reads_each_robots_lines_and_its_margin_decides() -> None:
@@ -87,22 +80,6 @@ def test_the_addressee_model_reads_each_robots_lines_and_its_margin_decides() ->
     assert feats["Nova"]["addressee"] == 0.2 and feats["Nova"]["addressee_margin"] == 0.2
     assert feats["Orion"]["addressee_margin"] == -0.2
     assert d.selected == ("Nova",)
-
-
-def test_the_thread_reads_the_speakers_own_lines_against_each_robots() -> None:
-    fake = _FakeAddressee()
-    model = ScoreModel({}, 3.0, {"thread_margin": 20.0}, 0.5)
-    coord = Coordinator(CoordinatorConfig(), model, SimilarityCache(HashEmbedder()), addressee=fake)
-    wm = WorkingMemory(8)
-    for i, (who, said) in enumerate([("User", "who won the football"), ("Orion", "the football was close"),
-                                     ("Nova", "rain tomorrow"), ("User", "and the football tonight")]):
-        wm.add(Utterance(who, said, i))
-    d = coord.decide(4, "and then?", _cands(None), wm)
-    assert fake.own == [["who won the football", "and the football tonight"]]
-    feats = {s.agent: s.features for s in d.scores}
-    assert feats["Orion"]["thread"] == 0.1 and feats["Nova"]["thread"] == 0.0
-    assert feats["Orion"]["thread_margin"] == 0.1 and feats["Nova"]["thread_margin"] == -0.1
-    assert d.selected == ("Orion",)
 
 
 def test_a_closed_coordinator_still_scores_with_the_model_and_prepares_nothing() -> None:
