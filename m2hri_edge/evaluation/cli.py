@@ -11,7 +11,6 @@ from dataclasses import replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from m2hri_edge.coordination.scoring import MODEL_FEATURES
 from m2hri_edge.datafiles import DataFileError, add_file_options, choose_inputs
 from m2hri_edge.evaluation.coordination import PRIORS as _PRIORS
 
@@ -342,9 +341,6 @@ def _fit_and_save(args, cfg, items, figures, grid, addressee, paths) -> dict:
     }
 
 
-_DROP = MODEL_FEATURES  # the coordinator without the trained model
-
-
 def _headline(rep: dict) -> dict[str, float]:
     """The issue's three targets and the hospital figures, from one report()."""
     out = {}
@@ -365,12 +361,12 @@ def _side_by_side(args, cfg, items, coordinator, pred, embedder, addressee, case
     """The trained model alone, the coordinator with it and without it (both refitted out of fold), and
     the shipped weights file as it is; the single-feature check; outcome counts; decide() latency."""
     from m2hri_edge.config import resolve_path
-    from m2hri_edge.coordination.scoring import ScoreModel
+    from m2hri_edge.coordination.scoring import MODEL_FEATURES, ScoreModel
     from m2hri_edge.evaluation.addressee import model_alone, outcome_counts, single_feature_check
     from m2hri_edge.evaluation.coordination import cross_validate, report
 
     out: dict = {"with_model_out_of_fold": _headline(report(items, pred))}
-    old = cross_validate(items, coordinator, priors=_PRIORS, drop=_DROP, grid=grid)
+    old = cross_validate(items, coordinator, priors=_PRIORS, drop=MODEL_FEATURES, grid=grid)
     out["old_coordinator_out_of_fold"] = _headline(report(items, old))
     # with --fit, the file just written (fitted on all of these turns: in sample)
     weights = args.out if args.fit else str(cfg.coordinator.weights_file)
